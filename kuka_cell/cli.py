@@ -1,0 +1,55 @@
+"""``kuka-cell``: one command line for every node and tool of the cell.
+
+Each subcommand runs the same ``main`` as its ``ros2 run kuka_cell <executable>`` twin;
+arguments after the subcommand (including ``--ros-args ...``) are passed through.
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+
+# subcommand -> (module with main(args, prog), ros2 run executable or "", summary)
+COMMANDS = {
+    "sim": ("kuka_sim.sim_node", "sim_node", "the simulator node: Kuka/Reacher world, cameras, features, reset/step services"),
+    "perception": ("perception_vae.perception_node", "perception_node", "the perception node: images -> latent and reward"),
+    "agent": ("rl_agent.agent_node", "agent_node", "the agent node: observations -> gripper_shift commands"),
+    "bag-record": ("kuka_cell.bag.record", "bag_record", "record topics to a rosbag2 bag (MCAP or sqlite3)"),
+    "bag-play": ("kuka_cell.bag.play", "bag_play", "play a rosbag2 bag into the graph"),
+    "bag-repair": ("kuka_cell.bag.repair", "", "rebuild metadata.yaml of a bag whose recorder was killed"),
+    "dataset": ("kuka_cell.dataset", "", "datasets for the VAE: 'dataset from-bag BAG OUT'"),
+    "demo": ("kuka_cell.demo", "", "the closed-loop demo: simulator node + a client driving it"),
+}
+
+
+def usage() -> str:
+    width = max(map(len, COMMANDS))
+    lines = ["usage: kuka-cell <command> [args...]   (kuka-cell <command> --help for its options)", "",
+             "commands:"]
+    for name, (_, exe, summary) in COMMANDS.items():
+        twin = f"  [ros2 run kuka_cell {exe}]" if exe else ""
+        lines.append(f"  {name:<{width}}  {summary}{twin}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(usage())
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f"kuka-cell: unknown command {name!r}\n\n{usage()}", file=sys.stderr)
+        return 2
+    try:
+        module = importlib.import_module(COMMANDS[name][0])
+    except ImportError as exc:
+        missing = getattr(exc, "name", None) or str(exc)
+        print(f"kuka-cell: cannot load {name!r}: module {missing!r} is missing from this environment.\n"
+              f"kuka-cell: what to do: run scripts/setup.sh (it builds kuka_cell_msgs and installs the dependencies)",
+              file=sys.stderr)
+        return 2
+    return int(module.main(rest, prog=f"kuka-cell {name}") or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,101 @@
+"""Helpers shared by the nodes: parameter declaration from ParamSpecs, the standard main()."""
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+
+from .params import ParamSpec, help_text
+
+
+def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    d = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
+    if spec.choices:
+        d.additional_constraints = "one of: " + ", ".join(str(c) for c in spec.choices)
+    if isinstance(spec.default, bool):
+        return d
+    if isinstance(spec.default, int) and (spec.min is not None or spec.max is not None):
+        d.integer_range = [IntegerRange(from_value=int(spec.min if spec.min is not None else -(2**63)),
+                                        to_value=int(spec.max if spec.max is not None else 2**63 - 1), step=0)]
+    elif isinstance(spec.default, float) and (spec.min is not None or spec.max is not None):
+        d.floating_point_range = [FloatingPointRange(from_value=float(spec.min if spec.min is not None else -1e308),
+                                                     to_value=float(spec.max if spec.max is not None else 1e308),
+                                                     step=0.0)]
+    return d
+
+
+def declare(node, specs: list[ParamSpec], extra_check: Callable[[dict], str | None] | None = None) -> dict:
+    """Declare every spec on ``node`` and refuse later bad values with a reason.
+
+    Returns the current values. ``extra_check`` sees the would-be values of all
+    parameters and returns a reason to refuse, or None.
+    """
+    by_name = {s.name: s for s in specs}
+    for s in specs:
+        node.declare_parameter(s.name, s.default, descriptor(s))
+    values = {s.name: node.get_parameter(s.name).value for s in specs}
+    for s in specs:
+        reason = s.check(values[s.name])
+        if reason:
+            raise ValueError(f"bad parameter: {reason}")
+    if extra_check:
+        reason = extra_check(values)
+        if reason:
+            raise ValueError(f"bad parameters: {reason}")
+
+    def on_set(params) -> SetParametersResult:
+        pending = dict(values)
+        for p in params:
+            spec = by_name.get(p.name)
+            if spec is None:
+                continue
+            reason = spec.check(p.value)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+            pending[p.name] = p.value
+        if extra_check:
+            reason = extra_check(pending)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+        values.update(pending)
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(on_set)
+    return values
+
+
+def parse_cli(argv: list[str] | None, prog: str, description: str, specs: list[ParamSpec]) -> list[str]:
+    """Handle --help (listing the ROS parameters); return the arguments for rclpy.init."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    cut = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
+    own, ros = argv[:cut], argv[cut:]
+    parser = argparse.ArgumentParser(prog=prog, description=description, epilog=help_text(specs),
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.parse_args(own)
+    return [prog] + ros
+
+
+def run_node(factory: Callable[[], object], ros_args: list[str]) -> int:
+    """The ros2/examples main(): init, spin, and always destroy the node and shut down."""
+    import rclpy
+    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=ros_args)
+    node = None
+    try:
+        node = factory()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
+        # bad parameters at start-up: a reason, not a traceback
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

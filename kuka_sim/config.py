@@ -1,0 +1,106 @@
+"""Configuration of the simulated cell: one dataclass, a docstring per field (CleanRL style)."""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields, replace
+
+from .features import SPACES
+
+WORLDS = ("kuka", "reacher")
+TASKS = {"kuka": ("pick", "place"), "reacher": ("reach",)}
+LAYOUTS = {"pick": ("tower", "row"), "place": ("absolute", "relative"), "reach": ("free",)}
+OBS_SPACES = SPACES + ("images",)
+
+
+@dataclass(frozen=True)
+class CellConfig:
+    world: str = "kuka"
+    """Which world: ``kuka`` (Chapter 3 block cell) or ``reacher`` (section 4.4.2)."""
+    task: str = "pick"
+    """Kuka: ``pick`` or ``place``; Reacher: ``reach``."""
+    layout: str = "tower"
+    """Pick: ``tower`` (tower on one random side) or ``row`` (towers on two opposite sides);
+    Place: ``absolute`` (fixed arm start) or ``relative`` (start on a half-sphere above the tower)."""
+    tower_height: int = 3
+    """Blocks in the tower, 1..9 (each row tower too)."""
+    observation_space: str = "sens"
+    """``all``, ``none``, ``sens``, ``sens_no_gr`` (feature vectors) or ``images`` (cameras)."""
+    image_size: int = 128
+    """Width and height of every camera image, pixels."""
+    sens_meridians: int = 16
+    """Sensing sphere: number of meridians a (azimuth sectors)."""
+    sens_parallels: int = 8
+    """Sensing sphere: number of parallels o (polar sectors)."""
+    sens_r_max_blocks: float = 40.0
+    """Sensing radius r_max in block sizes (40 * 0.05 m = 2 m)."""
+    lam: float = 0.0
+    """Lambda of eq. 3.8: weight of the block-disturbance penalty."""
+    max_steps: int = 50
+    """Observations per episode before it is truncated."""
+    relative_radius: float = 0.15
+    """Place/relative: radius r of the start half-sphere around the goal, metres."""
+    grasp_tolerance: float = 0.02
+    """Pick: the scripted grasp closes when the grasp point is this close to the goal block centre, metres."""
+    place_tolerance: float = 0.015
+    """Place: the scripted release opens when the held block is this close to the goal, metres."""
+    substeps_max: int = 240
+    """Cap on physics substeps (1/240 s each) per step while waiting for the arm to settle."""
+    settle_velocity: float = 0.01
+    """The arm (rad/s) and blocks (m/s) count as settled below this speed."""
+    reacher_success_tolerance: float = 0.02
+    """Reacher: the episode succeeds when the fingertip is this close to the goal fingertip, metres."""
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+    def replace(self, **changes) -> CellConfig:
+        return replace(self, **changes)
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def field_docs() -> dict[str, str]:
+    """Field name -> its docstring, read from this file (for ROS parameter descriptors and --help)."""
+    import ast
+    import inspect
+
+    tree = ast.parse(inspect.getsource(CellConfig))
+    body = tree.body[0].body
+    docs = {}
+    for node, nxt in zip(body, body[1:]):
+        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant):
+            docs[node.target.id] = " ".join(str(nxt.value.value).split())
+    return docs
+
+
+def validate(cfg: CellConfig) -> None:
+    """Raise ValueError naming the first bad field and why."""
+    if cfg.world not in WORLDS:
+        raise ValueError(f"world must be one of {WORLDS}, got {cfg.world!r}")
+    if cfg.task not in TASKS[cfg.world]:
+        raise ValueError(f"task for world {cfg.world!r} must be one of {TASKS[cfg.world]}, got {cfg.task!r}")
+    if cfg.layout not in LAYOUTS[cfg.task]:
+        raise ValueError(f"layout for task {cfg.task!r} must be one of {LAYOUTS[cfg.task]}, got {cfg.layout!r}")
+    if not 1 <= cfg.tower_height <= 9:
+        raise ValueError(f"tower_height must be in 1..9, got {cfg.tower_height}")
+    allowed = OBS_SPACES if cfg.world == "kuka" else ("images", "none")
+    if cfg.observation_space not in allowed:
+        raise ValueError(f"observation_space for world {cfg.world!r} must be one of {allowed}, got {cfg.observation_space!r}")
+    if not 16 <= cfg.image_size <= 1024:
+        raise ValueError(f"image_size must be in 16..1024, got {cfg.image_size}")
+    if not (1 <= cfg.sens_meridians <= 256 and 1 <= cfg.sens_parallels <= 256):
+        raise ValueError("sens_meridians and sens_parallels must be in 1..256")
+    for name in ("sens_r_max_blocks", "relative_radius", "grasp_tolerance", "place_tolerance", "settle_velocity",
+                 "reacher_success_tolerance"):
+        v = getattr(cfg, name)
+        if not (isinstance(v, (int, float)) and v > 0 and v == v and v != float("inf")):
+            raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+    if not (cfg.lam >= 0 and cfg.lam != float("inf")):
+        raise ValueError(f"lam must be finite and >= 0, got {cfg.lam!r}")
+    if cfg.max_steps < 1:
+        raise ValueError(f"max_steps must be >= 1, got {cfg.max_steps}")
+    if not 10 <= cfg.substeps_max <= 10000:
+        raise ValueError(f"substeps_max must be in 10..10000, got {cfg.substeps_max}")
+
+
+CONFIG_FIELDS = tuple(f.name for f in fields(CellConfig))

@@ -1,0 +1,111 @@
+"""Gymnasium environments over the cells, registered as ``kuka_cell/<Task>-<space>-v0``.
+
+Ids: ``kuka_cell/Pick-{all,none,sens,sens_no_gr,images}-v0``,
+``kuka_cell/Place-...-v0`` and ``kuka_cell/Reacher-{images,none}-v0``. Keyword arguments
+of ``gymnasium.make`` are CellConfig fields (``tower_height=4``, ``layout="relative"``...)
+plus ``action_scale``.
+
+Actions are normalised to [-1, 1] per component and multiplied by ``action_scale``
+(default 0.1 m for dx, dy, dz and 0.5 rad for dyaw; 0.5 rad per Reacher joint) before
+they reach the cell, whose own interface is unbounded. ``truncated`` (max_steps) is kept
+apart from ``terminated`` (success or failure). ``info["episode_metrics"]`` on the last
+step holds the section 3.5 indicators: success, trace (steps), displacement,
+displacement_success (None when not successful).
+"""
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from . import make_cell
+from .config import CellConfig
+from .features import observation_size
+
+DEFAULT_SCALE = {"kuka": (0.1, 0.1, 0.1, 0.5), "reacher": (0.5, 0.5)}
+
+
+class CellEnv(gym.Env):
+    """A cell as a gymnasium environment (one BulletClient per environment)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, render_mode: str | None = None, action_scale=None, **config):
+        self.config = CellConfig(**config)
+        self.cell = make_cell(self.config)
+        self.render_mode = render_mode
+        self.action_scale = np.asarray(action_scale or DEFAULT_SCALE[self.config.world], dtype=np.float64)
+        n = self.cell.action_size
+        if self.action_scale.shape != (n,) or not np.all(self.action_scale > 0):
+            raise ValueError(f"action_scale must be {n} positive numbers")
+        self.action_space = spaces.Box(-1.0, 1.0, (n,), dtype=np.float32)
+        cfg = self.config
+        if cfg.observation_space == "images":
+            channels = 3 * len(self.cell.cameras)
+            self.observation_space = spaces.Box(0, 255, (cfg.image_size, cfg.image_size, channels), dtype=np.uint8)
+        else:
+            if cfg.world == "reacher":
+                size = 8
+            else:
+                n_blocks = 1 + cfg.tower_height * (2 if cfg.task == "pick" and cfg.layout == "row" else 1)
+                size = observation_size(cfg.observation_space, n_blocks, cfg.sens_meridians, cfg.sens_parallels)
+            self.observation_space = spaces.Box(-np.inf, np.inf, (size,), dtype=np.float32)
+
+    def _obs(self):
+        if self.config.observation_space == "images":
+            return self.cell.stacked_images()
+        return self.cell.features()
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        if seed is None:
+            seed = int(self.np_random.integers(0, 2**63 - 1))
+        result = self.cell.reset(seed=seed, **(options or {}))
+        return self._obs(), dict(result.info)
+
+    def step(self, action):
+        action = np.asarray(action, dtype=np.float64).reshape(-1)
+        result = self.cell.step(np.clip(action, -1.0, 1.0) * self.action_scale)
+        info = dict(result.info)
+        info["status"], info["reason"] = result.status, result.reason
+        if result.terminated or result.truncated:
+            success = result.status == "success"
+            disp = float(info.get("block_displacement", 0.0))
+            info["episode_metrics"] = {"success": success, "trace": result.step - 1, "displacement": disp,
+                                       "displacement_success": disp if success else None}
+        return self._obs(), float(result.reward), bool(result.terminated), bool(result.truncated), info
+
+    def render(self):
+        if self.render_mode == "rgb_array":
+            return np.concatenate([img for img in self.cell.images().values()], axis=1)
+        return None
+
+    def goal_observation(self) -> np.ndarray:
+        """The goal as the observation the images space would show (uint8)."""
+        return self.cell.stacked_images(goal=True)
+
+    def close(self):
+        self.cell.close()
+
+
+def env_ids() -> list[str]:
+    ids = [f"kuka_cell/{task.capitalize()}-{space}-v0" for task in ("pick", "place")
+           for space in ("all", "none", "sens", "sens_no_gr", "images")]
+    return ids + ["kuka_cell/Reacher-images-v0", "kuka_cell/Reacher-none-v0"]
+
+
+def register_all() -> None:
+    for env_id in env_ids():
+        if env_id in gym.registry:
+            continue
+        name = env_id.split("/")[1].rsplit("-", 1)[0]
+        task, space = name.split("-", 1)
+        if task == "Reacher":
+            kwargs = {"world": "reacher", "task": "reach", "layout": "free", "observation_space": space}
+        else:
+            layout = "tower" if task == "Pick" else "relative"
+            kwargs = {"world": "kuka", "task": task.lower(), "layout": layout, "observation_space": space}
+        gym.register(id=env_id, entry_point="kuka_sim.envs:CellEnv", kwargs=kwargs)
+
+
+register_all()

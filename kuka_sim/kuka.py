@@ -1,0 +1,371 @@
+"""The Chapter 3 world: a Kuka IIWA with a 2-finger gripper on a table, cube blocks, Pick and Place.
+
+Coordinates: world frame, metres; the table top is the plane z = 0 and the arm's base
+stands on it at (-0.1, 0, 0). A block is a 0.05 m cube (``cube_small.urdf``).
+
+Action (section 3.2.1): a shift (dx, dy, dz, dyaw). The new target is the *measured*
+grasp point plus the shift, ``u_{t+1} = u_t + delta``, and likewise for yaw. Shifts are
+not bounded, but the target is clipped to the reachable workspace box ``WORKSPACE``
+(x in [0.3, 0.75], y in [-0.35, 0.35], z in [0.02, 0.55] for the grasp point) and the yaw
+to [-pi, pi]: an unreachable target moves the gripper to the nearest point of the box
+(and within it inverse kinematics does its best: the arm ends where its joints allow,
+and the next shift starts from where it really is). The arm always points down; its
+seven joints follow inverse kinematics under position motors, so it can bump, push and
+topple blocks. A step simulates until the arm and blocks have settled or
+``substeps_max`` substeps (1/240 s each) have passed, then the world freezes.
+
+Tasks (section 3.4) and their end conditions:
+
+- *Pick* (``tower``: a tower of ``tower_height`` blocks adjacent to a random side of the
+  blue goal block; ``row``: towers on two opposite sides). The goal block lies anywhere
+  in x in [0.45, 0.65], y in [-0.15, 0.15]; the arm starts at a fixed pose.
+  X_goal is the goal block's centre.
+  Success: the grasp point comes within ``grasp_tolerance`` of the goal block centre;
+  the script then closes the fingers, attaches the block and lifts 0.1 m; success
+  requires the block to rise at least 0.05 m.
+  Failure: the lift did not raise the block, or the goal block was pushed more than one
+  block size from where it started, or off the table. Toppling the tower is not a
+  failure (as in the thesis's tables); it shows in the block displacement and in
+  ``info["toppled"]``.
+- *Place*: the arm holds the red block; the goal X_goal is where its centre rests on top
+  of a tower of ``tower_height`` blocks anywhere in x in [0.45, 0.65], y in [-0.15, 0.15].
+  ``absolute``: the arm starts with the grasp point at (0.45, 0, 0.55);
+  ``relative``: on the upper half-sphere of radius ``relative_radius`` around X_goal
+  (elevation at least 30 degrees).
+  Success: the held block comes within ``place_tolerance`` of X_goal; the script opens
+  the fingers, releases and retracts; success requires the block to rest on the tower
+  (centre within half a block of X_goal) and the tower to stand.
+  Failure: the tower toppled (any tower block moved more than half a block), or the
+  released block did not stay on the tower.
+- Both: the episode is truncated after ``max_steps`` observations. The terminal reward
+  gets C = +50 on success and C = -1 on failure or truncation (eq. 3.8).
+"""
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+import pybullet as pb
+import pybullet_data
+
+from . import features as feat
+from .cameras import KUKA_CAMERAS
+from .cell import CellBase, StepResult
+from .reward import block_configs, displacement, hand_crafted_reward
+
+BLOCK = 0.05
+TABLE_POS = (0.5, 0.0, -0.626)
+BASE_POS = (-0.1, 0.0, 0.0)
+WORKSPACE = np.array([[0.3, -0.35, 0.02], [0.75, 0.35, 0.55]])
+GOAL_REGION = np.array([[0.45, -0.15], [0.65, 0.15]])
+PICK_START = np.array([0.45, 0.0, 0.35])
+PLACE_ABSOLUTE_START = np.array([0.45, 0.0, 0.55])
+GRASP_OFFSET = 0.25  # grasp point below the last arm link's frame, metres
+LIFT = 0.1
+ARM_JOINTS = tuple(range(7))
+YAW_JOINT = 7
+FINGERS = (8, 11)
+TIPS = (10, 13)
+JOINT_NAMES = ("J0", "J1", "J2", "J3", "J4", "J5", "J6", "gripper_to_arm", "base_left_finger_joint",
+               "left_base_tip_joint", "base_right_finger_joint", "right_base_tip_joint")
+JOINT_INDICES = (0, 1, 2, 3, 4, 5, 6, 7, 8, 10, 11, 13)
+FINGER_OPEN = 0.3
+IK_LOWER = [-0.967, -2.0, -2.96, 0.19, -2.96, -2.09, -3.05]
+IK_UPPER = [0.967, 2.0, 2.96, 2.29, 2.96, 2.09, 3.05]
+IK_RANGE = [5.8, 4.0, 5.8, 4.0, 5.8, 4.0, 6.0]
+IK_REST = [0.0, 0.0, 0.0, 0.5 * math.pi, 0.0, -math.pi * 0.5 * 0.66, 0.0]
+JOINT_LIMIT = np.array([2.96706, 2.0944, 2.96706, 2.0944, 2.96706, 2.0944, 3.05433])
+HOME = [0.006418, 0.413184, -0.011401, -1.589317, 0.005379, 1.137684, -0.006539]
+DOWN = (0.0, -math.pi, 0.0)
+BLUE = (0.1, 0.3, 0.9, 1.0)
+RED = (0.9, 0.1, 0.1, 1.0)
+GREY = (0.75, 0.7, 0.6, 1.0)
+SIDES = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+GAP = 0.004  # between a tower and the goal block
+
+
+class KukaCell(CellBase):
+    """The Kuka block cell. See the module docstring for the world, tasks and end conditions."""
+
+    world = "kuka"
+    cameras = KUKA_CAMERAS
+    action_size = 4
+
+    def __init__(self, config=None):
+        super().__init__(config)
+        self._data = pybullet_data.getDataPath()
+        self.arm = -1
+        self.blocks: list[int] = []
+        self.goal_block = -1  # index into self.blocks
+        self.tower: list[int] = []  # indices of tower blocks (the blocks whose disturbance counts)
+        self.grasp_cid = -1
+        self.target = PICK_START.copy()
+        self.target_yaw = 0.0
+        self.finger = FINGER_OPEN
+        self.toppled = False
+
+    # -- building ---------------------------------------------------------------------
+    def _build_episode(self) -> None:
+        c = self.client
+        c.loadURDF(os.path.join(self._data, "table/table.urdf"), TABLE_POS, useFixedBase=True)
+        self.arm = c.loadSDF(os.path.join(self._data, "kuka_iiwa/kuka_with_gripper2.sdf"))[0]
+        c.resetBasePositionAndOrientation(self.arm, BASE_POS, (0, 0, 0, 1))
+        self.blocks, self.tower, self.goal_block, self.grasp_cid = [], [], -1, -1
+        self.toppled = False
+        cfg, rng = self.config, self.rng
+        centre = rng.uniform(GOAL_REGION[0], GOAL_REGION[1])
+        if cfg.task == "pick":
+            self.goal_block = self._add_block((centre[0], centre[1], BLOCK / 2), BLUE)
+            if cfg.layout == "tower":
+                sides = SIDES[[rng.integers(4)]]
+            else:  # row: two opposite sides
+                sides = SIDES[[(0, 1), (2, 3)][rng.integers(2)], :]
+            for side in sides:
+                xy = centre + side * (BLOCK + GAP)
+                for level in range(cfg.tower_height):
+                    self.tower.append(self._add_block((xy[0], xy[1], BLOCK / 2 + level * BLOCK), GREY))
+            start, yaw, finger = PICK_START, 0.0, FINGER_OPEN
+        else:
+            for level in range(cfg.tower_height):
+                self.tower.append(self._add_block((centre[0], centre[1], BLOCK / 2 + level * BLOCK), GREY))
+            goal = np.array([centre[0], centre[1], BLOCK / 2 + cfg.tower_height * BLOCK])
+            if cfg.layout == "absolute":
+                start = PLACE_ABSOLUTE_START
+            else:
+                azimuth = rng.uniform(0.0, 2.0 * np.pi)
+                elevation = rng.uniform(np.radians(30.0), np.radians(90.0))
+                direction = np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth),
+                                      np.sin(elevation)])
+                start = np.clip(goal + cfg.relative_radius * direction, WORKSPACE[0], WORKSPACE[1])
+            yaw, finger = 0.0, 0.0
+        self._set_arm_joints(start, yaw, finger)
+        if cfg.task == "place":
+            self.goal_block = self._add_block(tuple(self.grasp_point()), RED)
+            self._attach(self.goal_block)
+        self.target, self.target_yaw, self.finger = np.array(start, dtype=np.float64), yaw, finger
+        self._drive()
+        self._settle(min_steps=10)
+        self.sim_time = 0.0
+        pos, quat = self.block_poses()
+        self._pos0, self._cfg0 = pos.copy(), block_configs(pos, quat)
+        self._grip_z0 = float(self.grasp_point()[2])
+
+    def _add_block(self, pos, rgba) -> int:
+        uid = self.client.loadURDF(os.path.join(self._data, "cube_small.urdf"), pos)
+        self.client.changeVisualShape(uid, -1, rgbaColor=rgba)
+        self.blocks.append(uid)
+        return len(self.blocks) - 1
+
+    def _ik(self, grasp_target: np.ndarray) -> list[float]:
+        link_target = np.asarray(grasp_target, dtype=np.float64) + (0.0, 0.0, GRASP_OFFSET)
+        q = self.client.calculateInverseKinematics(
+            self.arm, 6, link_target.tolist(), self.client.getQuaternionFromEuler(DOWN),
+            IK_LOWER, IK_UPPER, IK_RANGE, IK_REST, maxNumIterations=100, residualThreshold=1e-5)
+        return np.clip(q[:7], -JOINT_LIMIT, JOINT_LIMIT).tolist()
+
+    def _set_arm_joints(self, grasp_target, yaw, finger) -> None:
+        """Place the arm at a pose instantly: only at reset (and for goal images), never mid-episode."""
+        c = self.client
+        for i, qi in zip(ARM_JOINTS, HOME):  # IK from the folded home pose finds the elbow-up branch
+            c.resetJointState(self.arm, i, qi)
+        for _ in range(4):  # and converges in a few rounds
+            q = self._ik(grasp_target)
+            for i, qi in zip(ARM_JOINTS, q):
+                c.resetJointState(self.arm, i, qi)
+        c.resetJointState(self.arm, YAW_JOINT, yaw)
+        c.resetJointState(self.arm, FINGERS[0], -finger)
+        c.resetJointState(self.arm, FINGERS[1], finger)
+        for tip in TIPS:
+            c.resetJointState(self.arm, tip, 0.0)
+
+    def _drive(self) -> None:
+        """Send motor targets for self.target / target_yaw / finger."""
+        c, arm = self.client, self.arm
+        q = self._ik(self.target)
+        c.setJointMotorControlArray(arm, ARM_JOINTS, pb.POSITION_CONTROL, targetPositions=q,
+                                    targetVelocities=[0.0] * 7, forces=[200.0] * 7,
+                                    positionGains=[0.3] * 7, velocityGains=[1.0] * 7)
+        c.setJointMotorControl2(arm, YAW_JOINT, pb.POSITION_CONTROL, targetPosition=self.target_yaw, force=200.0)
+        c.setJointMotorControl2(arm, FINGERS[0], pb.POSITION_CONTROL, targetPosition=-self.finger, force=10.0)
+        c.setJointMotorControl2(arm, FINGERS[1], pb.POSITION_CONTROL, targetPosition=self.finger, force=10.0)
+        for tip in TIPS:
+            c.setJointMotorControl2(arm, tip, pb.POSITION_CONTROL, targetPosition=0.0, force=2.0)
+
+    def _settle(self, min_steps: int = 8, max_steps: int | None = None) -> int:
+        """Simulate until the arm and the blocks are still (or the cap). Returns substeps run."""
+        c = self.client
+        cap = self.config.substeps_max if max_steps is None else max_steps
+        eps = self.config.settle_velocity
+        n = 0
+        while n < cap:
+            self._simulate(4)
+            n += 4
+            if n < min_steps:
+                continue
+            joints = c.getJointStates(self.arm, ARM_JOINTS + (YAW_JOINT,))
+            if max(abs(j[1]) for j in joints) > eps:
+                continue
+            if all(np.linalg.norm(c.getBaseVelocity(b)[0]) <= eps for b in self.blocks):
+                break
+        return n
+
+    def _attach(self, index: int) -> None:
+        c, uid = self.client, self.blocks[index]
+        link = c.getLinkState(self.arm, YAW_JOINT, computeForwardKinematics=True)
+        lpos, lorn = link[4], link[5]
+        bpos, born = c.getBasePositionAndOrientation(uid)
+        inv_pos, inv_orn = c.invertTransform(lpos, lorn)
+        rel_pos, rel_orn = c.multiplyTransforms(inv_pos, inv_orn, bpos, born)
+        for link_index in range(YAW_JOINT, c.getNumJoints(self.arm)):
+            c.setCollisionFilterPair(self.arm, uid, link_index, -1, 0)
+        self.grasp_cid = c.createConstraint(self.arm, YAW_JOINT, uid, -1, pb.JOINT_FIXED, (0, 0, 0),
+                                            rel_pos, (0, 0, 0), rel_orn)
+        c.changeConstraint(self.grasp_cid, maxForce=500.0)
+
+    def _detach(self) -> None:
+        if self.grasp_cid >= 0:
+            self.client.removeConstraint(self.grasp_cid)
+            self.grasp_cid = -1
+
+    # -- measuring ----------------------------------------------------------------------
+    def grasp_point(self) -> np.ndarray:
+        """X_grip: the point between the finger tips, world frame."""
+        link = self.client.getLinkState(self.arm, 6, computeForwardKinematics=True)
+        return np.array(link[4]) - (0.0, 0.0, GRASP_OFFSET)
+
+    def gripper_pose(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """Grasp point, gripper orientation quaternion (xyzw) and yaw."""
+        link = self.client.getLinkState(self.arm, YAW_JOINT, computeForwardKinematics=True)
+        quat = np.array(link[5])
+        rot = np.array(self.client.getMatrixFromQuaternion(link[5])).reshape(3, 3)
+        yaw = float(np.arctan2(rot[1, 0], rot[0, 0]))
+        return self.grasp_point(), quat, yaw
+
+    def block_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        poses = [self.client.getBasePositionAndOrientation(b) for b in self.blocks]
+        pos = np.array([p for p, _ in poses], dtype=np.float64).reshape(-1, 3)
+        quat = np.array([q for _, q in poses], dtype=np.float64).reshape(-1, 4)
+        return pos, quat
+
+    def goal_position(self) -> np.ndarray:
+        pos, _ = self.block_poses()
+        if self.config.task == "pick":
+            return pos[self.goal_block].copy()
+        top = pos[self.tower[-1]]
+        return np.array([top[0], top[1], top[2] + BLOCK])
+
+    def joint_state(self):
+        states = self.client.getJointStates(self.arm, JOINT_INDICES)
+        return list(JOINT_NAMES), np.array([s[0] for s in states]), np.array([s[1] for s in states])
+
+    def features(self, space: str | None = None) -> np.ndarray:
+        space = space or self.config.observation_space
+        if space == "images":
+            raise ValueError("the images space has no feature vector; use images()")
+        grip, quat, yaw = self.gripper_pose()
+        pos, bquat = self.block_poses()
+        sensed = np.delete(pos, self.goal_block, axis=0) if self.config.task == "place" else pos
+        cfg = self.config
+        return feat.build_observation(space, self.goal_position(), grip, quat, yaw, pos, bquat, sensed,
+                                      cfg.sens_meridians, cfg.sens_parallels, cfg.sens_r_max_blocks * BLOCK)
+
+    def tower_displacement(self) -> float:
+        pos, _ = self.block_poses()
+        return displacement(pos[self.tower], self._pos0[self.tower])
+
+    def _reward(self, outcome: str) -> float:
+        pos, quat = self.block_poses()
+        cfg = block_configs(pos, quat)
+        return hand_crafted_reward(self.goal_position(), self.grasp_point(), cfg[self.tower], self._cfg0[self.tower],
+                                   self.config.lam, outcome)
+
+    def _info(self) -> dict:
+        pos, _ = self.block_poses()
+        moved = np.linalg.norm(pos[self.tower] - self._pos0[self.tower], axis=1) if self.tower else np.zeros(0)
+        self.toppled = self.toppled or bool(np.any(moved > BLOCK / 2))
+        return {
+            "seed": self.seed,
+            "step": self.step_index,
+            "goal": self.goal_position(),
+            "grasp_point": self.grasp_point(),
+            "grasped": self.grasp_cid >= 0,
+            "block_displacement": float(moved.sum()),
+            "toppled": self.toppled,
+            "n_blocks": len(self.blocks),
+        }
+
+    # -- stepping -------------------------------------------------------------------------
+    def _move(self, target: np.ndarray, yaw: float | None = None) -> int:
+        self.target = np.clip(target, WORKSPACE[0], WORKSPACE[1])
+        if yaw is not None:
+            self.target_yaw = float(np.clip(yaw, -np.pi, np.pi))
+        self._drive()
+        return self._settle()
+
+    def _step(self, action: np.ndarray) -> StepResult:
+        grip, _, _ = self.gripper_pose()
+        with np.errstate(over="ignore", invalid="ignore"):
+            target = grip + action[:3]
+            yaw = self.target_yaw + action[3]
+        substeps = self._move(target, yaw)
+        outcome, reason = self._check_end()
+        reward = self._reward(outcome)
+        status = {"running": "running", "success": "success", "failure": "failure"}[outcome]
+        return StepResult(0, reward, outcome != "running", False, status, reason, {"substeps": substeps})
+
+    def _check_end(self) -> tuple[str, str]:
+        pos, _ = self.block_poses()
+        grip = self.grasp_point()
+        if self.config.task == "pick":
+            goal = pos[self.goal_block]
+            if np.linalg.norm(grip - goal) <= self.config.grasp_tolerance:
+                return self._scripted_pick()
+            moved = np.linalg.norm(goal[:2] - self._pos0[self.goal_block][:2])
+            if moved > BLOCK or goal[2] < 0.0:
+                return "failure", f"goal block pushed {moved:.3f} m from its start"
+            return "running", ""
+        if np.any(np.linalg.norm(pos[self.tower] - self._pos0[self.tower], axis=1) > BLOCK / 2):
+            return "failure", "tower toppled"
+        if np.linalg.norm(pos[self.goal_block] - self.goal_position()) <= self.config.place_tolerance:
+            return self._scripted_place()
+        return "running", ""
+
+    def _scripted_pick(self) -> tuple[str, str]:
+        z0 = self.block_poses()[0][self.goal_block][2]
+        self.finger = 0.0
+        self._drive()
+        self._settle(min_steps=40, max_steps=120)
+        self._attach(self.goal_block)
+        self._move(self.grasp_point() + (0.0, 0.0, LIFT))
+        rise = self.block_poses()[0][self.goal_block][2] - z0
+        if rise >= LIFT / 2:
+            return "success", f"goal block grasped and lifted {rise:.3f} m"
+        return "failure", f"grasp closed but the block rose only {rise:.3f} m"
+
+    def _scripted_place(self) -> tuple[str, str]:
+        goal = self.goal_position()
+        self.finger = FINGER_OPEN
+        self._drive()
+        self._settle(min_steps=20, max_steps=60)
+        self._detach()
+        self._settle(min_steps=20)
+        self._move(self.grasp_point() + (0.0, 0.0, LIFT))
+        pos, _ = self.block_poses()
+        off = np.linalg.norm(pos[self.goal_block] - goal)
+        if np.any(np.linalg.norm(pos[self.tower] - self._pos0[self.tower], axis=1) > BLOCK / 2):
+            return "failure", "tower toppled on release"
+        if off > BLOCK / 2:
+            return "failure", f"released block ended {off:.3f} m from the goal"
+        return "success", f"block placed {off:.3f} m from the goal"
+
+    def _pose_goal(self) -> None:
+        """Arm at the goal (the grasp point on X_goal); for goal images only (state is restored)."""
+        goal = self.goal_position()
+        held = self.config.task == "place"
+        if held:
+            bpos, born = self.client.getBasePositionAndOrientation(self.blocks[self.goal_block])
+            offset = np.array(bpos) - self.grasp_point()
+        self._set_arm_joints(goal, self.target_yaw, 0.0 if held else FINGER_OPEN)
+        if held:
+            self.client.resetBasePositionAndOrientation(self.blocks[self.goal_block], self.grasp_point() + offset, born)

@@ -1,0 +1,102 @@
+"""The Reacher world of section 4.4.2: a planar 2-joint arm, no friction or inertia, one camera.
+
+Action: shifts (w1, w2) of the two joint angles; the next configuration is
+(alpha + w1, beta + w2), with beta clipped to the elbow's range [-3, 3] rad. With no
+inertia the arm is kinematic: the configuration is set, not driven through motors.
+The goal is a random configuration given as an image (rendered at reset). Hand-crafted
+reward: -10 |tip - tip_goal|^2, plus C = +50 when the fingertip is within
+``reacher_success_tolerance`` of the goal fingertip (the episode then succeeds), and
+C = -1 at truncation.
+"""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pybullet_data
+
+from .cameras import REACHER_CAMERAS
+from .cell import CellBase, StepResult
+from .reward import FAILURE_PENALTY, SUCCESS_BONUS
+
+ELBOW_LIMIT = 3.0
+LINK = 0.1
+TIP = 0.11
+
+
+def wrap(angle):
+    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def fingertip(q: np.ndarray) -> np.ndarray:
+    """Fingertip (x, y) of configuration q = (alpha, beta)."""
+    a, b = float(q[0]), float(q[1])
+    return np.array([LINK * np.cos(a) + TIP * np.cos(a + b), LINK * np.sin(a) + TIP * np.sin(a + b)])
+
+
+class ReacherCell(CellBase):
+    world = "reacher"
+    cameras = REACHER_CAMERAS
+    action_size = 2
+
+    def __init__(self, config=None):
+        from .config import CellConfig
+
+        super().__init__(config or CellConfig(world="reacher", task="reach", layout="free", observation_space="images"))
+        self.q = np.zeros(2)
+        self.q_goal = np.zeros(2)
+        self.body = -1
+
+    def _build_episode(self) -> None:
+        c = self.client
+        bodies = c.loadMJCF(os.path.join(pybullet_data.getDataPath(), "mjcf/reacher.xml"))
+        joints = {}  # joint name -> (body, index)
+        for b in bodies:
+            for j in range(c.getNumJoints(b)):
+                joints[c.getJointInfo(b, j)[1].decode()] = (b, j)
+        self.body = joints["joint0"][0]
+        self.joints = {name: j for name, (b, j) in joints.items() if b == self.body}
+        # the original task's target ball hides inside the root cylinder: the goal is an image
+        for name in ("target_x", "target_y"):
+            c.resetJointState(*joints[name], 0.0)
+        self.q = np.array([self.rng.uniform(-np.pi, np.pi), self.rng.uniform(-ELBOW_LIMIT, ELBOW_LIMIT)])
+        self.q_goal = np.array([self.rng.uniform(-np.pi, np.pi), self.rng.uniform(-ELBOW_LIMIT, ELBOW_LIMIT)])
+        self._apply(self.q)
+
+    def _apply(self, q: np.ndarray) -> None:
+        self.client.resetJointState(self.body, self.joints["joint0"], float(q[0]))
+        self.client.resetJointState(self.body, self.joints["joint1"], float(q[1]))
+
+    def _step(self, action: np.ndarray) -> StepResult:
+        with np.errstate(over="ignore", invalid="ignore"):
+            q = self.q + action
+        self.q = np.array([wrap(q[0]), np.clip(q[1], -ELBOW_LIMIT, ELBOW_LIMIT)])
+        self._apply(self.q)
+        self.sim_time += 0.01  # one control period of the original Reacher
+        dist = float(np.linalg.norm(fingertip(self.q) - fingertip(self.q_goal)))
+        success = dist <= self.config.reacher_success_tolerance
+        reward = -10.0 * dist**2 + (SUCCESS_BONUS if success else 0.0)
+        return StepResult(0, reward, success, False, "success" if success else "running",
+                          f"fingertip {dist:.3f} m from the goal" if success else "")
+
+    def _truncate(self, result: StepResult) -> StepResult:
+        result = super()._truncate(result)
+        result.reward += FAILURE_PENALTY
+        return result
+
+    def _pose_goal(self) -> None:
+        self._apply(self.q_goal)
+
+    def goal_position(self) -> np.ndarray:
+        return np.array([*fingertip(self.q_goal), 0.01])
+
+    def features(self, space: str | None = None) -> np.ndarray:
+        """``none``: (cos, sin) of both joints, fingertip (x, y) and goal fingertip (x, y): 8 values."""
+        return np.concatenate([np.cos(self.q), np.sin(self.q), fingertip(self.q), fingertip(self.q_goal)]).astype(np.float32)
+
+    def joint_state(self):
+        return ["joint0", "joint1"], self.q.copy(), np.zeros(2)
+
+    def _info(self) -> dict:
+        return {"seed": self.seed, "step": self.step_index, "q": self.q.copy(), "q_goal": self.q_goal.copy(),
+                "distance": float(np.linalg.norm(fingertip(self.q) - fingertip(self.q_goal)))}

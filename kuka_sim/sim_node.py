@@ -1,0 +1,343 @@
+"""sim_node: the simulated cell as a ROS 2 node (thin: messages <-> numpy, the core does the rest).
+
+Publishes the interface contract of docs/interfaces.md, all messages of one step with
+one ``header.stamp`` (simulation time); steps once per ``gripper_shift`` (lockstep) or at
+``rate_hz`` applying the latest command (realtime, with a watchdog).
+"""
+from __future__ import annotations
+
+import numpy as np
+from kuka_cell_msgs.msg import CellState, EpisodeEvent, Features, GripperShift, JointShift
+from kuka_cell_msgs.srv import ResetCell, StepCell
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rosgraph_msgs.msg import Clock
+
+from kuka_cell import convert
+from kuka_cell.params import ParamSpec
+from kuka_cell.ros_util import declare, parse_cli, run_node
+
+from . import make_cell
+from .cell import InvalidCommand
+from .config import CONFIG_FIELDS, LAYOUTS, OBS_SPACES, TASKS, WORLDS, CellConfig, field_docs
+
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+EVENTS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+STATUS = {"running": CellState.STATUS_RUNNING, "success": CellState.STATUS_SUCCESS,
+          "failure": CellState.STATUS_FAILURE, "truncated": CellState.STATUS_TRUNCATED}
+EVENT = {"success": EpisodeEvent.EVENT_SUCCEEDED, "failure": EpisodeEvent.EVENT_FAILED,
+         "truncated": EpisodeEvent.EVENT_TRUNCATED}
+
+
+def _cell_specs() -> list[ParamSpec]:
+    docs, d = field_docs(), CellConfig()
+    limits = {"world": {"choices": WORLDS}, "task": {"choices": tuple(t for ts in TASKS.values() for t in ts)},
+              "layout": {"choices": tuple(x for xs in LAYOUTS.values() for x in xs)},
+              "observation_space": {"choices": OBS_SPACES}, "tower_height": {"min": 1, "max": 9},
+              "image_size": {"min": 16, "max": 1024}, "sens_meridians": {"min": 1, "max": 256},
+              "sens_parallels": {"min": 1, "max": 256}, "max_steps": {"min": 1, "max": 100000},
+              "substeps_max": {"min": 10, "max": 10000}, "lam": {"min": 0.0, "max": 1e6}}
+    specs = []
+    for name in CONFIG_FIELDS:
+        default = getattr(d, name)
+        lim = limits.get(name, {"min": 1e-9, "max": 1e6} if isinstance(default, float) else {})
+        specs.append(ParamSpec(name, default, docs.get(name, name) + " (takes effect at the next reset)", **lim))
+    return specs
+
+
+SPECS = _cell_specs() + [
+    ParamSpec("mode", "lockstep", "lockstep: one step per command; realtime: steps at rate_hz applying the latest "
+              "command", choices=("lockstep", "realtime"), read_only=True),
+    ParamSpec("rate_hz", 10.0, "realtime mode: steps per second", min=0.1, max=1000.0, read_only=True),
+    ParamSpec("command_timeout", 0.5, "realtime mode: with no command for this long (s) the arm holds still",
+              min=0.01, max=3600.0),
+    ParamSpec("seed", -1, "seed of the first episode (-1: random); episode k uses seed + k - 1", min=-1, max=2**62),
+    ParamSpec("auto_reset", True, "start the next episode as soon as one ends"),
+    ParamSpec("world_frame", "world", "frame_id of poses and accepted frame of commands"),
+    ParamSpec("publish_images", "auto", "auto: render and publish camera images only while someone subscribes; "
+              "always; never", choices=("auto", "always", "never")),
+]
+
+
+def _check_config(values: dict) -> str | None:
+    try:
+        CellConfig(**{k: values[k] for k in CONFIG_FIELDS})
+    except (TypeError, ValueError) as exc:
+        return str(exc)
+    return None
+
+
+class SimNode(Node):
+    """The cell's simulator. See docs/interfaces.md for its topics, services and QoS."""
+
+    def __init__(self, **kwargs):
+        super().__init__("sim_node", **kwargs)
+        self.params = declare(self, SPECS, _check_config)
+        p = self.params
+        self.mode = p["mode"]
+        self.config = CellConfig(**{k: p[k] for k in CONFIG_FIELDS})
+        self.cell = make_cell(self.config)
+        self.episode_id = 0
+        self.time_offset = 0.0  # sim time of earlier episodes, so the clock never runs backwards
+        self.rejected = 0
+        self._burst = 0
+        self._latest = None  # realtime: (shift vector, arrival time)
+        self._holding = False
+        self._make_interfaces()
+        self._start_episode(None)
+        if self.mode == "realtime":
+            self.create_timer(1.0 / p["rate_hz"], self._tick)
+
+    # -- interfaces -----------------------------------------------------------------------
+    def _make_interfaces(self) -> None:
+        self.pub_joints = self.create_publisher(convert.JointState, "joint_states", RELIABLE)
+        self.pub_clock = self.create_publisher(Clock, "clock", RELIABLE)
+        self.pub_state = self.create_publisher(CellState, "cell_state", RELIABLE)
+        self.pub_features = self.create_publisher(Features, "features", RELIABLE)
+        self.pub_events = self.create_publisher(EpisodeEvent, "episode_events", EVENTS)
+        self.pub_images, self.pub_info, self.pub_goal = {}, {}, {}
+        for cam in self.cell.cameras:
+            self.pub_images[cam.name] = self.create_publisher(convert.Image, f"{cam.name}/image_raw", qos_profile_sensor_data)
+            self.pub_info[cam.name] = self.create_publisher(convert.CameraInfo, f"{cam.name}/camera_info",
+                                                            qos_profile_sensor_data)
+            self.pub_goal[cam.name] = self.create_publisher(convert.Image, f"goal/{cam.name}/image_raw", LATCHED)
+        self.create_subscription(GripperShift, "gripper_shift", self._on_gripper_shift, RELIABLE)
+        self.create_subscription(JointShift, "joint_shift", self._on_joint_shift, RELIABLE)
+        self.create_service(ResetCell, "reset", self._on_reset)
+        self.create_service(StepCell, "step", self._on_step)
+
+    # -- episodes ---------------------------------------------------------------------------
+    def _start_episode(self, request: ResetCell.Request | None) -> tuple[bool, str]:
+        p = self.params
+        changes = {k: p[k] for k in CONFIG_FIELDS}
+        seed = None
+        if request is not None:
+            for field in ("world", "task", "layout", "observation_space"):
+                if getattr(request, field):
+                    changes[field] = getattr(request, field)
+            if request.tower_height:
+                changes["tower_height"] = int(request.tower_height)
+            if request.use_seed:
+                seed = int(request.seed)
+        try:
+            config = CellConfig(**changes)
+        except (TypeError, ValueError) as exc:
+            return False, str(exc)
+        if config.world != self.config.world:
+            return False, (f"this node simulates world {self.config.world!r}; start another sim_node with "
+                           f"-p world:={config.world} for {config.world!r}")
+        if seed is None:
+            seed = p["seed"] + self.episode_id if p["seed"] >= 0 else None
+        if seed is not None and not 0 <= seed < 2**63:
+            return False, f"seed must be in [0, 2**63), got {seed}"
+        if self.episode_id:
+            self.time_offset += self.cell.sim_time + 0.01
+        self.config = config
+        self.cell.reset(seed=seed, **config.as_dict())
+        self.episode_id += 1
+        self._publish_goal()
+        self._publish_event(EpisodeEvent.EVENT_STARTED, "")
+        self._publish_step()
+        return True, ""
+
+    def stamp(self):
+        return convert.to_time(self.time_offset + self.cell.sim_time)
+
+    # -- publishing ---------------------------------------------------------------------------
+    def _images_wanted(self) -> bool:
+        mode = self.params["publish_images"]
+        if mode != "auto":
+            return mode == "always"
+        return any(pub.get_subscription_count() > 0 for pub in self.pub_images.values())
+
+    def _publish_goal(self) -> None:
+        stamp = self.stamp()
+        for name, img in self.cell.goal_images().items():
+            self.pub_goal[name].publish(convert.image_msg(img, stamp, f"{name}_optical"))
+
+    def _publish_event(self, event: int, reason: str) -> None:
+        c = self.cell
+        msg = EpisodeEvent(event=event, episode_id=self.episode_id, seed=c.seed, world=c.config.world,
+                           task=c.config.task, layout=c.config.layout, tower_height=c.config.tower_height,
+                           steps=c.step_index, reason=reason,
+                           block_displacement=float(c.last.info.get("block_displacement", 0.0)) if c.last else 0.0)
+        msg.header.stamp, msg.header.frame_id = self.stamp(), self.params["world_frame"]
+        self.pub_events.publish(msg)
+
+    def cell_state(self) -> CellState:
+        c, last, frame = self.cell, self.cell.last, self.params["world_frame"]
+        msg = CellState(step=c.step_index, episode_id=self.episode_id, seed=c.seed, world=c.config.world,
+                        task=c.config.task, layout=c.config.layout, tower_height=c.config.tower_height,
+                        status=STATUS[last.status], status_reason=last.reason, reward=float(last.reward),
+                        rejected_commands=self.rejected)
+        msg.header.stamp, msg.header.frame_id = self.stamp(), frame
+        msg.goal = convert.point(c.goal_position())
+        names, pos, _ = c.joint_state()
+        msg.joint_positions = [float(v) for v in pos]
+        if c.world == "kuka":
+            grip, quat, yaw = c.gripper_pose()
+            msg.gripper_pose, msg.gripper_yaw = convert.pose(grip, quat), yaw
+            bpos, bquat = c.block_poses()
+            msg.block_poses = [convert.pose(p, q) for p, q in zip(bpos, bquat)]
+            msg.goal_block, msg.grasped = c.goal_block, bool(last.info.get("grasped", False))
+            msg.block_displacement = float(last.info.get("block_displacement", 0.0))
+        else:
+            msg.goal_block = -1
+            msg.gripper_pose = convert.pose([*convert_tip(c), 0.01])
+        return msg
+
+    def features_msg(self) -> Features:
+        c = self.cell
+        space = c.config.observation_space
+        data = c.features("sens" if space == "images" and c.world == "kuka" else None)
+        msg = Features(step=c.step_index, episode_id=self.episode_id,
+                       space="sens" if space == "images" and c.world == "kuka" else
+                       ("none" if c.world == "reacher" else space))
+        msg.header.stamp, msg.header.frame_id = self.stamp(), self.params["world_frame"]
+        msg.data = data.astype(np.float32).tolist()
+        return msg
+
+    def _publish_step(self) -> None:
+        stamp = self.stamp()
+        self.pub_clock.publish(Clock(clock=stamp))
+        names, pos, vel = self.cell.joint_state()
+        self.pub_joints.publish(convert.joint_state_msg(names, pos, vel, stamp))
+        if self._images_wanted():
+            size = self.cell.config.image_size
+            for cam in self.cell.cameras:
+                img = self.cell.images()[cam.name]
+                frame = f"{cam.name}_optical"
+                self.pub_images[cam.name].publish(convert.image_msg(img, stamp, frame))
+                self.pub_info[cam.name].publish(convert.camera_info_msg(cam.intrinsics(size), size, stamp, frame))
+        self.pub_features.publish(self.features_msg())
+        self.pub_state.publish(self.cell_state())
+
+    # -- commands -------------------------------------------------------------------------------
+    def _reject(self, why: str) -> None:
+        self.rejected += 1
+        self._burst += 1
+        if self._burst == 1:
+            self.get_logger().warning(f"rejected command: {why} (further rejections are counted until a command "
+                                      "is accepted; see cell_state.rejected_commands)")
+
+    def _accepted(self) -> None:
+        if self._burst > 1:
+            self.get_logger().info(f"{self._burst} commands were rejected in that burst")
+        self._burst = 0
+
+    def _check_header(self, msg, size_ok: bool, what: str) -> str | None:
+        if not size_ok:
+            return what
+        frame = msg.header.frame_id
+        if frame and frame != self.params["world_frame"]:
+            return f"frame_id {frame!r} is not {self.params['world_frame']!r}"
+        if self.mode == "lockstep" and msg.step not in (0, self.cell.step_index):
+            return f"stale or future step index {msg.step} (current observation is {self.cell.step_index})"
+        if self.mode == "realtime" and msg.step > self.cell.step_index:
+            return f"future step index {msg.step} (current observation is {self.cell.step_index})"
+        return None
+
+    def _on_gripper_shift(self, msg: GripperShift) -> None:
+        if self.cell.world != "kuka":
+            return self._reject("gripper_shift sent to a Reacher world (use joint_shift)")
+        why = self._check_header(msg, True, "")
+        if why:
+            return self._reject(why)
+        self._command(np.array([msg.dx, msg.dy, msg.dz, msg.dyaw]))
+
+    def _on_joint_shift(self, msg: JointShift) -> None:
+        if self.cell.world != "reacher":
+            return self._reject("joint_shift sent to a Kuka world (use gripper_shift)")
+        why = self._check_header(msg, len(msg.shifts) == 2, f"joint_shift needs 2 shifts, got {len(msg.shifts)}")
+        if why:
+            return self._reject(why)
+        self._command(np.asarray(msg.shifts, dtype=np.float64))
+
+    def _command(self, shift: np.ndarray) -> None:
+        if self.mode == "realtime":
+            if not np.all(np.isfinite(shift)):
+                return self._reject(f"non-finite shift {shift.tolist()}")
+            self._accepted()
+            self._latest = (shift, self.get_clock().now().nanoseconds * 1e-9)
+            return
+        self._apply(shift)
+
+    def _apply(self, shift: np.ndarray) -> tuple[bool, str]:
+        try:
+            result = self.cell.step(shift)
+        except InvalidCommand as exc:
+            self._reject(str(exc))
+            return False, str(exc)
+        self._accepted()
+        self._publish_step()
+        if result.terminated or result.truncated:
+            self._publish_event(EVENT[result.status], result.reason)
+            if self.params["auto_reset"]:
+                self._start_episode(None)
+        return True, ""
+
+    def _tick(self) -> None:
+        now = self.get_clock().now().nanoseconds * 1e-9
+        shift = np.zeros(self.cell.action_size)
+        if self._latest is not None and now - self._latest[1] <= self.params["command_timeout"]:
+            shift = self._latest[0]
+            if self._holding:
+                self.get_logger().info("commands resumed")
+                self._holding = False
+        elif not self._holding:
+            self.get_logger().warning(f"watchdog: no command for {self.params['command_timeout']} s; holding still")
+            self._holding = True
+        if self.cell.done:
+            return
+        self._apply(shift)
+
+    # -- services ----------------------------------------------------------------------------------
+    def _on_reset(self, request: ResetCell.Request, response: ResetCell.Response) -> ResetCell.Response:
+        ok, why = self._start_episode(request)
+        response.success, response.message = ok, why
+        response.episode_id, response.seed, response.step = self.episode_id, self.cell.seed, self.cell.step_index
+        response.stamp = self.stamp()
+        return response
+
+    def _on_step(self, request: StepCell.Request, response: StepCell.Response) -> StepCell.Response:
+        if self.mode != "lockstep":
+            response.success, response.message = False, "the step service works in lockstep mode only"
+            return response
+        if self.cell.world == "kuka":
+            msg, shift, size_ok = request.gripper, None, True
+            shift = np.array([msg.dx, msg.dy, msg.dz, msg.dyaw])
+        else:
+            msg = request.joints
+            size_ok = len(msg.shifts) == 2
+            shift = np.asarray(msg.shifts, dtype=np.float64)
+        why = self._check_header(msg, size_ok, f"expected 2 joint shifts, got {len(request.joints.shifts)}")
+        if why:
+            self._reject(why)
+            response.success, response.message = False, why
+        else:
+            response.success, response.message = self._apply(shift)
+        response.state, response.features = self.cell_state(), self.features_msg()
+        return response
+
+    def destroy_node(self):
+        self.cell.close()
+        return super().destroy_node()
+
+
+def convert_tip(cell) -> np.ndarray:
+    from .reacher import fingertip
+
+    return fingertip(cell.q)
+
+
+DESCRIPTION = __doc__.split("\n\n")[0]
+
+
+def main(args=None, prog="sim_node") -> int:
+    ros_args = parse_cli(args, prog, DESCRIPTION, SPECS)
+    return run_node(SimNode, ros_args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

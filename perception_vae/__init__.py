@@ -1,0 +1,1 @@
+"""perception_vae: VAE encoder of the two camera images, state-similarity reward (Chapter 4)."""

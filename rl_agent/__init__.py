@@ -1,0 +1,1 @@
+"""rl_agent: PPO agents over the cell (stable-baselines3)."""

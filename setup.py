@@ -1,0 +1,33 @@
+"""ament_python package ``kuka_cell``: builds with colcon on a full ROS 2 install, or
+``pip install -e .`` into the project's environment (scripts/setup.sh)."""
+from setuptools import find_packages, setup
+
+PACKAGE = "kuka_cell"
+NODES = {
+    "sim_node": "kuka_sim.sim_node:main",
+    "perception_node": "perception_vae.perception_node:main",
+    "agent_node": "rl_agent.agent_node:main",
+    "bag_record": "kuka_cell.bag.record:main",
+    "bag_play": "kuka_cell.bag.play:main",
+}
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(include=["kuka_cell", "kuka_cell.*", "kuka_sim", "kuka_sim.*", "perception_vae",
+                                    "perception_vae.*", "rl_agent", "rl_agent.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="kuka_cell developers",
+    maintainer_email="kuka-cell@example.com",
+    description="ROS 2 Kuka IIWA cell: PyBullet simulator, VAE perception and PPO agent nodes.",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": ["kuka-cell = kuka_cell.cli:main"] + [f"{name} = {target}" for name, target in NODES.items()],
+    },
+)

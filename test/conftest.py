@@ -1,0 +1,51 @@
+"""Shared fixtures: a private rclpy Context per test, an executor, deadline-based waiting."""
+from __future__ import annotations
+
+import os
+import time
+
+import pytest
+
+# Each test run gets its own DDS domain, so parallel runs on one machine never cross-talk.
+os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+
+@pytest.fixture
+def ros():
+    """(context, executor): a private Context with a SingleThreadedExecutor, shut down in finally."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    try:
+        yield context, executor
+    finally:
+        executor.shutdown()
+        for node in list(executor.get_nodes()):
+            executor.remove_node(node)
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def spin_until(executor, predicate, timeout: float = 10.0) -> bool:
+    """Spin ``executor`` until ``predicate()`` is true or the deadline passes; returns predicate()."""
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            return bool(predicate())
+        executor.spin_once(timeout_sec=0.02)
+    return True
+
+
+def call(executor, node, client, request, timeout: float = 10.0):
+    """Call a service asynchronously and spin until its future is done (asserted)."""
+    import rclpy
+
+    assert client.wait_for_service(timeout_sec=timeout), f"service {client.srv_name} not available"
+    future = client.call_async(request)
+    rclpy.spin_until_future_complete(node, future, executor=executor, timeout_sec=timeout)
+    assert future.done(), f"service {client.srv_name} did not answer within {timeout} s"
+    return future.result()

@@ -1,0 +1,192 @@
+"""The simulated worlds: check_env, seed determinism, scripted success/failure paths, bad shifts."""
+from __future__ import annotations
+
+import hashlib
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import kuka_sim.envs  # noqa: F401  (registers the environments)
+from kuka_sim import CellConfig, InvalidCommand, make_cell
+from kuka_sim.kuka import BLOCK, WORKSPACE
+
+
+def drive_to(cell, target_fn, steps=30, approach_from_above=True, key="grasp"):
+    """A hand-written controller: move the grasp point (or the held block) to target_fn()."""
+    result = cell.last
+    for _ in range(steps):
+        here = cell.grasp_point() if key == "grasp" else np.array(
+            cell.client.getBasePositionAndOrientation(cell.blocks[cell.goal_block])[0])
+        d = target_fn() - here
+        if approach_from_above and np.linalg.norm(d[:2]) > 0.005:
+            d[2] = max(d[2], 0.0)
+        result = cell.step([*np.clip(d, -0.1, 0.1), 0.0])
+        if result.terminated or result.truncated:
+            break
+    return result
+
+
+@pytest.mark.parametrize("env_id", ["kuka_cell/Pick-sens-v0", "kuka_cell/Place-sens_no_gr-v0",
+                                    "kuka_cell/Pick-all-v0", "kuka_cell/Pick-images-v0",
+                                    "kuka_cell/Reacher-images-v0", "kuka_cell/Reacher-none-v0"])
+def test_check_env(env_id):
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = gym.make(env_id).unwrapped
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            check_env(env, skip_render_check=True)
+            sb3_check_env(env, warn=False)
+    finally:
+        env.close()
+
+
+def _digest(env, seed, actions):
+    obs, _ = env.reset(seed=seed)
+    h = hashlib.sha256(obs.tobytes())
+    for a in actions:
+        obs, r, *_ = env.step(a)
+        h.update(obs.tobytes())
+        h.update(np.float64(r).tobytes())
+    return h.hexdigest()
+
+
+@pytest.mark.parametrize("env_id", ["kuka_cell/Pick-images-v0", "kuka_cell/Place-images-v0",
+                                    "kuka_cell/Reacher-images-v0"])
+def test_same_seed_same_images(env_id):
+    env = gym.make(env_id).unwrapped
+    other = gym.make(env_id).unwrapped  # a second cell in the same process
+    actions = np.random.default_rng(0).uniform(-1, 1, (4, env.action_space.shape[0]))
+    try:
+        a = _digest(env, 7, actions)
+        assert _digest(other, 7, actions) == a  # another cell, same seed
+        _digest(env, 8, actions)
+        assert _digest(env, 7, actions) == a  # after other episodes
+        assert _digest(env, 8, actions) != a
+    finally:
+        env.close()
+        other.close()
+
+
+def test_pick_success_path():
+    with make_cell(CellConfig(task="pick", tower_height=3)) as cell:
+        cell.reset(seed=1)
+        result = drive_to(cell, cell.goal_position)
+        assert result.status == "success", result.reason
+        assert result.terminated and not result.truncated
+        assert result.reward > 45  # +50 minus the residual distance term
+        assert cell.last.info["grasped"]
+
+
+def test_pick_failure_when_goal_block_pushed_away():
+    with make_cell(CellConfig(task="pick", tower_height=1)) as cell:
+        for seed in range(50):  # a layout whose tower stands on a y side, so an x sweep hits only the goal block
+            cell.reset(seed=seed)
+            offset = cell.block_poses()[0][cell.tower[0]] - cell.goal_position()
+            if abs(offset[1]) > abs(offset[0]):
+                break
+        goal = cell.goal_position()
+        beside = goal + np.array([-0.15, 0.0, 0.03])  # above grasp tolerance; the fingers open along x, one leads
+        drive_to(cell, lambda: beside)
+        result = cell.last
+        for _ in range(8):
+            if result.terminated:
+                break
+            result = cell.step([0.05, 0.0, 0.0, 0.0])
+        assert result.status == "failure", (result.status, result.reason)
+        assert "pushed" in result.reason and result.reward < 0
+
+
+@pytest.mark.parametrize("layout,height", [("absolute", 4), ("relative", 1), ("relative", 9)])
+def test_place_success_path(layout, height):
+    with make_cell(CellConfig(task="place", layout=layout, tower_height=height)) as cell:
+        cell.reset(seed=3)
+        result = drive_to(cell, cell.goal_position, key="held")
+        assert result.status == "success", result.reason
+        assert result.info["block_displacement"] < BLOCK / 2
+
+
+def test_place_failure_when_tower_toppled():
+    with make_cell(CellConfig(task="place", layout="absolute", tower_height=5)) as cell:
+        cell.reset(seed=4)
+        goal = cell.goal_position()
+        beside = goal + np.array([0.0, -0.15, -0.12])  # held block level with the upper tower blocks
+        drive_to(cell, lambda: beside, key="held")
+        result = cell.last
+        for _ in range(6):
+            if result.terminated:
+                break
+            result = cell.step([0.0, 0.1, 0.0, 0.0])
+        assert result.status == "failure" and "toppled" in result.reason, result.reason
+        assert result.info["block_displacement"] > BLOCK
+
+
+def test_truncation_is_not_termination():
+    with make_cell(CellConfig(task="pick", max_steps=3)) as cell:
+        cell.reset(seed=0)
+        r1 = cell.step([0, 0, 0.01, 0])
+        r2 = cell.step([0, 0, 0.01, 0])
+        assert not r1.truncated and r2.truncated and not r2.terminated and r2.status == "truncated"
+        with pytest.raises(RuntimeError):
+            cell.step([0, 0, 0, 0])
+
+
+@pytest.mark.parametrize("bad", [[np.nan, 0, 0, 0], [0, np.inf, 0, 0], [0, 0, 0], "abc", [0, 0, 0, 0, 0]])
+def test_bad_shift_is_rejected_and_changes_nothing(bad):
+    with make_cell(CellConfig()) as cell:
+        cell.reset(seed=5)
+        before = (cell.grasp_point().copy(), cell.block_poses()[0].copy(), cell.step_index, cell.sim_time)
+        with pytest.raises(InvalidCommand):
+            cell.step(bad)
+        after = (cell.grasp_point(), cell.block_poses()[0], cell.step_index, cell.sim_time)
+        np.testing.assert_array_equal(before[0], after[0])
+        np.testing.assert_array_equal(before[1], after[1])
+        assert before[2:] == after[2:]
+
+
+def test_huge_shift_is_clipped_to_the_workspace():
+    with make_cell(CellConfig()) as cell:
+        cell.reset(seed=6)
+        for shift in ([1e300, -1e300, 1e300, 1e300], [-1e308, 1e308, -1e308, -1e308]):
+            result = cell.step(shift)
+            grip = cell.grasp_point()
+            assert np.all(np.isfinite(grip)) and np.isfinite(result.reward)
+            assert np.all(grip >= WORKSPACE[0] - 0.05) and np.all(grip <= WORKSPACE[1] + 0.05)
+            assert -np.pi <= cell.target_yaw <= np.pi
+            assert np.all(np.isfinite(cell.features()))
+
+
+def test_goal_images_do_not_disturb_the_episode():
+    with make_cell(CellConfig(task="place", layout="relative")) as cell:
+        cell.reset(seed=8)
+        before = cell.images()["camera_xz"].copy(), cell.block_poses()[0].copy()
+        goal = cell.goal_images()
+        assert goal["camera_xz"].dtype == np.uint8 and goal["camera_xz"].shape == (128, 128, 3)
+        cell._images = None  # force a fresh render
+        np.testing.assert_array_equal(cell.images()["camera_xz"], before[0])
+        np.testing.assert_array_equal(cell.block_poses()[0], before[1])
+        assert not np.array_equal(goal["camera_xz"], before[0])
+
+
+def test_reacher_reaches_its_goal_and_rejects_bad_shifts():
+    from kuka_sim.reacher import wrap
+
+    with make_cell(CellConfig(world="reacher", task="reach", layout="free", observation_space="images")) as cell:
+        cell.reset(seed=9)
+        assert cell.stacked_images().shape == (128, 128, 3)
+        with pytest.raises(InvalidCommand):
+            cell.step([np.nan, 0.0])
+        d = np.array([wrap(cell.q_goal[0] - cell.q[0]), cell.q_goal[1] - cell.q[1]])
+        result = cell.step(d)
+        assert result.status == "success" and result.reward > 49
+
+
+def test_bad_config_is_refused_with_a_reason():
+    for bad, word in [({"tower_height": 10}, "tower_height"), ({"task": "place", "layout": "row"}, "layout"),
+                      ({"observation_space": "pixels"}, "observation_space"), ({"lam": float("nan")}, "lam")]:
+        with pytest.raises(ValueError, match=word):
+            CellConfig(**bad)

@@ -1,0 +1,87 @@
+"""The custom messages and services round-trip through real Fast DDS (in-process executor)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import call, spin_until
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from kuka_cell import convert
+
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def _samples():
+    from kuka_cell_msgs.msg import CellState, EpisodeEvent, Features, GripperShift, JointShift, LatentState, Reward
+
+    shift = GripperShift(step=7, dx=0.01, dy=-0.02, dz=1e300, dyaw=-np.pi)
+    shift.header.frame_id = "world"
+    state = CellState(step=3, episode_id=2, seed=2**62, world="kuka", task="pick", layout="row", tower_height=9,
+                      goal_block=4, grasped=True, status=CellState.STATUS_SUCCESS, status_reason="lifted",
+                      reward=49.5, block_displacement=0.25, rejected_commands=5,
+                      joint_positions=[0.1, -0.2, 0.3])
+    state.block_poses = [convert.pose([0.5, 0.0, 0.025 + 0.05 * i], [0, 0, 0.38268343, 0.92387953]) for i in range(9)]
+    state.gripper_pose = convert.pose([0.45, 0.0, 0.35])
+    return {
+        "gripper_shift": shift,
+        "joint_shift": JointShift(step=0, joint_names=["joint0", "joint1"], shifts=[0.5, -0.25]),
+        "features": Features(step=4, episode_id=1, space="sens", data=np.arange(138, dtype=np.float32).tolist()),
+        "cell_state": state,
+        "latent": LatentState(step=9, mean=np.linspace(-1, 1, 256, dtype=np.float32).tolist(), model_id="vae@1"),
+        "reward": Reward(step=9, reward=-3.5, distance=1.8708),
+        "episode_events": EpisodeEvent(event=EpisodeEvent.EVENT_FAILED, episode_id=3, seed=11, steps=12,
+                                       reason="tower toppled"),
+    }
+
+
+def test_custom_messages_round_trip_through_dds(ros):
+    context, executor = ros
+    from rclpy.node import Node
+
+    samples = _samples()
+    pub_node = Node("pub", context=context)
+    sub_node = Node("sub", context=context)
+    executor.add_node(pub_node)
+    executor.add_node(sub_node)
+    received = {}
+    pubs = {}
+    for topic, msg in samples.items():
+        pubs[topic] = pub_node.create_publisher(type(msg), topic, RELIABLE)
+        sub_node.create_subscription(type(msg), topic, lambda m, t=topic: received.setdefault(t, m), RELIABLE)
+    assert spin_until(executor, lambda: all(p.get_subscription_count() for p in pubs.values()), 10.0)
+    for topic, msg in samples.items():
+        pubs[topic].publish(msg)
+    assert spin_until(executor, lambda: len(received) == len(samples), 10.0), f"missing {set(samples) - set(received)}"
+    for topic, msg in samples.items():
+        assert received[topic] == msg, topic
+    assert received["features"].data.tolist() == list(range(138))
+    assert received["gripper_shift"].dz == 1e300
+
+
+def test_reset_service_round_trip(ros):
+    context, executor = ros
+    from kuka_cell_msgs.srv import ResetCell
+    from rclpy.node import Node
+
+    server = Node("server", context=context)
+    client_node = Node("client", context=context)
+    executor.add_node(server)
+    executor.add_node(client_node)
+    seen = []
+
+    def handle(request, response):
+        seen.append(request)
+        response.success = request.tower_height <= 9
+        response.message = "" if response.success else "tower_height must be in 1..9"
+        response.episode_id, response.seed, response.step = 1, request.seed, 1
+        response.stamp = convert.to_time(12.5)
+        return response
+
+    server.create_service(ResetCell, "reset", handle)
+    client = client_node.create_client(ResetCell, "reset")
+    ok = call(executor, client_node, client, ResetCell.Request(task="place", layout="relative", tower_height=4,
+                                                              use_seed=True, seed=123))
+    assert ok.success and ok.seed == 123 and convert.from_time(ok.stamp) == pytest.approx(12.5)
+    bad = call(executor, client_node, client, ResetCell.Request(tower_height=12))
+    assert not bad.success and "1..9" in bad.message
+    assert [r.tower_height for r in seen] == [4, 12]
