@@ -305,11 +305,10 @@ class SimNode(Node):
             response.success, response.message = False, "the step service works in lockstep mode only"
             return response
         if self.cell.world == "kuka":
-            msg, shift, size_ok = request.gripper, None, True
+            msg, size_ok = request.gripper, True
             shift = np.array([msg.dx, msg.dy, msg.dz, msg.dyaw])
         else:
-            msg = request.joints
-            size_ok = len(msg.shifts) == 2
+            msg, size_ok = request.joints, len(request.joints.shifts) == 2
             shift = np.asarray(msg.shifts, dtype=np.float64)
         why = self._check_header(msg, size_ok, f"expected 2 joint shifts, got {len(request.joints.shifts)}")
         if why:
