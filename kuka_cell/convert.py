@@ -1,6 +1,8 @@
 """numpy <-> ROS message conversion for the cell's topics (messages only; no rclpy node code)."""
 from __future__ import annotations
 
+from array import array
+
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, Pose
@@ -56,8 +58,18 @@ def camera_info_msg(K: np.ndarray, size: int, stamp: Time, frame_id: str) -> Cam
     return msg
 
 
+def float64s(values) -> array:
+    """A float64[] field value: array('d') is copied by rosidl in one block, a list element by element."""
+    return array("d", np.ascontiguousarray(values, dtype=np.float64).tobytes())
+
+
+def float32s(values) -> array:
+    """A float32[] field value (see float64s)."""
+    return array("f", np.ascontiguousarray(values, dtype=np.float32).tobytes())
+
+
 def joint_state_msg(names, pos, vel, stamp: Time) -> JointState:
-    msg = JointState(name=list(names), position=[float(v) for v in pos], velocity=[float(v) for v in vel])
+    msg = JointState(name=list(names), position=float64s(pos), velocity=float64s(vel))
     msg.header.stamp = stamp
     return msg
 

@@ -74,6 +74,20 @@ class CellBase:
         self.last: StepResult | None = None
         self._images: dict[str, np.ndarray] | None = None
         self._goal_images: dict[str, np.ndarray] | None = None
+        self._cache: dict = {}  # measurements of the current physics state; see touch()
+
+    def touch(self) -> None:
+        """Forget cached measurements: call after anything moves bodies (simulation, resets, restores)."""
+        self._cache.clear()
+        self._images = None
+
+    def cached(self, key: str, compute):
+        """``compute()`` once per physics state (results are shared: callers must not modify them)."""
+        try:
+            return self._cache[key]
+        except KeyError:
+            value = self._cache[key] = compute()
+            return value
 
     # -- lifecycle -----------------------------------------------------------------
     def close(self) -> None:
@@ -109,9 +123,10 @@ class CellBase:
         self.step_index = 1
         self.sim_time = 0.0
         self.done = False
-        self._images = None
+        self.touch()
         self._goal_images = None
         self._build_episode()
+        self.touch()
         self.last = StepResult(1, 0.0, False, False, "running", "", self._info())
         return self.last
 
@@ -124,7 +139,7 @@ class CellBase:
         action = check_shift(shift, self.action_size)
         if self.done:
             raise RuntimeError("episode is over; call reset()")
-        self._images = None
+        self.touch()
         result = self._step(action)
         self.step_index += 1
         result.step = self.step_index
@@ -139,6 +154,7 @@ class CellBase:
         for _ in range(n):
             self.client.stepSimulation()
         self.sim_time += n * PHYSICS_DT
+        self._cache.clear()
 
     # -- images --------------------------------------------------------------------
     def images(self) -> dict[str, np.ndarray]:
@@ -150,13 +166,17 @@ class CellBase:
     def goal_images(self) -> dict[str, np.ndarray]:
         """Camera name -> RGB uint8 image of the goal configuration, without disturbing the episode."""
         if self._goal_images is None:
+            images = self._images
             state = self.client.saveState()
             try:
                 self._pose_goal()
+                self._cache.clear()
                 self._goal_images = {c.name: render(self.client, c, self.config.image_size) for c in self.cameras}
             finally:
                 self.client.restoreState(state)
                 self.client.removeState(state)
+                self._cache.clear()
+                self._images = images
         return self._goal_images
 
     def stacked_images(self, goal: bool = False) -> np.ndarray:

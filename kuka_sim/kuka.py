@@ -155,6 +155,7 @@ class KukaCell(CellBase):
         uid = self.client.loadURDF(os.path.join(self._data, "cube_small.urdf"), pos)
         self.client.changeVisualShape(uid, -1, rgbaColor=rgba)
         self.blocks.append(uid)
+        self._cache.clear()
         return len(self.blocks) - 1
 
     def _ik(self, grasp_target: np.ndarray) -> list[float]:
@@ -178,6 +179,7 @@ class KukaCell(CellBase):
         c.resetJointState(self.arm, FINGERS[1], finger)
         for tip in TIPS:
             c.resetJointState(self.arm, tip, 0.0)
+        self._cache.clear()
 
     def _drive(self) -> None:
         """Send motor targets for self.target / target_yaw / finger."""
@@ -231,18 +233,28 @@ class KukaCell(CellBase):
     # -- measuring ----------------------------------------------------------------------
     def grasp_point(self) -> np.ndarray:
         """X_grip: the point between the finger tips, world frame."""
+        return self.cached("grasp", self._grasp_point).copy()
+
+    def _grasp_point(self) -> np.ndarray:
         link = self.client.getLinkState(self.arm, 6, computeForwardKinematics=True)
         return np.array(link[4]) - (0.0, 0.0, GRASP_OFFSET)
 
     def gripper_pose(self) -> tuple[np.ndarray, np.ndarray, float]:
         """Grasp point, gripper orientation quaternion (xyzw) and yaw."""
+        quat, yaw = self.cached("gripper", self._gripper_orientation)
+        return self.grasp_point(), quat.copy(), yaw
+
+    def _gripper_orientation(self) -> tuple[np.ndarray, float]:
         link = self.client.getLinkState(self.arm, YAW_JOINT, computeForwardKinematics=True)
-        quat = np.array(link[5])
         rot = np.array(self.client.getMatrixFromQuaternion(link[5])).reshape(3, 3)
-        yaw = float(np.arctan2(rot[1, 0], rot[0, 0]))
-        return self.grasp_point(), quat, yaw
+        return np.array(link[5]), float(np.arctan2(rot[1, 0], rot[0, 0]))
 
     def block_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (n, 3) and quaternions (n, 4) of every block (copies)."""
+        pos, quat = self.cached("blocks", self._block_poses)
+        return pos.copy(), quat.copy()
+
+    def _block_poses(self) -> tuple[np.ndarray, np.ndarray]:
         poses = [self.client.getBasePositionAndOrientation(b) for b in self.blocks]
         pos = np.array([p for p, _ in poses], dtype=np.float64).reshape(-1, 3)
         quat = np.array([q for _, q in poses], dtype=np.float64).reshape(-1, 4)
@@ -368,4 +380,6 @@ class KukaCell(CellBase):
             offset = np.array(bpos) - self.grasp_point()
         self._set_arm_joints(goal, self.target_yaw, 0.0 if held else FINGER_OPEN)
         if held:
+            self._cache.clear()
             self.client.resetBasePositionAndOrientation(self.blocks[self.goal_block], self.grasp_point() + offset, born)
+        self._cache.clear()

@@ -84,6 +84,8 @@ class SimNode(Node):
         self._burst = 0
         self._latest = None  # realtime: (shift vector, arrival time)
         self._holding = False
+        self._infos = {}
+        self._clock_msg, self._joints_msg = Clock(), convert.JointState()  # reused every step: only values change
         self._make_interfaces()
         self._start_episode(None)
         if self.mode == "realtime":
@@ -151,6 +153,14 @@ class SimNode(Node):
             return mode == "always"
         return any(pub.get_subscription_count() > 0 for pub in self.pub_images.values())
 
+    def _camera_info(self, cam):
+        """The camera's CameraInfo, built once per camera and image size (only the stamp changes)."""
+        size = self.cell.config.image_size
+        key = (cam.name, size)
+        if key not in self._infos:
+            self._infos[key] = convert.camera_info_msg(cam.intrinsics(size), size, self.stamp(), f"{cam.name}_optical")
+        return self._infos[key]
+
     def _publish_goal(self) -> None:
         stamp = self.stamp()
         for name, img in self.cell.goal_images().items():
@@ -174,7 +184,7 @@ class SimNode(Node):
         msg.header.stamp, msg.header.frame_id = self.stamp(), frame
         msg.goal = convert.point(c.goal_position())
         names, pos, _ = c.joint_state()
-        msg.joint_positions = [float(v) for v in pos]
+        msg.joint_positions = convert.float64s(pos)
         if c.world == "kuka":
             grip, quat, yaw = c.gripper_pose()
             msg.gripper_pose, msg.gripper_yaw = convert.pose(grip, quat), yaw
@@ -195,21 +205,26 @@ class SimNode(Node):
                        space="sens" if space == "images" and c.world == "kuka" else
                        ("none" if c.world == "reacher" else space))
         msg.header.stamp, msg.header.frame_id = self.stamp(), self.params["world_frame"]
-        msg.data = data.astype(np.float32).tolist()
+        msg.data = convert.float32s(data)
         return msg
 
     def _publish_step(self) -> None:
         stamp = self.stamp()
-        self.pub_clock.publish(Clock(clock=stamp))
+        self._clock_msg.clock = stamp
+        self.pub_clock.publish(self._clock_msg)
         names, pos, vel = self.cell.joint_state()
-        self.pub_joints.publish(convert.joint_state_msg(names, pos, vel, stamp))
+        joints = self._joints_msg
+        if list(joints.name) != names:
+            joints.name = names
+        joints.header.stamp, joints.position, joints.velocity = stamp, convert.float64s(pos), convert.float64s(vel)
+        self.pub_joints.publish(joints)
         if self._images_wanted():
-            size = self.cell.config.image_size
             for cam in self.cell.cameras:
-                img = self.cell.images()[cam.name]
                 frame = f"{cam.name}_optical"
-                self.pub_images[cam.name].publish(convert.image_msg(img, stamp, frame))
-                self.pub_info[cam.name].publish(convert.camera_info_msg(cam.intrinsics(size), size, stamp, frame))
+                self.pub_images[cam.name].publish(convert.image_msg(self.cell.images()[cam.name], stamp, frame))
+                info = self._camera_info(cam)
+                info.header.stamp = stamp
+                self.pub_info[cam.name].publish(info)
         self.pub_features.publish(self.features_msg())
         self.pub_state.publish(self.cell_state())
 
