@@ -1,6 +1,106 @@
-"""dataset from-bag: (o_t, a_t, o_{t+1}) VAE training sets from recorded bags (issue 4)."""
-from kuka_cell.pending import not_built
+"""dataset from-bag: turn a recorded run into (o_t, a_t, o_{t+1}) triples for VAE training.
+
+Pairs the camera images of each step by their shared header stamp (x-z and y-z stacked by
+colour channel: 128x128x6 for Kuka, 128x128x3 for Reacher), finds the command that
+answered each observation (``gripper_shift``/``joint_shift``, matched by its step index
+to the ``cell_state`` of the same episode; step 0 means the latest), and the observation
+that followed it. Writes a compressed .npz with ``obs``, ``actions``, ``next_obs`` (uint8
+and float32), ``episode`` and ``step``. Steps whose images were not recorded are skipped
+and counted.
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from kuka_cell.bag.common import BagError, fail, typestore
+
+KUKA_CAMS = ("camera_xz", "camera_yz")
+REACHER_CAMS = ("camera",)
+
+
+def _image(msg) -> np.ndarray:
+    if msg.encoding not in ("rgb8", "bgr8") or len(msg.data) != msg.step * msg.height:
+        raise BagError(f"malformed image in bag ({msg.encoding}, {len(msg.data)} bytes)")
+    arr = np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.step)[:, : msg.width * 3]
+    arr = arr.reshape(msg.height, msg.width, 3)
+    return arr[:, :, ::-1] if msg.encoding == "bgr8" else arr
+
+
+def triples_from_bag(bag: str) -> dict:
+    from rosbags.highlevel import AnyReader
+
+    path = Path(bag)
+    if not (path / "metadata.yaml").exists():
+        raise BagError(f"{path} is not a complete bag (no metadata.yaml); 'kuka-cell bag-repair {path}' first")
+    with AnyReader([path], default_typestore=typestore()) as reader:
+        names = {c.topic for c in reader.connections}
+        cams = KUKA_CAMS if any(t.endswith("camera_xz/image_raw") for t in names) else REACHER_CAMS
+        wanted = [c for c in reader.connections if c.topic.endswith(("cell_state", "gripper_shift", "joint_shift"))
+                  or any(c.topic.endswith(f"{cam}/image_raw") and "goal/" not in c.topic for cam in cams)]
+        if not any(c.topic.endswith("cell_state") for c in wanted):
+            raise BagError(f"{path} has no cell_state topic; record it with the cameras and the commands")
+        images: dict[str, dict[tuple, np.ndarray]] = {cam: {} for cam in cams}
+        stamp_of: dict[tuple, tuple] = {}  # (episode, step) -> stamp
+        commands = []  # (episode, step, action)
+        current = None
+        for conn, _, raw in reader.messages(connections=wanted):
+            msg = reader.deserialize(raw, conn.msgtype)
+            stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+            if conn.topic.endswith("cell_state"):
+                current = (msg.episode_id, msg.step)
+                stamp_of[current] = stamp
+            elif conn.topic.endswith(("gripper_shift", "joint_shift")):
+                if current is None:
+                    continue
+                step = msg.step or current[1]
+                action = ([msg.dx, msg.dy, msg.dz, msg.dyaw] if conn.topic.endswith("gripper_shift")
+                          else list(msg.shifts))
+                commands.append((current[0], step, np.asarray(action, np.float32)))
+            else:
+                cam = next(c for c in cams if conn.topic.endswith(f"{c}/image_raw"))
+                images[cam][stamp] = _image(msg)
+    obs, acts, nxt, eps, steps, skipped = [], [], [], [], [], 0
+    for ep, step, action in commands:
+        s0, s1 = stamp_of.get((ep, step)), stamp_of.get((ep, step + 1))
+        if s0 is None or s1 is None or any(s not in images[c] for c in cams for s in (s0, s1)):
+            skipped += 1
+            continue
+        obs.append(np.concatenate([images[c][s0] for c in cams], axis=2))
+        nxt.append(np.concatenate([images[c][s1] for c in cams], axis=2))
+        acts.append(action)
+        eps.append(ep)
+        steps.append(step)
+    if not obs:
+        raise BagError(f"{path}: no (o_t, a_t, o_t+1) triple could be formed ({skipped} commands without images)")
+    return {"obs": np.stack(obs), "actions": np.stack(acts), "next_obs": np.stack(nxt),
+            "episode": np.asarray(eps, np.int64), "step": np.asarray(steps, np.int64), "skipped": skipped}
 
 
 def main(args=None, prog="kuka-cell dataset") -> int:
-    return not_built(prog, __doc__, "datasets from bags are the subject of the record-and-replay issue", args=args)
+    p = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
+    sub = p.add_subparsers(dest="cmd", required=True)
+    fb = sub.add_parser("from-bag", help="(o_t, a_t, o_t+1) triples from a recorded bag")
+    fb.add_argument("bag")
+    fb.add_argument("output", help="the .npz file to write (must not exist)")
+    opts = p.parse_args(args)
+    out = Path(opts.output)
+    try:
+        if out.exists():
+            raise BagError(f"{out} exists already; not overwriting")
+        data = triples_from_bag(opts.bag)
+    except BagError as exc:
+        return fail(prog, exc)
+    skipped = data.pop("skipped")
+    tmp = out.with_name(out.name + ".partial.npz")
+    np.savez_compressed(tmp, **data)
+    tmp.rename(out)
+    print(f"dataset: {len(data['obs'])} triples {data['obs'].shape[1:]} with actions {data['actions'].shape[1:]} "
+          f"-> {out} ({skipped} commands skipped: their images were not in the bag)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

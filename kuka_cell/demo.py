@@ -51,7 +51,7 @@ def main(args=None, prog="kuka-cell demo") -> int:
 
     sim = subprocess.Popen([sys.executable, "-m", "kuka_sim.sim_node", "--ros-args", "-p", f"task:={opts.task}",
                             "-p", f"layout:={layout}", "-p", f"tower_height:={opts.tower_height}",
-                            "-p", "auto_reset:=false", "-p", "publish_images:=never"],
+                            "-p", "auto_reset:=false"],
                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     context = rclpy.Context()
     rclpy.init(context=context)

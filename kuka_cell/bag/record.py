@@ -1,9 +1,223 @@
-"""bag_record: rosbag2 record with the rosbags library (issue 4)."""
-from kuka_cell.pending import not_built
+"""bag_record: record topics to a rosbag2 bag (metadata version 9, MCAP by default, sqlite3 on request).
+
+Messages are stored as the serialized bytes received (raw subscriptions, no decode or
+re-encode), with each topic's offered QoS and full message definition, so other tools
+(ros2 bag, rosbags, mcap) read our custom types without our code. Topics are found in
+the graph as their publishers appear; each is subscribed with a QoS compatible with every
+publisher (reliable only when all are; transient-local only when all are, so latched goal
+images are kept). SIGINT/SIGTERM close the bag with complete metadata. With MCAP, the
+pending chunk is written and flushed every ``flush_interval`` seconds, so after a crash
+or ``kill -9`` the file stays readable up to the last flush: ``kuka-cell bag-repair BAG``
+rebuilds its index and metadata. Never overwrites: an existing output path is an error.
+"""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+from pathlib import Path
+
+from kuka_cell.params import ParamSpec, help_text
+
+from .common import CONTRACT_TOPICS, BagError, fail, import_type, to_bag_qos, typestore
+
+SPECS = [
+    ParamSpec("output", "", "bag folder to create (required; must not exist)"),
+    ParamSpec("storage", "mcap", "storage plugin", choices=("mcap", "sqlite3")),
+    ParamSpec("topics", "", "comma-separated topic names (relative names resolve in the node's namespace); "
+              "empty: the interface contract"),
+    ParamSpec("all_topics", False, "record every topic in the graph (overrides topics)"),
+    ParamSpec("flush_interval", 1.0, "MCAP: write and flush the pending chunk this often (s); bounds crash loss",
+              min=0.05, max=3600.0),
+    ParamSpec("duration", 0.0, "stop after this many seconds (0: until SIGINT/SIGTERM)", min=0.0, max=1e9),
+    ParamSpec("max_messages", 0, "stop after this many messages in all (0: no limit)", min=0, max=2**62),
+    ParamSpec("discovery_period", 0.2, "look for new topics in the graph this often (s)", min=0.01, max=60.0),
+]
+
+
+class Recorder:
+    """A node that subscribes raw to topics and writes what it receives to a rosbags Writer."""
+
+    def __init__(self, node, output: str, storage: str = "mcap", topics: list[str] | None = None,
+                 all_topics: bool = False, flush_interval: float = 1.0, discovery_period: float = 0.2):
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        from rosbags.rosbag2.errors import WriterError
+
+        self.node = node
+        self.path = Path(output)
+        if not output:
+            raise BagError("no output bag given (-o PATH)")
+        if self.path.exists():
+            raise BagError(f"{self.path} exists already; not overwriting (choose a new path)")
+        self.all_topics = all_topics
+        wanted = list(topics or CONTRACT_TOPICS)
+        self.wanted = {node.resolve_topic_name(t) for t in wanted}
+        plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+        self.writer = Writer(self.path, version=9, storage_plugin=plugin)
+        try:
+            self.writer.open()
+        except WriterError as exc:
+            raise BagError(str(exc)) from None
+        self.store = typestore()
+        self.connections = {}  # topic -> rosbags Connection
+        self.counts: dict[str, int] = {}
+        self.lost: dict[str, int] = {}
+        self.bytes = 0
+        self.t0 = time.monotonic()
+        self.closed = False
+        self._subs = []
+        self.discover()
+        node.create_timer(discovery_period, self.discover)
+        if plugin == StoragePlugin.MCAP:
+            node.create_timer(flush_interval, self.flush)
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+    def discover(self) -> None:
+        from rclpy.event_handler import SubscriptionEventCallbacks
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+        for topic, types in self.node.get_topic_names_and_types():
+            if topic in self.connections or not (self.all_topics or topic in self.wanted):
+                continue
+            if topic.endswith("/_action/status") or "/_action/" in topic:
+                continue
+            infos = self.node.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue
+            msgtype = types[0]
+            try:
+                cls = import_type(msgtype)
+            except BagError as exc:
+                self.node.get_logger().warning(f"not recording {topic}: {exc}")
+                self.connections[topic] = None
+                continue
+            reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
+            latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+            depth = max(100, max(i.qos_profile.depth for i in infos))
+            qos = QoSProfile(depth=depth,
+                             reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+            conn = self.writer.add_connection(topic, msgtype, typestore=self.store,
+                                              offered_qos_profiles=[to_bag_qos(i.qos_profile) for i in infos[:1]])
+            self.connections[topic] = conn
+            self.counts[topic] = 0
+            self.lost[topic] = 0
+
+            def on_lost(event, topic=topic):
+                self.lost[topic] += event.total_count_change
+
+            def on_data(data, topic=topic, conn=conn):
+                if self.closed:
+                    return
+                self.writer.write(conn, time.time_ns(), data)
+                self.counts[topic] += 1
+                self.bytes += len(data)
+
+            events = SubscriptionEventCallbacks(message_lost=on_lost)
+            try:
+                sub = self.node.create_subscription(cls, topic, on_data, qos, raw=True, event_callbacks=events)
+            except Exception:  # an RMW without the message-lost event: record without loss counts
+                sub = self.node.create_subscription(cls, topic, on_data, qos, raw=True)
+            self._subs.append(sub)
+            self.node.get_logger().info(f"recording {topic} [{msgtype}] ({'reliable' if reliable else 'best effort'}"
+                                        f"{', transient-local' if latched else ''})")
+
+    def flush(self) -> None:
+        """MCAP: write the pending chunk and flush the file, so a crash loses at most one interval."""
+        storage = getattr(self.writer, "storage", None)
+        if storage is None or not hasattr(storage, "close_chunk"):
+            return
+        if storage.chunk.bio.tell():
+            storage.close_chunk()
+        storage.bio.flush()
+
+    def close(self) -> dict:
+        if not self.closed:
+            self.closed = True
+            self.writer.close()
+        return self.report()
+
+    def report(self) -> dict:
+        return {"path": str(self.path), "messages": dict(self.counts), "lost": dict(self.lost),
+                "bytes": self.bytes, "duration_s": time.monotonic() - self.t0, "total": self.total}
+
+
+def print_report(rep: dict, out=sys.stdout) -> None:
+    print(f"bag_record: wrote {rep['path']}: {rep['total']} messages, {rep['bytes'] / 1e6:.2f} MB of message data "
+          f"in {rep['duration_s']:.1f} s", file=out)
+    for topic, n in sorted(rep["messages"].items()):
+        lost = rep["lost"].get(topic, 0)
+        print(f"  {topic}: {n}" + (f" (lost {lost})" if lost else ""), file=out)
+    if not any(rep["lost"].values()):
+        print("  no subscription reported lost messages", file=out)
+
+
+def parse(args, prog):
+    p = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0], epilog=help_text(SPECS),
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("-o", "--output", help="bag folder to create")
+    p.add_argument("-s", "--storage", choices=("mcap", "sqlite3"))
+    p.add_argument("-a", "--all", action="store_true", help="record every topic")
+    p.add_argument("--duration", type=float)
+    p.add_argument("--max-messages", type=int)
+    p.add_argument("--flush-interval", type=float)
+    p.add_argument("topics", nargs="*", help="topics to record (default: the interface contract)")
+    argv = sys.argv[1:] if args is None else list(args)
+    cut = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
+    opts = p.parse_args(argv[:cut])
+    return opts, argv[cut:]
 
 
 def main(args=None, prog="bag_record") -> int:
-    return not_built(prog, __doc__, "rosbag2 record is the subject of the record-and-replay issue", args=args)
+    opts, ros_args = parse(args, prog)
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rclpy.signals import SignalHandlerOptions
+
+    overrides = []
+    for name, value in (("output", opts.output), ("storage", opts.storage), ("duration", opts.duration),
+                        ("max_messages", opts.max_messages), ("flush_interval", opts.flush_interval)):
+        if value is not None:
+            overrides.append(Parameter(name, value=value))
+    if opts.topics:
+        overrides.append(Parameter("topics", value=",".join(opts.topics)))
+    if opts.all:
+        overrides.append(Parameter("all_topics", value=True))
+    stop = []
+    rclpy.init(args=[prog] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.append(True))
+    node = recorder = None
+    executor = SingleThreadedExecutor()
+    try:
+        node = Node("bag_record", parameter_overrides=overrides)
+        from kuka_cell.ros_util import declare
+
+        p = declare(node, SPECS)
+        topics = [t.strip() for t in p["topics"].split(",") if t.strip()]
+        recorder = Recorder(node, p["output"], p["storage"], topics or None, p["all_topics"], p["flush_interval"],
+                            p["discovery_period"])
+        executor.add_node(node)
+        t_end = time.monotonic() + p["duration"] if p["duration"] > 0 else float("inf")
+        while not stop and time.monotonic() < t_end and not (p["max_messages"] and recorder.total >= p["max_messages"]):
+            executor.spin_once(timeout_sec=0.05)
+        print_report(recorder.close())
+        return 0
+    except (BagError, ValueError) as exc:
+        return fail(prog, exc)
+    finally:
+        if recorder is not None and not recorder.closed:
+            print_report(recorder.close())
+        executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
 
 
 if __name__ == "__main__":

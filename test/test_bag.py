@@ -1,0 +1,310 @@
+"""Record and replay: rosbag2 bags through real DDS, read back by rosbags and mcap without our types."""
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import spin_until
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.serialization import deserialize_message
+
+from kuka_cell import convert
+from kuka_cell.bag.common import BagError
+from kuka_cell.bag.play import Player
+from kuka_cell.bag.record import Recorder
+
+RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+VENV_BIN = Path(sys.executable).parent
+
+
+def contract_samples(k: int):
+    """One message per contract topic, varied by k: (topic, message, QoS)."""
+    from kuka_cell_msgs.msg import CellState, EpisodeEvent, Features, GripperShift, LatentState, Reward
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import CameraInfo, JointState
+
+    stamp = convert.to_time(0.1 * k)
+    img = np.full((128, 128, 3), k, np.uint8)
+    state = CellState(step=k, episode_id=1, task="pick", status_reason=f"s{k}", reward=-0.5 * k)
+    state.block_poses = [convert.pose([0.5, 0.0, 0.025 * i]) for i in range(3)]
+    state.header.stamp = stamp
+    return [
+        ("joint_states", JointState(name=["J0"], position=[0.1 * k]), RELIABLE),
+        ("clock", Clock(clock=stamp), RELIABLE),
+        ("cell_state", state, RELIABLE),
+        ("features", Features(step=k, space="sens", data=[float(k)] * 138), RELIABLE),
+        ("episode_events", EpisodeEvent(episode_id=k, reason="r"), RELIABLE),
+        ("gripper_shift", GripperShift(step=k, dx=0.01 * k), RELIABLE),
+        ("camera_xz/image_raw", convert.image_msg(img, stamp, "camera_xz_optical"), RELIABLE),
+        ("camera_yz/image_raw", convert.image_msg(img[:, ::-1].copy(), stamp, "camera_yz_optical"), RELIABLE),
+        ("camera_xz/camera_info", CameraInfo(width=128, height=128), RELIABLE),
+        ("latent", LatentState(step=k, mean=[0.5] * 256), RELIABLE),
+        ("reward", Reward(step=k, reward=-1.0 * k), RELIABLE),
+    ]
+
+
+def record_samples(ros, path, n, storage="mcap"):
+    from rclpy.node import Node
+
+    context, executor = ros
+    pub_node = Node("samples", context=context)
+    rec_node = Node("bag_record", context=context)
+    executor.add_node(pub_node)
+    executor.add_node(rec_node)
+    watch_node = Node("watch", context=context)
+    executor.add_node(watch_node)
+    samples = contract_samples(0)
+    pubs = {t: pub_node.create_publisher(type(m), t, q) for t, m, q in samples}
+    wire = {t: [] for t in pubs}  # what an independent raw subscriber receives over DDS
+    for t, m, q in samples:
+        watch_node.create_subscription(type(m), t, lambda d, t=t: wire[t].append(bytes(d)), q, raw=True)
+    rec = Recorder(rec_node, str(path), storage, discovery_period=0.05)
+    assert spin_until(executor, lambda: all(p.get_subscription_count() > 1 for p in pubs.values()), 15.0), \
+        sorted(rec.connections)
+    sent = {t: [] for t in pubs}
+    for k in range(1, n + 1):
+        for topic, msg, _ in contract_samples(k):
+            pubs[topic].publish(msg)
+            sent[topic].append(msg)
+        executor.spin_once(timeout_sec=0)
+    assert spin_until(executor, lambda: rec.total == n * len(pubs) and sum(map(len, wire.values())) == rec.total,
+                      15.0), rec.counts
+    report = rec.close()
+    return sent, wire, report
+
+
+def test_every_contract_type_recorded_exactly_and_byte_identical(ros, tmp_path):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    n = 5
+    bag = tmp_path / "bag"
+    sent, wire, report = record_samples(ros, bag, n)
+    assert report["total"] == n * len(sent) and not any(report["lost"].values())
+    # raw bytes, exactly as they came over the wire, and they decode to exactly what was sent
+    got = {}
+    with Reader(bag) as reader:
+        assert reader.message_count == n * len(sent)
+        for conn, _, raw in reader.messages():
+            got.setdefault(conn.topic.lstrip("/"), []).append(bytes(raw))
+    assert got == wire
+    for topic, msgs in sent.items():
+        assert [deserialize_message(raw, type(m)) for raw, m in zip(got[topic], msgs)] == msgs, topic
+    # decoded by rosbags with only the standard Jazzy types: our definitions come from the bag
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        states = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
+                  if c.topic == "/cell_state"]
+    assert [s.step for s in states] == list(range(1, n + 1)) and states[2].status_reason == "s3"
+    assert len(states[0].block_poses) == 3
+    # decoded by the mcap library's ROS 2 decoder, also from the stored definitions
+    with open(bag / "bag.mcap", "rb") as f:
+        decoded = {}
+        for schema, channel, _, msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            decoded.setdefault(channel.topic, []).append((schema.name, msg))
+    assert decoded["/latent"][0][0] == "kuka_cell_msgs/msg/LatentState" and len(decoded["/latent"][0][1].mean) == 256
+    assert [m.step for _, m in decoded["/gripper_shift"]] == list(range(1, n + 1))
+    meta = (bag / "metadata.yaml").read_text()
+    assert "version: 9" in meta and "storage_identifier: mcap" in meta and "offered_qos_profiles" in meta
+
+
+def test_sqlite3_storage_on_request(ros, tmp_path):
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    bag = tmp_path / "sq"
+    record_samples(ros, bag, 2, storage="sqlite3")
+    assert (bag / "sq.db3").exists()
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        feats = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages() if c.topic == "/features"]
+    assert [f.step for f in feats] == [1, 2]
+
+
+def test_lockstep_episode_recorded_and_replayed_is_identical(ros, tmp_path):
+    """A live raw subscriber and a replay subscriber see the same bytes (and so the same stamps)."""
+    from kuka_cell_msgs.msg import CellState, GripperShift
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import Image
+
+    from kuka_sim.sim_node import SimNode
+
+    context, executor = ros
+    topics = {"cell_state": (CellState, RELIABLE), "camera_xz/image_raw": (Image, qos_profile_sensor_data),
+              "camera_yz/image_raw": (Image, qos_profile_sensor_data)}
+    sim = SimNode(context=context, parameter_overrides=[Parameter("auto_reset", value=False),
+                                                         Parameter("seed", value=11)])
+    rec_node, watch = Node("bag_record", context=context), Node("watch", context=context)
+    for node in (sim, rec_node, watch):
+        executor.add_node(node)
+    live = {t: [] for t in topics}
+    for t, (typ, qos) in topics.items():
+        watch.create_subscription(typ, t, live[t].append, qos, raw=True)
+    cmd = watch.create_publisher(GripperShift, "gripper_shift", RELIABLE)
+    rec = Recorder(rec_node, str(tmp_path / "ep"), topics=list(topics), discovery_period=0.05)
+    assert spin_until(executor, lambda: len(rec.connections) == 3 and cmd.get_subscription_count() > 0, 10.0)
+    spin_until(executor, lambda: False, 0.3)  # let the recorder's subscriptions match
+    for k in range(1, 6):
+        before = rec.counts.get("/cell_state", 0)
+        cmd.publish(GripperShift(step=0, dx=0.03, dz=-0.04))
+        assert spin_until(executor, lambda b=before: rec.counts["/cell_state"] > b
+                          and min(rec.counts[f"/{t}"] for t in topics) == rec.counts["/cell_state"], 10.0), rec.counts
+    spin_until(executor, lambda: False, 0.3)
+    rec.close()
+    executor.remove_node(sim)
+    sim.destroy_node()
+    live_counts = {t: len(v) for t, v in live.items()}
+    assert live_counts["cell_state"] == 5
+    for v in live.values():
+        v.clear()
+    player = Player(Node("bag_play", context=context), str(tmp_path / "ep"))
+    executor.add_node(player.node)
+    assert player.wait_for_subscribers(executor, 10.0)
+    player.play(executor, timing="lockstep")
+    assert spin_until(executor, lambda: {t: len(v) for t, v in live.items()} == live_counts, 10.0), \
+        ({t: len(v) for t, v in live.items()}, live_counts)
+    from rosbags.rosbag2 import Reader
+
+    with Reader(tmp_path / "ep") as reader:
+        in_bag = {}
+        for conn, _, raw in reader.messages():
+            in_bag.setdefault(conn.topic.lstrip("/"), []).append(bytes(raw))
+    assert {t: [bytes(m) for m in v] for t, v in live.items()} == in_bag
+    player.close()
+
+
+def _recorder_process(bag, *extra):
+    return subprocess.Popen([str(VENV_BIN / "kuka-cell"), "bag-record", "-o", str(bag), *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _publish_numbered(ros, proc, seconds, rate_hz=100.0, kill_at=None):
+    """Publish gripper_shift with step = 1, 2, ... at rate_hz; returns the last step published.
+
+    With ``kill_at`` (s), SIGKILL the recorder then, mid-stream, and return the last step published before it."""
+    from kuka_cell_msgs.msg import GripperShift
+    from rclpy.node import Node
+
+    context, executor = ros
+    node = Node("numbered", context=context)
+    executor.add_node(node)
+    pub = node.create_publisher(GripperShift, "gripper_shift", RELIABLE)
+    assert spin_until(executor, lambda: pub.get_subscription_count() > 0, 20.0), "recorder did not subscribe"
+    spin_until(executor, lambda: False, 1.0)  # the writer matched; give the recorder's reader time to match too
+    k, t0, killed_after = 0, time.monotonic(), None
+    while time.monotonic() - t0 < seconds:
+        if kill_at is not None and killed_after is None and time.monotonic() - t0 >= kill_at:
+            proc.send_signal(signal.SIGKILL)
+            killed_after = k
+        k += 1
+        pub.publish(GripperShift(step=k))
+        executor.spin_once(timeout_sec=1.0 / rate_hz)
+    return k if killed_after is None else killed_after
+
+
+def _steps_in(bag):
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([bag]) as reader:
+        return [reader.deserialize(raw, c.msgtype).step for c, _, raw in reader.messages()]
+
+
+def test_sigterm_mid_record_gives_a_complete_bag(ros, tmp_path):
+    bag = tmp_path / "term"
+    proc = _recorder_process(bag, "gripper_shift")
+    last = _publish_numbered(ros, proc, 1.5)
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    assert (bag / "metadata.yaml").exists()
+    steps = _steps_in(bag)
+    assert steps and steps == list(range(steps[0], last + 1)), (steps[:3], len(steps), last)  # nothing lost
+    assert steps[0] <= 5  # recording ran from the start
+    assert f"/gripper_shift: {len(steps)}" in out
+
+
+def test_kill_9_mid_record_loses_at_most_one_flush_interval(ros, tmp_path):
+    bag = tmp_path / "killed"
+    flush, rate = 0.25, 100.0
+    proc = _recorder_process(bag, "--flush-interval", str(flush), "gripper_shift")
+    last = _publish_numbered(ros, proc, 2.5, rate, kill_at=2.0)  # killed while messages keep coming
+    proc.communicate(timeout=30)
+    assert not (bag / "metadata.yaml").exists()
+    from kuka_cell.bag.play import open_bag
+
+    with pytest.raises(BagError, match="bag-repair"):
+        open_bag(str(bag))
+    out = subprocess.run([str(VENV_BIN / "kuka-cell"), "bag-repair", str(bag)], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    steps = _steps_in(bag)
+    assert steps and steps == list(range(steps[0], steps[-1] + 1)), "recovered messages must be gap-free"
+    lost = last - steps[-1]
+    print(f"kill -9: published {last}, recovered {len(steps)}, lost {lost} (flush interval {flush} s at {rate} Hz)")
+    assert 0 <= lost <= rate * (flush + 0.5)  # one flush interval plus scheduling slack
+    assert (bag / "killed.mcap.orig").exists()
+
+
+def test_clear_errors_for_existing_path_corrupt_bag_unknown_topic(ros, tmp_path):
+    from rclpy.node import Node
+
+    from kuka_cell.bag.play import open_bag
+
+    context, _ = ros
+    node = Node("errors", context=context)
+    (tmp_path / "exists").mkdir()
+    with pytest.raises(BagError, match="exists already"):
+        Recorder(node, str(tmp_path / "exists"))
+    corrupt = tmp_path / "corrupt"
+    corrupt.mkdir()
+    (corrupt / "metadata.yaml").write_text("rosbag2_bagfile_information: {version: 9, garbage")
+    with pytest.raises(BagError, match="not a readable rosbag2 bag"):
+        open_bag(str(corrupt))
+    with pytest.raises(BagError, match="does not exist"):
+        open_bag(str(tmp_path / "missing"))
+    out = subprocess.run([str(VENV_BIN / "kuka-cell"), "bag-play", str(corrupt)], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 2 and "not a readable rosbag2 bag" in out.stderr and "Traceback" not in out.stderr
+    out = subprocess.run([str(VENV_BIN / "kuka-cell"), "bag-record", "-o", str(tmp_path / "exists")],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "exists already" in out.stderr and "Traceback" not in out.stderr
+    node.destroy_node()
+
+
+def test_unknown_topic_on_play_and_dataset_from_a_recorded_demo(ros, tmp_path):
+    bag = tmp_path / "demo"
+    rec = _recorder_process(bag)
+    time.sleep(1.0)
+    demo = subprocess.run([str(VENV_BIN / "kuka-cell"), "demo", "--episodes", "2"], capture_output=True, text=True,
+                          timeout=120)
+    assert demo.returncode == 0, demo.stdout + demo.stderr
+    time.sleep(0.5)
+    rec.send_signal(signal.SIGINT)
+    rec.communicate(timeout=30)
+    assert rec.returncode == 0
+    out = subprocess.run([str(VENV_BIN / "kuka-cell"), "bag-play", str(bag), "--topics", "/no_such_topic"],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "topics not in the bag" in out.stderr
+    npz = tmp_path / "triples.npz"
+    out = subprocess.run([str(VENV_BIN / "kuka-cell"), "dataset", "from-bag", str(bag), str(npz)],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    data = np.load(npz)
+    assert data["obs"].shape[1:] == (128, 128, 6) and data["obs"].dtype == np.uint8
+    assert data["actions"].shape == (len(data["obs"]), 4) and data["next_obs"].shape == data["obs"].shape
+    assert len(data["obs"]) >= 5
+    assert not np.array_equal(data["obs"][0], data["next_obs"][0])  # the arm moved between o_t and o_t+1
+    out = subprocess.run([str(VENV_BIN / "kuka-cell"), "dataset", "from-bag", str(bag), str(npz)],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "exists already" in out.stderr
+
+
