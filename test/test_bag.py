@@ -152,7 +152,7 @@ def test_lockstep_episode_recorded_and_replayed_is_identical(ros, tmp_path):
     rec = Recorder(rec_node, str(tmp_path / "ep"), topics=list(topics), discovery_period=0.05)
     assert spin_until(executor, lambda: len(rec.connections) == 3 and cmd.get_subscription_count() > 0, 10.0)
     spin_until(executor, lambda: False, 0.3)  # let the recorder's subscriptions match
-    for k in range(1, 6):
+    for _ in range(5):
         before = rec.counts.get("/cell_state", 0)
         cmd.publish(GripperShift(step=0, dx=0.03, dz=-0.04))
         assert spin_until(executor, lambda b=before: rec.counts["/cell_state"] > b
