@@ -38,6 +38,8 @@ def main(args=None, prog="kuka-cell demo") -> int:
     parser.add_argument("--episodes", type=int, default=3)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--timeout", type=float, default=120.0, help="give up after this many seconds")
+    parser.add_argument("--warmup", type=float, default=0.0,
+                        help="wait this long once the graph is up before the first episode (lets a recorder join)")
     opts = parser.parse_args(args)
     layout = opts.layout or ("tower" if opts.task == "pick" else "relative")
 
@@ -70,6 +72,9 @@ def main(args=None, prog="kuka-cell demo") -> int:
             print("demo: sim_node did not come up:\n" + (sim.stderr.read() if sim.poll() is not None else ""))
             return 1
         while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        warm_end = time.monotonic() + opts.warmup
+        while time.monotonic() < warm_end:
             executor.spin_once(timeout_sec=0.05)
         for ep in range(opts.episodes):
             states.clear()

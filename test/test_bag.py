@@ -284,8 +284,8 @@ def test_unknown_topic_on_play_and_dataset_from_a_recorded_demo(ros, tmp_path):
     bag = tmp_path / "demo"
     rec = _recorder_process(bag)
     time.sleep(1.0)
-    demo = subprocess.run([str(VENV_BIN / "kuka-cell"), "demo", "--episodes", "2"], capture_output=True, text=True,
-                          timeout=120)
+    demo = subprocess.run([str(VENV_BIN / "kuka-cell"), "demo", "--episodes", "2", "--warmup", "2.0"],
+                          capture_output=True, text=True, timeout=120)
     assert demo.returncode == 0, demo.stdout + demo.stderr
     time.sleep(0.5)
     rec.send_signal(signal.SIGINT)

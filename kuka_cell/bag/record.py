@@ -78,7 +78,7 @@ class Recorder:
 
     def discover(self) -> None:
         from rclpy.event_handler import SubscriptionEventCallbacks
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
         for topic, types in self.node.get_topic_names_and_types():
             if topic in self.connections or not (self.all_topics or topic in self.wanted):
@@ -97,8 +97,10 @@ class Recorder:
                 continue
             reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
             latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
-            depth = max(100, max(i.qos_profile.depth for i in infos))
-            qos = QoSProfile(depth=depth,
+            # reliable: KEEP_ALL, so a burst back-pressures the writer instead of being overwritten in our
+            # history (a KEEP_LAST reader acknowledges and then drops, and no event reports it)
+            qos = QoSProfile(history=HistoryPolicy.KEEP_ALL if reliable else HistoryPolicy.KEEP_LAST,
+                             depth=max(1000, max(i.qos_profile.depth for i in infos)),
                              reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
             conn = self.writer.add_connection(topic, msgtype, typestore=self.store,

@@ -1,0 +1,144 @@
+"""Recording throughput: camera pairs/s and MB/s that bag_record writes to MCAP, against the
+rate a plain raw subscriber receives from the same publisher, in the same run, with loss.
+
+A publisher process sends N pairs of 128x128 rgb8 images (camera_xz, camera_yz) as fast as
+reliable delivery allows (KEEP_ALL, so nothing is overwritten). Run 1: a raw subscriber
+process counts them. Run 2: ``kuka-cell bag-record`` records them; the bag is read back.
+
+    .venv/bin/python bench/record_speed.py [--pairs 1000] [--storage mcap]
+"""
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+TOPICS = ("camera_xz/image_raw", "camera_yz/image_raw")
+
+
+def _qos():
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def publisher(n: int, subscribers: int) -> None:
+    import rclpy
+    from rclpy.duration import Duration
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from sensor_msgs.msg import Image
+
+    from kuka_cell import convert
+
+    rclpy.init()
+    node = Node("bench_camera_pub")
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    pubs = [node.create_publisher(Image, t, _qos()) for t in TOPICS]
+    while any(p.get_subscription_count() < subscribers for p in pubs):
+        ex.spin_once(timeout_sec=0.05)
+    t = time.monotonic() + 1.5
+    while time.monotonic() < t:  # let the other side's readers match too
+        ex.spin_once(timeout_sec=0.05)
+    rng = np.random.default_rng(0)
+    frames = [rng.integers(0, 256, (128, 128, 3), dtype=np.uint8) for _ in range(8)]
+    t0 = time.perf_counter()
+    for k in range(n):
+        stamp = convert.to_time(0.01 * k)
+        for i, pub in enumerate(pubs):
+            pub.publish(convert.image_msg(frames[(k + i) % 8], stamp, TOPICS[i].split("/")[0] + "_optical"))
+    acked = all(pub.wait_for_all_acked(Duration(seconds=60)) for pub in pubs)
+    print(time.perf_counter() - t0 if acked else float("nan"), flush=True)  # first publish -> all acknowledged
+    rclpy.shutdown()
+
+
+def sink(n: int) -> None:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from sensor_msgs.msg import Image
+
+    rclpy.init()
+    node = Node("bench_raw_sink")
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    seen = {"n": 0, "bytes": 0, "t0": None, "t1": None}
+
+    def on(data):
+        now = time.monotonic()
+        seen["t0"] = seen["t0"] or now
+        seen["t1"] = now
+        seen["n"] += 1
+        seen["bytes"] += len(data)
+
+    for t in TOPICS:
+        node.create_subscription(Image, t, on, _qos(), raw=True)
+    deadline = time.monotonic() + 300
+    while seen["n"] < 2 * n and time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.1)
+    span = (seen["t1"] - seen["t0"]) if seen["n"] > 1 else float("nan")
+    print(seen["n"], seen["bytes"], span)
+    rclpy.shutdown()
+
+
+def run_raw(n):
+    sub = subprocess.Popen([sys.executable, __file__, "--sink", str(n)], stdout=subprocess.PIPE, text=True)
+    pub = subprocess.Popen([sys.executable, __file__, "--publish", str(n)], stdout=subprocess.PIPE, text=True)
+    out, _ = sub.communicate(timeout=600)
+    pub_out, _ = pub.communicate(timeout=120)
+    count, nbytes, _ = out.split()
+    return int(count), int(nbytes), float(pub_out.split()[-1])
+
+
+def run_record(n, storage):
+    from rosbags.rosbag2 import Reader
+
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "bench_bag"
+        rec = subprocess.Popen([str(Path(sys.executable).parent / "kuka-cell"), "bag-record", "-o", str(bag),
+                                "-s", storage, "--max-messages", str(2 * n), "--duration", "120", *TOPICS],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        pub = subprocess.Popen([sys.executable, __file__, "--publish", str(n)], stdout=subprocess.PIPE, text=True)
+        try:
+            out, err = rec.communicate(timeout=600)
+        finally:
+            pub_out, _ = pub.communicate(timeout=120)
+        if rec.returncode != 0:
+            raise SystemExit(err)
+        with Reader(bag) as reader:
+            count = reader.message_count
+        size = sum(f.stat().st_size for f in bag.iterdir())
+        return count, size, float(pub_out.split()[-1]), out
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--pairs", type=int, default=1000)
+    p.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"))
+    p.add_argument("--publish", type=int, default=0, help=argparse.SUPPRESS)
+    p.add_argument("--sink", type=int, default=0, help=argparse.SUPPRESS)
+    opts = p.parse_args()
+    if opts.publish:
+        return publisher(opts.publish, 1)
+    if opts.sink:
+        return sink(opts.sink)
+    n = opts.pairs
+    raw_count, raw_bytes, raw_span = run_raw(n)
+    rec_count, rec_size, rec_span, _ = run_record(n, opts.storage)
+    raw_rate, rec_rate = raw_count / 2 / raw_span, rec_count / 2 / rec_span
+    print(f"{n} camera pairs (2 x 128x128 rgb8, {raw_bytes / raw_count / 1e3:.1f} kB a message), reliable KEEP_ALL;"
+          " rates = pairs / (first publish -> all acknowledged)")
+    print(f"{'':<32}{'pairs/s':>10}{'MB/s':>9}{'lost':>7}{'ratio':>8}")
+    print(f"{'raw subscriber':<32}{raw_rate:>10.1f}{raw_bytes / raw_span / 1e6:>9.1f}{2 * n - raw_count:>7d}{1.0:>8.2f}")
+    print(f"{'bag_record (' + opts.storage + ')':<32}{rec_rate:>10.1f}{rec_size / rec_span / 1e6:>9.1f}"
+          f"{2 * n - rec_count:>7d}{rec_rate / raw_rate:>8.2f}")
+
+
+if __name__ == "__main__":
+    main()
