@@ -45,7 +45,7 @@ def triples_from_bag(bag: str) -> dict:
         images: dict[str, dict[tuple, np.ndarray]] = {cam: {} for cam in cams}
         stamp_of: dict[tuple, tuple] = {}  # (episode, step) -> stamp
         commands = []  # (episode, step, action)
-        current = None
+        current, unplaced = None, 0
         for conn, _, raw in reader.messages(connections=wanted):
             msg = reader.deserialize(raw, conn.msgtype)
             stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
@@ -53,7 +53,8 @@ def triples_from_bag(bag: str) -> dict:
                 current = (msg.episode_id, msg.step)
                 stamp_of[current] = stamp
             elif conn.topic.endswith(("gripper_shift", "joint_shift")):
-                if current is None:
+                if current is None:  # a command before any observation was recorded
+                    unplaced += 1
                     continue
                 step = msg.step or current[1]
                 action = ([msg.dx, msg.dy, msg.dz, msg.dyaw] if conn.topic.endswith("gripper_shift")
@@ -62,7 +63,7 @@ def triples_from_bag(bag: str) -> dict:
             else:
                 cam = next(c for c in cams if conn.topic.endswith(f"{c}/image_raw"))
                 images[cam][stamp] = _image(msg)
-    obs, acts, nxt, eps, steps, skipped = [], [], [], [], [], 0
+    obs, acts, nxt, eps, steps, skipped = [], [], [], [], [], unplaced
     for ep, step, action in commands:
         s0, s1 = stamp_of.get((ep, step)), stamp_of.get((ep, step + 1))
         if s0 is None or s1 is None or any(s not in images[c] for c in cams for s in (s0, s1)):

@@ -277,6 +277,10 @@ def test_clear_errors_for_existing_path_corrupt_bag_unknown_topic(ros, tmp_path)
     out = subprocess.run([str(VENV_BIN / "kuka-cell"), "bag-record", "-o", str(tmp_path / "exists")],
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "exists already" in out.stderr and "Traceback" not in out.stderr
+    out = subprocess.run([str(VENV_BIN / "kuka-cell"), "bag-record", "-o", str(tmp_path / "new"), "--flush-interval",
+                          "0"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "flush_interval" in out.stderr and "Traceback" not in out.stderr
+    assert not (tmp_path / "new").exists()
     node.destroy_node()
 
 
@@ -301,7 +305,14 @@ def test_unknown_topic_on_play_and_dataset_from_a_recorded_demo(ros, tmp_path):
     data = np.load(npz)
     assert data["obs"].shape[1:] == (128, 128, 6) and data["obs"].dtype == np.uint8
     assert data["actions"].shape == (len(data["obs"]), 4) and data["next_obs"].shape == data["obs"].shape
-    assert len(data["obs"]) >= 5
+    # best-effort camera streams may drop a frame under load: such commands are skipped and counted,
+    # so triples + skipped must account for every command in the bag
+    skipped = int(out.stdout.split("(")[-1].split()[0])
+    from rosbags.rosbag2 import Reader
+
+    with Reader(bag) as reader:
+        commands = sum(1 for c, _, _ in reader.messages() if c.topic == "/gripper_shift")
+    assert len(data["obs"]) >= 1 and len(data["obs"]) + skipped == commands, (len(data["obs"]), skipped, commands)
     assert not np.array_equal(data["obs"][0], data["next_obs"][0])  # the arm moved between o_t and o_t+1
     out = subprocess.run([str(VENV_BIN / "kuka-cell"), "dataset", "from-bag", str(bag), str(npz)],
                          capture_output=True, text=True, timeout=60)

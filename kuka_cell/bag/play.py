@@ -150,6 +150,7 @@ def parse(args, prog):
 def main(args=None, prog="bag_play") -> int:
     opts, ros_args = parse(args, prog)
     import rclpy
+    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.parameter import Parameter
@@ -197,7 +198,7 @@ def main(args=None, prog="bag_play") -> int:
             player.rewind()
         print(f"bag_play: published {player.published} messages from {p['bag']}")
         return 0
-    except (BagError, ValueError) as exc:
+    except (BagError, ValueError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
         return fail(prog, exc)
     finally:
         if player is not None:

@@ -177,6 +177,7 @@ def parse(args, prog):
 def main(args=None, prog="bag_record") -> int:
     opts, ros_args = parse(args, prog)
     import rclpy
+    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.parameter import Parameter
@@ -211,7 +212,7 @@ def main(args=None, prog="bag_record") -> int:
             executor.spin_once(timeout_sec=0.05)
         print_report(recorder.close())
         return 0
-    except (BagError, ValueError) as exc:
+    except (BagError, ValueError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
         return fail(prog, exc)
     finally:
         if recorder is not None and not recorder.closed:
