@@ -285,15 +285,30 @@ def test_clear_errors_for_existing_path_corrupt_bag_unknown_topic(ros, tmp_path)
 
 
 def test_unknown_topic_on_play_and_dataset_from_a_recorded_demo(ros, tmp_path):
+    import threading
+
     bag = tmp_path / "demo"
     rec = _recorder_process(bag)
-    time.sleep(1.0)
-    demo = subprocess.run([str(VENV_BIN / "kuka-cell"), "demo", "--episodes", "2", "--warmup", "2.0"],
-                          capture_output=True, text=True, timeout=120)
-    assert demo.returncode == 0, demo.stdout + demo.stderr
+    demo = subprocess.Popen([str(VENV_BIN / "kuka-cell"), "demo", "--episodes", "2", "--warmup", "8.0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    needed = {"/gripper_shift", "/cell_state", "/camera_xz/image_raw", "/camera_yz/image_raw"}
+    found, log = set(), []
+
+    def watch():  # the recorder logs "recording <topic>" once subscribed
+        for line in rec.stderr:
+            log.append(line)
+            found.update(t for t in needed if f"recording {t} " in line)
+
+    threading.Thread(target=watch, daemon=True).start()
+    deadline = time.monotonic() + 30
+    while found != needed and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert found == needed, "".join(log)  # subscribed during the demo's warm-up, before its first episode
+    demo_out, _ = demo.communicate(timeout=120)
+    assert demo.returncode == 0, demo_out
     time.sleep(0.5)
     rec.send_signal(signal.SIGINT)
-    rec.communicate(timeout=30)
+    rec.wait(timeout=30)
     assert rec.returncode == 0
     out = subprocess.run([str(VENV_BIN / "kuka-cell"), "bag-play", str(bag), "--topics", "/no_such_topic"],
                          capture_output=True, text=True, timeout=60)
