@@ -77,7 +77,7 @@ class CellBase:
         self._cache: dict = {}  # measurements of the current physics state; see touch()
 
     def touch(self) -> None:
-        """Forget cached measurements: call after anything moves bodies (simulation, resets, restores)."""
+        """Forget cached measurements and images: call after anything moves bodies (simulation, resets, restores)."""
         self._cache.clear()
         self._images = None
 
@@ -154,7 +154,7 @@ class CellBase:
         for _ in range(n):
             self.client.stepSimulation()
         self.sim_time += n * PHYSICS_DT
-        self._cache.clear()
+        self.touch()
 
     # -- images --------------------------------------------------------------------
     def images(self) -> dict[str, np.ndarray]:
@@ -166,16 +166,16 @@ class CellBase:
     def goal_images(self) -> dict[str, np.ndarray]:
         """Camera name -> RGB uint8 image of the goal configuration, without disturbing the episode."""
         if self._goal_images is None:
-            images = self._images
+            images = self._images  # the episode's own images stay valid: its state is restored below
             state = self.client.saveState()
             try:
                 self._pose_goal()
-                self._cache.clear()
+                self.touch()
                 self._goal_images = {c.name: render(self.client, c, self.config.image_size) for c in self.cameras}
             finally:
                 self.client.restoreState(state)
                 self.client.removeState(state)
-                self._cache.clear()
+                self.touch()
                 self._images = images
         return self._goal_images
 

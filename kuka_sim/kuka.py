@@ -155,7 +155,7 @@ class KukaCell(CellBase):
         uid = self.client.loadURDF(os.path.join(self._data, "cube_small.urdf"), pos)
         self.client.changeVisualShape(uid, -1, rgbaColor=rgba)
         self.blocks.append(uid)
-        self._cache.clear()
+        self.touch()
         return len(self.blocks) - 1
 
     def _ik(self, grasp_target: np.ndarray) -> list[float]:
@@ -179,7 +179,7 @@ class KukaCell(CellBase):
         c.resetJointState(self.arm, FINGERS[1], finger)
         for tip in TIPS:
             c.resetJointState(self.arm, tip, 0.0)
-        self._cache.clear()
+        self.touch()
 
     def _drive(self) -> None:
         """Send motor targets for self.target / target_yaw / finger."""
@@ -379,7 +379,6 @@ class KukaCell(CellBase):
             bpos, born = self.client.getBasePositionAndOrientation(self.blocks[self.goal_block])
             offset = np.array(bpos) - self.grasp_point()
         self._set_arm_joints(goal, self.target_yaw, 0.0 if held else FINGER_OPEN)
-        if held:
-            self._cache.clear()
+        if held:  # _set_arm_joints has touched, so grasp_point() is the posed one
             self.client.resetBasePositionAndOrientation(self.blocks[self.goal_block], self.grasp_point() + offset, born)
-        self._cache.clear()
+            self.touch()
