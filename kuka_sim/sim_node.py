@@ -84,8 +84,7 @@ class SimNode(Node):
         self._burst = 0
         self._latest = None  # realtime: (shift vector, arrival time)
         self._holding = False
-        self._infos = {}
-        self._clock_msg, self._joints_msg = Clock(), convert.JointState()  # reused every step: only values change
+        self._infos = {}  # (camera, image size) -> CameraInfo, built once
         self._make_interfaces()
         self._start_episode(None)
         if self.mode == "realtime":
@@ -210,14 +209,9 @@ class SimNode(Node):
 
     def _publish_step(self) -> None:
         stamp = self.stamp()
-        self._clock_msg.clock = stamp
-        self.pub_clock.publish(self._clock_msg)
+        self.pub_clock.publish(Clock(clock=stamp))
         names, pos, vel = self.cell.joint_state()
-        joints = self._joints_msg
-        if list(joints.name) != names:
-            joints.name = names
-        joints.header.stamp, joints.position, joints.velocity = stamp, convert.float64s(pos), convert.float64s(vel)
-        self.pub_joints.publish(joints)
+        self.pub_joints.publish(convert.joint_state_msg(names, pos, vel, stamp))
         if self._images_wanted():
             for cam in self.cell.cameras:
                 frame = f"{cam.name}_optical"
