@@ -62,8 +62,6 @@ def client(n, images="decoded"):
         stamps[m.step] = (m.header.stamp.sec, m.header.stamp.nanosec)
 
     node.create_subscription(CellState, "cell_state", on_state, RELIABLE)
-    from rclpy.serialization import deserialize_message  # noqa: F401
-
     def on_raw_image(data, cam):
         # the header stamp sits right after the 4-byte CDR encapsulation: int32 sec, uint32 nanosec
         last[cam] = (int.from_bytes(data[4:8], "little", signed=True), int.from_bytes(data[8:12], "little"))
@@ -86,9 +84,9 @@ def client(n, images="decoded"):
     rclpy.spin_until_future_complete(node, future, executor=ex, timeout_sec=30)
     if images == "none":
         last["camera_xz"] = last["camera_yz"] = None
-        stamps_for = lambda k: None  # noqa: E731
-    else:
-        stamps_for = stamps.get
+
+    def stamps_for(k):  # the image stamp a step must have arrived with (None: images not awaited)
+        return None if images == "none" else stamps.get(k)
     while last["state"] != 1 or last["camera_xz"] != stamps_for(1):
         ex.spin_once(timeout_sec=0.05)
     acts = actions(n)

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from kuka_cell import convert
 from kuka_cell.bag.common import BagError, fail, typestore
 
 KUKA_CAMS = ("camera_xz", "camera_yz")
@@ -22,11 +23,10 @@ REACHER_CAMS = ("camera",)
 
 
 def _image(msg) -> np.ndarray:
-    if msg.encoding not in ("rgb8", "bgr8") or len(msg.data) != msg.step * msg.height:
-        raise BagError(f"malformed image in bag ({msg.encoding}, {len(msg.data)} bytes)")
-    arr = np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.step)[:, : msg.width * 3]
-    arr = arr.reshape(msg.height, msg.width, 3)
-    return arr[:, :, ::-1] if msg.encoding == "bgr8" else arr
+    try:
+        return convert.image_array(msg)
+    except ValueError as exc:
+        raise BagError(f"malformed image in bag: {exc}") from None
 
 
 def triples_from_bag(bag: str) -> dict:

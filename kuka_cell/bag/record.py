@@ -77,13 +77,13 @@ class Recorder:
         return sum(self.counts.values())
 
     def discover(self) -> None:
-        from rclpy.event_handler import SubscriptionEventCallbacks
+        from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
         for topic, types in self.node.get_topic_names_and_types():
             if topic in self.connections or not (self.all_topics or topic in self.wanted):
                 continue
-            if topic.endswith("/_action/status") or "/_action/" in topic:
+            if "/_action/" in topic:  # action internals: record the action's own topics instead
                 continue
             infos = self.node.get_publishers_info_by_topic(topic)
             if not infos:
@@ -122,7 +122,7 @@ class Recorder:
             events = SubscriptionEventCallbacks(message_lost=on_lost)
             try:
                 sub = self.node.create_subscription(cls, topic, on_data, qos, raw=True, event_callbacks=events)
-            except Exception:  # an RMW without the message-lost event: record without loss counts
+            except UnsupportedEventTypeError:  # an RMW without the message-lost event: record without loss counts
                 sub = self.node.create_subscription(cls, topic, on_data, qos, raw=True)
             self._subs.append(sub)
             self.node.get_logger().info(f"recording {topic} [{msgtype}] ({'reliable' if reliable else 'best effort'}"

@@ -38,7 +38,6 @@ def qos_from_yaml(text: str) -> list[Qos]:
 
 def recover(mcap_path: Path):
     """(schemas, channels, messages) read from the start of an MCAP file up to its last complete record."""
-    from mcap.exceptions import McapError
     from mcap.records import Channel, Message, Schema
     from mcap.stream_reader import StreamReader
 
@@ -52,7 +51,7 @@ def recover(mcap_path: Path):
                     channels[rec.id] = rec
                 elif isinstance(rec, Message):
                     messages.append((rec.channel_id, rec.log_time, bytes(rec.data)))
-        except (McapError, EOFError, ValueError, OSError, Exception) as exc:  # a torn last record ends the file
+        except Exception as exc:  # a torn last record (McapError, EOFError, struct.error...) ends the file
             error = exc
     return schemas, channels, messages, error
 
