@@ -334,3 +334,26 @@ def test_unknown_topic_on_play_and_dataset_from_a_recorded_demo(ros, tmp_path):
     assert out.returncode == 2 and "exists already" in out.stderr
 
 
+
+
+def test_a_burst_on_a_reliable_topic_is_recorded_whole(ros, tmp_path):
+    """2000 messages published with no spinning in between: a KEEP_LAST reader would overwrite most of them."""
+    from kuka_cell_msgs.msg import GripperShift
+    from rclpy.node import Node
+    from rclpy.qos import HistoryPolicy
+
+    context, executor = ros
+    pub_node, rec_node = Node("burst", context=context), Node("bag_record", context=context)
+    executor.add_node(pub_node)
+    executor.add_node(rec_node)
+    pub = pub_node.create_publisher(GripperShift, "gripper_shift",
+                                    QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE))
+    rec = Recorder(rec_node, str(tmp_path / "burst"), topics=["gripper_shift"], discovery_period=0.05)
+    assert spin_until(executor, lambda: pub.get_subscription_count() > 0, 10.0)
+    spin_until(executor, lambda: False, 0.5)
+    n = 2000
+    for k in range(1, n + 1):
+        pub.publish(GripperShift(step=k))
+    assert spin_until(executor, lambda: rec.total == n, 30.0), rec.counts
+    rec.close()
+    assert _steps_in(tmp_path / "burst") == list(range(1, n + 1))
