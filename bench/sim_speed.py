@@ -38,7 +38,7 @@ def in_process(n, cameras):
     return n / dt
 
 
-def client(n, images="decoded"):
+def client(n, images="decoded", sim_pid=0):
     """Run in a separate process: drive sim_node in lockstep, waiting for both images of each step."""
     import rclpy
     from kuka_cell_msgs.msg import CellState, GripperShift
@@ -78,6 +78,10 @@ def client(n, images="decoded"):
     reset = node.create_client(ResetCell, "reset")
     if not reset.wait_for_service(timeout_sec=30):
         raise SystemExit("sim_node did not come up")
+    if PIN_MODE == "main" and sim_pid:
+        # only the main threads: the DDS threads of both processes stay free to run on either core
+        os.sched_setaffinity(sim_pid, {CPUS[0]})
+        os.sched_setaffinity(0, {CPUS[1]})
     while pub.get_subscription_count() == 0:
         ex.spin_once(timeout_sec=0.05)
     future = reset.call_async(ResetCell.Request(use_seed=True, seed=1))
@@ -115,17 +119,25 @@ def pin(core):
 
 
 PIN = True
-CPUS = sorted(os.sched_getaffinity(0))  # before any pinning, so children can be placed on other cores
+PIN_MODE = "main"
+# all cores this run may use, taken before any pinning (children inherit them through the environment)
+CPUS = [int(c) for c in os.environ.get("SIM_SPEED_CPUS", "").split(",") if c] or sorted(os.sched_getaffinity(0))
+os.environ["SIM_SPEED_CPUS"] = ",".join(map(str, CPUS))
+
+
+def unpin():
+    os.sched_setaffinity(0, CPUS)
 
 
 def through_node(n, images="decoded"):
     sim = subprocess.Popen([sys.executable, "-m", "kuka_sim.sim_node", "--ros-args", "-p", "max_steps:=100000",
                             "-p", "seed:=1", "-p", "publish_images:=always"],
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                           preexec_fn=(lambda: pin(0)) if PIN else None)
+                           preexec_fn=(lambda: pin(0)) if PIN and PIN_MODE == "process" else unpin)
     try:
-        out = subprocess.run([sys.executable, __file__, "--client", str(n), "--images", images]
-                             + ([] if PIN else ["--no-pin"]), capture_output=True, text=True, timeout=300)
+        out = subprocess.run([sys.executable, __file__, "--client", str(n), "--images", images, "--sim-pid", str(sim.pid),
+                              "--pin", PIN_MODE if PIN else "none"], capture_output=True, text=True, timeout=300,
+                             preexec_fn=unpin)
         if out.returncode != 0:
             raise SystemExit(out.stderr)
         return float(out.stdout.strip().splitlines()[-1])
@@ -137,35 +149,53 @@ def through_node(n, images="decoded"):
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--steps", type=int, default=300)
+    p.add_argument("--rounds", type=int, default=3, help="measurement rounds; medians are reported")
     p.add_argument("--client", type=int, default=0, help=argparse.SUPPRESS)
     p.add_argument("--images", default="decoded", help=argparse.SUPPRESS)
-    p.add_argument("--no-pin", action="store_true",
-                   help="let the OS place the processes (default: simulator and in-process runs on core 0, client on core 1)")
+    p.add_argument("--sim-pid", type=int, default=0, help=argparse.SUPPRESS)
+    p.add_argument("--pin", choices=("main", "process", "none"), default="main",
+                   help="main: pin the main threads (simulator and in-process runs on core 0, client on core 1) and "
+                        "let DDS threads run anywhere (default); process: pin whole processes; none: let the OS place them")
     opts = p.parse_args()
-    global PIN
-    PIN = not opts.no_pin
+    global PIN, PIN_MODE
+    PIN, PIN_MODE = opts.pin != "none", opts.pin
     if opts.client:
-        pin(1)
-        return client(opts.client, opts.images)
+        if PIN_MODE == "process":
+            pin(1)
+        return client(opts.client, opts.images, opts.sim_pid)
     pinned = pin(0)
     n = opts.steps
     no_cam = in_process(n, False)
-    cams_before = in_process(n, True)
-    graph = through_node(n)
-    raw = through_node(n, "raw")
-    state_only = through_node(n, "none")
-    cams_after = in_process(n, True)
-    cams = 0.5 * (cams_before + cams_after)  # measured before and after the graph runs, to average out drift
+    rows = {"decoded": [], "raw": [], "none": []}
+    baselines = []
+    for _ in range(opts.rounds):
+        # each round brackets its graph runs with in-process runs, so drift on the machine cancels
+        before = in_process(n, True)
+        graph = {mode: through_node(n, mode) for mode in rows}
+        after = in_process(n, True)
+        base = 0.5 * (before + after)
+        baselines.append(base)
+        for mode, rate in graph.items():
+            rows[mode].append((rate, rate / base))
+    cams = float(np.median(baselines))
+
+    def line(label, results):
+        rates, ratios = zip(*results)
+        spread = f"   (ratios {min(ratios):.2f}..{max(ratios):.2f})" if len(ratios) > 1 else ""
+        print(f"{label:<46}{np.median(rates):>10.1f}{np.median(ratios):>8.2f}{spread}")
+
+    print(f"{opts.rounds} round(s) of {n} steps; medians over rounds, each ratio against its own round's in-process figure")
     print(f"{'configuration':<46}{'steps/s':>10}{'ratio':>8}")
     print(f"{'in-process core, no cameras':<46}{no_cam:>10.1f}{no_cam / cams:>8.2f}")
     print(f"{'in-process core, two 128x128 cameras':<46}{cams:>10.1f}{1.0:>8.2f}"
-          f"   (before {cams_before:.1f}, after {cams_after:.1f})")
-    print(f"{'sim_node lockstep, client in another process':<46}{graph:>10.1f}{graph / cams:>8.2f}")
-    print(f"{'  same, client takes images raw (no decoding)':<46}{raw:>10.1f}{raw / cams:>8.2f}")
-    print(f"{'  same, client waits for cell_state only':<46}{state_only:>10.1f}{state_only / cams:>8.2f}")
-    print(f"graph overhead vs in-process with cameras: {100 * (cams / graph - 1):+.1f}% time per step"
-          f" ({'processes pinned to separate cores' if pinned else 'processes not pinned'})")
-
+          f"   (rounds {' '.join(f'{b:.1f}' for b in baselines)})")
+    line("sim_node lockstep, client in another process", rows["decoded"])
+    line("  same, client takes images raw (no decoding)", rows["raw"])
+    line("  same, client waits for cell_state only", rows["none"])
+    ratio = float(np.median([r for _, r in rows["decoded"]]))
+    how = {"main": "main threads pinned to separate cores", "process": "processes pinned to separate cores",
+           "none": "processes not pinned"}[PIN_MODE if pinned else "none"]
+    print(f"graph overhead vs in-process with cameras: {100 * (1 / ratio - 1):+.1f}% time per step ({how})")
 
 if __name__ == "__main__":
     main()

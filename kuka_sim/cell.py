@@ -72,14 +72,14 @@ class CellBase:
         self.sim_time = 0.0
         self.done = False
         self.last: StepResult | None = None
-        self._images: dict[str, np.ndarray] | None = None
+        self._images: dict[str, np.ndarray] = {}  # camera name -> image of the current state (see image())
         self._goal_images: dict[str, np.ndarray] | None = None
         self._cache: dict = {}  # measurements of the current physics state; see touch()
 
     def touch(self) -> None:
         """Forget cached measurements and images: call after anything moves bodies (simulation, resets, restores)."""
         self._cache.clear()
-        self._images = None
+        self._images = {}
 
     def cached(self, key: str, compute):
         """``compute()`` once per physics state (results are shared: callers must not modify them)."""
@@ -157,11 +157,21 @@ class CellBase:
         self.touch()
 
     # -- images --------------------------------------------------------------------
+    def image(self, name: str) -> np.ndarray:
+        """RGB uint8 (H, W, 3) of camera ``name`` at the current step, rendered once per step on demand."""
+        try:
+            return self._images[name]
+        except KeyError:
+            pass
+        cams = {c.name: c for c in self.cameras}
+        if name not in cams:
+            raise KeyError(f"no camera {name!r} in the {self.world} world (cameras: {', '.join(cams)})")
+        img = self._images[name] = render(self.client, cams[name], self.config.image_size)
+        return img
+
     def images(self) -> dict[str, np.ndarray]:
-        """Camera name -> RGB uint8 (H, W, 3) of the current step, rendered once per step on demand."""
-        if self._images is None:
-            self._images = {c.name: render(self.client, c, self.config.image_size) for c in self.cameras}
-        return self._images
+        """Camera name -> RGB uint8 (H, W, 3) of the current step, each rendered once per step on demand."""
+        return {c.name: self.image(c.name) for c in self.cameras}
 
     def goal_images(self) -> dict[str, np.ndarray]:
         """Camera name -> RGB uint8 image of the goal configuration, without disturbing the episode."""

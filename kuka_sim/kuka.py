@@ -268,6 +268,9 @@ class KukaCell(CellBase):
         return np.array([top[0], top[1], top[2] + BLOCK])
 
     def joint_state(self):
+        return self.cached("joint_state", self._read_joint_state)
+
+    def _read_joint_state(self):
         states = self.client.getJointStates(self.arm, JOINT_INDICES)
         return list(JOINT_NAMES), np.array([s[0] for s in states]), np.array([s[1] for s in states])
 

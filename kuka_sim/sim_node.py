@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 from kuka_cell_msgs.msg import CellState, EpisodeEvent, Features, GripperShift, JointShift
 from kuka_cell_msgs.srv import ResetCell, StepCell
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
@@ -26,6 +27,7 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability
 EVENTS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 STATUS = {"running": CellState.STATUS_RUNNING, "success": CellState.STATUS_SUCCESS,
           "failure": CellState.STATUS_FAILURE, "truncated": CellState.STATUS_TRUNCATED}
+_NO_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
 EVENT = {"success": EpisodeEvent.EVENT_SUCCEEDED, "failure": EpisodeEvent.EVENT_FAILED,
          "truncated": EpisodeEvent.EVENT_TRUNCATED}
 
@@ -85,24 +87,32 @@ class SimNode(Node):
         self._latest = None  # realtime: (shift vector, arrival time)
         self._holding = False
         self._infos = {}  # (camera, image size) -> CameraInfo, built once
+        self._stamp = (None, None)  # (simulation time, its builtin_interfaces/Time)
         self._make_interfaces()
         self._start_episode(None)
         if self.mode == "realtime":
             self.create_timer(1.0 / p["rate_hz"], self._tick)
 
     # -- interfaces -----------------------------------------------------------------------
+    def _publisher(self, msg_type, topic: str, qos: QoSProfile):
+        # No QoS-event handlers on the publishers: rclpy's default ones (two per publisher) are
+        # waitables that every executor iteration walks, which costs ~85 us of each lockstep step.
+        # A subscriber with incompatible QoS or type is still reported, by the subscriber's own
+        # default handlers; the command subscriptions keep theirs.
+        return self.create_publisher(msg_type, topic, qos, event_callbacks=_NO_EVENTS)
+
     def _make_interfaces(self) -> None:
-        self.pub_joints = self.create_publisher(convert.JointState, "joint_states", RELIABLE)
-        self.pub_clock = self.create_publisher(Clock, "clock", RELIABLE)
-        self.pub_state = self.create_publisher(CellState, "cell_state", RELIABLE)
-        self.pub_features = self.create_publisher(Features, "features", RELIABLE)
-        self.pub_events = self.create_publisher(EpisodeEvent, "episode_events", EVENTS)
+        pub = self._publisher
+        self.pub_joints = pub(convert.JointState, "joint_states", RELIABLE)
+        self.pub_clock = pub(Clock, "clock", RELIABLE)
+        self.pub_state = pub(CellState, "cell_state", RELIABLE)
+        self.pub_features = pub(Features, "features", RELIABLE)
+        self.pub_events = pub(EpisodeEvent, "episode_events", EVENTS)
         self.pub_images, self.pub_info, self.pub_goal = {}, {}, {}
         for cam in self.cell.cameras:
-            self.pub_images[cam.name] = self.create_publisher(convert.Image, f"{cam.name}/image_raw", qos_profile_sensor_data)
-            self.pub_info[cam.name] = self.create_publisher(convert.CameraInfo, f"{cam.name}/camera_info",
-                                                            qos_profile_sensor_data)
-            self.pub_goal[cam.name] = self.create_publisher(convert.Image, f"goal/{cam.name}/image_raw", LATCHED)
+            self.pub_images[cam.name] = pub(convert.Image, f"{cam.name}/image_raw", qos_profile_sensor_data)
+            self.pub_info[cam.name] = pub(convert.CameraInfo, f"{cam.name}/camera_info", qos_profile_sensor_data)
+            self.pub_goal[cam.name] = pub(convert.Image, f"goal/{cam.name}/image_raw", LATCHED)
         self.create_subscription(GripperShift, "gripper_shift", self._on_gripper_shift, RELIABLE)
         self.create_subscription(JointShift, "joint_shift", self._on_joint_shift, RELIABLE)
         self.create_service(ResetCell, "reset", self._on_reset)
@@ -143,7 +153,11 @@ class SimNode(Node):
         return True, ""
 
     def stamp(self):
-        return convert.to_time(self.time_offset + self.cell.sim_time)
+        """The current step's stamp (one Time per simulation time; every message of a step shares it)."""
+        t = self.time_offset + self.cell.sim_time
+        if self._stamp[0] != t:
+            self._stamp = (t, convert.to_time(t))
+        return self._stamp[1]
 
     # -- publishing ---------------------------------------------------------------------------
     def _images_wanted(self) -> bool:
@@ -208,19 +222,25 @@ class SimNode(Node):
         return msg
 
     def _publish_step(self) -> None:
+        """One step's messages, cheapest first: everything that needs no rendering (clock, joint
+        states, features, cell_state, camera_info), then each image as soon as it is rendered.
+        A feature-based agent thus gets its observation before the cameras are rendered, and an
+        image subscriber decodes one camera while the node renders the other. Clients match
+        messages by stamp or step, not by arrival order (docs/interfaces.md)."""
         stamp = self.stamp()
         self.pub_clock.publish(Clock(clock=stamp))
         names, pos, vel = self.cell.joint_state()
         self.pub_joints.publish(convert.joint_state_msg(names, pos, vel, stamp))
-        if self._images_wanted():
-            for cam in self.cell.cameras:
-                frame = f"{cam.name}_optical"
-                self.pub_images[cam.name].publish(convert.image_msg(self.cell.images()[cam.name], stamp, frame))
-                info = self._camera_info(cam)
-                info.header.stamp = stamp
-                self.pub_info[cam.name].publish(info)
         self.pub_features.publish(self.features_msg())
         self.pub_state.publish(self.cell_state())
+        if not self._images_wanted():
+            return
+        for cam in self.cell.cameras:
+            info = self._camera_info(cam)
+            info.header.stamp = stamp
+            self.pub_info[cam.name].publish(info)
+        for cam in self.cell.cameras:
+            self.pub_images[cam.name].publish(convert.image_msg(self.cell.image(cam.name), stamp, f"{cam.name}_optical"))
 
     # -- commands -------------------------------------------------------------------------------
     def _reject(self, why: str) -> None:

@@ -166,7 +166,7 @@ def test_goal_images_do_not_disturb_the_episode():
         before = cell.images()["camera_xz"].copy(), cell.block_poses()[0].copy()
         goal = cell.goal_images()
         assert goal["camera_xz"].dtype == np.uint8 and goal["camera_xz"].shape == (128, 128, 3)
-        cell._images = None  # force a fresh render
+        cell.touch()  # force a fresh render
         np.testing.assert_array_equal(cell.images()["camera_xz"], before[0])
         np.testing.assert_array_equal(cell.block_poses()[0], before[1])
         assert not np.array_equal(goal["camera_xz"], before[0])
