@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 from conftest import spin_until
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 
 from kuka_cell import convert
-from kuka_cell.bag.common import BagError
+from kuka_cell.bag.common import BagError, to_bag_qos
 from kuka_cell.bag.play import Player
 from kuka_cell.bag.record import Recorder
 
@@ -49,7 +49,7 @@ def contract_samples(k: int):
     ]
 
 
-def record_samples(ros, path, n, storage="mcap"):
+def record_samples(ros, path, n, storage="mcap", **recorder_options):
     from rclpy.node import Node
 
     context, executor = ros
@@ -64,7 +64,7 @@ def record_samples(ros, path, n, storage="mcap"):
     wire = {t: [] for t in pubs}  # what an independent raw subscriber receives over DDS
     for t, m, q in samples:
         watch_node.create_subscription(type(m), t, lambda d, t=t: wire[t].append(bytes(d)), q, raw=True)
-    rec = Recorder(rec_node, str(path), storage, discovery_period=0.05)
+    rec = Recorder(rec_node, str(path), storage, discovery_period=0.05, **recorder_options)
     assert spin_until(executor, lambda: all(p.get_subscription_count() > 1 for p in pubs.values()), 15.0), \
         sorted(rec.connections)
     sent = {t: [] for t in pubs}
@@ -106,7 +106,7 @@ def test_every_contract_type_recorded_exactly_and_byte_identical(ros, tmp_path):
     assert [s.step for s in states] == list(range(1, n + 1)) and states[2].status_reason == "s3"
     assert len(states[0].block_poses) == 3
     # decoded by the mcap library's ROS 2 decoder, also from the stored definitions
-    with open(bag / "bag.mcap", "rb") as f:
+    with open(bag / "bag_0.mcap", "rb") as f:
         decoded = {}
         for schema, channel, _, msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
             decoded.setdefault(channel.topic, []).append((schema.name, msg))
@@ -122,7 +122,7 @@ def test_sqlite3_storage_on_request(ros, tmp_path):
 
     bag = tmp_path / "sq"
     record_samples(ros, bag, 2, storage="sqlite3")
-    assert (bag / "sq.db3").exists()
+    assert (bag / "sq_0.db3").exists() and not (bag / "sq_0").exists()
     with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         feats = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages() if c.topic == "/features"]
     assert [f.step for f in feats] == [1, 2]
@@ -251,7 +251,7 @@ def test_kill_9_mid_record_loses_at_most_one_flush_interval(ros, tmp_path):
     lost = last - steps[-1]
     print(f"kill -9: published {last}, recovered {len(steps)}, lost {lost} (flush interval {flush} s at {rate} Hz)")
     assert 0 <= lost <= rate * (flush + 0.5)  # one flush interval plus scheduling slack
-    assert (bag / "killed.mcap.orig").exists()
+    assert (bag / "killed_0.mcap.orig").exists() and not (bag / "killed_0").exists()
 
 
 def test_clear_errors_for_existing_path_corrupt_bag_unknown_topic(ros, tmp_path):
@@ -357,3 +357,110 @@ def test_a_burst_on_a_reliable_topic_is_recorded_whole(ros, tmp_path):
     assert spin_until(executor, lambda: rec.total == n, 30.0), rec.counts
     rec.close()
     assert _steps_in(tmp_path / "burst") == list(range(1, n + 1))
+
+
+def _meta(bag):
+    import yaml
+
+    return yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+
+
+def test_split_by_size_gives_complete_files_that_read_as_one_bag(ros, tmp_path):
+    from mcap.reader import make_reader
+    from rosbags.rosbag2 import Reader
+
+    bag, limit = tmp_path / "sized", 120_000  # one round of samples is ~100 kB (two 49 kB images)
+    sent, wire, report = record_samples(ros, bag, 6, max_bag_size=limit)
+    meta = _meta(bag)
+    files = meta["relative_file_paths"]
+    assert len(files) >= 4 and files == [f"sized_{i}.mcap" for i in range(len(files))], files
+    assert sorted(p.name for p in bag.iterdir()) == sorted(files + ["metadata.yaml"])  # no writing folders left
+    assert report["files"] == files
+    assert meta["message_count"] == report["total"] == sum(f["message_count"] for f in meta["files"])
+    assert {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]} == \
+        report["messages"]
+    for entry in meta["files"]:  # each file is a complete MCAP on its own, within the size limit
+        with open(bag / entry["path"], "rb") as f:
+            reader = make_reader(f)
+            assert reader.get_summary().statistics.message_count == entry["message_count"]
+            data = sum(len(m.data) for _, _, m in reader.iter_messages())
+        assert data <= limit or entry["message_count"] == 1, (entry, data)
+    got = {}
+    with Reader(bag) as reader:  # the files in order are the recording, byte for byte
+        for conn, _, raw in reader.messages():
+            got.setdefault(conn.topic.lstrip("/"), []).append(bytes(raw))
+    assert got == wire
+
+
+def test_split_by_duration_and_kill_9_after_a_split(ros, tmp_path):
+    import yaml
+
+    from kuka_cell.bag.play import open_bag
+
+    # closed normally: every file spans at most the limit, and together they hold every step
+    bag = tmp_path / "timed"
+    proc = _recorder_process(bag, "--max-bag-duration", "0.5", "gripper_shift")
+    last = _publish_numbered(ros, proc, 1.8, 50.0)
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    meta = _meta(bag)
+    assert len(meta["files"]) >= 3, meta["relative_file_paths"]
+    assert all(f["duration"]["nanoseconds"] < 0.5e9 for f in meta["files"])
+    steps = _steps_in(bag)
+    assert steps and steps == list(range(steps[0], last + 1)) and steps[0] <= 5
+    assert "timed_0.mcap" in out and f"/gripper_shift: {len(steps)}" in out
+    # killed after some splits: the finished files stay described; repair adds the one being written
+    bag = tmp_path / "cut"
+    proc = _recorder_process(bag, "--max-bag-duration", "0.5", "--flush-interval", "0.25", "gripper_shift")
+    last = _publish_numbered(ros, proc, 2.0, 50.0, kill_at=1.6)
+    proc.communicate(timeout=30)
+    finished = _meta(bag)["relative_file_paths"]
+    assert len(finished) >= 2
+    reader = open_bag(str(bag))  # readable as it is: the finished files
+    reader.close()
+    unfinished = [p for p in bag.iterdir() if p.is_dir()]
+    assert len(unfinished) == 1
+    out = subprocess.run([str(VENV_BIN / "kuka-cell"), "bag-repair", str(bag)], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["relative_file_paths"][:len(finished)] == finished
+    assert len(meta["relative_file_paths"]) == len(finished) + 1
+    assert (bag / f"{unfinished[0].name}.mcap.orig").exists() and not unfinished[0].exists()
+    steps = _steps_in(bag)
+    assert steps == list(range(steps[0], steps[-1] + 1)), "recovered messages must be gap-free across files"
+    assert 0 <= last - steps[-1] <= 50.0 * (0.25 + 0.5)
+    again = subprocess.run([str(VENV_BIN / "kuka-cell"), "bag-repair", str(bag)], capture_output=True, text=True,
+                           timeout=60)
+    assert again.returncode == 2 and "nothing to repair" in again.stderr
+
+
+def test_loop_plays_the_bag_again_in_order(ros, tmp_path):
+    from kuka_cell_msgs.msg import GripperShift
+    from rclpy.node import Node
+
+    from kuka_cell.bag.split import SplitWriter
+
+    bag = tmp_path / "loop"
+    writer = SplitWriter(bag)  # a five-message bag, 10 ms apart
+    h = writer.add_connection("/gripper_shift", "kuka_cell_msgs/msg/GripperShift", [to_bag_qos(RELIABLE)])
+    for k in range(1, 6):
+        writer.write(h, 1_000_000_000 + k * 10_000_000, serialize_message(GripperShift(step=k)))
+    writer.close()
+    context, executor = ros
+    node = Node("loop_watch", context=context)
+    executor.add_node(node)
+    got = []
+    node.create_subscription(GripperShift, "gripper_shift", lambda m: got.append(m.step), RELIABLE)
+    proc = subprocess.Popen([str(VENV_BIN / "kuka-cell"), "bag-play", str(bag), "--loop", "--wait-for-subscribers", "20"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert spin_until(executor, lambda: len(got) >= 15, 30.0), got
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    assert got[:15] == [1, 2, 3, 4, 5] * 3
+    assert int(out.split("published ")[1].split()[0]) >= 15

@@ -19,6 +19,7 @@ from pathlib import Path
 from kuka_cell.params import ParamSpec, help_text
 
 from .common import BagError, fail, import_type, to_rclpy_qos
+from .split import unfinished_files
 
 SPECS = [
     ParamSpec("bag", "", "bag folder to play (required)"),
@@ -53,6 +54,10 @@ def open_bag(path: str):
         reader.open()
     except (ReaderError, OSError, KeyError, ValueError) as exc:
         raise BagError(f"{p} is not a readable rosbag2 bag: {exc}") from None
+    unfinished = unfinished_files(p)
+    if unfinished:
+        print(f"note: {p} also has an unfinished file ({', '.join(f.name for f in unfinished)}), not read: it is still "
+              f"being recorded, or its recorder was killed (then run 'kuka-cell bag-repair {p}')", file=sys.stderr)
     return reader
 
 
@@ -117,14 +122,6 @@ class Player:
         if timing == "lockstep" and previous is not None:
             self.pubs[previous].wait_for_all_acked(Duration(seconds=lockstep_timeout))
         return self.published
-
-    def rewind(self) -> None:
-        """Reopen the bag for another pass (--loop); the publishers stay."""
-        path = self.reader.path
-        wanted = {c.id for c in self.connections}
-        self.reader.close()
-        self.reader = open_bag(str(path))
-        self.connections = [c for c in self.reader.connections if c.id in wanted]
 
     def close(self):
         self.reader.close()
@@ -194,8 +191,7 @@ def main(args=None, prog="bag_play") -> int:
         while True:
             player.play(executor, p["timing"], p["rate"], clock_pub, lambda: bool(stop), p["lockstep_timeout"])
             if not p["loop"] or stop:
-                break
-            player.rewind()
+                break  # with --loop: again from the start (each play() reads the bag anew)
         print(f"bag_play: published {player.published} messages from {p['bag']}")
         return 0
     except (BagError, ValueError, InvalidParameterValueException, InvalidParameterTypeException) as exc:

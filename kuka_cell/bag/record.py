@@ -9,6 +9,12 @@ images are kept). SIGINT/SIGTERM close the bag with complete metadata. With MCAP
 pending chunk is written and flushed every ``flush_interval`` seconds, so after a crash
 or ``kill -9`` the file stays readable up to the last flush: ``kuka-cell bag-repair BAG``
 rebuilds its index and metadata. Never overwrites: an existing output path is an error.
+
+Files are named as ros2 bag names them (``BAG/BAG_0.mcap``, ...): with ``max_bag_size`` or
+``max_bag_duration`` the recording moves on to a new file when the current one holds that
+much message data or spans that long, and ``metadata.yaml`` lists every file (see split.py).
+Latched (transient-local) messages are stored once, in the file that was open when they
+arrived, as with ros2 bag.
 """
 from __future__ import annotations
 
@@ -21,6 +27,7 @@ from pathlib import Path
 from kuka_cell.params import ParamSpec, help_text
 
 from .common import CONTRACT_TOPICS, BagError, fail, import_type, to_bag_qos, typestore
+from .split import SplitError, SplitWriter
 
 SPECS = [
     ParamSpec("output", "", "bag folder to create (required; must not exist)"),
@@ -30,6 +37,10 @@ SPECS = [
     ParamSpec("all_topics", False, "record every topic in the graph (overrides topics)"),
     ParamSpec("flush_interval", 1.0, "MCAP: write and flush the pending chunk this often (s); bounds crash loss",
               min=0.05, max=3600.0),
+    ParamSpec("max_bag_size", 0, "start a new file when the current one holds this many bytes of message data "
+              "(0: one file)", min=0, max=2**62),
+    ParamSpec("max_bag_duration", 0.0, "start a new file when the current one spans this many seconds "
+              "(0: one file)", min=0.0, max=1e9),
     ParamSpec("duration", 0.0, "stop after this many seconds (0: until SIGINT/SIGTERM)", min=0.0, max=1e9),
     ParamSpec("max_messages", 0, "stop after this many messages in all (0: no limit)", min=0, max=2**62),
     ParamSpec("discovery_period", 0.2, "look for new topics in the graph this often (s)", min=0.01, max=60.0),
@@ -40,10 +51,8 @@ class Recorder:
     """A node that subscribes raw to topics and writes what it receives to a rosbags Writer."""
 
     def __init__(self, node, output: str, storage: str = "mcap", topics: list[str] | None = None,
-                 all_topics: bool = False, flush_interval: float = 1.0, discovery_period: float = 0.2):
-        from rosbags.rosbag2 import StoragePlugin, Writer
-        from rosbags.rosbag2.errors import WriterError
-
+                 all_topics: bool = False, flush_interval: float = 1.0, discovery_period: float = 0.2,
+                 max_bag_size: int = 0, max_bag_duration: float = 0.0):
         self.node = node
         self.path = Path(output)
         if not output:
@@ -53,13 +62,11 @@ class Recorder:
         self.all_topics = all_topics
         wanted = list(topics or CONTRACT_TOPICS)
         self.wanted = {node.resolve_topic_name(t) for t in wanted}
-        plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
-        self.writer = Writer(self.path, version=9, storage_plugin=plugin)
+        typestore()  # fails early, before creating anything, if our message definitions are missing
         try:
-            self.writer.open()
-        except WriterError as exc:
+            self.writer = SplitWriter(self.path, storage, max_bag_size, int(round(max_bag_duration * 1e9)))
+        except SplitError as exc:
             raise BagError(str(exc)) from None
-        self.store = typestore()
         self.connections = {}  # topic -> rosbags Connection
         self.counts: dict[str, int] = {}
         self.lost: dict[str, int] = {}
@@ -69,7 +76,7 @@ class Recorder:
         self._subs = []
         self.discover()
         node.create_timer(discovery_period, self.discover)
-        if plugin == StoragePlugin.MCAP:
+        if storage == "mcap":
             node.create_timer(flush_interval, self.flush)
 
     @property
@@ -103,8 +110,8 @@ class Recorder:
                              depth=max(1000, max(i.qos_profile.depth for i in infos)),
                              reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
-            conn = self.writer.add_connection(topic, msgtype, typestore=self.store,
-                                              offered_qos_profiles=[to_bag_qos(i.qos_profile) for i in infos[:1]])
+            conn = self.writer.add_connection(topic, msgtype, offered_qos_profiles=[to_bag_qos(i.qos_profile)
+                                                                                    for i in infos[:1]])
             self.connections[topic] = conn
             self.counts[topic] = 0
             self.lost[topic] = 0
@@ -130,12 +137,8 @@ class Recorder:
 
     def flush(self) -> None:
         """MCAP: write the pending chunk and flush the file, so a crash loses at most one interval."""
-        storage = getattr(self.writer, "storage", None)
-        if storage is None or not hasattr(storage, "close_chunk"):
-            return
-        if storage.chunk.bio.tell():
-            storage.close_chunk()
-        storage.bio.flush()
+        if not self.closed:
+            self.writer.flush()
 
     def close(self) -> dict:
         if not self.closed:
@@ -145,12 +148,15 @@ class Recorder:
 
     def report(self) -> dict:
         return {"path": str(self.path), "messages": dict(self.counts), "lost": dict(self.lost),
-                "bytes": self.bytes, "duration_s": time.monotonic() - self.t0, "total": self.total}
+                "bytes": self.bytes, "duration_s": time.monotonic() - self.t0, "total": self.total,
+                "files": self.writer.files if self.closed else None}
 
 
 def print_report(rep: dict, out=sys.stdout) -> None:
+    files = rep.get("files") or []
     print(f"bag_record: wrote {rep['path']}: {rep['total']} messages, {rep['bytes'] / 1e6:.2f} MB of message data "
-          f"in {rep['duration_s']:.1f} s", file=out)
+          f"in {rep['duration_s']:.1f} s, {len(files)} file{'s' if len(files) != 1 else ''} ({', '.join(files)})",
+          file=out)
     for topic, n in sorted(rep["messages"].items()):
         lost = rep["lost"].get(topic, 0)
         print(f"  {topic}: {n}" + (f" (lost {lost})" if lost else ""), file=out)
@@ -167,6 +173,8 @@ def parse(args, prog):
     p.add_argument("--duration", type=float)
     p.add_argument("--max-messages", type=int)
     p.add_argument("--flush-interval", type=float)
+    p.add_argument("-b", "--max-bag-size", type=int, help="split: bytes of message data per file")
+    p.add_argument("-d", "--max-bag-duration", type=float, help="split: seconds per file")
     p.add_argument("topics", nargs="*", help="topics to record (default: the interface contract)")
     argv = sys.argv[1:] if args is None else list(args)
     cut = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
@@ -185,7 +193,8 @@ def main(args=None, prog="bag_record") -> int:
 
     overrides = []
     for name, value in (("output", opts.output), ("storage", opts.storage), ("duration", opts.duration),
-                        ("max_messages", opts.max_messages), ("flush_interval", opts.flush_interval)):
+                        ("max_messages", opts.max_messages), ("flush_interval", opts.flush_interval),
+                        ("max_bag_size", opts.max_bag_size), ("max_bag_duration", opts.max_bag_duration)):
         if value is not None:
             overrides.append(Parameter(name, value=value))
     if opts.topics:
@@ -205,7 +214,7 @@ def main(args=None, prog="bag_record") -> int:
         p = declare(node, SPECS)
         topics = [t.strip() for t in p["topics"].split(",") if t.strip()]
         recorder = Recorder(node, p["output"], p["storage"], topics or None, p["all_topics"], p["flush_interval"],
-                            p["discovery_period"])
+                            p["discovery_period"], p["max_bag_size"], p["max_bag_duration"])
         executor.add_node(node)
         t_end = time.monotonic() + p["duration"] if p["duration"] > 0 else float("inf")
         while not stop and time.monotonic() < t_end and not (p["max_messages"] and recorder.total >= p["max_messages"]):

@@ -1,10 +1,12 @@
-"""bag-repair: make a bag whose recorder crashed or was killed (no metadata.yaml) readable again.
+"""bag-repair: make a bag whose recorder crashed or was killed readable again.
 
-Reads the MCAP file record by record up to its last complete record (everything the
-recorder had flushed), writes a complete bag (index, summary, metadata.yaml) with the
-same topics, types, definitions, QoS and timestamps, and keeps the damaged file beside
-it as ``<name>.mcap.orig``. Nothing is overwritten: a bag that already has metadata is
-left alone. Prints how many messages were recovered per topic.
+The file the recorder was writing (``BAG/BAG_k/BAG_k.mcap``, see split.py; or a lone MCAP
+file without metadata) is read record by record up to its last complete record
+(everything the recorder had flushed) and rewritten as a complete file (index, summary)
+with the same topics, types, definitions, QoS and timestamps, as ``BAG/BAG_k.mcap``; the
+damaged file is kept beside it as ``BAG_k.mcap.orig``. ``metadata.yaml`` is then written
+over every file, the finished splits included. Nothing is overwritten, and a bag whose
+metadata describes all its files is left alone. Prints how many messages were recovered.
 """
 from __future__ import annotations
 
@@ -16,6 +18,7 @@ import yaml
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
 from .common import BagError, fail, typestore
+from .split import finish_file, read_metadata, unfinished_files, write_metadata
 
 
 def qos_from_yaml(text: str) -> list[Qos]:
@@ -56,29 +59,25 @@ def recover(mcap_path: Path):
     return schemas, channels, messages, error
 
 
-def repair(bag: str) -> dict:
+def _order(p: Path) -> tuple:
+    """Sort key: the split index of NAME_k.mcap (files without one first, by name)."""
+    stem = p.name.split(".")[0]
+    tail = stem.rsplit("_", 1)[-1]
+    return (int(tail) if tail.isdigit() else -1, p.name)
+
+
+def rebuild(src: Path, name: str, work: Path) -> tuple[Path, dict, str]:
+    """Rewrite the readable prefix of ``src`` as a complete bag in ``work/<stem of name>``;
+    returns (its folder, messages per topic, where reading stopped)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import get_types_from_msg
 
-    path = Path(bag)
-    if not path.is_dir():
-        raise BagError(f"{path} is not a bag folder")
-    if (path / "metadata.yaml").exists():
-        raise BagError(f"{path} has metadata.yaml already; nothing to repair")
-    files = sorted(path.glob("*.mcap"))
-    if not files:
-        raise BagError(f"{path} has no .mcap file (only MCAP bags can be repaired)")
-    if len(files) > 1:
-        raise BagError(f"{path} has several .mcap files: {[f.name for f in files]}")
-    schemas, channels, messages, error = recover(files[0])
+    schemas, channels, messages, error = recover(src)
     if not channels:
-        raise BagError(f"{files[0]} holds no complete channel record: nothing to recover")
+        raise BagError(f"{src} holds no complete channel record: nothing to recover")
     store = typestore()
-    work = path.parent / f".{path.name}.repairing"
-    if work.exists():
-        shutil.rmtree(work)
-    tmp = work / path.name  # the writer names its file and metadata after the folder
-    writer = Writer(tmp, version=9, storage_plugin=StoragePlugin.MCAP)
+    folder = work / Path(name).stem  # the writer names its file and metadata after the folder
+    writer = Writer(folder, version=9, storage_plugin=StoragePlugin.MCAP)
     writer.open()
     conns, counts = {}, {}
     for cid, ch in sorted(channels.items()):
@@ -94,25 +93,77 @@ def repair(bag: str) -> dict:
             writer.write(conns[cid], stamp, data)
             counts[channels[cid].topic] += 1
     writer.close()
-    original = files[0].with_name(files[0].name + ".orig")
-    files[0].rename(original)
-    for item in tmp.iterdir():
-        item.rename(path / item.name)
-    shutil.rmtree(work)
-    return {"bag": str(path), "messages": counts, "total": sum(counts.values()), "original": str(original),
-            "stopped_at": repr(error) if error else "end of file"}
+    return folder, counts, repr(error) if error else "end of file"
+
+
+def repair(bag: str) -> dict:
+    """Rebuild every storage file of ``bag`` that its metadata does not describe (the file a killed
+    recorder was writing, left in its ``BAG_k/`` folder, or a lone file with no metadata at all),
+    keeping each damaged original as ``<file>.orig``, then rewrite metadata.yaml over all files."""
+    path = Path(bag)
+    if not path.is_dir():
+        raise BagError(f"{path} is not a bag folder")
+    meta_path = path / "metadata.yaml"
+    parts = [read_metadata(meta_path)] if meta_path.exists() else []
+    described = {f for p in parts for f in p["relative_file_paths"]}
+    unfinished = unfinished_files(path)
+    orphans = [f for f in path.glob("*.mcap") if f.name not in described]
+    if any(f.suffix == ".db3" for f in unfinished) or (not parts and not orphans and list(path.glob("*.db3"))):
+        raise BagError(f"{path}: only MCAP bags can be repaired (sqlite3 storage is not)")
+    todo = sorted(orphans + unfinished, key=_order)
+    if not todo:
+        if parts:
+            raise BagError(f"{path} has metadata.yaml for all its files already; nothing to repair")
+        raise BagError(f"{path} has no .mcap file (only MCAP bags can be repaired)")
+    work = path.parent / f".{path.name}.repairing"
+    if work.exists():
+        shutil.rmtree(work)
+    counts: dict[str, int] = {}
+    stops, originals = [], []
+    try:
+        for src in todo:
+            name = src.name  # NAME_k.mcap, in the bag folder whether it was finished or not
+            original = path / f"{name}.orig"
+            try:
+                folder, got, stop = rebuild(src, name, work)
+            except BagError:
+                if src.parent == path or (not parts and src == todo[-1]):
+                    raise
+                # a split killed before its first flush holds nothing: keep it for inspection, describe the rest
+                src.rename(original)
+                shutil.rmtree(src.parent)
+                originals.append(str(original))
+                stops.append(f"{name}: nothing flushed yet, dropped")
+                continue
+            if original.exists():
+                raise BagError(f"{original} exists already; not overwriting")
+            src.rename(original)
+            if src.parent != path:
+                shutil.rmtree(src.parent)  # the unfinished file's writing folder
+            parts.append(finish_file(path, folder))
+            originals.append(str(original))
+            stops.append(f"{name}: {stop}")
+            for topic, n in got.items():
+                counts[topic] = counts.get(topic, 0) + n
+    finally:
+        if work.exists():
+            shutil.rmtree(work)
+    parts.sort(key=lambda p: _order(Path(p["relative_file_paths"][0])))
+    write_metadata(path, parts)
+    return {"bag": str(path), "messages": counts, "total": sum(counts.values()), "original": ", ".join(originals),
+            "stopped_at": "; ".join(stops), "files": [f for p in parts for f in p["relative_file_paths"]]}
 
 
 def main(args=None, prog="kuka-cell bag-repair") -> int:
     p = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
-    p.add_argument("bag", help="bag folder without metadata.yaml")
+    p.add_argument("bag", help="bag folder whose recorder was killed")
     opts = p.parse_args(args)
     try:
         rep = repair(opts.bag)
     except BagError as exc:
         return fail(prog, exc)
     print(f"bag-repair: {rep['bag']}: recovered {rep['total']} messages (reading stopped at: {rep['stopped_at']}); "
-          f"the damaged file is kept as {rep['original']}")
+          f"the damaged file is kept as {rep['original']}; metadata.yaml now lists {', '.join(rep['files'])}")
     for topic, n in sorted(rep["messages"].items()):
         print(f"  {topic}: {n}")
     return 0
