@@ -2,10 +2,14 @@
 rate a plain raw subscriber receives from the same publisher, in the same run, with loss.
 
 A publisher process sends N pairs of 128x128 rgb8 images (camera_xz, camera_yz) as fast as
-reliable delivery allows (KEEP_ALL, so nothing is overwritten). Run 1: a raw subscriber
-process counts them. Run 2: ``kuka-cell bag-record`` records them; the bag is read back.
+reliable delivery allows (KEEP_ALL on both sides, so a slow consumer back-pressures the
+publisher instead of losing messages). Run 1: a raw subscriber process counts them. Run 2:
+``kuka-cell bag-record`` records them; the bag is read back and counted. Rates are measured
+at the consumer: messages / (last receipt - first receipt), from the consumer's own clock
+(for the recorder, the receive timestamps it stored in the bag). Rounds alternate the two
+runs; medians are reported.
 
-    .venv/bin/python bench/record_speed.py [--pairs 1000] [--storage mcap]
+    .venv/bin/python bench/record_speed.py [--pairs 1000] [--storage mcap] [--rounds 3]
 """
 from __future__ import annotations
 
@@ -91,9 +95,9 @@ def run_raw(n):
     sub = subprocess.Popen([sys.executable, __file__, "--sink", str(n)], stdout=subprocess.PIPE, text=True)
     pub = subprocess.Popen([sys.executable, __file__, "--publish", str(n)], stdout=subprocess.PIPE, text=True)
     out, _ = sub.communicate(timeout=600)
-    pub_out, _ = pub.communicate(timeout=120)
-    count, nbytes, _ = out.split()
-    return int(count), int(nbytes), float(pub_out.split()[-1])
+    pub.communicate(timeout=120)
+    count, nbytes, span = out.split()
+    return int(count), int(nbytes), float(span)
 
 
 def run_record(n, storage):
@@ -113,14 +117,17 @@ def run_record(n, storage):
             raise SystemExit(err)
         with Reader(bag) as reader:
             count = reader.message_count
+            stamps = [t for _, t, _ in reader.messages()]
         size = sum(f.stat().st_size for f in bag.iterdir())
-        return count, size, float(pub_out.split()[-1]), out
+        span = (max(stamps) - min(stamps)) * 1e-9 if len(stamps) > 1 else float("nan")
+        return count, size, span
 
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--pairs", type=int, default=1000)
     p.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"))
+    p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--publish", type=int, default=0, help=argparse.SUPPRESS)
     p.add_argument("--sink", type=int, default=0, help=argparse.SUPPRESS)
     opts = p.parse_args()
@@ -129,16 +136,21 @@ def main():
     if opts.sink:
         return sink(opts.sink)
     n = opts.pairs
-    raw_count, raw_bytes, raw_span = run_raw(n)
-    rec_count, rec_size, rec_span, _ = run_record(n, opts.storage)
-    raw_rate, rec_rate = raw_count / 2 / raw_span, rec_count / 2 / rec_span
-    print(f"{n} camera pairs (2 x 128x128 rgb8, {raw_bytes / raw_count / 1e3:.1f} kB a message), reliable KEEP_ALL;"
-          " rates = pairs / (first publish -> all acknowledged)")
+    raw, rec = [], []
+    for _ in range(opts.rounds):
+        count, nbytes, span = run_raw(n)
+        raw.append((count / 2 / span, nbytes / span / 1e6, 2 * n - count))
+        count, size, span = run_record(n, opts.storage)
+        rec.append((count / 2 / span, size / span / 1e6, 2 * n - count))
+    med = lambda rows, i: float(np.median([r[i] for r in rows]))  # noqa: E731
+    ratios = [r[0] / w[0] for r, w in zip(rec, raw)]
+    print(f"{n} camera pairs (2 x 128x128 rgb8, {nbytes / (2 * n - raw[-1][2]) / 1e3:.1f} kB a message), reliable "
+          f"KEEP_ALL; {opts.rounds} round(s), medians; rates measured at the consumer (first -> last receipt)")
     print(f"{'':<32}{'pairs/s':>10}{'MB/s':>9}{'lost':>7}{'ratio':>8}")
-    print(f"{'raw subscriber':<32}{raw_rate:>10.1f}{raw_bytes / raw_span / 1e6:>9.1f}{2 * n - raw_count:>7d}{1.0:>8.2f}")
-    print(f"{'bag_record (' + opts.storage + ')':<32}{rec_rate:>10.1f}{rec_size / rec_span / 1e6:>9.1f}"
-          f"{2 * n - rec_count:>7d}{rec_rate / raw_rate:>8.2f}")
-
+    print(f"{'raw subscriber':<32}{med(raw, 0):>10.1f}{med(raw, 1):>9.1f}{max(r[2] for r in raw):>7d}{1.0:>8.2f}")
+    print(f"{'bag_record (' + opts.storage + ')':<32}{med(rec, 0):>10.1f}{med(rec, 1):>9.1f}"
+          f"{max(r[2] for r in rec):>7d}{float(np.median(ratios)):>8.2f}   (ratios {min(ratios):.2f}..{max(ratios):.2f};"
+          " MB/s of bag file)")
 
 if __name__ == "__main__":
     main()
