@@ -1,8 +1,10 @@
 """Steps per second of the simulator: in-process without cameras, with two cameras, and
 through sim_node in lockstep driven by a client in a separate process. Ratios are against
-the in-process figure with cameras, measured in the same run.
+the in-process figure with cameras, measured in the same run: each round brackets its
+graph runs with two in-process runs, and medians over rounds are reported, because this
+2-vCPU VM drifts by several percent within a minute.
 
-    .venv/bin/python bench/sim_speed.py [--steps 300]
+    .venv/bin/python bench/sim_speed.py [--steps 300] [--rounds 3] [--pin process|main|none]
 """
 from __future__ import annotations
 
@@ -119,7 +121,7 @@ def pin(core):
 
 
 PIN = True
-PIN_MODE = "main"
+PIN_MODE = "process"
 # all cores this run may use, taken before any pinning (children inherit them through the environment)
 CPUS = [int(c) for c in os.environ.get("SIM_SPEED_CPUS", "").split(",") if c] or sorted(os.sched_getaffinity(0))
 os.environ["SIM_SPEED_CPUS"] = ",".join(map(str, CPUS))
@@ -153,9 +155,10 @@ def main():
     p.add_argument("--client", type=int, default=0, help=argparse.SUPPRESS)
     p.add_argument("--images", default="decoded", help=argparse.SUPPRESS)
     p.add_argument("--sim-pid", type=int, default=0, help=argparse.SUPPRESS)
-    p.add_argument("--pin", choices=("main", "process", "none"), default="main",
-                   help="main: pin the main threads (simulator and in-process runs on core 0, client on core 1) and "
-                        "let DDS threads run anywhere (default); process: pin whole processes; none: let the OS place them")
+    p.add_argument("--pin", choices=("process", "main", "none"), default="process",
+                   help="process: the simulator process and the in-process runs on core 0, the client process on "
+                        "core 1 (default; the steadiest figures); main: pin only the main threads and let DDS threads "
+                        "run anywhere; none: let the OS place everything")
     opts = p.parse_args()
     global PIN, PIN_MODE
     PIN, PIN_MODE = opts.pin != "none", opts.pin

@@ -6,6 +6,9 @@ one ``header.stamp`` (simulation time); steps once per ``gripper_shift`` (lockst
 """
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
+
 import numpy as np
 from kuka_cell_msgs.msg import CellState, EpisodeEvent, Features, GripperShift, JointShift
 from kuka_cell_msgs.srv import ResetCell, StepCell
@@ -14,7 +17,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 
-from kuka_cell import convert
+from kuka_cell import cdr, convert
 from kuka_cell.params import ParamSpec
 from kuka_cell.ros_util import declare, parse_cli, run_node
 
@@ -70,6 +73,32 @@ def _check_config(values: dict) -> str | None:
     return None
 
 
+@dataclass
+class StateValues:
+    """The fields of a CellState as plain values; poses as arrays [x, y, z, qx, qy, qz, qw]."""
+
+    frame_id: str
+    step: int
+    episode_id: int
+    seed: int
+    world: str
+    task: str
+    layout: str
+    tower_height: int
+    goal: np.ndarray
+    joint_positions: np.ndarray
+    status: int
+    status_reason: str
+    reward: float
+    rejected_commands: int
+    gripper_pose: np.ndarray = dataclasses.field(default_factory=lambda: np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]))
+    gripper_yaw: float = 0.0
+    block_poses: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 7)))
+    goal_block: int = -1
+    grasped: bool = False
+    block_displacement: float = 0.0
+
+
 class SimNode(Node):
     """The cell's simulator. See docs/interfaces.md for its topics, services and QoS."""
 
@@ -86,7 +115,8 @@ class SimNode(Node):
         self._burst = 0
         self._latest = None  # realtime: (shift vector, arrival time)
         self._holding = False
-        self._infos = {}  # (camera, image size) -> CameraInfo, built once
+        self._infos = {}  # (camera, image size) -> serialized CameraInfo, built once
+        self._image_prefixes = {}  # (camera, height, width) -> cdr.image_prefix
         self._stamp = (None, None)  # (simulation time, its builtin_interfaces/Time)
         self._make_interfaces()
         self._start_episode(None)
@@ -166,13 +196,20 @@ class SimNode(Node):
             return mode == "always"
         return any(pub.get_subscription_count() > 0 for pub in self.pub_images.values())
 
-    def _camera_info(self, cam):
-        """The camera's CameraInfo, built once per camera and image size (only the stamp changes)."""
+    def _camera_info(self, cam) -> bytes:
+        """The camera's serialized CameraInfo, built once per camera and image size (only the stamp changes)."""
         size = self.cell.config.image_size
         key = (cam.name, size)
         if key not in self._infos:
-            self._infos[key] = convert.camera_info_msg(cam.intrinsics(size), size, self.stamp(), f"{cam.name}_optical")
+            self._infos[key] = cdr.camera_info(0, 0, f"{cam.name}_optical", size, size, cam.intrinsics(size))
         return self._infos[key]
+
+    def _image_prefix(self, cam, img: np.ndarray) -> tuple[bytes, bytes]:
+        h, w, _ = img.shape
+        key = (cam.name, h, w)
+        if key not in self._image_prefixes:
+            self._image_prefixes[key] = cdr.image_prefix(f"{cam.name}_optical", h, w, "rgb8", w * 3)
+        return self._image_prefixes[key]
 
     def _publish_goal(self) -> None:
         stamp = self.stamp()
@@ -188,35 +225,53 @@ class SimNode(Node):
         msg.header.stamp, msg.header.frame_id = self.stamp(), self.params["world_frame"]
         self.pub_events.publish(msg)
 
-    def cell_state(self) -> CellState:
-        c, last, frame = self.cell, self.cell.last, self.params["world_frame"]
-        msg = CellState(step=c.step_index, episode_id=self.episode_id, seed=c.seed, world=c.config.world,
-                        task=c.config.task, layout=c.config.layout, tower_height=c.config.tower_height,
-                        status=STATUS[last.status], status_reason=last.reason, reward=float(last.reward),
-                        rejected_commands=self.rejected)
-        msg.header.stamp, msg.header.frame_id = self.stamp(), frame
-        msg.goal = convert.point(c.goal_position())
-        names, pos, _ = c.joint_state()
-        msg.joint_positions = convert.float64s(pos)
+    def state_values(self) -> StateValues:
+        """This step's CellState fields as plain values and arrays (one source for both encodings)."""
+        c, last = self.cell, self.cell.last
+        v = StateValues(frame_id=self.params["world_frame"], step=c.step_index, episode_id=self.episode_id, seed=c.seed,
+                        world=c.config.world, task=c.config.task, layout=c.config.layout,
+                        tower_height=c.config.tower_height, goal=np.asarray(c.goal_position(), dtype=float),
+                        joint_positions=c.joint_state()[1], status=STATUS[last.status], status_reason=last.reason,
+                        reward=float(last.reward), rejected_commands=self.rejected)
         if c.world == "kuka":
             grip, quat, yaw = c.gripper_pose()
-            msg.gripper_pose, msg.gripper_yaw = convert.pose(grip, quat), yaw
+            v.gripper_pose, v.gripper_yaw = np.concatenate([grip, quat]), float(yaw)
             bpos, bquat = c.block_poses()
-            msg.block_poses = [convert.pose(p, q) for p, q in zip(bpos, bquat)]
-            msg.goal_block, msg.grasped = c.goal_block, bool(last.info.get("grasped", False))
-            msg.block_displacement = float(last.info.get("block_displacement", 0.0))
+            v.block_poses = np.hstack([bpos, bquat]) if len(bpos) else np.zeros((0, 7))
+            v.goal_block, v.grasped = int(c.goal_block), bool(last.info.get("grasped", False))
+            v.block_displacement = float(last.info.get("block_displacement", 0.0))
         else:
-            msg.goal_block = -1
-            msg.gripper_pose = convert.pose([*convert_tip(c), 0.01])
+            v.gripper_pose = np.array([*convert_tip(c), 0.01, 0.0, 0.0, 0.0, 1.0])
+        return v
+
+    def cell_state(self) -> CellState:
+        """This step's CellState message (for the step service; the topic gets ``cdr.cell_state``)."""
+        v = self.state_values()
+        msg = CellState(step=v.step, episode_id=v.episode_id, seed=v.seed, world=v.world, task=v.task,
+                        layout=v.layout, tower_height=v.tower_height, status=v.status, status_reason=v.status_reason,
+                        reward=v.reward, rejected_commands=v.rejected_commands, gripper_yaw=v.gripper_yaw,
+                        goal_block=v.goal_block, grasped=v.grasped, block_displacement=v.block_displacement)
+        msg.header.stamp, msg.header.frame_id = self.stamp(), v.frame_id
+        msg.goal = convert.point(v.goal)
+        msg.joint_positions = convert.float64s(v.joint_positions)
+        msg.gripper_pose = convert.pose(v.gripper_pose[:3], v.gripper_pose[3:])
+        msg.block_poses = [convert.pose(p[:3], p[3:]) for p in v.block_poses]
         return msg
 
-    def features_msg(self) -> Features:
+    def feature_values(self) -> tuple[str, np.ndarray]:
+        """(space name, feature vector) of this step."""
         c = self.cell
         space = c.config.observation_space
-        data = c.features("sens" if space == "images" and c.world == "kuka" else None)
-        msg = Features(step=c.step_index, episode_id=self.episode_id,
-                       space="sens" if space == "images" and c.world == "kuka" else
-                       ("none" if c.world == "reacher" else space))
+        if c.world == "reacher":
+            return "none", c.features(None)
+        if space == "images":
+            return "sens", c.features("sens")
+        return space, c.features(None)
+
+    def features_msg(self) -> Features:
+        """This step's Features message (for the step service; the topic gets ``cdr.features``)."""
+        space, data = self.feature_values()
+        msg = Features(step=self.cell.step_index, episode_id=self.episode_id, space=space)
         msg.header.stamp, msg.header.frame_id = self.stamp(), self.params["world_frame"]
         msg.data = convert.float32s(data)
         return msg
@@ -226,21 +281,24 @@ class SimNode(Node):
         states, features, cell_state, camera_info), then each image as soon as it is rendered.
         A feature-based agent thus gets its observation before the cameras are rendered, and an
         image subscriber decodes one camera while the node renders the other. Clients match
-        messages by stamp or step, not by arrival order (docs/interfaces.md)."""
+        messages by stamp or step, not by arrival order (docs/interfaces.md). The messages go
+        out already serialized (kuka_cell.cdr): no Python message objects on this path."""
         stamp = self.stamp()
-        self.pub_clock.publish(Clock(clock=stamp))
-        names, pos, vel = self.cell.joint_state()
-        self.pub_joints.publish(convert.joint_state_msg(names, pos, vel, stamp))
-        self.pub_features.publish(self.features_msg())
-        self.pub_state.publish(self.cell_state())
+        sec, nsec, frame = stamp.sec, stamp.nanosec, self.params["world_frame"]
+        c = self.cell
+        self.pub_clock.publish(cdr.clock(sec, nsec))
+        names, pos, vel = c.joint_state()
+        self.pub_joints.publish(cdr.joint_state(sec, nsec, "", names, pos, vel))
+        space, data = self.feature_values()
+        self.pub_features.publish(cdr.features(sec, nsec, frame, c.step_index, self.episode_id, space, data))
+        self.pub_state.publish(cdr.cell_state(sec, nsec, self.state_values()))
         if not self._images_wanted():
             return
-        for cam in self.cell.cameras:
-            info = self._camera_info(cam)
-            info.header.stamp = stamp
-            self.pub_info[cam.name].publish(info)
-        for cam in self.cell.cameras:
-            self.pub_images[cam.name].publish(convert.image_msg(self.cell.image(cam.name), stamp, f"{cam.name}_optical"))
+        for cam in c.cameras:
+            self.pub_info[cam.name].publish(cdr.with_stamp(self._camera_info(cam), sec, nsec))
+        for cam in c.cameras:
+            img = c.image(cam.name)
+            self.pub_images[cam.name].publish(cdr.image(sec, nsec, self._image_prefix(cam, img), memoryview(img).cast("B")))
 
     # -- commands -------------------------------------------------------------------------------
     def _reject(self, why: str) -> None:

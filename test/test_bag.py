@@ -414,7 +414,7 @@ def test_split_by_duration_and_kill_9_after_a_split(ros, tmp_path):
     # killed after some splits: the finished files stay described; repair adds the one being written
     bag = tmp_path / "cut"
     proc = _recorder_process(bag, "--max-bag-duration", "0.5", "--flush-interval", "0.25", "gripper_shift")
-    last = _publish_numbered(ros, proc, 2.0, 50.0, kill_at=1.6)
+    last = _publish_numbered(ros, proc, 2.2, 50.0, kill_at=1.85)  # 0.35 s into the fourth file: flushed at least once
     proc.communicate(timeout=30)
     finished = _meta(bag)["relative_file_paths"]
     assert len(finished) >= 2

@@ -1,0 +1,198 @@
+"""Serialized ROS 2 messages built straight from numpy, for the simulator's per-step topics.
+
+ROS 2 puts messages on the wire as little-endian CDR (XCDR1): a 4-byte encapsulation
+header, then the fields in .msg order, each primitive aligned to its own size counted from
+the end of that header; a string is a uint32 length (with the NUL) + bytes + NUL; a
+sequence is a uint32 count + its elements; a fixed array has no count; a nested message is
+its fields inline. Publishing these bytes (rclpy ``publish(bytes)``) skips building
+Python message objects and rclpy's conversion of them, which is most of sim_node's
+per-step message cost (``bench/sim_speed.py``). Padding bytes are zero, so the same state
+gives the same bytes. ``test/test_cdr.py`` checks every encoder against rclpy's own
+deserializer and the message objects the node builds for its services.
+"""
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+
+ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR, little endian
+_TIME = struct.Struct("<iI")
+_U32 = struct.Struct("<I")
+
+
+class Writer:
+    """Appends CDR fields to a bytearray, keeping XCDR1 alignment."""
+
+    __slots__ = ("buf",)
+
+    def __init__(self):
+        self.buf = bytearray(ENCAPSULATION)
+
+    def align(self, n: int) -> None:
+        pad = -(len(self.buf) - 4) % n
+        if pad:
+            self.buf += bytes(pad)
+
+    def u8(self, v: int) -> None:  # uint8, bool
+        self.buf.append(int(v))
+
+    def u32(self, v: int) -> None:
+        self.align(4)
+        self.buf += _U32.pack(v)
+
+    def i32(self, v: int) -> None:
+        self.align(4)
+        self.buf += struct.pack("<i", v)
+
+    def u64(self, v: int) -> None:
+        self.align(8)
+        self.buf += struct.pack("<Q", v)
+
+    def f64(self, v: float) -> None:
+        self.align(8)
+        self.buf += struct.pack("<d", v)
+
+    def time(self, sec: int, nanosec: int) -> None:
+        self.align(4)
+        self.buf += _TIME.pack(sec, nanosec)
+
+    def string(self, s: str) -> None:
+        b = s.encode()
+        self.u32(len(b) + 1)
+        self.buf += b
+        self.buf.append(0)
+
+    def header(self, sec: int, nanosec: int, frame_id: str) -> None:
+        self.time(sec, nanosec)
+        self.string(frame_id)
+
+    def f64_fixed(self, values) -> None:
+        """float64[N] (fixed size: no count), or the doubles of nested messages laid out flat."""
+        a = np.ascontiguousarray(values, dtype="<f8")
+        if a.size:
+            self.align(8)
+            self.buf += a.tobytes()
+
+    def f64_seq(self, values, count: int | None = None) -> None:
+        """float64[] (or a sequence of all-float64 messages: ``count`` elements, ``values`` flat)."""
+        a = np.ascontiguousarray(values, dtype="<f8")
+        self.u32(a.size if count is None else count)
+        self.f64_fixed(a)
+
+    def f32_seq(self, values) -> None:
+        a = np.ascontiguousarray(values, dtype="<f4")
+        self.u32(a.size)
+        if a.size:
+            self.align(4)
+            self.buf += a.tobytes()
+
+    def u8_seq(self, data: bytes | memoryview) -> None:
+        self.u32(len(data))
+        self.buf += data
+
+    def string_seq(self, items) -> None:
+        self.u32(len(items))
+        for s in items:
+            self.string(s)
+
+    def bytes(self) -> bytes:
+        return bytes(self.buf)
+
+
+def clock(sec: int, nanosec: int) -> bytes:
+    """rosgraph_msgs/Clock."""
+    return ENCAPSULATION + _TIME.pack(sec, nanosec)
+
+
+def joint_state(sec: int, nanosec: int, frame_id: str, names, position, velocity, effort=()) -> bytes:
+    """sensor_msgs/JointState."""
+    w = Writer()
+    w.header(sec, nanosec, frame_id)
+    w.string_seq(names)
+    w.f64_seq(position)
+    w.f64_seq(velocity)
+    w.f64_seq(effort)
+    return w.bytes()
+
+
+def image_prefix(frame_id: str, height: int, width: int, encoding: str, step: int) -> tuple[bytes, bytes]:
+    """The bytes of a sensor_msgs/Image around its stamp: (encapsulation, everything from
+    frame_id to the data count's position); ``image`` joins them with a stamp and the data."""
+    w = Writer()
+    w.string(frame_id)  # written at offset 4 + 8: strings align to 4, as the stamp left it
+    w.u32(height)
+    w.u32(width)
+    w.string(encoding)
+    w.u8(0)  # is_bigendian
+    w.u32(step)
+    w.align(4)
+    return ENCAPSULATION, bytes(w.buf[4:])
+
+
+def image(sec: int, nanosec: int, prefix: tuple[bytes, bytes], data: bytes | memoryview) -> bytes:
+    """sensor_msgs/Image from ``image_prefix`` and the pixel bytes (one copy of the pixels)."""
+    return b"".join((prefix[0], _TIME.pack(sec, nanosec), prefix[1], _U32.pack(len(data)), data))
+
+
+def with_stamp(serialized: bytes, sec: int, nanosec: int) -> bytes:
+    """A message that starts with a std_msgs/Header, with its stamp replaced."""
+    return serialized[:4] + _TIME.pack(sec, nanosec) + serialized[12:]
+
+
+def camera_info(sec: int, nanosec: int, frame_id: str, height: int, width: int, K: np.ndarray) -> bytes:
+    """sensor_msgs/CameraInfo of an undistorted pinhole camera (plumb_bob, zero distortion)."""
+    P = np.zeros((3, 4))
+    P[:, :3] = K
+    w = Writer()
+    w.header(sec, nanosec, frame_id)
+    w.u32(height)
+    w.u32(width)
+    w.string("plumb_bob")
+    w.f64_seq(np.zeros(5))  # d
+    w.f64_fixed(np.asarray(K, dtype=float).reshape(9))  # k
+    w.f64_fixed(np.eye(3).reshape(9))  # r
+    w.f64_fixed(P.reshape(12))  # p
+    w.u32(0)  # binning_x
+    w.u32(0)  # binning_y
+    for _ in range(4):  # roi: x_offset, y_offset, height, width
+        w.u32(0)
+    w.u8(0)  # roi.do_rectify
+    return w.bytes()
+
+
+def features(sec: int, nanosec: int, frame_id: str, step: int, episode_id: int, space: str, data) -> bytes:
+    """kuka_cell_msgs/Features."""
+    w = Writer()
+    w.header(sec, nanosec, frame_id)
+    w.u64(step)
+    w.u64(episode_id)
+    w.string(space)
+    w.f32_seq(data)
+    return w.bytes()
+
+
+def cell_state(sec: int, nanosec: int, v) -> bytes:
+    """kuka_cell_msgs/CellState from the node's per-step values ``v`` (a StateValues)."""
+    w = Writer()
+    w.header(sec, nanosec, v.frame_id)
+    w.u64(v.step)
+    w.u64(v.episode_id)
+    w.u64(v.seed)
+    w.string(v.world)
+    w.string(v.task)
+    w.string(v.layout)
+    w.u32(v.tower_height)
+    w.f64_fixed(v.gripper_pose)  # Pose: position xyz, orientation xyzw
+    w.f64(v.gripper_yaw)
+    w.f64_fixed(v.goal)  # Point
+    w.f64_seq(v.block_poses, count=len(v.block_poses))  # Pose[]: n x 7 doubles
+    w.i32(v.goal_block)
+    w.u8(v.grasped)
+    w.f64_seq(v.joint_positions)
+    w.u8(v.status)
+    w.string(v.status_reason)
+    w.f64(v.reward)
+    w.f64(v.block_displacement)
+    w.u32(v.rejected_commands)
+    return w.bytes()

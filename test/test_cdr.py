@@ -1,0 +1,98 @@
+"""kuka_cell.cdr: the serialized per-step messages equal, field for field, the message objects
+(decoded by rclpy's own C deserializer), for every world and several states."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Time
+from kuka_cell_msgs.msg import CellState, Features
+from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import CameraInfo, Image, JointState
+from std_msgs.msg import Header
+
+from kuka_cell import cdr, convert
+from kuka_sim.sim_node import SimNode, StateValues
+
+
+def _same(raw: bytes, msg):
+    """raw decodes, with rclpy's C deserializer, to exactly msg. (Lengths are not compared:
+    rclpy's serialize_message returns its size estimate, with uninitialised bytes at the end.)"""
+    assert isinstance(raw, bytes)
+    assert deserialize_message(raw, type(msg)) == msg
+
+
+@pytest.mark.parametrize("params", [
+    {"task": "pick", "tower_height": 4},
+    {"task": "pick", "layout": "row", "tower_height": 9, "observation_space": "all"},
+    {"task": "place", "layout": "relative", "tower_height": 2, "observation_space": "images"},
+    {"world": "reacher", "task": "reach", "layout": "free", "observation_space": "images"},
+])
+def test_every_per_step_message_matches_its_message_object(ros, params):
+    context, _ = ros
+    node = SimNode(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+    try:
+        rng = np.random.default_rng(3)
+        for k in range(6):
+            if k:
+                node._apply(rng.uniform(-0.05, 0.05, node.cell.action_size))
+            stamp = node.stamp()
+            sec, nsec = stamp.sec, stamp.nanosec
+            state = node.cell_state()
+            _same(cdr.cell_state(sec, nsec, node.state_values()), state)
+            assert cdr.cell_state(sec, nsec, node.state_values()) == cdr.cell_state(sec, nsec, node.state_values())
+            space, data = node.feature_values()
+            _same(cdr.features(sec, nsec, "world", node.cell.step_index, node.episode_id, space, data),
+                  node.features_msg())
+            names, pos, vel = node.cell.joint_state()
+            _same(cdr.joint_state(sec, nsec, "", names, pos, vel), convert.joint_state_msg(names, pos, vel, stamp))
+            _same(cdr.clock(sec, nsec), Clock(clock=stamp))
+            for cam in node.cell.cameras:
+                size = node.cell.config.image_size
+                frame = f"{cam.name}_optical"
+                _same(cdr.with_stamp(node._camera_info(cam), sec, nsec),
+                      convert.camera_info_msg(cam.intrinsics(size), size, stamp, frame))
+                img = node.cell.image(cam.name)
+                raw = cdr.image(sec, nsec, node._image_prefix(cam, img), memoryview(img).cast("B"))
+                _same(raw, convert.image_msg(img, stamp, frame))
+                np.testing.assert_array_equal(convert.image_array(deserialize_message(raw, Image)), img)
+        if params.get("world") != "reacher":
+            assert len(state.block_poses) == params["tower_height"] + 1 or params["task"] == "pick"
+    finally:
+        node.destroy_node()
+
+
+def test_writer_alignment_and_edge_cases():
+    # empty sequences, odd-length strings before doubles, non-ASCII frame ids
+    _same(cdr.joint_state(-3, 999_999_999, "base_ü", [], [], []),
+          JointState(header=Header(stamp=Time(sec=-3, nanosec=999_999_999), frame_id="base_ü")))
+    msg = JointState(name=["a", "bc", "def"], position=[1.5, -2.0, 3.25], velocity=[0.0, 1e-300, 7.0], effort=[2.0])
+    msg.header.frame_id = "x"
+    _same(cdr.joint_state(0, 0, "x", ["a", "bc", "def"], msg.position, msg.velocity, msg.effort), msg)
+    feats = Features(step=2**63, episode_id=1, space="sens_no_gr", data=[0.5, -1.0, 3.0])
+    feats.header.frame_id = "world"
+    _same(cdr.features(0, 0, "world", 2**63, 1, "sens_no_gr", [0.5, -1.0, 3.0]), feats)
+    img = np.arange(5 * 7 * 3, dtype=np.uint8).reshape(5, 7, 3)  # rows of 21 bytes: odd sizes everywhere
+    _same(cdr.image(1, 2, cdr.image_prefix("cam_optical_x", 5, 7, "rgb8", 21), img.tobytes()),
+          convert.image_msg(img, Time(sec=1, nanosec=2), "cam_optical_x"))
+    info = convert.camera_info_msg(np.array([[1.0, 0, 2], [0, 3.0, 4], [0, 0, 1]]), 9, Time(sec=5), "c")
+    _same(cdr.camera_info(5, 0, "c", 9, 9, np.array([[1.0, 0, 2], [0, 3.0, 4], [0, 0, 1]])), info)
+    assert isinstance(deserialize_message(cdr.camera_info(5, 0, "c", 9, 9, np.eye(3)), CameraInfo), CameraInfo)
+    # a CellState with no blocks and an empty reason (Reacher-like) and one with a long reason
+    for n, reason in ((0, ""), (3, "toppled the tower (block 2 moved 0.031 m)")):
+        msg = CellState(step=7, episode_id=2, seed=11, world="kuka", task="pick", layout="tower", tower_height=n,
+                        status=CellState.STATUS_FAILURE, status_reason=reason, reward=-1.5, rejected_commands=4,
+                        gripper_yaw=0.25, goal_block=n - 1, grasped=bool(n), block_displacement=0.125)
+        msg.header.frame_id = "world"
+        poses = np.arange(7 * n, dtype=float).reshape(n, 7)
+        msg.block_poses = [convert.pose(p[:3], p[3:]) for p in poses]
+        msg.gripper_pose = convert.pose([0.1, 0.2, 0.3], [0.0, 0.0, 0.0, 1.0])
+        msg.goal = convert.point([0.4, 0.5, 0.6])
+        msg.joint_positions = [0.1] * 7
+        v = StateValues(frame_id="world", step=7, episode_id=2, seed=11, world="kuka", task="pick", layout="tower",
+                        tower_height=n, goal=np.array([0.4, 0.5, 0.6]), joint_positions=np.full(7, 0.1),
+                        status=CellState.STATUS_FAILURE, status_reason=reason, reward=-1.5, rejected_commands=4,
+                        gripper_pose=np.array([0.1, 0.2, 0.3, 0.0, 0.0, 0.0, 1.0]), gripper_yaw=0.25,
+                        block_poses=poses, goal_block=n - 1, grasped=bool(n), block_displacement=0.125)
+        _same(cdr.cell_state(0, 0, v), msg)
