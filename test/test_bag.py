@@ -186,10 +186,11 @@ def _recorder_process(bag, *extra):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _publish_numbered(ros, proc, seconds, rate_hz=100.0, kill_at=None):
+def _publish_numbered(ros, proc, seconds, rate_hz=100.0, kill_at=None, kill_when=None):
     """Publish gripper_shift with step = 1, 2, ... at rate_hz; returns the last step published.
 
-    With ``kill_at`` (s), SIGKILL the recorder then, mid-stream, and return the last step published before it."""
+    With ``kill_at`` (s), SIGKILL the recorder then, mid-stream, and return the last step published before it.
+    With ``kill_when`` = (predicate, delay), SIGKILL it ``delay`` s after ``predicate()`` first holds."""
     from kuka_cell_msgs.msg import GripperShift
     from rclpy.node import Node
 
@@ -201,9 +202,13 @@ def _publish_numbered(ros, proc, seconds, rate_hz=100.0, kill_at=None):
     spin_until(executor, lambda: False, 1.0)  # the writer matched; give the recorder's reader time to match too
     k, t0, killed_after = 0, time.monotonic(), None
     while time.monotonic() - t0 < seconds:
+        if kill_when is not None and kill_at is None and kill_when[0]():
+            kill_at = time.monotonic() - t0 + kill_when[1]
         if kill_at is not None and killed_after is None and time.monotonic() - t0 >= kill_at:
             proc.send_signal(signal.SIGKILL)
             killed_after = k
+        if killed_after is not None and time.monotonic() - t0 >= kill_at + 0.3:
+            break  # messages kept coming a while after the kill
         k += 1
         pub.publish(GripperShift(step=k))
         executor.spin_once(timeout_sec=1.0 / rate_hz)
@@ -414,8 +419,14 @@ def test_split_by_duration_and_kill_9_after_a_split(ros, tmp_path):
     # killed after some splits: the finished files stay described; repair adds the one being written
     bag = tmp_path / "cut"
     proc = _recorder_process(bag, "--max-bag-duration", "0.5", "--flush-interval", "0.25", "gripper_shift")
-    last = _publish_numbered(ros, proc, 2.2, 50.0, kill_at=1.85)  # 0.35 s into the fourth file: flushed at least once
-    proc.communicate(timeout=30)
+
+    def two_files_done():  # the recorder has just started its third file
+        return (bag / "metadata.yaml").exists() and len(_meta(bag)["relative_file_paths"]) >= 2
+
+    # killed 0.35 s into a file, so that file was flushed (every 0.25 s) at least once
+    last = _publish_numbered(ros, proc, 20.0, 50.0, kill_when=(two_files_done, 0.35))
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == -signal.SIGKILL, err
     finished = _meta(bag)["relative_file_paths"]
     assert len(finished) >= 2
     reader = open_bag(str(bag))  # readable as it is: the finished files
@@ -456,11 +467,12 @@ def test_loop_plays_the_bag_again_in_order(ros, tmp_path):
     node.create_subscription(GripperShift, "gripper_shift", lambda m: got.append(m.step), RELIABLE)
     proc = subprocess.Popen([str(VENV_BIN / "kuka-cell"), "bag-play", str(bag), "--loop", "--wait-for-subscribers", "20"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        assert spin_until(executor, lambda: len(got) >= 15, 30.0), got
+    try:  # (our reader may match a moment after the player saw it: the first pass can be cut short)
+        assert spin_until(executor, lambda: 1 in got and len(got) - got.index(1) >= 15, 30.0), got
     finally:
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
-    assert got[:15] == [1, 2, 3, 4, 5] * 3
+    start = got.index(1)
+    assert got[start:start + 15] == [1, 2, 3, 4, 5] * 3 and set(got[:start]) <= {2, 3, 4, 5}
     assert int(out.split("published ")[1].split()[0]) >= 15
