@@ -142,6 +142,7 @@ def main():
         raw.append((count / 2 / span, nbytes / span / 1e6, 2 * n - count))
         count, size, span = run_record(n, opts.storage)
         rec.append((count / 2 / span, size / span / 1e6, 2 * n - count))
+        print(f"round {len(raw)}: raw {raw[-1][0]:.0f} pairs/s, bag_record {rec[-1][0]:.0f} pairs/s", flush=True)
     med = lambda rows, i: float(np.median([r[i] for r in rows]))  # noqa: E731
     ratios = [r[0] / w[0] for r, w in zip(rec, raw)]
     print(f"{n} camera pairs (2 x 128x128 rgb8, {nbytes / (2 * n - raw[-1][2]) / 1e3:.1f} kB a message), reliable "
