@@ -476,3 +476,31 @@ def test_loop_plays_the_bag_again_in_order(ros, tmp_path):
     start = got.index(1)
     assert got[start:start + 15] == [1, 2, 3, 4, 5] * 3 and set(got[:start]) <= {2, 3, 4, 5}
     assert int(out.split("published ")[1].split()[0]) >= 15
+
+
+def test_repair_describes_a_file_closed_just_before_the_kill(tmp_path):
+    """Killed between moving a finished file up and rewriting metadata.yaml: the file is complete but
+    not listed, and its writing folder still holds its own metadata.yaml."""
+    from kuka_cell_msgs.msg import GripperShift
+
+    from kuka_cell.bag.repair import repair
+    from kuka_cell.bag.split import SplitWriter, read_metadata, write_metadata
+
+    bag = tmp_path / "late"
+    writer = SplitWriter(bag, max_bytes=1)  # one message per file
+    h = writer.add_connection("/gripper_shift", "kuka_cell_msgs/msg/GripperShift", [to_bag_qos(RELIABLE)])
+    for k in range(1, 4):
+        writer.write(h, 1_000_000_000 + k, serialize_message(GripperShift(step=k)))
+    writer.close()
+    full = read_metadata(bag / "metadata.yaml")
+    assert full["relative_file_paths"] == ["late_0.mcap", "late_1.mcap", "late_2.mcap"]
+    parts = [dict(full, relative_file_paths=[f["path"]], files=[f], message_count=f["message_count"],
+                  topics_with_message_count=[dict(full["topics_with_message_count"][0], message_count=1)])
+             for f in full["files"][:2]]
+    write_metadata(bag, parts)  # as if killed before the third file was added
+    (bag / "late_2").mkdir()
+    (bag / "late_2" / "metadata.yaml").write_text("left behind")
+    rep = repair(str(bag))
+    assert rep["files"] == ["late_0.mcap", "late_1.mcap", "late_2.mcap"] and rep["total"] == 1
+    assert not (bag / "late_2").exists() and (bag / "late_2.mcap.orig").exists()
+    assert _steps_in(bag) == [1, 2, 3]

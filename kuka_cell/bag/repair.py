@@ -105,6 +105,9 @@ def repair(bag: str) -> dict:
         raise BagError(f"{path} is not a bag folder")
     meta_path = path / "metadata.yaml"
     parts = [read_metadata(meta_path)] if meta_path.exists() else []
+    for sub in path.glob(f"{path.name}_*"):  # a writing folder whose closed file was already moved up
+        if sub.is_dir() and (sub / "metadata.yaml").exists() and not any(sub.glob("*.mcap")):
+            shutil.rmtree(sub)
     described = {f for p in parts for f in p["relative_file_paths"]}
     unfinished = unfinished_files(path)
     orphans = [f for f in path.glob("*.mcap") if f.name not in described]
