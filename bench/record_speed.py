@@ -52,13 +52,12 @@ def publisher(n: int, subscribers: int) -> None:
         ex.spin_once(timeout_sec=0.05)
     rng = np.random.default_rng(0)
     frames = [rng.integers(0, 256, (128, 128, 3), dtype=np.uint8) for _ in range(8)]
-    t0 = time.perf_counter()
     for k in range(n):
         stamp = convert.to_time(0.01 * k)
         for i, pub in enumerate(pubs):
             pub.publish(convert.image_msg(frames[(k + i) % 8], stamp, TOPICS[i].split("/")[0] + "_optical"))
-    acked = all(pub.wait_for_all_acked(Duration(seconds=60)) for pub in pubs)
-    print(time.perf_counter() - t0 if acked else float("nan"), flush=True)  # first publish -> all acknowledged
+    for pub in pubs:  # stay until everything is delivered (the consumer times itself)
+        pub.wait_for_all_acked(Duration(seconds=60))
     rclpy.shutdown()
 
 
@@ -112,7 +111,7 @@ def run_record(n, storage):
         try:
             out, err = rec.communicate(timeout=600)
         finally:
-            pub_out, _ = pub.communicate(timeout=120)
+            pub.communicate(timeout=120)
         if rec.returncode != 0:
             raise SystemExit(err)
         with Reader(bag) as reader:

@@ -114,13 +114,12 @@ def client(n, images="decoded", sim_pid=0):
 
 def pin(core):
     """Pin this process to one core (when the machine has two or more); returns whether it did."""
-    if PIN and len(CPUS) >= 2:
+    if PIN_MODE != "none" and len(CPUS) >= 2:
         os.sched_setaffinity(0, {CPUS[core]})
         return True
     return False
 
 
-PIN = True
 PIN_MODE = "process"
 # all cores this run may use, taken before any pinning (children inherit them through the environment)
 CPUS = [int(c) for c in os.environ.get("SIM_SPEED_CPUS", "").split(",") if c] or sorted(os.sched_getaffinity(0))
@@ -135,10 +134,10 @@ def through_node(n, images="decoded"):
     sim = subprocess.Popen([sys.executable, "-m", "kuka_sim.sim_node", "--ros-args", "-p", "max_steps:=100000",
                             "-p", "seed:=1", "-p", "publish_images:=always"],
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                           preexec_fn=(lambda: pin(0)) if PIN and PIN_MODE == "process" else unpin)
+                           preexec_fn=(lambda: pin(0)) if PIN_MODE == "process" else unpin)
     try:
         out = subprocess.run([sys.executable, __file__, "--client", str(n), "--images", images, "--sim-pid", str(sim.pid),
-                              "--pin", PIN_MODE if PIN else "none"], capture_output=True, text=True, timeout=300,
+                              "--pin", PIN_MODE], capture_output=True, text=True, timeout=300,
                              preexec_fn=unpin)
         if out.returncode != 0:
             raise SystemExit(out.stderr)
@@ -160,8 +159,8 @@ def main():
                         "core 1 (default; the steadiest figures); main: pin only the main threads and let DDS threads "
                         "run anywhere; none: let the OS place everything")
     opts = p.parse_args()
-    global PIN, PIN_MODE
-    PIN, PIN_MODE = opts.pin != "none", opts.pin
+    global PIN_MODE
+    PIN_MODE = opts.pin
     if opts.client:
         if PIN_MODE == "process":
             pin(1)

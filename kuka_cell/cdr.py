@@ -87,10 +87,6 @@ class Writer:
             self.align(4)
             self.buf += a.tobytes()
 
-    def u8_seq(self, data: bytes | memoryview) -> None:
-        self.u32(len(data))
-        self.buf += data
-
     def string_seq(self, items) -> None:
         self.u32(len(items))
         for s in items:

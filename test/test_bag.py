@@ -504,3 +504,22 @@ def test_repair_describes_a_file_closed_just_before_the_kill(tmp_path):
     assert rep["files"] == ["late_0.mcap", "late_1.mcap", "late_2.mcap"] and rep["total"] == 1
     assert not (bag / "late_2").exists() and (bag / "late_2.mcap.orig").exists()
     assert _steps_in(bag) == [1, 2, 3]
+
+
+def test_repair_drops_a_split_killed_before_its_first_flush(tmp_path):
+    """The file just opened by a split holds only its MCAP header: the finished files stay described."""
+    from kuka_cell_msgs.msg import GripperShift
+
+    from kuka_cell.bag.repair import repair
+    from kuka_cell.bag.split import SplitWriter
+
+    bag = tmp_path / "early"
+    writer = SplitWriter(bag, max_bytes=1)
+    h = writer.add_connection("/gripper_shift", "kuka_cell_msgs/msg/GripperShift", [to_bag_qos(RELIABLE)])
+    for k in range(1, 3):
+        writer.write(h, 1_000_000_000 + k, serialize_message(GripperShift(step=k)))
+    writer.writer.storage.bio.flush()  # as a kill would leave it: early_1 has its header and nothing else
+    rep = repair(str(bag))
+    assert rep["files"] == ["early_0.mcap"] and "nothing flushed yet" in rep["stopped_at"]
+    assert sorted(p.name for p in bag.iterdir()) == ["early_0.mcap", "early_1.mcap.orig", "metadata.yaml"]
+    assert _steps_in(bag) == [1]

@@ -127,23 +127,20 @@ def repair(bag: str) -> dict:
         for src in todo:
             name = src.name  # NAME_k.mcap, in the bag folder whether it was finished or not
             original = path / f"{name}.orig"
+            if original.exists():
+                raise BagError(f"{original} exists already; not overwriting")
             try:
                 folder, got, stop = rebuild(src, name, work)
             except BagError:
                 if src.parent == path or (not parts and src == todo[-1]):
                     raise
                 # a split killed before its first flush holds nothing: keep it for inspection, describe the rest
-                src.rename(original)
-                shutil.rmtree(src.parent)
-                originals.append(str(original))
-                stops.append(f"{name}: nothing flushed yet, dropped")
-                continue
-            if original.exists():
-                raise BagError(f"{original} exists already; not overwriting")
+                folder, got, stop = None, {}, "nothing flushed yet, dropped"
             src.rename(original)
             if src.parent != path:
                 shutil.rmtree(src.parent)  # the unfinished file's writing folder
-            parts.append(finish_file(path, folder))
+            if folder is not None:
+                parts.append(finish_file(path, folder))
             originals.append(str(original))
             stops.append(f"{name}: {stop}")
             for topic, n in got.items():

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import yaml
 
+from .common import typestore
+
 
 class SplitError(Exception):
     """The bag cannot be created or written (message says why)."""
@@ -139,8 +141,6 @@ class SplitWriter:
         from rosbags.rosbag2 import Writer
         from rosbags.rosbag2.errors import WriterError
 
-        from .common import typestore
-
         self.index += 1
         self._folder = self.path / Path(file_name(self.path, self.index, self.storage)).stem
         self.writer = Writer(self._folder, version=9, storage_plugin=self.plugin)
@@ -173,8 +173,6 @@ class SplitWriter:
     # -- writing --------------------------------------------------------------------------------
     def add_connection(self, topic: str, msgtype: str, offered_qos_profiles=(), serialization_format: str = "cdr") -> int:
         """Register a topic (in this and every later file); returns its handle for write()."""
-        from .common import typestore
-
         t = _Topic(topic, msgtype, list(offered_qos_profiles), serialization_format)
         self._conns.append(self.writer.add_connection(topic, msgtype, typestore=typestore(), offered_qos_profiles=t.qos,
                                                       serialization_format=serialization_format))
