@@ -18,6 +18,9 @@ COMMANDS = {
     "bag-repair": ("kuka_cell.bag.repair", "", "rebuild metadata.yaml of a bag whose recorder was killed"),
     "dataset": ("kuka_cell.dataset", "", "datasets for the VAE: 'dataset from-bag BAG OUT'"),
     "demo": ("kuka_cell.demo", "", "the closed-loop demo: simulator node + a client driving it"),
+    "train-agent": ("rl_agent.train", "", "train a PPO/DDPG policy on the cell's features (in-process)"),
+    "evaluate": ("rl_agent.evaluate", "", "evaluate a policy over many episodes; the thesis's table rows beside ours"),
+    "reproduce": ("rl_agent.reproduce", "", "train and evaluate what a Chapter 3 table needs (--budget small|full)"),
 }
 
 

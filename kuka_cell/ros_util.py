@@ -77,8 +77,23 @@ def parse_cli(argv: list[str] | None, prog: str, description: str, specs: list[P
     return [prog] + ros
 
 
+class NodeExit(Exception):
+    """Raised from a callback to end the node with ``code`` after logging ``message`` (e.g. a policy
+    that does not fit the topic): run_node prints the message and returns the code."""
+
+    def __init__(self, message: str, code: int = 2):
+        super().__init__(message)
+        self.code = code
+
+
 def run_node(factory: Callable[[], object], ros_args: list[str]) -> int:
-    """The ros2/examples main(): init, spin, and always destroy the node and shut down."""
+    """The ros2/examples main(): init, spin, and always destroy the node and shut down.
+
+    Only errors of start-up (building the node: bad parameters, a missing file) are reported
+    as one line with exit 2; an error later in the run is a bug and keeps its traceback.
+    SIGINT and SIGTERM end the node cleanly with exit 0, also in the middle of a callback
+    (a publish on the context that the signal has just shut down is not an error then).
+    """
     import rclpy
     from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
     from rclpy.executors import ExternalShutdownException
@@ -86,14 +101,22 @@ def run_node(factory: Callable[[], object], ros_args: list[str]) -> int:
     rclpy.init(args=ros_args)
     node = None
     try:
-        node = factory()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
-        # bad parameters at start-up: a reason, not a traceback
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        try:
+            node = factory()
+        except (ValueError, OSError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        try:
+            rclpy.spin(node)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        except NodeExit as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return exc.code
+        except Exception:
+            if rclpy.ok():
+                raise
+            # the context was shut down (a signal) while a callback was publishing: a clean stop
     finally:
         if node is not None:
             node.destroy_node()

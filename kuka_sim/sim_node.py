@@ -14,10 +14,11 @@ from kuka_cell_msgs.msg import CellState, EpisodeEvent, Features, GripperShift, 
 from kuka_cell_msgs.srv import ResetCell, StepCell
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 
 from kuka_cell import cdr, convert
+from kuka_cell.contract import EVENTS, LATCHED, RELIABLE
 from kuka_cell.params import ParamSpec
 from kuka_cell.ros_util import declare, parse_cli, run_node
 
@@ -25,9 +26,6 @@ from . import make_cell
 from .cell import InvalidCommand
 from .config import CONFIG_FIELDS, LAYOUTS, OBS_SPACES, TASKS, WORLDS, CellConfig, field_docs
 
-RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-EVENTS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 STATUS = {"running": CellState.STATUS_RUNNING, "success": CellState.STATUS_SUCCESS,
           "failure": CellState.STATUS_FAILURE, "truncated": CellState.STATUS_TRUNCATED}
 _NO_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
@@ -135,8 +133,9 @@ class SimNode(Node):
         pub = self._publisher
         self.pub_joints = pub(convert.JointState, "joint_states", RELIABLE)
         self.pub_clock = pub(Clock, "clock", RELIABLE)
-        self.pub_state = pub(CellState, "cell_state", RELIABLE)
-        self.pub_features = pub(Features, "features", RELIABLE)
+        # latched: an agent that subscribes after the simulator still gets the current step
+        self.pub_state = pub(CellState, "cell_state", LATCHED)
+        self.pub_features = pub(Features, "features", LATCHED)
         self.pub_events = pub(EpisodeEvent, "episode_events", EVENTS)
         self.pub_images, self.pub_info, self.pub_goal = {}, {}, {}
         for cam in self.cell.cameras:
@@ -351,6 +350,10 @@ class SimNode(Node):
         self._apply(shift)
 
     def _apply(self, shift: np.ndarray) -> tuple[bool, str]:
+        if self.cell.done:
+            why = "the episode is over (auto_reset is false); call the reset service first"
+            self._reject(why)
+            return False, why
         try:
             result = self.cell.step(shift)
         except InvalidCommand as exc:

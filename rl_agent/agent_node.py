@@ -1,10 +1,164 @@
-"""agent_node: a trained PPO policy that subscribes to observations and publishes gripper_shift."""
-from kuka_cell.pending import not_built
+"""agent_node: a trained policy drives the cell over topics (features -> gripper_shift).
+
+Thin node: messages <-> numpy; the decisions and every safety rule live in
+``rl_agent.agent_core`` (no rclpy). Subscribes ``features`` and ``cell_state`` (latched,
+so it may start before or after the simulator), ``episode_events`` (one log line per
+finished episode: result, steps, displacement); publishes ``gripper_shift``. In lockstep
+mode (default) it answers each new observation once, with that observation's step; in
+realtime mode it publishes at ``rate_hz`` for the latest observation while that is fresh.
+With an empty ``policy`` it loads the bundled policy for the task and feature space it
+sees (``rl_agent/models``, each with its card).
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from kuka_cell_msgs.msg import CellState, EpisodeEvent, Features, GripperShift
+from rclpy.node import Node
+
+from kuka_cell.contract import CELL_STATE, EPISODE_EVENTS, EVENTS, FEATURES, GRIPPER_SHIFT, LATCHED, RELIABLE
+from kuka_cell.params import ParamSpec
+from kuka_cell.ros_util import NodeExit, declare, parse_cli, run_node
+
+from .agent_core import AgentCore
+from .bundled import bundled_policy
+
+SPECS = [
+    ParamSpec("policy", "", "policy run directory or model.zip; empty: the bundled policy for the task and "
+              "feature space seen on the topics"),
+    ParamSpec("mode", "lockstep", "lockstep: one command per new observation, answering its step; realtime: "
+              "commands at rate_hz for the latest observation", choices=("lockstep", "realtime"), read_only=True),
+    ParamSpec("rate_hz", 10.0, "realtime mode: commands per second", min=0.1, max=1000.0, read_only=True),
+    ParamSpec("obs_timeout", 2.0, "an observation older than this (s, since it arrived) is not acted on",
+              min=0.001, max=3600.0),
+    ParamSpec("max_shift_xyz", 0.1, "clamp of each of dx, dy, dz (m)", min=1e-6, max=10.0),
+    ParamSpec("max_shift_yaw", 0.5, "clamp of dyaw (rad)", min=1e-6, max=10.0),
+    ParamSpec("deterministic", True, "act with the policy's mean action (false: sample)"),
+    ParamSpec("world_frame", "world", "header.frame_id of the published commands"),
+    ParamSpec("device", "cpu", "torch device of the policy", choices=("cpu", "cuda", "auto")),
+]
+EVENT_NAMES = {EpisodeEvent.EVENT_STARTED: "started", EpisodeEvent.EVENT_SUCCEEDED: "success",
+               EpisodeEvent.EVENT_FAILED: "failure", EpisodeEvent.EVENT_TRUNCATED: "truncated"}
+
+
+class AgentNode(Node):
+    """See the module docstring."""
+
+    def __init__(self, **kwargs):
+        super().__init__("agent_node", **kwargs)
+        self.params = declare(self, SPECS)
+        self.core: AgentCore | None = None
+        if self.params["policy"]:
+            self.core = self._make_core(self.params["policy"])  # a missing/damaged policy fails start-up
+        self.task = ""
+        self.state: tuple | None = None  # (episode_id, step, status) of the latest cell_state
+        self.latest: tuple | None = None  # (data, episode_id, step, space, stamp, received_at)
+        self.episodes = {"success": 0, "failure": 0, "truncated": 0}
+        self._burst = 0
+        self._checked = False
+        self.pub = self.create_publisher(GripperShift, GRIPPER_SHIFT, RELIABLE)
+        self.create_subscription(Features, FEATURES, self._on_features, LATCHED)
+        self.create_subscription(CellState, CELL_STATE, self._on_state, LATCHED)
+        self.create_subscription(EpisodeEvent, EPISODE_EVENTS, self._on_event, EVENTS)
+        if self.params["mode"] == "realtime":
+            self.create_timer(1.0 / self.params["rate_hz"], self._act)
+        self.get_logger().info("waiting for observations on " + self.resolve_topic_name(FEATURES))
+
+    def _make_core(self, path) -> AgentCore:
+        from .policy import Policy, PolicyError
+
+        device = self.params["device"]
+        if device == "auto":
+            import torch
+
+            device = "cuda" if torch.cuda.is_available() else "cpu"
+        try:
+            policy = Policy(path, device=device)
+        except PolicyError as exc:
+            raise ValueError(str(exc)) from None
+        p = self.params
+        core = AgentCore(policy, p["max_shift_xyz"], p["max_shift_yaw"], p["obs_timeout"], p["deterministic"])
+        self.get_logger().info(f"policy {path}: {policy.obs_size} features -> {policy.action_size} actions "
+                               f"({policy.env_kwargs.get('task', '?')}, {policy.env_kwargs.get('observation_space', '?')})")
+        return core
+
+    # -- callbacks ---------------------------------------------------------------------------
+    def _on_state(self, msg: CellState) -> None:
+        self.task = msg.task
+        self.state = (msg.episode_id, msg.step, msg.status)
+        if self.params["mode"] == "lockstep":
+            self._act()
+
+    def _on_event(self, msg: EpisodeEvent) -> None:
+        name = EVENT_NAMES.get(msg.event, str(msg.event))
+        if name == "started":
+            return
+        self.episodes[name] = self.episodes.get(name, 0) + 1
+        done = sum(self.episodes.values())
+        self.get_logger().info(f"episode {msg.episode_id}: {name} in {msg.steps} steps, block displacement "
+                               f"{msg.block_displacement:.4f} m{' (' + msg.reason + ')' if msg.reason else ''}; "
+                               f"success {self.episodes['success']}/{done}")
+
+    def _on_features(self, msg: Features) -> None:
+        self.latest = (np.asarray(msg.data, dtype=np.float64), msg.episode_id, msg.step, msg.space, msg.header.stamp,
+                       time.monotonic())
+        if self.params["mode"] == "lockstep":
+            self._act()
+
+    def _ensure_policy(self, space: str, size: int) -> bool:
+        if self.core is None:
+            if not self.task:
+                return False  # the task comes with cell_state; wait for it
+            path = bundled_policy(self.task, space)
+            if path is None:
+                raise NodeExit(f"no bundled policy for task '{self.task}' with '{space}' features; "
+                               "pass one with -p policy:=RUN_DIR")
+            self.core = self._make_core(path)
+        if not self._checked:
+            why = self.core.space_mismatch(space, size)
+            if why:
+                raise NodeExit(f"policy does not fit the observations: {why}")
+            self._checked = True
+        return True
+
+    def _act(self) -> None:
+        if self.latest is None:
+            return
+        data, episode_id, step, space, stamp, received = self.latest
+        if self.state is None or self.state[:2] != (episode_id, step):
+            return  # act once features and cell_state of the same step are both here
+        if self.state[2] != CellState.STATUS_RUNNING:
+            return  # the episode's last observation: nothing to answer
+        if not self._ensure_policy(space, data.size):
+            return
+        decision = self.core.decide(data, episode_id, step, received, time.monotonic(),
+                                    lockstep=self.params["mode"] == "lockstep")
+        if decision.hold:
+            if decision.reason.startswith("already answered"):
+                return
+            self._burst += 1
+            if self._burst == 1:
+                self.get_logger().warning(f"holding (no command sent): {decision.reason}; further holds are counted "
+                                          "until a command is sent")
+            return
+        if self._burst > 1:
+            self.get_logger().info(f"{self._burst} observations were held in that burst")
+        self._burst = 0
+        cmd = GripperShift()
+        cmd.header.stamp, cmd.header.frame_id = stamp, self.params["world_frame"]
+        cmd.step = int(step)
+        s = decision.shift
+        cmd.dx, cmd.dy, cmd.dz, cmd.dyaw = float(s[0]), float(s[1]), float(s[2]), float(s[3])
+        self.pub.publish(cmd)
+
+
+DESCRIPTION = __doc__.split("\n\n")[0]
 
 
 def main(args=None, prog="agent_node") -> int:
-    return not_built(prog, __doc__, "PPO training and the agent node are the subject of a later issue; "
-                     "'kuka-cell demo' drives the simulator with a scripted controller through the same topics", args=args)
+    ros_args = parse_cli(args, prog, DESCRIPTION, SPECS)
+    return run_node(AgentNode, ros_args)
 
 
 if __name__ == "__main__":

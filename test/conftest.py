@@ -23,11 +23,14 @@ def ros():
     try:
         yield context, executor
     finally:
+        nodes = list(executor.get_nodes())  # before shutdown(), which forgets them
         executor.shutdown()
-        for node in list(executor.get_nodes()):
-            executor.remove_node(node)
+        for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown(context=context)
+        # free the DDS participant now, not at garbage collection: until then its transient-local
+        # writers (latched goal images, observations) would still reach the next test's readers
+        context.destroy()
 
 
 def spin_until(executor, predicate, timeout: float = 10.0) -> bool:
@@ -49,3 +52,16 @@ def call(executor, node, client, request, timeout: float = 10.0):
     rclpy.spin_until_future_complete(node, future, executor=executor, timeout_sec=timeout)
     assert future.done(), f"service {client.srv_name} did not answer within {timeout} s"
     return future.result()
+
+
+@pytest.fixture(scope="session")
+def tiny_policy(tmp_path_factory):
+    """(run dir, card) of a tiny PPO policy on Pick/sens trained for 64 steps by rl_agent.train (seconds)."""
+    from rl_agent.config import TrainConfig
+    from rl_agent.train import train
+
+    run = tmp_path_factory.mktemp("policy") / "tiny"
+    config = TrainConfig(task="pick", tower_height=1, obs="sens", max_steps=8, n_envs=1, n_steps=32, batch_size=16,
+                         n_epochs=1, net=(16,), checkpoint_every=32, eval_episodes=0, total_steps=64)
+    card = train(config, run, progress=False, command="test", subprocess_envs=False)
+    return run, card

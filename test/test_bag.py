@@ -74,7 +74,7 @@ def record_samples(ros, path, n, storage="mcap", **recorder_options):
             sent[topic].append(msg)
         executor.spin_once(timeout_sec=0)
     assert spin_until(executor, lambda: rec.total == n * len(pubs) and sum(map(len, wire.values())) == rec.total,
-                      15.0), rec.counts
+                      15.0), str((dict(rec.counts), {t: len(w) for t, w in wire.items()}))
     report = rec.close()
     return sent, wire, report
 
@@ -96,7 +96,7 @@ def test_every_contract_type_recorded_exactly_and_byte_identical(ros, tmp_path):
         assert reader.message_count == n * len(sent)
         for conn, _, raw in reader.messages():
             got.setdefault(conn.topic.lstrip("/"), []).append(bytes(raw))
-    assert got == wire
+    assert got == wire, str(({t: len(v) for t, v in got.items()}, {t: len(v) for t, v in wire.items()}))
     for topic, msgs in sent.items():
         assert [deserialize_message(raw, type(m)) for raw, m in zip(got[topic], msgs)] == msgs, topic
     # decoded by rosbags with only the standard Jazzy types: our definitions come from the bag
@@ -138,7 +138,9 @@ def test_lockstep_episode_recorded_and_replayed_is_identical(ros, tmp_path):
     from kuka_sim.sim_node import SimNode
 
     context, executor = ros
-    topics = {"cell_state": (CellState, RELIABLE), "camera_xz/image_raw": (Image, qos_profile_sensor_data),
+    # cell_state is latched (docs/interfaces.md): the recorder and the watch, both transient-local,
+    # also get the step-1 state that the sim published before they subscribed; its images were not latched
+    topics = {"cell_state": (CellState, LATCHED), "camera_xz/image_raw": (Image, qos_profile_sensor_data),
               "camera_yz/image_raw": (Image, qos_profile_sensor_data)}
     sim = SimNode(context=context, parameter_overrides=[Parameter("auto_reset", value=False),
                                                          Parameter("seed", value=11)])
@@ -150,19 +152,20 @@ def test_lockstep_episode_recorded_and_replayed_is_identical(ros, tmp_path):
         watch.create_subscription(typ, t, live[t].append, qos, raw=True)
     cmd = watch.create_publisher(GripperShift, "gripper_shift", RELIABLE)
     rec = Recorder(rec_node, str(tmp_path / "ep"), topics=list(topics), discovery_period=0.05)
-    assert spin_until(executor, lambda: len(rec.connections) == 3 and cmd.get_subscription_count() > 0, 10.0)
+    assert spin_until(executor, lambda: len(rec.connections) == 3 and cmd.get_subscription_count() > 0
+                      and rec.counts.get("/cell_state", 0) == 1 and len(live["cell_state"]) == 1, 10.0), rec.counts
     spin_until(executor, lambda: False, 0.3)  # let the recorder's subscriptions match
-    for _ in range(5):
-        before = rec.counts.get("/cell_state", 0)
+    for k in range(5):
         cmd.publish(GripperShift(step=0, dx=0.03, dz=-0.04))
-        assert spin_until(executor, lambda b=before: rec.counts["/cell_state"] > b
-                          and min(rec.counts[f"/{t}"] for t in topics) == rec.counts["/cell_state"], 10.0), rec.counts
+        assert spin_until(executor, lambda k=k: rec.counts["/cell_state"] == k + 2
+                          and all(rec.counts.get(f"/{t}", 0) == k + 1 for t in topics if t != "cell_state"), 10.0), \
+            rec.counts
     spin_until(executor, lambda: False, 0.3)
     rec.close()
     executor.remove_node(sim)
     sim.destroy_node()
     live_counts = {t: len(v) for t, v in live.items()}
-    assert live_counts["cell_state"] == 5
+    assert live_counts == {"cell_state": 6, "camera_xz/image_raw": 5, "camera_yz/image_raw": 5}
     for v in live.values():
         v.clear()
     player = Player(Node("bag_play", context=context), str(tmp_path / "ep"))

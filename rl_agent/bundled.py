@@ -1,0 +1,25 @@
+"""Policies that ship with the package (``rl_agent/models/<name>/``, each with ``card.md``).
+
+Each was produced by ``kuka-cell train-agent`` (the card holds the command, seed,
+revision, training time and evaluation). ``bundled_policy(task, space)`` picks the one
+for a task and feature space, so ``kuka-cell agent`` works with no parameters.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+MODELS = Path(__file__).resolve().parent / "models"
+BUNDLED = {
+    ("pick", "sens"): "pick3-sens",
+    ("pick", "none"): "pick3-none",
+    ("place", "sens_no_gr"): "place4-rel-sens_no_gr",
+    ("place", "none"): "place4-abs-none",
+}
+
+
+def bundled_policy(task: str, space: str) -> Path | None:
+    name = BUNDLED.get((task, space))
+    if name is None:
+        return None
+    path = MODELS / name
+    return path if (path / "model.zip").exists() else None

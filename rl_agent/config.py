@@ -1,0 +1,137 @@
+"""Training configuration of the agent: one dataclass, a docstring per field (CleanRL style).
+
+Pure Python (no rclpy, no torch): the CLI, the model card and the checkpoints all carry a
+``TrainConfig`` as a plain dict, so a saved policy tells how it was made.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields, replace
+
+ALGOS = ("ppo", "ddpg")
+FEATURE_SPACES = ("all", "none", "sens", "sens_no_gr")
+TASK_LAYOUTS = {"pick": ("tower", "row"), "place": ("absolute", "relative")}
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    algo: str = "ppo"
+    """``ppo`` (the thesis's algorithm) or ``ddpg`` (its comparison, section 3.5.1)."""
+    task: str = "pick"
+    """``pick`` or ``place`` (section 3.4)."""
+    layout: str = ""
+    """Pick: ``tower``/``row``; Place: ``absolute``/``relative``; empty: tower (pick) or relative (place)."""
+    tower_height: int = 3
+    """Blocks in the training tower, 1..9 (the thesis trains Pick on 3 and Place on 4)."""
+    obs: str = "sens"
+    """Feature space: ``all`` (padded to ``all_max_blocks``), ``none``, ``sens`` or ``sens_no_gr``."""
+    lam: float = 0.0
+    """Lambda of eq. 3.8 (block-disturbance penalty)."""
+    max_steps: int = 50
+    """Observations per episode before truncation."""
+    total_steps: int = 200_000
+    """Environment steps to train for (summed over the parallel environments)."""
+    n_envs: int = 0
+    """Parallel in-process environments (SubprocVecEnv); 0: one per core."""
+    seed: int = 0
+    """Seed of the learner and of every environment (env k gets seed + k)."""
+    n_steps: int = 256
+    """PPO: steps per environment per update (the rollout is n_steps * n_envs)."""
+    batch_size: int = 128
+    """PPO/DDPG: minibatch size."""
+    n_epochs: int = 10
+    """PPO: optimisation epochs per rollout."""
+    learning_rate: float = 3e-4
+    """Adam learning rate."""
+    gamma: float = 0.99
+    """Discount factor."""
+    ent_coef: float = 0.0
+    """PPO: entropy bonus."""
+    log_std_init: float = -1.5
+    """PPO: initial log standard deviation of the Gaussian policy, in normalised action units. The
+    default -1.5 (std 0.22, i.e. 2 cm of the 0.1 m action scale) explores finely enough to find the
+    2 cm grasp; SB3's default 0.0 (10 cm) mostly pushes the goal block away and learns to fail early."""
+    net: tuple[int, ...] = (128, 128)
+    """Hidden layer sizes of the policy and value networks."""
+    normalize: bool = True
+    """Running normalisation of observations and rewards (VecNormalize), saved beside the model."""
+    checkpoint_every: int = 20_000
+    """Save a checkpoint (model + normalisation) every this many environment steps."""
+    eval_episodes: int = 100
+    """Episodes of the evaluation written into the model card at the end (0: none)."""
+    all_max_blocks: int = 19
+    """``all`` only: blocks in the padded observation (19 = a row of two 9-block towers + goal block)."""
+    device: str = "auto"
+    """torch device of the learner: ``auto`` (GPU when torch sees one), ``cpu``, ``cuda``."""
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+    def replace(self, **changes) -> TrainConfig:
+        return replace(self, **changes)
+
+    @property
+    def resolved_layout(self) -> str:
+        return self.layout or ("tower" if self.task == "pick" else "relative")
+
+    def env_kwargs(self) -> dict:
+        """CellConfig fields of the training environments."""
+        return {"world": "kuka", "task": self.task, "layout": self.resolved_layout, "tower_height": self.tower_height,
+                "observation_space": self.obs, "lam": self.lam, "max_steps": self.max_steps}
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["net"] = list(self.net)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TrainConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"unknown training settings {sorted(unknown)}")
+        d = dict(d)
+        if "net" in d:
+            d["net"] = tuple(int(x) for x in d["net"])
+        return cls(**d)
+
+
+def field_docs() -> dict[str, str]:
+    """Field name -> its docstring (for --help)."""
+    import ast
+    import inspect
+
+    body = ast.parse(inspect.getsource(TrainConfig)).body[0].body
+    docs = {}
+    for node, nxt in zip(body, body[1:]):
+        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant):
+            docs[node.target.id] = " ".join(str(nxt.value.value).split())
+    return docs
+
+
+def validate(c: TrainConfig) -> None:
+    """Raise ValueError naming the first bad field."""
+    if c.algo not in ALGOS:
+        raise ValueError(f"algo must be one of {ALGOS}, got {c.algo!r}")
+    if c.task not in TASK_LAYOUTS:
+        raise ValueError(f"task must be one of {tuple(TASK_LAYOUTS)}, got {c.task!r}")
+    if c.layout and c.layout not in TASK_LAYOUTS[c.task]:
+        raise ValueError(f"layout for {c.task} must be one of {TASK_LAYOUTS[c.task]}, got {c.layout!r}")
+    if not 1 <= c.tower_height <= 9:
+        raise ValueError(f"tower_height must be in 1..9, got {c.tower_height}")
+    if c.obs not in FEATURE_SPACES:
+        raise ValueError(f"obs must be one of {FEATURE_SPACES}, got {c.obs!r}")
+    if not (c.lam >= 0 and c.lam != float("inf")):
+        raise ValueError(f"lam must be finite and >= 0, got {c.lam!r}")
+    for name in ("max_steps", "total_steps", "n_steps", "batch_size", "n_epochs", "checkpoint_every"):
+        if getattr(c, name) < 1:
+            raise ValueError(f"{name} must be >= 1, got {getattr(c, name)}")
+    if c.n_envs < 0 or c.eval_episodes < 0:
+        raise ValueError("n_envs and eval_episodes must be >= 0")
+    if not (0 < c.learning_rate < 1 and 0 < c.gamma <= 1):
+        raise ValueError("learning_rate must be in (0, 1) and gamma in (0, 1]")
+    if not c.net or any(int(n) < 1 for n in c.net):
+        raise ValueError(f"net must be positive layer sizes, got {c.net!r}")
+    if c.all_max_blocks < 1 + 2 * 9 and c.obs == "all":
+        raise ValueError("all_max_blocks must be at least 19 (the largest cell: a row of two 9-block towers)")
+    if not 0 <= c.seed < 2**31:
+        raise ValueError(f"seed must be in [0, 2**31), got {c.seed}")

@@ -1,0 +1,255 @@
+"""``kuka-cell evaluate``: run a policy over many episodes and print the section 3.5 indicators.
+
+Episodes run in parallel worker processes (one per core by default), each with its own
+cell; episode i of seed s uses the cell seed ``s * 1_000_000 + i``, so a table is
+reproducible. The policy acts deterministically (its mean action).
+
+Indicators (Tables 3.2-3.5): success rate, mean policy execution trace (steps), mean
+block displacement (metres, summed over the surrounding blocks) and the mean displacement
+in successful runs. Each comes with its relative standard error, RSE = SEM / mean, in
+percent (the thesis's "± x%"), where SEM is the standard error of the mean over episodes.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .thesis import thesis_row
+
+_WORKER = {}
+
+
+@dataclass
+class Row:
+    """One table row: a policy on one test cell."""
+
+    name: str
+    episodes: int
+    success_rate: float
+    success_rse: float
+    trace: float
+    trace_rse: float
+    displacement: float
+    displacement_rse: float
+    displacement_success: float
+    displacement_success_rse: float
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def rse(values: np.ndarray) -> float:
+    """Relative standard error in percent (NaN for fewer than 2 values or a zero mean)."""
+    values = np.asarray(values, dtype=np.float64)
+    if values.size < 2 or values.mean() == 0:
+        return float("nan")
+    return float(values.std(ddof=1) / math.sqrt(values.size) / abs(values.mean()) * 100.0)
+
+
+def summarise_row(name: str, metrics: list[dict]) -> Row:
+    if not metrics:
+        raise ValueError("no episodes to summarise")
+    s = np.array([bool(m["success"]) for m in metrics], dtype=np.float64)
+    t = np.array([m["trace"] for m in metrics], dtype=np.float64)
+    d = np.array([m["displacement"] for m in metrics], dtype=np.float64)
+    ds = d[s > 0]
+    return Row(name, len(metrics), float(s.mean()), rse(s), float(t.mean()), rse(t), float(d.mean()), rse(d),
+               float(ds.mean()) if ds.size else float("nan"), rse(ds))
+
+
+def load_policy(policy_path):
+    """A trained policy (run directory or zip), or ``scripted`` for the scripted baseline."""
+    if str(policy_path) == "scripted":
+        from .scripted import ScriptedPolicy
+
+        return ScriptedPolicy()
+    from .policy import Policy
+
+    return Policy(policy_path)
+
+
+def _init_worker(policy_path: str) -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    _WORKER["policy"] = load_policy(policy_path)
+
+
+def _run_episodes(job) -> list[dict]:
+    """Worker: episodes ``seeds`` of one test cell; the policy is loaded once per worker."""
+    from .envs import make_env
+
+    env_kwargs, seeds, all_max_blocks = job
+    policy = _WORKER["policy"]
+    env = make_env(env_kwargs, all_max_blocks)
+    out = []
+    try:
+        for seed in seeds:
+            obs, _ = env.reset(seed=int(seed))
+            while True:
+                obs, _, terminated, truncated, info = env.step(policy.act(obs))
+                if terminated or truncated:
+                    out.append(info["episode_metrics"])
+                    break
+    finally:
+        env.close()
+    return out
+
+
+def run_episodes(policy_path, env_kwargs: dict, episodes: int, seeds=(0,), workers: int = 0) -> list[dict]:
+    """Per-episode metrics of the policy at ``policy_path`` on cells made with ``env_kwargs``."""
+    import multiprocessing as mp
+
+    probe = load_policy(policy_path)
+    max_blocks = int(probe.card.get("config", {}).get("all_max_blocks", 19))
+    all_seeds = [s * 1_000_000 + i for s in seeds for i in range(episodes)]
+    workers = workers or max(1, os.cpu_count() or 1)
+    chunks = [all_seeds[k::workers] for k in range(workers) if all_seeds[k::workers]]
+    jobs = [(env_kwargs, c, max_blocks) for c in chunks]
+    if len(jobs) == 1:
+        _WORKER["policy"] = probe
+        return _run_episodes(jobs[0])
+    ctx = mp.get_context("forkserver")
+    with ctx.Pool(len(jobs), initializer=_init_worker, initargs=(str(policy_path),)) as pool:
+        parts = pool.map(_run_episodes, jobs)
+    return [m for part in parts for m in part]
+
+
+def test_cells(card: dict, heights: list[int] | None, layouts: list[str] | None) -> list[tuple[str, dict]]:
+    """(row name, env kwargs) for each test: the training cell with other heights/layouts."""
+    base = dict(card["env_kwargs"])
+    task, train_h = base["task"], base["tower_height"]
+    heights = heights or [train_h]
+    layouts = layouts or [base["layout"]]
+    cells = []
+    for layout in layouts:
+        for h in heights:
+            kw = {**base, "tower_height": h, "layout": layout}
+            if task == "pick" and layout == "row":
+                name = f"pick {train_h} on row" if h == train_h else f"pick {train_h} on row of {h}"
+            else:
+                name = f"{task} {train_h} on {h}"
+            cells.append((name, kw))
+    return cells
+
+
+def policy_label(card: dict) -> str:
+    """The thesis's experiment name of a policy: e.g. ``sens, relative, no gr``."""
+    kw = card["env_kwargs"]
+    if card.get("algo") == "scripted":
+        return "scripted baseline"
+    space = {"all": "all in obs", "none": "none in obs", "sens": "sens", "sens_no_gr": "sens"}[kw["observation_space"]]
+    parts = [space]
+    if kw["task"] == "place":
+        parts.append(kw["layout"])
+    if kw["observation_space"] == "sens_no_gr":
+        parts.append("no gr")
+    return ", ".join(parts)
+
+
+def fmt(value: float, rse_pct: float, digits: int = 4) -> str:
+    if value != value:
+        return "N/A"
+    e = "" if rse_pct != rse_pct else f" ± {rse_pct:.2f}%"
+    return f"{value:.{digits}f}{e}"
+
+
+def markdown_table(results: list[dict]) -> str:
+    """Rows of ours beside the thesis's (same columns)."""
+    lines = ["| test | experiment | source | episodes | success rate | execution trace | block displacement | "
+             "displ. in successful runs |", "|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        row = r["row"]
+        lines.append(f"| {row['name']} | {r['label']} | ours (λ={r['lam']:g}) | {row['episodes']} | "
+                     f"{fmt(row['success_rate'], row['success_rse'])} | {fmt(row['trace'], row['trace_rse'])} | "
+                     f"{fmt(row['displacement'], row['displacement_rse'])} | "
+                     f"{fmt(row['displacement_success'], row['displacement_success_rse'])} |")
+        t = thesis_row(row["name"], r["label"], r["lam"])
+        if t:
+            lines.append(f"| {row['name']} | {r['label']} | thesis | 2000 | " + " | ".join(t) + " |")
+        else:
+            lines.append(f"| {row['name']} | {r['label']} | thesis | - | not reported | | | |")
+    return "\n".join(lines)
+
+
+def evaluate(policy_path, episodes: int, seeds=(0,), heights=None, layouts=None, workers: int = 0) -> list[dict]:
+    card = load_policy(policy_path).card
+    if not card.get("env_kwargs"):
+        raise ValueError(f"{policy_path} has no card.json with env_kwargs; cannot tell which cell it was trained on")
+    results = []
+    for name, kw in test_cells(card, heights, layouts):
+        metrics = run_episodes(policy_path, kw, episodes, seeds, workers)
+        row = summarise_row(name, metrics)
+        results.append({"row": row.as_dict(), "label": policy_label(card), "lam": kw.get("lam", 0.0),
+                        "env_kwargs": kw, "policy": str(policy_path)})
+    return results
+
+
+def evaluate_into_card(run: Path, episodes: int) -> None:
+    from .train import write_card
+
+    results = evaluate(run, episodes)
+    card = json.loads((run / "card.json").read_text())
+    card["evaluation"] = {"command": f"kuka-cell evaluate {run} --episodes {episodes}",
+                          "rows": [r["row"] for r in results]}
+    write_card(run, card)
+
+
+def write_csv(path: Path, results: list[dict]) -> None:
+    keys = ["name", "episodes", "success_rate", "success_rse", "trace", "trace_rse", "displacement",
+            "displacement_rse", "displacement_success", "displacement_success_rse"]
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["policy", "experiment", "lam"] + keys)
+        for r in results:
+            w.writerow([r["policy"], r["label"], r["lam"]] + [r["row"][k] for k in keys])
+
+
+def main(args=None, prog="kuka-cell evaluate") -> int:
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
+    parser.add_argument("policies", nargs="+", type=Path,
+                        help="run directories (or model.zip) of trained policies; 'scripted' for the scripted baseline")
+    parser.add_argument("--episodes", type=int, default=200, help="episodes per seed and test cell")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0], help="evaluation seeds")
+    parser.add_argument("--heights", type=int, nargs="+", default=None, help="test tower heights (default: trained)")
+    parser.add_argument("--layouts", nargs="+", default=None, help="test layouts (default: trained), e.g. tower row")
+    parser.add_argument("--workers", type=int, default=0, help="worker processes (0: one per core)")
+    parser.add_argument("--csv", type=Path, default=None, help="also write the rows as CSV")
+    parser.add_argument("--json", type=Path, default=None, help="also write the rows as JSON")
+    parser.add_argument("--write-card", action="store_true", help="store the rows in each policy's card")
+    opts = parser.parse_args(args)
+    if opts.episodes < 1:
+        print("error: --episodes must be >= 1", file=sys.stderr)
+        return 2
+    from .policy import PolicyError
+
+    results = []
+    try:
+        for p in opts.policies:
+            res = evaluate(p, opts.episodes, opts.seeds, opts.heights, opts.layouts, opts.workers)
+            results += res
+            if opts.write_card:
+                from .train import write_card
+
+                run = p if p.is_dir() else p.parent
+                card = json.loads((run / "card.json").read_text())
+                card["evaluation"] = {"command": "kuka-cell evaluate " + " ".join(sys.argv[2:] if args is None else args),
+                                      "rows": [r["row"] for r in res]}
+                write_card(run, card)
+    except (PolicyError, ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(markdown_table(results))
+    if opts.csv:
+        write_csv(opts.csv, results)
+    if opts.json:
+        opts.json.write_text(json.dumps(results, indent=2) + "\n")
+    return 0

@@ -1,0 +1,87 @@
+"""A trained policy as a plain function: features -> shift (no rclpy; used by evaluate and agent_node).
+
+A policy is a run directory (or its ``model.zip``) with ``normalization.npz`` beside it:
+the running observation mean/variance that VecNormalize learned, applied here in numpy,
+so evaluating or deploying a policy needs neither the training environments nor pickle.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from kuka_sim.envs import DEFAULT_SCALE
+
+
+class PolicyError(ValueError):
+    """A policy that cannot be loaded or an observation it cannot act on (the reason says which)."""
+
+
+def save_normalization(venv, path: Path) -> None:
+    """Write VecNormalize's observation statistics as npz (no pickle needed to load them)."""
+    rms = venv.obs_rms
+    np.savez(path, mean=rms.mean, var=rms.var, clip_obs=np.float64(venv.clip_obs), epsilon=np.float64(venv.epsilon))
+
+
+class Policy:
+    """Deterministic (by default) actions of an SB3 policy, with its normalisation."""
+
+    def __init__(self, path: str | Path, device: str = "cpu"):
+        path = Path(path)
+        run = path if path.is_dir() else path.parent
+        model_path = path / "model.zip" if path.is_dir() else path
+        if not model_path.exists():
+            raise PolicyError(f"no policy at {model_path}")
+        self.run = run
+        card_path = run / "card.json"
+        self.card = json.loads(card_path.read_text()) if card_path.exists() else {}
+        algo = self.card.get("algo", "ppo")
+        from stable_baselines3 import DDPG, PPO
+
+        try:
+            self.model = (PPO if algo == "ppo" else DDPG).load(str(model_path), device=device)
+        except Exception as exc:  # SB3 raises many kinds for a damaged or foreign zip
+            raise PolicyError(f"cannot load the policy {model_path}: {exc}") from exc
+        self.obs_size = int(self.model.observation_space.shape[0])
+        self.action_size = int(self.model.action_space.shape[0])
+        norm = run / "normalization.npz"
+        self.norm = None
+        if norm.exists():
+            with np.load(norm) as z:
+                self.norm = {k: z[k] for k in ("mean", "var", "clip_obs", "epsilon")}
+            if self.norm["mean"].shape != (self.obs_size,):
+                raise PolicyError(f"{norm} has {self.norm['mean'].shape} statistics for a {self.obs_size}-d policy")
+        elif self.card.get("config", {}).get("normalize", False):
+            raise PolicyError(f"{model_path} was trained with normalisation but {norm} is missing")
+        self.env_kwargs = dict(self.card.get("env_kwargs", {}))
+        world = self.env_kwargs.get("world", "kuka")
+        self.action_scale = np.asarray(DEFAULT_SCALE[world], dtype=np.float64)
+
+    def normalise(self, obs: np.ndarray) -> np.ndarray:
+        if self.norm is None:
+            return obs.astype(np.float32)
+        n = self.norm
+        out = (obs - n["mean"]) / np.sqrt(n["var"] + n["epsilon"])
+        return np.clip(out, -n["clip_obs"], n["clip_obs"]).astype(np.float32)
+
+    def check(self, obs) -> np.ndarray:
+        arr = np.asarray(obs, dtype=np.float64).reshape(-1)
+        if arr.shape != (self.obs_size,):
+            raise PolicyError(f"observation has {arr.size} values; this policy takes {self.obs_size}")
+        if not np.all(np.isfinite(arr)):
+            raise PolicyError("observation has non-finite values")
+        return arr
+
+    def act(self, obs, deterministic: bool = True) -> np.ndarray:
+        """Normalised action in [-1, 1] for one observation (PolicyError for a bad observation)."""
+        arr = self.check(obs)
+        action, _ = self.model.predict(self.normalise(arr)[None, :], deterministic=deterministic)
+        action = np.asarray(action, dtype=np.float64).reshape(-1)
+        if action.shape != (self.action_size,) or not np.all(np.isfinite(action)):
+            raise PolicyError(f"policy produced an unusable action {action.tolist()}")
+        return np.clip(action, -1.0, 1.0)
+
+    def shift(self, obs, deterministic: bool = True) -> np.ndarray:
+        """The cell command: action times the environment's action scale (metres, radians)."""
+        return self.act(obs, deterministic) * self.action_scale

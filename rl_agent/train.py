@@ -1,0 +1,289 @@
+"""``kuka-cell train-agent``: PPO (or DDPG) on the cell's feature spaces, in-process (no rclpy).
+
+A run directory holds everything a policy needs and everything that says how it was made::
+
+    RUN/model.zip            the final policy (SB3), beside
+    RUN/vecnormalize.pkl     its observation/reward normalisation
+    RUN/card.json, card.md   command, seed, revision, training time, env steps, evaluation
+    RUN/checkpoints/         ckpt_<steps>_steps.zip + ckpt_vecnormalize_<steps>_steps.pkl
+    RUN/tb/                  TensorBoard logs (losses, episode reward, success rate, trace, displacement)
+
+Ctrl-C (or SIGTERM) stops learning, saves ``model.zip`` and a card marked ``interrupted``,
+and exits 0; ``--resume RUN`` (or a checkpoint zip) continues from the newest save with
+the same settings until ``total_steps``. Environments run in parallel (SubprocVecEnv,
+one per core by default); each worker ignores SIGINT so the learner can save first.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from .config import TrainConfig, field_docs
+from .policy import save_normalization
+
+CARD_VERSION = 1
+
+
+def default_run_dir(c: TrainConfig) -> Path:
+    return Path("runs") / f"{c.algo}-{c.task}-{c.resolved_layout}{c.tower_height}-{c.obs}-lam{c.lam:g}-s{c.seed}"
+
+
+def git_revision() -> str:
+    root = Path(__file__).resolve().parents[1]
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=root, capture_output=True, text=True,
+                             timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+        return (rev + ("+dirty" if dirty else "")) if rev else "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def build_vec_env(c: TrainConfig, n_envs: int, seed: int, subprocess_envs: bool = True):
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
+
+    from .envs import env_factory
+
+    fns = [env_factory(c.env_kwargs(), c.all_max_blocks) for _ in range(n_envs)]
+    venv = SubprocVecEnv(fns) if subprocess_envs and n_envs > 1 else DummyVecEnv(fns)
+    venv.seed(seed)
+    return VecMonitor(venv)
+
+
+def _make_callbacks(c: TrainConfig, run: Path, n_envs: int):
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+
+    class EpisodeMetrics(BaseCallback):
+        """Logs the section 3.5 indicators of every finished episode to TensorBoard."""
+
+        def _on_step(self) -> bool:
+            for info in self.locals.get("infos", ()):
+                m = info.get("episode_metrics")
+                if m is not None:
+                    self.logger.record_mean("episode/success_rate", float(m["success"]))
+                    self.logger.record_mean("episode/trace", float(m["trace"]))
+                    self.logger.record_mean("episode/displacement", float(m["displacement"]))
+            return True
+
+    ckpt = CheckpointCallback(save_freq=max(1, c.checkpoint_every // n_envs), save_path=str(run / "checkpoints"),
+                              name_prefix="ckpt", save_vecnormalize=True)
+    return CallbackList([ckpt, EpisodeMetrics()])
+
+
+def newest_checkpoint(path: Path) -> tuple[Path, Path | None]:
+    """(model zip, normalisation pkl or None) of the newest save in a run dir, or of a given zip."""
+    if path.is_file():
+        m = re.search(r"_(\d+)_steps\.zip$", path.name)
+        stats = path.with_name(f"ckpt_vecnormalize_{m.group(1)}_steps.pkl") if m else path.with_name("vecnormalize.pkl")
+        return path, stats if stats.exists() else None
+    if not path.is_dir():
+        raise FileNotFoundError(f"nothing to resume at {path}: no such run directory or checkpoint")
+    candidates = []
+    for z in list((path / "checkpoints").glob("ckpt_*_steps.zip")) + [path / "model.zip"]:
+        if z.exists():
+            candidates.append((z.stat().st_mtime, z))
+    if not candidates:
+        raise FileNotFoundError(f"nothing to resume in {path}: no model.zip and no checkpoints/ckpt_*_steps.zip")
+    newest = max(candidates)[1]
+    return newest_checkpoint(newest)
+
+
+def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool = True, command: str = "",
+          subprocess_envs: bool = True) -> dict:
+    """Train, save into ``run``, return the card. Ctrl-C saves and returns a card with ``interrupted``."""
+    import torch
+    from stable_baselines3 import DDPG, PPO
+    from stable_baselines3.common.noise import NormalActionNoise
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    n_envs = c.n_envs or max(1, os.cpu_count() or 1)
+    run.mkdir(parents=True, exist_ok=True)
+    (run / "config.json").write_text(json.dumps(c.as_dict(), indent=2) + "\n")
+    venv = build_vec_env(c, n_envs, c.seed, subprocess_envs)
+    algo_cls = PPO if c.algo == "ppo" else DDPG
+    device = "cuda" if c.device == "auto" and torch.cuda.is_available() else ("cpu" if c.device == "auto" else c.device)
+    if resume is not None:
+        model_path, stats_path = newest_checkpoint(resume)
+        if c.normalize:
+            if stats_path is None:
+                raise FileNotFoundError(f"{model_path} has no normalisation statistics beside it")
+            venv = VecNormalize.load(str(stats_path), venv)
+            venv.training = True
+        model = algo_cls.load(str(model_path), env=venv, device=device, tensorboard_log=str(run / "tb"))
+        print(f"train-agent: resuming from {model_path} at {model.num_timesteps} env steps", flush=True)
+    else:
+        if c.normalize:
+            venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=c.gamma)
+        policy_kwargs = {"net_arch": list(c.net)}
+        if c.algo == "ppo":
+            policy_kwargs["log_std_init"] = c.log_std_init
+            model = PPO("MlpPolicy", venv, n_steps=c.n_steps, batch_size=c.batch_size, n_epochs=c.n_epochs,
+                        learning_rate=c.learning_rate, gamma=c.gamma, ent_coef=c.ent_coef, seed=c.seed,
+                        policy_kwargs=policy_kwargs, tensorboard_log=str(run / "tb"), device=device, verbose=0)
+        else:
+            import numpy as np
+
+            n = venv.action_space.shape[0]
+            model = DDPG("MlpPolicy", venv, learning_rate=c.learning_rate, gamma=c.gamma, batch_size=c.batch_size,
+                         action_noise=NormalActionNoise(np.zeros(n), 0.2 * np.ones(n)), seed=c.seed,
+                         policy_kwargs=policy_kwargs, tensorboard_log=str(run / "tb"), device=device, verbose=0)
+    start_steps = model.num_timesteps
+    interrupted = False
+    t0 = time.monotonic()
+
+    def on_term(signum, frame):
+        raise KeyboardInterrupt
+
+    old_term = signal.signal(signal.SIGTERM, on_term)
+    # Ctrl-C raises KeyboardInterrupt even where the parent started us with SIGINT ignored (a
+    # background job of a non-interactive shell): the save below depends on it
+    old_int = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        remaining = c.total_steps - model.num_timesteps
+        if remaining > 0:
+            model.learn(total_timesteps=remaining, callback=_make_callbacks(c, run, n_envs), progress_bar=progress,
+                        reset_num_timesteps=resume is None, tb_log_name="run")
+    except KeyboardInterrupt:
+        interrupted = True
+        print("\ntrain-agent: interrupted; saving the policy ...", flush=True)
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
+        signal.signal(signal.SIGINT, old_int)
+        train_s = time.monotonic() - t0
+        model.save(str(run / "model.zip"))
+        if c.normalize:
+            venv.save(str(run / "vecnormalize.pkl"))
+            save_normalization(venv, run / "normalization.npz")
+        venv.close()
+    previous = {}
+    if (run / "card.json").exists():
+        try:
+            previous = json.loads((run / "card.json").read_text())
+        except (OSError, ValueError):
+            previous = {}
+    card = {
+        "card_version": CARD_VERSION,
+        "kind": "policy",
+        "algo": c.algo,
+        "command": command or " ".join(sys.argv),
+        "seed": c.seed,
+        "revision": git_revision(),
+        "config": c.as_dict(),
+        "env_kwargs": c.env_kwargs(),
+        "n_envs": n_envs,
+        "device": device,
+        "env_steps": int(model.num_timesteps),
+        "train_seconds": round(float(previous.get("train_seconds", 0.0)) + train_s, 1),
+        "interrupted": interrupted,
+        "finished": (not interrupted) and model.num_timesteps >= c.total_steps,
+        "steps_per_second": round((model.num_timesteps - start_steps) / max(train_s, 1e-9), 1),
+        "versions": _versions(),
+        "evaluation": previous.get("evaluation"),
+    }
+    write_card(run, card)
+    return card
+
+
+def _versions() -> dict:
+    import gymnasium
+    import stable_baselines3
+    import torch
+
+    return {"stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__,
+            "gymnasium": gymnasium.__version__, "python": sys.version.split()[0]}
+
+
+def write_card(run: Path, card: dict) -> None:
+    (run / "card.json").write_text(json.dumps(card, indent=2) + "\n")
+    lines = [f"# Policy card: {run.name}", "",
+             f"- command: `{card['command']}`", f"- algorithm: {card['algo']}, seed {card['seed']}",
+             f"- revision: {card['revision']}",
+             f"- env: {json.dumps(card['env_kwargs'])}",
+             f"- env steps: {card['env_steps']} ({card['n_envs']} envs), training time {card['train_seconds']} s "
+             f"({card['steps_per_second']} steps/s), device {card['device']}",
+             f"- finished: {card['finished']}" + (" (interrupted)" if card["interrupted"] else ""),
+             f"- versions: {json.dumps(card['versions'])}"]
+    ev = card.get("evaluation")
+    if ev:
+        lines += ["", "## Evaluation (deterministic policy)", "", ev.get("command", ""), "",
+                  "| test | episodes | success rate | trace | displacement | displ. in successful runs |",
+                  "|---|---|---|---|---|---|"]
+        for row in ev["rows"]:
+            lines.append(f"| {row['name']} | {row['episodes']} | {row['success_rate']:.4f} | {row['trace']:.2f} | "
+                         f"{row['displacement']:.4f} | {row['displacement_success']:.4f} |")
+    (run / "card.md").write_text("\n".join(lines) + "\n")
+
+
+def add_config_args(parser: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> None:
+    docs = field_docs()
+    defaults = TrainConfig()
+    for name, doc in docs.items():
+        if name in skip:
+            continue
+        value = getattr(defaults, name)
+        flag = "--" + name.replace("_", "-")
+        if isinstance(value, bool):
+            parser.add_argument(flag, type=lambda s: s.lower() in ("1", "true", "yes"), default=value, metavar="BOOL",
+                                help=f"{doc} (default {value})")
+        elif isinstance(value, tuple):
+            parser.add_argument(flag, type=int, nargs="+", default=list(value), help=f"{doc} (default {list(value)})")
+        else:
+            parser.add_argument(flag, type=type(value), default=value, help=f"{doc} (default {value!r})")
+
+
+def config_from_args(opts, names) -> TrainConfig:
+    values = {n: getattr(opts, n) for n in names if hasattr(opts, n)}
+    if "net" in values:
+        values["net"] = tuple(values["net"])
+    return TrainConfig(**values)
+
+
+def main(args=None, prog="kuka-cell train-agent") -> int:
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    add_config_args(parser)
+    parser.add_argument("--out", type=Path, default=None, help="run directory (default runs/<algo>-<task>-...)")
+    parser.add_argument("--resume", type=Path, default=None,
+                        help="continue a run directory (newest checkpoint) or a checkpoint zip, with its settings")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar (e.g. logs to a file)")
+    opts = parser.parse_args(args)
+    command = " ".join(["kuka-cell train-agent"] + list(sys.argv[2:] if args is None else args))
+    try:
+        if opts.resume is not None:
+            cfg_path = (opts.resume if opts.resume.is_dir() else opts.resume.parent.parent) / "config.json"
+            if not cfg_path.exists():
+                print(f"error: cannot resume: {cfg_path} not found", file=sys.stderr)
+                return 2
+            c = TrainConfig.from_dict(json.loads(cfg_path.read_text()))
+            # only the budget may change on resume
+            c = c.replace(total_steps=opts.total_steps if opts.total_steps != TrainConfig().total_steps else c.total_steps)
+            run = opts.out or (opts.resume if opts.resume.is_dir() else opts.resume.parent.parent)
+        else:
+            c = config_from_args(opts, field_docs())
+            run = opts.out or default_run_dir(c)
+            if (run / "model.zip").exists():
+                print(f"error: {run} already holds a policy; use --resume {run} or another --out", file=sys.stderr)
+                return 2
+    except (ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        card = train(c, run, resume=opts.resume, progress=not opts.no_progress, command=command)
+    except FileNotFoundError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if c.eval_episodes and not card["interrupted"]:
+        from .evaluate import evaluate_into_card
+
+        evaluate_into_card(run, c.eval_episodes)
+    print(f"train-agent: {'interrupted at' if card['interrupted'] else 'done,'} {card['env_steps']} env steps in "
+          f"{card['train_seconds']} s; saved {run / 'model.zip'}", flush=True)
+    return 0

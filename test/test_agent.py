@@ -1,0 +1,189 @@
+"""rl_agent: PPO training (real SB3, real PyBullet), checkpoints, resume, Ctrl-C, evaluation, the core's safety."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rl_agent.agent_core import AgentCore
+from rl_agent.config import TrainConfig
+from rl_agent.evaluate import rse, run_episodes, summarise_row
+from rl_agent.policy import Policy, PolicyError
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture
+def tiny_run(tiny_policy):
+    return tiny_policy
+
+
+def test_config_refuses_bad_values():
+    with pytest.raises(ValueError, match="obs must be one of"):
+        TrainConfig(obs="pixels")
+    with pytest.raises(ValueError, match="layout for pick"):
+        TrainConfig(task="pick", layout="relative")
+    with pytest.raises(ValueError, match="tower_height"):
+        TrainConfig(tower_height=10)
+    c = TrainConfig(task="place")
+    assert c.resolved_layout == "relative" and TrainConfig.from_dict(c.as_dict()) == c
+    with pytest.raises(ValueError, match="unknown training settings"):
+        TrainConfig.from_dict({"bogus": 1})
+
+
+def test_training_saves_model_normalisation_checkpoints_card_and_tensorboard(tiny_run):
+    run, card = tiny_run
+    for name in ("model.zip", "vecnormalize.pkl", "normalization.npz", "card.json", "card.md", "config.json"):
+        assert (run / name).exists(), name
+    assert sorted(p.name for p in (run / "checkpoints").glob("ckpt_*_steps.zip")) == ["ckpt_32_steps.zip",
+                                                                                       "ckpt_64_steps.zip"]
+    assert list((run / "tb").glob("**/events.out.tfevents.*"))
+    assert card["env_steps"] == 64 and card["finished"] and not card["interrupted"]
+    assert card["seed"] == 0 and card["revision"] and card["command"] == "test"
+
+
+def test_policy_matches_sb3_with_vecnormalize(tiny_run):
+    """Our numpy normalisation + predict equals SB3's own VecNormalize.normalize_obs + predict."""
+    import pickle
+
+    run, _ = tiny_run
+    policy = Policy(run)
+    with open(run / "vecnormalize.pkl", "rb") as f:
+        vn = pickle.load(f)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        obs = rng.normal(size=policy.obs_size).astype(np.float32)
+        ours = policy.act(obs)
+        ref, _ = policy.model.predict(vn.normalize_obs(obs[None, :]), deterministic=True)
+        np.testing.assert_allclose(ours, np.clip(ref[0], -1, 1), rtol=0, atol=1e-6)
+    with pytest.raises(PolicyError, match="takes 138"):
+        policy.act(np.zeros(10))
+    with pytest.raises(PolicyError, match="non-finite"):
+        policy.act(np.full(138, np.nan))
+
+
+def test_resume_continues_from_the_newest_checkpoint(tiny_run, tmp_path):
+    import shutil
+
+    from rl_agent.train import train
+
+    run, card = tiny_run
+    copy = tmp_path / "resumed"
+    shutil.copytree(run, copy)
+    c = TrainConfig.from_dict(json.loads((copy / "config.json").read_text())).replace(total_steps=96)
+    card2 = train(c, copy, resume=copy, progress=False, command="test resume", subprocess_envs=False)
+    assert card2["env_steps"] == 96 and card2["finished"]
+    assert card2["train_seconds"] >= card["train_seconds"]
+    assert (copy / "checkpoints" / "ckpt_96_steps.zip").exists()
+
+
+def test_missing_policy_and_resume_give_clear_errors(tmp_path):
+    with pytest.raises(PolicyError, match="no policy at"):
+        Policy(tmp_path / "nothing")
+    from rl_agent.train import newest_checkpoint
+
+    with pytest.raises(FileNotFoundError, match="nothing to resume"):
+        newest_checkpoint(tmp_path)
+    bad = tmp_path / "model.zip"
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(PolicyError, match="cannot load"):
+        Policy(tmp_path)
+
+
+def test_ctrl_c_saves_and_exits_zero(tmp_path):
+    """SIGINT during learning (after the first checkpoint) saves model.zip and a card marked interrupted."""
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "kuka_cell.cli", "train-agent", "--task", "pick", "--tower-height", "1", "--max-steps",
+           "8", "--n-envs", "2", "--n-steps", "32", "--batch-size", "16", "--net", "16", "--checkpoint-every", "64",
+           "--total-steps", "100000", "--eval-episodes", "0", "--no-progress", "--out", str(out)]
+    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not list((out / "checkpoints").glob("ckpt_*_steps.zip")):
+            assert proc.poll() is None, proc.stdout.read()
+            assert time.monotonic() < deadline, "no checkpoint within 120 s"
+            time.sleep(0.2)
+        os.killpg(proc.pid, signal.SIGINT)  # the whole group, as a terminal's Ctrl-C does
+        output, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 0, output
+    assert "Traceback" not in output, output
+    card = json.loads((out / "card.json").read_text())
+    assert card["interrupted"] and not card["finished"] and 0 < card["env_steps"] < 100000
+    assert Policy(out).obs_size == 138
+
+
+class Still:
+    """A policy that never moves (its success rate and trace are known exactly)."""
+
+    obs_size, action_size = 138, 4
+    env_kwargs = {"world": "kuka", "task": "pick", "observation_space": "sens"}
+    card = {"config": {"all_max_blocks": 19}}
+    action_scale = np.array([0.1, 0.1, 0.1, 0.5])
+
+    def act(self, obs, deterministic=True):
+        return np.zeros(4)
+
+    def shift(self, obs, deterministic=True):
+        return np.zeros(4)
+
+
+def test_evaluation_of_known_policies():
+    """The scripted driver succeeds on Pick; a policy that never moves never does, and is truncated."""
+    from rl_agent import evaluate as ev
+
+    kw = {"world": "kuka", "task": "pick", "layout": "tower", "tower_height": 2, "observation_space": "none",
+          "max_steps": 15}
+    scripted = summarise_row("s", run_episodes("scripted", kw, 6, seeds=(0,), workers=1))
+    assert scripted.success_rate >= 5 / 6 and 3 <= scripted.trace <= 10
+    ev._WORKER["policy"] = Still()
+    still = summarise_row("x", ev._run_episodes(({**kw, "observation_space": "sens"}, [0, 1, 2], 19)))
+    assert still.success_rate == 0.0 and still.trace == 14 and still.displacement < 0.01
+    assert rse(np.array([1.0, 1.0])) == 0.0 and np.isnan(rse(np.array([1.0])))
+
+
+def test_thesis_rows_sit_beside_ours():
+    from rl_agent.evaluate import markdown_table
+
+    row = summarise_row("pick 3 on 3", [{"success": True, "trace": 4, "displacement": 0.1, "displacement_success": 0.1},
+                                        {"success": False, "trace": 49, "displacement": 0.3, "displacement_success": None}])
+    table = markdown_table([{"row": row.as_dict(), "label": "sens", "lam": 0.0}])
+    assert "| pick 3 on 3 | sens | ours (λ=0) | 2 | 0.5000 ± 100.00% |" in table
+    assert "| pick 3 on 3 | sens | thesis | 2000 | 0.9940 ± 0.34% |" in table
+
+
+class Fixed(Still):
+    def __init__(self, shift):
+        self._shift = np.asarray(shift, dtype=np.float64)
+
+    def shift(self, obs, deterministic=True):
+        obs = np.asarray(obs, dtype=np.float64).reshape(-1)
+        if obs.shape != (self.obs_size,) or not np.all(np.isfinite(obs)):
+            raise PolicyError("bad observation")
+        return self._shift
+
+
+def test_core_clamps_and_holds_bad_input():
+    core = AgentCore(Fixed([5.0, -5.0, 0.01, 3.0]), max_shift_xyz=0.05, max_shift_yaw=0.2, obs_timeout=1.0)
+    obs = np.zeros(138)
+    d = core.decide(obs, 1, 1, received_at=10.0, now=10.1)
+    np.testing.assert_allclose(d.shift, [0.05, -0.05, 0.01, 0.2])
+    assert core.decide(obs, 1, 1, 10.0, 10.1).hold  # the same observation is answered once
+    assert core.decide(obs, 1, 2, received_at=10.0, now=12.0).reason.startswith("stale observation")
+    assert core.decide(np.zeros(12), 1, 3, 10.0, 10.0).hold
+    assert core.decide(np.full(138, np.nan), 1, 4, 10.0, 10.0).hold
+    nan_core = AgentCore(Fixed([np.nan, 0, 0, 0]))
+    assert nan_core.decide(obs, 1, 1, 0.0, 0.0).reason.startswith("bad action")
+    assert core.sent == 1 and sum(core.held.values()) == 4 and nan_core.sent == 0
+    assert core.space_mismatch("none", 10).startswith("the policy was trained on 'sens'")
+    assert core.space_mismatch("sens", 138) is None

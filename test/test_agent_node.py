@@ -1,0 +1,102 @@
+"""agent_node in-process against sim_node over real Fast DDS: the lockstep loop, late start, bad input held."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import spin_until
+from rclpy.parameter import Parameter
+
+from kuka_cell.contract import LATCHED, RELIABLE
+from kuka_cell.ros_util import NodeExit
+from kuka_sim.sim_node import SimNode
+from rl_agent.agent_node import AgentNode
+
+
+def _agent(context, run, namespace="", **params):
+    return AgentNode(context=context, namespace=namespace, parameter_overrides=[Parameter("policy", value=str(run))] +
+                     [Parameter(k, value=v) for k, v in params.items()])
+
+
+def test_agent_started_after_the_sim_closes_the_lockstep_loop(ros, tiny_policy):
+    """The sim publishes step 1 before the agent exists; the latched observation still starts the loop."""
+    context, executor = ros
+    run, _ = tiny_policy
+    sim = SimNode(context=context, parameter_overrides=[Parameter("tower_height", value=1),
+                                                        Parameter("max_steps", value=6), Parameter("seed", value=5),
+                                                        Parameter("publish_images", value="never")])
+    executor.add_node(sim)
+    for _ in range(20):
+        executor.spin_once(timeout_sec=0.01)
+    assert sim.cell.step_index == 1 and sim.episode_id == 1
+    agent = _agent(context, run)
+    executor.add_node(agent)
+    # 6-step episodes with auto_reset: three whole episodes driven by the agent alone
+    assert spin_until(executor, lambda: sim.episode_id >= 4 and sum(agent.episodes.values()) >= 3, 60.0), \
+        (sim.episode_id, sim.cell.step_index, agent.episodes)
+    assert sim.rejected == 0
+    assert agent.core.sent >= 3 * 5
+
+
+class Probe:
+    """A plain client: publishes features/cell_state as a sim would, records gripper_shift."""
+
+    def __init__(self, context, namespace):
+        from kuka_cell_msgs.msg import CellState, Features, GripperShift
+        from rclpy.node import Node
+
+        self.node = Node("probe", context=context, namespace=namespace)
+        self.features = self.node.create_publisher(Features, "features", LATCHED)
+        self.state = self.node.create_publisher(CellState, "cell_state", LATCHED)
+        self.got = []
+        self.node.create_subscription(GripperShift, "gripper_shift", self.got.append, RELIABLE)
+        self.Features, self.CellState = Features, CellState
+
+    def send(self, step, data, space="sens"):
+        self.features.publish(self.Features(step=step, episode_id=1, space=space, data=list(map(float, data))))
+        self.state.publish(self.CellState(step=step, episode_id=1, task="pick", status=0))
+
+
+def test_bad_observations_are_held_counted_and_never_published(ros, tiny_policy):
+    context, executor = ros
+    run, _ = tiny_policy
+    # a namespace of its own: relative names resolve under it, and nothing of other tests leaks in
+    agent = _agent(context, run, namespace="/held")
+    probe = Probe(context, "/held")
+    executor.add_node(agent)
+    executor.add_node(probe.node)
+    assert spin_until(executor, lambda: probe.features.get_subscription_count() > 0 and
+                      probe.node.count_subscribers("gripper_shift") >= 1 and
+                      agent.pub.get_subscription_count() > 0, 10.0)
+    probe.send(1, np.zeros(138))
+    assert spin_until(executor, lambda: len(probe.got) == 1, 10.0)
+    assert probe.got[0].step == 1 and abs(probe.got[0].dx) <= 0.1
+    bad = np.zeros(138)
+    bad[5] = np.nan
+    probe.send(2, bad)
+    assert spin_until(executor, lambda: sum(agent.core.held.values()) >= 1, 10.0)
+    probe.send(3, np.zeros(138))
+    assert spin_until(executor, lambda: len(probe.got) == 2, 10.0)
+    for _ in range(20):
+        executor.spin_once(timeout_sec=0.01)
+    assert [m.step for m in probe.got] == [1, 3]
+    assert agent.core.held["bad observation or action"] == 1
+
+
+def test_a_policy_that_does_not_fit_the_topic_stops_the_node(ros, tiny_policy):
+    context, executor = ros
+    run, _ = tiny_policy
+    agent = _agent(context, run, namespace="/misfit")
+    probe = Probe(context, "/misfit")
+    executor.add_node(agent)
+    executor.add_node(probe.node)
+    assert spin_until(executor, lambda: probe.features.get_subscription_count() > 0, 10.0)
+    probe.send(1, np.zeros(10), space="none")
+    with pytest.raises(NodeExit, match="trained on 'sens' features but the topic carries 'none'"):
+        spin_until(executor, lambda: False, 5.0)
+    assert probe.got == []
+
+
+def test_missing_policy_fails_at_start_up(ros, tmp_path):
+    context, _ = ros
+    with pytest.raises(ValueError, match="no policy at"):
+        _agent(context, tmp_path / "missing")
