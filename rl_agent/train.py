@@ -97,17 +97,43 @@ def newest_checkpoint(path: Path) -> tuple[Path, Path | None]:
 
 
 def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool = True, command: str = "",
-          subprocess_envs: bool = True) -> dict:
-    """Train, save into ``run``, return the card. Ctrl-C saves and returns a card with ``interrupted``."""
+          subprocess_envs: bool = True, cells: int = 0, attach: list[str] | None = None) -> dict:
+    """Train, save into ``run``, return the card. Ctrl-C saves and returns a card with ``interrupted``.
+
+    ``cells`` > 0 trains through the ROS graph over that many sim_node processes started here
+    (namespaces /cell1..); ``attach`` names cells that already run anywhere in the ROS domain."""
     import torch
     from stable_baselines3 import DDPG, PPO
     from stable_baselines3.common.noise import NormalActionNoise
     from stable_baselines3.common.vec_env import VecNormalize
 
-    n_envs = c.n_envs or max(1, os.cpu_count() or 1)
     run.mkdir(parents=True, exist_ok=True)
     (run / "config.json").write_text(json.dumps(c.as_dict(), indent=2) + "\n")
-    venv = build_vec_env(c, n_envs, c.seed, subprocess_envs)
+    procs = []
+    if cells or attach:
+        from stable_baselines3.common.vec_env import VecMonitor
+
+        from .graph_env import graph_vec_env, launch_cells
+
+        names = list(attach or [])
+        if cells:
+            launched, procs = launch_cells(cells, c.env_kwargs())
+            names += launched
+        n_envs = len(names)
+        try:
+            venv = graph_vec_env(names, c.env_kwargs(), c.all_max_blocks)
+        except Exception:
+            from .graph_env import stop_cells
+
+            stop_cells(procs)
+            raise
+        venv.seed(c.seed)
+        venv = VecMonitor(venv)
+        source = {"through": "ros graph", "cells": names}
+    else:
+        n_envs = c.n_envs or max(1, os.cpu_count() or 1)
+        venv = build_vec_env(c, n_envs, c.seed, subprocess_envs)
+        source = {"through": "in-process", "cells": []}
     algo_cls = PPO if c.algo == "ppo" else DDPG
     device = "cuda" if c.device == "auto" and torch.cuda.is_available() else ("cpu" if c.device == "auto" else c.device)
     if resume is not None:
@@ -163,6 +189,10 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
             venv.save(str(run / "vecnormalize.pkl"))
             save_normalization(venv, run / "normalization.npz")
         venv.close()
+        if procs:
+            from .graph_env import stop_cells
+
+            stop_cells(procs)
     previous = {}
     if (run / "card.json").exists():
         try:
@@ -179,6 +209,7 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
         "config": c.as_dict(),
         "env_kwargs": c.env_kwargs(),
         "n_envs": n_envs,
+        "environments": source,
         "device": device,
         "env_steps": int(model.num_timesteps),
         "train_seconds": round(float(previous.get("train_seconds", 0.0)) + train_s, 1),
@@ -254,6 +285,11 @@ def main(args=None, prog="kuka-cell train-agent") -> int:
     parser.add_argument("--resume", type=Path, default=None,
                         help="continue a run directory (newest checkpoint) or a checkpoint zip, with its settings")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar (e.g. logs to a file)")
+    parser.add_argument("--cells", type=int, default=0,
+                        help="train through the ROS graph over N sim_node processes started here (/cell1 .. /cellN)")
+    parser.add_argument("--attach", nargs="+", default=None, metavar="NS",
+                        help="train through the ROS graph over cells already running in these namespaces "
+                             "(any process or machine of the ROS domain; lockstep, auto_reset:=false)")
     opts = parser.parse_args(args)
     command = " ".join(["kuka-cell train-agent"] + list(sys.argv[2:] if args is None else args))
     try:
@@ -276,8 +312,16 @@ def main(args=None, prog="kuka-cell train-agent") -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     try:
-        card = train(c, run, resume=opts.resume, progress=not opts.no_progress, command=command)
+        card = train(c, run, resume=opts.resume, progress=not opts.no_progress, command=command, cells=opts.cells,
+                     attach=opts.attach)
     except FileNotFoundError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except RuntimeError as exc:
+        from .graph_env import GraphError
+
+        if not isinstance(exc, GraphError):
+            raise
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if c.eval_episodes and not card["interrupted"]:

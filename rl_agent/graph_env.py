@@ -1,0 +1,318 @@
+"""Training through the ROS graph: cells that speak the interface contract, as gymnasium / SB3 envs.
+
+A *cell* is whatever serves the contract under a namespace (docs/interfaces.md): our
+``sim_node`` today, a real arm's driver later, in any process or on any machine of the
+same ROS domain. Each step publishes one ``gripper_shift`` (answering the current step)
+and waits, by deadline, for that cell's ``features`` and ``cell_state`` of the next step;
+a reset calls its ``reset`` service. So for the same seed and actions a graph episode gives
+exactly the observations and rewards of the in-process ``CellEnv`` (tested).
+
+- :class:`GraphEnv`: one cell as a ``gymnasium.Env``.
+- :class:`GraphVecEnv`: N cells as an SB3 ``VecEnv``: commands go to every cell at once
+  and the env waits for all answers, so N simulator processes step in parallel.
+- :func:`launch_cells`: starts N ``sim_node`` processes in namespaces ``/cell1`` .. ``/cellN``
+  (``kuka-cell train-agent --cells N``); ``--attach /a /b`` uses cells that already run.
+
+The cells must run in lockstep with ``auto_reset:=false`` (the env resets them itself).
+"""
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from kuka_sim.envs import DEFAULT_SCALE
+
+STATUS_RUNNING, STATUS_SUCCESS, STATUS_FAILURE, STATUS_TRUNCATED = 0, 1, 2, 3
+
+
+class GraphError(RuntimeError):
+    """A cell did not answer in time or refused a reset (the message names the cell)."""
+
+
+class CellClient:
+    """Topics and the reset service of one cell (namespace), on a shared client node."""
+
+    def __init__(self, node, namespace: str):
+        from kuka_cell_msgs.msg import CellState, Features, GripperShift
+        from kuka_cell_msgs.srv import ResetCell
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+        from kuka_cell import contract
+
+        ns = namespace.rstrip("/")
+        self.namespace = ns or "/"
+        # transient-local like the contract's writers, with room for a terminal step and the next reset's step 1
+        obs_qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.features: dict[tuple[int, int], np.ndarray] = {}
+        self.states: dict[tuple[int, int], object] = {}
+        node.create_subscription(Features, f"{ns}/{contract.FEATURES}", self._on_features, obs_qos)
+        node.create_subscription(CellState, f"{ns}/{contract.CELL_STATE}", self._on_state, obs_qos)
+        self.pub = node.create_publisher(GripperShift, f"{ns}/{contract.GRIPPER_SHIFT}", contract.RELIABLE)
+        self.reset_client = node.create_client(ResetCell, f"{ns}/{contract.RESET_SERVICE}")
+        self.GripperShift, self.ResetCell = GripperShift, ResetCell
+        self.episode_id = 0
+        self.step = 0
+
+    def _on_features(self, msg) -> None:
+        self.features[(msg.episode_id, msg.step)] = np.asarray(msg.data, dtype=np.float32)
+        if len(self.features) > 64:
+            self.features.pop(next(iter(self.features)))
+
+    def _on_state(self, msg) -> None:
+        self.states[(msg.episode_id, msg.step)] = msg
+        if len(self.states) > 64:
+            self.states.pop(next(iter(self.states)))
+
+    def ready(self, key) -> bool:
+        return key in self.features and key in self.states
+
+    def send(self, shift: np.ndarray) -> tuple[int, int]:
+        msg = self.GripperShift(step=self.step, dx=float(shift[0]), dy=float(shift[1]), dz=float(shift[2]),
+                                dyaw=float(shift[3]))
+        self.pub.publish(msg)
+        return (self.episode_id, self.step + 1)
+
+    def take(self, key):
+        self.episode_id, self.step = key
+        return self.features[key], self.states[key]
+
+
+class GraphCells:
+    """One client node and executor over the cells in ``namespaces``."""
+
+    def __init__(self, namespaces: list[str], timeout: float = 20.0, context=None, executor=None):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+
+        self._own = context is None
+        if self._own:
+            context = rclpy.Context()
+            rclpy.init(context=context)
+        self.context = context
+        self.executor = executor or SingleThreadedExecutor(context=context)
+        self.node = Node("graph_env", context=context)
+        self.executor.add_node(self.node)
+        self.cells = [CellClient(self.node, ns) for ns in namespaces]
+        self.timeout = timeout
+
+    def spin_until(self, predicate, what: str) -> None:
+        deadline = time.monotonic() + self.timeout
+        while not predicate():
+            if time.monotonic() > deadline:
+                raise GraphError(f"no answer within {self.timeout} s: {what}")
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def wait_for_cells(self) -> None:
+        for c in self.cells:
+            self.spin_until(lambda c=c: c.reset_client.service_is_ready() and c.pub.get_subscription_count() > 0,
+                            f"cell {c.namespace} (is a sim_node running there in lockstep?)")
+
+    def reset(self, index: int, seed: int | None, env_kwargs: dict):
+        import rclpy
+
+        c = self.cells[index]
+        req = c.ResetCell.Request(task=env_kwargs.get("task", ""), layout=env_kwargs.get("layout", ""),
+                                  tower_height=int(env_kwargs.get("tower_height", 0)),
+                                  observation_space=env_kwargs.get("observation_space", ""))
+        if seed is not None:
+            req.use_seed, req.seed = True, int(seed)
+        self.spin_until(c.reset_client.service_is_ready, f"reset service of {c.namespace}")
+        future = c.reset_client.call_async(req)
+        rclpy.spin_until_future_complete(self.node, future, executor=self.executor, timeout_sec=self.timeout)
+        if not future.done():
+            raise GraphError(f"cell {c.namespace}: reset did not answer within {self.timeout} s")
+        res = future.result()
+        if not res.success:
+            raise GraphError(f"cell {c.namespace} refused the reset: {res.message}")
+        key = (res.episode_id, res.step)
+        self.spin_until(lambda: c.ready(key), f"step 1 of episode {res.episode_id} from {c.namespace}")
+        return c.take(key), int(res.seed)
+
+    def close(self) -> None:
+        import rclpy
+
+        self.executor.remove_node(self.node)
+        self.node.destroy_node()
+        if self._own:
+            self.executor.shutdown()
+            rclpy.try_shutdown(context=self.context)
+            self.context.destroy()
+
+
+def _outcome(state, features: np.ndarray, size: int):
+    status = int(state.status)
+    terminated = status in (STATUS_SUCCESS, STATUS_FAILURE)
+    truncated = status == STATUS_TRUNCATED
+    info = {"status": {0: "running", 1: "success", 2: "failure", 3: "truncated"}[status],
+            "reason": state.status_reason, "step": int(state.step), "block_displacement": state.block_displacement,
+            "seed": int(state.seed), "episode_id": int(state.episode_id)}
+    if terminated or truncated:
+        success = status == STATUS_SUCCESS
+        disp = float(state.block_displacement)
+        info["episode_metrics"] = {"success": success, "trace": int(state.step) - 1, "displacement": disp,
+                                   "displacement_success": disp if success else None}
+    obs = np.zeros(size, dtype=np.float32)
+    obs[: features.size] = features  # ``all`` padded as in rl_agent.envs.PadBlocks
+    return obs, float(state.reward), terminated, truncated, info
+
+
+def _obs_size(env_kwargs: dict, all_max_blocks: int) -> int:
+    from .envs import observation_size
+
+    return observation_size(env_kwargs, all_max_blocks)
+
+
+class GraphEnv(gym.Env):
+    """One cell of the graph as a gymnasium environment (same spaces and semantics as CellEnv)."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, namespace: str = "", env_kwargs: dict | None = None, all_max_blocks: int = 19,
+                 timeout: float = 20.0, cells: GraphCells | None = None):
+        self.env_kwargs = dict(env_kwargs or {})
+        self.graph = cells or GraphCells([namespace], timeout)
+        self._owns_graph = cells is None
+        self.size = _obs_size(self.env_kwargs, all_max_blocks)
+        self.action_scale = np.asarray(DEFAULT_SCALE["kuka"], dtype=np.float64)
+        self.action_space = spaces.Box(-1.0, 1.0, (4,), dtype=np.float32)
+        self.observation_space = spaces.Box(-np.inf, np.inf, (self.size,), dtype=np.float32)
+        self.graph.wait_for_cells()
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        if seed is None:
+            seed = int(self.np_random.integers(0, 2**63 - 1))
+        (features, state), _ = self.graph.reset(0, seed, self.env_kwargs)
+        obs, _, _, _, info = _outcome(state, features, self.size)
+        return obs, info
+
+    def step(self, action):
+        c = self.graph.cells[0]
+        shift = np.clip(np.asarray(action, dtype=np.float64).reshape(-1), -1.0, 1.0) * self.action_scale
+        key = c.send(shift)
+        self.graph.spin_until(lambda: c.ready(key), f"step {key[1]} of episode {key[0]} from {c.namespace}")
+        features, state = c.take(key)
+        return _outcome(state, features, self.size)
+
+    def close(self):
+        if self._owns_graph:
+            self.graph.close()
+
+
+def graph_vec_env(namespaces: list[str], env_kwargs: dict, all_max_blocks: int = 19, timeout: float = 20.0):
+    """An SB3 VecEnv over the cells (imported lazily: SB3 is only needed for training)."""
+    from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+    class GraphVecEnv(VecEnv):
+        """N cells stepped in parallel: every command goes out, then all answers are awaited."""
+
+        def __init__(self):
+            self.graph = GraphCells(namespaces, timeout)
+            self.env_kwargs = dict(env_kwargs)
+            self.size = _obs_size(self.env_kwargs, all_max_blocks)
+            super().__init__(len(namespaces), spaces.Box(-np.inf, np.inf, (self.size,), dtype=np.float32),
+                             spaces.Box(-1.0, 1.0, (4,), dtype=np.float32))
+            self.graph.wait_for_cells()
+            self.action_scale = np.asarray(DEFAULT_SCALE["kuka"], dtype=np.float64)
+            self._actions = None
+            self._rng = np.random.default_rng()
+
+        def _seed_for(self, i):
+            s = self._seeds[i]
+            if s is not None:
+                self._seeds[i] = None
+                return s
+            return int(self._rng.integers(0, 2**63 - 1))
+
+        def reset(self):
+            if self._seeds and self._seeds[0] is not None:
+                self._rng = np.random.default_rng(self._seeds[0])
+            obs = np.zeros((self.num_envs, self.size), dtype=np.float32)
+            for i in range(self.num_envs):
+                (features, state), _ = self.graph.reset(i, self._seed_for(i), self.env_kwargs)
+                obs[i] = _outcome(state, features, self.size)[0]
+            self._reset_seeds()
+            return obs
+
+        def step_async(self, actions):
+            self._actions = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0) * self.action_scale
+
+        def step_wait(self):
+            keys = [c.send(a) for c, a in zip(self.graph.cells, self._actions)]
+            self.graph.spin_until(lambda: all(c.ready(k) for c, k in zip(self.graph.cells, keys)),
+                                  "answers of " + ", ".join(c.namespace for c, k in zip(self.graph.cells, keys)
+                                                            if not c.ready(k)))
+            obs = np.zeros((self.num_envs, self.size), dtype=np.float32)
+            rewards = np.zeros(self.num_envs, dtype=np.float32)
+            dones = np.zeros(self.num_envs, dtype=bool)
+            infos = []
+            for i, (c, k) in enumerate(zip(self.graph.cells, keys)):
+                features, state = c.take(k)
+                o, r, term, trunc, info = _outcome(state, features, self.size)
+                rewards[i], dones[i] = r, term or trunc
+                if dones[i]:
+                    info["terminal_observation"] = o
+                    info["TimeLimit.truncated"] = trunc and not term
+                    (features, state), _ = self.graph.reset(i, self._seed_for(i), self.env_kwargs)
+                    o = _outcome(state, features, self.size)[0]
+                obs[i] = o
+                infos.append(info)
+            return obs, rewards, dones, infos
+
+        def close(self):
+            self.graph.close()
+
+        def get_attr(self, attr_name, indices=None):
+            return [getattr(self, attr_name, None) for _ in self._indices(indices)]
+
+        def set_attr(self, attr_name, value, indices=None):
+            setattr(self, attr_name, value)
+
+        def env_method(self, method_name, *args, indices=None, **kwargs):
+            return [None for _ in self._indices(indices)]
+
+        def env_is_wrapped(self, wrapper_class, indices=None):
+            return [False for _ in self._indices(indices)]
+
+        def _indices(self, indices):
+            if indices is None:
+                return range(self.num_envs)
+            return [indices] if isinstance(indices, int) else indices
+
+    return GraphVecEnv()
+
+
+def launch_cells(n: int, env_kwargs: dict, prefix: str = "/cell") -> tuple[list[str], list[subprocess.Popen]]:
+    """Start n sim_node processes (lockstep, auto_reset off, no images) in namespaces prefix1..prefixN."""
+    names, procs = [], []
+    params = {k: v for k, v in env_kwargs.items() if k in ("task", "layout", "tower_height", "observation_space",
+                                                            "lam", "max_steps")}
+    for i in range(1, n + 1):
+        ns = f"{prefix}{i}"
+        args = [sys.executable, "-m", "kuka_sim.sim_node", "--ros-args", "-r", f"__ns:={ns}",
+                "-p", "auto_reset:=false", "-p", "publish_images:=never"]
+        for k, v in params.items():
+            args += ["-p", f"{k}:={v}"]
+        procs.append(subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
+        names.append(ns)
+    return names, procs
+
+
+def stop_cells(procs: list[subprocess.Popen]) -> None:
+    import signal
+
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    for p in procs:
+        try:
+            p.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()

@@ -1,0 +1,60 @@
+"""Training through the ROS graph: a graph episode equals the in-process one; PPO over two cells in namespaces."""
+from __future__ import annotations
+
+import numpy as np
+from rclpy.parameter import Parameter
+
+from kuka_sim.envs import CellEnv
+from kuka_sim.sim_node import SimNode
+from rl_agent.graph_env import GraphCells, GraphEnv
+
+KW = {"world": "kuka", "task": "pick", "layout": "tower", "tower_height": 2, "observation_space": "sens",
+      "max_steps": 12}
+
+
+def _sim(context, ns):
+    return SimNode(context=context, namespace=ns, parameter_overrides=[
+        Parameter("auto_reset", value=False), Parameter("publish_images", value="never"),
+        Parameter("tower_height", value=2), Parameter("max_steps", value=12)])
+
+
+def test_graph_episode_equals_in_process_episode(ros):
+    """Same seed, same actions: identical observations (bytes), rewards, terminations and metrics."""
+    context, executor = ros
+    executor.add_node(_sim(context, "/cellA"))
+    graph = GraphCells(["/cellA"], timeout=20.0, context=context, executor=executor)
+    genv = GraphEnv(env_kwargs=KW, cells=graph)
+    lenv = CellEnv(**KW)
+    rng = np.random.default_rng(3)
+    actions = rng.uniform(-1, 1, size=(12, 4)).astype(np.float32)
+    actions[:, 3] = 0.0
+    for seed in (7, 8):
+        go, _ = genv.reset(seed=seed)
+        lo, _ = lenv.reset(seed=seed)
+        assert go.tobytes() == lo.tobytes()
+        for a in actions:
+            g = genv.step(a)
+            lo_ = lenv.step(a)
+            assert g[0].tobytes() == lo_[0].tobytes()
+            assert g[1] == lo_[1] and g[2] == lo_[2] and g[3] == lo_[3]
+            if g[2] or g[3]:
+                assert g[4]["episode_metrics"] == lo_[4]["episode_metrics"]
+                break
+        else:
+            raise AssertionError("episode did not end within max_steps")
+    lenv.close()
+    graph.close()
+
+
+def test_ppo_trains_over_two_sim_node_processes(tmp_path):
+    """kuka-cell train-agent --cells 2: two sim_node processes in /cell1 and /cell2, PPO updates, saved policy."""
+    from rl_agent.config import TrainConfig
+    from rl_agent.policy import Policy
+    from rl_agent.train import train
+
+    c = TrainConfig(task="pick", tower_height=1, obs="sens", max_steps=8, n_steps=16, batch_size=16, n_epochs=1,
+                    net=(16,), checkpoint_every=32, eval_episodes=0, total_steps=64)
+    card = train(c, tmp_path / "g", progress=False, command="test", cells=2)
+    assert card["environments"] == {"through": "ros graph", "cells": ["/cell1", "/cell2"]}
+    assert card["env_steps"] == 64 and card["n_envs"] == 2 and card["finished"]
+    assert Policy(tmp_path / "g").obs_size == 138
