@@ -211,6 +211,8 @@ class SimNode(Node):
         return self._image_prefixes[key]
 
     def _publish_goal(self) -> None:
+        if self.params["publish_images"] == "never":
+            return  # rendering the goal costs two camera renders per reset, for nobody
         stamp = self.stamp()
         for name, img in self.cell.goal_images().items():
             self.pub_goal[name].publish(convert.image_msg(img, stamp, f"{name}_optical"))

@@ -187,3 +187,27 @@ def test_core_clamps_and_holds_bad_input():
     assert core.sent == 1 and sum(core.held.values()) == 4 and nan_core.sent == 0
     assert core.space_mismatch("none", 10).startswith("the policy was trained on 'sens'")
     assert core.space_mismatch("sens", 138) is None
+
+
+def test_reproduce_writes_the_table_beside_the_thesis_and_says_it_is_reduced(tmp_path, capsys):
+    """A tiny reproduce of table-3.4: trains both policies, evaluates 4 tests each, writes table, CSV, PNGs."""
+    from rl_agent.reproduce import main
+
+    out = tmp_path / "t34"
+    assert main(["table-3.4", "--out", str(out), "--steps", "32", "--rollout", "32", "--episodes", "2", "--n-envs", "1",
+                 "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert "REDUCED" in printed
+    table = (out / "table.md").read_text()
+    assert "(reduced)" in table
+    for test in ("pick 3 on 3", "pick 3 on 4", "pick 3 on 2", "pick 3 on row"):
+        assert f"| {test} | sens | ours" in table and f"| {test} | none in obs | thesis | 2000 |" in table
+    assert len((out / "table.csv").read_text().splitlines()) == 1 + 8
+    for png in ("curves.png", "strip-pick3-sens.png", "strip-pick3-none.png"):
+        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # a second call reuses the finished runs (no training), and refuses runs made with other settings
+    assert main(["table-3.4", "--out", str(out), "--steps", "32", "--rollout", "32", "--episodes", "1", "--n-envs", "1",
+                 "--no-progress"]) == 0
+    assert "training for" not in capsys.readouterr().out
+    assert main(["table-3.4", "--out", str(out), "--steps", "64", "--rollout", "32", "--episodes", "1", "--n-envs", "1",
+                 "--no-progress"]) == 2

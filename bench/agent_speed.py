@@ -1,0 +1,102 @@
+"""PPO environment steps per second: in-process vs through the ROS graph, with 1 and 2 cells, in one run.
+
+For each cell count the same PPO configuration learns for ``--steps`` environment steps
+(a) in-process (DummyVecEnv for 1 cell, SubprocVecEnv for more) and (b) through the graph
+(``sim_node`` processes in /cell1.., stepped by GraphVecEnv). Rounds alternate the two,
+and the medians are reported with the ratio graph / in-process at equal cell count, and
+where the time goes: environment (rollout collection) vs learner (PPO updates).
+
+    .venv/bin/python bench/agent_speed.py [--steps 2048] [--rounds 3] [--cells 1 2]
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def one_run(cells: int, graph: bool, steps: int, n_steps: int) -> dict:
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from rl_agent.config import TrainConfig
+    from rl_agent.graph_env import graph_vec_env, launch_cells, stop_cells
+    from rl_agent.train import build_vec_env
+
+    c = TrainConfig(task="pick", tower_height=3, obs="sens", n_envs=cells, n_steps=n_steps, batch_size=64)
+    procs = []
+    if graph:
+        names, procs = launch_cells(cells, c.env_kwargs(), prefix=f"/bench{int(time.time() * 1000) % 100000}_")
+        venv = VecMonitor(graph_vec_env(names, c.env_kwargs()))
+    else:
+        venv = build_vec_env(c, cells, 0)
+    venv.seed(0)
+    venv = VecNormalize(venv, gamma=c.gamma)
+
+    class Timer(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.env_s, self._t = 0.0, 0.0
+
+        def _on_rollout_start(self):
+            self._t = time.perf_counter()
+
+        def _on_rollout_end(self):
+            self.env_s += time.perf_counter() - self._t
+
+        def _on_step(self):
+            return True
+
+    model = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=64, n_epochs=10, seed=0, device="cpu",
+                policy_kwargs={"net_arch": [128, 128], "log_std_init": -1.5})
+    timer = Timer()
+    try:
+        model.learn(total_timesteps=n_steps * cells)  # warm-up rollout (imports, first resets)
+        t0 = time.perf_counter()
+        model.learn(total_timesteps=steps, callback=timer, reset_num_timesteps=False)
+        total = time.perf_counter() - t0
+    finally:
+        venv.close()
+        stop_cells(procs)
+    return {"steps_per_s": steps / total, "env_s": timer.env_s, "learner_s": total - timer.env_s, "total_s": total}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--steps", type=int, default=2048, help="measured environment steps per run")
+    parser.add_argument("--n-steps", type=int, default=256, help="PPO steps per env per rollout")
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--cells", type=int, nargs="+", default=[1, 2])
+    opts = parser.parse_args()
+    tempfile.tempdir = tempfile.mkdtemp(prefix="agent_speed_")
+    results = {}
+    for r in range(opts.rounds):
+        for cells in opts.cells:
+            for graph in (False, True) if r % 2 == 0 else (True, False):
+                res = one_run(cells, graph, opts.steps, opts.n_steps)
+                results.setdefault((cells, graph), []).append(res)
+                print(f"round {r + 1} cells={cells} {'graph' if graph else 'in-process'}: "
+                      f"{res['steps_per_s']:.1f} steps/s (env {res['env_s']:.1f} s, learner {res['learner_s']:.1f} s)",
+                      flush=True)
+    print("\n| cells | in-process steps/s | graph steps/s | graph / in-process | env s : learner s (in-process) | "
+          "env s : learner s (graph) |")
+    print("|---|---|---|---|---|---|")
+    for cells in opts.cells:
+        med = {g: statistics.median(x["steps_per_s"] for x in results[(cells, g)]) for g in (False, True)}
+        split = {g: (statistics.median(x["env_s"] for x in results[(cells, g)]),
+                     statistics.median(x["learner_s"] for x in results[(cells, g)])) for g in (False, True)}
+        ratios = [gr["steps_per_s"] / ip["steps_per_s"] for gr, ip in zip(results[(cells, True)], results[(cells, False)])]
+        print(f"| {cells} | {med[False]:.1f} | {med[True]:.1f} | {statistics.median(ratios):.2f} "
+              f"(rounds {', '.join(f'{x:.2f}' for x in ratios)}) | {split[False][0]:.1f} : {split[False][1]:.1f} | "
+              f"{split[True][0]:.1f} : {split[True][1]:.1f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,128 @@
+"""``kuka-cell reproduce TABLE --budget small|full``: train what a Chapter 3 table needs, then evaluate it.
+
+Tables (``../shared/thesis.md``, section 3.5):
+
+- ``table-3.4``: Pick, trained on a 3-block tower, tested on 3, 4, 2 and row: ``sens`` and ``none``.
+- ``table-3.2``: Place, trained on 4, tested on 3, 4 and 8: ``sens, relative, no gr`` and ``none, absolute``.
+- ``table-3.5``: Pick, the lambda sweep of eq. 3.8 (``none`` at 0, 1/36, 1/25, 1/16; ``sens`` at 0, 1/25).
+
+``small`` is a reduced budget that finishes in about 30 minutes on 2 cores (table-3.5:
+about an hour); every table it writes says so. ``full`` is the real reproduction (more
+steps, 2000 evaluation episodes like the thesis; scales with cores via ``--n-envs``).
+Runs are kept in ``OUT/<policy>`` and reused: a finished run is evaluated again, an
+interrupted one resumed. Output: ``OUT/table.md``, ``table.csv``, ``results.json``,
+``curves.png`` (TensorBoard scalars) and one execution strip PNG per policy.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from .config import TrainConfig
+
+BUDGETS = {
+    "small": {"total_steps": {"pick": 60_000, "place": 50_000}, "episodes": 100},
+    "full": {"total_steps": {"pick": 1_000_000, "place": 600_000}, "episodes": 2000},
+}
+TABLES = {
+    "table-3.4": {
+        "policies": [("pick3-sens", dict(task="pick", tower_height=3, obs="sens")),
+                     ("pick3-none", dict(task="pick", tower_height=3, obs="none"))],
+        "tests": [{"heights": [3, 4, 2], "layouts": ["tower"]}, {"heights": [3], "layouts": ["row"]}],
+    },
+    "table-3.2": {
+        "policies": [("place4-rel-sens_no_gr", dict(task="place", layout="relative", tower_height=4, obs="sens_no_gr")),
+                     ("place4-abs-none", dict(task="place", layout="absolute", tower_height=4, obs="none"))],
+        "tests": [{"heights": [3, 4, 8], "layouts": None}],
+    },
+    "table-3.5": {
+        "policies": [(f"pick3-{obs}-lam{name}", dict(task="pick", tower_height=3, obs=obs, lam=lam))
+                     for obs, lams in (("none", ((0.0, "0"), (1 / 36, "1_36"), (1 / 25, "1_25"), (1 / 16, "1_16"))),
+                                       ("sens", ((0.0, "0"), (1 / 25, "1_25"))))
+                     for lam, name in lams],
+        "tests": [{"heights": [3, 2], "layouts": ["tower"]}],
+    },
+}
+
+
+def _needs_training(run: Path, config: TrainConfig) -> str:
+    """'train', 'resume' or 'done' for the run directory of ``config``."""
+    card_path = run / "card.json"
+    if not (run / "model.zip").exists() or not card_path.exists():
+        return "train"
+    card = json.loads(card_path.read_text())
+    if card.get("config") != config.as_dict():
+        raise ValueError(f"{run} holds a policy trained with other settings; use another --out")
+    return "done" if card.get("finished") else "resume"
+
+
+def main(args=None, prog="kuka-cell reproduce") -> int:
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
+    parser.add_argument("table", choices=sorted(TABLES))
+    parser.add_argument("--budget", choices=sorted(BUDGETS), default="small")
+    parser.add_argument("--out", type=Path, default=None, help="results directory (default runs/reproduce/TABLE-BUDGET)")
+    parser.add_argument("--seed", type=int, default=1, help="training seed of every policy")
+    parser.add_argument("--n-envs", type=int, default=0, help="parallel environments (0: one per core)")
+    parser.add_argument("--episodes", type=int, default=None, help="evaluation episodes per test (default by budget)")
+    parser.add_argument("--steps", type=int, default=None,
+                        help="training steps per policy instead of the budget's (marks the table reduced)")
+    parser.add_argument("--rollout", type=int, default=512, help="PPO steps per environment per update")
+    parser.add_argument("--no-progress", action="store_true")
+    opts = parser.parse_args(args)
+    from .curves import plot_curves
+    from .evaluate import evaluate, markdown_table, write_csv
+    from .strip import execution_strip
+    from .train import train
+
+    table, budget = TABLES[opts.table], BUDGETS[opts.budget]
+    out = opts.out or Path("runs") / "reproduce" / f"{opts.table}-{opts.budget}"
+    out.mkdir(parents=True, exist_ok=True)
+    episodes = opts.episodes or budget["episodes"]
+    reduced = opts.budget != "full" or opts.steps is not None or opts.episodes is not None
+    banner = (f"reproduce {opts.table}, budget {opts.budget}" +
+              (" (REDUCED: fewer training steps and evaluation episodes than the thesis; not a full reproduction)"
+               if reduced else ""))
+    print(banner, flush=True)
+    t0 = time.monotonic()
+    results, runs = [], []
+    for name, spec in table["policies"]:
+        config = TrainConfig(seed=opts.seed, n_envs=opts.n_envs, n_steps=opts.rollout,
+                             batch_size=min(256, opts.rollout), eval_episodes=0,
+                             total_steps=opts.steps or budget["total_steps"][spec["task"]], **spec)
+        run = out / name
+        runs.append(run)
+        try:
+            state = _needs_training(run, config)
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        if state != "done":
+            print(f"== {name}: {'resuming' if state == 'resume' else 'training'} for {config.total_steps} env steps",
+                  flush=True)
+            card = train(config, run, resume=run if state == "resume" else None, progress=not opts.no_progress,
+                         command=f"kuka-cell reproduce {opts.table} --budget {opts.budget} --seed {opts.seed}")
+            if card["interrupted"]:
+                print(f"reproduce: interrupted while training {name}; run the same command again to resume", flush=True)
+                return 0
+        print(f"== {name}: evaluating over {episodes} episodes per test", flush=True)
+        for test in table["tests"]:
+            results += evaluate(run, episodes, (0,), test["heights"], test["layouts"], opts.n_envs)
+        execution_strip(run, out / f"strip-{name}.png")
+    md = markdown_table(results)
+    header = [f"# {opts.table}, budget {opts.budget}" + (" (reduced)" if reduced else ""), "",
+              f"Command: `kuka-cell reproduce {opts.table} --budget {opts.budget} --seed {opts.seed}`; "
+              f"{episodes} evaluation episodes per test (evaluation seed 0); wall time "
+              f"{time.monotonic() - t0:.0f} s. Training steps per policy: "
+              + ", ".join(f"{r.name} {json.loads((r / 'card.json').read_text())['env_steps']}" for r in runs) + ".",
+              "Displacement is in metres (summed over the surrounding blocks); the thesis does not state its unit.", ""]
+    (out / "table.md").write_text("\n".join(header) + md + "\n")
+    write_csv(out / "table.csv", results)
+    (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    plot_curves(runs, out / "curves.png")
+    print(banner)
+    print(md)
+    print(f"reproduce: wrote {out / 'table.md'}, table.csv, results.json, curves.png and the strips", flush=True)
+    return 0
