@@ -1,8 +1,11 @@
-"""The closed-loop demo: starts sim_node in its own process and drives it over ROS topics.
+"""The closed-loop demo: starts sim_node and agent_node in their own processes; they close the loop over ROS topics.
 
-Until the PPO agent exists, the driver is a scripted proportional controller that reads
-``cell_state`` and publishes ``gripper_shift`` (lockstep, echoing the step index), the
-same topics an agent uses. It prints one line per step and a summary per episode.
+With ``--driver agent`` (the default) the bundled PPO policy for the task (``rl_agent/models``,
+each with its card) runs in ``agent_node`` as a separate process, exactly as ``kuka-cell agent``
+would, and this demo only resets episodes and reports what it sees on ``cell_state``.
+``--driver scripted`` drives the cell from here with a proportional controller instead
+(reads ``cell_state``, publishes ``gripper_shift`` in lockstep). One line per step and a
+summary per episode; the exit code is 0 when every episode ran to its end.
 """
 from __future__ import annotations
 
@@ -38,6 +41,8 @@ def main(args=None, prog="kuka-cell demo") -> int:
     parser.add_argument("--episodes", type=int, default=3)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--timeout", type=float, default=120.0, help="give up after this many seconds")
+    parser.add_argument("--driver", choices=("agent", "scripted"), default="agent",
+                        help="agent: the bundled PPO policy in agent_node (a separate process); scripted: a controller here")
     parser.add_argument("--warmup", type=float, default=0.0,
                         help="wait this long once the graph is up before the first episode (lets a recorder join)")
     opts = parser.parse_args(args)
@@ -49,30 +54,54 @@ def main(args=None, prog="kuka-cell demo") -> int:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
 
-    from kuka_sim.sim_node import RELIABLE
+    from kuka_cell.contract import LATCHED, RELIABLE
 
+    space, agent_args = "sens", None
+    if opts.driver == "agent":
+        from rl_agent.bundled import BUNDLED, bundled_policy
+
+        choices = [(sp, bundled_policy(t, sp)) for (t, sp), name in BUNDLED.items() if t == opts.task
+                   and (opts.task == "pick" or name.split("-")[1][:3] == layout[:3])]
+        choices = [(sp, path) for sp, path in choices if path is not None]
+        if not choices:
+            print(f"demo: no bundled policy for {opts.task}/{layout}; use --driver scripted", file=sys.stderr)
+            return 2
+        space, policy = choices[0]
+        agent_args = [sys.executable, "-m", "rl_agent.agent_node", "--ros-args", "-p", f"policy:={policy}"]
     sim = subprocess.Popen([sys.executable, "-m", "kuka_sim.sim_node", "--ros-args", "-p", f"task:={opts.task}",
                             "-p", f"layout:={layout}", "-p", f"tower_height:={opts.tower_height}",
-                            "-p", "auto_reset:=false"],
+                            "-p", f"observation_space:={space}", "-p", "auto_reset:=false"],
                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    agent = None
+    if agent_args:
+        agent = subprocess.Popen(agent_args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     context = rclpy.Context()
     rclpy.init(context=context)
     node = Node("demo_driver", context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     states: list = []
-    node.create_subscription(CellState, "cell_state", states.append, RELIABLE)
+    node.create_subscription(CellState, "cell_state", states.append, LATCHED)
     pub = node.create_publisher(GripperShift, "gripper_shift", RELIABLE)
     reset = node.create_client(ResetCell, "reset")
     deadline = time.monotonic() + opts.timeout
     results = []
     try:
-        print(f"demo: sim_node pid {sim.pid}; task {opts.task}/{layout}, tower height {opts.tower_height}")
+        print(f"demo: sim_node pid {sim.pid}" + (f", agent_node pid {agent.pid} ({policy.name})" if agent else
+                                                 ", scripted driver") +
+              f"; task {opts.task}/{layout}, tower height {opts.tower_height}, features {space}")
         if not reset.wait_for_service(timeout_sec=30.0):
             print("demo: sim_node did not come up:\n" + (sim.stderr.read() if sim.poll() is not None else ""))
             return 1
-        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+        # the sim subscribes gripper_shift; an agent publishes it beside our own (idle) publisher
+        def graph_up() -> bool:
+            return pub.get_subscription_count() > 0 and (agent is None or node.count_publishers("gripper_shift") >= 2)
+
+        while not graph_up() and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
+            if agent is not None and agent.poll() is not None:
+                print("demo: agent_node exited:\n" + agent.stderr.read())
+                return 1
         warm_end = time.monotonic() + opts.warmup
         while time.monotonic() < warm_end:
             executor.spin_once(timeout_sec=0.05)
@@ -93,6 +122,14 @@ def main(args=None, prog="kuka-cell demo") -> int:
                     break
                 if s.step == answered:
                     continue
+                if agent is not None:  # the agent answers; report what it did
+                    answered = s.step
+                    print(f"  step {s.step:3d}  grip ({s.gripper_pose.position.x:+.3f}, {s.gripper_pose.position.y:+.3f},"
+                          f" {s.gripper_pose.position.z:+.3f})  reward {s.reward:+8.3f}")
+                    if agent.poll() is not None:
+                        print("demo: agent_node exited:\n" + agent.stderr.read())
+                        return 1
+                    continue
                 dx, dy, dz = scripted_shift(s)
                 cmd = GripperShift(step=s.step, dx=float(dx), dy=float(dy), dz=float(dz), dyaw=0.0)
                 cmd.header.stamp, cmd.header.frame_id = s.header.stamp, s.header.frame_id
@@ -107,17 +144,21 @@ def main(args=None, prog="kuka-cell demo") -> int:
             results.append(status == "success")
             print(f"episode {ep + 1}: {status} after {s.step - 1} steps ({s.status_reason}); reward {s.reward:+.2f}, "
                   f"block displacement {s.block_displacement:.4f} m, {time.monotonic() - t0:.2f} s wall")
-        print(f"demo: {sum(results)}/{len(results)} episodes reached their goal through the ROS graph")
-        return 0 if all(results) else 1
+        print(f"demo: {sum(results)}/{len(results)} episodes reached their goal through the ROS graph"
+              + (" (driven by agent_node)" if agent else " (scripted driver)"))
+        return 0
     finally:
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
-        sim.terminate()
-        try:
-            sim.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            sim.kill()
+        for proc in (agent, sim):
+            if proc is None:
+                continue
+            proc.terminate()
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 
 from kuka_cell import cdr, convert
-from kuka_cell.contract import EVENTS, LATCHED, RELIABLE
+from kuka_cell.contract import COMMANDS, EVENTS, LATCHED, RELIABLE
 from kuka_cell.params import ParamSpec
 from kuka_cell.ros_util import declare, parse_cli, run_node
 
@@ -116,6 +116,7 @@ class SimNode(Node):
         self._infos = {}  # (camera, image size) -> serialized CameraInfo, built once
         self._image_prefixes = {}  # (camera, height, width) -> cdr.image_prefix
         self._stamp = (None, None)  # (simulation time, its builtin_interfaces/Time)
+        self._terminal = None  # (CellState, Features, status) of an episode's last step, when auto_reset moved on
         self._make_interfaces()
         self._start_episode(None)
         if self.mode == "realtime":
@@ -142,8 +143,10 @@ class SimNode(Node):
             self.pub_images[cam.name] = pub(convert.Image, f"{cam.name}/image_raw", qos_profile_sensor_data)
             self.pub_info[cam.name] = pub(convert.CameraInfo, f"{cam.name}/camera_info", qos_profile_sensor_data)
             self.pub_goal[cam.name] = pub(convert.Image, f"goal/{cam.name}/image_raw", LATCHED)
-        self.create_subscription(GripperShift, "gripper_shift", self._on_gripper_shift, RELIABLE)
-        self.create_subscription(JointShift, "joint_shift", self._on_joint_shift, RELIABLE)
+        # KEEP_ALL: a burst of commands is queued, not overwritten, so every command is either applied
+        # or rejected and counted (a depth-10 reader dropped ~94% of 200-command bursts without a trace)
+        self.create_subscription(GripperShift, "gripper_shift", self._on_gripper_shift, COMMANDS)
+        self.create_subscription(JointShift, "joint_shift", self._on_joint_shift, COMMANDS)
         self.create_service(ResetCell, "reset", self._on_reset)
         self.create_service(StepCell, "step", self._on_step)
 
@@ -363,9 +366,12 @@ class SimNode(Node):
             return False, str(exc)
         self._accepted()
         self._publish_step()
+        self._terminal = None
         if result.terminated or result.truncated:
             self._publish_event(EVENT[result.status], result.reason)
             if self.params["auto_reset"]:
+                # the step service answers with the state this command produced, not the next episode's step 1
+                self._terminal = (self.cell_state(), self.features_msg(), result.status)
                 self._start_episode(None)
         return True, ""
 
@@ -406,9 +412,16 @@ class SimNode(Node):
         if why:
             self._reject(why)
             response.success, response.message = False, why
+            response.state, response.features = self.cell_state(), self.features_msg()
+            return response
+        response.success, response.message = self._apply(shift)
+        if self._terminal is not None:
+            response.state, response.features, status = self._terminal
+            self._terminal = None
+            response.message = (f"the episode ended ({status}); auto_reset started episode {self.episode_id}, "
+                                "now at step 1")
         else:
-            response.success, response.message = self._apply(shift)
-        response.state, response.features = self.cell_state(), self.features_msg()
+            response.state, response.features = self.cell_state(), self.features_msg()
         return response
 
     def destroy_node(self):
