@@ -35,7 +35,14 @@ def triples_from_bag(bag: str) -> dict:
     path = Path(bag)
     if not (path / "metadata.yaml").exists():
         raise BagError(f"{path} is not a complete bag (no metadata.yaml); 'kuka-cell bag-repair {path}' first")
-    with AnyReader([path], default_typestore=typestore()) as reader:
+    from rosbags.highlevel import AnyReaderError
+
+    reader = AnyReader([path], default_typestore=typestore())
+    try:
+        reader.open()
+    except (AnyReaderError, UnicodeDecodeError, ValueError, KeyError) as exc:
+        raise BagError(f"{path} is not a readable rosbag2 bag ({type(exc).__name__}: {str(exc)[:200]})") from None
+    try:
         names = {c.topic for c in reader.connections}
         cams = KUKA_CAMS if any(t.endswith("camera_xz/image_raw") for t in names) else REACHER_CAMS
         wanted = [c for c in reader.connections if c.topic.endswith(("cell_state", "gripper_shift", "joint_shift"))
@@ -63,6 +70,8 @@ def triples_from_bag(bag: str) -> dict:
             else:
                 cam = next(c for c in cams if conn.topic.endswith(f"{c}/image_raw"))
                 images[cam][stamp] = _image(msg)
+    finally:
+        reader.close()
     obs, acts, nxt, eps, steps, skipped = [], [], [], [], [], unplaced
     for ep, step, action in commands:
         s0, s1 = stamp_of.get((ep, step)), stamp_of.get((ep, step + 1))
@@ -91,13 +100,19 @@ def main(args=None, prog="kuka-cell dataset") -> int:
     try:
         if out.exists():
             raise BagError(f"{out} exists already; not overwriting")
+        if not out.parent.is_dir():
+            raise BagError(f"cannot write {out}: folder {out.parent} does not exist")
         data = triples_from_bag(opts.bag)
+        skipped = data.pop("skipped")
+        tmp = out.with_name(out.name + ".partial.npz")
+        try:
+            np.savez_compressed(tmp, **data)
+            tmp.rename(out)
+        except OSError as exc:
+            tmp.unlink(missing_ok=True)
+            raise BagError(f"cannot write {out}: {exc.strerror or exc}") from None
     except BagError as exc:
         return fail(prog, exc)
-    skipped = data.pop("skipped")
-    tmp = out.with_name(out.name + ".partial.npz")
-    np.savez_compressed(tmp, **data)
-    tmp.rename(out)
     print(f"dataset: {len(data['obs'])} triples {data['obs'].shape[1:]} with actions {data['actions'].shape[1:]} "
           f"-> {out} ({skipped} commands skipped: their images were not in the bag)")
     return 0

@@ -322,7 +322,7 @@ class SimNode(Node):
             return what
         frame = msg.header.frame_id
         if frame and frame != self.params["world_frame"]:
-            return f"frame_id {frame!r} is not {self.params['world_frame']!r}"
+            return f"frame_id {clip_text(frame)!r} is not {self.params['world_frame']!r}"
         if self.mode == "lockstep" and msg.step not in (0, self.cell.step_index):
             return f"stale or future step index {msg.step} (current observation is {self.cell.step_index})"
         if self.mode == "realtime" and msg.step > self.cell.step_index:
@@ -393,7 +393,9 @@ class SimNode(Node):
     # -- services ----------------------------------------------------------------------------------
     def _on_reset(self, request: ResetCell.Request, response: ResetCell.Response) -> ResetCell.Response:
         ok, why = self._start_episode(request)
-        response.success, response.message = ok, why
+        response.success, response.message = ok, clip_text(why, 300)
+        if not ok:
+            self.get_logger().warning(f"reset refused: {clip_text(why, 300)}")
         response.episode_id, response.seed, response.step = self.episode_id, self.cell.seed, self.cell.step_index
         response.stamp = self.stamp()
         return response
@@ -427,6 +429,11 @@ class SimNode(Node):
     def destroy_node(self):
         self.cell.close()
         return super().destroy_node()
+
+
+def clip_text(text: str, limit: int = 64) -> str:
+    """``text`` cut to ``limit`` characters for logs and replies (a client may send 100,000 of them)."""
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
 
 
 def convert_tip(cell) -> np.ndarray:

@@ -108,3 +108,19 @@ def test_run_node_reports_only_start_up_errors_as_one_line():
     early = subprocess.run([sys.executable, "-c", code, "early"], capture_output=True, text=True, timeout=60)
     assert early.returncode == 2 and early.stderr.strip().endswith("error: bad parameter: x must be > 0")
     assert "Traceback" not in early.stderr
+
+
+def test_huge_strings_are_not_echoed_whole_and_a_bad_reset_changes_nothing(ros):
+    sim, rec = start(ros)
+    assert reset(ros, rec, use_seed=True, seed=4).success
+    before = (sim.episode_id, sim.cell.seed)
+    resp = reset(ros, rec, task="x" * 100_000)
+    assert not resp.success and "task" in resp.message and len(resp.message) < 400
+    assert (sim.episode_id, sim.cell.seed) == before
+    from kuka_cell_msgs.msg import GripperShift
+
+    msg = GripperShift(step=0, dx=0.01)
+    msg.header.frame_id = "f" * 100_000
+    rec.shift.publish(msg)
+    assert spin_until(ros[1], lambda: sim.rejected == 1, 10.0)
+    assert sim.cell.step_index == 1

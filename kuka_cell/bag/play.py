@@ -180,7 +180,9 @@ def main(args=None, prog="bag_play") -> int:
         for item in filter(None, (s.strip() for s in p["remap"].split(","))):
             if ":=" not in item:
                 raise BagError(f"remap {item!r} is not OLD:=NEW")
-            old, new = item.split(":=", 1)
+            old, new = (x.strip() for x in item.split(":=", 1))
+            if not old or not new:
+                raise BagError(f"remap {item!r} has an empty side; write OLD:=NEW with both topic names")
             remap[old] = new
         topics = [t.strip() for t in p["topics"].split(",") if t.strip()]
         player = Player(node, p["bag"], topics or None, remap)

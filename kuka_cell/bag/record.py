@@ -213,6 +213,11 @@ def main(args=None, prog="bag_record") -> int:
 
         p = declare(node, SPECS)
         topics = [t.strip() for t in p["topics"].split(",") if t.strip()]
+        for t in topics:
+            try:
+                node.resolve_topic_name(t)
+            except Exception as exc:  # rclpy raises its C-level error type for an invalid name
+                raise BagError(f"{t!r} is not a valid topic name: {str(exc).splitlines()[0][:200]}") from None
         recorder = Recorder(node, p["output"], p["storage"], topics or None, p["all_topics"], p["flush_interval"],
                             p["discovery_period"], p["max_bag_size"], p["max_bag_duration"])
         executor.add_node(node)

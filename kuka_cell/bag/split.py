@@ -86,7 +86,13 @@ def merge_metadata(parts: list[dict]) -> dict:
 
 
 def read_metadata(path: Path) -> dict:
-    return yaml.safe_load(path.read_text())["rosbag2_bagfile_information"]
+    """The bag's rosbag2_bagfile_information, or BagError for a file that is not such YAML."""
+    from .common import BagError
+
+    try:
+        return yaml.safe_load(path.read_text())["rosbag2_bagfile_information"]
+    except (UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError) as exc:
+        raise BagError(f"{path} is not rosbag2 metadata ({type(exc).__name__}); the bag is damaged") from None
 
 
 def write_metadata(bag: Path, parts: list[dict]) -> None:

@@ -1,0 +1,37 @@
+"""Bad input to the tools gives one line and exit 2, never a traceback (issue 8)."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+KUKA_CELL = str(Path(sys.executable).parent / "kuka-cell")
+
+
+@pytest.fixture
+def garbage_bag(tmp_path):
+    bag = tmp_path / "bb"
+    bag.mkdir()
+    (bag / "metadata.yaml").write_bytes(bytes(range(256)) * 2)
+    (bag / "bb_0.mcap").write_bytes(b"")
+    return bag
+
+
+@pytest.mark.parametrize("args, reason", [
+    (["bag-record", "-o", "{tmp}/rec", "bad topic!!"], "is not a valid topic name"),
+    (["bag-repair", "{bag}"], "is not rosbag2 metadata"),
+    (["dataset", "from-bag", "{bag}", "{tmp}/x.npz"], "is not a readable rosbag2 bag"),
+    (["dataset", "from-bag", "{bag}", "{tmp}/no/such/folder/x.npz"], "does not exist"),
+    (["bag-play", "{bag}", "--remap", ":=/x"], "has an empty side"),
+    (["evaluate", "{tmp}/no_policy"], "no policy at"),
+    (["train-agent", "--obs", "pixels"], "obs must be one of"),
+    (["train-agent", "--resume", "{tmp}/nothing"], "cannot resume"),
+])
+def test_one_line_and_exit_2(args, reason, garbage_bag, tmp_path):
+    args = [a.format(tmp=tmp_path, bag=garbage_bag) for a in args]
+    res = subprocess.run([KUKA_CELL, *args], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert res.returncode == 2, (res.stdout, res.stderr)
+    assert reason in res.stderr and "Traceback" not in res.stderr, res.stderr
+    assert not (tmp_path / "rec").exists()
