@@ -50,7 +50,7 @@ def client(n, images="decoded", sim_pid=0):
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import Image
 
-    from kuka_sim.sim_node import RELIABLE
+    from kuka_cell.contract import RELIABLE
 
     rclpy.init()
     node = Node("bench_client")

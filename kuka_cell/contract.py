@@ -31,3 +31,24 @@ LATENT = "latent"
 REWARD = "reward"
 RESET_SERVICE = "reset"
 STEP_SERVICE = "step"
+
+# Every topic of the contract: relative name -> (message type, QoS profile name as docs/interfaces.md names it).
+# Kuka has the cameras camera_xz and camera_yz, Reacher one camera named camera.
+KUKA_CAMERAS = ("camera_xz", "camera_yz")
+REACHER_CAMERAS = ("camera",)
+PROFILES = {"reliable": RELIABLE, "latched": LATCHED, "events": EVENTS, "sensor": SENSOR}
+TOPICS: dict[str, tuple[str, str]] = {
+    JOINT_STATES: ("sensor_msgs/JointState", "reliable"),
+    **{f"{c}/image_raw": ("sensor_msgs/Image", "sensor") for c in KUKA_CAMERAS + REACHER_CAMERAS},
+    **{f"{c}/camera_info": ("sensor_msgs/CameraInfo", "sensor") for c in KUKA_CAMERAS + REACHER_CAMERAS},
+    **{f"goal/{c}/image_raw": ("sensor_msgs/Image", "latched") for c in KUKA_CAMERAS + REACHER_CAMERAS},
+    CLOCK: ("rosgraph_msgs/Clock", "reliable"),
+    CELL_STATE: ("kuka_cell_msgs/CellState", "latched"),
+    FEATURES: ("kuka_cell_msgs/Features", "latched"),
+    EPISODE_EVENTS: ("kuka_cell_msgs/EpisodeEvent", "events"),
+    GRIPPER_SHIFT: ("kuka_cell_msgs/GripperShift", "reliable"),
+    JOINT_SHIFT: ("kuka_cell_msgs/JointShift", "reliable"),
+    LATENT: ("kuka_cell_msgs/LatentState", "reliable"),
+    REWARD: ("kuka_cell_msgs/Reward", "reliable"),
+}
+SERVICES = {RESET_SERVICE: "kuka_cell_msgs/srv/ResetCell", STEP_SERVICE: "kuka_cell_msgs/srv/StepCell"}

@@ -17,7 +17,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 
-from kuka_cell import cdr, convert
+from kuka_cell import cdr, contract, convert
 from kuka_cell.contract import COMMANDS, EVENTS, LATCHED, RELIABLE
 from kuka_cell.params import ParamSpec
 from kuka_cell.ros_util import declare, parse_cli, run_node
@@ -132,12 +132,12 @@ class SimNode(Node):
 
     def _make_interfaces(self) -> None:
         pub = self._publisher
-        self.pub_joints = pub(convert.JointState, "joint_states", RELIABLE)
-        self.pub_clock = pub(Clock, "clock", RELIABLE)
+        self.pub_joints = pub(convert.JointState, contract.JOINT_STATES, RELIABLE)
+        self.pub_clock = pub(Clock, contract.CLOCK, RELIABLE)
         # latched: an agent that subscribes after the simulator still gets the current step
-        self.pub_state = pub(CellState, "cell_state", LATCHED)
-        self.pub_features = pub(Features, "features", LATCHED)
-        self.pub_events = pub(EpisodeEvent, "episode_events", EVENTS)
+        self.pub_state = pub(CellState, contract.CELL_STATE, LATCHED)
+        self.pub_features = pub(Features, contract.FEATURES, LATCHED)
+        self.pub_events = pub(EpisodeEvent, contract.EPISODE_EVENTS, EVENTS)
         self.pub_images, self.pub_info, self.pub_goal = {}, {}, {}
         for cam in self.cell.cameras:
             self.pub_images[cam.name] = pub(convert.Image, f"{cam.name}/image_raw", qos_profile_sensor_data)
@@ -145,10 +145,10 @@ class SimNode(Node):
             self.pub_goal[cam.name] = pub(convert.Image, f"goal/{cam.name}/image_raw", LATCHED)
         # KEEP_ALL: a burst of commands is queued, not overwritten, so every command is either applied
         # or rejected and counted (a depth-10 reader dropped ~94% of 200-command bursts without a trace)
-        self.create_subscription(GripperShift, "gripper_shift", self._on_gripper_shift, COMMANDS)
-        self.create_subscription(JointShift, "joint_shift", self._on_joint_shift, COMMANDS)
-        self.create_service(ResetCell, "reset", self._on_reset)
-        self.create_service(StepCell, "step", self._on_step)
+        self.create_subscription(GripperShift, contract.GRIPPER_SHIFT, self._on_gripper_shift, COMMANDS)
+        self.create_subscription(JointShift, contract.JOINT_SHIFT, self._on_joint_shift, COMMANDS)
+        self.create_service(ResetCell, contract.RESET_SERVICE, self._on_reset)
+        self.create_service(StepCell, contract.STEP_SERVICE, self._on_step)
 
     # -- episodes ---------------------------------------------------------------------------
     def _start_episode(self, request: ResetCell.Request | None) -> tuple[bool, str]:

@@ -109,6 +109,7 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
 
     run.mkdir(parents=True, exist_ok=True)
     (run / "config.json").write_text(json.dumps(c.as_dict(), indent=2) + "\n")
+    revision = git_revision()  # of the code that trains, taken before training starts
     procs = []
     if cells or attach:
         from stable_baselines3.common.vec_env import VecMonitor
@@ -203,9 +204,10 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
         "card_version": CARD_VERSION,
         "kind": "policy",
         "algo": c.algo,
-        "command": command or " ".join(sys.argv),
+        "command": (command or " ".join(sys.argv)) if resume is None or not previous.get("command")
+        else f"{previous['command']} ; resumed by: {command or ' '.join(sys.argv)}",
         "seed": c.seed,
-        "revision": git_revision(),
+        "revision": revision if resume is None else f"{previous.get('revision', 'unknown')}, resumed at {revision}",
         "config": c.as_dict(),
         "env_kwargs": c.env_kwargs(),
         "n_envs": n_envs,

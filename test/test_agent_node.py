@@ -100,3 +100,20 @@ def test_missing_policy_fails_at_start_up(ros, tmp_path):
     context, _ = ros
     with pytest.raises(ValueError, match="no policy at"):
         _agent(context, tmp_path / "missing")
+
+
+def test_agent_started_before_the_sim_closes_the_loop_in_realtime_mode(ros, tiny_policy):
+    """Agent first, sim second, both realtime: the agent publishes at its rate for the fresh observation."""
+    context, executor = ros
+    run, _ = tiny_policy
+    agent = _agent(context, run, namespace="/rt", mode="realtime", rate_hz=50.0)
+    executor.add_node(agent)
+    for _ in range(10):
+        executor.spin_once(timeout_sec=0.01)
+    sim = SimNode(context=context, namespace="/rt", parameter_overrides=[
+        Parameter("mode", value="realtime"), Parameter("rate_hz", value=20.0), Parameter("tower_height", value=1),
+        Parameter("publish_images", value="never"), Parameter("seed", value=2)])
+    executor.add_node(sim)
+    assert spin_until(executor, lambda: agent.core is not None and agent.core.sent >= 10 and sim.cell.step_index >= 5,
+                      30.0), (agent.core and agent.core.sent, sim.cell.step_index)
+    assert sim.rejected == 0

@@ -8,13 +8,10 @@ from pathlib import Path
 
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
+from kuka_cell.contract import TOPICS
+
 # The interface contract (relative names, see docs/interfaces.md): recorded by default.
-CONTRACT_TOPICS = (
-    "joint_states", "clock", "cell_state", "features", "episode_events", "gripper_shift", "joint_shift",
-    "camera_xz/image_raw", "camera_yz/image_raw", "camera_xz/camera_info", "camera_yz/camera_info",
-    "goal/camera_xz/image_raw", "goal/camera_yz/image_raw", "camera/image_raw", "camera/camera_info",
-    "goal/camera/image_raw", "latent", "reward",
-)
+CONTRACT_TOPICS = tuple(TOPICS)
 
 
 class BagError(Exception):
