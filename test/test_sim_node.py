@@ -196,7 +196,8 @@ def test_episode_end_is_announced_and_auto_reset_starts_the_next(ros):
 
 
 def test_realtime_mode_applies_commands_and_watchdog_holds(ros):
-    sim, rec = start(ros, mode="realtime", rate_hz=50.0, command_timeout=0.2, publish_images="never")
+    sim, rec = start(ros, mode="realtime", rate_hz=50.0, command_timeout=0.2, publish_images="never",
+                     max_steps=1000)  # room for the steps of a loaded machine before the watchdog
     executor = ros[1]
     reset(ros, rec, use_seed=True, seed=6)
     z0 = sim.cell.grasp_point()[2]
