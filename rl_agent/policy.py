@@ -7,6 +7,7 @@ so evaluating or deploying a policy needs neither the training environments nor 
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -30,12 +31,19 @@ class Policy:
     def __init__(self, path: str | Path, device: str = "cpu"):
         path = Path(path)
         run = path if path.is_dir() else path.parent
+        if run.name == "checkpoints":  # a checkpoint zip: the card and config are one level up
+            run = run.parent
         model_path = path / "model.zip" if path.is_dir() else path
         if not model_path.exists():
             raise PolicyError(f"no policy at {model_path}")
         self.run = run
         card_path = run / "card.json"
         self.card = json.loads(card_path.read_text()) if card_path.exists() else {}
+        if not self.card and (run / "config.json").exists():  # a run still training: its settings only
+            from .config import TrainConfig
+
+            c = TrainConfig.from_dict(json.loads((run / "config.json").read_text()))
+            self.card = {"algo": c.algo, "config": c.as_dict(), "env_kwargs": c.env_kwargs()}
         algo = self.card.get("algo", "ppo")
         from stable_baselines3 import DDPG, PPO
 
@@ -47,7 +55,19 @@ class Policy:
         self.action_size = int(self.model.action_space.shape[0])
         norm = run / "normalization.npz"
         self.norm = None
-        if norm.exists():
+        ckpt = re.search(r"ckpt_(\d+)_steps\.zip$", model_path.name)
+        if ckpt:  # checkpoints keep SB3's own pickle of the statistics beside them
+            pkl = model_path.with_name(f"ckpt_vecnormalize_{ckpt.group(1)}_steps.pkl")
+            if pkl.exists():
+                import pickle
+
+                with open(pkl, "rb") as f:  # written by this project's training (never load a foreign pickle)
+                    vn = pickle.load(f)
+                self.norm = {"mean": vn.obs_rms.mean, "var": vn.obs_rms.var, "clip_obs": np.float64(vn.clip_obs),
+                             "epsilon": np.float64(vn.epsilon)}
+        if self.norm is not None:
+            pass
+        elif norm.exists():
             with np.load(norm) as z:
                 self.norm = {k: z[k] for k in ("mean", "var", "clip_obs", "epsilon")}
             if self.norm["mean"].shape != (self.obs_size,):
