@@ -16,6 +16,33 @@ from kuka_cell import cdr, convert
 from kuka_sim.sim_node import SimNode, StateValues
 
 
+_TWINS: dict = {}
+
+
+def _twin_bytes(params: dict, k: int) -> bytes:
+    """The CellState bytes of step k of an independent cell driven the same way (a fresh BulletClient)."""
+    import rclpy
+
+    key = tuple(sorted(params.items()))
+    if key not in _TWINS:
+        context = rclpy.Context()
+        rclpy.init(context=context)
+        node = SimNode(context=context, parameter_overrides=[Parameter(n, value=v) for n, v in {**params, "seed": 5}.items()])
+        rng, out = np.random.default_rng(3), []
+        try:
+            for i in range(6):
+                if i:
+                    node._apply(rng.uniform(-0.05, 0.05, node.cell.action_size))
+                stamp = node.stamp()
+                out.append(cdr.cell_state(stamp.sec, stamp.nanosec, node.state_values()))
+        finally:
+            node.destroy_node()
+            rclpy.try_shutdown(context=context)
+            context.destroy()
+        _TWINS[key] = out
+    return _TWINS[key][k]
+
+
 def _same(raw: bytes, msg):
     """raw decodes, with rclpy's C deserializer, to exactly msg. (Lengths are not compared:
     rclpy's serialize_message returns its size estimate, with uninitialised bytes at the end.)"""
@@ -31,7 +58,7 @@ def _same(raw: bytes, msg):
 ])
 def test_every_per_step_message_matches_its_message_object(ros, params):
     context, _ = ros
-    node = SimNode(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+    node = SimNode(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in {**params, "seed": 5}.items()])
     try:
         rng = np.random.default_rng(3)
         for k in range(6):
@@ -40,8 +67,10 @@ def test_every_per_step_message_matches_its_message_object(ros, params):
             stamp = node.stamp()
             sec, nsec = stamp.sec, stamp.nanosec
             state = node.cell_state()
-            _same(cdr.cell_state(sec, nsec, node.state_values()), state)
-            assert cdr.cell_state(sec, nsec, node.state_values()) == cdr.cell_state(sec, nsec, node.state_values())
+            raw = cdr.cell_state(sec, nsec, node.state_values())
+            _same(raw, state)
+            # deterministic bytes: a second node in the same state (same seed, same shifts) encodes identically
+            assert raw == _twin_bytes(params, k)
             space, data = node.feature_values()
             _same(cdr.features(sec, nsec, "world", node.cell.step_index, node.episode_id, space, data),
                   node.features_msg())
@@ -58,7 +87,8 @@ def test_every_per_step_message_matches_its_message_object(ros, params):
                 _same(raw, convert.image_msg(img, stamp, frame))
                 np.testing.assert_array_equal(convert.image_array(deserialize_message(raw, Image)), img)
         if params.get("world") != "reacher":
-            assert len(state.block_poses) == params["tower_height"] + 1 or params["task"] == "pick"
+            towers = 2 if params.get("layout") == "row" else 1
+            assert len(state.block_poses) == params["tower_height"] * towers + 1  # row/9: 19 poses
     finally:
         node.destroy_node()
 
@@ -78,7 +108,9 @@ def test_writer_alignment_and_edge_cases():
           convert.image_msg(img, Time(sec=1, nanosec=2), "cam_optical_x"))
     info = convert.camera_info_msg(np.array([[1.0, 0, 2], [0, 3.0, 4], [0, 0, 1]]), 9, Time(sec=5), "c")
     _same(cdr.camera_info(5, 0, "c", 9, 9, np.array([[1.0, 0, 2], [0, 3.0, 4], [0, 0, 1]])), info)
-    assert isinstance(deserialize_message(cdr.camera_info(5, 0, "c", 9, 9, np.eye(3)), CameraInfo), CameraInfo)
+    eye = deserialize_message(cdr.camera_info(5, 0, "c", 9, 9, np.eye(3)), CameraInfo)
+    assert list(eye.k) == np.eye(3).reshape(-1).tolist() and (eye.width, eye.height) == (9, 9)
+    assert eye.header.stamp.sec == 5 and eye.header.frame_id == "c"
     # a CellState with no blocks and an empty reason (Reacher-like) and one with a long reason
     for n, reason in ((0, ""), (3, "toppled the tower (block 2 moved 0.031 m)")):
         msg = CellState(step=7, episode_id=2, seed=11, world="kuka", task="pick", layout="tower", tower_height=n,
