@@ -15,7 +15,6 @@ from std_msgs.msg import Header
 from kuka_cell import cdr, convert
 from kuka_sim.sim_node import SimNode, StateValues
 
-
 _TWINS: dict = {}
 
 

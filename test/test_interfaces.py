@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 from conftest import call, spin_until
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -59,29 +58,23 @@ def test_custom_messages_round_trip_through_dds(ros):
 
 
 def test_reset_service_round_trip(ros):
+    """sim_node's own reset handler: a good request starts the episode it names, a bad one changes nothing."""
     context, executor = ros
     from kuka_cell_msgs.srv import ResetCell
     from rclpy.node import Node
 
-    server = Node("server", context=context)
-    client_node = Node("client", context=context)
-    executor.add_node(server)
+    from kuka_sim.sim_node import SimNode
+
+    sim = SimNode(context=context, namespace="/rt_reset")
+    client_node = Node("client", context=context, namespace="/rt_reset")
+    executor.add_node(sim)
     executor.add_node(client_node)
-    seen = []
-
-    def handle(request, response):
-        seen.append(request)
-        response.success = request.tower_height <= 9
-        response.message = "" if response.success else "tower_height must be in 1..9"
-        response.episode_id, response.seed, response.step = 1, request.seed, 1
-        response.stamp = convert.to_time(12.5)
-        return response
-
-    server.create_service(ResetCell, "reset", handle)
     client = client_node.create_client(ResetCell, "reset")
     ok = call(executor, client_node, client, ResetCell.Request(task="place", layout="relative", tower_height=4,
                                                               use_seed=True, seed=123))
-    assert ok.success and ok.seed == 123 and convert.from_time(ok.stamp) == pytest.approx(12.5)
+    assert ok.success and ok.seed == 123 and ok.step == 1 and ok.episode_id == 2
+    assert (sim.cell.config.task, sim.cell.config.layout, sim.cell.config.tower_height) == ("place", "relative", 4)
+    assert ok.stamp == sim.stamp()
     bad = call(executor, client_node, client, ResetCell.Request(tower_height=12))
     assert not bad.success and "1..9" in bad.message
-    assert [r.tower_height for r in seen] == [4, 12]
+    assert sim.episode_id == 2 and sim.cell.seed == 123 and sim.cell.config.tower_height == 4
