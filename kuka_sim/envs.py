@@ -39,17 +39,18 @@ class CellEnv(gym.Env):
         if self.action_scale.shape != (n,) or not np.all(self.action_scale > 0):
             raise ValueError(f"action_scale must be {n} positive numbers")
         self.action_space = spaces.Box(-1.0, 1.0, (n,), dtype=np.float32)
-        cfg = self.config
+        self.observation_space = self._space(self.config)
+
+    def _space(self, cfg: CellConfig) -> spaces.Box:
         if cfg.observation_space == "images":
             channels = 3 * len(self.cell.cameras)
-            self.observation_space = spaces.Box(0, 255, (cfg.image_size, cfg.image_size, channels), dtype=np.uint8)
+            return spaces.Box(0, 255, (cfg.image_size, cfg.image_size, channels), dtype=np.uint8)
+        if cfg.world == "reacher":
+            size = 8
         else:
-            if cfg.world == "reacher":
-                size = 8
-            else:
-                n_blocks = 1 + cfg.tower_height * (2 if cfg.task == "pick" and cfg.layout == "row" else 1)
-                size = observation_size(cfg.observation_space, n_blocks, cfg.sens_meridians, cfg.sens_parallels)
-            self.observation_space = spaces.Box(-np.inf, np.inf, (size,), dtype=np.float32)
+            n_blocks = 1 + cfg.tower_height * (2 if cfg.task == "pick" and cfg.layout == "row" else 1)
+            size = observation_size(cfg.observation_space, n_blocks, cfg.sens_meridians, cfg.sens_parallels)
+        return spaces.Box(-np.inf, np.inf, (size,), dtype=np.float32)
 
     def _obs(self):
         if self.config.observation_space == "images":
@@ -60,7 +61,16 @@ class CellEnv(gym.Env):
         super().reset(seed=seed)
         if seed is None:
             seed = int(self.np_random.integers(0, 2**63 - 1))
-        result = self.cell.reset(seed=seed, **(options or {}))
+        options = dict(options or {})
+        if options:
+            # options may change the episode (task, layout, height, ...) but never the observation space
+            # a learner was built for: refuse, and change nothing, rather than return observations of another shape
+            new = self.config.replace(**options)
+            if new.world != self.config.world or self._space(new) != self.observation_space:
+                raise ValueError(f"reset options {sorted(options)} would change the observation space from "
+                                 f"{self.observation_space.shape} to {self._space(new).shape}; make a new environment")
+        result = self.cell.reset(seed=seed, **options)
+        self.config = self.cell.config
         return self._obs(), dict(result.info)
 
     def step(self, action):

@@ -1,7 +1,8 @@
 """The Chapter 3 world: a Kuka IIWA with a 2-finger gripper on a table, cube blocks, Pick and Place.
 
 Coordinates: world frame, metres; the table top is the plane z = 0 and the arm's base
-stands on it at (-0.1, 0, 0). A block is a 0.05 m cube (``cube_small.urdf``).
+stands on it at (-0.1, 0, 0). A block is a 0.05 m cube (``cube_small.urdf``). The table
+stands on an invisible floor at z = -0.626: a block knocked off the table rests there.
 
 Action (section 3.2.1): a shift (dx, dy, dz, dyaw). The new target is the *measured*
 grasp point plus the shift, ``u_{t+1} = u_t + delta``, and likewise for yaw. Shifts are
@@ -56,6 +57,7 @@ from .reward import block_configs, displacement, hand_crafted_reward
 
 BLOCK = 0.05
 TABLE_POS = (0.5, 0.0, -0.626)
+FLOOR_Z = -0.626  # the floor the table stands on
 BASE_POS = (-0.1, 0.0, 0.0)
 WORKSPACE = np.array([[0.3, -0.35, 0.02], [0.75, 0.35, 0.55]])
 GOAL_REGION = np.array([[0.45, -0.15], [0.65, 0.15]])
@@ -109,6 +111,10 @@ class KukaCell(CellBase):
     def _build_episode(self) -> None:
         c = self.client
         c.loadURDF(os.path.join(self._data, "table/table.urdf"), TABLE_POS, useFixedBase=True)
+        # an invisible floor under the table: a block knocked off the table comes to rest there instead of
+        # falling forever (which made every later step run the full substep cap); the cameras do not see it
+        floor = c.loadURDF(os.path.join(self._data, "plane.urdf"), (0.0, 0.0, FLOOR_Z), useFixedBase=True)
+        c.changeVisualShape(floor, -1, rgbaColor=(1.0, 1.0, 1.0, 0.0))
         self.arm = c.loadSDF(os.path.join(self._data, "kuka_iiwa/kuka_with_gripper2.sdf"))[0]
         c.resetBasePositionAndOrientation(self.arm, BASE_POS, (0, 0, 0, 1))
         self.blocks, self.tower, self.goal_block, self.grasp_cid = [], [], -1, -1

@@ -190,3 +190,35 @@ def test_bad_config_is_refused_with_a_reason():
                       ({"observation_space": "pixels"}, "observation_space"), ({"lam": float("nan")}, "lam")]:
         with pytest.raises(ValueError, match=word):
             CellConfig(**bad)
+
+
+def test_a_block_knocked_off_the_table_rests_on_the_floor():
+    """No block falls forever: the step after it left the table settles before the substep cap."""
+    from kuka_sim import CellConfig, make_cell
+    from kuka_sim.kuka import FLOOR_Z
+
+    with make_cell(CellConfig(task="pick", tower_height=2)) as cell:
+        cell.reset(seed=1)
+        uid = cell.blocks[cell.tower[-1]]
+        cell.client.resetBasePositionAndOrientation(uid, (1.6, 0.0, 0.3), (0, 0, 0, 1))  # beyond the table's edge
+        cell.touch()
+        cell.step([0.0, 0.0, 0.0, 0.0])
+        r = cell.step([0.0, 0.0, 0.0, 0.0])
+        z = cell.block_poses()[0][cell.tower[-1]][2]
+        assert abs(z - (FLOOR_Z + 0.025)) < 0.01, z
+        assert r.info["substeps"] < cell.config.substeps_max
+        assert np.isfinite(r.reward)
+
+
+def test_reset_options_may_not_change_the_observation_space():
+    env = gym.make("kuka_cell/Pick-all-v0", tower_height=3)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="would change the observation space"):
+        env.reset(seed=1, options={"tower_height": 4})  # `all` grows with the blocks
+    with pytest.raises(ValueError, match="would change the observation space"):
+        env.reset(seed=1, options={"observation_space": "none"})
+    env.close()
+    env = gym.make("kuka_cell/Pick-sens-v0", tower_height=3)
+    obs, _ = env.reset(seed=1, options={"tower_height": 5})  # sens keeps its size: allowed
+    assert obs.shape == env.observation_space.shape and env.unwrapped.config.tower_height == 5
+    env.close()
