@@ -48,6 +48,9 @@ class CellConfig:
     """The arm (rad/s) and blocks (m/s) count as settled below this speed."""
     reacher_success_tolerance: float = 0.02
     """Reacher: the episode succeeds when the fingertip is this close to the goal fingertip, metres."""
+    reacher_reward: str = "shaped"
+    """Reacher's hand-crafted reward: ``shaped`` (-10 d_tip^2, +50 on success) or ``distance`` (eq. 4.1:
+    minus the joint-space distance to the goal, no bonus; the baseline of section 4.5)."""
 
     def __post_init__(self) -> None:
         validate(self)
@@ -97,6 +100,8 @@ def validate(cfg: CellConfig) -> None:
             raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
     if not (cfg.lam >= 0 and cfg.lam != float("inf")):
         raise ValueError(f"lam must be finite and >= 0, got {cfg.lam!r}")
+    if cfg.reacher_reward not in ("shaped", "distance"):
+        raise ValueError(f"reacher_reward must be shaped or distance, got {cfg.reacher_reward!r}")
     if cfg.max_steps < 1:
         raise ValueError(f"max_steps must be >= 1, got {cfg.max_steps}")
     if not 10 <= cfg.substeps_max <= 10000:

@@ -43,6 +43,16 @@ def sensing_sphere(
 ) -> np.ndarray:
     """The sensing sphere S_{a,o} of eq. 3.7, as an (a, o) float64 matrix.
 
+    Two deliberate deviations from the thesis's text (section 3.3.2.2), both kept:
+
+    - Polar sectors span ``pi / o``, not the text's ``phi = 2 pi / o``: the polar angle of a
+      sphere only runs over [0, pi], so with ``2 pi / o`` half of the o parallels would
+      never hold a block (and S_{16,8} would have 64 dead sectors). ``pi / o`` uses all of them.
+    - The origin is the grasp point (between the finger tips), not the gripper's centre of
+      mass: the grasp point is what the task and reward measure (X_grip of eq. 3.8), and it
+      is where contact happens, so the distances the agent sees are the ones that matter to
+      it; the centre of mass sits ~0.1 m above it and inside the gripper.
+
     The sphere is centred at the gripper and turns with its yaw. Sector (i, j) holds
     azimuth ``[2*pi*i/a, 2*pi*(i+1)/a)`` measured from the gripper's x axis, and polar
     angle ``[pi*j/o, pi*(j+1)/o)`` measured from the world +z axis (j = 0 looks up).

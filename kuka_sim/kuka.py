@@ -39,7 +39,10 @@ Tasks (section 3.4) and their end conditions:
   Failure: the tower toppled (any tower block moved more than half a block), or the
   released block did not stay on the tower.
 - Both: the episode is truncated after ``max_steps`` observations. The terminal reward
-  gets C = +50 on success and C = -1 on failure or truncation (eq. 3.8).
+  gets C = +50 on success and C = -1 on failure (eq. 3.8). Truncation (running out of
+  steps) is neither: C = 0, in both worlds (the thesis gives -1 "if the task has failed",
+  and a truncated episode did not fail, it ended; success and failure are the only
+  terminal outcomes, ``truncated`` is kept apart as gymnasium asks).
 """
 from __future__ import annotations
 

@@ -3,10 +3,15 @@
 Action: shifts (w1, w2) of the two joint angles; the next configuration is
 (alpha + w1, beta + w2), with beta clipped to the elbow's range [-3, 3] rad. With no
 inertia the arm is kinematic: the configuration is set, not driven through motors.
-The goal is a random configuration given as an image (rendered at reset). Hand-crafted
-reward: -10 |tip - tip_goal|^2, plus C = +50 when the fingertip is within
-``reacher_success_tolerance`` of the goal fingertip (the episode then succeeds), and
-C = -1 at truncation.
+The goal is a random configuration given as an image (rendered at reset). The episode
+succeeds (terminates) when the fingertip is within ``reacher_success_tolerance`` of the
+goal fingertip; truncation gives no penalty (C = 0, the same rule as the Kuka world).
+Hand-crafted reward, ``reacher_reward``:
+
+- ``shaped`` (default): -10 |tip - tip_goal|^2, plus C = +50 on success (eq. 3.8's form);
+- ``distance``: eq. 4.1, R = -d(s_t, s_g), the distance in the *state* space (the joint
+  angles, with the base angle's difference wrapped to [-pi, pi)), and no success bonus:
+  the hand-crafted baseline the thesis compares the state-similarity reward with (section 4.5).
 """
 from __future__ import annotations
 
@@ -17,7 +22,7 @@ import pybullet_data
 
 from .cameras import REACHER_CAMERAS
 from .cell import CellBase, StepResult
-from .reward import FAILURE_PENALTY, SUCCESS_BONUS
+from .reward import SUCCESS_BONUS
 
 ELBOW_LIMIT = 3.0
 LINK = 0.1
@@ -26,6 +31,12 @@ TIP = 0.11
 
 def wrap(angle):
     return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def state_distance(q: np.ndarray, q_goal: np.ndarray) -> float:
+    """d(s, s_g) of eq. 4.1 in the configuration space: the base angle wraps, the elbow does not."""
+    d = np.asarray(q, dtype=np.float64) - np.asarray(q_goal, dtype=np.float64)
+    return float(np.hypot(wrap(d[0]), d[1]))
 
 
 def fingertip(q: np.ndarray) -> np.ndarray:
@@ -75,14 +86,12 @@ class ReacherCell(CellBase):
         self.sim_time += 0.01  # one control period of the original Reacher
         dist = float(np.linalg.norm(fingertip(self.q) - fingertip(self.q_goal)))
         success = dist <= self.config.reacher_success_tolerance
-        reward = -10.0 * dist**2 + (SUCCESS_BONUS if success else 0.0)
+        if self.config.reacher_reward == "distance":
+            reward = -state_distance(self.q, self.q_goal)
+        else:
+            reward = -10.0 * dist**2 + (SUCCESS_BONUS if success else 0.0)
         return StepResult(0, reward, success, False, "success" if success else "running",
                           f"fingertip {dist:.3f} m from the goal" if success else "")
-
-    def _truncate(self, result: StepResult) -> StepResult:
-        result = super()._truncate(result)
-        result.reward += FAILURE_PENALTY
-        return result
 
     def _pose_goal(self) -> None:
         self._apply(self.q_goal)

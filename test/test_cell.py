@@ -222,3 +222,21 @@ def test_reset_options_may_not_change_the_observation_space():
     obs, _ = env.reset(seed=1, options={"tower_height": 5})  # sens keeps its size: allowed
     assert obs.shape == env.observation_space.shape and env.unwrapped.config.tower_height == 5
     env.close()
+
+
+def test_reacher_hand_crafted_baseline_is_eq_4_1_and_truncation_gives_no_penalty():
+    from kuka_sim.reacher import state_distance, wrap
+
+    with make_cell(CellConfig(world="reacher", task="reach", layout="free", observation_space="none",
+                              reacher_reward="distance", max_steps=3)) as cell:
+        cell.reset(seed=4)
+        r = cell.step([0.1, -0.2])
+        assert r.reward == pytest.approx(-state_distance(cell.q, cell.q_goal))
+        assert r.reward == pytest.approx(-np.hypot(wrap(cell.q[0] - cell.q_goal[0]), cell.q[1] - cell.q_goal[1]))
+        cell.reset(seed=4)
+        cell.step([0.0, 0.0])
+        last = cell.step([0.0, 0.0])
+        assert last.truncated and last.reward == pytest.approx(-state_distance(cell.q, cell.q_goal))  # no C
+    assert state_distance([np.pi - 0.1, 0.0], [-np.pi + 0.1, 0.0]) == pytest.approx(0.2)  # the base angle wraps
+    with pytest.raises(ValueError, match="reacher_reward"):
+        CellConfig(reacher_reward="other")
