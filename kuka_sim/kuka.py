@@ -7,10 +7,18 @@ stands on an invisible floor at z = -0.626: a block knocked off the table rests 
 Action (section 3.2.1): a shift (dx, dy, dz, dyaw). The new target is the *measured*
 grasp point plus the shift, ``u_{t+1} = u_t + delta``, and likewise for yaw. Shifts are
 not bounded, but the target is clipped to the reachable workspace box ``WORKSPACE``
-(x in [0.3, 0.75], y in [-0.35, 0.35], z in [0.02, 0.55] for the grasp point) and the yaw
-to [-pi, pi]: an unreachable target moves the gripper to the nearest point of the box
-(and within it inverse kinematics does its best: the arm ends where its joints allow,
-and the next shift starts from where it really is). The arm always points down; its
+(x in [0.3, 0.75], y in [-0.35, 0.35], z in [0.02, 0.55] for the grasp point): an
+unreachable target moves the gripper to the nearest point of the box (and within it
+inverse kinematics does its best: the arm ends where its joints allow, and the next
+shift starts from where it really is).
+
+Yaw: ``gripper_yaw`` is the direction, in the world x-y plane, of the axis from the left
+to the right finger tip (pi at reset). A positive ``dyaw`` turns the gripper
+counter-clockwise seen from above (about world +z, as ``GripperShift.msg`` says): the
+gripper's joint points down, so it turns by *minus* dyaw about its own axis. The gripper
+joint is continuous, so dyaw is wrapped to [-pi, pi) (a turn of 2 pi + 0.1 is the turn of
+0.1, the short way round) and added to the *measured* yaw, not to the previous target.
+The arm always points down; its
 seven joints follow inverse kinematics under position motors, so it can bump, push and
 topple blocks. A step simulates until the arm and blocks have settled or
 ``substeps_max`` substeps (1/240 s each) have passed, then the world freezes.
@@ -323,15 +331,17 @@ class KukaCell(CellBase):
     def _move(self, target: np.ndarray, yaw: float | None = None) -> int:
         self.target = np.clip(target, WORKSPACE[0], WORKSPACE[1])
         if yaw is not None:
-            self.target_yaw = float(np.clip(yaw, -np.pi, np.pi))
+            self.target_yaw = float(yaw)
         self._drive()
         return self._settle()
 
     def _step(self, action: np.ndarray) -> StepResult:
         grip, _, _ = self.gripper_pose()
+        joint_yaw = self.client.getJointState(self.arm, YAW_JOINT)[0]
         with np.errstate(over="ignore", invalid="ignore"):
             target = grip + action[:3]
-            yaw = self.target_yaw + action[3]
+            dyaw = float(np.mod(action[3] + np.pi, 2.0 * np.pi) - np.pi)
+            yaw = joint_yaw - dyaw  # the joint axis points down: +dyaw about world z is -dyaw about it
         substeps = self._move(target, yaw)
         outcome, reason = self._check_end()
         reward = self._reward(outcome)

@@ -240,3 +240,28 @@ def test_reacher_hand_crafted_baseline_is_eq_4_1_and_truncation_gives_no_penalty
     assert state_distance([np.pi - 0.1, 0.0], [-np.pi + 0.1, 0.0]) == pytest.approx(0.2)  # the base angle wraps
     with pytest.raises(ValueError, match="reacher_reward"):
         CellConfig(reacher_reward="other")
+
+
+def _finger_axis_angle(cell) -> float:
+    from kuka_sim.kuka import TIPS
+
+    left, right = (np.array(cell.client.getLinkState(cell.arm, t, computeForwardKinematics=True)[4]) for t in TIPS)
+    d = right - left
+    return float(np.arctan2(d[1], d[0]))
+
+
+def test_positive_dyaw_turns_the_gripper_counter_clockwise_seen_from_above():
+    from kuka_sim.reacher import wrap
+
+    with make_cell(CellConfig(task="pick", tower_height=1)) as cell:
+        cell.reset(seed=1)
+        a0, y0 = _finger_axis_angle(cell), cell.gripper_pose()[2]
+        assert float(wrap(a0 - y0)) == pytest.approx(0.0, abs=0.02)  # the reported yaw follows the fingers
+        cell.step([0.0, 0.0, 0.0, 0.3])
+        a1, y1 = _finger_axis_angle(cell), cell.gripper_pose()[2]
+        assert float(wrap(a1 - a0)) == pytest.approx(0.3, abs=0.02)  # counter-clockwise: the angle grows
+        assert float(wrap(y1 - y0)) == pytest.approx(0.3, abs=0.02)
+        cell.step([0.0, 0.0, 0.0, 2 * np.pi + 0.1])  # wraps: the short way round, +0.1
+        assert float(wrap(cell.gripper_pose()[2] - y1)) == pytest.approx(0.1, abs=0.02)
+        cell.step([0.0, 0.0, 0.0, -0.4])
+        assert float(wrap(cell.gripper_pose()[2] - y1)) == pytest.approx(-0.3, abs=0.02)
