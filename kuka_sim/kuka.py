@@ -40,7 +40,14 @@ Tasks (section 3.4) and their end conditions:
   of a tower of ``tower_height`` blocks anywhere in x in [0.45, 0.65], y in [-0.15, 0.15].
   ``absolute``: the arm starts with the grasp point at (0.45, 0, 0.55);
   ``relative``: on the upper half-sphere of radius ``relative_radius`` around X_goal
-  (elevation at least 30 degrees).
+  (elevation at least 30 degrees). Deviation, measured (60 seeds per height, held block's
+  distance to X_goal after reset): on the sphere (within 1 cm) for every start of towers
+  1..3 and 59/60 of 4..5; off it in 5/60 starts for 6, 13/60 for 7, 36/60 for 8 and 53/60
+  for 9, with mean distances 0.149, 0.144, 0.129 and 0.098 m for 6..9 (nearest 0.023 m).
+  The tall towers' half-sphere lies above z = 0.55 or beyond the arm's reach there (the
+  grasp point cannot get within 1 cm of (0.65, 0.15, 0.55), nor above z = 0.6 anywhere
+  near the goal region), so those starts are clipped to the workspace and end where
+  inverse kinematics gets: closer to the goal. ``place 4 on 8/9`` start nearer than r.
   Success: the held block comes within ``place_tolerance`` of X_goal; the script opens
   the fingers, releases and retracts; success requires the block to rest on the tower
   (centre within half a block of X_goal) and the tower to stand.

@@ -265,3 +265,19 @@ def test_positive_dyaw_turns_the_gripper_counter_clockwise_seen_from_above():
         assert float(wrap(cell.gripper_pose()[2] - y1)) == pytest.approx(0.1, abs=0.02)
         cell.step([0.0, 0.0, 0.0, -0.4])
         assert float(wrap(cell.gripper_pose()[2] - y1)) == pytest.approx(-0.3, abs=0.02)
+
+
+def test_place_relative_starts_lie_on_the_half_sphere_where_the_arm_reaches_it():
+    """Documented in kuka.py: on the sphere for short towers; clipped closer for the tallest."""
+    def distances(h, seeds):
+        with make_cell(CellConfig(task="place", layout="relative", tower_height=h)) as cell:
+            out = []
+            for s in seeds:
+                cell.reset(seed=s)
+                out.append(np.linalg.norm(cell.block_poses()[0][cell.goal_block] - cell.goal_position()))
+            return np.array(out)
+
+    short = distances(3, range(8))
+    assert np.all(np.abs(short - 0.15) < 0.01), short
+    tall = distances(9, range(8))
+    assert tall.mean() < 0.13 and np.all(tall <= 0.155), tall
