@@ -526,3 +526,28 @@ def test_repair_drops_a_split_killed_before_its_first_flush(tmp_path):
     assert rep["files"] == ["early_0.mcap"] and "nothing flushed yet" in rep["stopped_at"]
     assert sorted(p.name for p in bag.iterdir()) == ["early_0.mcap", "early_1.mcap.orig", "metadata.yaml"]
     assert _steps_in(bag) == [1]
+
+
+def test_play_with_clock_publishes_one_clock_only(ros, tmp_path):
+    """--clock: the bag's time goes out on clock and the recorded clock topic is not played beside it."""
+    from rclpy.node import Node
+    from rosgraph_msgs.msg import Clock
+
+    bag = tmp_path / "clk"
+    record_samples(ros, bag, 4)
+    context, executor = ros
+    node = Node("bag_play_clock", context=context)
+    watch = Node("clock_watch", context=context)
+    got = []
+    watch.create_subscription(Clock, "clock", got.append, RELIABLE)
+    executor.add_node(node)
+    executor.add_node(watch)
+    player = Player(node, str(bag), own_clock=True)
+    assert "/clock" not in {c.topic for c in player.connections}
+    clock_pub = node.create_publisher(Clock, "clock", 10)
+    assert spin_until(executor, lambda: clock_pub.get_subscription_count() > 0, 10.0)
+    n = player.play(executor, timing="fast", clock_pub=clock_pub)
+    assert spin_until(executor, lambda: len(got) == n, 10.0), (len(got), n)
+    recorded = {round(0.1 * k, 6) for k in range(1, 5)}  # the Clock values the samples carried
+    assert not {round(m.clock.sec + m.clock.nanosec * 1e-9, 6) for m in got} & recorded
+    player.close()

@@ -62,7 +62,8 @@ def open_bag(path: str):
 
 
 class Player:
-    def __init__(self, node, bag: str, topics: list[str] | None = None, remap: dict[str, str] | None = None):
+    def __init__(self, node, bag: str, topics: list[str] | None = None, remap: dict[str, str] | None = None,
+                 own_clock: bool = False):
         self.node = node
         self.reader = open_bag(bag)
         available = {c.topic for c in self.reader.connections}
@@ -73,6 +74,12 @@ class Player:
                 raise BagError(f"topics not in the bag: {unknown}; it has {sorted(available)}")
         self.connections = [c for c in self.reader.connections if not topics or c.topic in topics]
         remap = remap or {}
+        if own_clock:  # --clock: one clock only; the recorded one would run beside ours
+            clock_name = node.resolve_topic_name("clock")
+            dropped = [c.topic for c in self.connections if remap.get(c.topic, c.topic) == clock_name]
+            self.connections = [c for c in self.connections if remap.get(c.topic, c.topic) != clock_name]
+            if dropped:
+                node.get_logger().info(f"--clock: not playing the recorded {dropped[0]}; publishing the bag's time instead")
         self.pubs = {}
         for c in self.connections:
             qos = to_rclpy_qos(c.ext.offered_qos_profiles[0] if c.ext.offered_qos_profiles else None)
@@ -185,7 +192,7 @@ def main(args=None, prog="bag_play") -> int:
                 raise BagError(f"remap {item!r} has an empty side; write OLD:=NEW with both topic names")
             remap[old] = new
         topics = [t.strip() for t in p["topics"].split(",") if t.strip()]
-        player = Player(node, p["bag"], topics or None, remap)
+        player = Player(node, p["bag"], topics or None, remap, own_clock=p["clock"])
         executor.add_node(node)
         clock_pub = node.create_publisher(Clock, "clock", 10) if p["clock"] else None
         if p["wait_for_subscribers"] and not player.wait_for_subscribers(executor, p["wait_for_subscribers"]):
