@@ -66,11 +66,29 @@ def declare(node, specs: list[ParamSpec], extra_check: Callable[[dict], str | No
     return values
 
 
+def split_ros_args(argv: list[str]) -> tuple[list[str], list[str]]:
+    """(our own arguments, the ROS ones) as rclpy splits them: every ``--ros-args ... [--]`` section is
+    ROS's, whatever follows a closing ``--`` is ours again (rclpy.utilities.remove_ros_args)."""
+    from rclpy.utilities import remove_ros_args
+
+    own = remove_ros_args(["_"] + list(argv))[1:]
+    ros, inside = [], False
+    for a in argv:
+        if a == "--ros-args":
+            inside = True
+        elif inside and a == "--":
+            inside = False
+            ros.append(a)
+            continue
+        if inside:
+            ros.append(a)
+    return own, ros
+
+
 def parse_cli(argv: list[str] | None, prog: str, description: str, specs: list[ParamSpec]) -> list[str]:
     """Handle --help (listing the ROS parameters); return the arguments for rclpy.init."""
     argv = sys.argv[1:] if argv is None else list(argv)
-    cut = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
-    own, ros = argv[:cut], argv[cut:]
+    own, ros = split_ros_args(argv)
     parser = argparse.ArgumentParser(prog=prog, description=description, epilog=help_text(specs),
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.parse_args(own)

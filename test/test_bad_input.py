@@ -35,3 +35,14 @@ def test_one_line_and_exit_2(args, reason, garbage_bag, tmp_path):
     assert res.returncode == 2, (res.stdout, res.stderr)
     assert reason in res.stderr and "Traceback" not in res.stderr, res.stderr
     assert not (tmp_path / "rec").exists()
+
+
+def test_ros_args_are_split_as_rclpy_splits_them():
+    from kuka_cell.bag.common import msg_dirs
+    from kuka_cell.ros_util import split_ros_args
+
+    assert split_ros_args(["-o", "x", "--ros-args", "-p", "a:=1", "--", "topic"]) == \
+        (["-o", "x", "topic"], ["--ros-args", "-p", "a:=1", "--"])
+    assert split_ros_args(["a", "--ros-args", "-r", "__ns:=/c"]) == (["a"], ["--ros-args", "-r", "__ns:=/c"])
+    assert split_ros_args(["a", "b"]) == (["a", "b"], [])
+    assert any((d / "CellState.msg").exists() for d in msg_dirs())

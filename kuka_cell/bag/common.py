@@ -19,15 +19,19 @@ class BagError(Exception):
 
 
 def msg_dirs() -> list[Path]:
-    """Where the kuka_cell_msgs .msg files are: the installed share folder, else this repository."""
+    """Where the kuka_cell_msgs .msg files are: the ament index (a sourced ROS install), else this
+    environment's share folder (the pip install has no AMENT_PREFIX_PATH), else this repository."""
     dirs = []
     try:
-        import kuka_cell_msgs
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 
-        prefix = Path(kuka_cell_msgs.__file__).resolve().parents[4]  # <prefix>/lib/python3.X/site-packages/pkg
-        dirs.append(prefix / "share" / "kuka_cell_msgs" / "msg")
+        try:
+            dirs.append(Path(get_package_share_directory("kuka_cell_msgs")) / "msg")
+        except (PackageNotFoundError, OSError):  # OSError: AMENT_PREFIX_PATH not set
+            pass
     except ImportError:
         pass
+    dirs.append(Path(sys.prefix) / "share" / "kuka_cell_msgs" / "msg")
     dirs.append(Path(__file__).resolve().parents[2] / "msg_defs" / "msg")
     return [d for d in dirs if d.is_dir()]
 

@@ -147,8 +147,10 @@ def parse(args, prog):
     p.add_argument("--remap", nargs="+", default=[], metavar="OLD:=NEW")
     p.add_argument("--wait-for-subscribers", type=float)
     argv = sys.argv[1:] if args is None else list(args)
-    cut = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
-    return p.parse_args(argv[:cut]), argv[cut:]
+    from kuka_cell.ros_util import split_ros_args
+
+    own, ros = split_ros_args(argv)
+    return p.parse_args(own), ros
 
 
 def main(args=None, prog="bag_play") -> int:

@@ -177,9 +177,10 @@ def parse(args, prog):
     p.add_argument("-d", "--max-bag-duration", type=float, help="split: seconds per file")
     p.add_argument("topics", nargs="*", help="topics to record (default: the interface contract)")
     argv = sys.argv[1:] if args is None else list(args)
-    cut = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
-    opts = p.parse_args(argv[:cut])
-    return opts, argv[cut:]
+    from kuka_cell.ros_util import split_ros_args
+
+    own, ros = split_ros_args(argv)
+    return p.parse_args(own), ros
 
 
 def main(args=None, prog="bag_record") -> int:
