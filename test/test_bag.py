@@ -551,3 +551,19 @@ def test_play_with_clock_publishes_one_clock_only(ros, tmp_path):
     recorded = {round(0.1 * k, 6) for k in range(1, 5)}  # the Clock values the samples carried
     assert not {round(m.clock.sec + m.clock.nanosec * 1e-9, 6) for m in got} & recorded
     player.close()
+
+
+def test_the_rosbags_internals_that_flush_uses_are_there(tmp_path):
+    """SplitWriter.flush reaches into rosbags' MCAP writer: fail loudly, naming the versions, if they change."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from kuka_cell.bag.split import ROSBAGS_FLUSH_TESTED, flush_internals_ok, rosbags_version
+
+    w = Writer(tmp_path / "w", version=9, storage_plugin=StoragePlugin.MCAP)
+    w.open()
+    try:
+        assert flush_internals_ok(w.storage), (
+            f"rosbags {rosbags_version()} changed the MCAP writer internals (tested with {ROSBAGS_FLUSH_TESTED})")
+    finally:
+        w.close()
+    assert rosbags_version() == ROSBAGS_FLUSH_TESTED, "rosbags was upgraded: re-check SplitWriter.flush, then the pin"

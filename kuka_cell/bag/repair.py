@@ -14,29 +14,20 @@ import argparse
 import shutil
 from pathlib import Path
 
-import yaml
-from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.interfaces import Qos
 
 from .common import BagError, fail, typestore
 from .split import finish_file, read_metadata, unfinished_files, write_metadata
 
 
 def qos_from_yaml(text: str) -> list[Qos]:
-    """The offered_qos_profiles string of a rosbag2 MCAP channel -> rosbags Qos list."""
-    out = []
-    for d in yaml.safe_load(text or "[]") or []:
-        def t(key, d=d):
-            v = d.get(key) or {}
-            return QosTime(int(v.get("sec", 0)), int(v.get("nsec", 0)))
+    """The offered_qos_profiles string of a rosbag2 MCAP channel -> rosbags Qos list (rosbags' own parser)."""
+    from rosbags.rosbag2.metadata import parse_qos
 
-        def enum(cls, key, default, d=d):
-            return cls.__members__.get(str(d.get(key, default)).upper(), cls[default.upper()])
-
-        out.append(Qos(enum(QosHistory, "history", "unknown"), int(d.get("depth", 0)),
-                       enum(QosReliability, "reliability", "reliable"), enum(QosDurability, "durability", "volatile"),
-                       t("deadline"), t("lifespan"), enum(QosLiveliness, "liveliness", "automatic"),
-                       t("liveliness_lease_duration"), bool(d.get("avoid_ros_namespace_conventions", False))))
-    return out
+    try:
+        return parse_qos(text or "")
+    except Exception as exc:  # rosbags raises its ReaderError for YAML it cannot read
+        raise BagError(f"a channel's offered_qos_profiles is not readable: {exc}") from None
 
 
 def recover(mcap_path: Path):

@@ -114,6 +114,21 @@ def finish_file(bag: Path, folder: Path) -> dict:
     return meta
 
 
+ROSBAGS_FLUSH_TESTED = "0.11.9"
+
+
+def rosbags_version() -> str:
+    from importlib.metadata import version
+
+    return version("rosbags")
+
+
+def flush_internals_ok(storage) -> bool:
+    """The private parts of rosbags' MCAP storage writer that SplitWriter.flush uses are all there."""
+    return (callable(getattr(storage, "close_chunk", None)) and hasattr(getattr(storage, "chunk", None), "bio")
+            and callable(getattr(getattr(storage, "bio", None), "flush", None)))
+
+
 class SplitWriter:
     """Writes a new bag at ``path``; starts a new file when the current one holds ``max_bytes`` of
     message data or spans ``max_duration_ns`` of receive time (0: no limit)."""
@@ -198,10 +213,17 @@ class SplitWriter:
         self._bytes += len(data)
 
     def flush(self) -> None:
-        """MCAP: write the pending chunk and flush the file, so a crash loses at most what came since."""
+        """MCAP: write the pending chunk and flush the file, so a crash loses at most what came since.
+
+        rosbags has no public flush: this uses its MCAP writer's internals (``storage.close_chunk``,
+        ``storage.chunk.bio``, ``storage.bio``) as they are in the pinned rosbags (ROSBAGS_FLUSH_TESTED;
+        requirements.lock pins it). test_bag checks them and fails loudly when an upgrade changes them."""
+        if self.writer is None or self.plugin.name != "MCAP":
+            return  # nothing open, or sqlite3 (it commits per write)
         storage = getattr(self.writer, "storage", None)
-        if storage is None or not hasattr(storage, "close_chunk"):
-            return
+        if not flush_internals_ok(storage):
+            raise RuntimeError(f"rosbags {rosbags_version()} changed the MCAP writer internals flush() relies on "
+                               f"(tested with {ROSBAGS_FLUSH_TESTED}); update kuka_cell/bag/split.py")
         if storage.chunk.bio.tell():
             storage.close_chunk()
         storage.bio.flush()
