@@ -9,6 +9,14 @@ Python message objects and rclpy's conversion of them, which is most of sim_node
 per-step message cost (``bench/sim_speed.py``). Padding bytes are zero, so the same state
 gives the same bytes. ``test/test_cdr.py`` checks every encoder against rclpy's own
 deserializer and the message objects the node builds for its services.
+
+Why it stays (``bench/cdr_speed.py --rounds 3 --n 500``, both ways in one run, 2 cores
+shared with a background training job, 2026-12-14): cell_state + features + joint_states
+of one step, state measurement included, take 239 us here against 502 us as message
+objects serialized by rclpy (2.1x) for Pick/sens with a 4-block tower, and 209 against
+685 us (3.3x) for a row of two 9-block towers under ``all``. The 260-480 us saved per step
+is 3-5% of a ~10 ms simulator step, which is the size of the lockstep graph's whole
+overhead budget (``bench/sim_speed.py``).
 """
 from __future__ import annotations
 
