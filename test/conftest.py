@@ -11,6 +11,27 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
+@pytest.fixture(autouse=True)
+def _no_orphan_processes(monkeypatch):
+    """Every child process a test starts is killed when the test ends, passed or failed."""
+    import subprocess
+
+    started = []
+    real = subprocess.Popen
+
+    class TrackedPopen(real):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            started.append(self)
+
+    monkeypatch.setattr(subprocess, "Popen", TrackedPopen)
+    yield
+    for proc in started:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+
+
 @pytest.fixture
 def ros():
     """(context, executor): a private Context with a SingleThreadedExecutor, shut down in finally."""

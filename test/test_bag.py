@@ -154,13 +154,16 @@ def test_lockstep_episode_recorded_and_replayed_is_identical(ros, tmp_path):
     rec = Recorder(rec_node, str(tmp_path / "ep"), topics=list(topics), discovery_period=0.05)
     assert spin_until(executor, lambda: len(rec.connections) == 3 and cmd.get_subscription_count() > 0
                       and rec.counts.get("/cell_state", 0) == 1 and len(live["cell_state"]) == 1, 10.0), rec.counts
-    spin_until(executor, lambda: False, 0.3)  # let the recorder's subscriptions match
+    # every recorder subscription matched (reader side), and every image publisher sees both readers
+    assert spin_until(executor, lambda: len(rec._subs) == 3 and all(sub.get_publisher_count() > 0 for sub in rec._subs)
+                      and all(p.get_subscription_count() >= 2 for p in sim.pub_images.values()), 10.0)
     for k in range(5):
         cmd.publish(GripperShift(step=0, dx=0.03, dz=-0.04))
         assert spin_until(executor, lambda k=k: rec.counts["/cell_state"] == k + 2
                           and all(rec.counts.get(f"/{t}", 0) == k + 1 for t in topics if t != "cell_state"), 10.0), \
             rec.counts
-    spin_until(executor, lambda: False, 0.3)
+    assert spin_until(executor, lambda: len(live["cell_state"]) == 6 and
+                      all(len(v) == 5 for t, v in live.items() if t != "cell_state"), 10.0)  # the watch too
     rec.close()
     executor.remove_node(sim)
     sim.destroy_node()
@@ -202,8 +205,12 @@ def _publish_numbered(ros, proc, seconds, rate_hz=100.0, kill_at=None, kill_when
     executor.add_node(node)
     pub = node.create_publisher(GripperShift, "gripper_shift", RELIABLE)
     assert spin_until(executor, lambda: pub.get_subscription_count() > 0, 20.0), "recorder did not subscribe"
-    spin_until(executor, lambda: False, 1.0)  # the writer matched; give the recorder's reader time to match too
-    k, t0, killed_after = 0, time.monotonic(), None
+    from rclpy.duration import Duration
+
+    _publish_numbered.pub = pub  # callers wait for the recorder's acknowledgements on it
+    pub.publish(GripperShift(step=1))  # acknowledged only once the recorder's reader has matched too
+    assert pub.wait_for_all_acked(Duration(seconds=20)), "the recorder never acknowledged a message"
+    k, t0, killed_after = 1, time.monotonic(), None
     while time.monotonic() - t0 < seconds:
         if kill_when is not None and kill_at is None and kill_when[0]():
             kill_at = time.monotonic() - t0 + kill_when[1]
@@ -218,6 +225,13 @@ def _publish_numbered(ros, proc, seconds, rate_hz=100.0, kill_at=None, kill_when
     return k if killed_after is None else killed_after
 
 
+def _all_acked(seconds: float = 20.0) -> bool:
+    """Every message of the last _publish_numbered has been acknowledged by the recorder."""
+    from rclpy.duration import Duration
+
+    return _publish_numbered.pub.wait_for_all_acked(Duration(seconds=seconds))
+
+
 def _steps_in(bag):
     from rosbags.highlevel import AnyReader
 
@@ -229,7 +243,7 @@ def test_sigterm_mid_record_gives_a_complete_bag(ros, tmp_path):
     bag = tmp_path / "term"
     proc = _recorder_process(bag, "gripper_shift")
     last = _publish_numbered(ros, proc, 1.5)
-    time.sleep(0.3)
+    assert _all_acked()  # the recorder has every message before it is stopped
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
@@ -314,8 +328,7 @@ def test_unknown_topic_on_play_and_dataset_from_a_recorded_demo(ros, tmp_path):
     assert found == needed, "".join(log)  # subscribed during the demo's warm-up, before its first episode
     demo_out, _ = demo.communicate(timeout=120)
     assert demo.returncode == 0, demo_out
-    time.sleep(0.5)
-    rec.send_signal(signal.SIGINT)
+    rec.send_signal(signal.SIGINT)  # what it had not received yet is counted below as skipped commands
     rec.wait(timeout=30)
     assert rec.returncode == 0
     out = subprocess.run([str(VENV_BIN / "kuka-cell"), "bag-play", str(bag), "--topics", "/no_such_topic"],
@@ -357,8 +370,8 @@ def test_a_burst_on_a_reliable_topic_is_recorded_whole(ros, tmp_path):
     pub = pub_node.create_publisher(GripperShift, "gripper_shift",
                                     QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE))
     rec = Recorder(rec_node, str(tmp_path / "burst"), topics=["gripper_shift"], discovery_period=0.05)
-    assert spin_until(executor, lambda: pub.get_subscription_count() > 0, 10.0)
-    spin_until(executor, lambda: False, 0.5)
+    assert spin_until(executor, lambda: pub.get_subscription_count() > 0 and rec._subs
+                      and rec._subs[0].get_publisher_count() > 0, 10.0)
     n = 2000
     for k in range(1, n + 1):
         pub.publish(GripperShift(step=k))
@@ -409,7 +422,7 @@ def test_split_by_duration_and_kill_9_after_a_split(ros, tmp_path):
     bag = tmp_path / "timed"
     proc = _recorder_process(bag, "--max-bag-duration", "0.5", "gripper_shift")
     last = _publish_numbered(ros, proc, 1.8, 50.0)
-    time.sleep(0.3)
+    assert _all_acked()
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
