@@ -580,3 +580,24 @@ def test_the_rosbags_internals_that_flush_uses_are_there(tmp_path):
     finally:
         w.close()
     assert rosbags_version() == ROSBAGS_FLUSH_TESTED, "rosbags was upgraded: re-check SplitWriter.flush, then the pin"
+
+
+def test_play_remaps_topics_and_fast_timing_publishes_everything(ros, tmp_path):
+    from kuka_cell_msgs.msg import Features
+    from rclpy.node import Node
+
+    bag = tmp_path / "rm"
+    record_samples(ros, bag, 3)
+    context, executor = ros
+    node, watch = Node("bag_play_remap", context=context), Node("remap_watch", context=context)
+    executor.add_node(node)
+    executor.add_node(watch)
+    got, old = [], []
+    watch.create_subscription(Features, "/old/features", got.append, RELIABLE)
+    watch.create_subscription(Features, "/features", old.append, RELIABLE)
+    player = Player(node, str(bag), topics=["/features"], remap={"/features": "/old/features"})
+    assert player.wait_for_subscribers(executor, 10.0)
+    assert player.play(executor, timing="fast") == 3
+    assert spin_until(executor, lambda: len(got) == 3, 10.0)
+    assert [m.step for m in got] == [1, 2, 3] and old == []
+    player.close()
