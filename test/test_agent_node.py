@@ -117,3 +117,32 @@ def test_agent_started_before_the_sim_closes_the_loop_in_realtime_mode(ros, tiny
     assert spin_until(executor, lambda: agent.core is not None and agent.core.sent >= 10 and sim.cell.step_index >= 5,
                       30.0), (agent.core and agent.core.sent, sim.cell.step_index)
     assert sim.rejected == 0
+
+
+def test_sim_and_agent_processes_close_the_loop_and_stop_cleanly_on_signals(tiny_policy):
+    """kuka-cell sim and kuka-cell agent as two processes: the loop runs; SIGTERM/SIGINT mid-loop exit 0."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    run, _ = tiny_policy
+    ns = f"/procs{os.getpid()}"
+    cli = [sys.executable, "-m", "kuka_cell.cli"]
+    sim = subprocess.Popen(cli + ["sim", "--ros-args", "-r", f"__ns:={ns}", "-p", "tower_height:=1", "-p", "max_steps:=6",
+                                  "-p", "publish_images:=never"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                           text=True)
+    agent = subprocess.Popen(cli + ["agent", "--ros-args", "-r", f"__ns:={ns}", "-p", f"policy:={run}"],
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = []
+    deadline = time.monotonic() + 90
+    while sum("episode" in line and "steps" in line for line in lines) < 2:  # two episodes driven to their end
+        assert time.monotonic() < deadline and agent.poll() is None and sim.poll() is None, "".join(lines)
+        lines.append(agent.stdout.readline())
+    agent.send_signal(signal.SIGTERM)
+    agent_out = "".join(lines) + agent.communicate(timeout=30)[0]
+    sim.send_signal(signal.SIGINT)
+    sim_out = sim.communicate(timeout=30)[0]
+    assert agent.returncode == 0 and "Traceback" not in agent_out, agent_out
+    assert sim.returncode == 0 and "Traceback" not in sim_out, sim_out
