@@ -24,10 +24,10 @@ def actions(n):
     return rng.uniform(-0.03, 0.03, (n, 4))
 
 
-def in_process(n, cameras):
+def in_process(n, cameras, mesh="lowpoly"):
     from kuka_sim import CellConfig, make_cell
 
-    cell = make_cell(CellConfig(task="pick", max_steps=10**6))
+    cell = make_cell(CellConfig(task="pick", max_steps=10**6, render_mesh=mesh))
     cell.reset(seed=1)
     t0 = time.perf_counter()
     for a in actions(n):
@@ -169,9 +169,10 @@ def main():
     n = opts.steps
     no_cam = in_process(n, False)
     rows = {"decoded": [], "raw": [], "none": []}
-    baselines = []
+    baselines, full_mesh = [], []
     for _ in range(opts.rounds):
         # each round brackets its graph runs with in-process runs, so drift on the machine cancels
+        full_mesh.append(in_process(n, True, "full"))  # the render path before the low-polygon meshes
         before = in_process(n, True)
         graph = {mode: through_node(n, mode) for mode in rows}
         after = in_process(n, True)
@@ -191,6 +192,11 @@ def main():
     print(f"{'in-process core, no cameras':<46}{no_cam:>10.1f}{no_cam / cams:>8.2f}")
     print(f"{'in-process core, two 128x128 cameras':<46}{cams:>10.1f}{1.0:>8.2f}"
           f"   (rounds {' '.join(f'{b:.1f}' for b in baselines)})")
+    full = float(np.median(full_mesh))
+    render_ratios = [b / f for b, f in zip(baselines, full_mesh)]
+    print(f"{'  same, full visual meshes (previous render)':<46}{full:>10.1f}{full / cams:>8.2f}"
+          f"   (low-poly / full per round: {' '.join(f'{r:.2f}' for r in render_ratios)}; "
+          f"median {np.median(render_ratios):.2f})")
     line("sim_node lockstep, client in another process", rows["decoded"])
     line("  same, client takes images raw (no decoding)", rows["raw"])
     line("  same, client waits for cell_state only", rows["none"])

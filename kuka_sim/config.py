@@ -26,6 +26,9 @@ class CellConfig:
     """``all``, ``none``, ``sens``, ``sens_no_gr`` (feature vectors) or ``images`` (cameras)."""
     image_size: int = 128
     """Width and height of every camera image, pixels."""
+    render_mesh: str = "lowpoly"
+    """Kuka arm visual meshes for the cameras: ``lowpoly`` (decimated to 10% of the triangles, kuka_sim.lowpoly;
+    rendering is about twice as fast) or ``full`` (pybullet_data's originals). Physics is the same for both."""
     sens_meridians: int = 16
     """Sensing sphere: number of meridians a (azimuth sectors)."""
     sens_parallels: int = 8
@@ -100,6 +103,8 @@ def validate(cfg: CellConfig) -> None:
             raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
     if not (cfg.lam >= 0 and cfg.lam != float("inf")):
         raise ValueError(f"lam must be finite and >= 0, got {cfg.lam!r}")
+    if cfg.render_mesh not in ("lowpoly", "full"):
+        raise ValueError(f"render_mesh must be lowpoly or full, got {cfg.render_mesh!r}")
     if cfg.reacher_reward not in ("shaped", "distance"):
         raise ValueError(f"reacher_reward must be shaped or distance, got {cfg.reacher_reward!r}")
     if cfg.max_steps < 1:

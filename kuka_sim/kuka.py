@@ -133,7 +133,13 @@ class KukaCell(CellBase):
         # falling forever (which made every later step run the full substep cap); the cameras do not see it
         floor = c.loadURDF(os.path.join(self._data, "plane.urdf"), (0.0, 0.0, FLOOR_Z), useFixedBase=True)
         c.changeVisualShape(floor, -1, rgbaColor=(1.0, 1.0, 1.0, 0.0))
-        self.arm = c.loadSDF(os.path.join(self._data, "kuka_iiwa/kuka_with_gripper2.sdf"))[0]
+        if self.config.render_mesh == "lowpoly":
+            from .lowpoly import lowpoly_sdf
+
+            sdf = str(lowpoly_sdf(self._data))
+        else:
+            sdf = os.path.join(self._data, "kuka_iiwa/kuka_with_gripper2.sdf")
+        self.arm = c.loadSDF(sdf)[0]
         c.resetBasePositionAndOrientation(self.arm, BASE_POS, (0, 0, 0, 1))
         self.blocks, self.tower, self.goal_block, self.grasp_cid = [], [], -1, -1
         self.toppled = False

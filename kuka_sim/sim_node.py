@@ -38,7 +38,7 @@ def _cell_specs() -> list[ParamSpec]:
     limits = {"world": {"choices": WORLDS}, "task": {"choices": tuple(t for ts in TASKS.values() for t in ts)},
               "layout": {"choices": tuple(x for xs in LAYOUTS.values() for x in xs)},
               "observation_space": {"choices": OBS_SPACES}, "tower_height": {"min": 1, "max": 9},
-              "reacher_reward": {"choices": ("shaped", "distance")},
+              "reacher_reward": {"choices": ("shaped", "distance")}, "render_mesh": {"choices": ("lowpoly", "full")},
               "image_size": {"min": 16, "max": 1024}, "sens_meridians": {"min": 1, "max": 256},
               "sens_parallels": {"min": 1, "max": 256}, "max_steps": {"min": 1, "max": 100000},
               "substeps_max": {"min": 10, "max": 10000}, "lam": {"min": 0.0, "max": 1e6}}

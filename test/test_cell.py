@@ -281,3 +281,27 @@ def test_place_relative_starts_lie_on_the_half_sphere_where_the_arm_reaches_it()
     assert np.all(np.abs(short - 0.15) < 0.01), short
     tall = distances(9, range(8))
     assert tall.mean() < 0.13 and np.all(tall <= 0.155), tall
+
+
+def test_low_polygon_visual_meshes_change_the_pictures_little_and_the_physics_not_at_all():
+    from kuka_sim.lowpoly import lowpoly_sdf, read_obj
+
+    feats, imgs = {}, {}
+    for mesh in ("full", "lowpoly"):
+        with make_cell(CellConfig(task="pick", tower_height=2, render_mesh=mesh, image_size=64)) as cell:
+            cell.reset(seed=5)
+            out = []
+            for a in ([0.02, 0.0, -0.05, 0.2], [0.0, 0.03, -0.05, -0.1]):
+                cell.step(a)
+                out.append(cell.features())
+            feats[mesh], imgs[mesh] = out, cell.stacked_images()
+    for a, b in zip(feats["full"], feats["lowpoly"]):
+        np.testing.assert_array_equal(a, b)  # physics identical
+    differ = (imgs["full"] != imgs["lowpoly"]).any(axis=2).mean()
+    assert 0 < differ < 0.1, differ  # a coarser surface, the same scene
+    import pybullet_data
+
+    sdf = lowpoly_sdf(pybullet_data.getDataPath())
+    assert sdf == lowpoly_sdf(pybullet_data.getDataPath())  # cached
+    tris = sum(len(read_obj(p)[1]) for p in sdf.parent.glob("link_*.obj"))
+    assert tris < 0.15 * 14758, tris
