@@ -17,9 +17,9 @@ import numpy as np
 
 from kuka_cell import convert
 from kuka_cell.bag.common import BagError, fail, typestore
-
-KUKA_CAMS = ("camera_xz", "camera_yz")
-REACHER_CAMS = ("camera",)
+from kuka_cell.contract import CELL_STATE, GRIPPER_SHIFT, JOINT_SHIFT
+from kuka_cell.contract import KUKA_CAMERAS as KUKA_CAMS
+from kuka_cell.contract import REACHER_CAMERAS as REACHER_CAMS
 
 
 def _image(msg) -> np.ndarray:
@@ -45,9 +45,9 @@ def triples_from_bag(bag: str) -> dict:
     try:
         names = {c.topic for c in reader.connections}
         cams = KUKA_CAMS if any(t.endswith("camera_xz/image_raw") for t in names) else REACHER_CAMS
-        wanted = [c for c in reader.connections if c.topic.endswith(("cell_state", "gripper_shift", "joint_shift"))
+        wanted = [c for c in reader.connections if c.topic.endswith((CELL_STATE, GRIPPER_SHIFT, JOINT_SHIFT))
                   or any(c.topic.endswith(f"{cam}/image_raw") and "goal/" not in c.topic for cam in cams)]
-        if not any(c.topic.endswith("cell_state") for c in wanted):
+        if not any(c.topic.endswith(CELL_STATE) for c in wanted):
             raise BagError(f"{path} has no cell_state topic; record it with the cameras and the commands")
         images: dict[str, dict[tuple, np.ndarray]] = {cam: {} for cam in cams}
         stamp_of: dict[tuple, tuple] = {}  # (episode, step) -> stamp
@@ -56,15 +56,15 @@ def triples_from_bag(bag: str) -> dict:
         for conn, _, raw in reader.messages(connections=wanted):
             msg = reader.deserialize(raw, conn.msgtype)
             stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-            if conn.topic.endswith("cell_state"):
+            if conn.topic.endswith(CELL_STATE):
                 current = (msg.episode_id, msg.step)
                 stamp_of[current] = stamp
-            elif conn.topic.endswith(("gripper_shift", "joint_shift")):
+            elif conn.topic.endswith((GRIPPER_SHIFT, JOINT_SHIFT)):
                 if current is None:  # a command before any observation was recorded
                     unplaced += 1
                     continue
                 step = msg.step or current[1]
-                action = ([msg.dx, msg.dy, msg.dz, msg.dyaw] if conn.topic.endswith("gripper_shift")
+                action = ([msg.dx, msg.dy, msg.dz, msg.dyaw] if conn.topic.endswith(GRIPPER_SHIFT)
                           else list(msg.shifts))
                 commands.append((current[0], step, np.asarray(action, np.float32)))
             else:

@@ -54,7 +54,7 @@ def main(args=None, prog="kuka-cell demo") -> int:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
 
-    from kuka_cell.contract import LATCHED, RELIABLE
+    from kuka_cell.contract import CELL_STATE, GRIPPER_SHIFT, LATCHED, RELIABLE, RESET_SERVICE
 
     space, agent_args = "sens", None
     if opts.driver == "agent":
@@ -81,9 +81,9 @@ def main(args=None, prog="kuka-cell demo") -> int:
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     states: list = []
-    node.create_subscription(CellState, "cell_state", states.append, LATCHED)
-    pub = node.create_publisher(GripperShift, "gripper_shift", RELIABLE)
-    reset = node.create_client(ResetCell, "reset")
+    node.create_subscription(CellState, CELL_STATE, states.append, LATCHED)
+    pub = node.create_publisher(GripperShift, GRIPPER_SHIFT, RELIABLE)
+    reset = node.create_client(ResetCell, RESET_SERVICE)
     deadline = time.monotonic() + opts.timeout
     results = []
     try:
@@ -95,7 +95,7 @@ def main(args=None, prog="kuka-cell demo") -> int:
             return 1
         # the sim subscribes gripper_shift; an agent publishes it beside our own (idle) publisher
         def graph_up() -> bool:
-            return pub.get_subscription_count() > 0 and (agent is None or node.count_publishers("gripper_shift") >= 2)
+            return pub.get_subscription_count() > 0 and (agent is None or node.count_publishers(GRIPPER_SHIFT) >= 2)
 
         while not graph_up() and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
