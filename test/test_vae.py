@@ -1,0 +1,130 @@
+"""perception_vae models: the losses are the formulas, training lowers them, checkpoints round-trip and refuse misfits."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from perception_vae.model import (
+    ActionVAE,
+    CheckpointError,
+    StateVAE,
+    VAEConfig,
+    action_state_loss,
+    action_vae_loss,
+    cosine_matrix,
+    kl_normal,
+    load_checkpoint,
+    parameter_count,
+    reconstruction,
+    save_checkpoint,
+    vanilla_loss,
+)
+
+TINY = dict(image_size=32, in_channels=6, latent_dim=8, channels=(8, 16, 16), action_dim=4, action_hidden=16)
+
+
+def test_reconstruction_and_kl_are_the_formulas():
+    obs = torch.tensor([[[[0, 255]]], [[[51, 102]]]], dtype=torch.uint8)  # (B=2, H=1, W=1, C=2)
+    x_hat = torch.tensor([[[[0.5]], [[0.5]]], [[[0.2]], [[0.4]]]])  # (B, C, H, W)
+    # image 1: (0.5-0)^2 + (0.5-1)^2 = 0.5; image 2: (0.2-0.2)^2 + (0.4-0.4)^2 = 0 -> mean 0.25
+    assert reconstruction(x_hat, obs).item() == pytest.approx(0.25)
+    mu, logvar = torch.tensor([[1.0, 0.0]]), torch.tensor([[0.0, np.log(2.0)]])
+    # 0.5 * [(1 + 1 - 1 - 0) + (0 + 2 - 1 - ln 2)]
+    assert kl_normal(mu, logvar).item() == pytest.approx(0.5 * (1.0 + 1.0 - np.log(2.0)))
+
+
+def test_action_vae_loss_is_eq_4_5():
+    torch.manual_seed(0)
+    g = ActionVAE(VAEConfig(**TINY)).eval()  # eval: h is the mean, so the loss is computable by hand
+    a = torch.tensor([[1.0, 0, 0, 0], [0, 1.0, 0, 0], [-1.0, 0, 0, 0]])
+    out = action_vae_loss(g, a)
+    a_hat, h, _ = g(a)
+    rec = ((a_hat - a) ** 2).sum(1).mean()
+    ca = np.array([[1, 0, -1], [0, 1, 0], [-1, 0, 1]], dtype=np.float64)
+    hn = h.detach().numpy() / np.linalg.norm(h.detach().numpy(), axis=1, keepdims=True)
+    angle = np.abs(ca - hn @ hn.T).mean()
+    assert out["recon"].item() == pytest.approx(rec.item(), rel=1e-6)
+    assert out["angle"].item() == pytest.approx(angle, rel=1e-5)
+    np.testing.assert_allclose(cosine_matrix(a).numpy(), ca, atol=1e-6)
+
+
+def test_action_state_loss_is_eq_4_6_on_the_means():
+    torch.manual_seed(1)
+    c = VAEConfig(**TINY, action_weight=2.0, beta_action_kl=0.0)
+    model, g = StateVAE(c).eval(), ActionVAE(c).eval()
+    obs = torch.randint(0, 256, (3, 32, 32, 6), dtype=torch.uint8)
+    nxt = torch.randint(0, 256, (3, 32, 32, 6), dtype=torch.uint8)
+    a = torch.randn(3, 4)
+    out = action_state_loss(model, g, obs, a, nxt)
+    mu_t, mu_n = model.encode(obs)[0], model.encode(nxt)[0]
+    h = g.encode(a)[0]
+    latent = ((mu_n - (mu_t + h)) ** 2).sum(1).mean()
+    rec = reconstruction(model.decode(torch.cat([mu_t, mu_n])), torch.cat([obs, nxt]))
+    assert out["latent"].item() == pytest.approx(latent.item(), rel=1e-5)
+    assert out["loss"].item() == pytest.approx(rec.item() + 2.0 * latent.item(), rel=1e-5)
+
+
+def test_a_few_training_steps_lower_both_losses():
+    torch.manual_seed(2)
+    c = VAEConfig(**TINY, kind="vanilla")
+    model = StateVAE(c)
+    colours = torch.randint(0, 256, (16, 1, 1, 6), dtype=torch.uint8)
+    obs = colours.expand(16, 32, 32, 6).contiguous()  # learnable images: one colour per channel each
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    first = vanilla_loss(model, obs)["loss"].item()
+    for _ in range(60):
+        opt.zero_grad()
+        loss = vanilla_loss(model, obs)["loss"]
+        loss.backward()
+        opt.step()
+    assert loss.item() < 0.85 * first
+    g = ActionVAE(VAEConfig(**TINY))
+    opt = torch.optim.Adam(g.parameters(), lr=3e-3)
+    a = torch.randn(32, 4)
+    first = action_vae_loss(g, a)["loss"].item()
+    for _ in range(150):
+        opt.zero_grad()
+        loss = action_vae_loss(g, a)["loss"]
+        loss.backward()
+        opt.step()
+    assert loss.item() < 0.6 * first
+
+
+def test_checkpoint_round_trip_and_clear_refusals(tmp_path):
+    c = VAEConfig(**TINY)
+    model, g = StateVAE(c).eval(), ActionVAE(c).eval()
+    path = tmp_path / "m.pt"
+    save_checkpoint(path, model, g, extra={"steps": 3})
+    m2, g2, extra = load_checkpoint(path)
+    obs = torch.randint(0, 256, (2, 32, 32, 6), dtype=torch.uint8)
+    torch.testing.assert_close(m2.encode(obs)[0], model.encode(obs)[0])
+    assert g2 is not None and extra == {"steps": 3} and m2.config == c
+    with pytest.raises(CheckpointError, match="is a 'action' VAE; a 'vanilla' one is needed"):
+        load_checkpoint(path, kind="vanilla")
+    with pytest.raises(CheckpointError, match="takes 6 channels"):
+        load_checkpoint(path, in_channels=3)
+    with pytest.raises(CheckpointError, match="no checkpoint at"):
+        load_checkpoint(tmp_path / "missing.pt")
+    (tmp_path / "junk.pt").write_bytes(b"junk")
+    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+        load_checkpoint(tmp_path / "junk.pt")
+    blob = torch.load(path, weights_only=True)
+    torch.save({**blob, "version": 99}, tmp_path / "v.pt")
+    with pytest.raises(CheckpointError, match="version 99"):
+        load_checkpoint(tmp_path / "v.pt")
+    torch.save({**blob, "config": {**blob["config"], "latent_dim": 9}}, tmp_path / "s.pt")
+    with pytest.raises(CheckpointError, match="do not fit its config"):
+        load_checkpoint(tmp_path / "s.pt")
+    blob.pop("action_state")
+    torch.save(blob, tmp_path / "a.pt")
+    with pytest.raises(CheckpointError, match="without its action VAE"):
+        load_checkpoint(tmp_path / "a.pt")
+
+
+def test_default_is_much_smaller_than_the_plain_architecture():
+    default = StateVAE(VAEConfig())
+    plain = StateVAE(VAEConfig(channels=(32, 64, 128, 256)))
+    assert parameter_count(plain) > 10_000_000 > 3_000_000 > parameter_count(default)
+    with pytest.raises(ValueError, match="multiple of"):
+        VAEConfig(image_size=100)
