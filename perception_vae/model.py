@@ -58,7 +58,7 @@ class VAEConfig:
     """Colour channels of the stacked observation: 6 for Kuka (two cameras), 3 for Reacher."""
     latent_dim: int = 256
     """Dimension of z (and of h for the action VAE)."""
-    channels: tuple[int, ...] = (16, 32, 64, 128, 128)
+    channels: tuple[int, ...] = (8, 16, 32, 64, 128)
     """Output channels of each stride-2 convolution (their number is the number of halvings)."""
     action_dim: int = 4
     """Action size: 4 for Kuka (dx, dy, dz, dyaw), 2 for Reacher."""
