@@ -18,6 +18,8 @@ COMMANDS = {
     "bag-repair": ("kuka_cell.bag.repair", "", "rebuild metadata.yaml of a bag whose recorder was killed"),
     "dataset": ("kuka_cell.dataset", "", "datasets for the VAE: 'dataset from-bag BAG OUT'"),
     "demo": ("kuka_cell.demo", "", "the closed-loop demo: simulator node + a client driving it"),
+    "collect": ("perception_vae.collect", "", "collect (o_t, a_t, o_t+1) image triples from the simulator for the VAEs"),
+    "train-vae": ("perception_vae.train", "", "train the vanilla or the action-regularised VAE on triples"),
     "train-agent": ("rl_agent.train", "", "train a PPO/DDPG policy on the cell's features (in-process)"),
     "evaluate": ("rl_agent.evaluate", "", "evaluate a policy over many episodes; the thesis's table rows beside ours"),
     "reproduce": ("rl_agent.reproduce", "", "train and evaluate what a Chapter 3 table needs (--budget small|full)"),

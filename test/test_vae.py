@@ -128,3 +128,46 @@ def test_default_is_much_smaller_than_the_plain_architecture():
     assert parameter_count(plain) > 10_000_000 > 3_000_000 > parameter_count(default)
     with pytest.raises(ValueError, match="multiple of"):
         VAEConfig(image_size=100)
+
+
+def test_collect_is_deterministic_sharded_and_streams(tmp_path):
+    import json
+
+    from perception_vae.data import TripleShards, collect, dataset_files, split_episodes
+
+    a = collect(tmp_path / "a", "kuka", episodes=3, steps=3, seed=4, shard_size=4, image_size=32, progress=False)
+    collect(tmp_path / "b", "kuka", episodes=3, steps=3, seed=4, shard_size=4, image_size=32, progress=False)
+    assert a["triples"] == 9 and [s["triples"] for s in a["shards"]] == [4, 4, 1]
+    for s in a["shards"]:
+        assert (tmp_path / "a" / s["file"]).read_bytes() == (tmp_path / "b" / s["file"]).read_bytes()
+    assert json.loads((tmp_path / "a" / "index.json").read_text())["seed"] == 4
+    files = dataset_files(tmp_path / "a")
+    with np.load(files[0]) as z:
+        assert z["obs"].dtype == np.uint8 and z["obs"].shape[1:] == (32, 32, 6) and z["actions"].shape[1] == 4
+        assert not np.array_equal(z["obs"][0], z["next_obs"][0])
+    held = split_episodes(files, 0.34, seed=0)
+    assert len(held) == 1
+    train = list(TripleShards(files, batch_size=2, episodes=held, exclude=True))
+    assert train and all(o.shape == (2, 32, 32, 6) for o, _, _ in train)
+    with pytest.raises(FileExistsError):
+        collect(tmp_path / "a", "kuka", episodes=1, steps=1, progress=False)
+    r = collect(tmp_path / "r", "reacher", episodes=2, steps=2, seed=1, image_size=32, policy="unit", progress=False)
+    with np.load(tmp_path / "r" / r["shards"][0]["file"]) as z:
+        assert z["obs"].shape[1:] == (32, 32, 3) and np.count_nonzero(z["actions"][0]) == 1  # a unit action
+
+
+def test_train_vae_checkpoints_resumes_and_writes_its_card(tmp_path):
+    from perception_vae.data import collect
+    from perception_vae.train import train_vae
+
+    collect(tmp_path / "d", "kuka", episodes=4, steps=3, seed=0, shard_size=6, image_size=32, progress=False)
+    small = {"channels": (8, 16), "latent_dim": 8}
+    card = train_vae([tmp_path / "d"], tmp_path / "run", "action", steps=6, action_steps=4, batch_size=2,
+                     checkpoint_every=3, progress=False, command="test", model_overrides=small)
+    assert card["finished"] and card["steps"] == 6 and card["action_steps"] == 4 and card["heldout_episodes"] == 1
+    assert (tmp_path / "run" / "checkpoints" / "step_3.pt").exists() and list((tmp_path / "run" / "tb").iterdir())
+    card2 = train_vae([tmp_path / "d"], tmp_path / "run", steps=9, batch_size=2, checkpoint_every=3, resume=True,
+                      progress=False, command="test resume")
+    assert card2["steps"] == 9 and card2["action_steps"] == 4  # the action VAE is not retrained
+    model, g, extra = load_checkpoint(tmp_path / "run" / "model.pt", kind="action", in_channels=6)
+    assert extra["step"] == 9 and g is not None and np.isfinite(card2["heldout_mse_per_pixel"])

@@ -1,0 +1,39 @@
+"""``kuka-cell collect OUT``: (o_t, a_t, o_t+1) triples from the simulator for VAE training (see data.py)."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def main(args=None, prog="kuka-cell collect") -> int:
+    p = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("out", type=Path, help="dataset folder to create (shards + index.json)")
+    p.add_argument("--world", choices=("kuka", "reacher"), default="kuka")
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--steps", type=int, default=20, help="steps per episode (fewer when an episode ends)")
+    p.add_argument("--policy", choices=("random", "unit", "mix"), default="mix",
+                   help="exploration: uniform shifts, the signed unit actions, or each step one of them")
+    p.add_argument("--unit-scale", type=float, default=0.5, help="unit actions, in normalised action units")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--shard-size", type=int, default=500, help="triples per shard file")
+    p.add_argument("--image-size", type=int, default=128)
+    p.add_argument("--no-progress", action="store_true")
+    o = p.parse_args(args)
+    if o.episodes < 1 or o.steps < 1 or o.shard_size < 1 or not 0 < o.unit_scale <= 1:
+        print("error: --episodes, --steps and --shard-size must be >= 1 and --unit-scale in (0, 1]", file=sys.stderr)
+        return 2
+    from .data import collect
+
+    try:
+        index = collect(o.out, o.world, o.episodes, o.steps, o.policy, o.seed, o.shard_size, o.image_size,
+                        o.unit_scale, progress=not o.no_progress)
+    except (FileExistsError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"\ncollect: interrupted; {o.out} holds the finished shards but no index.json", file=sys.stderr)
+        return 130
+    print(f"collect: {index['triples']} triples in {len(index['shards'])} shard(s) -> {o.out}")
+    return 0

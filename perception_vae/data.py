@@ -1,0 +1,179 @@
+"""VAE training data: ``(o_t, a_t, o_t+1)`` triples, collected from the simulator or taken from a bag.
+
+**Format.** The npz format of ``kuka-cell dataset from-bag``: ``obs`` and ``next_obs``
+uint8 (N, H, W, C), ``actions`` float32 (N, A), ``episode`` and ``step`` int64 (N,).
+A *dataset* is one such file, or a folder of **shards** ``shard_00000.npz``,
+``shard_00001.npz``, ... (``kuka-cell collect`` writes these, ``shard_size`` triples
+each) with ``index.json`` listing them, their sizes and how they were made. Datasets
+larger than memory stream: :class:`TripleShards` holds one shard at a time (a 500-triple
+Kuka shard is ~100 MB), so 10^6 images need 100 GB of disk, not of RAM.
+
+**Collection** (section 4.5: "varying blocks' coordinates and the number of blocks"):
+each episode draws its world configuration and seed from the run's seed: Kuka Pick with a
+tower of 1..9 blocks (or a row), blocks anywhere in the goal region; Reacher with random
+start and goal configurations. The exploration policy is ``random`` (uniform shifts in
+[-1, 1] times the environment's action scale), ``unit`` (one of the 2A signed unit
+actions of Figure 4.5, times ``unit_scale``) or ``mix`` (each step one or the other).
+Same seed, same bytes.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+KEYS = ("obs", "actions", "next_obs", "episode", "step")
+
+
+def unit_actions(n: int) -> np.ndarray:
+    """The 2n signed unit actions (+e_1, -e_1, +e_2, ...), as Figure 4.5 uses them."""
+    eye = np.eye(n, dtype=np.float32)
+    return np.stack([s * eye[i] for i in range(n) for s in (1.0, -1.0)])
+
+
+def exploration_action(rng: np.random.Generator, n: int, policy: str, unit_scale: float) -> np.ndarray:
+    kind = policy if policy != "mix" else ("random" if rng.random() < 0.5 else "unit")
+    if kind == "random":
+        return rng.uniform(-1.0, 1.0, n).astype(np.float32)
+    if kind == "unit":
+        units = unit_actions(n)
+        return (units[rng.integers(len(units))] * unit_scale).astype(np.float32)
+    raise ValueError(f"policy must be random, unit or mix, got {policy!r}")
+
+
+def episode_kwargs(world: str, rng: np.random.Generator, image_size: int) -> dict:
+    if world == "reacher":
+        return {"world": "reacher", "task": "reach", "layout": "free", "observation_space": "images",
+                "image_size": image_size}
+    return {"world": "kuka", "task": "pick", "layout": "row" if rng.random() < 0.2 else "tower",
+            "tower_height": int(rng.integers(1, 10)), "observation_space": "images", "image_size": image_size}
+
+
+def collect(out: Path, world: str = "kuka", episodes: int = 100, steps: int = 20, policy: str = "mix",
+            seed: int = 0, shard_size: int = 500, image_size: int = 128, unit_scale: float = 0.5,
+            progress: bool = True) -> dict:
+    """Write ``episodes`` x up to ``steps`` triples as shards into ``out``; returns the index."""
+    from kuka_sim.envs import CellEnv
+
+    out = Path(out)
+    if out.exists() and any(out.iterdir()):
+        raise FileExistsError(f"{out} exists and is not empty; not overwriting")
+    out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    buf = {k: [] for k in KEYS}
+    shards, total = [], 0
+
+    def flush():
+        nonlocal buf
+        if not buf["obs"]:
+            return
+        name = f"shard_{len(shards):05d}.npz"
+        arrays = {"obs": np.stack(buf["obs"]), "actions": np.stack(buf["actions"]),
+                  "next_obs": np.stack(buf["next_obs"]), "episode": np.asarray(buf["episode"], np.int64),
+                  "step": np.asarray(buf["step"], np.int64)}
+        tmp = out / (name + ".partial.npz")
+        np.savez(tmp, **arrays)  # uncompressed: fast to load, and zip entries carry fixed dates (same bytes)
+        tmp.rename(out / name)
+        shards.append({"file": name, "triples": int(len(arrays["obs"]))})
+        buf = {k: [] for k in KEYS}
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=episodes, unit="ep", desc=f"collect {world}")
+    env = None
+    try:
+        for ep in range(episodes):
+            kw = episode_kwargs(world, rng, image_size)
+            if env is not None:
+                env.close()
+            env = CellEnv(**kw, max_steps=steps + 1)
+            obs, _ = env.reset(seed=int(rng.integers(0, 2**62)))
+            n = env.action_space.shape[0]
+            for k in range(steps):
+                a = exploration_action(rng, n, policy, unit_scale)
+                nxt, _, term, trunc, _ = env.step(a)
+                for key, v in zip(KEYS, (obs, a * env.action_scale.astype(np.float32), nxt, ep, k + 1)):
+                    buf[key].append(v)
+                total += 1
+                if len(buf["obs"]) >= shard_size:
+                    flush()
+                obs = nxt
+                if term or trunc:
+                    break
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(triples=total)
+        flush()
+    finally:
+        if env is not None:
+            env.close()
+        if bar is not None:
+            bar.close()
+    index = {"format": "kuka_cell triples v1", "world": world, "episodes": episodes, "steps": steps, "policy": policy,
+             "seed": seed, "image_size": image_size, "unit_scale": unit_scale, "triples": total, "shards": shards}
+    (out / "index.json").write_text(json.dumps(index, indent=2) + "\n")
+    return index
+
+
+def dataset_files(path: Path) -> list[Path]:
+    """The npz files of a dataset: one file, or a shard folder (its index.json order)."""
+    path = Path(path)
+    if path.is_file():
+        return [path]
+    index = path / "index.json"
+    if not index.exists():
+        raise FileNotFoundError(f"{path} is neither an npz file nor a dataset folder with index.json")
+    return [path / s["file"] for s in json.loads(index.read_text())["shards"]]
+
+
+class TripleShards:
+    """Iterates minibatches over shard files, one shard in memory at a time (shuffled within it)."""
+
+    def __init__(self, files: list[Path], batch_size: int = 32, seed: int = 0, episodes: set | None = None,
+                 exclude: bool = False):
+        self.files, self.batch_size = list(files), batch_size
+        self.rng = np.random.default_rng(seed)
+        self.episodes, self.exclude = episodes, exclude
+
+    def _load(self, f: Path) -> dict:
+        with np.load(f) as z:
+            missing = [k for k in ("obs", "actions", "next_obs") if k not in z]
+            if missing:
+                raise ValueError(f"{f} lacks {missing}; not a triples file")
+            d = {k: z[k] for k in z.files}
+        if self.episodes is not None and "episode" in d:
+            keep = np.isin(d["episode"], list(self.episodes))
+            keep = ~keep if self.exclude else keep
+            d = {k: v[keep] for k, v in d.items()}
+        return d
+
+    def shapes(self) -> tuple[tuple, int]:
+        with np.load(self.files[0]) as z:
+            return tuple(z["obs"].shape[1:]), int(z["actions"].shape[1])
+
+    def __iter__(self):
+        for i in self.rng.permutation(len(self.files)):
+            d = self._load(self.files[i])
+            order = self.rng.permutation(len(d["obs"]))
+            for s in range(0, len(order) - self.batch_size + 1, self.batch_size):
+                idx = order[s:s + self.batch_size]
+                yield d["obs"][idx], d["actions"][idx], d["next_obs"][idx]
+
+    def all(self) -> dict:
+        parts = [self._load(f) for f in self.files]
+        return {k: np.concatenate([p[k] for p in parts]) for k in ("obs", "actions", "next_obs")}
+
+
+def split_episodes(files: list[Path], heldout: float, seed: int) -> set:
+    """Episodes held out for evaluation: a fraction of the dataset's (file, episode) ids, by seed."""
+    ids = []
+    for f in files:
+        with np.load(f) as z:
+            ids += sorted(set(z["episode"].tolist())) if "episode" in z else []
+    ids = sorted(set(ids))
+    rng = np.random.default_rng(seed)
+    n = max(1, int(round(heldout * len(ids)))) if ids and heldout > 0 else 0
+    return set(rng.choice(ids, size=n, replace=False).tolist()) if n else set()
