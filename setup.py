@@ -20,8 +20,9 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
     ],
+    package_data={"rl_agent": ["models/*/*"], "perception_vae": ["models/*/*"]},  # bundled policies / VAEs + cards
     install_requires=["setuptools"],
-    zip_safe=True,
+    zip_safe=False,
     maintainer="kuka_cell developers",
     maintainer_email="kuka-cell@example.com",
     description="ROS 2 Kuka IIWA cell: PyBullet simulator, VAE perception and PPO agent nodes.",

@@ -10,13 +10,12 @@ per-step message cost (``bench/sim_speed.py``). Padding bytes are zero, so the s
 gives the same bytes. ``test/test_cdr.py`` checks every encoder against rclpy's own
 deserializer and the message objects the node builds for its services.
 
-Why it stays (``bench/cdr_speed.py --rounds 3 --n 500``, both ways in one run, 2 cores
-shared with a background training job, 2026-12-14): cell_state + features + joint_states
-of one step, state measurement included, take 239 us here against 502 us as message
-objects serialized by rclpy (2.1x) for Pick/sens with a 4-block tower, and 209 against
-685 us (3.3x) for a row of two 9-block towers under ``all``. The 260-480 us saved per step
-is 3-5% of a ~10 ms simulator step, which is the size of the lockstep graph's whole
-overhead budget (``bench/sim_speed.py``).
+Why it stays (``bench/cdr_speed.py --rounds 5 --n 1000``, both ways in one run on a quiet
+2-core machine, 2026-12-14): cell_state + features + joint_states of one step, state
+measurement included, take 143 us against 266 us as message objects serialized by rclpy
+(1.85x) for Pick/sens with a 4-block tower, and 178 against 457 us (2.57x) for a row of
+two 9-block towers under ``all``. The 120-280 us saved per step is 1-3% of a ~10 ms
+camera step and 10-20% of the lockstep graph's whole overhead (~1.4 ms, ``bench/sim_speed.py``).
 """
 from __future__ import annotations
 

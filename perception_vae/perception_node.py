@@ -1,10 +1,135 @@
-"""perception_node: camera images -> VAE latent (LatentState) and state-similarity reward (Reward)."""
-from kuka_cell.pending import not_built
+"""perception_node: camera images -> VAE latent (LatentState) and state-similarity reward (Reward).
+
+Thin node: messages <-> numpy; pairing, encoding and the reward live in
+``perception_vae.perception`` (no rclpy). Subscribes the cameras of the checkpoint's world
+(Kuka: ``camera_xz/image_raw`` + ``camera_yz/image_raw``, 6 channels; Reacher:
+``camera/image_raw``, 3 channels; sensor QoS), their ``goal/...`` images (latched) and
+``cell_state`` (for each stamp's step). For every stamp whose images are all there it
+publishes one ``latent`` (the encoder mean, ``model_id`` = checkpoint digest) and, once a
+goal has been seen, one ``reward`` (-||z - z_goal||^2 and the distance), both with the
+images' stamp and step. A new goal pair changes the reward from the next observation on.
+Malformed images, images that do not fit the checkpoint, unpaired or stale images and
+observations before any goal are counted and logged once per burst; nothing is published
+from them (no reward without a goal).
+"""
+from __future__ import annotations
+
+from collections import Counter, OrderedDict
+from pathlib import Path
+
+from kuka_cell_msgs.msg import CellState, LatentState, Reward
+from rclpy.node import Node
+from sensor_msgs.msg import Image
+
+from kuka_cell import contract, convert
+from kuka_cell.params import ParamSpec
+from kuka_cell.ros_util import declare, parse_cli, run_node
+
+from .perception import Encoder, Pairing, reward
+
+MODELS = Path(__file__).resolve().parent / "models"
+BUNDLED = {6: MODELS / "kuka-action" / "model.pt", 3: MODELS / "reacher-action" / "model.pt"}
+SPECS = [
+    ParamSpec("checkpoint", "", "VAE checkpoint (kuka-cell train-vae); empty: the bundled one for world"),
+    ParamSpec("world", "kuka", "which cameras to pair when checkpoint is empty", choices=("kuka", "reacher")),
+    ParamSpec("device", "cpu", "torch device of the encoder", choices=("cpu", "cuda")),
+    ParamSpec("queue_size", 8, "stamps kept while waiting for the other camera (older ones are dropped, counted)",
+              min=1, max=1000),
+]
+
+
+class PerceptionNode(Node):
+    """See the module docstring."""
+
+    def __init__(self, **kwargs):
+        super().__init__("perception_node", **kwargs)
+        p = self.params = declare(self, SPECS)
+        path = Path(p["checkpoint"]) if p["checkpoint"] else BUNDLED[6 if p["world"] == "kuka" else 3]
+        if not p["checkpoint"] and not path.exists():
+            raise ValueError(f"no bundled VAE for the {p['world']} world at {path}; pass -p checkpoint:=MODEL.pt")
+        from .model import CheckpointError
+
+        try:
+            self.encoder = Encoder(path, device=p["device"])
+        except CheckpointError as exc:
+            raise ValueError(str(exc)) from None
+        ch = self.encoder.config.in_channels
+        if ch not in (3, 6):
+            raise ValueError(f"{path} takes {ch} channels; the cells have 1 camera (3) or 2 cameras (6)")
+        self.cameras = contract.KUKA_CAMERAS if ch == 6 else contract.REACHER_CAMERAS
+        self.pairing = Pairing(self.cameras, p["queue_size"])
+        self.goal_pairing = Pairing(self.cameras, 4)
+        self.z_goal = None
+        self.steps: OrderedDict[tuple[int, int], int] = OrderedDict()
+        self.counts = Counter()
+        self._burst: Counter = Counter()
+        self.pub_latent = self.create_publisher(LatentState, contract.LATENT, contract.RELIABLE)
+        self.pub_reward = self.create_publisher(Reward, contract.REWARD, contract.RELIABLE)
+        for cam in self.cameras:
+            self.create_subscription(Image, f"{cam}/image_raw", lambda m, c=cam: self._on_image(c, m, False),
+                                     contract.SENSOR)
+            self.create_subscription(Image, f"goal/{cam}/image_raw", lambda m, c=cam: self._on_image(c, m, True),
+                                     contract.LATCHED)
+        self.create_subscription(CellState, contract.CELL_STATE, self._on_state, contract.LATCHED)
+        self.get_logger().info(f"VAE {path} ({self.encoder.config.kind}, model_id {self.encoder.model_id}) on "
+                               f"{', '.join(self.cameras)}")
+
+    def _problem(self, kind: str, why: str) -> None:
+        self.counts[kind] += 1
+        self._burst[kind] += 1
+        if self._burst[kind] == 1:
+            self.get_logger().warning(f"{why} (further '{kind}' problems are counted until an observation is encoded)")
+
+    def _on_state(self, msg: CellState) -> None:
+        self.steps[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = int(msg.step)
+        while len(self.steps) > 256:
+            self.steps.popitem(last=False)
+
+    def _on_image(self, cam: str, msg: Image, goal: bool) -> None:
+        try:
+            img = convert.image_array(msg)
+        except ValueError as exc:
+            return self._problem("malformed", f"malformed image on {cam}: {exc}")
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        pairing = self.goal_pairing if goal else self.pairing
+        before = sum(pairing.dropped.values())
+        obs = pairing.add(cam, stamp, img)
+        if sum(pairing.dropped.values()) > before:
+            self._problem("unpaired", "images without a partner of the same stamp, or stale ones, were dropped")
+        if obs is None:
+            return
+        why = self.encoder.check(obs)
+        if why:
+            return self._problem("mismatch", f"{'goal ' if goal else ''}{why}")
+        z = self.encoder.encode(obs)
+        if goal:
+            self.z_goal = z
+            self.get_logger().info("new goal images: the reward changes from the next observation on")
+            return
+        for kind in list(self._burst):
+            if self._burst[kind] > 1:
+                self.get_logger().info(f"{self._burst[kind]} '{kind}' problems in that burst")
+        self._burst.clear()
+        step = self.steps.get(stamp, 0)
+        latent = LatentState(step=step, model_id=self.encoder.model_id)
+        latent.header.stamp, latent.header.frame_id = msg.header.stamp, msg.header.frame_id
+        latent.mean = convert.float32s(z)
+        self.pub_latent.publish(latent)
+        self.counts["encoded"] += 1
+        if self.z_goal is None:
+            return self._problem("no_goal", "no goal images yet: latents are published, rewards are not")
+        r, d = reward(z, self.z_goal)
+        out = Reward(step=step, reward=r, distance=d)
+        out.header.stamp, out.header.frame_id = msg.header.stamp, msg.header.frame_id
+        self.pub_reward.publish(out)
+
+
+DESCRIPTION = __doc__.split("\n\n")[0]
 
 
 def main(args=None, prog="perception_node") -> int:
-    return not_built(prog, __doc__, "the VAE and its node are the subject of a later issue (Chapter 4); "
-                     "nothing is published by this command yet", args=args)
+    ros_args = parse_cli(args, prog, DESCRIPTION, SPECS)
+    return run_node(PerceptionNode, ros_args)
 
 
 if __name__ == "__main__":

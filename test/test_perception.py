@@ -1,0 +1,141 @@
+"""perception: stamp pairing (pure), and perception_node in-process over real DDS with a tiny checkpoint."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import spin_until
+from rclpy.parameter import Parameter
+
+from perception_vae.perception import Pairing, reward
+
+
+def _img(v, size=32):
+    return np.full((size, size, 3), v, np.uint8)
+
+
+def test_pairing_by_exact_stamp_bounded_and_never_stale():
+    p = Pairing(("a", "b"), capacity=2)
+    assert p.add("a", (1, 0), _img(1)) is None
+    obs = p.add("b", (1, 0), _img(2))
+    assert obs.shape == (32, 32, 6) and obs[0, 0, 0] == 1 and obs[0, 0, 3] == 2
+    assert p.add("b", (1, 0), _img(3)) is None and p.dropped["stale"] == 1  # already completed: stale
+    for k in range(2, 6):  # four stamps with one camera only: capacity 2 keeps the newest two
+        p.add("a", (k, 0), _img(k))
+    assert p.dropped["unpaired"] == 2 and len(p.pending) == 2
+    assert p.add("b", (5, 0), _img(9)) is not None
+    assert p.dropped["unpaired"] == 3 and not p.pending  # stamp 4 can never complete now
+    assert reward(np.ones(3), np.ones(3)) == (0.0, 0.0)
+    r, d = reward(np.array([3.0, 0.0]), np.array([0.0, 4.0]))
+    assert d == pytest.approx(5.0) and r == pytest.approx(-25.0)
+
+
+@pytest.fixture(scope="module")
+def tiny_vae(tmp_path_factory):
+    import torch
+
+    from perception_vae.model import ActionVAE, StateVAE, VAEConfig, save_checkpoint
+
+    torch.manual_seed(0)
+    c = VAEConfig(image_size=32, in_channels=6, latent_dim=8, channels=(8, 16), action_dim=4, action_hidden=8)
+    path = tmp_path_factory.mktemp("vae") / "tiny.pt"
+    save_checkpoint(path, StateVAE(c).eval(), ActionVAE(c).eval())
+    return path
+
+
+class Cameras:
+    """Publishes camera pairs as sim_node does, records latent and reward."""
+
+    def __init__(self, context, ns):
+        from kuka_cell_msgs.msg import LatentState, Reward
+        from rclpy.node import Node
+        from sensor_msgs.msg import Image
+
+        from kuka_cell import contract
+
+        self.node = Node("cams", context=context, namespace=ns)
+        self.pubs = {c: self.node.create_publisher(Image, f"{c}/image_raw", contract.SENSOR) for c in contract.KUKA_CAMERAS}
+        self.goal = {c: self.node.create_publisher(Image, f"goal/{c}/image_raw", contract.LATCHED)
+                     for c in contract.KUKA_CAMERAS}
+        self.latents, self.rewards = [], []
+        self.node.create_subscription(LatentState, "latent", self.latents.append, contract.RELIABLE)
+        self.node.create_subscription(Reward, "reward", self.rewards.append, contract.RELIABLE)
+
+    def send(self, sec, images, goal=False, size=32):
+        from builtin_interfaces.msg import Time
+
+        from kuka_cell import convert
+
+        for cam, v in zip(self.pubs, images):
+            msg = convert.image_msg(_img(v, size), Time(sec=sec), f"{cam}_optical")
+            (self.goal if goal else self.pubs)[cam].publish(msg)
+
+
+def test_node_publishes_one_latent_and_reward_per_pair_with_its_stamp(ros, tiny_vae):
+    from perception_vae.perception_node import PerceptionNode
+
+    context, executor = ros
+    node = PerceptionNode(context=context, namespace="/perc",
+                          parameter_overrides=[Parameter("checkpoint", value=str(tiny_vae))])
+    cams = Cameras(context, "/perc")
+    executor.add_node(node)
+    executor.add_node(cams.node)
+    assert spin_until(executor, lambda: all(p.get_subscription_count() > 0 for p in cams.pubs.values())
+                      and node.pub_latent.get_subscription_count() > 0 and node.pub_reward.get_subscription_count() > 0)
+    cams.send(1, (10, 20))
+    assert spin_until(executor, lambda: len(cams.latents) == 1, 10.0)
+    lat = cams.latents[0]
+    assert lat.header.stamp.sec == 1 and len(lat.mean) == 8 and lat.model_id == node.encoder.model_id
+    assert cams.rewards == [] and node.counts["no_goal"] == 1  # no goal yet: no reward
+    cams.send(2, (10, 20), goal=True)
+    assert spin_until(executor, lambda: node.z_goal is not None, 10.0)
+    cams.send(3, (10, 20))  # the goal itself: reward 0
+    assert spin_until(executor, lambda: len(cams.rewards) == 1, 10.0)
+    assert cams.rewards[0].header.stamp.sec == 3 and cams.rewards[0].reward == 0.0
+    np.testing.assert_array_equal(np.asarray(cams.latents[1].mean), node.z_goal)
+    cams.send(4, (200, 30))
+    assert spin_until(executor, lambda: len(cams.rewards) == 2, 10.0)
+    assert cams.rewards[1].reward < 0 and cams.rewards[1].distance > 0
+    assert cams.rewards[1].reward == pytest.approx(-cams.rewards[1].distance ** 2)
+
+
+def test_bad_images_are_counted_and_never_published(ros, tiny_vae):
+    from kuka_cell import convert
+    from perception_vae.perception_node import PerceptionNode
+
+    context, executor = ros
+    node = PerceptionNode(context=context, namespace="/bad",
+                          parameter_overrides=[Parameter("checkpoint", value=str(tiny_vae))])
+    cams = Cameras(context, "/bad")
+    executor.add_node(node)
+    executor.add_node(cams.node)
+    assert spin_until(executor, lambda: all(p.get_subscription_count() > 0 for p in cams.pubs.values())
+                      and node.pub_latent.get_subscription_count() > 0)
+    cams.send(1, (10, 20), size=64)  # does not fit the 32x32 checkpoint
+    assert spin_until(executor, lambda: node.counts["mismatch"] == 1, 10.0)
+    from builtin_interfaces.msg import Time
+
+    bad = convert.image_msg(_img(5), Time(sec=2), "camera_xz_optical")
+    bad.data = bytes(bad.data)[:-7]  # truncated
+    cams.pubs["camera_xz"].publish(bad)
+    assert spin_until(executor, lambda: node.counts["malformed"] == 1, 10.0)
+    cams.send(3, (10, 20))
+    assert spin_until(executor, lambda: len(cams.latents) == 1, 10.0)
+    assert cams.latents[0].header.stamp.sec == 3  # only the good pair
+    cams.pubs["camera_yz"].publish(convert.image_msg(_img(1), Time(sec=2), "camera_yz_optical"))  # older than 3
+    spin_until(executor, lambda: False, 0.2)
+    assert len(cams.latents) == 1 and node.pairing.dropped["stale"] >= 1
+
+
+def test_a_checkpoint_for_another_camera_layout_is_refused_at_start_up(ros, tmp_path):
+    import torch
+
+    from perception_vae.model import StateVAE, VAEConfig, save_checkpoint
+    from perception_vae.perception_node import PerceptionNode
+
+    torch.manual_seed(0)
+    path = tmp_path / "v12.pt"
+    save_checkpoint(path, StateVAE(VAEConfig(kind="vanilla", image_size=32, in_channels=12, latent_dim=4, channels=(8,))))
+    with pytest.raises(ValueError, match="takes 12 channels"):
+        PerceptionNode(context=ros[0], parameter_overrides=[Parameter("checkpoint", value=str(path))])
+    with pytest.raises(ValueError, match="no checkpoint at"):
+        PerceptionNode(context=ros[0], parameter_overrides=[Parameter("checkpoint", value=str(tmp_path / "none.pt"))])
