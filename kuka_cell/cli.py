@@ -20,6 +20,7 @@ COMMANDS = {
     "demo": ("kuka_cell.demo", "", "the closed-loop demo: simulator node + a client driving it"),
     "collect": ("perception_vae.collect", "", "collect (o_t, a_t, o_t+1) image triples from the simulator for the VAEs"),
     "train-vae": ("perception_vae.train", "", "train the vanilla or the action-regularised VAE on triples"),
+    "eval-vae": ("perception_vae.evaluate", "", "held-out error, latent-structure metrics and Figures 4.4/4.5 of VAEs"),
     "train-agent": ("rl_agent.train", "", "train a PPO/DDPG policy on the cell's features (in-process)"),
     "evaluate": ("rl_agent.evaluate", "", "evaluate a policy over many episodes; the thesis's table rows beside ours"),
     "reproduce": ("rl_agent.reproduce", "", "train and evaluate what a Chapter 3 table needs (--budget small|full)"),

@@ -171,3 +171,38 @@ def test_train_vae_checkpoints_resumes_and_writes_its_card(tmp_path):
     assert card2["steps"] == 9 and card2["action_steps"] == 4  # the action VAE is not retrained
     model, g, extra = load_checkpoint(tmp_path / "run" / "model.pt", kind="action", in_channels=6)
     assert extra["step"] == 9 and g is not None and np.isfinite(card2["heldout_mse_per_pixel"])
+
+
+def test_latent_structure_metrics_know_a_perfect_and_a_random_latent():
+    from perception_vae.metrics import action_alignment, all_metrics
+
+    rng = np.random.default_rng(0)
+    s = rng.uniform(-1, 1, (400, 3))
+    perfect = all_metrics(s @ np.diag([2.0, 2.0, 2.0]), s)  # a scaled copy of the state
+    assert perfect["triplet_order"] == 1.0 and perfect["spearman"] == pytest.approx(1.0)
+    assert perfect["triangle_violation_rate"] == 0.0 and perfect["triangle_triplets"] > 50
+    noise = all_metrics(rng.normal(size=(400, 8)), s)
+    assert 0.4 < noise["triplet_order"] < 0.6 and abs(noise["spearman"]) < 0.1
+    assert noise["triangle_violation_rate"] > 0.5
+    a = rng.normal(size=(300, 4))
+    assert action_alignment(3.0 * a, a) == pytest.approx(0.0, abs=1e-12)  # same directions, other scale
+    assert action_alignment(rng.normal(size=(300, 6)), a) > 0.3
+
+
+def test_eval_vae_writes_metrics_and_both_figures(tmp_path):
+    import json
+
+    from perception_vae.evaluate import main
+
+    c = VAEConfig(**{**TINY, "in_channels": 3, "action_dim": 2})  # a Reacher model: one camera
+    for kind in ("vanilla", "action"):
+        save_checkpoint(tmp_path / f"{kind}.pt", StateVAE(VAEConfig(**{**c.as_dict(), "kind": kind})).eval(),
+                        ActionVAE(c).eval() if kind == "action" else None)
+    assert main([str(tmp_path / "vanilla.pt"), str(tmp_path / "action.pt"), "--out", str(tmp_path / "ev"),
+                 "--episodes", "2", "--steps", "4"]) == 0
+    rows = json.loads((tmp_path / "ev" / "metrics.json").read_text())
+    assert [r["kind"] for r in rows] == ["vanilla", "action"] and all(r["world"] == "reacher" for r in rows)
+    for r in rows:
+        assert 0 <= r["triplet_order"] <= 1 and -1 <= r["spearman"] <= 1 and r["recon_mse_per_pixel"] > 0
+    for png in ("reconstructions.png", "tsne.png"):
+        assert (tmp_path / "ev" / png).read_bytes()[:4] == b"\x89PNG"
