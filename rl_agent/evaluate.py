@@ -225,6 +225,9 @@ def main(args=None, prog="kuka-cell evaluate") -> int:
     parser.add_argument("--csv", type=Path, default=None, help="also write the rows as CSV")
     parser.add_argument("--json", type=Path, default=None, help="also write the rows as JSON")
     parser.add_argument("--write-card", action="store_true", help="store the rows in each policy's card")
+    parser.add_argument("--curves", type=Path, default=None, help="also plot the policies' training curves (PNG)")
+    parser.add_argument("--strips", type=Path, default=None,
+                        help="also write one policy-execution strip PNG per policy and test cell into this folder")
     opts = parser.parse_args(args)
     if opts.episodes < 1:
         print("error: --episodes must be >= 1", file=sys.stderr)
@@ -248,6 +251,16 @@ def main(args=None, prog="kuka-cell evaluate") -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(markdown_table(results))
+    if opts.curves:
+        from .curves import plot_curves
+
+        plot_curves([p if p.is_dir() else p.parent for p in opts.policies if str(p) != "scripted"], opts.curves)
+    if opts.strips:
+        from .strip import execution_strip
+
+        for r in results:
+            name = f"{Path(r['policy']).name}-{r['row']['name'].replace(' ', '_')}.png"
+            execution_strip(r["policy"], opts.strips / name, seed=0, env_kwargs=r["env_kwargs"])
     if opts.csv:
         write_csv(opts.csv, results)
     if opts.json:

@@ -211,3 +211,26 @@ def test_reproduce_writes_the_table_beside_the_thesis_and_says_it_is_reduced(tmp
     assert "training for" not in capsys.readouterr().out
     assert main(["table-3.4", "--out", str(out), "--steps", "64", "--rollout", "32", "--episodes", "1", "--n-envs", "1",
                  "--no-progress"]) == 2
+
+
+def test_ddpg_is_selectable_and_saves_a_policy(tmp_path):
+    from rl_agent.train import train
+
+    c = TrainConfig(algo="ddpg", task="pick", tower_height=1, obs="none", max_steps=8, n_envs=1, batch_size=16,
+                    net=(16,), checkpoint_every=200, eval_episodes=0, total_steps=160)
+    card = train(c, tmp_path / "d", progress=False, command="test", subprocess_envs=False)
+    assert card["algo"] == "ddpg" and card["env_steps"] == 160
+    policy = Policy(tmp_path / "d")
+    assert policy.act(np.zeros(10)).shape == (4,)
+
+
+def test_evaluate_cli_writes_tables_curves_and_strips(tiny_run, tmp_path, capsys):
+    from rl_agent.evaluate import main
+
+    run, _ = tiny_run
+    assert main([str(run), "--episodes", "2", "--workers", "1", "--heights", "1", "2", "--csv", str(tmp_path / "t.csv"),
+                 "--json", str(tmp_path / "t.json"), "--curves", str(tmp_path / "c.png"),
+                 "--strips", str(tmp_path / "strips")]) == 0
+    out = capsys.readouterr().out
+    assert "| pick 1 on 1 | sens | ours (λ=0) | 2 |" in out and "| pick 1 on 2 | sens | ours" in out
+    assert len(list((tmp_path / "strips").glob("*.png"))) == 2 and (tmp_path / "c.png").exists()
