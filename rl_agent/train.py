@@ -244,6 +244,8 @@ def write_card(run: Path, card: dict) -> None:
              f"({card['steps_per_second']} steps/s), device {card['device']}",
              f"- finished: {card['finished']}" + (" (interrupted)" if card["interrupted"] else ""),
              f"- versions: {json.dumps(card['versions'])}"]
+    if card.get("note"):
+        lines += ["", f"> {card['note']}"]
     ev = card.get("evaluation")
     if ev:
         lines += ["", "## Evaluation (deterministic policy)", "", ev.get("command", ""), "",
