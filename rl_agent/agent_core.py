@@ -5,7 +5,9 @@ Safety rules, because the same code is meant to drive a real arm:
 - an observation of the wrong size or with non-finite values is never acted on;
 - an action that comes out non-finite or of the wrong size is never sent;
 - every shift is clamped to ``max_shift_xyz`` (metres, per axis) and ``max_shift_yaw`` (rad);
-- an observation older than ``obs_timeout`` seconds (measured from its arrival) is not acted on;
+- in realtime mode, an observation older than ``obs_timeout`` seconds (measured from its arrival) is
+  not acted on (in lockstep the cell waits, frozen, for the answer to its current observation, so
+  that observation cannot go stale; a new one replaces it);
 - in lockstep, each observation (episode, step) is answered at most once.
 
 Every refusal is counted by reason (``held``), so the node can log once per burst and report.
@@ -64,7 +66,7 @@ class AgentCore:
                lockstep: bool = True) -> Decision:
         if lockstep and self.answered == (episode_id, step):
             return self._hold(step, "already answered: this observation was acted on")
-        if now - received_at > self.obs_timeout:
+        if not lockstep and now - received_at > self.obs_timeout:
             return self._hold(step, f"stale observation: {now - received_at:.2f} s old (obs_timeout {self.obs_timeout} s)")
         obs = np.asarray(data, dtype=np.float64).reshape(-1)
         if self.policy.env_kwargs.get("observation_space") == "all" and obs.size < self.policy.obs_size:

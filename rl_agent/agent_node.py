@@ -30,8 +30,8 @@ SPECS = [
     ParamSpec("mode", "lockstep", "lockstep: one command per new observation, answering its step; realtime: "
               "commands at rate_hz for the latest observation", choices=("lockstep", "realtime"), read_only=True),
     ParamSpec("rate_hz", 10.0, "realtime mode: commands per second", min=0.1, max=1000.0, read_only=True),
-    ParamSpec("obs_timeout", 2.0, "an observation older than this (s, since it arrived) is not acted on",
-              min=0.001, max=3600.0),
+    ParamSpec("obs_timeout", 2.0, "realtime mode: an observation older than this (s, since it arrived) is not "
+              "acted on", min=0.001, max=3600.0),
     ParamSpec("max_shift_xyz", 0.1, "clamp of each of dx, dy, dz (m)", min=1e-6, max=10.0),
     ParamSpec("max_shift_yaw", 0.5, "clamp of dyaw (rad)", min=1e-6, max=10.0),
     ParamSpec("deterministic", True, "act with the policy's mean action (false: sample)"),

@@ -179,12 +179,13 @@ def test_core_clamps_and_holds_bad_input():
     d = core.decide(obs, 1, 1, received_at=10.0, now=10.1)
     np.testing.assert_allclose(d.shift, [0.05, -0.05, 0.01, 0.2])
     assert core.decide(obs, 1, 1, 10.0, 10.1).hold  # the same observation is answered once
-    assert core.decide(obs, 1, 2, received_at=10.0, now=12.0).reason.startswith("stale observation")
+    assert core.decide(obs, 1, 2, received_at=10.0, now=12.0, lockstep=False).reason.startswith("stale observation")
+    assert not core.decide(obs, 1, 5, received_at=10.0, now=12.0).hold  # lockstep: the cell waits for this answer
     assert core.decide(np.zeros(12), 1, 3, 10.0, 10.0).hold
     assert core.decide(np.full(138, np.nan), 1, 4, 10.0, 10.0).hold
     nan_core = AgentCore(Fixed([np.nan, 0, 0, 0]))
     assert nan_core.decide(obs, 1, 1, 0.0, 0.0).reason.startswith("bad action")
-    assert core.sent == 1 and sum(core.held.values()) == 4 and nan_core.sent == 0
+    assert core.sent == 2 and sum(core.held.values()) == 4 and nan_core.sent == 0
     assert core.space_mismatch("none", 10).startswith("the policy was trained on 'sens'")
     assert core.space_mismatch("sens", 138) is None
 

@@ -146,3 +146,18 @@ def test_sim_and_agent_processes_close_the_loop_and_stop_cleanly_on_signals(tiny
     sim_out = sim.communicate(timeout=30)[0]
     assert agent.returncode == 0 and "Traceback" not in agent_out, agent_out
     assert sim.returncode == 0 and "Traceback" not in sim_out, sim_out
+
+
+def test_with_no_policy_parameter_the_bundled_policy_drives_the_default_episode(ros):
+    """kuka-cell sim + kuka-cell agent out of the box: the bundled Pick/sens policy loads and picks."""
+    from rl_agent.bundled import bundled_policy
+
+    assert bundled_policy("pick", "sens") is not None, "the bundled policy is missing from rl_agent/models"
+    context, executor = ros
+    sim = SimNode(context=context, namespace="/bundled", parameter_overrides=[Parameter("seed", value=3),
+                                                                              Parameter("publish_images", value="never")])
+    agent = AgentNode(context=context, namespace="/bundled")
+    executor.add_node(sim)
+    executor.add_node(agent)
+    assert spin_until(executor, lambda: agent.episodes["success"] >= 2, 60.0), (agent.episodes, sim.cell.step_index)
+    assert agent.core.policy.run.name == "pick3-sens" and sim.rejected == 0
