@@ -235,3 +235,14 @@ def test_evaluate_cli_writes_tables_curves_and_strips(tiny_run, tmp_path, capsys
     out = capsys.readouterr().out
     assert "| pick 1 on 1 | sens | ours (λ=0) | 2 |" in out and "| pick 1 on 2 | sens | ours" in out
     assert len(list((tmp_path / "strips").glob("*.png"))) == 2 and (tmp_path / "c.png").exists()
+
+
+def test_the_thesis_tables_are_complete():
+    from rl_agent.thesis import THESIS_ROWS, thesis_row
+
+    assert len([k for k in THESIS_ROWS if k.startswith("place 4 on")]) == 23  # Table 3.2
+    for test, label in (("pick 3 on row", "sens"), ("pick 3 on row", "sens, no gr"), ("pick 3 on 4", "none in obs"),
+                        ("pick 3 on 3", "all in obs"), ("place 4 on 3", "none in obs, absolute"),
+                        ("place 4 on 8", "sens, relative, no gr")):
+        assert thesis_row(test, label), (test, label)
+    assert thesis_row("pick 3 on 2", "sens", 1 / 25)[0] == "0.7165 ± 2.76%"  # Table 3.5
