@@ -17,7 +17,7 @@ COMMANDS = {
     "bag-play": ("kuka_cell.bag.play", "bag_play", "play a rosbag2 bag into the graph"),
     "bag-repair": ("kuka_cell.bag.repair", "", "rebuild metadata.yaml of a bag whose recorder was killed"),
     "dataset": ("kuka_cell.dataset", "", "datasets for the VAE: 'dataset from-bag BAG OUT'"),
-    "demo": ("kuka_cell.demo", "", "the closed-loop demo: simulator node + a client driving it"),
+    "demo": ("kuka_cell.demo", "", "the closed-loop demo: sim_node + agent_node (bundled policy) as two processes"),
     "collect": ("perception_vae.collect", "", "collect (o_t, a_t, o_t+1) image triples from the simulator for the VAEs"),
     "train-vae": ("perception_vae.train", "", "train the vanilla or the action-regularised VAE on triples"),
     "eval-vae": ("perception_vae.evaluate", "", "held-out error, latent-structure metrics and Figures 4.4/4.5 of VAEs"),

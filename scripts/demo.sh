@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The closed-loop demo: sets the environment up if needed, starts sim_node in its own
-# process and drives it through the ROS graph until the goals are reached.
+# The closed-loop demo: sets the environment up if needed, starts sim_node and agent_node
+# (the bundled PPO policy) in their own processes; they close the loop over ROS topics.
 # Extra arguments go to 'kuka-cell demo' (see scripts/demo.sh --help).
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
