@@ -120,7 +120,7 @@ def test_agent_started_before_the_sim_closes_the_loop_in_realtime_mode(ros, tiny
 
 
 def test_sim_and_agent_processes_close_the_loop_and_stop_cleanly_on_signals(tiny_policy):
-    """kuka-cell sim and kuka-cell agent as two processes: the loop runs; SIGTERM/SIGINT mid-loop exit 0."""
+    """kuka-cell sim and kuka-cell agent as two processes: the loop runs; SIGINT (agent) and SIGTERM (sim) exit 0."""
     import os
     import signal
     import subprocess
@@ -130,9 +130,11 @@ def test_sim_and_agent_processes_close_the_loop_and_stop_cleanly_on_signals(tiny
     run, _ = tiny_policy
     ns = f"/procs{os.getpid()}"
     cli = [sys.executable, "-m", "kuka_cell.cli"]
+    import tempfile
+
+    sim_log = tempfile.TemporaryFile(mode="w+")  # a file, not a pipe nobody reads while the sim runs
     sim = subprocess.Popen(cli + ["sim", "--ros-args", "-r", f"__ns:={ns}", "-p", "tower_height:=1", "-p", "max_steps:=6",
-                                  "-p", "publish_images:=never"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                           text=True)
+                                  "-p", "publish_images:=never"], stdout=sim_log, stderr=subprocess.STDOUT, text=True)
     agent = subprocess.Popen(cli + ["agent", "--ros-args", "-r", f"__ns:={ns}", "-p", f"policy:={run}"],
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines = []
@@ -140,10 +142,12 @@ def test_sim_and_agent_processes_close_the_loop_and_stop_cleanly_on_signals(tiny
     while sum("episode" in line and "steps" in line for line in lines) < 2:  # two episodes driven to their end
         assert time.monotonic() < deadline and agent.poll() is None and sim.poll() is None, "".join(lines)
         lines.append(agent.stdout.readline())
-    agent.send_signal(signal.SIGTERM)
-    agent_out = "".join(lines) + agent.communicate(timeout=30)[0]
-    sim.send_signal(signal.SIGINT)
-    sim_out = sim.communicate(timeout=30)[0]
+    agent.send_signal(signal.SIGINT)
+    agent_out = "".join(lines) + agent.communicate(timeout=60)[0]
+    sim.send_signal(signal.SIGTERM)
+    sim.wait(timeout=60)
+    sim_log.seek(0)
+    sim_out = sim_log.read()
     assert agent.returncode == 0 and "Traceback" not in agent_out, agent_out
     assert sim.returncode == 0 and "Traceback" not in sim_out, sim_out
 

@@ -93,13 +93,15 @@ def test_no_end_event_for_an_episode_cut_short_by_a_reset(ros):
     sim, rec = start(ros, publish_images="never")
     executor = ros[1]
     reset(ros, rec, use_seed=True, seed=1)
+    cut = sim.episode_id
     send_shift(rec, 0, [0.01, 0, 0, 0])
     assert spin_until(executor, lambda: sim.cell.step_index == 2, 10.0)
-    rec.got["episode_events"].clear()
-    reset(ros, rec, use_seed=True, seed=2)  # cuts episode short
-    assert spin_until(executor, lambda: len(rec.got["episode_events"]) >= 1, 10.0)
+    reset(ros, rec, use_seed=True, seed=2)  # cuts episode `cut` short
+    assert spin_until(executor, lambda: any(e.episode_id == cut + 1 for e in rec.got["episode_events"]), 10.0)
     spin_until(executor, lambda: False, 0.2)
-    assert [e.event for e in rec.got["episode_events"]] == [0]  # STARTED only: no SUCCEEDED/FAILED/TRUNCATED
+    # events of earlier episodes may arrive late (transient-local): look at the cut episode's only
+    assert [e.event for e in rec.got["episode_events"] if e.episode_id == cut and e.event != 0] == []
+    assert [e.event for e in rec.got["episode_events"] if e.episode_id == cut + 1] == [0]  # STARTED
 
 
 def test_realtime_mode_rejects_future_steps_and_non_finite_commands(ros):
