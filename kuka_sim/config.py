@@ -65,18 +65,22 @@ class CellConfig:
         return asdict(self)
 
 
-def field_docs() -> dict[str, str]:
-    """Field name -> its docstring, read from this file (for ROS parameter descriptors and --help)."""
+def dataclass_field_docs(cls) -> dict[str, str]:
+    """Field name -> the docstring under it, read from ``cls``'s source (CleanRL-style config dataclasses)."""
     import ast
     import inspect
 
-    tree = ast.parse(inspect.getsource(CellConfig))
-    body = tree.body[0].body
+    body = ast.parse(inspect.getsource(cls)).body[0].body
     docs = {}
     for node, nxt in zip(body, body[1:]):
         if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant):
             docs[node.target.id] = " ".join(str(nxt.value.value).split())
     return docs
+
+
+def field_docs() -> dict[str, str]:
+    """Field name -> its docstring, read from this file (for ROS parameter descriptors and --help)."""
+    return dataclass_field_docs(CellConfig)
 
 
 def validate(cfg: CellConfig) -> None:

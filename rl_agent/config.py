@@ -97,15 +97,9 @@ class TrainConfig:
 
 def field_docs() -> dict[str, str]:
     """Field name -> its docstring (for --help)."""
-    import ast
-    import inspect
+    from kuka_sim.config import dataclass_field_docs
 
-    body = ast.parse(inspect.getsource(TrainConfig)).body[0].body
-    docs = {}
-    for node, nxt in zip(body, body[1:]):
-        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant):
-            docs[node.target.id] = " ".join(str(nxt.value.value).split())
-    return docs
+    return dataclass_field_docs(TrainConfig)
 
 
 def validate(c: TrainConfig) -> None:

@@ -193,14 +193,17 @@ def evaluate(policy_path, episodes: int, seeds=(0,), heights=None, layouts=None,
     return results
 
 
-def evaluate_into_card(run: Path, episodes: int) -> None:
+def store_in_card(run: Path, results: list[dict], command: str) -> None:
+    """Write evaluation rows (and the command that made them) into the run's card."""
     from .train import write_card
 
-    results = evaluate(run, episodes)
     card = json.loads((run / "card.json").read_text())
-    card["evaluation"] = {"command": f"kuka-cell evaluate {run} --episodes {episodes}",
-                          "rows": [r["row"] for r in results]}
+    card["evaluation"] = {"command": command, "rows": [r["row"] for r in results]}
     write_card(run, card)
+
+
+def evaluate_into_card(run: Path, episodes: int) -> None:
+    store_in_card(run, evaluate(run, episodes), f"kuka-cell evaluate {run} --episodes {episodes}")
 
 
 def write_csv(path: Path, results: list[dict]) -> None:
@@ -240,13 +243,8 @@ def main(args=None, prog="kuka-cell evaluate") -> int:
             res = evaluate(p, opts.episodes, opts.seeds, opts.heights, opts.layouts, opts.workers)
             results += res
             if opts.write_card:
-                from .train import write_card
-
-                run = p if p.is_dir() else p.parent
-                card = json.loads((run / "card.json").read_text())
-                card["evaluation"] = {"command": "kuka-cell evaluate " + " ".join(sys.argv[2:] if args is None else args),
-                                      "rows": [r["row"] for r in res]}
-                write_card(run, card)
+                store_in_card(p if p.is_dir() else p.parent, res,
+                              "kuka-cell evaluate " + " ".join(sys.argv[2:] if args is None else args))
     except (PolicyError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -65,14 +65,12 @@ class Policy:
                     vn = pickle.load(f)
                 self.norm = {"mean": vn.obs_rms.mean, "var": vn.obs_rms.var, "clip_obs": np.float64(vn.clip_obs),
                              "epsilon": np.float64(vn.epsilon)}
-        if self.norm is not None:
-            pass
-        elif norm.exists():
+        if self.norm is None and norm.exists():
             with np.load(norm) as z:
                 self.norm = {k: z[k] for k in ("mean", "var", "clip_obs", "epsilon")}
             if self.norm["mean"].shape != (self.obs_size,):
                 raise PolicyError(f"{norm} has {self.norm['mean'].shape} statistics for a {self.obs_size}-d policy")
-        elif self.card.get("config", {}).get("normalize", False):
+        elif self.norm is None and self.card.get("config", {}).get("normalize", False):
             raise PolicyError(f"{model_path} was trained with normalisation but {norm} is missing")
         self.env_kwargs = dict(self.card.get("env_kwargs", {}))
         world = self.env_kwargs.get("world", "kuka")
