@@ -6,7 +6,7 @@ from dataclasses import asdict, dataclass, fields, replace
 from .features import SPACES
 
 WORLDS = ("kuka", "reacher")
-TASKS = {"kuka": ("pick", "place"), "reacher": ("reach",)}
+TASKS = {"kuka": ("pick", "place", "reach"), "reacher": ("reach",)}
 LAYOUTS = {"pick": ("tower", "row"), "place": ("absolute", "relative"), "reach": ("free",)}
 OBS_SPACES = SPACES + ("images",)
 
@@ -16,12 +16,12 @@ class CellConfig:
     world: str = "kuka"
     """Which world: ``kuka`` (Chapter 3 block cell) or ``reacher`` (section 4.4.2)."""
     task: str = "pick"
-    """Kuka: ``pick`` or ``place``; Reacher: ``reach``."""
+    """Kuka: ``pick``, ``place`` or ``reach`` (a goal pose given as images, section 4.4.1); Reacher: ``reach``."""
     layout: str = "tower"
     """Pick: ``tower`` (tower on one random side) or ``row`` (towers on two opposite sides);
     Place: ``absolute`` (fixed arm start) or ``relative`` (start on a half-sphere above the tower)."""
     tower_height: int = 3
-    """Blocks in the tower, 1..9 (each row tower too)."""
+    """Blocks in the tower, 1..9 (each row tower too; Kuka reach: the tower standing beside the goal)."""
     observation_space: str = "sens"
     """``all``, ``none``, ``sens``, ``sens_no_gr`` (feature vectors) or ``images`` (cameras)."""
     image_size: int = 128
@@ -51,6 +51,17 @@ class CellConfig:
     """The arm (rad/s) and blocks (m/s) count as settled below this speed."""
     reacher_success_tolerance: float = 0.02
     """Reacher: the episode succeeds when the fingertip is this close to the goal fingertip, metres."""
+    goal: str = "random"
+    """Reach tasks: ``random`` (a new goal every episode) or ``fixed`` (one goal for every episode, as the
+    thesis's policies that see only z_t need: Kuka the grasp point at (0.55, 0, 0.3), Reacher the joints at
+    (0, 1) rad; the blocks still vary)."""
+    reach_distance: float = 0.0
+    """Reach tasks: how far the start is from the goal (Table 4.2's rows). Kuka: r in blocks (0.05 m), the start
+    grasp point is the goal's plus r blocks along a random direction (clipped to the workspace); 0 draws r
+    uniformly from [1, 5]. Reacher: the bottom joint's difference in degrees (the elbow as the goal, the sign at
+    random); 0 gives a start drawn independently of the goal."""
+    reach_tolerance: float = 0.025
+    """Kuka reach: success when the grasp point is this close to the goal's, metres (half a block)."""
     reacher_reward: str = "shaped"
     """Reacher's hand-crafted reward: ``shaped`` (-10 d_tip^2, +50 on success) or ``distance`` (eq. 4.1:
     minus the joint-space distance to the goal, no bonus; the baseline of section 4.5)."""
@@ -101,7 +112,7 @@ def validate(cfg: CellConfig) -> None:
     if not (1 <= cfg.sens_meridians <= 256 and 1 <= cfg.sens_parallels <= 256):
         raise ValueError("sens_meridians and sens_parallels must be in 1..256")
     for name in ("sens_r_max_blocks", "relative_radius", "grasp_tolerance", "place_tolerance", "settle_velocity",
-                 "reacher_success_tolerance"):
+                 "reacher_success_tolerance", "reach_tolerance"):
         v = getattr(cfg, name)
         if not (isinstance(v, (int, float)) and v > 0 and v == v and v != float("inf")):
             raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
@@ -109,6 +120,12 @@ def validate(cfg: CellConfig) -> None:
         raise ValueError(f"lam must be finite and >= 0, got {cfg.lam!r}")
     if cfg.render_mesh not in ("lowpoly", "full"):
         raise ValueError(f"render_mesh must be lowpoly or full, got {cfg.render_mesh!r}")
+    if cfg.goal not in ("random", "fixed"):
+        raise ValueError(f"goal must be random or fixed, got {cfg.goal!r}")
+    limit = 180.0 if cfg.world == "reacher" else 10.0
+    if not (isinstance(cfg.reach_distance, (int, float)) and 0 <= cfg.reach_distance <= limit):
+        raise ValueError(f"reach_distance for world {cfg.world!r} must be in [0, {limit:g}] "
+                         f"({'degrees' if cfg.world == 'reacher' else 'blocks'}), got {cfg.reach_distance!r}")
     if cfg.reacher_reward not in ("shaped", "distance"):
         raise ValueError(f"reacher_reward must be shaped or distance, got {cfg.reacher_reward!r}")
     if cfg.max_steps < 1:

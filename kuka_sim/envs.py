@@ -1,7 +1,7 @@
 """Gymnasium environments over the cells, registered as ``kuka_cell/<Task>-<space>-v0``.
 
 Ids: ``kuka_cell/Pick-{all,none,sens,sens_no_gr,images}-v0``,
-``kuka_cell/Place-...-v0`` and ``kuka_cell/Reacher-{images,none}-v0``. Keyword arguments
+``kuka_cell/Place-...-v0``, ``kuka_cell/Reach-...-v0`` (Kuka, goal pose as images) and ``kuka_cell/Reacher-{images,none}-v0``. Keyword arguments
 of ``gymnasium.make`` are CellConfig fields (``tower_height=4``, ``layout="relative"``...)
 plus ``action_scale``.
 
@@ -48,7 +48,8 @@ class CellEnv(gym.Env):
         if cfg.world == "reacher":
             size = 8
         else:
-            n_blocks = 1 + cfg.tower_height * (2 if cfg.task == "pick" and cfg.layout == "row" else 1)
+            n_blocks = (0 if cfg.task == "reach" else 1) + cfg.tower_height * (
+                2 if cfg.task == "pick" and cfg.layout == "row" else 1)
             size = observation_size(cfg.observation_space, n_blocks, cfg.sens_meridians, cfg.sens_parallels)
         return spaces.Box(-np.inf, np.inf, (size,), dtype=np.float32)
 
@@ -99,7 +100,7 @@ class CellEnv(gym.Env):
 
 
 def env_ids() -> list[str]:
-    ids = [f"kuka_cell/{task.capitalize()}-{space}-v0" for task in ("pick", "place")
+    ids = [f"kuka_cell/{task.capitalize()}-{space}-v0" for task in ("pick", "place", "reach")
            for space in ("all", "none", "sens", "sens_no_gr", "images")]
     return ids + ["kuka_cell/Reacher-images-v0", "kuka_cell/Reacher-none-v0"]
 
@@ -113,7 +114,7 @@ def register_all() -> None:
         if task == "Reacher":
             kwargs = {"world": "reacher", "task": "reach", "layout": "free", "observation_space": space}
         else:
-            layout = "tower" if task == "Pick" else "relative"
+            layout = {"Pick": "tower", "Place": "relative", "Reach": "free"}[task]
             kwargs = {"world": "kuka", "task": task.lower(), "layout": layout, "observation_space": space}
         gym.register(id=env_id, entry_point="kuka_sim.envs:CellEnv", kwargs=kwargs)
 

@@ -53,7 +53,19 @@ Tasks (section 3.4) and their end conditions:
   (centre within half a block of X_goal) and the tower to stand.
   Failure: the tower toppled (any tower block moved more than half a block), or the
   released block did not stay on the tower.
-- Both: the episode is truncated after ``max_steps`` observations. The terminal reward
+- *Reach* (section 4.4.1; the goal is a pose shown as the two goal images): a tower of
+  ``tower_height`` grey blocks stands in the goal region, at least 0.1 m (in x-y) from the
+  goal. X_goal is the goal grasp point: ``goal=fixed`` (0.55, 0, 0.3), ``goal=random``
+  uniform in x in [0.45, 0.65], y in [-0.15, 0.15], z in [0.2, 0.4]. The arm starts with
+  its grasp point r blocks from X_goal (``reach_distance``; 0 draws r uniformly from
+  [1, 5]) along a direction uniform on the sphere, clipped to the workspace (so a start
+  may be nearer than r: ``info["start_distance"]`` is the true one), fingers open, the
+  gripper's yaw as in Pick. Success (state space, for evaluation only): the grasp point
+  within ``reach_tolerance`` (0.025 m, half a block) of X_goal. No failure: toppling the
+  tower shows in the block displacement. The hand-crafted reward is eq. 4.1,
+  R = -||u_t - X_goal|| (metres, the ``none`` state's distance; no bonus), the baseline of
+  section 4.5.
+- All: the episode is truncated after ``max_steps`` observations. The terminal reward
   gets C = +50 on success and C = -1 on failure (eq. 3.8). Truncation (running out of
   steps) is neither: C = 0, in both worlds (the thesis gives -1 "if the task has failed",
   and a truncated episode did not fail, it ended; success and failure are the only
@@ -80,6 +92,9 @@ BASE_POS = (-0.1, 0.0, 0.0)
 WORKSPACE = np.array([[0.3, -0.35, 0.02], [0.75, 0.35, 0.55]])
 GOAL_REGION = np.array([[0.45, -0.15], [0.65, 0.15]])
 PICK_START = np.array([0.45, 0.0, 0.35])
+REACH_FIXED_GOAL = np.array([0.55, 0.0, 0.3])
+REACH_REGION = np.array([[0.45, -0.15, 0.2], [0.65, 0.15, 0.4]])
+REACH_TOWER_CLEARANCE = 0.1  # x-y distance between the reach goal and the tower, metres
 PLACE_ABSOLUTE_START = np.array([0.45, 0.0, 0.55])
 GRASP_OFFSET = 0.25  # grasp point below the last arm link's frame, metres
 LIFT = 0.1
@@ -124,6 +139,7 @@ class KukaCell(CellBase):
         self.target_yaw = 0.0
         self.finger = FINGER_OPEN
         self.toppled = False
+        self.reach_goal = REACH_FIXED_GOAL.copy()
 
     # -- building ---------------------------------------------------------------------
     def _build_episode(self) -> None:
@@ -156,6 +172,20 @@ class KukaCell(CellBase):
                 for level in range(cfg.tower_height):
                     self.tower.append(self._add_block((xy[0], xy[1], BLOCK / 2 + level * BLOCK), GREY))
             start, yaw, finger = PICK_START, 0.0, FINGER_OPEN
+        elif cfg.task == "reach":
+            self.reach_goal = (REACH_FIXED_GOAL.copy() if cfg.goal == "fixed"
+                               else rng.uniform(REACH_REGION[0], REACH_REGION[1]))
+            for _ in range(1000):  # the tower stands clear of the goal
+                if np.linalg.norm(centre - self.reach_goal[:2]) >= REACH_TOWER_CLEARANCE:
+                    break
+                centre = rng.uniform(GOAL_REGION[0], GOAL_REGION[1])
+            for level in range(cfg.tower_height):
+                self.tower.append(self._add_block((centre[0], centre[1], BLOCK / 2 + level * BLOCK), GREY))
+            r = cfg.reach_distance if cfg.reach_distance > 0 else rng.uniform(1.0, 5.0)
+            direction = rng.normal(size=3)
+            direction /= np.linalg.norm(direction)
+            start = np.clip(self.reach_goal + r * BLOCK * direction, WORKSPACE[0], WORKSPACE[1])
+            yaw, finger = 0.0, FINGER_OPEN
         else:
             for level in range(cfg.tower_height):
                 self.tower.append(self._add_block((centre[0], centre[1], BLOCK / 2 + level * BLOCK), GREY))
@@ -172,6 +202,8 @@ class KukaCell(CellBase):
         self._set_arm_joints(start, yaw, finger)
         if cfg.task == "place":
             self.goal_block = self._add_block(tuple(self.grasp_point()), RED)
+        self._start_distance = float(np.linalg.norm(self.grasp_point() - self.goal_position()))
+        if cfg.task == "place":
             self._attach(self.goal_block)
         self.target, self.target_yaw, self.finger = np.array(start, dtype=np.float64), yaw, finger
         self._drive()
@@ -291,6 +323,8 @@ class KukaCell(CellBase):
         return pos, quat
 
     def goal_position(self) -> np.ndarray:
+        if self.config.task == "reach":
+            return self.reach_goal.copy()
         pos, _ = self.block_poses()
         if self.config.task == "pick":
             return pos[self.goal_block].copy()
@@ -320,6 +354,8 @@ class KukaCell(CellBase):
         return displacement(pos[self.tower], self._pos0[self.tower])
 
     def _reward(self, outcome: str) -> float:
+        if self.config.task == "reach":  # eq. 4.1
+            return -float(np.linalg.norm(self.grasp_point() - self.reach_goal))
         pos, quat = self.block_poses()
         cfg = block_configs(pos, quat)
         return hand_crafted_reward(self.goal_position(), self.grasp_point(), cfg[self.tower], self._cfg0[self.tower],
@@ -338,6 +374,8 @@ class KukaCell(CellBase):
             "block_displacement": float(moved.sum()),
             "toppled": self.toppled,
             "n_blocks": len(self.blocks),
+            "distance": float(np.linalg.norm(self.grasp_point() - self.goal_position())),
+            "start_distance": getattr(self, "_start_distance", float("nan")),
         }
 
     # -- stepping -------------------------------------------------------------------------
@@ -364,6 +402,11 @@ class KukaCell(CellBase):
     def _check_end(self) -> tuple[str, str]:
         pos, _ = self.block_poses()
         grip = self.grasp_point()
+        if self.config.task == "reach":
+            dist = float(np.linalg.norm(grip - self.reach_goal))
+            if dist <= self.config.reach_tolerance:
+                return "success", f"grasp point {dist:.3f} m from the goal"
+            return "running", ""
         if self.config.task == "pick":
             goal = pos[self.goal_block]
             if np.linalg.norm(grip - goal) <= self.config.grasp_tolerance:
@@ -413,7 +456,8 @@ class KukaCell(CellBase):
         if held:
             bpos, born = self.client.getBasePositionAndOrientation(self.blocks[self.goal_block])
             offset = np.array(bpos) - self.grasp_point()
-        self._set_arm_joints(goal, self.target_yaw, 0.0 if held else FINGER_OPEN)
+        yaw = 0.0 if self.config.task == "reach" else self.target_yaw  # reach: the goal pose has the start's yaw
+        self._set_arm_joints(goal, yaw, 0.0 if held else FINGER_OPEN)
         if held:  # _set_arm_joints has touched, so grasp_point() is the posed one
             self.client.resetBasePositionAndOrientation(self.blocks[self.goal_block], self.grasp_point() + offset, born)
             self.touch()

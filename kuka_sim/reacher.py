@@ -3,7 +3,10 @@
 Action: shifts (w1, w2) of the two joint angles; the next configuration is
 (alpha + w1, beta + w2), with beta clipped to the elbow's range [-3, 3] rad. With no
 inertia the arm is kinematic: the configuration is set, not driven through motors.
-The goal is a random configuration given as an image (rendered at reset). The episode
+The goal is a configuration given as an image (rendered at reset): random (``goal=random``)
+or always (0, 1) rad (``goal=fixed``). The start is random too, or, with ``reach_distance``
+= d degrees (Table 4.2's rows), the goal's configuration with the bottom joint turned by
++-d degrees (sign at random; the elbow as the goal's). The episode
 succeeds (terminates) when the fingertip is within ``reacher_success_tolerance`` of the
 goal fingertip; truncation gives no penalty (C = 0, the same rule as the Kuka world).
 Hand-crafted reward, ``reacher_reward``:
@@ -27,6 +30,7 @@ from .reward import SUCCESS_BONUS
 ELBOW_LIMIT = 3.0
 LINK = 0.1
 TIP = 0.11
+FIXED_GOAL = (0.0, 1.0)
 
 
 def wrap(angle):
@@ -70,8 +74,14 @@ class ReacherCell(CellBase):
         # the original task's target ball hides inside the root cylinder: the goal is an image
         for name in ("target_x", "target_y"):
             c.resetJointState(*joints[name], 0.0)
+        cfg = self.config
         self.q = np.array([self.rng.uniform(-np.pi, np.pi), self.rng.uniform(-ELBOW_LIMIT, ELBOW_LIMIT)])
         self.q_goal = np.array([self.rng.uniform(-np.pi, np.pi), self.rng.uniform(-ELBOW_LIMIT, ELBOW_LIMIT)])
+        if cfg.goal == "fixed":
+            self.q_goal = np.array(FIXED_GOAL, dtype=np.float64)
+        if cfg.reach_distance > 0:
+            sign = 1.0 if self.rng.random() < 0.5 else -1.0
+            self.q = np.array([wrap(self.q_goal[0] + sign * np.radians(cfg.reach_distance)), self.q_goal[1]])
         self._apply(self.q)
 
     def _apply(self, q: np.ndarray) -> None:
@@ -108,4 +118,5 @@ class ReacherCell(CellBase):
 
     def _info(self) -> dict:
         return {"seed": self.seed, "step": self.step_index, "q": self.q.copy(), "q_goal": self.q_goal.copy(),
-                "distance": float(np.linalg.norm(fingertip(self.q) - fingertip(self.q_goal)))}
+                "distance": float(np.linalg.norm(fingertip(self.q) - fingertip(self.q_goal))),
+                "angle_distance": state_distance(self.q, self.q_goal)}

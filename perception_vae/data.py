@@ -9,9 +9,11 @@ larger than memory stream: :class:`TripleShards` holds one shard at a time (a 50
 Kuka shard is ~100 MB), so 10^6 images need 100 GB of disk, not of RAM.
 
 **Collection** (section 4.5: "varying blocks' coordinates and the number of blocks"):
-each episode draws its world configuration and seed from the run's seed: Kuka Pick with a
-tower of 1..9 blocks (or a row), blocks anywhere in the goal region; Reacher with random
-start and goal configurations. The exploration policy is ``random`` (uniform shifts in
+each episode draws its world configuration and seed from the run's seed: Kuka, half the
+episodes Pick with a tower of 1..9 blocks (or a row), blocks anywhere in the goal region,
+half Reach (the goal-image task of section 4.4.1: a random goal pose, a start 1..5 blocks
+from it, a tower of 1..4 blocks beside it), so the latent space has seen the poses the
+visual loop asks for; Reacher with random start and goal configurations. The exploration policy is ``random`` (uniform shifts in
 [-1, 1] times the environment's action scale), ``unit`` (one of the 2A signed unit
 actions of Figure 4.5, times ``unit_scale``) or ``mix`` (each step one or the other).
 Same seed, same bytes.
@@ -46,6 +48,9 @@ def episode_kwargs(world: str, rng: np.random.Generator, image_size: int) -> dic
     if world == "reacher":
         return {"world": "reacher", "task": "reach", "layout": "free", "observation_space": "images",
                 "image_size": image_size}
+    if rng.random() < 0.5:
+        return {"world": "kuka", "task": "reach", "layout": "free", "goal": "random",
+                "tower_height": int(rng.integers(1, 5)), "observation_space": "images", "image_size": image_size}
     return {"world": "kuka", "task": "pick", "layout": "row" if rng.random() < 0.2 else "tower",
             "tower_height": int(rng.integers(1, 10)), "observation_space": "images", "image_size": image_size}
 

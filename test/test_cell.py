@@ -30,6 +30,7 @@ def drive_to(cell, target_fn, steps=30, approach_from_above=True, key="grasp"):
 
 @pytest.mark.parametrize("env_id", ["kuka_cell/Pick-sens-v0", "kuka_cell/Place-sens_no_gr-v0",
                                     "kuka_cell/Pick-all-v0", "kuka_cell/Pick-images-v0",
+                                    "kuka_cell/Reach-none-v0", "kuka_cell/Reach-all-v0",
                                     "kuka_cell/Reacher-images-v0", "kuka_cell/Reacher-none-v0"])
 def test_check_env(env_id):
     from gymnasium.utils.env_checker import check_env
@@ -56,7 +57,7 @@ def _digest(env, seed, actions):
 
 
 @pytest.mark.parametrize("env_id", ["kuka_cell/Pick-images-v0", "kuka_cell/Place-images-v0",
-                                    "kuka_cell/Reacher-images-v0"])
+                                    "kuka_cell/Reach-images-v0", "kuka_cell/Reacher-images-v0"])
 def test_same_seed_same_images(env_id):
     env = gym.make(env_id).unwrapped
     other = gym.make(env_id).unwrapped  # a second cell in the same process
@@ -305,3 +306,69 @@ def test_low_polygon_visual_meshes_change_the_pictures_little_and_the_physics_no
     assert sdf == lowpoly_sdf(pybullet_data.getDataPath())  # cached
     tris = sum(len(read_obj(p)[1]) for p in sdf.parent.glob("link_*.obj"))
     assert tris < 0.15 * 14758, tris
+
+
+@pytest.mark.parametrize("r", [1, 2, 4])
+def test_kuka_reach_starts_r_blocks_from_a_fixed_goal_and_succeeds_there(r):
+    cell = make_cell(CellConfig(task="reach", layout="free", observation_space="none", goal="fixed", reach_distance=r))
+    try:
+        starts = []
+        for seed in range(6):
+            info = cell.reset(seed=seed).info
+            assert np.allclose(info["goal"], (0.55, 0.0, 0.3))
+            assert info["start_distance"] <= r * BLOCK + 0.01  # clipping to the workspace only brings it nearer
+            starts.append(info["start_distance"])
+            towers = cell.block_poses()[0]
+            assert len(towers) == 3 and np.all(np.linalg.norm(towers[:, :2] - (0.55, 0.0), axis=1) >= 0.1 - 1e-6)
+        assert np.median(starts) == pytest.approx(r * BLOCK, abs=0.01)  # most starts are not clipped
+        result = drive_to(cell, cell.goal_position, approach_from_above=False)
+        assert result.terminated and result.status == "success", result.reason
+        assert result.info["distance"] <= cell.config.reach_tolerance
+        assert result.reward == pytest.approx(-result.info["distance"])  # eq. 4.1
+    finally:
+        cell.close()
+
+
+def test_kuka_reach_goal_images_show_the_goal_pose_and_random_goals_vary():
+    cell = make_cell(CellConfig(task="reach", layout="free", observation_space="images", reach_distance=3))
+    try:
+        cell.reset(seed=1)
+        goal_a = cell.goal_position()
+        before = cell.stacked_images().copy()
+        goal_img = cell.stacked_images(goal=True)
+        assert np.array_equal(cell.stacked_images(), before)  # posing the goal disturbs nothing
+        assert np.abs(goal_img.astype(int) - before).mean() > 0.5  # the arm is elsewhere
+        drive_to(cell, cell.goal_position, approach_from_above=False)
+        assert np.abs(cell.stacked_images().astype(int) - goal_img).mean() < np.abs(before.astype(int) - goal_img).mean()
+        cell.reset(seed=2)
+        assert np.linalg.norm(cell.goal_position() - goal_a) > 1e-3
+    finally:
+        cell.close()
+
+
+@pytest.mark.parametrize("degrees", [30, 100, 160])
+def test_reacher_start_differs_from_the_fixed_goal_by_the_bottom_joint_angle(degrees):
+    from kuka_sim.reacher import FIXED_GOAL, state_distance
+
+    cell = make_cell(CellConfig(world="reacher", task="reach", layout="free", observation_space="none",
+                                goal="fixed", reach_distance=degrees))
+    try:
+        signs = set()
+        for seed in range(8):
+            info = cell.reset(seed=seed).info
+            assert np.allclose(info["q_goal"], FIXED_GOAL)
+            assert info["q"][1] == pytest.approx(FIXED_GOAL[1])
+            assert state_distance(info["q"], info["q_goal"]) == pytest.approx(np.radians(degrees))
+            signs.add(np.sign(np.sin(info["q"][0] - FIXED_GOAL[0])))
+        assert signs == {-1.0, 1.0}
+    finally:
+        cell.close()
+
+
+def test_reach_distance_out_of_range_is_refused():
+    with pytest.raises(ValueError, match="reach_distance"):
+        CellConfig(task="reach", layout="free", reach_distance=11)
+    with pytest.raises(ValueError, match="degrees"):
+        CellConfig(world="reacher", task="reach", layout="free", observation_space="images", reach_distance=181)
+    with pytest.raises(ValueError, match="goal"):
+        CellConfig(task="reach", layout="free", goal="sometimes")
