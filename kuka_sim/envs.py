@@ -1,7 +1,8 @@
 """Gymnasium environments over the cells, registered as ``kuka_cell/<Task>-<space>-v0``.
 
 Ids: ``kuka_cell/Pick-{all,none,sens,sens_no_gr,images}-v0``,
-``kuka_cell/Place-...-v0``, ``kuka_cell/Reach-...-v0`` (Kuka, goal pose as images) and ``kuka_cell/Reacher-{images,none}-v0``. Keyword arguments
+``kuka_cell/Place-...-v0``, ``kuka_cell/Reach-...-v0`` (Kuka, goal pose as images) and
+``kuka_cell/Reacher-{images,none}-v0``. Keyword arguments
 of ``gymnasium.make`` are CellConfig fields (``tower_height=4``, ``layout="relative"``...)
 plus ``action_scale``.
 
