@@ -62,6 +62,10 @@ class CellConfig:
     random); 0 gives a start drawn independently of the goal."""
     reach_tolerance: float = 0.025
     """Kuka reach: success when the grasp point is this close to the goal's, metres (half a block)."""
+    reach_terminate: bool = True
+    """Reach tasks: end the episode when the state says the goal is reached. ``false`` runs every episode to
+    ``max_steps`` (the visual loop: only images may tell the agent it arrived); ``info["at_goal"]`` then says,
+    and the episode counts as a success when its last observation is at the goal."""
     reacher_reward: str = "shaped"
     """Reacher's hand-crafted reward: ``shaped`` (-10 d_tip^2, +50 on success) or ``distance`` (eq. 4.1:
     minus the joint-space distance to the goal, no bonus; the baseline of section 4.5)."""
@@ -120,6 +124,8 @@ def validate(cfg: CellConfig) -> None:
         raise ValueError(f"lam must be finite and >= 0, got {cfg.lam!r}")
     if cfg.render_mesh not in ("lowpoly", "full"):
         raise ValueError(f"render_mesh must be lowpoly or full, got {cfg.render_mesh!r}")
+    if not isinstance(cfg.reach_terminate, bool):
+        raise ValueError(f"reach_terminate must be true or false, got {cfg.reach_terminate!r}")
     if cfg.goal not in ("random", "fixed"):
         raise ValueError(f"goal must be random or fixed, got {cfg.goal!r}")
     limit = 180.0 if cfg.world == "reacher" else 10.0

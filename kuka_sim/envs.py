@@ -81,7 +81,8 @@ class CellEnv(gym.Env):
         info = dict(result.info)
         info["status"], info["reason"] = result.status, result.reason
         if result.terminated or result.truncated:
-            success = result.status == "success"
+            # reach_terminate=false: success is judged on the last observation (info["at_goal"])
+            success = result.status == "success" or bool(result.truncated and info.get("at_goal", False))
             disp = float(info.get("block_displacement", 0.0))
             info["episode_metrics"] = {"success": success, "trace": result.step - 1, "displacement": disp,
                                        "displacement_success": disp if success else None}

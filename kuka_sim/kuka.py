@@ -61,7 +61,9 @@ Tasks (section 3.4) and their end conditions:
   [1, 5]) along a direction uniform on the sphere, clipped to the workspace (so a start
   may be nearer than r: ``info["start_distance"]`` is the true one), fingers open, the
   gripper's yaw as in Pick. Success (state space, for evaluation only): the grasp point
-  within ``reach_tolerance`` (0.025 m, half a block) of X_goal. No failure: toppling the
+  within ``reach_tolerance`` (0.025 m, half a block) of X_goal (``reach_terminate=false``:
+  the episode goes on to ``max_steps`` and succeeds when its last observation is at the
+  goal, ``info["at_goal"]``). No failure: toppling the
   tower shows in the block displacement. The hand-crafted reward is eq. 4.1,
   R = -||u_t - X_goal|| (metres, the ``none`` state's distance; no bonus), the baseline of
   section 4.5.
@@ -376,7 +378,8 @@ class KukaCell(CellBase):
             "n_blocks": len(self.blocks),
             "distance": float(np.linalg.norm(self.grasp_point() - self.goal_position())),
             "start_distance": getattr(self, "_start_distance", float("nan")),
-        }
+        } | ({"at_goal": bool(np.linalg.norm(self.grasp_point() - self.reach_goal) <= self.config.reach_tolerance)}
+             if self.config.task == "reach" else {})
 
     # -- stepping -------------------------------------------------------------------------
     def _move(self, target: np.ndarray, yaw: float | None = None) -> int:
@@ -404,7 +407,7 @@ class KukaCell(CellBase):
         grip = self.grasp_point()
         if self.config.task == "reach":
             dist = float(np.linalg.norm(grip - self.reach_goal))
-            if dist <= self.config.reach_tolerance:
+            if dist <= self.config.reach_tolerance and self.config.reach_terminate:
                 return "success", f"grasp point {dist:.3f} m from the goal"
             return "running", ""
         if self.config.task == "pick":

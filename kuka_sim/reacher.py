@@ -6,7 +6,8 @@ inertia the arm is kinematic: the configuration is set, not driven through motor
 The goal is a configuration given as an image (rendered at reset): random (``goal=random``)
 or always (0, 1) rad (``goal=fixed``). The start is random too, or, with ``reach_distance``
 = d degrees (Table 4.2's rows), the goal's configuration with the bottom joint turned by
-+-d degrees (sign at random; the elbow as the goal's). The episode
++-d degrees (sign at random; the elbow as the goal's). ``reach_terminate=false`` runs to
+``max_steps`` (``info["at_goal"]`` says whether the fingertip is within the tolerance). The episode
 succeeds (terminates) when the fingertip is within ``reacher_success_tolerance`` of the
 goal fingertip; truncation gives no penalty (C = 0, the same rule as the Kuka world).
 Hand-crafted reward, ``reacher_reward``:
@@ -95,7 +96,7 @@ class ReacherCell(CellBase):
         self._apply(self.q)
         self.sim_time += 0.01  # one control period of the original Reacher
         dist = float(np.linalg.norm(fingertip(self.q) - fingertip(self.q_goal)))
-        success = dist <= self.config.reacher_success_tolerance
+        success = dist <= self.config.reacher_success_tolerance and self.config.reach_terminate
         if self.config.reacher_reward == "distance":
             reward = -state_distance(self.q, self.q_goal)
         else:
@@ -119,4 +120,6 @@ class ReacherCell(CellBase):
     def _info(self) -> dict:
         return {"seed": self.seed, "step": self.step_index, "q": self.q.copy(), "q_goal": self.q_goal.copy(),
                 "distance": float(np.linalg.norm(fingertip(self.q) - fingertip(self.q_goal))),
-                "angle_distance": state_distance(self.q, self.q_goal)}
+                "angle_distance": state_distance(self.q, self.q_goal),
+                "at_goal": bool(np.linalg.norm(fingertip(self.q) - fingertip(self.q_goal))
+                                <= self.config.reacher_success_tolerance)}

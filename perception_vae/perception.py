@@ -71,10 +71,19 @@ class Encoder:
         return None
 
     def encode(self, obs: np.ndarray) -> np.ndarray:
+        """The encoder mean (latent_dim,) float32 of one uint8 observation (H, W, C)."""
         why = self.check(obs)
         if why:
             raise ValueError(why)
+        return self.encode_batch(obs[None])[0]
+
+    def encode_batch(self, obs: np.ndarray) -> np.ndarray:
+        """Encoder means (N, latent_dim) float32 of N observations (N, H, W, C) uint8, in one forward pass."""
+        obs = np.asarray(obs)
+        if obs.ndim != 4 or (len(obs) and self.check(obs[0])):
+            raise ValueError(f"expected (N, {self.config.image_size}, {self.config.image_size}, "
+                             f"{self.config.in_channels}) uint8, got {obs.dtype} {obs.shape}")
         torch = self._torch
         with torch.no_grad():
-            mu, _ = self.model.encode(torch.from_numpy(np.ascontiguousarray(obs))[None].to(self.device))
-        return mu[0].cpu().numpy().astype(np.float32)
+            mu, _ = self.model.encode(torch.from_numpy(np.ascontiguousarray(obs)).to(self.device))
+        return mu.cpu().numpy().astype(np.float32)

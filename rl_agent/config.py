@@ -9,21 +9,38 @@ from dataclasses import asdict, dataclass, fields, replace
 
 ALGOS = ("ppo", "ddpg")
 FEATURE_SPACES = ("all", "none", "sens", "sens_no_gr")
-TASK_LAYOUTS = {"pick": ("tower", "row"), "place": ("absolute", "relative")}
+OBS = FEATURE_SPACES + ("latent",)
+TASK_LAYOUTS = {"pick": ("tower", "row"), "place": ("absolute", "relative"), "reach": ("free",)}
+REWARDS = ("hand-crafted", "state-similarity")
 
 
 @dataclass(frozen=True)
 class TrainConfig:
     algo: str = "ppo"
     """``ppo`` (the thesis's algorithm) or ``ddpg`` (its comparison, section 3.5.1)."""
+    world: str = "kuka"
+    """``kuka`` or ``reacher`` (reach only, section 4.4.2)."""
     task: str = "pick"
-    """``pick`` or ``place`` (section 3.4)."""
+    """``pick`` or ``place`` (section 3.4), or ``reach`` (a goal given as images, section 4.4)."""
     layout: str = ""
-    """Pick: ``tower``/``row``; Place: ``absolute``/``relative``; empty: tower (pick) or relative (place)."""
+    """Pick: ``tower``/``row``; Place: ``absolute``/``relative``; reach: ``free``; empty: the first of these."""
     tower_height: int = 3
     """Blocks in the training tower, 1..9 (the thesis trains Pick on 3 and Place on 4)."""
     obs: str = "sens"
-    """Feature space: ``all`` (padded to ``all_max_blocks``), ``none``, ``sens`` or ``sens_no_gr``."""
+    """Feature space: ``all`` (padded to ``all_max_blocks``), ``none``, ``sens`` or ``sens_no_gr``; or ``latent``
+    (the encoder mean of the cameras' images under ``vae``, rl_agent.visual)."""
+    reward: str = "hand-crafted"
+    """``hand-crafted`` (the cell's own: eq. 3.8, or eq. 4.1 for reach) or ``state-similarity``
+    (-||z_t - z_goal||^2, eq. 4.2; needs ``obs=latent``)."""
+    vae: str = ""
+    """``obs=latent``: the VAE checkpoint (perception_vae) that encodes the images."""
+    goal_conditioned: bool = False
+    """``obs=latent``: observe [z_t, z_goal] instead of z_t (a policy for any goal image)."""
+    goal: str = "fixed"
+    """Reach: ``fixed`` (one goal pose for every episode, as the thesis's z_t-only policies need) or ``random``."""
+    reach_distance: float = 0.0
+    """Reach: the start's distance from the goal (Kuka blocks, Reacher degrees; 0: Kuka 1..5 blocks at random,
+    Reacher a random start), see kuka_sim's CellConfig."""
     lam: float = 0.0
     """Lambda of eq. 3.8 (block-disturbance penalty)."""
     max_steps: int = 50
@@ -71,12 +88,21 @@ class TrainConfig:
 
     @property
     def resolved_layout(self) -> str:
-        return self.layout or ("tower" if self.task == "pick" else "relative")
+        return self.layout or {"pick": "tower", "place": "relative", "reach": "free"}[self.task]
 
     def env_kwargs(self) -> dict:
         """CellConfig fields of the training environments."""
-        return {"world": "kuka", "task": self.task, "layout": self.resolved_layout, "tower_height": self.tower_height,
-                "observation_space": self.obs, "lam": self.lam, "max_steps": self.max_steps}
+        kw = {"world": self.world, "task": self.task, "layout": self.resolved_layout, "max_steps": self.max_steps,
+              "observation_space": "images" if self.obs == "latent" else self.obs}
+        if self.world == "kuka":
+            kw.update(tower_height=self.tower_height, lam=self.lam)
+        if self.task == "reach":
+            kw.update(goal=self.goal, reach_distance=self.reach_distance)
+            if self.obs == "latent":
+                kw["reach_terminate"] = False  # learning from images only: the state never ends an episode
+        if self.world == "reacher":
+            kw["reacher_reward"] = "distance"  # eq. 4.1, the hand-crafted baseline
+        return kw
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -106,14 +132,26 @@ def validate(c: TrainConfig) -> None:
     """Raise ValueError naming the first bad field."""
     if c.algo not in ALGOS:
         raise ValueError(f"algo must be one of {ALGOS}, got {c.algo!r}")
-    if c.task not in TASK_LAYOUTS:
-        raise ValueError(f"task must be one of {tuple(TASK_LAYOUTS)}, got {c.task!r}")
+    if c.world not in ("kuka", "reacher"):
+        raise ValueError(f"world must be kuka or reacher, got {c.world!r}")
+    if c.task not in TASK_LAYOUTS or (c.world == "reacher" and c.task != "reach"):
+        raise ValueError(f"task must be one of {tuple(TASK_LAYOUTS) if c.world == 'kuka' else ('reach',)} "
+                         f"for {c.world}, got {c.task!r}")
     if c.layout and c.layout not in TASK_LAYOUTS[c.task]:
         raise ValueError(f"layout for {c.task} must be one of {TASK_LAYOUTS[c.task]}, got {c.layout!r}")
     if not 1 <= c.tower_height <= 9:
         raise ValueError(f"tower_height must be in 1..9, got {c.tower_height}")
-    if c.obs not in FEATURE_SPACES:
-        raise ValueError(f"obs must be one of {FEATURE_SPACES}, got {c.obs!r}")
+    if c.obs not in OBS or (c.world == "reacher" and c.obs not in ("none", "latent")):
+        raise ValueError(f"obs must be one of {OBS if c.world == 'kuka' else ('none', 'latent')} for {c.world}, "
+                         f"got {c.obs!r}")
+    if c.reward not in REWARDS:
+        raise ValueError(f"reward must be one of {REWARDS}, got {c.reward!r}")
+    if c.obs == "latent" and not c.vae:
+        raise ValueError("obs=latent needs --vae CHECKPOINT (a perception_vae model)")
+    if c.obs != "latent" and (c.reward == "state-similarity" or c.goal_conditioned):
+        raise ValueError("reward=state-similarity and goal_conditioned need obs=latent")
+    if c.goal not in ("fixed", "random"):
+        raise ValueError(f"goal must be fixed or random, got {c.goal!r}")
     if not (c.lam >= 0 and c.lam != float("inf")):
         raise ValueError(f"lam must be finite and >= 0, got {c.lam!r}")
     for name in ("max_steps", "total_steps", "n_steps", "batch_size", "n_epochs", "checkpoint_every"):

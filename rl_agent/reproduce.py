@@ -5,6 +5,13 @@ Tables (``../shared/thesis.md``, section 3.5):
 - ``table-3.4``: Pick, trained on a 3-block tower, tested on 3, 4, 2 and row: ``sens`` and ``none``.
 - ``table-3.2``: Place, trained on 4, tested on 3, 4 and 8: ``sens, relative, no gr`` and ``none, absolute``.
 - ``table-3.5``: Pick, the lambda sweep of eq. 3.8 (``none`` at 0, 1/36, 1/25, 1/16; ``sens`` at 0, 1/25).
+- ``table-4.2``: the visual loop (Chapter 4): PPO on VAE latents of the goal-image reach
+  tasks, Kuka (tested 1, 2, 4, 5 blocks from the goal) and Reacher (30..160 degrees), for
+  ``vanilla, hand-crafted``, ``vanilla, state-similarity`` and ``action, state-similarity``;
+  initial/final latent distance, final/initial, and success in the state space
+  (rl_agent.visual_eval). The VAEs are inputs, not trained here: ``--vaes DIR`` holds
+  ``{kuka,reacher}-{vanilla,action}/model.pt`` as ``kuka-cell train-vae`` writes them
+  (default ``runs/vae``; see README "Learning from pictures").
 
 ``small`` is a reduced budget that finishes in about 30 minutes on 2 cores (table-3.5:
 about an hour); every table it writes says so. ``full`` is the real reproduction (more
@@ -48,6 +55,83 @@ TABLES = {
 }
 
 
+VISUAL = {
+    "budgets": {"small": {"total_steps": {"kuka": 12_000, "reacher": 24_000}, "episodes": 20},
+                "full": {"total_steps": {"kuka": 300_000, "reacher": 300_000}, "episodes": 200}},
+    "worlds": {"kuka": [1.0, 2.0, 4.0, 5.0], "reacher": [30.0, 80.0, 100.0, 120.0, 160.0]},
+    "policies": [("vanilla", "hand-crafted"), ("vanilla", "state-similarity"), ("action", "state-similarity")],
+    "max_steps": 20,
+}
+
+
+def reproduce_visual(opts) -> int:
+    """Table 4.2 (see the module docstring)."""
+    from .curves import plot_curves
+    from .thesis import THESIS_TABLE_4_2
+    from .train import train
+    from .visual_eval import evaluate_visual, markdown
+
+    budget = VISUAL["budgets"][opts.budget]
+    out = opts.out or Path("runs") / "reproduce" / f"table-4.2-{opts.budget}"
+    out.mkdir(parents=True, exist_ok=True)
+    episodes = opts.episodes or budget["episodes"]
+    reduced = opts.budget != "full" or opts.steps is not None or opts.episodes is not None
+    banner = ("reproduce table-4.2, budget " + opts.budget +
+              (" (REDUCED: far fewer training steps and evaluation episodes than the thesis)" if reduced else ""))
+    print(banner, flush=True)
+    worlds = opts.worlds or list(VISUAL["worlds"])
+    missing = [str(opts.vaes / f"{w}-{k}" / "model.pt") for w in worlds for k in ("vanilla", "action")
+               if not (opts.vaes / f"{w}-{k}" / "model.pt").exists()]
+    if missing:
+        print(f"error: VAE checkpoint(s) missing: {', '.join(missing)} (train them with kuka-cell train-vae, "
+              f"or pass --vaes DIR)", file=sys.stderr)
+        return 2
+    t0 = time.monotonic()
+    rows, runs, times = [], [], {}
+    for world in worlds:
+        for kind, reward in VISUAL["policies"]:
+            name = f"{world} {kind}, {reward}"
+            config = TrainConfig(world=world, task="reach", obs="latent", reward=reward, goal="fixed",
+                                 vae=str(opts.vaes / f"{world}-{kind}" / "model.pt"), max_steps=VISUAL["max_steps"],
+                                 seed=opts.seed, n_envs=opts.n_envs, n_steps=opts.rollout,
+                                 batch_size=min(256, opts.rollout), eval_episodes=0,
+                                 total_steps=opts.steps or budget["total_steps"][world])
+            run = out / name.replace(", ", "-").replace(" ", "-")
+            runs.append(run)
+            try:
+                state = _needs_training(run, config)
+            except ValueError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                return 2
+            if state != "done":
+                print(f"== {name}: {'resuming' if state == 'resume' else 'training'} for {config.total_steps} env steps",
+                      flush=True)
+                card = train(config, run, resume=run if state == "resume" else None, progress=not opts.no_progress,
+                             command=f"kuka-cell reproduce table-4.2 --budget {opts.budget} --seed {opts.seed}")
+                if card["interrupted"]:
+                    print(f"reproduce: interrupted while training {name}; run the same command again to resume")
+                    return 0
+            times[name] = json.loads((run / "card.json").read_text())["train_seconds"]
+            print(f"== {name}: evaluating over {episodes} episodes per initial distance", flush=True)
+            rows += evaluate_visual(run, VISUAL["worlds"][world], episodes, seed=0, name=name)
+    md = markdown(rows, THESIS_TABLE_4_2)
+    header = [f"# Table 4.2, budget {opts.budget}" + (" (reduced)" if reduced else ""), "",
+              f"Command: `kuka-cell reproduce table-4.2 --budget {opts.budget} --seed {opts.seed}`; {episodes} "
+              f"evaluation episodes per initial distance (evaluation seed 0), {VISUAL['max_steps']} observations per "
+              f"episode, one fixed goal (Kuka: grasp point (0.55, 0, 0.3); Reacher: joints (0, 1) rad); wall time "
+              f"{time.monotonic() - t0:.0f} s. Initial distance: Kuka blocks, Reacher degrees. Latent distances are "
+              f"each in its own VAE's latent space. Training (env steps, seconds): "
+              + ", ".join(f"{n} {json.loads((r / 'card.json').read_text())['env_steps']} / {times[n]:.0f} s"
+                          for n, r in zip(times, runs)) + ".", ""]
+    (out / "table.md").write_text("\n".join(header) + md + "\n")
+    (out / "results.json").write_text(json.dumps(rows, indent=2) + "\n")
+    plot_curves(runs, out / "curves.png", tags=("episode/final_latent_distance", "episode/success_rate",
+                                                "rollout/ep_rew_mean"))
+    print(md)
+    print(f"reproduce: wrote {out / 'table.md'}, results.json and curves.png", flush=True)
+    return 0
+
+
 def _needs_training(run: Path, config: TrainConfig) -> str:
     """'train', 'resume' or 'done' for the run directory of ``config``."""
     card_path = run / "card.json"
@@ -61,7 +145,7 @@ def _needs_training(run: Path, config: TrainConfig) -> str:
 
 def main(args=None, prog="kuka-cell reproduce") -> int:
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
-    parser.add_argument("table", choices=sorted(TABLES))
+    parser.add_argument("table", choices=sorted(TABLES) + ["table-4.2"])
     parser.add_argument("--budget", choices=sorted(BUDGETS), default="small")
     parser.add_argument("--out", type=Path, default=None, help="results directory (default runs/reproduce/TABLE-BUDGET)")
     parser.add_argument("--seed", type=int, default=1, help="training seed of every policy")
@@ -71,7 +155,13 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
                         help="training steps per policy instead of the budget's (marks the table reduced)")
     parser.add_argument("--rollout", type=int, default=512, help="PPO steps per environment per update")
     parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--vaes", type=Path, default=Path("runs/vae"),
+                        help="table-4.2: folder with {kuka,reacher}-{vanilla,action}/model.pt")
+    parser.add_argument("--worlds", nargs="+", choices=("kuka", "reacher"), default=None,
+                        help="table-4.2: only these worlds (default both)")
     opts = parser.parse_args(args)
+    if opts.table == "table-4.2":
+        return reproduce_visual(opts)
     from .curves import plot_curves
     from .evaluate import evaluate, markdown_table, write_csv
     from .strip import execution_strip

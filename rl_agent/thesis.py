@@ -66,3 +66,22 @@ def _lam_key(lam: float) -> str:
 def thesis_row(test: str, label: str, lam: float = 0.0) -> list[str] | None:
     """The thesis's cells for this test and experiment, or None when it reports none."""
     return THESIS_ROWS.get(f"{test}|{label}|{_lam_key(lam)}")
+
+
+# Table 4.2: (policy, initial distance) -> (initial latent distance, final latent distance), "mean ± spread"
+THESIS_TABLE_4_2: dict[tuple[str, float], tuple[str, str]] = {
+    ("kuka vanilla, hand-crafted", 1.0): ("5.4433 ± 0.0087", "13.9479 ± 0.194"),
+    ("kuka vanilla, hand-crafted", 2.0): ("9.3228 ± 0.0231", "13.8247 ± 0.1894"),
+    ("kuka vanilla, hand-crafted", 4.0): ("11.9968 ± 0.0482", "13.9264 ± 0.2001"),
+    ("kuka vanilla, hand-crafted", 5.0): ("10.8223 ± 0.0755", "13.7759 ± 0.186"),
+    ("kuka action, state-similarity", 1.0): ("2.2731 ± 0.0076", "1.0240 ± 0.0521"),
+    ("kuka action, state-similarity", 2.0): ("3.8930 ± 0.0106", "1.0638 ± 0.0536"),
+    ("kuka action, state-similarity", 4.0): ("5.4525 ± 0.0169", "1.1039 ± 0.0495"),
+    ("kuka action, state-similarity", 5.0): ("5.5911 ± 0.0593", "1.1809 ± 0.0602"),
+    ("reacher action, state-similarity", 30.0): ("3.1514 ± 0.0424", "0.1612 ± 0.0091"),
+    ("reacher action, state-similarity", 80.0): ("3.4921 ± 0.0560", "0.4325 ± 0.1119"),
+    ("reacher action, state-similarity", 100.0): ("3.4881 ± 0.0321", "1.3341 ± 0.1736"),
+    ("reacher action, state-similarity", 120.0): ("3.2542 ± 0.0616", "1.7583 ± 0.1657"),
+    ("reacher action, state-similarity", 160.0): ("3.4453 ± 0.0605", "2.3935 ± 0.1044"),
+}
+"""The thesis did not report ``vanilla, state-similarity`` (it "did not converge") nor any success rate."""

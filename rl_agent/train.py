@@ -32,6 +32,8 @@ CARD_VERSION = 1
 
 
 def default_run_dir(c: TrainConfig) -> Path:
+    if c.task == "reach":
+        return Path("runs") / f"{c.algo}-{c.world}-reach-{c.goal}-{c.obs}-{c.reward}-s{c.seed}"
     return Path("runs") / f"{c.algo}-{c.task}-{c.resolved_layout}{c.tower_height}-{c.obs}-lam{c.lam:g}-s{c.seed}"
 
 
@@ -52,9 +54,17 @@ def build_vec_env(c: TrainConfig, n_envs: int, seed: int, subprocess_envs: bool 
 
     from .envs import env_factory
 
-    fns = [env_factory(c.env_kwargs(), c.all_max_blocks) for _ in range(n_envs)]
+    if c.obs == "latent":  # images in the workers, one batched encode in the learner (rl_agent.visual)
+        from .visual import LatentVecEnv, vae_env_kwargs, visual_factory
+
+        kwargs = vae_env_kwargs(c.env_kwargs(), c.vae)
+        fns = [visual_factory(kwargs) for _ in range(n_envs)]
+    else:
+        fns = [env_factory(c.env_kwargs(), c.all_max_blocks) for _ in range(n_envs)]
     venv = SubprocVecEnv(fns) if subprocess_envs and n_envs > 1 else DummyVecEnv(fns)
     venv.seed(seed)
+    if c.obs == "latent":
+        venv = LatentVecEnv(venv, c.vae, c.reward, c.goal_conditioned)
     return VecMonitor(venv)
 
 
@@ -71,6 +81,8 @@ def _make_callbacks(c: TrainConfig, run: Path, n_envs: int):
                     self.logger.record_mean("episode/success_rate", float(m["success"]))
                     self.logger.record_mean("episode/trace", float(m["trace"]))
                     self.logger.record_mean("episode/displacement", float(m["displacement"]))
+                    if "latent_distance" in info:
+                        self.logger.record_mean("episode/final_latent_distance", float(info["latent_distance"]))
             return True
 
     ckpt = CheckpointCallback(save_freq=max(1, c.checkpoint_every // n_envs), save_path=str(run / "checkpoints"),

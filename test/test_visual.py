@@ -1,0 +1,129 @@
+"""The visual loop's core: latents as observations, the state-similarity reward, batched encoding, and PPO on it."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from perception_vae.model import ActionVAE, StateVAE, VAEConfig, save_checkpoint
+from rl_agent.config import TrainConfig
+
+TINY_REACHER = dict(image_size=32, in_channels=3, latent_dim=8, channels=(8, 16, 16), action_dim=2, action_hidden=16)
+
+
+@pytest.fixture(scope="module")
+def reacher_vae(tmp_path_factory):
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("vae") / "model.pt"
+    config = VAEConfig(kind="action", **TINY_REACHER)
+    save_checkpoint(path, StateVAE(config), ActionVAE(config))
+    return path
+
+
+def _latent_env(vae, n=2, **kw):
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from rl_agent.visual import LatentVecEnv, vae_env_kwargs, visual_factory
+
+    c = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(vae), reward="state-similarity",
+                    max_steps=4, **kw)
+    venv = DummyVecEnv([visual_factory(vae_env_kwargs(c.env_kwargs(), vae), ignore_sigint=False) for _ in range(n)])
+    venv.seed(3)
+    return LatentVecEnv(venv, vae, c.reward, c.goal_conditioned), venv
+
+
+def test_latent_observations_and_the_state_similarity_reward_follow_the_encoder(reacher_vae):
+    from perception_vae.perception import Encoder
+
+    env, inner = _latent_env(reacher_vae, goal_conditioned=True, goal="random")
+    enc = Encoder(reacher_vae)
+    try:
+        obs = env.reset()
+        assert obs.shape == (2, 16) and obs.dtype == np.float32
+        cell = inner.envs[0].unwrapped
+        z0 = enc.encode(cell.cell.stacked_images())
+        zg = enc.encode(cell.goal_observation())
+        assert np.allclose(obs[0, :8], z0, atol=1e-5) and np.allclose(obs[0, 8:], zg, atol=1e-5)
+        for k in range(3):  # max_steps=4 observations: the third step ends both episodes
+            obs, rew, done, infos = env.step(np.array([[0.3, -0.2], [-0.1, 0.4]], np.float32))
+            for i in range(2):
+                z = infos[i]["terminal_observation"][:8] if done[i] else obs[i, :8]
+                g = infos[i]["terminal_observation"][8:] if done[i] else obs[i, 8:]
+                d = np.linalg.norm(z.astype(np.float64) - g)
+                assert infos[i]["latent_distance"] == pytest.approx(d, rel=1e-5, abs=1e-6)
+                assert rew[i] == pytest.approx(-d * d, rel=1e-4, abs=1e-6)  # eq. 4.2 on the produced observation
+        assert done.all()  # truncated at max_steps: reach_terminate is off, only images tell the agent
+        assert not np.allclose(obs[0, 8:], infos[0]["terminal_observation"][8:])  # a new episode, a new goal
+    finally:
+        env.close()
+
+
+def test_goal_equal_to_the_observation_gives_reward_zero(reacher_vae):
+    env, inner = _latent_env(reacher_vae, n=1)
+    try:
+        env.reset()
+        cell = inner.envs[0].unwrapped.cell
+        cell.q = cell.q_goal.copy()  # put the arm on its goal: the images are the goal images
+        cell._apply(cell.q)
+        cell.touch()
+        _, rew, _, infos = env.step(np.zeros((1, 2), np.float32))
+        assert infos[0]["latent_distance"] == pytest.approx(0.0, abs=1e-5) and rew[0] == pytest.approx(0.0, abs=1e-8)
+    finally:
+        env.close()
+
+
+def test_a_vae_for_the_other_world_is_refused(reacher_vae):
+    from rl_agent.visual import vae_env_kwargs
+
+    with pytest.raises(ValueError, match="channels"):
+        vae_env_kwargs(TrainConfig(task="reach", obs="latent", vae=str(reacher_vae)).env_kwargs(), reacher_vae)
+
+
+def test_latent_settings_are_checked():
+    with pytest.raises(ValueError, match="vae"):
+        TrainConfig(world="reacher", task="reach", obs="latent")
+    with pytest.raises(ValueError, match="state-similarity"):
+        TrainConfig(task="reach", obs="none", reward="state-similarity")
+    with pytest.raises(ValueError, match="reacher"):
+        TrainConfig(world="reacher", task="pick", obs="none")
+
+
+def test_ppo_trains_on_latents_and_saves_a_card(reacher_vae, tmp_path):
+    from rl_agent.train import train
+
+    c = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(reacher_vae), reward="state-similarity",
+                    max_steps=5, total_steps=64, n_envs=2, n_steps=32, batch_size=32, n_epochs=1, eval_episodes=0,
+                    checkpoint_every=32)
+    card = train(c, tmp_path / "run", progress=False, subprocess_envs=False)
+    assert card["env_steps"] >= 64 and card["finished"]
+    assert (tmp_path / "run" / "model.zip").exists() and (tmp_path / "run" / "normalization.npz").exists()
+
+
+def test_reproduce_table_4_2_runs_end_to_end_on_tiny_models(tmp_path):
+    from rl_agent.reproduce import main
+
+    torch.manual_seed(1)
+    for kind in ("vanilla", "action"):
+        config = VAEConfig(kind=kind, **TINY_REACHER)
+        (tmp_path / "vaes" / f"reacher-{kind}").mkdir(parents=True)
+        save_checkpoint(tmp_path / "vaes" / f"reacher-{kind}" / "model.pt", StateVAE(config),
+                        ActionVAE(config) if kind == "action" else None)
+    rc = main(["table-4.2", "--worlds", "reacher", "--vaes", str(tmp_path / "vaes"), "--out", str(tmp_path / "out"),
+               "--steps", "64", "--episodes", "2", "--rollout", "32", "--n-envs", "1", "--no-progress"])
+    assert rc == 0
+    table = (tmp_path / "out" / "table.md").read_text()
+    assert "(reduced)" in table and "reacher action, state-similarity | 160" in table
+    assert "2.3935 ± 0.1044" in table  # the thesis's number beside ours
+    import json
+
+    rows = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert len(rows) == 3 * 5 and all(r["episodes"] == 2 and 0 <= r["success_rate"] <= 1 for r in rows)
+    # the state-space initial distance is the row's angle
+    assert [round(float(np.degrees(r["state_initial"]))) for r in rows[:5]] == [30, 80, 100, 120, 160]
+
+
+def test_reproduce_table_4_2_without_vaes_says_which_are_missing(tmp_path, capsys):
+    from rl_agent.reproduce import main
+
+    assert main(["table-4.2", "--vaes", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
+    assert "reacher-action" in capsys.readouterr().err
