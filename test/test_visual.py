@@ -44,7 +44,7 @@ def test_latent_observations_and_the_state_similarity_reward_follow_the_encoder(
         z0 = enc.encode(cell.cell.stacked_images())
         zg = enc.encode(cell.goal_observation())
         assert np.allclose(obs[0, :8], z0, atol=1e-5) and np.allclose(obs[0, 8:], zg, atol=1e-5)
-        for k in range(3):  # max_steps=4 observations: the third step ends both episodes
+        for _ in range(3):  # max_steps=4 observations: the third step ends both episodes
             obs, rew, done, infos = env.step(np.array([[0.3, -0.2], [-0.1, 0.4]], np.float32))
             for i in range(2):
                 z = infos[i]["terminal_observation"][:8] if done[i] else obs[i, :8]

@@ -5,7 +5,8 @@ set -u
 K=.venv/bin/kuka-cell
 D=runs/vae
 run() { echo "=== $(date +%T) $*"; "$@"; echo "=== $(date +%T) rc=$?"; }
-run $K collect $D/data-kuka --world kuka --episodes 1000 --steps 20 --seed 0 --no-progress
+# data: kuka-cell collect runs/vae/data-kuka --world kuka --episodes 1000 --steps 20 --seed 0 --no-progress
+while kill -0 "$(cat /tmp/collect_kuka_pid)" 2>/dev/null; do sleep 3; done
 while pgrep -f "vae_queue.sh" >/dev/null; do sleep 5; done
-run $K train-vae $D/data-kuka --out $D/kuka-action --kind action --steps 4000 --action-steps 1000 --seed 0 --no-progress
-run $K train-vae $D/data-kuka --out $D/kuka-vanilla --kind vanilla --steps 4000 --seed 0 --no-progress
+run $K train-vae $D/data-kuka --out $D/kuka-action --kind action --steps 3000 --action-steps 1000 --seed 0 --no-progress
+run $K train-vae $D/data-kuka --out $D/kuka-vanilla --kind vanilla --steps 3000 --seed 0 --no-progress
