@@ -33,8 +33,16 @@ parameters) replaces the plain 4-conv 32..256 architecture (~14M parameters): se
   sampled z, as a VAE does. The reward and the ``latent`` topic use the mean too.
 - *Pair sum* of eq. 4.5: a mean over the B^2 pairs, so its weight does not depend on the
   batch size; the reconstruction is a mean over the batch.
-- *Term weights*: reconstruction is a sum over pixels (its natural scale for images);
-  ``action_weight`` (default 1.0) scales the latent regulariser.
+- *The scale of h*: eq. 4.5 fixes h's directions (the cosine term) and that h determines a
+  (the reconstruction), but not its length: trained, g gave ||h|| of about 20 for a quarter
+  of the action scale, and the state VAE could not stretch its latent that far (measured on
+  Reacher: the regulariser stayed at ~600 over 650 steps, barely below its value at step 1).
+  So h is rescaled once after eq. 4.5's training (``ActionVAE.calibrate``) so that the
+  training actions have mean ||h|| = 1: one typical action is one unit of latent distance,
+  the magnitudes of the thesis's Table 4.2 (about 1-2 per block).
+- *Term weights*: reconstruction is a sum over pixels (its natural scale for images, tens
+  per image here); ``action_weight`` (default 10, chosen not tuned) lifts the regulariser,
+  whose mismatch is now of order one step, to the same order.
 """
 from __future__ import annotations
 
@@ -68,7 +76,7 @@ class VAEConfig:
     """Vanilla: weight of the KL term."""
     beta_action_kl: float = 1e-3
     """Action-regularised: weight of the KL term kept in the state VAE (eq. 4.6 has none)."""
-    action_weight: float = 1.0
+    action_weight: float = 10.0
     """Action-regularised: weight of ||mu_{t+1} - (mu_t + h_t)||^2."""
 
     def __post_init__(self):
@@ -156,6 +164,19 @@ class ActionVAE(nn.Module):
         self.mu = nn.Linear(hid, d)
         self.logvar = nn.Linear(hid, d)
         self.dec = nn.Sequential(nn.Linear(d, hid), nn.ReLU(), nn.Linear(hid, hid), nn.ReLU(), nn.Linear(hid, n))
+        # the scale of h that eq. 4.6 uses (see embed); set by calibrate() after eq. 4.5's training, saved with the weights
+        self.register_buffer("scale", torch.ones(()))
+
+    def embed(self, a) -> torch.Tensor:
+        """h of eq. 4.6: the encoder mean, scaled so that the training actions have mean ||h|| = 1."""
+        return self.encode(a)[0] * self.scale
+
+    @torch.no_grad()
+    def calibrate(self, actions: torch.Tensor) -> float:
+        """Fix ``scale`` = 1 / mean ||mu(a)|| over ``actions`` (the trained g's typical action)."""
+        norm = self.encode(actions)[0].norm(dim=1).mean().clamp_min(1e-8)
+        self.scale.fill_(1.0 / norm.item())
+        return float(self.scale)
 
     def encode(self, a):
         h = self.enc(a)
@@ -206,7 +227,7 @@ def action_state_loss(model: StateVAE, g: ActionVAE, obs, actions, next_obs) -> 
     kl = kl_normal(mu, logvar)
     mu_t, mu_next = mu.chunk(2)
     with torch.no_grad():
-        h = g.encode(actions)[0]
+        h = g.embed(actions)
     latent = ((mu_next - (mu_t + h)) ** 2).sum(1).mean()
     c = model.config
     return {"loss": rec + c.action_weight * latent + c.beta_action_kl * kl, "recon": rec, "latent": latent, "kl": kl}

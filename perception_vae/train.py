@@ -126,6 +126,16 @@ def train_vae(data: list[Path], out: Path, kind: str = "action", steps: int = 20
                     bar.set_postfix(loss=f"{loss['loss'].item():.4f}", angle=f"{loss['angle'].item():.4f}")
             bar.close()
             g.eval()
+            acts = []
+            for _, a, _ in train_set:  # 64 batches of the training actions
+                acts.append(torch.from_numpy(a).float())
+                if len(acts) >= 64:
+                    break
+            scale = g.calibrate(torch.cat(acts).to(dev))
+            writer.add_scalar("action_vae/h_scale", scale, state["action_step"])
+            print(f"train-vae: action VAE calibrated: h scaled by {scale:.4g} (mean ||h|| = 1 over the data)",
+                  flush=True)
+        g.eval()
         desc = "state VAE (action-regularised)" if config.kind == "action" else "state VAE (vanilla)"
         bar = tqdm(total=steps, initial=state["step"], desc=desc, disable=not progress, unit="step")
         last_t, last_images = time.monotonic(), state["images"]

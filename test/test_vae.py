@@ -206,3 +206,17 @@ def test_eval_vae_writes_metrics_and_both_figures(tmp_path):
         assert 0 <= r["triplet_order"] <= 1 and -1 <= r["spearman"] <= 1 and r["recon_mse_per_pixel"] > 0
     for png in ("reconstructions.png", "tsne.png"):
         assert (tmp_path / "ev" / png).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_calibrated_action_embedding_has_unit_mean_norm_and_survives_a_checkpoint(tmp_path):
+    torch.manual_seed(0)
+    config = VAEConfig(kind="action", **TINY)
+    g = ActionVAE(config)
+    a = torch.randn(64, 4)
+    raw = g.encode(a)[0].norm(dim=1).mean().item()
+    scale = g.calibrate(a)
+    assert scale == pytest.approx(1.0 / raw, rel=1e-5)
+    assert g.embed(a).norm(dim=1).mean().item() == pytest.approx(1.0, rel=1e-5)
+    save_checkpoint(tmp_path / "m.pt", StateVAE(config), g)
+    _, g2, _ = load_checkpoint(tmp_path / "m.pt")
+    assert torch.allclose(g2.embed(a), g.embed(a))
