@@ -48,7 +48,7 @@ TOPICS: dict[str, tuple[str, str]] = {
     EPISODE_EVENTS: ("kuka_cell_msgs/EpisodeEvent", "events"),
     GRIPPER_SHIFT: ("kuka_cell_msgs/GripperShift", "reliable"),
     JOINT_SHIFT: ("kuka_cell_msgs/JointShift", "reliable"),
-    LATENT: ("kuka_cell_msgs/LatentState", "reliable"),
-    REWARD: ("kuka_cell_msgs/Reward", "reliable"),
+    LATENT: ("kuka_cell_msgs/LatentState", "latched"),
+    REWARD: ("kuka_cell_msgs/Reward", "latched"),
 }
 SERVICES = {RESET_SERVICE: "kuka_cell_msgs/srv/ResetCell", STEP_SERVICE: "kuka_cell_msgs/srv/StepCell"}

@@ -35,8 +35,9 @@ EVENT = {"success": EpisodeEvent.EVENT_SUCCEEDED, "failure": EpisodeEvent.EVENT_
 
 def _cell_specs() -> list[ParamSpec]:
     docs, d = field_docs(), CellConfig()
-    limits = {"world": {"choices": WORLDS}, "task": {"choices": tuple(t for ts in TASKS.values() for t in ts)},
-              "layout": {"choices": tuple(x for xs in LAYOUTS.values() for x in xs)},
+    limits = {"world": {"choices": WORLDS}, "task": {"choices": tuple(dict.fromkeys(t for ts in TASKS.values() for t in ts))},
+              "layout": {"choices": tuple(dict.fromkeys(x for xs in LAYOUTS.values() for x in xs))},
+              "goal": {"choices": ("random", "fixed")}, "reach_distance": {"min": 0.0, "max": 180.0},
               "observation_space": {"choices": OBS_SPACES}, "tower_height": {"min": 1, "max": 9},
               "reacher_reward": {"choices": ("shaped", "distance")}, "render_mesh": {"choices": ("lowpoly", "full")},
               "image_size": {"min": 16, "max": 1024}, "sens_meridians": {"min": 1, "max": 256},
@@ -98,6 +99,9 @@ class StateValues:
     block_displacement: float = 0.0
 
 
+LATE_SUBSCRIBER_PERIOD = 0.2  # s: how often a lockstep node looks for camera subscribers that joined late
+
+
 class SimNode(Node):
     """The cell's simulator. See docs/interfaces.md for its topics, services and QoS."""
 
@@ -118,10 +122,13 @@ class SimNode(Node):
         self._image_prefixes = {}  # (camera, height, width) -> cdr.image_prefix
         self._stamp = (None, None)  # (simulation time, its builtin_interfaces/Time)
         self._terminal = None  # (CellState, Features, status) of an episode's last step, when auto_reset moved on
+        self._image_subscribers = 0  # camera subscribers when the current step's images went out (0: they did not)
         self._make_interfaces()
         self._start_episode(None)
         if self.mode == "realtime":
             self.create_timer(1.0 / p["rate_hz"], self._tick)
+        else:  # lockstep: a camera subscriber that joins between steps gets the current step's images
+            self.create_timer(LATE_SUBSCRIBER_PERIOD, self._images_for_late_subscribers)
 
     # -- interfaces -----------------------------------------------------------------------
     def _publisher(self, msg_type, topic: str, qos: QoSProfile):
@@ -298,12 +305,39 @@ class SimNode(Node):
         self.pub_features.publish(cdr.features(sec, nsec, frame, c.step_index, self.episode_id, space, data))
         self.pub_state.publish(cdr.cell_state(sec, nsec, self.state_values()))
         if not self._images_wanted():
+            self._image_subscribers = 0
             return
         for cam in c.cameras:
             self.pub_info[cam.name].publish(cdr.with_stamp(self._camera_info(cam), sec, nsec))
+        self._publish_images(sec, nsec)
+
+    def _publish_images(self, sec: int, nsec: int) -> None:
+        c = self.cell
         for cam in c.cameras:
             img = c.image(cam.name)
             self.pub_images[cam.name].publish(cdr.image(sec, nsec, self._image_prefix(cam, img), memoryview(img).cast("B")))
+        self._image_subscribers = self._camera_subscribers()
+
+    def _camera_subscribers(self) -> int:
+        return sum(pub.get_subscription_count() for pub in self.pub_images.values())
+
+    def _images_for_late_subscribers(self) -> None:
+        """Camera streams are volatile (sensor QoS) and a lockstep cell waits, frozen, for its command:
+        a perception node that subscribes after a step was published would wait forever for images
+        that only the next step brings. When a camera has gained a subscriber since the step's
+        images went out (or none went out), publish the current step's images again, same stamp
+        (a receiver that already has them sees a duplicate stamp and ignores it)."""
+        if self.params["publish_images"] == "never" or self.cell.step_index == 0:
+            return
+        now = self._camera_subscribers()
+        if now > self._image_subscribers:
+            for cam in self.cell.cameras:
+                stamp = self.stamp()
+                self.pub_info[cam.name].publish(cdr.with_stamp(self._camera_info(cam), stamp.sec, stamp.nanosec))
+            stamp = self.stamp()
+            self._publish_images(stamp.sec, stamp.nanosec)
+        else:
+            self._image_subscribers = now
 
     # -- commands -------------------------------------------------------------------------------
     def _reject(self, why: str) -> None:

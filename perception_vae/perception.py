@@ -28,7 +28,9 @@ class Pairing:
         if camera not in self.cameras:
             raise KeyError(camera)
         if self.last is not None and stamp <= self.last:
-            self.dropped["stale"] += 1
+            # the last completed stamp again is a re-send (sim_node repeats the current step's images for a
+            # subscriber that joins late): not a problem, nothing to do; anything older is stale
+            self.dropped["duplicate" if stamp == self.last else "stale"] += 1
             return None
         entry = self.pending.setdefault(stamp, {})
         entry[camera] = image

@@ -63,8 +63,9 @@ class PerceptionNode(Node):
         self.steps: OrderedDict[tuple[int, int], int] = OrderedDict()
         self.counts = Counter()
         self._burst: Counter = Counter()
-        self.pub_latent = self.create_publisher(LatentState, contract.LATENT, contract.RELIABLE)
-        self.pub_reward = self.create_publisher(Reward, contract.REWARD, contract.RELIABLE)
+        # latched (reliable, transient local, depth 1): an agent that starts later gets the current step's latent
+        self.pub_latent = self.create_publisher(LatentState, contract.LATENT, contract.LATCHED)
+        self.pub_reward = self.create_publisher(Reward, contract.REWARD, contract.LATCHED)
         for cam in self.cameras:
             self.create_subscription(Image, f"{cam}/image_raw", lambda m, c=cam: self._on_image(c, m, False),
                                      contract.SENSOR)
@@ -92,9 +93,9 @@ class PerceptionNode(Node):
             return self._problem("malformed", f"malformed image on {cam}: {exc}")
         stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
         pairing = self.goal_pairing if goal else self.pairing
-        before = sum(pairing.dropped.values())
+        before = pairing.dropped["unpaired"] + pairing.dropped["stale"]
         obs = pairing.add(cam, stamp, img)
-        if sum(pairing.dropped.values()) > before:
+        if pairing.dropped["unpaired"] + pairing.dropped["stale"] > before:  # a duplicate (a re-send) is no problem
             self._problem("unpaired", "images without a partner of the same stamp, or stale ones, were dropped")
         if obs is None:
             return

@@ -52,10 +52,12 @@ class AgentCore:
     def space_mismatch(self, space: str, size: int) -> str | None:
         """A reason when the topic's observation is not what the policy was trained on, else None."""
         want = self.policy.env_kwargs.get("observation_space")
+        if self.policy.card.get("config", {}).get("obs") == "latent":
+            want = "latent"
         if want and space and space != want:
             return f"the policy was trained on '{want}' features but the topic carries '{space}'"
         if size != self.policy.obs_size and not (want == "all" and size < self.policy.obs_size):
-            return f"the policy takes {self.policy.obs_size} features but the topic carries {size}"
+            return f"the policy takes {self.policy.obs_size} values but the topic carries {size}"
         return None
 
     def _hold(self, step: int, reason: str) -> Decision:

@@ -1,23 +1,37 @@
-"""agent_node: a trained policy drives the cell over topics (features -> gripper_shift).
+"""agent_node: a trained policy drives the cell over topics (features or latent -> gripper_shift / joint_shift).
 
 Thin node: messages <-> numpy; the decisions and every safety rule live in
-``rl_agent.agent_core`` (no rclpy). Subscribes ``features`` and ``cell_state`` (latched,
-so it may start before or after the simulator), ``episode_events`` (one log line per
-finished episode: result, steps, displacement); publishes ``gripper_shift``. In lockstep
+``rl_agent.agent_core`` (no rclpy). Subscribes ``features`` (or, for a policy trained on
+VAE latents, ``latent`` from perception_node, matched to ``cell_state`` by stamp; a latent
+of another VAE than the policy's, by ``model_id``, is never acted on) and ``cell_state``
+(latched, so it may start before or after the simulator), ``episode_events`` (one log line
+per finished episode: result, steps, displacement); publishes ``gripper_shift`` (Kuka) or
+``joint_shift`` (Reacher, a 2-action policy). In lockstep
 mode (default) it answers each new observation once, with that observation's step; in
 realtime mode it publishes at ``rate_hz`` for the latest observation while that is fresh.
 With an empty ``policy`` it loads the bundled policy for the task and feature space it
-sees (``rl_agent/models``, each with its card).
+sees (``rl_agent/models``, each with its card); with ``input:=latent``, the bundled
+visual-loop policy of the world it sees.
 """
 from __future__ import annotations
 
 import time
 
 import numpy as np
-from kuka_cell_msgs.msg import CellState, EpisodeEvent, Features, GripperShift
+from kuka_cell_msgs.msg import CellState, EpisodeEvent, Features, GripperShift, JointShift, LatentState
 from rclpy.node import Node
 
-from kuka_cell.contract import CELL_STATE, EPISODE_EVENTS, EVENTS, FEATURES, GRIPPER_SHIFT, LATCHED, RELIABLE
+from kuka_cell.contract import (
+    CELL_STATE,
+    EPISODE_EVENTS,
+    EVENTS,
+    FEATURES,
+    GRIPPER_SHIFT,
+    JOINT_SHIFT,
+    LATCHED,
+    LATENT,
+    RELIABLE,
+)
 from kuka_cell.params import ParamSpec
 from kuka_cell.ros_util import NodeExit, declare, parse_cli, run_node
 
@@ -27,6 +41,9 @@ from .bundled import bundled_policy
 SPECS = [
     ParamSpec("policy", "", "policy run directory or model.zip; empty: the bundled policy for the task and "
               "feature space seen on the topics"),
+    ParamSpec("input", "features", "with an empty policy: which observation drives the bundled policy, features "
+              "(Chapter 3) or latent (the visual loop; needs perception_node); a given policy decides by its card",
+              choices=("features", "latent"), read_only=True),
     ParamSpec("mode", "lockstep", "lockstep: one command per new observation, answering its step; realtime: "
               "commands at rate_hz for the latest observation", choices=("lockstep", "realtime"), read_only=True),
     ParamSpec("rate_hz", 10.0, "realtime mode: commands per second", min=0.1, max=1000.0, read_only=True),
@@ -49,21 +66,29 @@ class AgentNode(Node):
         super().__init__("agent_node", **kwargs)
         self.params = declare(self, SPECS)
         self.core: AgentCore | None = None
+        self.input = self.params["input"]
         if self.params["policy"]:
             self.core = self._make_core(self.params["policy"])  # a missing/damaged policy fails start-up
-        self.task = ""
+            self.input = "latent" if self.core.policy.card.get("config", {}).get("obs") == "latent" else "features"
+        self.task, self.world = "", ""
         self.state: tuple | None = None  # (episode_id, step, status) of the latest cell_state
         self.latest: tuple | None = None  # (data, episode_id, step, space, stamp, received_at)
         self.episodes = {"success": 0, "failure": 0, "truncated": 0}
         self._burst = 0
         self._checked = False
         self.pub = self.create_publisher(GripperShift, GRIPPER_SHIFT, RELIABLE)
-        self.create_subscription(Features, FEATURES, self._on_features, LATCHED)
+        self.pub_joint = self.create_publisher(JointShift, JOINT_SHIFT, RELIABLE)
+        self.state_stamp: tuple | None = None
+        if self.input == "latent":
+            self.create_subscription(LatentState, LATENT, self._on_latent, LATCHED)
+        else:
+            self.create_subscription(Features, FEATURES, self._on_features, LATCHED)
         self.create_subscription(CellState, CELL_STATE, self._on_state, LATCHED)
         self.create_subscription(EpisodeEvent, EPISODE_EVENTS, self._on_event, EVENTS)
         if self.params["mode"] == "realtime":
             self.create_timer(1.0 / self.params["rate_hz"], self._act)
-        self.get_logger().info("waiting for observations on " + self.resolve_topic_name(FEATURES))
+        self.get_logger().info("waiting for observations on " +
+                               self.resolve_topic_name(LATENT if self.input == "latent" else FEATURES))
 
     def _make_core(self, path) -> AgentCore:
         from .policy import Policy, PolicyError
@@ -85,8 +110,9 @@ class AgentNode(Node):
 
     # -- callbacks ---------------------------------------------------------------------------
     def _on_state(self, msg: CellState) -> None:
-        self.task = msg.task
+        self.task, self.world = msg.task, msg.world
         self.state = (msg.episode_id, msg.step, msg.status)
+        self.state_stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
         if self.params["mode"] == "lockstep":
             self._act()
 
@@ -106,11 +132,18 @@ class AgentNode(Node):
         if self.params["mode"] == "lockstep":
             self._act()
 
+    def _on_latent(self, msg: LatentState) -> None:
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        self.latest = (np.asarray(msg.mean, dtype=np.float64), None, msg.step, "latent", msg.header.stamp,
+                       time.monotonic(), stamp, msg.model_id)
+        if self.params["mode"] == "lockstep":
+            self._act()
+
     def _ensure_policy(self, space: str, size: int) -> bool:
         if self.core is None:
             if not self.task:
                 return False  # the task comes with cell_state; wait for it
-            path = bundled_policy(self.task, space)
+            path = bundled_policy(self.task, space, self.world)
             if path is None:
                 raise NodeExit(f"no bundled policy for task '{self.task}' with '{space}' features; "
                                "pass one with -p policy:=RUN_DIR")
@@ -125,13 +158,22 @@ class AgentNode(Node):
     def _act(self) -> None:
         if self.latest is None:
             return
-        data, episode_id, step, space, stamp, received = self.latest
-        if self.state is None or self.state[:2] != (episode_id, step):
+        data, episode_id, step, space, stamp, received = self.latest[:6]
+        if space == "latent":  # a latent carries no episode id: it belongs to the cell_state of its stamp
+            if self.state is None or self.state_stamp != self.latest[6] or self.state[1] != step:
+                return
+            episode_id = self.state[0]
+        elif self.state is None or self.state[:2] != (episode_id, step):
             return  # act once features and cell_state of the same step are both here
         if self.state[2] != CellState.STATUS_RUNNING:
             return  # the episode's last observation: nothing to answer
         if not self._ensure_policy(space, data.size):
             return
+        if space == "latent":
+            want = self.core.policy.card.get("vae_model_id")
+            if want and self.latest[7] != want:
+                raise NodeExit(f"the latents come from VAE {self.latest[7]!r} but the policy was trained on VAE "
+                               f"{want!r}; run perception_node with the policy's checkpoint")
         decision = self.core.decide(data, episode_id, step, received, time.monotonic(),
                                     lockstep=self.params["mode"] == "lockstep")
         if decision.hold:
@@ -145,10 +187,15 @@ class AgentNode(Node):
         if self._burst > 1:
             self.get_logger().info(f"{self._burst} observations were held in that burst")
         self._burst = 0
+        s = decision.shift
+        if s.size == 2:  # Reacher: joint shifts
+            jcmd = JointShift(step=int(step), shifts=[float(s[0]), float(s[1])])
+            jcmd.header.stamp, jcmd.header.frame_id = stamp, self.params["world_frame"]
+            self.pub_joint.publish(jcmd)
+            return
         cmd = GripperShift()
         cmd.header.stamp, cmd.header.frame_id = stamp, self.params["world_frame"]
         cmd.step = int(step)
-        s = decision.shift
         cmd.dx, cmd.dy, cmd.dz, cmd.dyaw = float(s[0]), float(s[1]), float(s[2]), float(s[3])
         self.pub.publish(cmd)
 

@@ -15,10 +15,12 @@ BUNDLED = {
     ("place", "sens_no_gr"): "place4-rel-sens_no_gr",
     ("place", "none"): "place4-abs-none",
 }
+BUNDLED_LATENT = {"reacher": "reacher-reach-latent", "kuka": "kuka-reach-latent"}
+"""The visual loop's policies (obs = the bundled action-regularised VAE's latent), by world."""
 
 
-def bundled_policy(task: str, space: str) -> Path | None:
-    name = BUNDLED.get((task, space))
+def bundled_policy(task: str, space: str, world: str = "kuka") -> Path | None:
+    name = BUNDLED_LATENT.get(world) if space == "latent" else BUNDLED.get((task, space))
     if name is None:
         return None
     path = MODELS / name

@@ -233,6 +233,10 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
         "versions": _versions(),
         "evaluation": previous.get("evaluation"),
     }
+    if c.obs == "latent":  # the latent space the policy acts in: agent_node refuses latents of another VAE
+        from perception_vae.model import digest
+
+        card["vae_model_id"] = digest(c.vae)
     write_card(run, card)
     return card
 

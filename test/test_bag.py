@@ -148,8 +148,7 @@ def test_lockstep_episode_recorded_and_replayed_is_identical(ros, tmp_path):
     for node in (sim, rec_node, watch):
         executor.add_node(node)
     live = {t: [] for t in topics}
-    for t, (typ, qos) in topics.items():
-        watch.create_subscription(typ, t, live[t].append, qos, raw=True)
+    subs = [watch.create_subscription(typ, t, live[t].append, qos, raw=True) for t, (typ, qos) in topics.items()]
     cmd = watch.create_publisher(GripperShift, "gripper_shift", RELIABLE)
     rec = Recorder(rec_node, str(tmp_path / "ep"), topics=list(topics), discovery_period=0.05)
     assert spin_until(executor, lambda: len(rec.connections) == 3 and cmd.get_subscription_count() > 0
@@ -157,26 +156,37 @@ def test_lockstep_episode_recorded_and_replayed_is_identical(ros, tmp_path):
     # every recorder subscription matched (reader side), and every image publisher sees both readers
     assert spin_until(executor, lambda: len(rec._subs) == 3 and all(sub.get_publisher_count() > 0 for sub in rec._subs)
                       and all(p.get_subscription_count() >= 2 for p in sim.pub_images.values()), 10.0)
+    # readers that joined after step 1 was published get its images once the sim sees them (late subscribers)
+    assert spin_until(executor, lambda: sim._image_subscribers == sim._camera_subscribers()
+                      and all(rec.counts.get(f"/{t}", 0) >= 1 and live[t] for t in topics if t != "cell_state"), 10.0)
+    base = {t: rec.counts.get(f"/{t}", 0) for t in topics}
     for k in range(5):
         cmd.publish(GripperShift(step=0, dx=0.03, dz=-0.04))
         assert spin_until(executor, lambda k=k: rec.counts["/cell_state"] == k + 2
-                          and all(rec.counts.get(f"/{t}", 0) == k + 1 for t in topics if t != "cell_state"), 10.0), \
-            rec.counts
+                          and all(rec.counts.get(f"/{t}", 0) == base[t] + k + 1 for t in topics if t != "cell_state"),
+                          10.0), rec.counts
     assert spin_until(executor, lambda: len(live["cell_state"]) == 6 and
-                      all(len(v) == 5 for t, v in live.items() if t != "cell_state"), 10.0)  # the watch too
+                      all(len(_unique(v)) == 6 for t, v in live.items() if t != "cell_state"), 10.0)  # the watch too
     rec.close()
     executor.remove_node(sim)
     sim.destroy_node()
-    live_counts = {t: len(v) for t, v in live.items()}
-    assert live_counts == {"cell_state": 6, "camera_xz/image_raw": 5, "camera_yz/image_raw": 5}
+    live_counts = {t: 6 if t == "cell_state" else base[t] + 5 for t in topics}  # what the recorder got
+    assert {t: len(_unique(v)) for t, v in live.items()} == {"cell_state": 6, "camera_xz/image_raw": 6,
+                                                             "camera_yz/image_raw": 6}
     for v in live.values():
         v.clear()
     player = Player(Node("bag_play", context=context), str(tmp_path / "ep"))
     executor.add_node(player.node)
     assert player.wait_for_subscribers(executor, 10.0)
+    # both sides matched (a best-effort image sent before the reader has matched the player is lost)
+    assert spin_until(executor, lambda: all(sub.get_publisher_count() > 0 for sub in subs), 10.0)
     player.play(executor, timing="lockstep")
-    assert spin_until(executor, lambda: {t: len(v) for t, v in live.items()} == live_counts, 10.0), \
-        ({t: len(v) for t, v in live.items()}, live_counts)
+    if not spin_until(executor, lambda: {t: len(v) for t, v in live.items()} == live_counts, 10.0):
+        from rosbags.rosbag2 import Reader
+
+        with Reader(tmp_path / "ep") as reader:
+            order = [(conn.topic, t) for conn, t, raw in reader.messages()]
+        raise AssertionError((order, {t: len(v) for t, v in live.items()}, live_counts))
     from rosbags.rosbag2 import Reader
 
     with Reader(tmp_path / "ep") as reader:
@@ -185,6 +195,15 @@ def test_lockstep_episode_recorded_and_replayed_is_identical(ros, tmp_path):
             in_bag.setdefault(conn.topic.lstrip("/"), []).append(bytes(raw))
     assert {t: [bytes(m) for m in v] for t, v in live.items()} == in_bag
     player.close()
+
+
+def _unique(messages) -> list:
+    """Messages without repeats of the one before (a late subscriber's re-sent step-1 images)."""
+    out = []
+    for m in messages:
+        if not out or bytes(out[-1]) != bytes(m):
+            out.append(m)
+    return out
 
 
 def _recorder_process(bag, *extra):

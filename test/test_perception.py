@@ -18,7 +18,8 @@ def test_pairing_by_exact_stamp_bounded_and_never_stale():
     assert p.add("a", (1, 0), _img(1)) is None
     obs = p.add("b", (1, 0), _img(2))
     assert obs.shape == (32, 32, 6) and obs[0, 0, 0] == 1 and obs[0, 0, 3] == 2
-    assert p.add("b", (1, 0), _img(3)) is None and p.dropped["stale"] == 1  # already completed: stale
+    assert p.add("b", (1, 0), _img(3)) is None and p.dropped["duplicate"] == 1  # a re-send of the last pair
+    assert p.add("a", (0, 5), _img(3)) is None and p.dropped["stale"] == 1  # older than the last pair: stale
     for k in range(2, 6):  # four stamps with one camera only: capacity 2 keeps the newest two
         p.add("a", (k, 0), _img(k))
     assert p.dropped["unpaired"] == 2 and len(p.pending) == 2

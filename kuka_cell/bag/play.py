@@ -61,6 +61,11 @@ def open_bag(path: str):
     return reader
 
 
+LOCKSTEP_GAP = 0.01
+"""lockstep: seconds between a best-effort message and the next (measured: 2 ms lost about one 128x128 image in
+three replays of a 12-image episode where two image pairs came back to back; 10 ms lost none in 10)."""
+
+
 class Player:
     def __init__(self, node, bag: str, topics: list[str] | None = None, remap: dict[str, str] | None = None,
                  own_clock: bool = False):
@@ -118,8 +123,10 @@ class Player:
                 if pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE:
                     if not pub.wait_for_all_acked(Duration(seconds=lockstep_timeout)):
                         self.node.get_logger().warning(f"lockstep: {pub.topic_name} not acknowledged in time")
-                else:
-                    executor.spin_once(timeout_sec=0.002)
+                else:  # best effort has no acknowledgements: give the reader lockstep_gap to take it
+                    gap_end = time.monotonic() + LOCKSTEP_GAP
+                    while time.monotonic() < gap_end:
+                        executor.spin_once(timeout_sec=max(0.0, gap_end - time.monotonic()))
             if clock_pub is not None:
                 clock_pub.publish(Clock(clock=to_time(stamp * 1e-9)))
             self.pubs[conn.id].publish(bytes(data))
