@@ -19,6 +19,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/launch", ["launch/visual_loop.launch.py"]),
     ],
     package_data={"rl_agent": ["models/*/*"], "perception_vae": ["models/*/*"]},  # bundled policies / VAEs + cards
     install_requires=["setuptools"],

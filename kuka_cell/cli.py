@@ -17,13 +17,17 @@ COMMANDS = {
     "bag-play": ("kuka_cell.bag.play", "bag_play", "play a rosbag2 bag into the graph"),
     "bag-repair": ("kuka_cell.bag.repair", "", "rebuild metadata.yaml of a bag whose recorder was killed"),
     "dataset": ("kuka_cell.dataset", "", "datasets for the VAE: 'dataset from-bag BAG OUT'"),
-    "demo": ("kuka_cell.demo", "", "the closed-loop demo: sim_node + agent_node (bundled policy) as two processes"),
+    "demo": ("kuka_cell.visual_demo", "", "the visual loop: sim_node + perception_node + agent_node (bundled VAE and "
+             "policy) as three processes"),
+    "demo-features": ("kuka_cell.demo", "", "the Chapter 3 loop: sim_node + agent_node (bundled feature policy), two "
+                      "processes"),
     "collect": ("perception_vae.collect", "", "collect (o_t, a_t, o_t+1) image triples from the simulator for the VAEs"),
     "train-vae": ("perception_vae.train", "", "train the vanilla or the action-regularised VAE on triples"),
     "eval-vae": ("perception_vae.evaluate", "", "held-out error, latent-structure metrics and Figures 4.4/4.5 of VAEs"),
-    "train-agent": ("rl_agent.train", "", "train a PPO/DDPG policy on the cell's features (in-process)"),
+    "train-agent": ("rl_agent.train", "", "train a PPO/DDPG policy on the cell's features or VAE latents (in-process)"),
     "evaluate": ("rl_agent.evaluate", "", "evaluate a policy over many episodes; the thesis's table rows beside ours"),
-    "reproduce": ("rl_agent.reproduce", "", "train and evaluate what a Chapter 3 table needs (--budget small|full)"),
+    "reproduce": ("rl_agent.reproduce", "", "train and evaluate what a thesis table needs (3.2, 3.4, 3.5, 4.2; "
+                  "--budget small|full)"),
 }
 
 

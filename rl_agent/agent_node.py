@@ -87,6 +87,8 @@ class AgentNode(Node):
         self.create_subscription(EpisodeEvent, EPISODE_EVENTS, self._on_event, EVENTS)
         if self.params["mode"] == "realtime":
             self.create_timer(1.0 / self.params["rate_hz"], self._act)
+        else:  # lockstep: an observation that came before the sim matched our publisher is answered once it has
+            self.create_timer(0.1, self._act)
         self.get_logger().info("waiting for observations on " +
                                self.resolve_topic_name(LATENT if self.input == "latent" else FEATURES))
 
@@ -160,15 +162,20 @@ class AgentNode(Node):
             return
         data, episode_id, step, space, stamp, received = self.latest[:6]
         if space == "latent":  # a latent carries no episode id: it belongs to the cell_state of its stamp
-            if self.state is None or self.state_stamp != self.latest[6] or self.state[1] != step:
+            # matched by stamp: the latent's own step is 0 when perception encoded the images before that
+            # step's cell_state reached it (two topics, no order between them)
+            if self.state is None or self.state_stamp != self.latest[6]:
                 return
-            episode_id = self.state[0]
+            episode_id, step = self.state[0], self.state[1]
         elif self.state is None or self.state[:2] != (episode_id, step):
             return  # act once features and cell_state of the same step are both here
         if self.state[2] != CellState.STATUS_RUNNING:
             return  # the episode's last observation: nothing to answer
         if not self._ensure_policy(space, data.size):
             return
+        out = self.pub_joint if self.core.policy.action_size == 2 else self.pub
+        if out.get_subscription_count() == 0:
+            return  # nobody listens yet (a command now would be lost): the timer tries again
         if space == "latent":
             want = self.core.policy.card.get("vae_model_id")
             if want and self.latest[7] != want:

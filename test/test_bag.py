@@ -330,7 +330,8 @@ def test_unknown_topic_on_play_and_dataset_from_a_recorded_demo(ros, tmp_path):
 
     bag = tmp_path / "demo"
     rec = _recorder_process(bag)
-    demo = subprocess.Popen([str(VENV_BIN / "kuka-cell"), "demo", "--driver", "scripted", "--episodes", "2", "--warmup", "8.0"],
+    demo = subprocess.Popen([str(VENV_BIN / "kuka-cell"), "demo-features", "--driver", "scripted", "--episodes", "2",
+                             "--warmup", "8.0"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     needed = {"/gripper_shift", "/cell_state", "/camera_xz/image_raw", "/camera_yz/image_raw"}
     found, log = set(), []

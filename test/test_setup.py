@@ -67,7 +67,7 @@ def test_cli_without_the_interface_package_says_what_to_do():
 
 
 @pytest.mark.parametrize("cmd", [[], ["sim"], ["perception"], ["agent"], ["bag-record"], ["bag-play"], ["bag-repair"],
-                                 ["dataset"], ["demo"]])
+                                 ["dataset"], ["demo"], ["demo-features"]])
 def test_every_subcommand_has_help(cmd):
     out = run([str(VENV_BIN / "kuka-cell"), *cmd, "--help"], cwd="/tmp")
     assert out.returncode == 0, out.stderr

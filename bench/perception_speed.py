@@ -1,0 +1,157 @@
+"""Lockstep steps per second through perception_node vs sim_node alone, in one run (issue: perception keeps up).
+
+Two processes as a user runs them (``sim_node`` lockstep, and ``perception_node``) and a
+client in this process. Each round measures
+
+(a) **images**: sim_node alone; the client sends a ``gripper_shift`` and waits for both
+    camera images of the step it produced, then sends the next (what an image-based agent
+    without perception would wait for);
+(b) **reward**: sim_node + perception_node; the client waits for the ``reward`` of that
+    step instead (the encode time adds to every step).
+
+Rounds alternate (a) and (b); medians and the ratio (b)/(a) are printed (target: >= 0.8).
+The encoder is the checkpoint given, or the default architecture untrained (``--untrained``:
+the same compute as a trained one, for when no model exists yet).
+
+    .venv/bin/python bench/perception_speed.py [--checkpoint M.pt | --untrained] [--steps 100] [--rounds 3]
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def start(module: str, ns: str, params: dict) -> subprocess.Popen:
+    args = [sys.executable, "-m", module, "--ros-args", "-r", f"__ns:={ns}"]
+    for k, v in params.items():
+        args += ["-p", f"{k}:={v}"]
+    return subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=None, cwd=ROOT)  # start-up errors show
+
+
+def stop(procs) -> None:
+    import signal
+
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    for p in procs:
+        try:
+            p.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            p.kill()
+
+
+def one_round(kind: str, checkpoint: str, steps: int, world: str, tag: str) -> float:
+    import numpy as np
+    import rclpy
+    from kuka_cell_msgs.msg import CellState, GripperShift, JointShift, Reward
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from sensor_msgs.msg import Image
+
+    from kuka_cell import contract
+
+    ns = f"/pbench{tag}"
+    procs = [start("kuka_sim.sim_node", ns, {"world": world, "task": "reach", "layout": "free",
+                                              "observation_space": "images", "auto_reset": "true",
+                                              "max_steps": 100000, "seed": 1})]
+    if kind == "reward":
+        procs.append(start("perception_vae.perception_node", ns, {"checkpoint": checkpoint}))
+    ctx = Context()
+    rclpy.init(context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    node = Node("perception_bench", namespace=ns, context=ctx)
+    ex.add_node(node)
+    cams = contract.KUKA_CAMERAS if world == "kuka" else contract.REACHER_CAMERAS
+    got = {"step": 0, "images": {}, "reward": 0}
+    node.create_subscription(CellState, contract.CELL_STATE, lambda m: got.__setitem__("step", m.step), contract.LATCHED)
+    if kind == "images":
+        for c in cams:
+            node.create_subscription(Image, f"{c}/image_raw",
+                                     lambda m, c=c: got["images"].__setitem__(c, m.header.stamp.sec * 10**9
+                                                                              + m.header.stamp.nanosec),
+                                     contract.SENSOR)
+    else:
+        node.create_subscription(Reward, contract.REWARD, lambda m: got.__setitem__("reward", m.step), contract.RELIABLE)
+    pub = node.create_publisher(GripperShift if world == "kuka" else JointShift,
+                                contract.GRIPPER_SHIFT if world == "kuka" else contract.JOINT_SHIFT, contract.RELIABLE)
+    rng = np.random.default_rng(0)
+
+    def wait(cond, timeout=60.0):
+        end = time.monotonic() + timeout
+        while not cond():
+            if time.monotonic() > end:
+                raise TimeoutError(f"{kind}: no answer in {timeout} s")
+            ex.spin_once(timeout_sec=0.01)
+
+    def ready(k):
+        if kind == "images":
+            return got["step"] >= k and len(got["images"]) == len(cams) and len(set(got["images"].values())) == 1 \
+                and got["images"] != ready.last
+        return got["reward"] >= k
+
+    ready.last = None
+    try:
+        wait(lambda: got["step"] >= 1 and pub.get_subscription_count() > 0, 120.0)
+        wait(lambda: (kind == "images" and len(got["images"]) == len(cams)) or (kind == "reward" and got["reward"] >= 1),
+             120.0)  # the late-subscriber re-send of step 1 (and, with perception, its first encode)
+        t0 = None
+        for i in range(steps + 5):  # 5 warm-up steps
+            if i == 5:
+                t0 = time.perf_counter()
+            k = got["step"]
+            ready.last = dict(got["images"])
+            if world == "kuka":
+                a = rng.uniform(-0.03, 0.03, 4)
+                pub.publish(GripperShift(step=int(k), dx=a[0], dy=a[1], dz=a[2], dyaw=a[3]))
+            else:
+                pub.publish(JointShift(step=int(k), shifts=list(rng.uniform(-0.2, 0.2, 2))))
+            wait(lambda k=k: ready(k + 1))
+        return steps / (time.perf_counter() - t0)
+    finally:
+        node.destroy_node()
+        ex.shutdown()
+        rclpy.try_shutdown(context=ctx)
+        stop(procs)
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--checkpoint", default=str(ROOT / "perception_vae" / "models" / "kuka-action" / "model.pt"))
+    p.add_argument("--untrained", action="store_true", help="time the default architecture, untrained")
+    p.add_argument("--world", choices=("kuka", "reacher"), default="kuka")
+    p.add_argument("--steps", type=int, default=100)
+    p.add_argument("--rounds", type=int, default=3)
+    o = p.parse_args()
+    checkpoint = o.checkpoint
+    if o.untrained:
+        from perception_vae.model import ActionVAE, StateVAE, VAEConfig, save_checkpoint
+
+        c = VAEConfig(in_channels=6 if o.world == "kuka" else 3, action_dim=4 if o.world == "kuka" else 2)
+        checkpoint = str(Path(tempfile.mkdtemp()) / "untrained.pt")
+        save_checkpoint(checkpoint, StateVAE(c).eval(), ActionVAE(c).eval())
+    rates = {"images": [], "reward": []}
+    for r in range(o.rounds):
+        for kind in ("images", "reward"):
+            rate = one_round(kind, checkpoint, o.steps, o.world, f"{r}{kind[0]}{int(time.time()) % 10000}")
+            rates[kind].append(rate)
+            print(f"round {r + 1} {kind:7s}: {rate:7.1f} steps/s", flush=True)
+    a, b = statistics.median(rates["images"]), statistics.median(rates["reward"])
+    print(f"\n{o.world}, {o.steps} steps x {o.rounds} rounds, checkpoint {checkpoint}{' (untrained)' if o.untrained else ''}")
+    print(f"sim_node alone, waiting for the images : {a:7.1f} steps/s (median)")
+    print(f"through perception_node, the reward    : {b:7.1f} steps/s (median)")
+    print(f"ratio reward / images                  : {b / a:.2f} (target >= 0.8)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,60 @@
+"""The visual loop's graph: which nodes, with which parameters. One list for the pip orchestrator and the launch file.
+
+``kuka-cell demo`` (``kuka_cell.visual_demo``) starts each entry as its own process
+(``python -m <module> --ros-args -p ...``, exactly what ``kuka-cell sim|perception|agent``
+run); ``launch/visual_loop.launch.py`` turns the same entries into ``launch_ros`` Nodes
+(``ros2 launch`` on a full ROS install). Change a parameter here and both follow.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+VAE = {"kuka": ROOT / "perception_vae" / "models" / "kuka-action" / "model.pt",
+       "reacher": ROOT / "perception_vae" / "models" / "reacher-action" / "model.pt"}
+POLICY = {"kuka": ROOT / "rl_agent" / "models" / "kuka-reach-latent",
+          "reacher": ROOT / "rl_agent" / "models" / "reacher-reach-latent"}
+REACH_TOLERANCE = {"kuka": 0.025, "reacher": 0.02}  # metres: the cells' state-space success tolerances
+
+
+@dataclass
+class NodeSpec:
+    name: str
+    """What the demo calls it (and the ROS node's name)."""
+    module: str
+    """The Python module whose ``main`` runs the node (what ``kuka-cell <command>`` runs)."""
+    executable: str
+    """The ROS executable (``ros2 run kuka_cell <executable>``)."""
+    parameters: dict = field(default_factory=dict)
+    package: str = "kuka_cell"
+    """The ROS package."""
+
+    def ros_args(self) -> list[str]:
+        out = ["--ros-args"]
+        for k, v in self.parameters.items():
+            out += ["-p", f"{k}:={str(v).lower() if isinstance(v, bool) else v}"]
+        return out
+
+
+def vae_image_size(path: Path, default: int = 128) -> int:
+    """The image size a VAE checkpoint takes (the cameras must render it); ``default`` if it cannot be read."""
+    try:
+        import torch
+
+        return int(torch.load(path, map_location="cpu", weights_only=True)["config"]["image_size"])
+    except Exception:  # a missing or damaged checkpoint: perception_node will say what is wrong with it
+        return default
+
+
+def visual_loop(world: str = "kuka", max_steps: int = 20, seed: int = 1, vae: Path | None = None,
+                policy: Path | None = None) -> list[NodeSpec]:
+    """sim_node (lockstep, goal-image reach, fixed goal, episodes run to max_steps), perception_node, agent_node."""
+    vae = Path(vae or VAE[world])
+    sim = {"world": world, "task": "reach", "layout": "free", "goal": "fixed", "reach_terminate": False,
+           "observation_space": "none", "max_steps": max_steps, "auto_reset": False, "seed": seed,
+           "image_size": vae_image_size(vae)}
+    return [NodeSpec("sim_node", "kuka_sim.sim_node", "sim_node", sim),
+            NodeSpec("perception_node", "perception_vae.perception_node", "perception_node",
+                     {"checkpoint": str(vae)}),
+            NodeSpec("agent_node", "rl_agent.agent_node", "agent_node", {"policy": str(policy or POLICY[world])})]
