@@ -202,6 +202,9 @@ def main(args=None, prog="kuka-cell demo") -> int:
         command_topic = contract.GRIPPER_SHIFT if opts.world == "kuka" else contract.JOINT_SHIFT
         spin(lambda: node.count_publishers(contract.LATENT) > 0 and node.count_publishers(command_topic) > 0,
              120.0, "perception_node and agent_node")
+        if recorder is not None:  # every topic subscribed (and matched) before the first episode: a complete bag
+            spin(lambda: len([c for c in recorder.connections.values() if c is not None]) == len(topics)
+                 and all(sub.get_publisher_count() > 0 for sub in recorder._subs), 60.0, "the bag recorder")
         for ep in range(opts.episodes):
             states.clear()
             rewards.clear()

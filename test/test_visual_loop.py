@@ -1,0 +1,88 @@
+"""The visual loop end to end: sim_node, perception_node and agent_node as three processes (kuka-cell demo)."""
+from __future__ import annotations
+
+import ast
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+CLI = [sys.executable, "-m", "kuka_cell.cli"]
+
+
+@pytest.fixture(scope="module")
+def tiny_models(tmp_path_factory):
+    """A tiny Reacher VAE (32x32) and a PPO policy trained on its latents for a few steps, by the project's code."""
+    from perception_vae.model import ActionVAE, StateVAE, VAEConfig, save_checkpoint
+    from rl_agent.config import TrainConfig
+    from rl_agent.train import train
+
+    out = tmp_path_factory.mktemp("loop")
+    torch.manual_seed(0)
+    c = VAEConfig(kind="action", image_size=32, in_channels=3, latent_dim=8, channels=(8, 16, 16), action_dim=2,
+                  action_hidden=16)
+    save_checkpoint(out / "vae.pt", StateVAE(c), ActionVAE(c))
+    tc = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(out / "vae.pt"), reward="state-similarity",
+                     max_steps=5, total_steps=64, n_envs=1, n_steps=32, batch_size=32, n_epochs=1, eval_episodes=0)
+    train(tc, out / "policy", progress=False, subprocess_envs=False)
+    return out
+
+
+def _demo(args, timeout=240):
+    return subprocess.run(CLI + ["demo", *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+
+
+def test_three_processes_close_the_visual_loop_in_any_order(tiny_models, tmp_path):
+    out = tmp_path / "demo"
+    r = _demo(["--world", "reacher", "--vae", str(tiny_models / "vae.pt"), "--policy", str(tiny_models / "policy"),
+               "--episodes", "2", "--out", str(out), "--order", "agent,perception,sim",
+               "--namespace", f"/vl{os.getpid()}"])
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "episodes ended at the goal (state space)" in r.stdout
+    assert "latent distance" in r.stdout and "reward" in r.stdout  # the live lines
+    results = json.loads((out / "results.json").read_text())
+    assert len(results["episodes"]) == 2 and all(e["steps"] == 4 for e in results["episodes"])  # max_steps 5
+    assert all(e["final_latent_distance"] is not None for e in results["episodes"])
+    assert (out / "strip.png").stat().st_size > 1000
+    from rosbags.rosbag2 import Reader
+
+    with Reader(out / "bag") as reader:  # a complete bag other tools read
+        topics = {c.topic.rsplit("/", 1)[-1] for c in reader.connections}
+        counts = {}
+        for conn, _, _ in reader.messages():
+            counts[conn.topic.rsplit("/", 1)[-1]] = counts.get(conn.topic.rsplit("/", 1)[-1], 0) + 1
+    assert {"latent", "reward", "cell_state", "joint_shift", "image_raw"} <= topics, topics
+    assert counts["joint_shift"] >= 8 and counts["reward"] >= 8  # 2 episodes x 4 commands, a reward per step
+
+
+def test_a_process_that_dies_stops_the_others_and_is_named(tiny_models, tmp_path):
+    bad = tmp_path / "bad_policy"
+    bad.mkdir()
+    (bad / "model.zip").write_bytes(b"not a zip")
+    r = _demo(["--world", "reacher", "--vae", str(tiny_models / "vae.pt"), "--policy", str(bad), "--episodes", "1",
+               "--out", str(tmp_path / "demo"), "--namespace", f"/vd{os.getpid()}", "--no-bag"], timeout=120)
+    assert r.returncode == 1
+    assert "agent_node" in r.stderr and "exited with code 2" in r.stderr and "stopping the other processes" in r.stderr
+    assert "cannot load the policy" in r.stderr  # the dead process's own last words
+
+
+def test_launch_file_starts_the_graph_of_the_orchestrator():
+    from kuka_cell.cli import COMMANDS
+    from kuka_cell.graph import visual_loop
+
+    src = (ROOT / "launch" / "visual_loop.launch.py").read_text()
+    ast.parse(src)
+    assert "from kuka_cell.graph import visual_loop" in src and "generate_launch_description" in src
+    executables = {exe for _, exe, _ in COMMANDS.values() if exe}
+    nodes = visual_loop("kuka")
+    assert [n.executable for n in nodes] == ["sim_node", "perception_node", "agent_node"]
+    assert all(n.executable in executables and n.package == "kuka_cell" for n in nodes)
+    assert {k: v for k, v in nodes[0].parameters.items() if k in ("task", "goal", "reach_terminate")} == \
+        {"task": "reach", "goal": "fixed", "reach_terminate": False}
+    setup = (ROOT / "setup.py").read_text()
+    assert "launch/visual_loop.launch.py" in setup  # installed to share/kuka_cell/launch
