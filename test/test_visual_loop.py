@@ -37,11 +37,17 @@ def _demo(args, timeout=240):
     return subprocess.run(CLI + ["demo", *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT)
 
 
-def test_three_processes_close_the_visual_loop_in_any_order(tiny_models, tmp_path):
-    out = tmp_path / "demo"
+@pytest.fixture(scope="module")
+def demo_run(tiny_models):
+    out = tiny_models / "demo"
     r = _demo(["--world", "reacher", "--vae", str(tiny_models / "vae.pt"), "--policy", str(tiny_models / "policy"),
                "--episodes", "2", "--out", str(out), "--order", "agent,perception,sim",
                "--namespace", f"/vl{os.getpid()}"])
+    return r, out
+
+
+def test_three_processes_close_the_visual_loop_in_any_order(demo_run):
+    r, out = demo_run
     assert r.returncode == 0, r.stdout + r.stderr
     assert "episodes ended at the goal (state space)" in r.stdout
     assert "latent distance" in r.stdout and "reward" in r.stdout  # the live lines
@@ -86,3 +92,59 @@ def test_launch_file_starts_the_graph_of_the_orchestrator():
         {"task": "reach", "goal": "fixed", "reach_terminate": False}
     setup = (ROOT / "setup.py").read_text()
     assert "launch/visual_loop.launch.py" in setup  # installed to share/kuka_cell/launch
+
+
+def test_replaying_the_demo_bag_into_perception_gives_the_live_latents_and_rewards(demo_run, tiny_models, ros):
+    """kuka-cell bag-play of a recorded run into perception_node: the same latents and rewards (1e-5) as live."""
+    import numpy as np
+    from conftest import spin_until
+    from kuka_cell_msgs.msg import LatentState, Reward
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rosbags.rosbag2 import Reader
+
+    from kuka_cell import contract
+    from kuka_cell.bag.common import typestore
+    from kuka_cell.bag.play import Player
+    from perception_vae.perception_node import PerceptionNode
+
+    r, out = demo_run
+    assert r.returncode == 0, r.stderr
+    store = typestore()
+    live = {}
+    with Reader(out / "bag") as reader:
+        ns = next(c.topic for c in reader.connections if c.topic.endswith("/latent")).rsplit("/", 1)[0]
+        for conn, _, raw in reader.messages():
+            if conn.topic.endswith(("/latent", "/reward")):
+                m = store.deserialize_cdr(bytes(raw), conn.msgtype)
+                key = (m.header.stamp.sec, m.header.stamp.nanosec)
+                live.setdefault(conn.topic.rsplit("/", 1)[-1], {})[key] = m
+    context, executor = ros
+    node = PerceptionNode(context=context, namespace="/replay",
+                          parameter_overrides=[Parameter("checkpoint", value=str(tiny_models / "vae.pt"))])
+    got = {"latent": {}, "reward": {}}
+    watch = Node("watch", context=context, namespace="/replay")
+    watch.create_subscription(LatentState, "latent", lambda m: got["latent"].__setitem__(
+        (m.header.stamp.sec, m.header.stamp.nanosec), m), contract.RELIABLE)
+    watch.create_subscription(Reward, "reward", lambda m: got["reward"].__setitem__(
+        (m.header.stamp.sec, m.header.stamp.nanosec), m), contract.RELIABLE)
+    topics = [f"{ns}/camera/image_raw", f"{ns}/goal/camera/image_raw", f"{ns}/cell_state"]
+    player = Player(Node("bag_play", context=context), str(out / "bag"), topics=topics,
+                    remap={t: t.replace(ns, "/replay") for t in topics})
+    for n in (node, watch, player.node):
+        executor.add_node(n)
+    assert player.wait_for_subscribers(executor, 10.0)
+    assert spin_until(executor, lambda: node.pub_latent.get_subscription_count() > 0
+                      and node.pub_reward.get_subscription_count() > 0)
+    player.play(executor, timing="lockstep")
+    player.close()
+    assert spin_until(executor, lambda: set(live["latent"]) <= set(got["latent"]), 15.0), \
+        (len(live["latent"]), len(got["latent"]))
+    for key, m in live["latent"].items():
+        assert np.max(np.abs(np.asarray(got["latent"][key].mean) - np.asarray(m.mean))) <= 1e-5
+        assert got["latent"][key].model_id == m.model_id
+    common = set(live["reward"]) & set(got["reward"])
+    assert len(common) >= len(live["reward"]) - 1  # (a goal that arrives after the first images: no reward yet)
+    for key in common:
+        assert abs(got["reward"][key].reward - live["reward"][key].reward) <= 1e-5
+        assert abs(got["reward"][key].distance - live["reward"][key].distance) <= 1e-5
