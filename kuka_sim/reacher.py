@@ -32,6 +32,34 @@ ELBOW_LIMIT = 3.0
 LINK = 0.1
 TIP = 0.11
 FIXED_GOAL = (0.0, 1.0)
+# What the camera sees (the arm is kinematic: geometry and colour are for the pictures only). pybullet_data's
+# reacher.xml draws 1 cm capsules that the TinyRenderer shows grey on a white-and-blue floor: in 128x128 images
+# the arm covered about 2% of the pixels and the VAEs of session 4 learned to draw the floor without it. The
+# links are drawn 2.2 cm thick in two strong colours (the VAE can tell the base link from the elbow link), and
+# the fingertip as a 2.5 cm sphere.
+LINK_RADIUS, TIP_RADIUS = 0.022, 0.025
+COLOURS = {"link0": (0.85, 0.1, 0.1, 1.0), "link1": (0.1, 0.1, 0.1, 1.0), "fingertip": (0.1, 0.75, 0.2, 1.0)}
+
+
+def visible_mjcf() -> str:
+    """pybullet_data's reacher.xml with the thicker links (written once to the cache folder)."""
+    import hashlib
+
+    from .lowpoly import cache_root
+
+    text = open(os.path.join(pybullet_data.getDataPath(), "mjcf/reacher.xml")).read()
+    for name in ("link0", "link1"):
+        text = text.replace(f'name="{name}" rgba="0.0 0.4 0.6 1" size=".01"', f'name="{name}" rgba="0.0 0.4 0.6 1" '
+                            f'size="{LINK_RADIUS}"')
+    text = text.replace('name="fingertip" pos="0 0 0" rgba="0.0 0.8 0.6 1" size=".01"',
+                        f'name="fingertip" pos="0 0 0" rgba="0.0 0.8 0.6 1" size="{TIP_RADIUS}"')
+    path = cache_root() / f"reacher-{hashlib.sha256(text.encode()).hexdigest()[:12]}.xml"
+    if not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(text)
+        tmp.replace(path)
+    return str(path)
 
 
 def wrap(angle):
@@ -65,13 +93,17 @@ class ReacherCell(CellBase):
 
     def _build_episode(self) -> None:
         c = self.client
-        bodies = c.loadMJCF(os.path.join(pybullet_data.getDataPath(), "mjcf/reacher.xml"))
+        bodies = c.loadMJCF(visible_mjcf())
         joints = {}  # joint name -> (body, index)
         for b in bodies:
             for j in range(c.getNumJoints(b)):
                 joints[c.getJointInfo(b, j)[1].decode()] = (b, j)
         self.body = joints["joint0"][0]
         self.joints = {name: j for name, (b, j) in joints.items() if b == self.body}
+        for j in range(c.getNumJoints(self.body)):
+            link = c.getJointInfo(self.body, j)[12].decode()
+            if link in ("body0", "body1", "fingertip"):
+                c.changeVisualShape(self.body, j, rgbaColor=COLOURS[{"body0": "link0", "body1": "link1"}.get(link, link)])
         # the original task's target ball hides inside the root cylinder: the goal is an image
         for name in ("target_x", "target_y"):
             c.resetJointState(*joints[name], 0.0)
