@@ -103,7 +103,7 @@ def one_round(kind: str, checkpoint: str, steps: int, world: str, tag: str) -> f
     try:
         wait(lambda: got["step"] >= 1 and pub.get_subscription_count() > 0, 120.0)
         wait(lambda: (kind == "images" and len(got["images"]) == len(cams)) or (kind == "reward" and got["reward"] >= 1),
-             120.0)  # the late-subscriber re-send of step 1 (and, with perception, its first encode)
+             120.0)  # the late-subscriber re-send of step 1 (and, with perception, its first reward)
         t0 = None
         for i in range(steps + 5):  # 5 warm-up steps
             if i == 5:

@@ -7,7 +7,10 @@ Thin node: messages <-> numpy; pairing, encoding and the reward live in
 ``cell_state`` (for each stamp's step). For every stamp whose images are all there it
 publishes one ``latent`` (the encoder mean, ``model_id`` = checkpoint digest) and, once a
 goal has been seen, one ``reward`` (-||z - z_goal||^2 and the distance), both with the
-images' stamp and step. A new goal pair changes the reward from the next observation on.
+images' stamp and step (images that arrive before their step's ``cell_state`` wait for it;
+0 when there is no cell_state publisher, e.g. a bag of images only). A new goal pair changes
+the reward from the next observation on; an observation encoded before any goal gets its
+reward when the first goal arrives.
 Malformed images, images that do not fit the checkpoint, unpaired or stale images and
 observations before any goal are counted and logged once per burst; nothing is published
 from them (no reward without a goal).
@@ -33,6 +36,8 @@ SPECS = [
     ParamSpec("checkpoint", "", "VAE checkpoint (kuka-cell train-vae); empty: the bundled one for world"),
     ParamSpec("world", "kuka", "which cameras to pair when checkpoint is empty", choices=("kuka", "reacher")),
     ParamSpec("device", "cpu", "torch device of the encoder", choices=("cpu", "cuda")),
+    ParamSpec("torch_threads", 1, "torch CPU threads of the encoder (1: measured 1.4 ms per Kuka encode beside a busy "
+              "process, 160 ms with torch's default of one thread per core)", min=1, max=256, read_only=True),
     ParamSpec("queue_size", 8, "stamps kept while waiting for the other camera (older ones are dropped, counted)",
               min=1, max=1000),
 ]
@@ -44,6 +49,9 @@ class PerceptionNode(Node):
     def __init__(self, **kwargs):
         super().__init__("perception_node", **kwargs)
         p = self.params = declare(self, SPECS)
+        import torch
+
+        torch.set_num_threads(p["torch_threads"])
         path = Path(p["checkpoint"]) if p["checkpoint"] else BUNDLED[6 if p["world"] == "kuka" else 3]
         if not p["checkpoint"] and not path.exists():
             raise ValueError(f"no bundled VAE for the {p['world']} world at {path}; pass -p checkpoint:=MODEL.pt")
@@ -60,6 +68,8 @@ class PerceptionNode(Node):
         self.pairing = Pairing(self.cameras, p["queue_size"])
         self.goal_pairing = Pairing(self.cameras, 4)
         self.z_goal = None
+        self._pending = None  # (z, header, stamp) of an encoded pair whose cell_state has not arrived yet
+        self._unrewarded = None  # (z, header, step) of the latest observation, published before any goal
         self.steps: OrderedDict[tuple[int, int], int] = OrderedDict()
         self.counts = Counter()
         self._burst: Counter = Counter()
@@ -82,9 +92,14 @@ class PerceptionNode(Node):
             self.get_logger().warning(f"{why} (further '{kind}' problems are counted until an observation is encoded)")
 
     def _on_state(self, msg: CellState) -> None:
-        self.steps[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = int(msg.step)
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        self.steps[stamp] = int(msg.step)
         while len(self.steps) > 256:
             self.steps.popitem(last=False)
+        if self._pending is not None and self._pending[2] == stamp:  # its images came first: now it has its step
+            z, header, _ = self._pending
+            self._pending = None
+            self._emit(z, header, int(msg.step))
 
     def _on_image(self, cam: str, msg: Image, goal: bool) -> None:
         try:
@@ -106,22 +121,40 @@ class PerceptionNode(Node):
         if goal:
             self.z_goal = z
             self.get_logger().info("new goal images: the reward changes from the next observation on")
+            if self._unrewarded is not None:  # the latest observation came before any goal: its reward now
+                self._publish_reward(*self._unrewarded)
+                self._unrewarded = None
             return
         for kind in list(self._burst):
             if self._burst[kind] > 1:
                 self.get_logger().info(f"{self._burst[kind]} '{kind}' problems in that burst")
         self._burst.clear()
-        step = self.steps.get(stamp, 0)
+        if self._pending is not None:  # a newer pair: the older one's cell_state is not coming
+            self._emit(self._pending[0], self._pending[1], 0)
+            self._pending = None
+        if stamp not in self.steps and self.count_publishers(contract.CELL_STATE) > 0:
+            # the images beat their cell_state here (two topics, no order between them): wait for it, so the
+            # latent carries its step (an agent matches latents to cell_state by stamp, either way)
+            self._pending = (z, msg.header, stamp)
+            return
+        self._emit(z, msg.header, self.steps.get(stamp, 0))
+
+    def _emit(self, z, header, step: int) -> None:
         latent = LatentState(step=step, model_id=self.encoder.model_id)
-        latent.header.stamp, latent.header.frame_id = msg.header.stamp, msg.header.frame_id
+        latent.header = header
         latent.mean = convert.float32s(z)
         self.pub_latent.publish(latent)
         self.counts["encoded"] += 1
         if self.z_goal is None:
+            self._unrewarded = (z, header, step)
             return self._problem("no_goal", "no goal images yet: latents are published, rewards are not")
+        self._unrewarded = None
+        self._publish_reward(z, header, step)
+
+    def _publish_reward(self, z, header, step: int) -> None:
         r, d = reward(z, self.z_goal)
         out = Reward(step=step, reward=r, distance=d)
-        out.header.stamp, out.header.frame_id = msg.header.stamp, msg.header.frame_id
+        out.header = header
         self.pub_reward.publish(out)
 
 

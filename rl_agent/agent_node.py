@@ -65,6 +65,9 @@ class AgentNode(Node):
     def __init__(self, **kwargs):
         super().__init__("agent_node", **kwargs)
         self.params = declare(self, SPECS)
+        import torch
+
+        torch.set_num_threads(1)  # a small MLP per step: more threads only contend with the sim and perception
         self.core: AgentCore | None = None
         self.input = self.params["input"]
         if self.params["policy"]:

@@ -87,16 +87,18 @@ def test_node_publishes_one_latent_and_reward_per_pair_with_its_stamp(ros, tiny_
     lat = cams.latents[0]
     assert lat.header.stamp.sec == 1 and len(lat.mean) == 8 and lat.model_id == node.encoder.model_id
     assert cams.rewards == [] and node.counts["no_goal"] == 1  # no goal yet: no reward
-    cams.send(2, (10, 20), goal=True)
-    assert spin_until(executor, lambda: node.z_goal is not None, 10.0)
+    cams.send(2, (10, 20), goal=True)  # the first goal: the waiting observation (stamp 1) gets its reward now
+    assert spin_until(executor, lambda: node.z_goal is not None and len(cams.rewards) == 1, 10.0)
+    assert cams.rewards[0].header.stamp.sec == 1 and cams.rewards[0].reward == 0.0  # the same images as the goal
     cams.send(3, (10, 20))  # the goal itself: reward 0
-    assert spin_until(executor, lambda: len(cams.rewards) == 1, 10.0)
-    assert cams.rewards[0].header.stamp.sec == 3 and cams.rewards[0].reward == 0.0
+    assert spin_until(executor, lambda: len(cams.rewards) == 2, 10.0)
+    assert cams.rewards[1].header.stamp.sec == 3 and cams.rewards[1].reward == 0.0
     np.testing.assert_array_equal(np.asarray(cams.latents[1].mean), node.z_goal)
     cams.send(4, (200, 30))
-    assert spin_until(executor, lambda: len(cams.rewards) == 2, 10.0)
-    assert cams.rewards[1].reward < 0 and cams.rewards[1].distance > 0
-    assert cams.rewards[1].reward == pytest.approx(-cams.rewards[1].distance ** 2)
+    assert spin_until(executor, lambda: len(cams.rewards) == 3, 10.0)
+    assert cams.rewards[2].reward < 0 and cams.rewards[2].distance > 0
+    assert cams.rewards[2].reward == pytest.approx(-cams.rewards[2].distance ** 2)
+    assert len(cams.latents) == 3 and len(cams.rewards) == 3  # exactly one of each per observation
 
 
 def test_bad_images_are_counted_and_never_published(ros, tiny_vae):
@@ -140,3 +142,31 @@ def test_a_checkpoint_for_another_camera_layout_is_refused_at_start_up(ros, tmp_
         PerceptionNode(context=ros[0], parameter_overrides=[Parameter("checkpoint", value=str(path))])
     with pytest.raises(ValueError, match="no checkpoint at"):
         PerceptionNode(context=ros[0], parameter_overrides=[Parameter("checkpoint", value=str(tmp_path / "none.pt"))])
+
+
+def test_images_before_their_cell_state_wait_for_its_step(ros, tiny_vae):
+    from builtin_interfaces.msg import Time
+    from kuka_cell_msgs.msg import CellState
+
+    from kuka_cell import contract
+    from perception_vae.perception_node import PerceptionNode
+
+    context, executor = ros
+    node = PerceptionNode(context=context, namespace="/order",
+                          parameter_overrides=[Parameter("checkpoint", value=str(tiny_vae))])
+    cams = Cameras(context, "/order")
+    state_pub = cams.node.create_publisher(CellState, "cell_state", contract.LATCHED)
+    executor.add_node(node)
+    executor.add_node(cams.node)
+    assert spin_until(executor, lambda: all(p.get_subscription_count() > 0 for p in cams.pubs.values())
+                      and state_pub.get_subscription_count() > 0 and node.pub_latent.get_subscription_count() > 0)
+    cams.send(5, (10, 20))  # the images first ...
+    spin_until(executor, lambda: False, 0.3)
+    assert cams.latents == []  # ... wait for their step
+    state_pub.publish(CellState(step=7, header=type(CellState().header)(stamp=Time(sec=5))))
+    assert spin_until(executor, lambda: len(cams.latents) == 1, 10.0)
+    assert cams.latents[0].step == 7 and cams.latents[0].header.stamp.sec == 5
+    cams.send(6, (1, 2))  # no cell_state for 6, then a newer pair: 6 goes out with step 0 rather than never
+    cams.send(8, (3, 4))
+    assert spin_until(executor, lambda: len(cams.latents) == 2, 10.0)
+    assert cams.latents[1].header.stamp.sec == 6 and cams.latents[1].step == 0
