@@ -14,6 +14,12 @@ exactly the observations and rewards of the in-process ``CellEnv`` (tested).
   (``kuka-cell train-agent --cells N``); ``--attach /a /b`` uses cells that already run.
 
 The cells must run in lockstep with ``auto_reset:=false`` (the env resets them itself).
+
+**Latents** (``latent=True``, the visual loop): the observation is the ``latent`` that a
+``perception_node`` beside the cell publishes (matched to ``cell_state`` by stamp), the
+state-similarity reward is that node's ``reward`` (or, ``hand-crafted``, ``cell_state``'s),
+and Reacher cells get ``joint_shift``. ``launch_cells`` then starts one perception_node per
+cell with the VAE checkpoint. The same policy trains in-process (rl_agent.visual) or here.
 """
 from __future__ import annotations
 
@@ -37,8 +43,8 @@ class GraphError(RuntimeError):
 class CellClient:
     """Topics and the reset service of one cell (namespace), on a shared client node."""
 
-    def __init__(self, node, namespace: str):
-        from kuka_cell_msgs.msg import CellState, Features, GripperShift
+    def __init__(self, node, namespace: str, latent: bool = False, world: str = "kuka"):
+        from kuka_cell_msgs.msg import CellState, Features, GripperShift, JointShift, LatentState, Reward
         from kuka_cell_msgs.srv import ResetCell
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -50,9 +56,20 @@ class CellClient:
         obs_qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.features: dict[tuple[int, int], np.ndarray] = {}
         self.states: dict[tuple[int, int], object] = {}
-        node.create_subscription(Features, f"{ns}/{contract.FEATURES}", self._on_features, obs_qos)
+        self.latent, self.world = latent, world
+        self.latents: dict[tuple[int, int], np.ndarray] = {}  # by stamp
+        self.rewards: dict[tuple[int, int], float] = {}  # by stamp
+        if latent:
+            node.create_subscription(LatentState, f"{ns}/{contract.LATENT}", self._on_latent, obs_qos)
+            node.create_subscription(Reward, f"{ns}/{contract.REWARD}", self._on_reward, obs_qos)
+        else:
+            node.create_subscription(Features, f"{ns}/{contract.FEATURES}", self._on_features, obs_qos)
         node.create_subscription(CellState, f"{ns}/{contract.CELL_STATE}", self._on_state, obs_qos)
-        self.pub = node.create_publisher(GripperShift, f"{ns}/{contract.GRIPPER_SHIFT}", contract.RELIABLE)
+        if world == "reacher":
+            self.pub = node.create_publisher(JointShift, f"{ns}/{contract.JOINT_SHIFT}", contract.RELIABLE)
+        else:
+            self.pub = node.create_publisher(GripperShift, f"{ns}/{contract.GRIPPER_SHIFT}", contract.RELIABLE)
+        self.JointShift = JointShift
         self.reset_client = node.create_client(ResetCell, f"{ns}/{contract.RESET_SERVICE}")
         self.GripperShift, self.ResetCell = GripperShift, ResetCell
         self.episode_id = 0
@@ -68,24 +85,52 @@ class CellClient:
         if len(self.states) > 64:
             self.states.pop(next(iter(self.states)))
 
+    def _on_latent(self, msg) -> None:
+        self.latents[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = np.asarray(msg.mean, dtype=np.float32)
+        if len(self.latents) > 64:
+            self.latents.pop(next(iter(self.latents)))
+
+    def _on_reward(self, msg) -> None:
+        self.rewards[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = float(msg.reward)
+        if len(self.rewards) > 64:
+            self.rewards.pop(next(iter(self.rewards)))
+
+    @staticmethod
+    def _stamp(state) -> tuple[int, int]:
+        return (state.header.stamp.sec, state.header.stamp.nanosec)
+
     def ready(self, key) -> bool:
-        return key in self.features and key in self.states
+        if key not in self.states:
+            return False
+        if self.latent:
+            stamp = self._stamp(self.states[key])
+            return stamp in self.latents and stamp in self.rewards
+        return key in self.features
 
     def send(self, shift: np.ndarray) -> tuple[int, int]:
-        msg = self.GripperShift(step=self.step, dx=float(shift[0]), dy=float(shift[1]), dz=float(shift[2]),
-                                dyaw=float(shift[3]))
+        if self.world == "reacher":
+            msg = self.JointShift(step=self.step, shifts=[float(shift[0]), float(shift[1])])
+        else:
+            msg = self.GripperShift(step=self.step, dx=float(shift[0]), dy=float(shift[1]), dz=float(shift[2]),
+                                    dyaw=float(shift[3]))
         self.pub.publish(msg)
         return (self.episode_id, self.step + 1)
 
     def take(self, key):
+        """(observation, cell_state, latent reward or None) of step ``key``."""
         self.episode_id, self.step = key
-        return self.features[key], self.states[key]
+        state = self.states[key]
+        if self.latent:
+            stamp = self._stamp(state)
+            return self.latents[stamp], state, self.rewards[stamp]
+        return self.features[key], state, None
 
 
 class GraphCells:
     """One client node and executor over the cells in ``namespaces``."""
 
-    def __init__(self, namespaces: list[str], timeout: float = 20.0, context=None, executor=None):
+    def __init__(self, namespaces: list[str], timeout: float = 20.0, context=None, executor=None,
+                 latent: bool = False, world: str = "kuka"):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
@@ -98,7 +143,7 @@ class GraphCells:
         self.executor = executor or SingleThreadedExecutor(context=context)
         self.node = Node("graph_env", context=context)
         self.executor.add_node(self.node)
-        self.cells = [CellClient(self.node, ns) for ns in namespaces]
+        self.cells = [CellClient(self.node, ns, latent, world) for ns in namespaces]
         self.timeout = timeout
 
     def spin_until(self, predicate, what: str) -> None:
@@ -119,7 +164,8 @@ class GraphCells:
         c = self.cells[index]
         req = c.ResetCell.Request(task=env_kwargs.get("task", ""), layout=env_kwargs.get("layout", ""),
                                   tower_height=int(env_kwargs.get("tower_height", 0)),
-                                  observation_space=env_kwargs.get("observation_space", ""))
+                                  observation_space="" if env_kwargs.get("observation_space") == "images"
+                                  else env_kwargs.get("observation_space", ""))
         if seed is not None:
             req.use_seed, req.seed = True, int(seed)
         self.spin_until(c.reset_client.service_is_ready, f"reset service of {c.namespace}")
@@ -145,21 +191,27 @@ class GraphCells:
             self.context.destroy()
 
 
-def _outcome(state, features: np.ndarray, size: int):
+REACH_TOLERANCE = {"kuka": 0.025, "reacher": 0.02}  # the cells' defaults (reach_tolerance, reacher_success_tolerance)
+
+
+def _outcome(state, features: np.ndarray, size: int, latent_reward: float | None = None):
     status = int(state.status)
     terminated = status in (STATUS_SUCCESS, STATUS_FAILURE)
     truncated = status == STATUS_TRUNCATED
     info = {"status": {0: "running", 1: "success", 2: "failure", 3: "truncated"}[status],
             "reason": state.status_reason, "step": int(state.step), "block_displacement": state.block_displacement,
             "seed": int(state.seed), "episode_id": int(state.episode_id)}
+    if state.task == "reach":  # the state-space test of the in-process cell's info["at_goal"]
+        g, p = state.goal, state.gripper_pose.position
+        info["at_goal"] = bool(np.linalg.norm([p.x - g.x, p.y - g.y, p.z - g.z]) <= REACH_TOLERANCE[state.world])
     if terminated or truncated:
-        success = status == STATUS_SUCCESS
+        success = status == STATUS_SUCCESS or bool(truncated and info.get("at_goal", False))
         disp = float(state.block_displacement)
         info["episode_metrics"] = {"success": success, "trace": int(state.step) - 1, "displacement": disp,
                                    "displacement_success": disp if success else None}
     obs = np.zeros(size, dtype=np.float32)
     obs[: features.size] = features  # ``all`` padded as in rl_agent.envs.PadBlocks
-    return obs, float(state.reward), terminated, truncated, info
+    return obs, float(state.reward if latent_reward is None else latent_reward), terminated, truncated, info
 
 
 def _obs_size(env_kwargs: dict, all_max_blocks: int) -> int:
@@ -188,7 +240,7 @@ class GraphEnv(gym.Env):
         super().reset(seed=seed)
         if seed is None:
             seed = int(self.np_random.integers(0, 2**63 - 1))
-        (features, state), _ = self.graph.reset(0, seed, self.env_kwargs)
+        (features, state, _), _ = self.graph.reset(0, seed, self.env_kwargs)
         obs, _, _, _, info = _outcome(state, features, self.size)
         return obs, info
 
@@ -197,7 +249,7 @@ class GraphEnv(gym.Env):
         shift = np.clip(np.asarray(action, dtype=np.float64).reshape(-1), -1.0, 1.0) * self.action_scale
         key = c.send(shift)
         self.graph.spin_until(lambda: c.ready(key), f"step {key[1]} of episode {key[0]} from {c.namespace}")
-        features, state = c.take(key)
+        features, state, _ = c.take(key)
         return _outcome(state, features, self.size)
 
     def close(self):
@@ -205,21 +257,28 @@ class GraphEnv(gym.Env):
             self.graph.close()
 
 
-def graph_vec_env(namespaces: list[str], env_kwargs: dict, all_max_blocks: int = 19, timeout: float = 20.0):
-    """An SB3 VecEnv over the cells (imported lazily: SB3 is only needed for training)."""
+def graph_vec_env(namespaces: list[str], env_kwargs: dict, all_max_blocks: int = 19, timeout: float = 20.0,
+                  latent: dict | None = None):
+    """An SB3 VecEnv over the cells (imported lazily: SB3 is only needed for training).
+
+    ``latent`` = ``{"dim": latent_dim, "reward": "state-similarity"|"hand-crafted"}`` observes the cells'
+    perception_node latents instead of their features (see the module docstring)."""
     from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
     class GraphVecEnv(VecEnv):
         """N cells stepped in parallel: every command goes out, then all answers are awaited."""
 
         def __init__(self):
-            self.graph = GraphCells(namespaces, timeout)
+            world = env_kwargs.get("world", "kuka")
+            self.graph = GraphCells(namespaces, timeout, latent=latent is not None, world=world)
             self.env_kwargs = dict(env_kwargs)
-            self.size = _obs_size(self.env_kwargs, all_max_blocks)
+            self.size = int(latent["dim"]) if latent else _obs_size(self.env_kwargs, all_max_blocks)
+            self.latent_reward = bool(latent) and latent.get("reward") == "state-similarity"
+            n_act = len(DEFAULT_SCALE[world])
             super().__init__(len(namespaces), spaces.Box(-np.inf, np.inf, (self.size,), dtype=np.float32),
-                             spaces.Box(-1.0, 1.0, (4,), dtype=np.float32))
+                             spaces.Box(-1.0, 1.0, (n_act,), dtype=np.float32))
             self.graph.wait_for_cells()
-            self.action_scale = np.asarray(DEFAULT_SCALE["kuka"], dtype=np.float64)
+            self.action_scale = np.asarray(DEFAULT_SCALE[world], dtype=np.float64)
             self._actions = None
             self._rng = np.random.default_rng()
 
@@ -235,7 +294,7 @@ def graph_vec_env(namespaces: list[str], env_kwargs: dict, all_max_blocks: int =
                 self._rng = np.random.default_rng(self._seeds[0])
             obs = np.zeros((self.num_envs, self.size), dtype=np.float32)
             for i in range(self.num_envs):
-                (features, state), _ = self.graph.reset(i, self._seed_for(i), self.env_kwargs)
+                (features, state, _), _ = self.graph.reset(i, self._seed_for(i), self.env_kwargs)
                 obs[i] = _outcome(state, features, self.size)[0]
             self._reset_seeds()
             return obs
@@ -253,13 +312,13 @@ def graph_vec_env(namespaces: list[str], env_kwargs: dict, all_max_blocks: int =
             dones = np.zeros(self.num_envs, dtype=bool)
             infos = []
             for i, (c, k) in enumerate(zip(self.graph.cells, keys)):
-                features, state = c.take(k)
-                o, r, term, trunc, info = _outcome(state, features, self.size)
+                features, state, lr = c.take(k)
+                o, r, term, trunc, info = _outcome(state, features, self.size, lr if self.latent_reward else None)
                 rewards[i], dones[i] = r, term or trunc
                 if dones[i]:
                     info["terminal_observation"] = o
                     info["TimeLimit.truncated"] = trunc and not term
-                    (features, state), _ = self.graph.reset(i, self._seed_for(i), self.env_kwargs)
+                    (features, state, _), _ = self.graph.reset(i, self._seed_for(i), self.env_kwargs)
                     o = _outcome(state, features, self.size)[0]
                 obs[i] = o
                 infos.append(info)
@@ -288,18 +347,27 @@ def graph_vec_env(namespaces: list[str], env_kwargs: dict, all_max_blocks: int =
     return GraphVecEnv()
 
 
-def launch_cells(n: int, env_kwargs: dict, prefix: str = "/cell") -> tuple[list[str], list[subprocess.Popen]]:
-    """Start n sim_node processes (lockstep, auto_reset off, no images) in namespaces prefix1..prefixN."""
+def launch_cells(n: int, env_kwargs: dict, prefix: str = "/cell", vae: str | None = None
+                 ) -> tuple[list[str], list[subprocess.Popen]]:
+    """Start n sim_node processes (lockstep, auto_reset off) in namespaces prefix1..prefixN: without images,
+    or, with ``vae``, with images and a perception_node beside each (the visual loop)."""
     names, procs = [], []
-    params = {k: v for k, v in env_kwargs.items() if k in ("task", "layout", "tower_height", "observation_space",
-                                                            "lam", "max_steps")}
+    keys = ("world", "task", "layout", "tower_height", "observation_space", "lam", "max_steps", "goal",
+            "reach_distance", "reach_terminate", "reacher_reward", "image_size")
+    params = {k: v for k, v in env_kwargs.items() if k in keys}
+    if vae:
+        params["observation_space"] = "none"  # the features topic is not used; the cameras are
     for i in range(1, n + 1):
         ns = f"{prefix}{i}"
         args = [sys.executable, "-m", "kuka_sim.sim_node", "--ros-args", "-r", f"__ns:={ns}",
-                "-p", "auto_reset:=false", "-p", "publish_images:=never"]
+                "-p", "auto_reset:=false", "-p", f"publish_images:={'auto' if vae else 'never'}"]
         for k, v in params.items():
-            args += ["-p", f"{k}:={v}"]
+            args += ["-p", f"{k}:={str(v).lower() if isinstance(v, bool) else v}"]
         procs.append(subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
+        if vae:
+            procs.append(subprocess.Popen([sys.executable, "-m", "perception_vae.perception_node", "--ros-args",
+                                           "-r", f"__ns:={ns}", "-p", f"checkpoint:={vae}"],
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
         names.append(ns)
     return names, procs
 

@@ -129,12 +129,23 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
         from .graph_env import graph_vec_env, launch_cells
 
         names = list(attach or [])
+        kwargs, latent = c.env_kwargs(), None
+        if c.obs == "latent":  # each cell's perception_node encodes its images (rl_agent.graph_env)
+            if c.goal_conditioned:
+                raise ValueError("goal_conditioned policies train in-process only (perception_node publishes no "
+                                 "goal latent)")
+            from perception_vae.model import load_checkpoint
+
+            from .visual import vae_env_kwargs
+
+            kwargs = vae_env_kwargs(kwargs, c.vae)
+            latent = {"dim": load_checkpoint(c.vae)[0].config.latent_dim, "reward": c.reward}
         if cells:
-            launched, procs = launch_cells(cells, c.env_kwargs())
+            launched, procs = launch_cells(cells, kwargs, vae=c.vae if latent else None)
             names += launched
         n_envs = len(names)
         try:
-            venv = graph_vec_env(names, c.env_kwargs(), c.all_max_blocks)
+            venv = graph_vec_env(names, kwargs, c.all_max_blocks, latent=latent)
         except Exception:
             from .graph_env import stop_cells
 

@@ -108,7 +108,7 @@ class LatentVecEnv(VecEnvWrapper):
         for i in everyone:
             infos[i]["latent_distance"] = float(dist[i])
         for i in ended:
-            infos[i]["terminal_observation"] = self._obs(z_prod[i:i + 1], zg_prod[i:i + 1])[0]
+            infos[i]["terminal_observation"] = self._obs(z_prod[i:i + 1], zg_prod[i:i + 1])[0].copy()  # not a view
         if ended:  # the new episodes' first observations (and their new goals)
             z_new, zg_new = self.latents(stacked[ended], ended)
             z_prod[ended], zg_prod[ended] = z_new, zg_new
@@ -118,6 +118,17 @@ class LatentVecEnv(VecEnvWrapper):
         if self._goal_img[i] is not None and np.array_equal(self._goal_img[i], goal_img):
             return self._goal_z[i]
         return self.encoder.encode_batch(goal_img[None])[0]  # a goal seen once (an ended episode's)
+
+
+def resolve_vae(path) -> str:
+    """A policy card's VAE path: as given when it exists, else relative to the repository (bundled models)."""
+    from pathlib import Path
+
+    p = Path(path)
+    if p.exists() or p.is_absolute():
+        return str(p)
+    root = Path(__file__).resolve().parents[1]
+    return str(root / p) if (root / p).exists() else str(p)
 
 
 def vae_env_kwargs(env_kwargs: dict, checkpoint) -> dict:

@@ -34,10 +34,10 @@ def run_episodes(policy, distance: float, episodes: int, seed: int = 0, env_over
     from kuka_sim.envs import CellEnv
     from perception_vae.perception import Encoder
 
-    from .visual import vae_env_kwargs
+    from .visual import resolve_vae, vae_env_kwargs
 
     cfg = policy.card["config"]
-    vae = cfg["vae"]
+    vae = resolve_vae(cfg["vae"])
     kwargs = vae_env_kwargs({**policy.env_kwargs, "reach_distance": float(distance), "reach_terminate": False,
                              **(env_overrides or {})}, vae)
     enc = Encoder(vae)

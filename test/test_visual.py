@@ -20,13 +20,13 @@ def reacher_vae(tmp_path_factory):
     return path
 
 
-def _latent_env(vae, n=2, **kw):
+def _latent_env(vae, n=2, max_steps=4, **kw):
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from rl_agent.visual import LatentVecEnv, vae_env_kwargs, visual_factory
 
     c = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(vae), reward="state-similarity",
-                    max_steps=4, **kw)
+                    max_steps=max_steps, **kw)
     venv = DummyVecEnv([visual_factory(vae_env_kwargs(c.env_kwargs(), vae), ignore_sigint=False) for _ in range(n)])
     venv.seed(3)
     return LatentVecEnv(venv, vae, c.reward, c.goal_conditioned), venv
@@ -127,3 +127,40 @@ def test_reproduce_table_4_2_without_vaes_says_which_are_missing(tmp_path, capsy
 
     assert main(["table-4.2", "--vaes", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
     assert "reacher-action" in capsys.readouterr().err
+
+
+def test_a_graph_episode_through_perception_node_equals_the_in_process_one(reacher_vae):
+    """The same seed and actions: the latents and state-similarity rewards that sim_node + perception_node publish
+    are the ones rl_agent.visual computes in-process (within float tolerance of two torch configurations)."""
+    from rl_agent.graph_env import graph_vec_env, launch_cells, stop_cells
+    from rl_agent.visual import vae_env_kwargs
+
+    c = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(reacher_vae), reward="state-similarity",
+                    max_steps=4)
+    kwargs = vae_env_kwargs(c.env_kwargs(), reacher_vae)
+    names, procs = launch_cells(1, kwargs, prefix=f"/gl{np.random.randint(1e9)}_", vae=str(reacher_vae))
+    venv = None
+    try:
+        venv = graph_vec_env(names, kwargs, latent={"dim": 8, "reward": "state-similarity"}, timeout=60.0)
+        venv.seed(5)
+        local, _ = _latent_env(reacher_vae, n=1, max_steps=4)
+        local.seed(5)
+        actions = np.random.default_rng(0).uniform(-1, 1, (3, 1, 2)).astype(np.float32)
+        g_obs, l_obs = venv.reset(), local.reset()
+        np.testing.assert_allclose(g_obs, l_obs, atol=1e-5)
+        for a in actions:
+            g_obs, g_r, g_d, g_i = venv.step(a)
+            l_obs, l_r, l_d, l_i = local.step(a)
+            np.testing.assert_allclose(g_r, l_r, rtol=1e-4, atol=1e-6)
+            assert g_d.tolist() == l_d.tolist()
+            if g_d[0]:
+                np.testing.assert_allclose(g_i[0]["terminal_observation"], l_i[0]["terminal_observation"], atol=1e-5)
+                assert g_i[0]["episode_metrics"]["success"] == l_i[0]["episode_metrics"]["success"]
+            else:
+                np.testing.assert_allclose(g_obs, l_obs, atol=1e-5)
+        assert g_d[0]  # max_steps=4: the third step ended it
+        local.close()
+    finally:
+        if venv is not None:
+            venv.close()
+        stop_cells(procs)
