@@ -7,7 +7,9 @@ and every block's position; Reacher: (cos, sin) of both joints), and reports
 
 - the reconstruction error (mean squared error per pixel in [0, 1]);
 - the latent-structure metrics of ``perception_vae.metrics`` (triplet order, triangle
-  violation rate, Spearman correlation, action alignment);
+  violation rate, Spearman correlation, action alignment); for Kuka also against the arm's
+  state alone (grasp point and yaw), since the full state is dominated by block positions
+  that differ between episodes and that 128x128 pictures barely show;
 
 and writes PNGs: ``reconstructions.png`` (Figure 4.4: originals, then each checkpoint's
 reconstruction) and ``tsne.png`` (Figure 4.5: from one start state every signed unit action
@@ -139,6 +141,9 @@ def main(args=None, prog="kuka-cell eval-vae") -> int:
 
         z = encode_all(model, obs)
         m = all_metrics(z, states, z[pairs[:, 1]] - z[pairs[:, 0]], actions, seed=o.seed)
+        if world == "kuka":  # the arm alone (grasp point and yaw): what a reach goal is about; blocks are small
+            g = all_metrics(z, states[:, :5], seed=o.seed)
+            m.update({f"gripper_{k}": v for k, v in g.items()})
         m.update({"checkpoint": str(path), "kind": c.kind, "world": world, "observations": int(len(obs)),
                   "recon_mse_per_pixel": recon_error(model, obs)})
         results.append(m)
@@ -148,12 +153,15 @@ def main(args=None, prog="kuka-cell eval-vae") -> int:
     _figure_tsne(tsne_panels, o.out / "tsne.png", o.seed)
     (o.out / "metrics.json").write_text(json.dumps(results, indent=2) + "\n")
     lines = ["| checkpoint | world | kind | recon MSE/pixel | triplet order | triangle violations | Spearman | "
-             "action alignment |", "|---|---|---|---|---|---|---|---|"]
+             "action alignment | gripper only: triplet order / triangle violations / Spearman |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         lines.append(f"| {Path(r['checkpoint']).parent.name}/{Path(r['checkpoint']).name} | {r['world']} | {r['kind']} | "
                      f"{r['recon_mse_per_pixel']:.5f} | {r['triplet_order']:.3f} | "
                      f"{r['triangle_violation_rate']:.3f} (of {r['triangle_triplets']}) | {r['spearman']:.3f} | "
-                     f"{r.get('action_alignment', float('nan')):.3f} |")
+                     f"{r.get('action_alignment', float('nan')):.3f} | " +
+                     (f"{r['gripper_triplet_order']:.3f} / {r['gripper_triangle_violation_rate']:.3f} / "
+                      f"{r['gripper_spearman']:.3f} |" if "gripper_spearman" in r else "- |"))
     (o.out / "metrics.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     print(f"eval-vae: wrote {o.out}/metrics.json, metrics.md, reconstructions.png, tsne.png")
