@@ -216,6 +216,36 @@ def write_csv(path: Path, results: list[dict]) -> None:
             w.writerow([r["policy"], r["label"], r["lam"]] + [r["row"][k] for k in keys])
 
 
+def _latent_policies(paths) -> bool:
+    cards = [(p if p.is_dir() else p.parent) / "card.json" for p in paths if str(p) != "scripted"]
+    return bool(cards) and all(c.exists() and json.loads(c.read_text()).get("config", {}).get("obs") == "latent"
+                               for c in cards)
+
+
+def _evaluate_visual(opts) -> int:
+    """Policies that see VAE latents: Table 4.2's columns (rl_agent.visual_eval) at each initial distance."""
+    from .policy import Policy, PolicyError
+    from .reproduce import VISUAL
+    from .thesis import THESIS_TABLE_4_2
+    from .visual_eval import markdown, run_episodes, summarise
+
+    rows = []
+    try:
+        for p in opts.policies:
+            policy = Policy(p)
+            world = policy.env_kwargs.get("world", "kuka")
+            for d in opts.distances or VISUAL["worlds"][world]:
+                for seed in opts.seeds:
+                    rows.append(summarise(f"{world} {p}", d, run_episodes(policy, d, opts.episodes, seed)))
+    except (PolicyError, ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(markdown(rows, THESIS_TABLE_4_2))
+    if opts.json:
+        opts.json.write_text(json.dumps(rows, indent=2) + "\n")
+    return 0
+
+
 def main(args=None, prog="kuka-cell evaluate") -> int:
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
     parser.add_argument("policies", nargs="+", type=Path,
@@ -231,10 +261,15 @@ def main(args=None, prog="kuka-cell evaluate") -> int:
     parser.add_argument("--curves", type=Path, default=None, help="also plot the policies' training curves (PNG)")
     parser.add_argument("--strips", type=Path, default=None,
                         help="also write one policy-execution strip PNG per policy and test cell into this folder")
+    parser.add_argument("--distances", type=float, nargs="+", default=None,
+                        help="policies on VAE latents (reach): initial distances to test (Kuka blocks, Reacher "
+                             "degrees; default Table 4.2's)")
     opts = parser.parse_args(args)
     if opts.episodes < 1:
         print("error: --episodes must be >= 1", file=sys.stderr)
         return 2
+    if _latent_policies(opts.policies):
+        return _evaluate_visual(opts)
     from .policy import PolicyError
 
     results = []

@@ -97,6 +97,16 @@ def test_ppo_trains_on_latents_and_saves_a_card(reacher_vae, tmp_path):
     card = train(c, tmp_path / "run", progress=False, subprocess_envs=False)
     assert card["env_steps"] >= 64 and card["finished"]
     assert (tmp_path / "run" / "model.zip").exists() and (tmp_path / "run" / "normalization.npz").exists()
+    import json
+
+    from perception_vae.model import digest
+    from rl_agent.evaluate import main as evaluate
+
+    assert json.loads((tmp_path / "run" / "card.json").read_text())["vae_model_id"] == digest(reacher_vae)
+    assert evaluate([str(tmp_path / "run"), "--episodes", "2", "--distances", "30", "160",
+                     "--json", str(tmp_path / "rows.json")]) == 0
+    rows = json.loads((tmp_path / "rows.json").read_text())
+    assert [r["distance"] for r in rows] == [30.0, 160.0] and all(r["episodes"] == 2 for r in rows)
 
 
 def test_reproduce_table_4_2_runs_end_to_end_on_tiny_models(tmp_path):
