@@ -23,6 +23,7 @@ COMMANDS = {
                       "processes"),
     "collect": ("perception_vae.collect", "", "collect (o_t, a_t, o_t+1) image triples from the simulator for the VAEs"),
     "train-vae": ("perception_vae.train", "", "train the vanilla or the action-regularised VAE on triples"),
+    "export-vae": ("perception_vae.export", "", "a deployable copy of a VAE checkpoint (no optimiser state)"),
     "eval-vae": ("perception_vae.evaluate", "", "held-out error, latent-structure metrics and Figures 4.4/4.5 of VAEs"),
     "train-agent": ("rl_agent.train", "", "train a PPO/DDPG policy on the cell's features or VAE latents (in-process)"),
     "evaluate": ("rl_agent.evaluate", "", "evaluate a policy over many episodes; the thesis's table rows beside ours"),

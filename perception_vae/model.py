@@ -308,8 +308,28 @@ def load_checkpoint(path, kind: str | None = None, in_channels: int | None = Non
 
 
 def digest(path) -> str:
-    """sha256 of a checkpoint file (the ``model_id`` of the latent topic)."""
+    """The ``model_id`` of the latent topic: sha256 (first 16 hex) of the model itself, i.e. its config and
+    the weights of the state VAE and the action VAE, not of the file: a checkpoint exported without its
+    optimiser state (``export_checkpoint``) keeps the id its policies were trained with."""
     import hashlib
+    import json
+
+    blob = torch.load(path, map_location="cpu", weights_only=True)
+    h = hashlib.sha256(json.dumps(blob.get("config", {}), sort_keys=True).encode())
+    for part in ("model_state", "action_state"):
+        for key in sorted(blob.get(part) or {}):
+            t = blob[part][key]
+            h.update(f"{part}/{key}/{t.dtype}/{tuple(t.shape)}".encode())
+            h.update(t.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
+def export_checkpoint(src, dst) -> dict:
+    """A copy of ``src`` for deployment: the model(s), config, version and a few facts; no optimiser state
+    (a training checkpoint is ~3x larger with Adam's moments). Loads with ``load_checkpoint`` as before."""
     from pathlib import Path
 
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+    model, action, extra = load_checkpoint(src)
+    keep = {k: extra[k] for k in ("step", "action_step", "images", "train_seconds", "seed") if k in extra}
+    save_checkpoint(Path(dst), model, action, {**keep, "exported_from": str(src)})
+    return {"model_id": digest(dst), "bytes": Path(dst).stat().st_size}

@@ -220,3 +220,26 @@ def test_calibrated_action_embedding_has_unit_mean_norm_and_survives_a_checkpoin
     save_checkpoint(tmp_path / "m.pt", StateVAE(config), g)
     _, g2, _ = load_checkpoint(tmp_path / "m.pt")
     assert torch.allclose(g2.embed(a), g.embed(a))
+
+
+def test_export_drops_the_optimiser_and_keeps_the_model_id(tmp_path):
+    from perception_vae.export import main as export
+    from perception_vae.model import digest
+
+    torch.manual_seed(0)
+    config = VAEConfig(kind="action", **TINY)
+    model, g = StateVAE(config), ActionVAE(config)
+    opt = torch.optim.Adam(model.parameters())
+    model(torch.randint(0, 256, (2, 32, 32, 6), dtype=torch.uint8))[0].sum().backward()
+    opt.step()
+    save_checkpoint(tmp_path / "full.pt", model, g, {"optimizer": opt.state_dict(), "step": 7})
+    assert export([str(tmp_path / "full.pt"), str(tmp_path / "small.pt")]) == 0
+    assert (tmp_path / "small.pt").stat().st_size < (tmp_path / "full.pt").stat().st_size
+    assert digest(tmp_path / "small.pt") == digest(tmp_path / "full.pt")
+    m2, g2, extra = load_checkpoint(tmp_path / "small.pt")
+    assert "optimizer" not in extra and extra["step"] == 7
+    x = torch.randint(0, 256, (2, 32, 32, 6), dtype=torch.uint8)
+    assert torch.equal(m2.encode(x)[0], model.eval().encode(x)[0])
+    save_checkpoint(tmp_path / "other.pt", StateVAE(config), g)
+    assert digest(tmp_path / "other.pt") != digest(tmp_path / "full.pt")  # other weights, other id
+    assert export([str(tmp_path / "full.pt"), str(tmp_path / "small.pt")]) == 2  # never overwrites
