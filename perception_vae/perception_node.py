@@ -74,14 +74,21 @@ class PerceptionNode(Node):
         self.counts = Counter()
         self._burst: Counter = Counter()
         # latched (reliable, transient local, depth 1): an agent that starts later gets the current step's latent
-        self.pub_latent = self.create_publisher(LatentState, contract.LATENT, contract.LATCHED)
-        self.pub_reward = self.create_publisher(Reward, contract.REWARD, contract.LATCHED)
+        # no QoS-event handlers on the publishers (rclpy's defaults are waitables every executor iteration walks,
+        # as in sim_node); subscribers keep theirs, so incompatible QoS is still reported
+        from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+
+        quiet = PublisherEventCallbacks(use_default_callbacks=False)
+        quiet_sub = SubscriptionEventCallbacks(use_default_callbacks=False)  # (the camera subscriptions keep theirs)
+        self.pub_latent = self.create_publisher(LatentState, contract.LATENT, contract.LATCHED, event_callbacks=quiet)
+        self.pub_reward = self.create_publisher(Reward, contract.REWARD, contract.LATCHED, event_callbacks=quiet)
         for cam in self.cameras:
             self.create_subscription(Image, f"{cam}/image_raw", lambda m, c=cam: self._on_image(c, m, False),
                                      contract.SENSOR)
             self.create_subscription(Image, f"goal/{cam}/image_raw", lambda m, c=cam: self._on_image(c, m, True),
-                                     contract.LATCHED)
-        self.create_subscription(CellState, contract.CELL_STATE, self._on_state, contract.LATCHED)
+                                     contract.LATCHED, event_callbacks=quiet_sub)
+        self.create_subscription(CellState, contract.CELL_STATE, self._on_state, contract.LATCHED,
+                                 event_callbacks=quiet_sub)
         self.get_logger().info(f"VAE {path} ({self.encoder.config.kind}, model_id {self.encoder.model_id}) on "
                                f"{', '.join(self.cameras)}")
 
