@@ -148,3 +148,17 @@ def test_replaying_the_demo_bag_into_perception_gives_the_live_latents_and_rewar
     for key in common:
         assert abs(got["reward"][key].reward - live["reward"][key].reward) <= 1e-5
         assert abs(got["reward"][key].distance - live["reward"][key].distance) <= 1e-5
+
+
+@pytest.mark.parametrize("world", ["kuka", "reacher"])
+def test_the_readme_demo_runs_with_the_bundled_models(world, tmp_path):
+    """README command 1 with the bundled VAE and policy: three processes, a short episode, a bag and a strip."""
+    from kuka_cell.graph import POLICY, VAE
+
+    assert VAE[world].exists() and (POLICY[world] / "model.zip").exists()  # committed with their cards
+    assert (VAE[world].parent / "card.md").exists() and (POLICY[world] / "card.md").exists()
+    r = _demo(["--world", world, "--episodes", "1", "--max-steps", "4", "--out", str(tmp_path / "d"),
+               "--namespace", f"/vb{world}{os.getpid()}"])
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "episodes ended at the goal (state space)" in r.stdout
+    assert (tmp_path / "d" / "strip.png").exists() and (tmp_path / "d" / "bag" / "metadata.yaml").exists()
