@@ -96,9 +96,13 @@ def test_reset_then_shifts_all_messages_of_a_step_share_stamp_and_index(ros):
     assert sorted(states) == list(range(1, n + 2))
     stamps = [convert.from_time(states[k].header.stamp) for k in range(1, n + 2)]
     assert all(b > a for a, b in zip(stamps, stamps[1:])), "simulation time must advance every step"
-    for topic in needed:
-        msg_stamps = {convert.from_time(m.header.stamp if topic != "clock" else m.clock) for m in rec.got[topic]}
-        assert set(stamps) <= msg_stamps, topic
+
+    def stamps_of(topic):
+        return {convert.from_time(m.header.stamp if topic != "clock" else m.clock) for m in rec.got[topic]}
+
+    # (a count is not enough: a camera subscriber that joined after a step also gets that step's images again)
+    assert spin_until(executor, lambda: all(set(stamps) <= stamps_of(t) for t in needed), 10.0), \
+        {t: sorted(set(stamps) - stamps_of(t)) for t in needed}
     feats = {f.step: f for f in rec.got["features"]}
     for k, s in states.items():
         assert feats[k].header.stamp == s.header.stamp and feats[k].space == "sens" and len(feats[k].data) == 138
