@@ -49,7 +49,7 @@ def stop(procs) -> None:
             p.kill()
 
 
-def one_round(kind: str, checkpoint: str, steps: int, world: str, tag: str) -> float:
+def one_round(kind: str, checkpoint: str, steps: int, world: str, tag: str, torch_threads: int = 1) -> float:
     import numpy as np
     import rclpy
     from kuka_cell_msgs.msg import CellState, GripperShift, JointShift, Reward
@@ -65,7 +65,8 @@ def one_round(kind: str, checkpoint: str, steps: int, world: str, tag: str) -> f
                                               "observation_space": "images", "auto_reset": "true",
                                               "max_steps": 100000, "seed": 1})]
     if kind == "reward":
-        procs.append(start("perception_vae.perception_node", ns, {"checkpoint": checkpoint}))
+        procs.append(start("perception_vae.perception_node", ns, {"checkpoint": checkpoint,
+                                                                   "torch_threads": torch_threads}))
     ctx = Context()
     rclpy.init(context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
@@ -131,6 +132,7 @@ def main() -> int:
     p.add_argument("--world", choices=("kuka", "reacher"), default="kuka")
     p.add_argument("--steps", type=int, default=100)
     p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--torch-threads", type=int, default=1, help="perception_node's torch_threads")
     o = p.parse_args()
     checkpoint = o.checkpoint
     if o.untrained:
@@ -142,11 +144,13 @@ def main() -> int:
     rates = {"images": [], "reward": []}
     for r in range(o.rounds):
         for kind in ("images", "reward"):
-            rate = one_round(kind, checkpoint, o.steps, o.world, f"{r}{kind[0]}{int(time.time()) % 10000}")
+            rate = one_round(kind, checkpoint, o.steps, o.world, f"{r}{kind[0]}{int(time.time()) % 10000}",
+                             o.torch_threads)
             rates[kind].append(rate)
             print(f"round {r + 1} {kind:7s}: {rate:7.1f} steps/s", flush=True)
     a, b = statistics.median(rates["images"]), statistics.median(rates["reward"])
-    print(f"\n{o.world}, {o.steps} steps x {o.rounds} rounds, checkpoint {checkpoint}{' (untrained)' if o.untrained else ''}")
+    print(f"\n{o.world}, {o.steps} steps x {o.rounds} rounds, checkpoint {checkpoint}{' (untrained)' if o.untrained else ''}"
+          f", perception torch_threads {o.torch_threads}")
     print(f"sim_node alone, waiting for the images : {a:7.1f} steps/s (median)")
     print(f"through perception_node, the reward    : {b:7.1f} steps/s (median)")
     print(f"ratio reward / images                  : {b / a:.2f} (target >= 0.8)")
