@@ -30,23 +30,10 @@ sys.path.insert(0, str(ROOT))
 
 
 def start(module: str, ns: str, params: dict) -> subprocess.Popen:
-    args = [sys.executable, "-m", module, "--ros-args", "-r", f"__ns:={ns}"]
-    for k, v in params.items():
-        args += ["-p", f"{k}:={v}"]
+    from kuka_cell.graph import param_args
+
+    args = [sys.executable, "-m", module, "--ros-args", "-r", f"__ns:={ns}"] + param_args(params)
     return subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=None, cwd=ROOT)  # start-up errors show
-
-
-def stop(procs) -> None:
-    import signal
-
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    for p in procs:
-        try:
-            p.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            p.kill()
 
 
 def one_round(kind: str, checkpoint: str, steps: int, world: str, tag: str, torch_threads: int = 1) -> float:
@@ -122,7 +109,9 @@ def one_round(kind: str, checkpoint: str, steps: int, world: str, tag: str, torc
         node.destroy_node()
         ex.shutdown()
         rclpy.try_shutdown(context=ctx)
-        stop(procs)
+        from rl_agent.graph_env import stop_cells
+
+        stop_cells(procs, timeout=15.0)
 
 
 def main() -> int:

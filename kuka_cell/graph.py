@@ -15,7 +15,6 @@ VAE = {"kuka": ROOT / "perception_vae" / "models" / "kuka-action" / "model.pt",
        "reacher": ROOT / "perception_vae" / "models" / "reacher-action" / "model.pt"}
 POLICY = {"kuka": ROOT / "rl_agent" / "models" / "kuka-reach-latent",
           "reacher": ROOT / "rl_agent" / "models" / "reacher-reach-latent"}
-REACH_TOLERANCE = {"kuka": 0.025, "reacher": 0.02}  # metres: the cells' state-space success tolerances
 
 
 @dataclass
@@ -31,10 +30,15 @@ class NodeSpec:
     """The ROS package."""
 
     def ros_args(self) -> list[str]:
-        out = ["--ros-args"]
-        for k, v in self.parameters.items():
-            out += ["-p", f"{k}:={str(v).lower() if isinstance(v, bool) else v}"]
-        return out
+        return ["--ros-args"] + param_args(self.parameters)
+
+
+def param_args(parameters: dict) -> list[str]:
+    """``-p name:=value`` arguments for ``--ros-args`` (booleans as ROS writes them: true/false)."""
+    out = []
+    for k, v in parameters.items():
+        out += ["-p", f"{k}:={str(v).lower() if isinstance(v, bool) else v}"]
+    return out
 
 
 def vae_image_size(path: Path, default: int = 128) -> int:

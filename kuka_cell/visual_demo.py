@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import subprocess
 import sys
 import time
@@ -47,18 +46,6 @@ def _tail(path: Path, n: int = 8) -> str:
     except OSError:
         return ""
     return "\n".join("    " + ln for ln in lines[-n:])
-
-
-def _stop(procs: dict) -> None:
-    for p in procs.values():
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    for p in procs.values():
-        try:
-            p.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
 
 
 def write_strip(frames: list[dict], goal: dict, cameras: tuple[str, ...], out: Path, max_cols: int = 8) -> Path:
@@ -108,7 +95,8 @@ def main(args=None, prog="kuka-cell demo") -> int:
     opts = parser.parse_args(args)
 
     from kuka_cell import contract
-    from kuka_cell.graph import POLICY, REACH_TOLERANCE, VAE, visual_loop
+    from kuka_cell.graph import POLICY, VAE, visual_loop
+    from kuka_sim.config import reach_success_tolerance
 
     vae, policy = opts.vae or VAE[opts.world], opts.policy or POLICY[opts.world]
     missing = [str(p) for p in (vae, policy / "model.zip" if policy.is_dir() else policy) if not Path(p).exists()]
@@ -249,7 +237,7 @@ def main(args=None, prog="kuka-cell demo") -> int:
                     frames.append({"step": last.step, "distance": final.distance, "key": key})
             g, p = last.goal, last.gripper_pose.position
             off = float(np.linalg.norm([p.x - g.x, p.y - g.y, p.z - g.z]))
-            ok = off <= REACH_TOLERANCE[opts.world]
+            ok = off <= reach_success_tolerance(opts.world)
             results.append({"episode": ep + 1, "seed": opts.seed + ep, "success": ok, "steps": int(last.step - 1),
                             "initial_latent_distance": first.distance if first else None,
                             "final_latent_distance": final.distance if final else None,
@@ -284,7 +272,9 @@ def main(args=None, prog="kuka-cell demo") -> int:
         print("\ndemo: interrupted; stopping the three processes", file=sys.stderr)
         return 130
     finally:
-        _stop(procs)
+        from rl_agent.graph_env import stop_cells
+
+        stop_cells(list(procs.values()), timeout=15.0)
         if recorder is not None:
             rep = recorder.close()
             print(f"demo: bag {rep['path']}: {rep['total']} messages" + (" (closed after Ctrl-C)" if interrupted else ""))

@@ -80,6 +80,13 @@ class CellConfig:
         return asdict(self)
 
 
+def reach_success_tolerance(world: str) -> float:
+    """The reach tasks' state-space success tolerance of ``world`` in the default config, metres (for clients
+    that judge success from ``cell_state``: the grasp point for Kuka, the fingertip for Reacher)."""
+    d = CellConfig()
+    return d.reach_tolerance if world == "kuka" else d.reacher_success_tolerance
+
+
 def dataclass_field_docs(cls) -> dict[str, str]:
     """Field name -> the docstring under it, read from ``cls``'s source (CleanRL-style config dataclasses)."""
     import ast

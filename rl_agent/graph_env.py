@@ -31,6 +31,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from kuka_sim.config import reach_success_tolerance
 from kuka_sim.envs import DEFAULT_SCALE
 
 STATUS_RUNNING, STATUS_SUCCESS, STATUS_FAILURE, STATUS_TRUNCATED = 0, 1, 2, 3
@@ -191,9 +192,6 @@ class GraphCells:
             self.context.destroy()
 
 
-REACH_TOLERANCE = {"kuka": 0.025, "reacher": 0.02}  # the cells' defaults (reach_tolerance, reacher_success_tolerance)
-
-
 def _outcome(state, features: np.ndarray, size: int, latent_reward: float | None = None):
     status = int(state.status)
     terminated = status in (STATUS_SUCCESS, STATUS_FAILURE)
@@ -203,7 +201,7 @@ def _outcome(state, features: np.ndarray, size: int, latent_reward: float | None
             "seed": int(state.seed), "episode_id": int(state.episode_id)}
     if state.task == "reach":  # the state-space test of the in-process cell's info["at_goal"]
         g, p = state.goal, state.gripper_pose.position
-        info["at_goal"] = bool(np.linalg.norm([p.x - g.x, p.y - g.y, p.z - g.z]) <= REACH_TOLERANCE[state.world])
+        info["at_goal"] = bool(np.linalg.norm([p.x - g.x, p.y - g.y, p.z - g.z]) <= reach_success_tolerance(state.world))
     if terminated or truncated:
         success = status == STATUS_SUCCESS or bool(truncated and info.get("at_goal", False))
         disp = float(state.block_displacement)
@@ -351,6 +349,8 @@ def launch_cells(n: int, env_kwargs: dict, prefix: str = "/cell", vae: str | Non
                  ) -> tuple[list[str], list[subprocess.Popen]]:
     """Start n sim_node processes (lockstep, auto_reset off) in namespaces prefix1..prefixN: without images,
     or, with ``vae``, with images and a perception_node beside each (the visual loop)."""
+    from kuka_cell.graph import param_args
+
     names, procs = [], []
     keys = ("world", "task", "layout", "tower_height", "observation_space", "lam", "max_steps", "goal",
             "reach_distance", "reach_terminate", "reacher_reward", "image_size")
@@ -361,8 +361,7 @@ def launch_cells(n: int, env_kwargs: dict, prefix: str = "/cell", vae: str | Non
         ns = f"{prefix}{i}"
         args = [sys.executable, "-m", "kuka_sim.sim_node", "--ros-args", "-r", f"__ns:={ns}",
                 "-p", "auto_reset:=false", "-p", f"publish_images:={'auto' if vae else 'never'}"]
-        for k, v in params.items():
-            args += ["-p", f"{k}:={str(v).lower() if isinstance(v, bool) else v}"]
+        args += param_args(params)
         procs.append(subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
         if vae:
             procs.append(subprocess.Popen([sys.executable, "-m", "perception_vae.perception_node", "--ros-args",
@@ -372,7 +371,8 @@ def launch_cells(n: int, env_kwargs: dict, prefix: str = "/cell", vae: str | Non
     return names, procs
 
 
-def stop_cells(procs: list[subprocess.Popen]) -> None:
+def stop_cells(procs: list[subprocess.Popen], timeout: float = 10.0) -> None:
+    """SIGINT to every process still running, then wait for each (killed after ``timeout`` s)."""
     import signal
 
     for p in procs:
@@ -380,7 +380,7 @@ def stop_cells(procs: list[subprocess.Popen]) -> None:
             p.send_signal(signal.SIGINT)
     for p in procs:
         try:
-            p.wait(timeout=10)
+            p.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
             p.kill()
             p.wait()

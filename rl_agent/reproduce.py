@@ -68,7 +68,6 @@ def reproduce_visual(opts) -> int:
     """Table 4.2 (see the module docstring)."""
     from .curves import plot_curves
     from .thesis import THESIS_TABLE_4_2
-    from .train import train
     from .visual_eval import evaluate_visual, markdown
 
     budget = VISUAL["budgets"][opts.budget]
@@ -98,19 +97,9 @@ def reproduce_visual(opts) -> int:
                                  total_steps=opts.steps or budget["total_steps"][world])
             run = out / name.replace(", ", "-").replace(" ", "-")
             runs.append(run)
-            try:
-                state = _needs_training(run, config)
-            except ValueError as exc:
-                print(f"error: {exc}", file=sys.stderr)
-                return 2
-            if state != "done":
-                print(f"== {name}: {'resuming' if state == 'resume' else 'training'} for {config.total_steps} env steps",
-                      flush=True)
-                card = train(config, run, resume=run if state == "resume" else None, progress=not opts.no_progress,
-                             command=f"kuka-cell reproduce table-4.2 --budget {opts.budget} --seed {opts.seed}")
-                if card["interrupted"]:
-                    print(f"reproduce: interrupted while training {name}; run the same command again to resume")
-                    return 0
+            stop = _train_if_needed(name, run, config, opts, "table-4.2")
+            if stop is not None:
+                return stop
             times[name] = json.loads((run / "card.json").read_text())["train_seconds"]
             print(f"== {name}: evaluating over {episodes} episodes per initial distance", flush=True)
             rows += evaluate_visual(run, VISUAL["worlds"][world], episodes, seed=0, name=name)
@@ -130,6 +119,26 @@ def reproduce_visual(opts) -> int:
     print(md)
     print(f"reproduce: wrote {out / 'table.md'}, results.json and curves.png", flush=True)
     return 0
+
+
+def _train_if_needed(name: str, run: Path, config: TrainConfig, opts, table: str) -> int | None:
+    """Train (or resume) ``run`` unless it finished with ``config``; an exit code when reproduce must stop."""
+    from .train import train
+
+    try:
+        state = _needs_training(run, config)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if state == "done":
+        return None
+    print(f"== {name}: {'resuming' if state == 'resume' else 'training'} for {config.total_steps} env steps", flush=True)
+    card = train(config, run, resume=run if state == "resume" else None, progress=not opts.no_progress,
+                 command=f"kuka-cell reproduce {table} --budget {opts.budget} --seed {opts.seed}")
+    if card["interrupted"]:
+        print(f"reproduce: interrupted while training {name}; run the same command again to resume", flush=True)
+        return 0
+    return None
 
 
 def _needs_training(run: Path, config: TrainConfig) -> str:
@@ -165,7 +174,6 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
     from .curves import plot_curves
     from .evaluate import evaluate, markdown_table, write_csv
     from .strip import execution_strip
-    from .train import train
 
     table, budget = TABLES[opts.table], BUDGETS[opts.budget]
     out = opts.out or Path("runs") / "reproduce" / f"{opts.table}-{opts.budget}"
@@ -184,19 +192,9 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
                              total_steps=opts.steps or budget["total_steps"][spec["task"]], **spec)
         run = out / name
         runs.append(run)
-        try:
-            state = _needs_training(run, config)
-        except ValueError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
-        if state != "done":
-            print(f"== {name}: {'resuming' if state == 'resume' else 'training'} for {config.total_steps} env steps",
-                  flush=True)
-            card = train(config, run, resume=run if state == "resume" else None, progress=not opts.no_progress,
-                         command=f"kuka-cell reproduce {opts.table} --budget {opts.budget} --seed {opts.seed}")
-            if card["interrupted"]:
-                print(f"reproduce: interrupted while training {name}; run the same command again to resume", flush=True)
-                return 0
+        stop = _train_if_needed(name, run, config, opts, opts.table)
+        if stop is not None:
+            return stop
         print(f"== {name}: evaluating over {episodes} episodes per test", flush=True)
         for test in table["tests"]:
             results += evaluate(run, episodes, (0,), test["heights"], test["layouts"], opts.n_envs)

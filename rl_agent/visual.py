@@ -97,7 +97,7 @@ class LatentVecEnv(VecEnvWrapper):
         ended = [i for i in everyone if dones[i] and "terminal_observation" in infos[i]]
         # the reward and distance belong to the observation the action produced: for an env whose episode
         # ended that is the terminal observation, not the next episode's first (which SB3 returns in its place)
-        produced = stacked.copy()
+        produced = stacked.copy() if ended else stacked  # (a copy of all images only when one must change)
         for i in ended:
             produced[i] = infos[i]["terminal_observation"]
         z_prod = self.encoder.encode_batch(produced[..., :self.channels])
