@@ -170,10 +170,14 @@ class GraphCells:
         if seed is not None:
             req.use_seed, req.seed = True, int(seed)
         self.spin_until(c.reset_client.service_is_ready, f"reset service of {c.namespace}")
-        future = c.reset_client.call_async(req)
-        rclpy.spin_until_future_complete(self.node, future, executor=self.executor, timeout_sec=self.timeout)
+        for _ in range(2):  # a request or response lost in DDS discovery: ask once more (same seed, same episode)
+            future = c.reset_client.call_async(req)
+            rclpy.spin_until_future_complete(self.node, future, executor=self.executor, timeout_sec=self.timeout)
+            if future.done():
+                break
+            c.reset_client.remove_pending_request(future)
         if not future.done():
-            raise GraphError(f"cell {c.namespace}: reset did not answer within {self.timeout} s")
+            raise GraphError(f"cell {c.namespace}: reset did not answer within {self.timeout} s, twice")
         res = future.result()
         if not res.success:
             raise GraphError(f"cell {c.namespace} refused the reset: {res.message}")
