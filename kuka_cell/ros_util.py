@@ -104,6 +104,23 @@ class NodeExit(Exception):
         self.code = code
 
 
+def spin(node) -> None:
+    """``rclpy.spin(node)``, or kuka_cell.fast_spin's lean loop for a node that asks for it
+    (``fast_spin = True``: the lockstep nodes) and whose callback groups allow it."""
+    import rclpy
+
+    from .fast_spin import FastSpinner, can_fast_spin
+
+    if getattr(node, "fast_spin", False) and can_fast_spin(node):
+        spinner = FastSpinner(node)
+        try:
+            spinner.spin()
+        finally:
+            spinner.close()
+    else:
+        rclpy.spin(node)
+
+
 def run_node(factory: Callable[[], object], ros_args: list[str]) -> int:
     """The ros2/examples main(): init, spin, and always destroy the node and shut down.
 
@@ -125,7 +142,7 @@ def run_node(factory: Callable[[], object], ros_args: list[str]) -> int:
             print(f"error: {exc}", file=sys.stderr)
             return 2
         try:
-            rclpy.spin(node)
+            spin(node)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         except NodeExit as exc:

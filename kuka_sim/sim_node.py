@@ -107,6 +107,7 @@ class SimNode(Node):
         self.params = declare(self, SPECS, _check_config)
         p = self.params
         self.mode = p["mode"]
+        self.fast_spin = self.mode == "lockstep"  # kuka_cell.fast_spin: commands straight from the wait set
         self.config = CellConfig(**{k: p[k] for k in CONFIG_FIELDS})
         self.cell = make_cell(self.config)
         self.episode_id = 0
@@ -289,8 +290,9 @@ class SimNode(Node):
         return msg
 
     def _publish_step(self) -> None:
-        """One step's messages, cheapest first: everything that needs no rendering (clock, joint
-        states, features, cell_state, camera_info), then each image as soon as it is rendered.
+        """One step's messages, cheapest first: everything that needs no rendering (features and
+        cell_state, which a lockstep client waits for, then clock, joint states, camera_info), then
+        each image as soon as it is rendered.
         A feature-based agent thus gets its observation before the cameras are rendered, and an
         image subscriber decodes one camera while the node renders the other. Clients match
         messages by stamp or step, not by arrival order (docs/interfaces.md). The messages go
@@ -298,12 +300,12 @@ class SimNode(Node):
         stamp = self.stamp()
         sec, nsec, frame = stamp.sec, stamp.nanosec, self.params["world_frame"]
         c = self.cell
-        self.pub_clock.publish(cdr.clock(sec, nsec))
-        names, pos, vel = c.joint_state()
-        self.pub_joints.publish(cdr.joint_state(sec, nsec, "", names, pos, vel))
         space, data = self.feature_values()
         self.pub_features.publish(cdr.features(sec, nsec, frame, c.step_index, self.episode_id, space, data))
         self.pub_state.publish(cdr.cell_state(sec, nsec, self.state_values()))
+        self.pub_clock.publish(cdr.clock(sec, nsec))
+        names, pos, vel = c.joint_state()
+        self.pub_joints.publish(cdr.joint_state(sec, nsec, "", names, pos, vel))
         if not self._images_wanted():
             self._image_subscribers = 0
             return

@@ -65,6 +65,7 @@ class AgentNode(Node):
     def __init__(self, **kwargs):
         super().__init__("agent_node", **kwargs)
         self.params = declare(self, SPECS)
+        self.fast_spin = True  # kuka_cell.fast_spin: observations straight from the wait set (timers as before)
         import torch
 
         torch.set_num_threads(1)  # a small MLP per step: more threads only contend with the sim and perception

@@ -1,0 +1,97 @@
+"""A lean spin loop for the lockstep hot path: subscriptions are taken and called straight from one
+wait set; everything else (services, clients, timers, QoS events) goes to an ordinary executor.
+
+rclpy's ``SingleThreadedExecutor.spin_once`` walks every entity of its nodes in Python, builds a
+new wait set, a timeout timer and a task on each call: about 0.3 ms, paid once or more per lockstep
+step by every node in the loop (sim_node waits for a command, perception_node for two images,
+agent_node for a latent). ``bench/agent_speed.py`` and ``bench/sim_speed.py`` measure the loop.
+
+:func:`spin` waits on all of a node's entities at once (so a service request, a timer or a QoS
+event wakes it as before), takes every ready subscription's messages itself and calls their
+callbacks in order, and hands anything else to ``executor.spin_once(timeout_sec=0)``. So
+callbacks, their order per subscription, and the node's services behave as under ``rclpy.spin``;
+only the cost of a message changes. This is what ``rclpy.wait_for_message`` does for one
+subscription, with rclpy's own wait-set binding. A node with a guard condition of its own, a
+multi-threaded callback group or a reentrant one is spun by the plain executor instead.
+"""
+from __future__ import annotations
+
+
+class FastSpinner:
+    """Spins ``node`` (alone) on ``executor`` with subscriptions on the fast path."""
+
+    def __init__(self, node, executor=None):
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        from rclpy.signals import SignalHandlerGuardCondition
+
+        self.node = node
+        self.executor = executor or SingleThreadedExecutor(context=node.context)
+        if node not in self.executor.get_nodes():
+            self.executor.add_node(node)
+        self._rclpy = _rclpy
+        self._sigint = SignalHandlerGuardCondition(context=node.context)
+        self._ws = None
+        self._shape = None
+
+    def _wait_set(self):
+        """The wait set, rebuilt when the node's entities change (a new subscription, say)."""
+        n = self.node
+        shape = (tuple(n.subscriptions), tuple(n.timers), tuple(n.clients), tuple(n.services), tuple(n.waitables))
+        if shape != self._shape:
+            from rclpy.waitable import NumberOfEntities
+
+            subs, timers, clients, services, waitables = shape
+            count = NumberOfEntities(len(subs), 1, len(timers), len(clients), len(services))
+            for w in waitables:
+                count += w.get_num_entities()
+            self._ws = self._rclpy.WaitSet(count.num_subscriptions, count.num_guard_conditions, count.num_timers,
+                                           count.num_clients, count.num_services, count.num_events,
+                                           self.node.context.handle)
+            self._shape = shape
+        return self._ws, shape
+
+    def spin_once(self, timeout_sec: float | None) -> None:
+        ws, (subs, timers, clients, services, waitables) = self._wait_set()
+        ws.clear_entities()
+        for s in subs:
+            ws.add_subscription(s.handle)
+        ws.add_guard_condition(self._sigint.handle)
+        for t in timers:
+            ws.add_timer(t.handle)
+        for c in clients:
+            ws.add_client(c.handle)
+        for s in services:
+            ws.add_service(s.handle)
+        for w in waitables:
+            w.add_to_wait_set(ws)
+        ws.wait(-1 if timeout_sec is None else int(timeout_sec * 1e9))
+        ready = ws.get_ready_entities("subscription")
+        for s in subs:
+            if s.handle.pointer in ready:
+                with_info = s._callback_type is not s.CallbackType.MessageOnly
+                while (taken := s.handle.take_message(s.msg_type, s.raw)) is not None:
+                    s.callback(*taken) if with_info else s.callback(taken[0])
+        other = (ws.get_ready_entities("timer") or ws.get_ready_entities("client")
+                 or ws.get_ready_entities("service") or any(w.is_ready(ws) for w in waitables))
+        if other:
+            self.executor.spin_once(timeout_sec=0)
+
+    def spin(self) -> None:
+        """Until the context shuts down (a KeyboardInterrupt from SIGINT propagates, as from rclpy.spin)."""
+        ctx = self.node.context
+        while ctx.ok():
+            self.spin_once(1.0)
+
+    def close(self) -> None:
+        self._sigint.destroy()
+
+
+def can_fast_spin(node) -> bool:
+    """True when every entity is in a mutually exclusive callback group and the node has no guard
+    condition of its own (the fast path calls subscriptions directly, one at a time)."""
+    from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+
+    groups = {e.callback_group for e in (*node.subscriptions, *node.timers, *node.clients, *node.services,
+                                         *node.waitables)}
+    return not list(node.guards) and all(isinstance(g, MutuallyExclusiveCallbackGroup) for g in groups)
