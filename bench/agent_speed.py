@@ -73,7 +73,15 @@ def main() -> int:
     parser.add_argument("--n-steps", type=int, default=256, help="PPO steps per env per rollout")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--cells", type=int, nargs="+", default=[1, 2])
+    parser.add_argument("--torch-threads", type=int, default=0,
+                        help="torch threads of the learner (0: what kuka-cell train-agent uses, rl_agent.train.learner_threads)")
     opts = parser.parse_args()
+    import torch
+
+    from rl_agent.train import learner_threads
+
+    torch.set_num_threads(opts.torch_threads or learner_threads())
+    print(f"learner: {torch.get_num_threads()} torch thread(s)", flush=True)
     tempfile.tempdir = tempfile.mkdtemp(prefix="agent_speed_")
     results = {}
     for r in range(opts.rounds):

@@ -199,3 +199,181 @@ def cell_state(sec: int, nanosec: int, v) -> bytes:
     w.f64(v.block_displacement)
     w.u32(v.rejected_commands)
     return w.bytes()
+
+
+# -- reading -------------------------------------------------------------------------------
+# The lockstep clients (rl_agent.graph_env) take the per-step messages raw and read only these
+# bytes: rclpy's conversion to message objects costs ~0.25 ms for a CellState (nested Poses),
+# about a quarter of the graph's whole per-step overhead (bench/agent_speed.py).
+
+class Reader:
+    """Reads CDR fields in order from serialized bytes (the inverse of :class:`Writer`)."""
+
+    __slots__ = ("buf", "pos")
+
+    def __init__(self, data: bytes):
+        if len(data) < 4 or data[:2] != b"\x00\x01":
+            raise ValueError("not little-endian CDR (encapsulation header "
+                             f"{bytes(data[:4]).hex() or 'missing'})")
+        self.buf, self.pos = memoryview(data), 4
+
+    def align(self, n: int) -> None:
+        self.pos += -(self.pos - 4) % n
+
+    def _unpack(self, fmt: struct.Struct, size: int):
+        self.align(size)
+        v = fmt.unpack_from(self.buf, self.pos)
+        self.pos += fmt.size
+        return v
+
+    def u8(self) -> int:
+        v = self.buf[self.pos]
+        self.pos += 1
+        return v
+
+    def u32(self) -> int:
+        return self._unpack(_U32, 4)[0]
+
+    def i32(self) -> int:
+        return self._unpack(_I32, 4)[0]
+
+    def u64(self) -> int:
+        return self._unpack(_U64, 8)[0]
+
+    def f64(self) -> float:
+        return self._unpack(_F64, 8)[0]
+
+    def string(self) -> str:
+        n = self.u32()
+        if n == 0:  # some writers send an empty string as length 0
+            return ""
+        s = bytes(self.buf[self.pos:self.pos + n - 1]).decode()
+        self.pos += n
+        return s
+
+    def header(self) -> tuple[int, int, str]:
+        sec, nanosec = self._unpack(_TIME, 4)
+        return sec, nanosec, self.string()
+
+    def f64s(self, n: int) -> np.ndarray:
+        if n == 0:
+            return np.zeros(0)
+        self.align(8)
+        a = np.frombuffer(self.buf, dtype="<f8", count=n, offset=self.pos).astype(np.float64)
+        self.pos += 8 * n
+        return a
+
+    def f32_seq(self) -> np.ndarray:
+        n = self.u32()
+        if n == 0:
+            return np.zeros(0, dtype=np.float32)
+        self.align(4)
+        a = np.frombuffer(self.buf, dtype="<f4", count=n, offset=self.pos).astype(np.float32)
+        self.pos += 4 * n
+        return a
+
+
+_I32 = struct.Struct("<i")
+_U64 = struct.Struct("<Q")
+_F64 = struct.Struct("<d")
+
+
+class _Fields:
+    """Attributes of a decoded message (same names as the ROS message's fields)."""
+
+    def __init__(self, **kw):
+        self.__dict__.update(kw)
+
+    def __repr__(self):
+        return f"{type(self).__name__}({', '.join(f'{k}={v!r}' for k, v in self.__dict__.items())})"
+
+
+def _checked(read):
+    """A reader that raises ValueError (naming the message) for bytes that end too early."""
+    import functools
+
+    @functools.wraps(read)
+    def checked(data):
+        try:
+            return read(data)
+        except (struct.error, IndexError, UnicodeDecodeError) as exc:
+            raise ValueError(f"{read.__name__}: malformed or truncated message ({len(data)} bytes): {exc}") from None
+        except ValueError as exc:
+            if "not little-endian" in str(exc):
+                raise
+            raise ValueError(f"{read.__name__}: malformed or truncated message ({len(data)} bytes): {exc}") from None
+
+    return checked
+
+
+def _header(r: Reader) -> _Fields:
+    sec, nanosec, frame_id = r.header()
+    return _Fields(stamp=_Fields(sec=sec, nanosec=nanosec), frame_id=frame_id)
+
+
+def _xyz(a) -> _Fields:
+    return _Fields(x=float(a[0]), y=float(a[1]), z=float(a[2]))
+
+
+@_checked
+def read_cell_state(data: bytes) -> _Fields:
+    """kuka_cell_msgs/CellState from its serialized bytes; ``block_poses`` is an (n, 7) array of
+    position xyz + orientation xyzw, ``joint_positions`` an array; other fields as on the message."""
+    r = Reader(data)
+    m = _Fields(header=_header(r), step=r.u64(), episode_id=r.u64(), seed=r.u64(), world=r.string(),
+                task=r.string(), layout=r.string(), tower_height=r.u32())
+    pose = r.f64s(7)
+    m.gripper_pose = _Fields(position=_xyz(pose[:3]), orientation=_Fields(x=float(pose[3]), y=float(pose[4]),
+                                                                           z=float(pose[5]), w=float(pose[6])))
+    m.gripper_yaw = r.f64()
+    m.goal = _xyz(r.f64s(3))
+    n = r.u32()
+    m.block_poses = r.f64s(7 * n).reshape(n, 7)
+    m.goal_block, m.grasped = r.i32(), bool(r.u8())
+    m.joint_positions = r.f64s(r.u32())
+    m.status, m.status_reason = r.u8(), r.string()
+    m.reward, m.block_displacement, m.rejected_commands = r.f64(), r.f64(), r.u32()
+    return m
+
+
+@_checked
+def read_features(data: bytes) -> _Fields:
+    """kuka_cell_msgs/Features (``data`` as a float32 array)."""
+    r = Reader(data)
+    return _Fields(header=_header(r), step=r.u64(), episode_id=r.u64(), space=r.string(), data=r.f32_seq())
+
+
+@_checked
+def read_latent_state(data: bytes) -> _Fields:
+    """kuka_cell_msgs/LatentState (``mean`` as a float32 array)."""
+    r = Reader(data)
+    return _Fields(header=_header(r), step=r.u64(), mean=r.f32_seq(), model_id=r.string())
+
+
+@_checked
+def read_reward(data: bytes) -> _Fields:
+    """kuka_cell_msgs/Reward."""
+    r = Reader(data)
+    return _Fields(header=_header(r), step=r.u64(), reward=r.f64(), distance=r.f64())
+
+
+@_checked
+def read_image(data: bytes) -> _Fields:
+    """sensor_msgs/Image (``data`` a memoryview of the pixel bytes, no copy)."""
+    r = Reader(data)
+    m = _Fields(header=_header(r), height=r.u32(), width=r.u32(), encoding=r.string(), is_bigendian=r.u8(),
+                step=r.u32())
+    n = r.u32()
+    if r.pos + n > len(r.buf):
+        raise ValueError(f"image data says {n} bytes, {len(r.buf) - r.pos} follow")
+    m.data = r.buf[r.pos:r.pos + n]
+    return m
+
+
+@_checked
+def read_stamp_step(data: bytes) -> tuple[int, int, int]:
+    """(stamp sec, stamp nanosec, step) of a message that starts with a Header and a uint64 step
+    (CellState, Features, LatentState, Reward): all a pairing by stamp needs."""
+    r = Reader(data)
+    sec, nanosec, _ = r.header()
+    return sec, nanosec, r.u64()

@@ -25,12 +25,15 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from kuka_cell import cdr
 from kuka_sim.config import reach_success_tolerance
 from kuka_sim.envs import DEFAULT_SCALE
 
@@ -60,12 +63,25 @@ class CellClient:
         self.latent, self.world = latent, world
         self.latents: dict[tuple[int, int], np.ndarray] = {}  # by stamp
         self.rewards: dict[tuple[int, int], float] = {}  # by stamp
+        # raw: the callbacks read the bytes (kuka_cell.cdr) instead of rclpy building message objects
+        def sub(msg_type, topic, callback):
+            def guarded(data: bytes) -> None:
+                try:
+                    callback(data)
+                except ValueError as exc:  # not what the contract says: counted and dropped, never acted on
+                    self.malformed += 1
+                    node.get_logger().warning(f"{ns}/{topic}: {exc}", throttle_duration_sec=5.0)
+
+            return node.create_subscription(msg_type, f"{ns}/{topic}", guarded, obs_qos, raw=True)
+
+        self.malformed = 0
+
         if latent:
-            node.create_subscription(LatentState, f"{ns}/{contract.LATENT}", self._on_latent, obs_qos)
-            node.create_subscription(Reward, f"{ns}/{contract.REWARD}", self._on_reward, obs_qos)
+            self.subscriptions = [sub(LatentState, contract.LATENT, self._on_latent),
+                                  sub(Reward, contract.REWARD, self._on_reward)]
         else:
-            node.create_subscription(Features, f"{ns}/{contract.FEATURES}", self._on_features, obs_qos)
-        node.create_subscription(CellState, f"{ns}/{contract.CELL_STATE}", self._on_state, obs_qos)
+            self.subscriptions = [sub(Features, contract.FEATURES, self._on_features)]
+        self.subscriptions.append(sub(CellState, contract.CELL_STATE, self._on_state))
         if world == "reacher":
             self.pub = node.create_publisher(JointShift, f"{ns}/{contract.JOINT_SHIFT}", contract.RELIABLE)
         else:
@@ -76,22 +92,26 @@ class CellClient:
         self.episode_id = 0
         self.step = 0
 
-    def _on_features(self, msg) -> None:
-        self.features[(msg.episode_id, msg.step)] = np.asarray(msg.data, dtype=np.float32)
+    def _on_features(self, data: bytes) -> None:
+        msg = cdr.read_features(data)
+        self.features[(msg.episode_id, msg.step)] = msg.data
         if len(self.features) > 64:
             self.features.pop(next(iter(self.features)))
 
-    def _on_state(self, msg) -> None:
+    def _on_state(self, data: bytes) -> None:
+        msg = cdr.read_cell_state(data)
         self.states[(msg.episode_id, msg.step)] = msg
         if len(self.states) > 64:
             self.states.pop(next(iter(self.states)))
 
-    def _on_latent(self, msg) -> None:
-        self.latents[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = np.asarray(msg.mean, dtype=np.float32)
+    def _on_latent(self, data: bytes) -> None:
+        msg = cdr.read_latent_state(data)
+        self.latents[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = msg.mean
         if len(self.latents) > 64:
             self.latents.pop(next(iter(self.latents)))
 
-    def _on_reward(self, msg) -> None:
+    def _on_reward(self, data: bytes) -> None:
+        msg = cdr.read_reward(data)
         self.rewards[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = float(msg.reward)
         if len(self.rewards) > 64:
             self.rewards.pop(next(iter(self.rewards)))
@@ -127,6 +147,42 @@ class CellClient:
         return self.features[key], state, None
 
 
+class StepWaiter:
+    """Waits on the cells' step subscriptions alone and runs their callbacks: the lockstep hot path.
+
+    An executor's ``spin_once`` walks every entity of the node (services, clients, event handlers),
+    builds a new wait set and a timeout timer on each call: about 0.3 ms, two or three times per
+    step. This wait set holds only the step subscriptions and rclpy's SIGINT guard condition and
+    takes messages as ``rclpy.wait_for_message`` does. Service responses (resets) still go through
+    the executor; a message either path takes reaches the same callback."""
+
+    def __init__(self, context, subscriptions):
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        from rclpy.signals import SignalHandlerGuardCondition
+
+        self.subs = list(subscriptions)
+        self.sigint = SignalHandlerGuardCondition(context=context)
+        self.ws = _rclpy.WaitSet(len(self.subs), 1, 0, 0, 0, 0, context.handle)
+
+    def wait(self, timeout_s: float) -> None:
+        ws = self.ws
+        ws.clear_entities()
+        for s in self.subs:
+            ws.add_subscription(s.handle)
+        ws.add_guard_condition(self.sigint.handle)
+        ws.wait(int(timeout_s * 1e9))
+        ready = ws.get_ready_entities("subscription")
+        if not ready:
+            return
+        for s in self.subs:
+            if s.handle.pointer in ready:
+                while (taken := s.handle.take_message(s.msg_type, s.raw)) is not None:
+                    s.callback(taken[0])
+
+    def close(self) -> None:
+        self.sigint.destroy()
+
+
 class GraphCells:
     """One client node and executor over the cells in ``namespaces``."""
 
@@ -146,8 +202,22 @@ class GraphCells:
         self.executor.add_node(self.node)
         self.cells = [CellClient(self.node, ns, latent, world) for ns in namespaces]
         self.timeout = timeout
+        # a caller's executor may spin other nodes too (a sim_node in the same process): it keeps spinning them
+        self._waiter = None if executor else StepWaiter(context, [s for c in self.cells for s in c.subscriptions])
 
     def spin_until(self, predicate, what: str) -> None:
+        """Take the cells' step messages until ``predicate()`` holds (GraphError after ``timeout`` s)."""
+        if self._waiter is None:
+            return self.spin_executor_until(predicate, what)
+        deadline = time.monotonic() + self.timeout
+        while not predicate():
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise GraphError(f"no answer within {self.timeout} s: {what}")
+            self._waiter.wait(min(left, 0.5))
+
+    def spin_executor_until(self, predicate, what: str) -> None:
+        """As spin_until, through the executor (graph events, service responses)."""
         deadline = time.monotonic() + self.timeout
         while not predicate():
             if time.monotonic() > deadline:
@@ -156,7 +226,7 @@ class GraphCells:
 
     def wait_for_cells(self) -> None:
         for c in self.cells:
-            self.spin_until(lambda c=c: c.reset_client.service_is_ready() and c.pub.get_subscription_count() > 0,
+            self.spin_executor_until(lambda c=c: c.reset_client.service_is_ready() and c.pub.get_subscription_count() > 0,
                             f"cell {c.namespace} (is a sim_node running there in lockstep?)")
 
     def reset(self, index: int, seed: int | None, env_kwargs: dict):
@@ -169,7 +239,7 @@ class GraphCells:
                                   else env_kwargs.get("observation_space", ""))
         if seed is not None:
             req.use_seed, req.seed = True, int(seed)
-        self.spin_until(c.reset_client.service_is_ready, f"reset service of {c.namespace}")
+        self.spin_executor_until(c.reset_client.service_is_ready, f"reset service of {c.namespace}")
         for _ in range(2):  # a request or response lost in DDS discovery: ask once more (same seed, same episode)
             future = c.reset_client.call_async(req)
             rclpy.spin_until_future_complete(self.node, future, executor=self.executor, timeout_sec=self.timeout)
@@ -188,6 +258,8 @@ class GraphCells:
     def close(self) -> None:
         import rclpy
 
+        if self._waiter is not None:
+            self._waiter.close()
         self.executor.remove_node(self.node)
         self.node.destroy_node()
         if self._own:
@@ -349,30 +421,58 @@ def graph_vec_env(namespaces: list[str], env_kwargs: dict, all_max_blocks: int =
     return GraphVecEnv()
 
 
-def launch_cells(n: int, env_kwargs: dict, prefix: str = "/cell", vae: str | None = None
-                 ) -> tuple[list[str], list[subprocess.Popen]]:
+def launch_cells(n: int, env_kwargs: dict, prefix: str = "/cell", vae: str | None = None,
+                 log_dir: str | Path | None = None) -> tuple[list[str], list[subprocess.Popen]]:
     """Start n sim_node processes (lockstep, auto_reset off) in namespaces prefix1..prefixN: without images,
-    or, with ``vae``, with images and a perception_node beside each (the visual loop)."""
+    or, with ``vae``, with images and a perception_node beside each (the visual loop).
+
+    Each process logs to its own file in ``log_dir`` (a new temporary folder by default; the path is
+    ``proc.log_path``, :func:`cell_logs` gives their tails): a pipe that nobody reads would block a
+    node once it has logged 64 KiB, in the middle of a long training run."""
     from kuka_cell.graph import param_args
 
+    log_dir = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="kuka_cells_"))
+    log_dir.mkdir(parents=True, exist_ok=True)
     names, procs = [], []
     keys = ("world", "task", "layout", "tower_height", "observation_space", "lam", "max_steps", "goal",
             "reach_distance", "reach_terminate", "reacher_reward", "image_size")
     params = {k: v for k, v in env_kwargs.items() if k in keys}
     if vae:
         params["observation_space"] = "none"  # the features topic is not used; the cameras are
+
+    def start(args, name):
+        path = log_dir / f"{name}.log"
+        with open(path, "w") as log:  # the child keeps its own descriptor
+            proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=log)
+        proc.log_path = path
+        procs.append(proc)
+
     for i in range(1, n + 1):
         ns = f"{prefix}{i}"
         args = [sys.executable, "-m", "kuka_sim.sim_node", "--ros-args", "-r", f"__ns:={ns}",
                 "-p", "auto_reset:=false", "-p", f"publish_images:={'auto' if vae else 'never'}"]
-        args += param_args(params)
-        procs.append(subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
+        start(args + param_args(params), f"{ns.strip('/').replace('/', '_')}_sim_node")
         if vae:
-            procs.append(subprocess.Popen([sys.executable, "-m", "perception_vae.perception_node", "--ros-args",
-                                           "-r", f"__ns:={ns}", "-p", f"checkpoint:={vae}"],
-                                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
+            start([sys.executable, "-m", "perception_vae.perception_node", "--ros-args", "-r", f"__ns:={ns}",
+                   "-p", f"checkpoint:={vae}"], f"{ns.strip('/').replace('/', '_')}_perception_node")
         names.append(ns)
     return names, procs
+
+
+def cell_logs(procs: list[subprocess.Popen], lines: int = 15) -> str:
+    """The last ``lines`` lines of each launched process's log, with its exit status (for error messages)."""
+    out = []
+    for p in procs:
+        path = getattr(p, "log_path", None)
+        if path is None:
+            continue
+        try:
+            tail = Path(path).read_text(errors="replace").splitlines()[-lines:]
+        except OSError:
+            tail = []
+        state = "running" if p.poll() is None else f"exited {p.returncode}"
+        out.append(f"--- {path} ({state})\n" + "\n".join(tail))
+    return "\n".join(out)
 
 
 def stop_cells(procs: list[subprocess.Popen], timeout: float = 10.0) -> None:

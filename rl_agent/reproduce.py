@@ -169,6 +169,11 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
     parser.add_argument("--worlds", nargs="+", choices=("kuka", "reacher"), default=None,
                         help="table-4.2: only these worlds (default both)")
     opts = parser.parse_args(args)
+    import torch
+
+    from .train import learner_threads
+
+    torch.set_num_threads(learner_threads())  # as kuka-cell train-agent (the evaluations set their own)
     if opts.table == "table-4.2":
         return reproduce_visual(opts)
     from .curves import plot_curves

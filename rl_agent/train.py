@@ -49,6 +49,15 @@ def git_revision() -> str:
         return "unknown"
 
 
+def learner_threads() -> int:
+    """Torch threads of the learner process: 1. PPO's MLP is small (a forward pass per step, updates of
+    a few ms), and with more threads torch's idle workers spin on the cores that the environment
+    workers or the sim_node processes need (bench/agent_speed.py --torch-threads measures it: through
+    the graph at 1 cell, 102.7 steps/s with 1 thread against 66.1 with 2). ``kuka-cell train-agent``
+    sets it; :func:`train` called as a library leaves the caller's torch settings alone."""
+    return 1
+
+
 def build_vec_env(c: TrainConfig, n_envs: int, seed: int, subprocess_envs: bool = True):
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
@@ -146,10 +155,12 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
         n_envs = len(names)
         try:
             venv = graph_vec_env(names, kwargs, c.all_max_blocks, latent=latent)
-        except Exception:
-            from .graph_env import stop_cells
+        except Exception as exc:
+            from .graph_env import GraphError, cell_logs, stop_cells
 
             stop_cells(procs)
+            if isinstance(exc, GraphError) and procs:
+                raise GraphError(f"{exc}\nthe cells' logs:\n{cell_logs(procs)}") from None
             raise
         venv.seed(c.seed)
         venv = VecMonitor(venv)
@@ -342,6 +353,9 @@ def main(args=None, prog="kuka-cell train-agent") -> int:
     except (ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    import torch
+
+    torch.set_num_threads(learner_threads())
     try:
         card = train(c, run, resume=opts.resume, progress=not opts.no_progress, command=command, cells=opts.cells,
                      attach=opts.attach)

@@ -127,3 +127,88 @@ def test_writer_alignment_and_edge_cases():
                         gripper_pose=np.array([0.1, 0.2, 0.3, 0.0, 0.0, 0.0, 1.0]), gripper_yaw=0.25,
                         block_poses=poses, goal_block=n - 1, grasped=bool(n), block_displacement=0.125)
         _same(cdr.cell_state(0, 0, v), msg)
+
+
+def _msg_fields(msg) -> dict:
+    """Every field of a ROS message object as plain Python values (nested messages as dicts)."""
+    out = {}
+    for name in msg.get_fields_and_field_types():
+        v = getattr(msg, name)
+        if hasattr(v, "get_fields_and_field_types"):
+            v = _msg_fields(v)
+        elif isinstance(v, (list, tuple)) and v and hasattr(v[0], "get_fields_and_field_types"):
+            v = [_msg_fields(x) for x in v]
+        elif hasattr(v, "tolist"):
+            v = v.tolist()
+        out[name] = v
+    return out
+
+
+def _read_fields(m) -> dict:
+    out = {}
+    for k, v in vars(m).items():
+        out[k] = _read_fields(v) if isinstance(v, cdr._Fields) else (v.tolist() if hasattr(v, "tolist") else v)
+    return out
+
+
+@pytest.mark.parametrize("n_blocks,joints,reason", [(0, 0, ""), (1, 2, "x"), (19, 7, "grasped the goal block é")])
+def test_readers_give_every_field_that_rclpy_gives(n_blocks, joints, reason):
+    """cdr.read_* (rl_agent.graph_env takes the step messages raw) against rclpy's serializer, every field."""
+    from geometry_msgs.msg import Point, Pose
+    from kuka_cell_msgs.msg import LatentState, Reward
+    from rclpy.serialization import serialize_message
+
+    rng = np.random.default_rng(n_blocks)
+    poses = []
+    for _ in range(n_blocks):
+        p = Pose()
+        p.position.x, p.position.y, p.position.z = rng.normal(size=3).tolist()
+        p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w = rng.normal(size=4).tolist()
+        poses.append(p)
+    s = CellState(step=7, episode_id=2**40 + 3, seed=2**63 + 5, world="kuka", task="pick", layout="row",
+                  tower_height=9, gripper_yaw=-1.25, goal=Point(x=0.1, y=-0.2, z=0.3), block_poses=poses,
+                  goal_block=-1 if not n_blocks else n_blocks - 1, grasped=bool(n_blocks), status=3,
+                  status_reason=reason, reward=-2.5, block_displacement=0.125, rejected_commands=4,
+                  joint_positions=rng.normal(size=joints).tolist())
+    s.header.stamp.sec, s.header.stamp.nanosec, s.header.frame_id = 12, 345, "world"
+    s.gripper_pose.position.x, s.gripper_pose.orientation.w = 0.5, 1.0
+    got = _read_fields(cdr.read_cell_state(serialize_message(s)))
+    want = _msg_fields(s)
+    want["block_poses"] = [[p["position"][a] for a in "xyz"] + [p["orientation"][a] for a in "xyzw"]
+                           for p in want["block_poses"]]
+    assert got == want
+    f = Features(step=3, episode_id=9, space="sens", data=rng.normal(size=n_blocks).astype(np.float32).tolist())
+    assert _read_fields(cdr.read_features(serialize_message(f))) == _msg_fields(f)
+    lat = LatentState(step=4, mean=rng.normal(size=joints).astype(np.float32).tolist(), model_id=reason)
+    assert _read_fields(cdr.read_latent_state(serialize_message(lat))) == _msg_fields(lat)
+    r = Reward(step=5, reward=-0.5, distance=0.70710678)
+    assert _read_fields(cdr.read_reward(serialize_message(r))) == _msg_fields(r)
+
+
+def test_image_and_stamp_readers():
+    from rclpy.serialization import serialize_message
+
+    img = Image(height=2, width=3, encoding="rgb8", step=9, data=bytes(range(18)))
+    img.header.stamp.sec, img.header.stamp.nanosec, img.header.frame_id = 4, 5, "camera_xz"
+    m = cdr.read_image(serialize_message(img))
+    assert (m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id) == (4, 5, "camera_xz")
+    assert (m.height, m.width, m.encoding, m.step, bytes(m.data)) == (2, 3, "rgb8", 9, bytes(range(18)))
+    assert convert.image_array(m).tobytes() == convert.image_array(img).tobytes()
+    with pytest.raises(ValueError, match="read_image: malformed"):
+        cdr.read_image(serialize_message(img)[:-10])
+    s = CellState(step=11)
+    s.header.stamp.sec, s.header.stamp.nanosec = 1, 2
+    assert cdr.read_stamp_step(serialize_message(s)) == (1, 2, 11)
+
+
+def test_reader_refuses_what_is_not_little_endian_cdr():
+    with pytest.raises(ValueError, match="not little-endian CDR"):
+        cdr.read_reward(b"\x00\x00\x00\x00" + bytes(40))
+    with pytest.raises(ValueError, match="missing"):
+        cdr.read_features(b"")
+    from rclpy.serialization import serialize_message
+
+    whole = serialize_message(CellState(status_reason="why", joint_positions=[1.0, 2.0]))
+    for cut in (10, 60, len(whole) - 30):
+        with pytest.raises(ValueError, match="read_cell_state: malformed or truncated"):
+            cdr.read_cell_state(whole[:cut])

@@ -142,7 +142,7 @@ def test_reproduce_table_4_2_without_vaes_says_which_are_missing(tmp_path, capsy
 def test_a_graph_episode_through_perception_node_equals_the_in_process_one(reacher_vae):
     """The same seed and actions: the latents and state-similarity rewards that sim_node + perception_node publish
     are the ones rl_agent.visual computes in-process (within float tolerance of two torch configurations)."""
-    from rl_agent.graph_env import graph_vec_env, launch_cells, stop_cells
+    from rl_agent.graph_env import GraphError, cell_logs, graph_vec_env, launch_cells, stop_cells
     from rl_agent.visual import vae_env_kwargs
 
     c = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(reacher_vae), reward="state-similarity",
@@ -170,6 +170,8 @@ def test_a_graph_episode_through_perception_node_equals_the_in_process_one(reach
                 np.testing.assert_allclose(g_obs, l_obs, atol=1e-5)
         assert g_d[0]  # max_steps=4: the third step ended it
         local.close()
+    except GraphError as exc:  # what the cells said (their logs) when they did not answer
+        raise AssertionError(f"{exc}\n{cell_logs(procs)}") from None
     finally:
         if venv is not None:
             venv.close()
