@@ -20,11 +20,13 @@ from __future__ import annotations
 from collections import Counter, OrderedDict
 from pathlib import Path
 
+from builtin_interfaces.msg import Time
 from kuka_cell_msgs.msg import CellState, LatentState, Reward
 from rclpy.node import Node
 from sensor_msgs.msg import Image
+from std_msgs.msg import Header
 
-from kuka_cell import contract, convert
+from kuka_cell import cdr, contract, convert
 from kuka_cell.params import ParamSpec
 from kuka_cell.ros_util import declare, parse_cli, run_node
 
@@ -38,6 +40,9 @@ SPECS = [
     ParamSpec("device", "cpu", "torch device of the encoder", choices=("cpu", "cuda")),
     ParamSpec("torch_threads", 1, "torch CPU threads of the encoder (1: measured 1.4 ms per Kuka encode beside a busy "
               "process, 160 ms with torch's default of one thread per core)", min=1, max=256, read_only=True),
+    ParamSpec("image_depth", 5, "QoS depth of the camera subscriptions (best effort; 5 = the sensor-data profile). "
+              "A bag replayed faster than the encoder keeps up needs more: a full queue drops the oldest image",
+              min=1, max=10000, read_only=True),
     ParamSpec("queue_size", 8, "stamps kept while waiting for the other camera (older ones are dropped, counted)",
               min=1, max=1000),
 ]
@@ -48,6 +53,7 @@ class PerceptionNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__("perception_node", **kwargs)
+        self.fast_spin = True  # kuka_cell.fast_spin: images and cell_state straight from the wait set
         p = self.params = declare(self, SPECS)
         import torch
 
@@ -82,13 +88,18 @@ class PerceptionNode(Node):
         quiet_sub = SubscriptionEventCallbacks(use_default_callbacks=False)  # (the camera subscriptions keep theirs)
         self.pub_latent = self.create_publisher(LatentState, contract.LATENT, contract.LATCHED, event_callbacks=quiet)
         self.pub_reward = self.create_publisher(Reward, contract.REWARD, contract.LATCHED, event_callbacks=quiet)
+        # cell_state first: where a step's cell_state and images wait together, the step is known before its images
+        self.create_subscription(CellState, contract.CELL_STATE, self._on_state, contract.LATCHED,
+                                 event_callbacks=quiet_sub, raw=True)
+        from rclpy.qos import QoSProfile
+
+        image_qos = QoSProfile(depth=p["image_depth"], reliability=contract.SENSOR.reliability,
+                               durability=contract.SENSOR.durability, history=contract.SENSOR.history)
         for cam in self.cameras:
             self.create_subscription(Image, f"{cam}/image_raw", lambda m, c=cam: self._on_image(c, m, False),
-                                     contract.SENSOR)
+                                     image_qos, raw=True)
             self.create_subscription(Image, f"goal/{cam}/image_raw", lambda m, c=cam: self._on_image(c, m, True),
-                                     contract.LATCHED, event_callbacks=quiet_sub)
-        self.create_subscription(CellState, contract.CELL_STATE, self._on_state, contract.LATCHED,
-                                 event_callbacks=quiet_sub)
+                                     contract.LATCHED, event_callbacks=quiet_sub, raw=True)
         self.get_logger().info(f"VAE {path} ({self.encoder.config.kind}, model_id {self.encoder.model_id}) on "
                                f"{', '.join(self.cameras)}")
 
@@ -98,22 +109,28 @@ class PerceptionNode(Node):
         if self._burst[kind] == 1:
             self.get_logger().warning(f"{why} (further '{kind}' problems are counted until an observation is encoded)")
 
-    def _on_state(self, msg: CellState) -> None:
-        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-        self.steps[stamp] = int(msg.step)
+    def _on_state(self, data: bytes) -> None:
+        try:
+            sec, nanosec, step = cdr.read_stamp_step(data)  # all it needs of the CellState (raw: no message object)
+        except ValueError as exc:
+            return self._problem("malformed", f"malformed cell_state: {exc}")
+        stamp = (sec, nanosec)
+        self.steps[stamp] = step
         while len(self.steps) > 256:
             self.steps.popitem(last=False)
         if self._pending is not None and self._pending[2] == stamp:  # its images came first: now it has its step
             z, header, _ = self._pending
             self._pending = None
-            self._emit(z, header, int(msg.step))
+            self._emit(z, header, step)
 
-    def _on_image(self, cam: str, msg: Image, goal: bool) -> None:
-        try:
+    def _on_image(self, cam: str, data: bytes, goal: bool) -> None:
+        try:  # raw: read straight from the serialized bytes (kuka_cell.cdr), no rclpy message object
+            msg = cdr.read_image(data)
             img = convert.image_array(msg)
         except ValueError as exc:
             return self._problem("malformed", f"malformed image on {cam}: {exc}")
         stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        msg.header = Header(stamp=Time(sec=stamp[0], nanosec=stamp[1]), frame_id=msg.header.frame_id)
         pairing = self.goal_pairing if goal else self.pairing
         before = pairing.dropped["unpaired"] + pairing.dropped["stale"]
         obs = pairing.add(cam, stamp, img)

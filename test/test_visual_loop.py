@@ -49,11 +49,12 @@ def demo_run(tiny_models):
 def test_three_processes_close_the_visual_loop_in_any_order(demo_run):
     r, out = demo_run
     assert r.returncode == 0, r.stdout + r.stderr
-    assert "episodes ended at the goal (state space)" in r.stdout
-    assert "latent distance" in r.stdout and "reward" in r.stdout  # the live lines
+    said = r.stdout + r.stderr
+    assert "episodes ended at the goal (state space)" in r.stdout, said
+    assert "latent distance" in r.stdout and "reward" in r.stdout, said  # the live lines
     results = json.loads((out / "results.json").read_text())
-    assert len(results["episodes"]) == 2 and all(e["steps"] == 4 for e in results["episodes"])  # max_steps 5
-    assert all(e["final_latent_distance"] is not None for e in results["episodes"])
+    assert len(results["episodes"]) == 2 and all(e["steps"] == 4 for e in results["episodes"]), (results, said)
+    assert all(e["final_latent_distance"] is not None for e in results["episodes"]), (results, said)
     assert (out / "strip.png").stat().st_size > 1000
     from rosbags.rosbag2 import Reader
 
@@ -63,7 +64,7 @@ def test_three_processes_close_the_visual_loop_in_any_order(demo_run):
         for conn, _, _ in reader.messages():
             counts[conn.topic.rsplit("/", 1)[-1]] = counts.get(conn.topic.rsplit("/", 1)[-1], 0) + 1
     assert {"latent", "reward", "cell_state", "joint_shift", "image_raw"} <= topics, topics
-    assert counts["joint_shift"] >= 8 and counts["reward"] >= 8  # 2 episodes x 4 commands, a reward per step
+    assert counts["joint_shift"] >= 8 and counts["reward"] >= 8, (counts, said)  # 2 episodes x 4 commands
 
 
 def test_a_process_that_dies_stops_the_others_and_is_named(tiny_models, tmp_path):
@@ -111,17 +112,29 @@ def test_replaying_the_demo_bag_into_perception_gives_the_live_latents_and_rewar
     r, out = demo_run
     assert r.returncode == 0, r.stderr
     store = typestore()
-    live = {}
+    live, image_stamps = {}, {}
     with Reader(out / "bag") as reader:
         ns = next(c.topic for c in reader.connections if c.topic.endswith("/latent")).rsplit("/", 1)[0]
         for conn, _, raw in reader.messages():
-            if conn.topic.endswith(("/latent", "/reward")):
+            if conn.topic.endswith(("/latent", "/reward")) or (conn.topic.endswith("image_raw")
+                                                                 and "/goal/" not in conn.topic):
                 m = store.deserialize_cdr(bytes(raw), conn.msgtype)
                 key = (m.header.stamp.sec, m.header.stamp.nanosec)
-                live.setdefault(conn.topic.rsplit("/", 1)[-1], {})[key] = m
+                if conn.topic.endswith("image_raw"):
+                    image_stamps.setdefault(conn.topic, set()).add(key)
+                else:
+                    live.setdefault(conn.topic.rsplit("/", 1)[-1], {})[key] = m
+    # what the replay can reproduce: the live observations whose images (every camera) are in the bag. Camera
+    # images are best effort, so under load the recorder may miss one that the live perception_node got
+    recorded = set.intersection(*image_stamps.values())
+    assert len(recorded & set(live["latent"])) >= 0.75 * len(live["latent"]), (len(recorded), len(live["latent"]))
+    live = {k: {s: m for s, m in v.items() if s in recorded} for k, v in live.items()}
     context, executor = ros
+    # one executor spins the player and perception here: a deep image queue so that images the player
+    # publishes while perception still encodes are not dropped (best effort, oldest first)
     node = PerceptionNode(context=context, namespace="/replay",
-                          parameter_overrides=[Parameter("checkpoint", value=str(tiny_models / "vae.pt"))])
+                          parameter_overrides=[Parameter("checkpoint", value=str(tiny_models / "vae.pt")),
+                                               Parameter("image_depth", value=100)])
     got = {"latent": {}, "reward": {}}
     watch = Node("watch", context=context, namespace="/replay")
     watch.create_subscription(LatentState, "latent", lambda m: got["latent"].__setitem__(
@@ -139,7 +152,7 @@ def test_replaying_the_demo_bag_into_perception_gives_the_live_latents_and_rewar
     player.play(executor, timing="lockstep")
     player.close()
     assert spin_until(executor, lambda: set(live["latent"]) <= set(got["latent"]), 15.0), \
-        (len(live["latent"]), len(got["latent"]))
+        (len(live["latent"]), len(got["latent"]), sorted(set(live["latent"]) - set(got["latent"])), dict(node.counts))
     for key, m in live["latent"].items():
         assert np.max(np.abs(np.asarray(got["latent"][key].mean) - np.asarray(m.mean))) <= 1e-5
         assert got["latent"][key].model_id == m.model_id
