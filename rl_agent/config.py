@@ -12,6 +12,7 @@ FEATURE_SPACES = ("all", "none", "sens", "sens_no_gr")
 OBS = FEATURE_SPACES + ("latent",)
 TASK_LAYOUTS = {"pick": ("tower", "row"), "place": ("absolute", "relative"), "reach": ("free",)}
 REWARDS = ("hand-crafted", "state-similarity")
+GOAL_INPUTS = ("stack", "difference")
 
 
 @dataclass(frozen=True)
@@ -35,7 +36,10 @@ class TrainConfig:
     vae: str = ""
     """``obs=latent``: the VAE checkpoint (perception_vae) that encodes the images."""
     goal_conditioned: bool = False
-    """``obs=latent``: observe [z_t, z_goal] instead of z_t (a policy for any goal image)."""
+    """``obs=latent``: observe the goal's latent beside z_t (a policy for any goal image), see ``goal_input``."""
+    goal_input: str = "stack"
+    """``goal_conditioned``: ``stack`` observes [z_t, z_goal]; ``difference`` observes [z_t, z_goal - z_t], the
+    way to the goal, which an action-regularised latent makes close to linear in the actions (eq. 4.6)."""
     goal: str = "fixed"
     """Reach: ``fixed`` (one goal pose for every episode, as the thesis's z_t-only policies need) or ``random``."""
     reach_distance: float = 0.0
@@ -150,6 +154,8 @@ def validate(c: TrainConfig) -> None:
         raise ValueError("obs=latent needs --vae CHECKPOINT (a perception_vae model)")
     if c.obs != "latent" and (c.reward == "state-similarity" or c.goal_conditioned):
         raise ValueError("reward=state-similarity and goal_conditioned need obs=latent")
+    if c.goal_input not in GOAL_INPUTS:
+        raise ValueError(f"goal_input must be one of {GOAL_INPUTS}, got {c.goal_input!r}")
     if c.goal not in ("fixed", "random"):
         raise ValueError(f"goal must be fixed or random, got {c.goal!r}")
     if not (c.lam >= 0 and c.lam != float("inf")):

@@ -73,7 +73,7 @@ def build_vec_env(c: TrainConfig, n_envs: int, seed: int, subprocess_envs: bool 
     venv = SubprocVecEnv(fns) if subprocess_envs and n_envs > 1 else DummyVecEnv(fns)
     venv.seed(seed)
     if c.obs == "latent":
-        venv = LatentVecEnv(venv, c.vae, c.reward, c.goal_conditioned)
+        venv = LatentVecEnv(venv, c.vae, c.reward, c.goal_conditioned, goal_input=c.goal_input)
     return VecMonitor(venv)
 
 

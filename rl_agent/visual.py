@@ -44,11 +44,19 @@ class GoalStack(gym.ObservationWrapper):
         return np.concatenate([observation, self.env.unwrapped.goal_observation()], axis=2)
 
 
+def policy_input(z: np.ndarray, zg: np.ndarray, goal_conditioned: bool, goal_input: str = "stack") -> np.ndarray:
+    """What a latent policy observes (the last axis): z_t; or, goal-conditioned, [z_t, z_goal] (``stack``) or
+    [z_t, z_goal - z_t] (``difference``). Training (LatentVecEnv) and evaluation (visual_eval) both use it."""
+    if not goal_conditioned:
+        return z
+    return np.concatenate([z, zg if goal_input == "stack" else zg - z], axis=-1)
+
+
 class LatentVecEnv(VecEnvWrapper):
     """A VecEnv of :class:`GoalStack` cells seen through a VAE encoder (see the module docstring)."""
 
     def __init__(self, venv, checkpoint, reward: str = "state-similarity", goal_conditioned: bool = False,
-                 device: str = "cpu"):
+                 device: str = "cpu", goal_input: str = "stack"):
         from perception_vae.perception import Encoder
 
         if reward not in REWARDS:
@@ -58,7 +66,7 @@ class LatentVecEnv(VecEnvWrapper):
         if self.encoder.config.image_size != h:
             raise ValueError(f"{checkpoint} takes {self.encoder.config.image_size}x{self.encoder.config.image_size} "
                              f"images; the cells render {h}x{w}")
-        self.reward_kind, self.goal_conditioned = reward, goal_conditioned
+        self.reward_kind, self.goal_conditioned, self.goal_input = reward, goal_conditioned, goal_input
         d = self.encoder.config.latent_dim
         space = spaces.Box(-np.inf, np.inf, ((2 if goal_conditioned else 1) * d,), dtype=np.float32)
         super().__init__(venv, observation_space=space)
@@ -83,7 +91,7 @@ class LatentVecEnv(VecEnvWrapper):
         return self.encoder.encode_batch(stacked[..., :self.channels]), self._goal_latents(stacked, which)
 
     def _obs(self, z, zg):
-        return np.concatenate([z, zg], axis=1) if self.goal_conditioned else z
+        return policy_input(z, zg, self.goal_conditioned, self.goal_input)
 
     # -- VecEnv ---------------------------------------------------------------------------
     def reset(self):

@@ -34,14 +34,14 @@ def run_episodes(policy, distance: float, episodes: int, seed: int = 0, env_over
     from kuka_sim.envs import CellEnv
     from perception_vae.perception import Encoder
 
-    from .visual import resolve_vae, vae_env_kwargs
+    from .visual import policy_input, resolve_vae, vae_env_kwargs
 
     cfg = policy.card["config"]
     vae = resolve_vae(cfg["vae"])
     kwargs = vae_env_kwargs({**policy.env_kwargs, "reach_distance": float(distance), "reach_terminate": False,
                              **(env_overrides or {})}, vae)
     enc = Encoder(vae)
-    goal_conditioned = bool(cfg.get("goal_conditioned", False))
+    goal_conditioned, goal_input = bool(cfg.get("goal_conditioned", False)), cfg.get("goal_input", "stack")
     env = CellEnv(**kwargs)
     out = []
     try:
@@ -52,7 +52,7 @@ def run_episodes(policy, distance: float, episodes: int, seed: int = 0, env_over
             d0 = float(np.linalg.norm(z.astype(np.float64) - zg))
             s0 = _state_distance(info)
             while True:
-                x = np.concatenate([z, zg]) if goal_conditioned else z
+                x = policy_input(z, zg, goal_conditioned, goal_input)
                 obs, _, term, trunc, info = env.step(policy.act(x, deterministic))
                 z = enc.encode(obs)
                 if term or trunc:

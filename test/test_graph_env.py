@@ -46,6 +46,38 @@ def test_graph_episode_equals_in_process_episode(ros):
     graph.close()
 
 
+def test_a_sim_node_process_gives_the_in_process_episode_through_the_fast_path():
+    """GraphEnv with its own executor (StepWaiter, raw CellState/Features read by kuka_cell.cdr) against a
+    sim_node process (kuka_cell.fast_spin): bytes-identical observations, same rewards and endings."""
+    from rl_agent.graph_env import cell_logs, launch_cells, stop_cells
+
+    names, procs = launch_cells(1, KW, prefix=f"/fast{np.random.randint(1e9)}_")
+    genv = None
+    try:
+        genv = GraphEnv(names[0], KW)
+        assert genv.graph._waiter is not None  # the lean path, not the executor
+        lenv = CellEnv(**KW)
+        actions = np.random.default_rng(4).uniform(-1, 1, size=(12, 4)).astype(np.float32)
+        for seed in (11, 12):
+            go, _ = genv.reset(seed=seed)
+            lo, _ = lenv.reset(seed=seed)
+            assert go.tobytes() == lo.tobytes()
+            for a in actions:
+                g, loc = genv.step(a), lenv.step(a)
+                assert g[0].tobytes() == loc[0].tobytes(), cell_logs(procs)
+                assert g[1:4] == loc[1:4]
+                if g[2] or g[3]:
+                    assert g[4]["episode_metrics"] == loc[4]["episode_metrics"]
+                    break
+        assert genv.graph.cells[0].malformed == 0
+        lenv.close()
+    finally:
+        if genv is not None:
+            genv.close()
+        stop_cells(procs)
+    assert all(p.returncode == 0 for p in procs), cell_logs(procs)
+
+
 def test_ppo_trains_over_two_sim_node_processes(tmp_path):
     """kuka-cell train-agent --cells 2: two sim_node processes in /cell1 and /cell2, PPO updates, saved policy."""
     from rl_agent.config import TrainConfig

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from perception_vae.model import ActionVAE, StateVAE, VAEConfig, save_checkpoint
-from rl_agent.config import TrainConfig
+from rl_agent.config import TrainConfig, validate
 
 TINY_REACHER = dict(image_size=32, in_channels=3, latent_dim=8, channels=(8, 16, 16), action_dim=2, action_hidden=16)
 
@@ -29,7 +29,7 @@ def _latent_env(vae, n=2, max_steps=4, **kw):
                     max_steps=max_steps, **kw)
     venv = DummyVecEnv([visual_factory(vae_env_kwargs(c.env_kwargs(), vae), ignore_sigint=False) for _ in range(n)])
     venv.seed(3)
-    return LatentVecEnv(venv, vae, c.reward, c.goal_conditioned), venv
+    return LatentVecEnv(venv, vae, c.reward, c.goal_conditioned, goal_input=c.goal_input), venv
 
 
 def test_latent_observations_and_the_state_similarity_reward_follow_the_encoder(reacher_vae):
@@ -56,6 +56,23 @@ def test_latent_observations_and_the_state_similarity_reward_follow_the_encoder(
         assert not np.allclose(obs[0, 8:], infos[0]["terminal_observation"][8:])  # a new episode, a new goal
     finally:
         env.close()
+
+
+def test_the_difference_goal_input_observes_the_way_to_the_goal(reacher_vae):
+    from perception_vae.perception import Encoder
+
+    env, inner = _latent_env(reacher_vae, n=1, goal_conditioned=True, goal="random", goal_input="difference")
+    enc = Encoder(reacher_vae)
+    try:
+        obs = env.reset()
+        cell = inner.envs[0].unwrapped
+        z0, zg = enc.encode(cell.cell.stacked_images()), enc.encode(cell.goal_observation())
+        assert obs.shape == (1, 16)
+        assert np.allclose(obs[0, :8], z0, atol=1e-5) and np.allclose(obs[0, 8:], zg - z0, atol=1e-5)
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="goal_input must be one of"):
+        validate(TrainConfig(world="reacher", task="reach", obs="latent", vae=str(reacher_vae), goal_input="sum"))
 
 
 def test_goal_equal_to_the_observation_gives_reward_zero(reacher_vae):
