@@ -68,13 +68,23 @@ def main(args=None, prog="kuka-cell demo") -> int:
             return 2
         space, policy = choices[0]
         agent_args = [sys.executable, "-m", "rl_agent.agent_node", "--ros-args", "-p", f"policy:={policy}"]
+    # each node logs to a file (read when it fails): an unread pipe blocks a node once it has logged 64 KiB
+    import tempfile
+
+    sim_log, agent_log = (tempfile.TemporaryFile(mode="w+") for _ in range(2))
+
+    def said(log) -> str:
+        log.flush()
+        log.seek(0)
+        return log.read()[-4000:]
+
     sim = subprocess.Popen([sys.executable, "-m", "kuka_sim.sim_node", "--ros-args", "-p", f"task:={opts.task}",
                             "-p", f"layout:={layout}", "-p", f"tower_height:={opts.tower_height}",
                             "-p", f"observation_space:={space}", "-p", "auto_reset:=false"],
-                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                           stdout=subprocess.DEVNULL, stderr=sim_log)
     agent = None
     if agent_args:
-        agent = subprocess.Popen(agent_args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        agent = subprocess.Popen(agent_args, stdout=subprocess.DEVNULL, stderr=agent_log)
     context = rclpy.Context()
     rclpy.init(context=context)
     node = Node("demo_driver", context=context)
@@ -91,7 +101,7 @@ def main(args=None, prog="kuka-cell demo") -> int:
                                                  ", scripted driver") +
               f"; task {opts.task}/{layout}, tower height {opts.tower_height}, features {space}")
         if not reset.wait_for_service(timeout_sec=30.0):
-            print("demo: sim_node did not come up:\n" + (sim.stderr.read() if sim.poll() is not None else ""))
+            print("demo: sim_node did not come up:\n" + (said(sim_log) if sim.poll() is not None else ""))
             return 1
         # the sim subscribes gripper_shift; an agent publishes it beside our own (idle) publisher
         def graph_up() -> bool:
@@ -100,7 +110,7 @@ def main(args=None, prog="kuka-cell demo") -> int:
         while not graph_up() and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
             if agent is not None and agent.poll() is not None:
-                print("demo: agent_node exited:\n" + agent.stderr.read())
+                print("demo: agent_node exited:\n" + said(agent_log))
                 return 1
         warm_end = time.monotonic() + opts.warmup
         while time.monotonic() < warm_end:
@@ -127,7 +137,7 @@ def main(args=None, prog="kuka-cell demo") -> int:
                     print(f"  step {s.step:3d}  grip ({s.gripper_pose.position.x:+.3f}, {s.gripper_pose.position.y:+.3f},"
                           f" {s.gripper_pose.position.z:+.3f})  reward {s.reward:+8.3f}")
                     if agent.poll() is not None:
-                        print("demo: agent_node exited:\n" + agent.stderr.read())
+                        print("demo: agent_node exited:\n" + said(agent_log))
                         return 1
                     continue
                 dx, dy, dz = scripted_shift(s)
