@@ -143,6 +143,10 @@ class StateVAE(nn.Module):
         h = self.encoder(self.to_input(obs)).flatten(1)
         return self.mu(h), self.logvar(h).clamp(-20.0, 10.0)
 
+    def encode_mean(self, obs: torch.Tensor) -> torch.Tensor:
+        """The encoder mean alone (what perception and the latent policies use): no log-variance head."""
+        return self.mu(self.encoder(self.to_input(obs)).flatten(1))
+
     def decode(self, z: torch.Tensor) -> torch.Tensor:
         c = self.config
         h = F.relu(self.expand(z)).view(-1, c.channels[-1], c.grid, c.grid)

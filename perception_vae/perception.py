@@ -86,6 +86,6 @@ class Encoder:
             raise ValueError(f"expected (N, {self.config.image_size}, {self.config.image_size}, "
                              f"{self.config.in_channels}) uint8, got {obs.dtype} {obs.shape}")
         torch = self._torch
-        with torch.no_grad():
-            mu, _ = self.model.encode(torch.from_numpy(np.ascontiguousarray(obs)).to(self.device))
+        with torch.inference_mode():
+            mu = self.model.encode_mean(torch.from_numpy(np.ascontiguousarray(obs)).to(self.device))
         return mu.cpu().numpy().astype(np.float32)

@@ -99,6 +99,7 @@ def test_checkpoint_round_trip_and_clear_refusals(tmp_path):
     m2, g2, extra = load_checkpoint(path)
     obs = torch.randint(0, 256, (2, 32, 32, 6), dtype=torch.uint8)
     torch.testing.assert_close(m2.encode(obs)[0], model.encode(obs)[0])
+    assert torch.equal(m2.encode_mean(obs), m2.encode(obs)[0])  # the mean-only path perception uses
     assert g2 is not None and extra == {"steps": 3} and m2.config == c
     with pytest.raises(CheckpointError, match="is a 'action' VAE; a 'vanilla' one is needed"):
         load_checkpoint(path, kind="vanilla")
