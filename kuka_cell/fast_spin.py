@@ -6,15 +6,55 @@ new wait set, a timeout timer and a task on each call: about 0.3 ms, paid once o
 step by every node in the loop (sim_node waits for a command, perception_node for two images,
 agent_node for a latent). ``bench/agent_speed.py`` and ``bench/sim_speed.py`` measure the loop.
 
-:func:`spin` waits on all of a node's entities at once (so a service request, a timer or a QoS
+:class:`FastSpinner` waits on all of a node's entities at once (so a service request, a timer or a QoS
 event wakes it as before), takes every ready subscription's messages itself and calls their
 callbacks in order, and hands anything else to ``executor.spin_once(timeout_sec=0)``. So
 callbacks, their order per subscription, and the node's services behave as under ``rclpy.spin``;
 only the cost of a message changes. This is what ``rclpy.wait_for_message`` does for one
 subscription, with rclpy's own wait-set binding. A node with a guard condition of its own, a
 multi-threaded callback group or a reentrant one is spun by the plain executor instead.
+:class:`SubscriptionWaiter` waits on chosen subscriptions only (a client's own hot loop).
 """
 from __future__ import annotations
+
+
+def take_ready(subs, ready) -> None:
+    """Take every queued message of each subscription in ``subs`` whose handle is in ``ready`` (a wait
+    set's ready subscriptions) and call its callback, in ``subs`` order, as the executor would."""
+    for s in subs:
+        if s.handle.pointer in ready:
+            with_info = s._callback_type is not s.CallbackType.MessageOnly
+            while (taken := s.handle.take_message(s.msg_type, s.raw)) is not None:
+                s.callback(*taken) if with_info else s.callback(taken[0])
+
+
+class SubscriptionWaiter:
+    """Waits on some subscriptions alone (and rclpy's SIGINT guard condition) and runs their callbacks.
+
+    For a client that spins its own hot loop (rl_agent.graph_env waits for a step's messages) while
+    its node's services and clients stay with an executor: a message either path takes reaches the
+    same callback."""
+
+    def __init__(self, context, subscriptions):
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        from rclpy.signals import SignalHandlerGuardCondition
+
+        self.subs = list(subscriptions)
+        self._sigint = SignalHandlerGuardCondition(context=context)
+        self._ws = _rclpy.WaitSet(len(self.subs), 1, 0, 0, 0, 0, context.handle)
+
+    def wait(self, timeout_sec: float) -> None:
+        """Wait up to ``timeout_sec`` for a message, then take what is ready."""
+        ws = self._ws
+        ws.clear_entities()
+        for s in self.subs:
+            ws.add_subscription(s.handle)
+        ws.add_guard_condition(self._sigint.handle)
+        ws.wait(int(timeout_sec * 1e9))
+        take_ready(self.subs, ws.get_ready_entities("subscription"))
+
+    def close(self) -> None:
+        self._sigint.destroy()
 
 
 class FastSpinner:
@@ -66,12 +106,7 @@ class FastSpinner:
         for w in waitables:
             w.add_to_wait_set(ws)
         ws.wait(-1 if timeout_sec is None else int(timeout_sec * 1e9))
-        ready = ws.get_ready_entities("subscription")
-        for s in subs:
-            if s.handle.pointer in ready:
-                with_info = s._callback_type is not s.CallbackType.MessageOnly
-                while (taken := s.handle.take_message(s.msg_type, s.raw)) is not None:
-                    s.callback(*taken) if with_info else s.callback(taken[0])
+        take_ready(subs, ws.get_ready_entities("subscription"))
         other = (ws.get_ready_entities("timer") or ws.get_ready_entities("client")
                  or ws.get_ready_entities("service") or any(w.is_ready(ws) for w in waitables))
         if other:

@@ -147,42 +147,6 @@ class CellClient:
         return self.features[key], state, None
 
 
-class StepWaiter:
-    """Waits on the cells' step subscriptions alone and runs their callbacks: the lockstep hot path.
-
-    An executor's ``spin_once`` walks every entity of the node (services, clients, event handlers),
-    builds a new wait set and a timeout timer on each call: about 0.3 ms, two or three times per
-    step. This wait set holds only the step subscriptions and rclpy's SIGINT guard condition and
-    takes messages as ``rclpy.wait_for_message`` does. Service responses (resets) still go through
-    the executor; a message either path takes reaches the same callback."""
-
-    def __init__(self, context, subscriptions):
-        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-        from rclpy.signals import SignalHandlerGuardCondition
-
-        self.subs = list(subscriptions)
-        self.sigint = SignalHandlerGuardCondition(context=context)
-        self.ws = _rclpy.WaitSet(len(self.subs), 1, 0, 0, 0, 0, context.handle)
-
-    def wait(self, timeout_s: float) -> None:
-        ws = self.ws
-        ws.clear_entities()
-        for s in self.subs:
-            ws.add_subscription(s.handle)
-        ws.add_guard_condition(self.sigint.handle)
-        ws.wait(int(timeout_s * 1e9))
-        ready = ws.get_ready_entities("subscription")
-        if not ready:
-            return
-        for s in self.subs:
-            if s.handle.pointer in ready:
-                while (taken := s.handle.take_message(s.msg_type, s.raw)) is not None:
-                    s.callback(taken[0])
-
-    def close(self) -> None:
-        self.sigint.destroy()
-
-
 class GraphCells:
     """One client node and executor over the cells in ``namespaces``."""
 
@@ -202,8 +166,13 @@ class GraphCells:
         self.executor.add_node(self.node)
         self.cells = [CellClient(self.node, ns, latent, world) for ns in namespaces]
         self.timeout = timeout
-        # a caller's executor may spin other nodes too (a sim_node in the same process): it keeps spinning them
-        self._waiter = None if executor else StepWaiter(context, [s for c in self.cells for s in c.subscriptions])
+        # The lockstep hot path waits on the step subscriptions alone (kuka_cell.fast_spin): an executor's
+        # spin_once walks every entity and builds a wait set and a timer per call, ~0.3 ms, 2-3 times a step.
+        # Resets and discovery stay with the executor. A caller's executor may spin other nodes too (a
+        # sim_node in the same process): then it keeps spinning them.
+        from kuka_cell.fast_spin import SubscriptionWaiter
+
+        self._waiter = None if executor else SubscriptionWaiter(context, [s for c in self.cells for s in c.subscriptions])
 
     def spin_until(self, predicate, what: str) -> None:
         """Take the cells' step messages until ``predicate()`` holds (GraphError after ``timeout`` s)."""

@@ -47,8 +47,8 @@ def test_graph_episode_equals_in_process_episode(ros):
 
 
 def test_a_sim_node_process_gives_the_in_process_episode_through_the_fast_path():
-    """GraphEnv with its own executor (StepWaiter, raw CellState/Features read by kuka_cell.cdr) against a
-    sim_node process (kuka_cell.fast_spin): bytes-identical observations, same rewards and endings."""
+    """GraphEnv with its own executor (kuka_cell.fast_spin.SubscriptionWaiter, raw CellState/Features read by
+    kuka_cell.cdr) against a sim_node process (FastSpinner): bytes-identical observations, same rewards, endings."""
     from rl_agent.graph_env import cell_logs, launch_cells, stop_cells
 
     names, procs = launch_cells(1, KW, prefix=f"/fast{np.random.randint(1e9)}_")
