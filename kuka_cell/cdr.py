@@ -26,6 +26,9 @@ import numpy as np
 ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR, little endian
 _TIME = struct.Struct("<iI")
 _U32 = struct.Struct("<I")
+_I32 = struct.Struct("<i")
+_U64 = struct.Struct("<Q")
+_F64 = struct.Struct("<d")
 
 
 class Writer:
@@ -50,15 +53,15 @@ class Writer:
 
     def i32(self, v: int) -> None:
         self.align(4)
-        self.buf += struct.pack("<i", v)
+        self.buf += _I32.pack(v)
 
     def u64(self, v: int) -> None:
         self.align(8)
-        self.buf += struct.pack("<Q", v)
+        self.buf += _U64.pack(v)
 
     def f64(self, v: float) -> None:
         self.align(8)
-        self.buf += struct.pack("<d", v)
+        self.buf += _F64.pack(v)
 
     def time(self, sec: int, nanosec: int) -> None:
         self.align(4)
@@ -206,6 +209,10 @@ def cell_state(sec: int, nanosec: int, v) -> bytes:
 # bytes: rclpy's conversion to message objects costs ~0.25 ms for a CellState (nested Poses),
 # about a quarter of the graph's whole per-step overhead (bench/agent_speed.py).
 
+class NotCdr(ValueError):
+    """The bytes do not start with the little-endian CDR encapsulation header."""
+
+
 class Reader:
     """Reads CDR fields in order from serialized bytes (the inverse of :class:`Writer`)."""
 
@@ -213,7 +220,7 @@ class Reader:
 
     def __init__(self, data: bytes):
         if len(data) < 4 or data[:2] != b"\x00\x01":
-            raise ValueError("not little-endian CDR (encapsulation header "
+            raise NotCdr("not little-endian CDR (encapsulation header "
                              f"{bytes(data[:4]).hex() or 'missing'})")
         self.buf, self.pos = memoryview(data), 4
 
@@ -273,10 +280,6 @@ class Reader:
         return a
 
 
-_I32 = struct.Struct("<i")
-_U64 = struct.Struct("<Q")
-_F64 = struct.Struct("<d")
-
 
 class _Fields:
     """Attributes of a decoded message (same names as the ROS message's fields)."""
@@ -296,11 +299,9 @@ def _checked(read):
     def checked(data):
         try:
             return read(data)
-        except (struct.error, IndexError, UnicodeDecodeError) as exc:
-            raise ValueError(f"{read.__name__}: malformed or truncated message ({len(data)} bytes): {exc}") from None
-        except ValueError as exc:
-            if "not little-endian" in str(exc):
-                raise
+        except NotCdr:
+            raise
+        except (struct.error, IndexError, ValueError) as exc:  # (UnicodeDecodeError is a ValueError)
             raise ValueError(f"{read.__name__}: malformed or truncated message ({len(data)} bytes): {exc}") from None
 
     return checked
