@@ -444,6 +444,11 @@ def cell_logs(procs: list[subprocess.Popen], lines: int = 15) -> str:
     return "\n".join(out)
 
 
+def with_cell_logs(exc: GraphError, procs: list[subprocess.Popen]) -> GraphError:
+    """``exc`` with the launched processes' log tails appended (read before they are stopped)."""
+    return GraphError(f"{exc}\nthe cells' logs:\n{cell_logs(procs)}")
+
+
 def stop_cells(procs: list[subprocess.Popen], timeout: float = 10.0) -> None:
     """SIGINT to every process still running, then wait for each (killed after ``timeout`` s)."""
     import signal

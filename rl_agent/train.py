@@ -156,11 +156,12 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
         try:
             venv = graph_vec_env(names, kwargs, c.all_max_blocks, latent=latent)
         except Exception as exc:
-            from .graph_env import GraphError, cell_logs, stop_cells
+            from .graph_env import GraphError, stop_cells, with_cell_logs
 
+            logged = with_cell_logs(exc, procs) if isinstance(exc, GraphError) and procs else None
             stop_cells(procs)
-            if isinstance(exc, GraphError) and procs:
-                raise GraphError(f"{exc}\nthe cells' logs:\n{cell_logs(procs)}") from None
+            if logged is not None:
+                raise logged from None
             raise
         venv.seed(c.seed)
         venv = VecMonitor(venv)
@@ -215,6 +216,12 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
     except KeyboardInterrupt:
         interrupted = True
         print("\ntrain-agent: interrupted; saving the policy ...", flush=True)
+    except RuntimeError as exc:  # a cell stopped answering mid-run: say what the launched cells logged
+        from .graph_env import GraphError, with_cell_logs
+
+        if isinstance(exc, GraphError) and procs:
+            raise with_cell_logs(exc, procs) from None
+        raise
     finally:
         signal.signal(signal.SIGTERM, old_term)
         signal.signal(signal.SIGINT, old_int)

@@ -90,3 +90,19 @@ def test_ppo_trains_over_two_sim_node_processes(tmp_path):
     assert card["environments"] == {"through": "ros graph", "cells": ["/cell1", "/cell2"]}
     assert card["env_steps"] == 64 and card["n_envs"] == 2 and card["finished"]
     assert Policy(tmp_path / "g").obs_size == 138
+
+
+def test_launched_cells_log_to_files_and_errors_carry_their_tails(tmp_path):
+    """launch_cells writes each node's stderr to its own file (no unread pipe); a GraphError gets the tails."""
+    from rl_agent.graph_env import GraphError, cell_logs, launch_cells, stop_cells, with_cell_logs
+
+    names, procs = launch_cells(1, {**KW, "max_steps": 0}, prefix=f"/badlog{np.random.randint(1e9)}_", log_dir=tmp_path)
+    try:
+        assert procs[0].wait(timeout=60) == 2  # a bad parameter: start-up error, one line
+    finally:
+        stop_cells(procs)
+    assert procs[0].log_path.parent == tmp_path and procs[0].log_path.name.endswith("_sim_node.log")
+    tails = cell_logs(procs)
+    assert "(exited 2)" in tails and "error:" in tails and "max_steps" in tails, tails
+    exc = with_cell_logs(GraphError("no answer within 20 s: step 2"), procs)
+    assert isinstance(exc, GraphError) and str(exc).startswith("no answer within 20 s") and "max_steps" in str(exc)
