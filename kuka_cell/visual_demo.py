@@ -193,6 +193,17 @@ def main(args=None, prog="kuka-cell demo") -> int:
         if recorder is not None:  # every topic subscribed (and matched) before the first episode: a complete bag
             spin(lambda: len([c for c in recorder.connections.values() if c is not None]) == len(topics)
                  and all(sub.get_publisher_count() > 0 for sub in recorder._subs), 60.0, "the bag recorder")
+            # A subscription that counts its publisher is matched on the reader's side only; the camera
+            # streams are best effort, so a writer that has not matched the recorder yet sends it nothing
+            # (seen under load: a bag without the first episode's first images). sim_node answers a writer-side
+            # match by publishing the current step's images again, so the recorder holding one image per
+            # camera proves that the writer knows it.
+            live = [rec_node.resolve_topic_name(f"{c}/image_raw") for c in cameras]
+            try:
+                spin(lambda: all(recorder.counts.get(t, 0) > 0 for t in live), 10.0, "the recorder's first images")
+            except TimeoutError:
+                print("demo: warning: the recorder has no camera image yet after 10 s; the bag may lack the "
+                      "first images", file=sys.stderr)
         for ep in range(opts.episodes):
             states.clear()
             rewards.clear()
