@@ -10,6 +10,7 @@ from dataclasses import asdict, dataclass, fields, replace
 ALGOS = ("ppo", "ddpg")
 FEATURE_SPACES = ("all", "none", "sens", "sens_no_gr")
 OBS = FEATURE_SPACES + ("latent",)
+LR_SCHEDULES = ("constant", "linear")
 TASK_LAYOUTS = {"pick": ("tower", "row"), "place": ("absolute", "relative"), "reach": ("free",)}
 REWARDS = ("hand-crafted", "state-similarity")
 GOAL_INPUTS = ("stack", "difference")
@@ -63,6 +64,10 @@ class TrainConfig:
     """PPO: optimisation epochs per rollout."""
     learning_rate: float = 3e-4
     """Adam learning rate."""
+    lr_schedule: str = "constant"
+    """``constant``, or ``linear``: the learning rate falls linearly from ``learning_rate`` to 0 at
+    ``total_steps`` (SB3's LinearSchedule, the rl-zoo's usual PPO setting). A resumed run keeps the schedule
+    over its new ``total_steps``."""
     gamma: float = 0.99
     """Discount factor."""
     ent_coef: float = 0.0
@@ -167,6 +172,8 @@ def validate(c: TrainConfig) -> None:
         raise ValueError("n_envs and eval_episodes must be >= 0")
     if not (0 < c.learning_rate < 1 and 0 < c.gamma <= 1):
         raise ValueError("learning_rate must be in (0, 1) and gamma in (0, 1]")
+    if c.lr_schedule not in LR_SCHEDULES:
+        raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {c.lr_schedule!r}")
     if not c.net or any(int(n) < 1 for n in c.net):
         raise ValueError(f"net must be positive layer sizes, got {c.net!r}")
     if c.all_max_blocks < 1 + 2 * 9 and c.obs == "all":

@@ -126,6 +126,7 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
     import torch
     from stable_baselines3 import DDPG, PPO
     from stable_baselines3.common.noise import NormalActionNoise
+    from stable_baselines3.common.utils import LinearSchedule, get_schedule_fn
     from stable_baselines3.common.vec_env import VecNormalize
 
     run.mkdir(parents=True, exist_ok=True)
@@ -171,6 +172,8 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
         venv = build_vec_env(c, n_envs, c.seed, subprocess_envs)
         source = {"through": "in-process", "cells": []}
     algo_cls = PPO if c.algo == "ppo" else DDPG
+    # SB3 computes progress as 1 - num_timesteps / total, and a resumed learn() counts the steps done
+    learning_rate = LinearSchedule(c.learning_rate, 0.0, 1.0) if c.lr_schedule == "linear" else c.learning_rate
     device = "cuda" if c.device == "auto" and torch.cuda.is_available() else ("cpu" if c.device == "auto" else c.device)
     if resume is not None:
         model_path, stats_path = newest_checkpoint(resume)
@@ -188,15 +191,18 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
         if c.algo == "ppo":
             policy_kwargs["log_std_init"] = c.log_std_init
             model = PPO("MlpPolicy", venv, n_steps=c.n_steps, batch_size=c.batch_size, n_epochs=c.n_epochs,
-                        learning_rate=c.learning_rate, gamma=c.gamma, ent_coef=c.ent_coef, seed=c.seed,
+                        learning_rate=learning_rate, gamma=c.gamma, ent_coef=c.ent_coef, seed=c.seed,
                         policy_kwargs=policy_kwargs, tensorboard_log=str(run / "tb"), device=device, verbose=0)
         else:
             import numpy as np
 
             n = venv.action_space.shape[0]
-            model = DDPG("MlpPolicy", venv, learning_rate=c.learning_rate, gamma=c.gamma, batch_size=c.batch_size,
+            model = DDPG("MlpPolicy", venv, learning_rate=learning_rate, gamma=c.gamma, batch_size=c.batch_size,
                          action_noise=NormalActionNoise(np.zeros(n), 0.2 * np.ones(n)), seed=c.seed,
                          policy_kwargs=policy_kwargs, tensorboard_log=str(run / "tb"), device=device, verbose=0)
+    if resume is not None and c.lr_schedule == "linear":  # the loaded schedule, over the new total_steps
+        model.learning_rate = learning_rate
+        model.lr_schedule = get_schedule_fn(learning_rate)
     start_steps = model.num_timesteps
     interrupted = False
     t0 = time.monotonic()

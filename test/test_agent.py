@@ -84,6 +84,39 @@ def test_resume_continues_from_the_newest_checkpoint(tiny_run, tmp_path):
     assert (copy / "checkpoints" / "ckpt_96_steps.zip").exists()
 
 
+def _scalars(run: Path, tag: str) -> list[tuple[int, float]]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    out = []
+    for d in sorted((run / "tb").iterdir()):
+        acc = EventAccumulator(str(d))
+        acc.Reload()
+        if tag in acc.Tags()["scalars"]:
+            out += [(e.step, e.value) for e in acc.Scalars(tag)]
+    return sorted(out)
+
+
+def test_linear_learning_rate_falls_to_zero_at_total_steps_also_when_resumed(tmp_path):
+    from rl_agent.train import train
+
+    c = TrainConfig(task="pick", obs="sens", max_steps=8, total_steps=128, n_envs=1, n_steps=32, batch_size=32,
+                    n_epochs=1, eval_episodes=0, checkpoint_every=64, lr_schedule="linear", learning_rate=1e-3)
+    train(c.replace(total_steps=64), tmp_path / "run", progress=False, subprocess_envs=False)
+    lr = _scalars(tmp_path / "run", "train/learning_rate")
+    # over a total of 64 steps: after the first rollout of 32, 1e-3 * (1 - 32/64)
+    # SB3 logs each update's rate at the next dump: the update after the rollout of steps 1..32 used 1e-3 * (1 - 32/64)
+    assert lr == [(64, pytest.approx(5e-4, rel=1e-4))], lr
+    train(c, tmp_path / "run", resume=tmp_path / "run", progress=False, subprocess_envs=False)
+    lr = _scalars(tmp_path / "run", "train/learning_rate")
+    # resumed with total 128: the schedule is over the new total, falling on from the steps done
+    # resumed with a total of 128: the schedule runs over the new total, from the steps done (update at 96)
+    assert lr[1:] == [(128, pytest.approx(1e-3 * (1 - 96 / 128), rel=1e-4))], lr
+    with pytest.raises(ValueError, match="lr_schedule"):
+        from rl_agent.config import validate
+
+        validate(c.replace(lr_schedule="cosine"))
+
+
 def test_missing_policy_and_resume_give_clear_errors(tmp_path):
     with pytest.raises(PolicyError, match="no policy at"):
         Policy(tmp_path / "nothing")
