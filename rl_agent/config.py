@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields, replace
 
-ALGOS = ("ppo", "ddpg")
+ALGOS = ("ppo", "ddpg", "sac")
 FEATURE_SPACES = ("all", "none", "sens", "sens_no_gr")
 OBS = FEATURE_SPACES + ("latent",)
 LR_SCHEDULES = ("constant", "linear")
@@ -19,7 +19,8 @@ GOAL_INPUTS = ("stack", "difference")
 @dataclass(frozen=True)
 class TrainConfig:
     algo: str = "ppo"
-    """``ppo`` (the thesis's algorithm) or ``ddpg`` (its comparison, section 3.5.1)."""
+    """``ppo`` (the thesis's algorithm), ``ddpg`` (its comparison, section 3.5.1) or ``sac`` (off-policy, with
+    ``her`` for goal-conditioned latent policies)."""
     world: str = "kuka"
     """``kuka`` or ``reacher`` (reach only, section 4.4.2)."""
     task: str = "pick"
@@ -41,6 +42,17 @@ class TrainConfig:
     goal_input: str = "stack"
     """``goal_conditioned``: ``stack`` observes [z_t, z_goal]; ``difference`` observes [z_t, z_goal - z_t], the
     way to the goal, which an action-regularised latent makes close to linear in the actions (eq. 4.6)."""
+    her: bool = False
+    """``goal_conditioned``, ``sac``/``ddpg``: SB3's HerReplayBuffer relabels stored steps with goals reached later in
+    their episode (hindsight experience replay, "future" strategy), with the same reward -||z - z_goal||^2 on
+    the relabelled latent goal. The learner sees {observation: z_t, achieved_goal: z_t, desired_goal: z_goal}; the
+    policy takes [z_t, z_goal] like ``goal_input=stack``. Trained on raw latents (no VecNormalize: the encoder
+    mean is already near unit scale by its KL term, and relabelled goals must stay comparable)."""
+    buffer_size: int = 1_000_000
+    """``sac``/``ddpg``: replay buffer transitions (SB3's default; memory grows as it fills: a latent step with
+    HER's dict is about 6 KB)."""
+    learning_starts: int = 100
+    """``sac``/``ddpg``: environment steps of random actions before the first gradient step (SB3's default)."""
     goal: str = "fixed"
     """Reach: ``fixed`` (one goal pose for every episode, as the thesis's z_t-only policies need) or ``random``."""
     reach_distance: float = 0.0
@@ -79,7 +91,7 @@ class TrainConfig:
     net: tuple[int, ...] = (128, 128)
     """Hidden layer sizes of the policy and value networks."""
     normalize: bool = True
-    """Running normalisation of observations and rewards (VecNormalize), saved beside the model."""
+    """Running normalisation of observations and rewards (VecNormalize), saved beside the model (not with ``her``)."""
     checkpoint_every: int = 20_000
     """Save a checkpoint (model + normalisation) every this many environment steps."""
     eval_episodes: int = 100
@@ -94,6 +106,11 @@ class TrainConfig:
 
     def replace(self, **changes) -> TrainConfig:
         return replace(self, **changes)
+
+    @property
+    def normalized(self) -> bool:
+        """Whether training wraps the envs in VecNormalize (and the policy carries its statistics)."""
+        return self.normalize and not self.her
 
     @property
     def resolved_layout(self) -> str:
@@ -172,6 +189,14 @@ def validate(c: TrainConfig) -> None:
         raise ValueError("n_envs and eval_episodes must be >= 0")
     if not (0 < c.learning_rate < 1 and 0 < c.gamma <= 1):
         raise ValueError("learning_rate must be in (0, 1) and gamma in (0, 1]")
+    if c.her and not (c.goal_conditioned and c.algo in ("sac", "ddpg")):
+        raise ValueError("her needs goal_conditioned (obs=latent) and an off-policy algo (sac or ddpg)")
+    if c.her and c.goal_input != "stack":
+        raise ValueError("her observes the goal as desired_goal: goal_input must be stack")
+    if c.algo != "ppo" and (c.buffer_size < 1 or c.learning_starts < 0):
+        raise ValueError("buffer_size must be >= 1 and learning_starts >= 0")
+    if c.her and c.learning_starts <= c.max_steps:
+        raise ValueError("her samples from finished episodes: learning_starts must exceed max_steps")
     if c.lr_schedule not in LR_SCHEDULES:
         raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {c.lr_schedule!r}")
     if not c.net or any(int(n) < 1 for n in c.net):

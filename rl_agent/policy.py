@@ -45,13 +45,25 @@ class Policy:
             c = TrainConfig.from_dict(json.loads((run / "config.json").read_text()))
             self.card = {"algo": c.algo, "config": c.as_dict(), "env_kwargs": c.env_kwargs()}
         algo = self.card.get("algo", "ppo")
-        from stable_baselines3 import DDPG, PPO
+        from gymnasium import spaces
+        from stable_baselines3 import DDPG, PPO, SAC
 
+        her = bool(self.card.get("config", {}).get("her", False))
+        # acting needs no replay buffer: a HER model would otherwise insist on its training env at load time
+        custom = ({"replay_buffer_class": None, "replay_buffer_kwargs": {}, "buffer_size": 1}
+                  if algo != "ppo" else None)
         try:
-            self.model = (PPO if algo == "ppo" else DDPG).load(str(model_path), device=device)
+            self.model = {"ppo": PPO, "ddpg": DDPG, "sac": SAC}[algo].load(str(model_path), device=device,
+                                                                         custom_objects=custom)
         except Exception as exc:  # SB3 raises many kinds for a damaged or foreign zip
             raise PolicyError(f"cannot load the policy {model_path}: {exc}") from exc
-        self.obs_size = int(self.model.observation_space.shape[0])
+        space = self.model.observation_space
+        self.goal_dict = isinstance(space, spaces.Dict)
+        if self.goal_dict != her or (her and set(space.spaces) != {"observation", "achieved_goal", "desired_goal"}):
+            raise PolicyError(f"{model_path} observes {space}, which its card (her={her}) does not describe")
+        # a HER policy takes [z_t, z_goal] like a stacked goal-conditioned one; act() builds its dict
+        self.obs_size = (int(space["observation"].shape[0] + space["desired_goal"].shape[0]) if self.goal_dict
+                         else int(space.shape[0]))
         self.action_size = int(self.model.action_space.shape[0])
         norm = run / "normalization.npz"
         self.norm = None
@@ -70,7 +82,7 @@ class Policy:
                 self.norm = {k: z[k] for k in ("mean", "var", "clip_obs", "epsilon")}
             if self.norm["mean"].shape != (self.obs_size,):
                 raise PolicyError(f"{norm} has {self.norm['mean'].shape} statistics for a {self.obs_size}-d policy")
-        elif self.norm is None and self.card.get("config", {}).get("normalize", False):
+        elif self.norm is None and self.card.get("config", {}).get("normalize", False) and not her:
             raise PolicyError(f"{model_path} was trained with normalisation but {norm} is missing")
         self.env_kwargs = dict(self.card.get("env_kwargs", {}))
         world = self.env_kwargs.get("world", "kuka")
@@ -93,8 +105,13 @@ class Policy:
 
     def act(self, obs, deterministic: bool = True) -> np.ndarray:
         """Normalised action in [-1, 1] for one observation (PolicyError for a bad observation)."""
-        arr = self.check(obs)
-        action, _ = self.model.predict(self.normalise(arr)[None, :], deterministic=deterministic)
+        arr = self.normalise(self.check(obs))
+        if self.goal_dict:
+            d = self.model.observation_space["observation"].shape[0]
+            x = {"observation": arr[None, :d], "achieved_goal": arr[None, :d], "desired_goal": arr[None, d:]}
+        else:
+            x = arr[None, :]
+        action, _ = self.model.predict(x, deterministic=deterministic)
         action = np.asarray(action, dtype=np.float64).reshape(-1)
         if action.shape != (self.action_size,) or not np.all(np.isfinite(action)):
             raise PolicyError(f"policy produced an unusable action {action.tolist()}")

@@ -73,7 +73,7 @@ def build_vec_env(c: TrainConfig, n_envs: int, seed: int, subprocess_envs: bool 
     venv = SubprocVecEnv(fns) if subprocess_envs and n_envs > 1 else DummyVecEnv(fns)
     venv.seed(seed)
     if c.obs == "latent":
-        venv = LatentVecEnv(venv, c.vae, c.reward, c.goal_conditioned, goal_input=c.goal_input)
+        venv = LatentVecEnv(venv, c.vae, c.reward, c.goal_conditioned, goal_input=c.goal_input, her=c.her)
     return VecMonitor(venv)
 
 
@@ -124,7 +124,7 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
     ``cells`` > 0 trains through the ROS graph over that many sim_node processes started here
     (namespaces /cell1..); ``attach`` names cells that already run anywhere in the ROS domain."""
     import torch
-    from stable_baselines3 import DDPG, PPO
+    from stable_baselines3 import DDPG, PPO, SAC
     from stable_baselines3.common.noise import NormalActionNoise
     from stable_baselines3.common.utils import LinearSchedule, get_schedule_fn
     from stable_baselines3.common.vec_env import VecNormalize
@@ -171,23 +171,34 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
         n_envs = c.n_envs or max(1, os.cpu_count() or 1)
         venv = build_vec_env(c, n_envs, c.seed, subprocess_envs)
         source = {"through": "in-process", "cells": []}
-    algo_cls = PPO if c.algo == "ppo" else DDPG
+    algo_cls = {"ppo": PPO, "ddpg": DDPG, "sac": SAC}[c.algo]
     # SB3 computes progress as 1 - num_timesteps / total, and a resumed learn() counts the steps done
     learning_rate = LinearSchedule(c.learning_rate, 0.0, 1.0) if c.lr_schedule == "linear" else c.learning_rate
     device = "cuda" if c.device == "auto" and torch.cuda.is_available() else ("cpu" if c.device == "auto" else c.device)
     if resume is not None:
         model_path, stats_path = newest_checkpoint(resume)
-        if c.normalize:
+        if c.normalized:
             if stats_path is None:
                 raise FileNotFoundError(f"{model_path} has no normalisation statistics beside it")
             venv = VecNormalize.load(str(stats_path), venv)
             venv.training = True
         model = algo_cls.load(str(model_path), env=venv, device=device, tensorboard_log=str(run / "tb"))
+        if c.algo != "ppo":  # the replay buffer is not saved (SB3 pickles all buffer_size rows: GBs for latents)
+            print("train-agent: an off-policy run resumes with an empty replay buffer", flush=True)
         print(f"train-agent: resuming from {model_path} at {model.num_timesteps} env steps", flush=True)
     else:
-        if c.normalize:
+        if c.normalized:
             venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=c.gamma)
         policy_kwargs = {"net_arch": list(c.net)}
+        off_policy = {"buffer_size": c.buffer_size, "learning_starts": c.learning_starts, "batch_size": c.batch_size,
+                      "learning_rate": learning_rate, "gamma": c.gamma, "seed": c.seed, "device": device,
+                      "policy_kwargs": policy_kwargs, "tensorboard_log": str(run / "tb"), "verbose": 0}
+        if c.her:
+            from stable_baselines3 import HerReplayBuffer
+
+            off_policy.update(replay_buffer_class=HerReplayBuffer,
+                              replay_buffer_kwargs={"n_sampled_goal": 4, "goal_selection_strategy": "future"})
+        mlp = "MultiInputPolicy" if c.her else "MlpPolicy"
         if c.algo == "ppo":
             policy_kwargs["log_std_init"] = c.log_std_init
             model = PPO("MlpPolicy", venv, n_steps=c.n_steps, batch_size=c.batch_size, n_epochs=c.n_epochs,
@@ -197,9 +208,10 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
             import numpy as np
 
             n = venv.action_space.shape[0]
-            model = DDPG("MlpPolicy", venv, learning_rate=learning_rate, gamma=c.gamma, batch_size=c.batch_size,
-                         action_noise=NormalActionNoise(np.zeros(n), 0.2 * np.ones(n)), seed=c.seed,
-                         policy_kwargs=policy_kwargs, tensorboard_log=str(run / "tb"), device=device, verbose=0)
+            if c.algo == "ddpg":
+                model = DDPG(mlp, venv, action_noise=NormalActionNoise(np.zeros(n), 0.2 * np.ones(n)), **off_policy)
+            else:
+                model = SAC(mlp, venv, **off_policy)
     if resume is not None and c.lr_schedule == "linear":  # the loaded schedule, over the new total_steps
         model.learning_rate = learning_rate
         model.lr_schedule = get_schedule_fn(learning_rate)
@@ -233,7 +245,7 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
         signal.signal(signal.SIGINT, old_int)
         train_s = time.monotonic() - t0
         model.save(str(run / "model.zip"))
-        if c.normalize:
+        if c.normalized:
             venv.save(str(run / "vecnormalize.pkl"))
             save_normalization(venv, run / "normalization.npz")
         venv.close()

@@ -56,7 +56,7 @@ class LatentVecEnv(VecEnvWrapper):
     """A VecEnv of :class:`GoalStack` cells seen through a VAE encoder (see the module docstring)."""
 
     def __init__(self, venv, checkpoint, reward: str = "state-similarity", goal_conditioned: bool = False,
-                 device: str = "cpu", goal_input: str = "stack"):
+                 device: str = "cpu", goal_input: str = "stack", her: bool = False):
         from perception_vae.perception import Encoder
 
         if reward not in REWARDS:
@@ -66,9 +66,14 @@ class LatentVecEnv(VecEnvWrapper):
         if self.encoder.config.image_size != h:
             raise ValueError(f"{checkpoint} takes {self.encoder.config.image_size}x{self.encoder.config.image_size} "
                              f"images; the cells render {h}x{w}")
-        self.reward_kind, self.goal_conditioned, self.goal_input = reward, goal_conditioned, goal_input
+        if her and (reward != "state-similarity" or not goal_conditioned):
+            raise ValueError("her relabels latent goals: it needs goal_conditioned and reward=state-similarity")
+        self.reward_kind, self.goal_conditioned, self.goal_input, self.her = reward, goal_conditioned, goal_input, her
         d = self.encoder.config.latent_dim
         space = spaces.Box(-np.inf, np.inf, ((2 if goal_conditioned else 1) * d,), dtype=np.float32)
+        if her:  # the GoalEnv layout SB3's HerReplayBuffer relabels
+            box = spaces.Box(-np.inf, np.inf, (d,), dtype=np.float32)
+            space = spaces.Dict({"observation": box, "achieved_goal": box, "desired_goal": box})
         super().__init__(venv, observation_space=space)
         self.channels = c2 // 2
         self._goal_img = [None] * self.num_envs
@@ -91,7 +96,21 @@ class LatentVecEnv(VecEnvWrapper):
         return self.encoder.encode_batch(stacked[..., :self.channels]), self._goal_latents(stacked, which)
 
     def _obs(self, z, zg):
+        if self.her:
+            z = np.asarray(z, np.float32)
+            return {"observation": z, "achieved_goal": z.copy(), "desired_goal": np.asarray(zg, np.float32)}
         return policy_input(z, zg, self.goal_conditioned, self.goal_input)
+
+    def compute_reward(self, achieved_goal, desired_goal, infos=None) -> np.ndarray:
+        """The state-similarity reward -||z - z_goal||^2 of (a batch of) latent goals (HER's relabelling)."""
+        diff = np.asarray(achieved_goal, np.float64) - np.asarray(desired_goal, np.float64)
+        return (-np.sum(diff ** 2, axis=-1)).astype(np.float32)
+
+    def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
+        if method_name == "compute_reward":  # the latent reward is ours, not the image workers'
+            n = len(self._get_indices(indices))
+            return [self.compute_reward(*method_args, **method_kwargs) for _ in range(n)]
+        return self.venv.env_method(method_name, *method_args, indices=indices, **method_kwargs)
 
     # -- VecEnv ---------------------------------------------------------------------------
     def reset(self):
@@ -112,11 +131,13 @@ class LatentVecEnv(VecEnvWrapper):
         zg_prod = np.stack([self._goal_z_of(produced[i, ..., self.channels:], i) for i in everyone])
         dist = np.linalg.norm(z_prod.astype(np.float64) - zg_prod, axis=1)
         if self.reward_kind == "state-similarity":
-            rewards = (-(dist ** 2)).astype(np.float32)
+            rewards = self.compute_reward(z_prod, zg_prod)
         for i in everyone:
             infos[i]["latent_distance"] = float(dist[i])
         for i in ended:
-            infos[i]["terminal_observation"] = self._obs(z_prod[i:i + 1], zg_prod[i:i + 1])[0].copy()  # not a view
+            term = self._obs(z_prod[i:i + 1], zg_prod[i:i + 1])
+            infos[i]["terminal_observation"] = ({k: v[0].copy() for k, v in term.items()} if self.her
+                                                else term[0].copy())  # not a view
         if ended:  # the new episodes' first observations (and their new goals)
             z_new, zg_new = self.latents(stacked[ended], ended)
             z_prod[ended], zg_prod[ended] = z_new, zg_new

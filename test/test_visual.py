@@ -126,6 +126,52 @@ def test_ppo_trains_on_latents_and_saves_a_card(reacher_vae, tmp_path):
     assert [r["distance"] for r in rows] == [30.0, 160.0] and all(r["episodes"] == 2 for r in rows)
 
 
+def test_her_sees_goal_dicts_relabels_with_the_latent_reward_and_its_policy_takes_z_and_z_goal(reacher_vae, tmp_path):
+    import json
+
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from rl_agent.evaluate import main as evaluate
+    from rl_agent.policy import Policy
+    from rl_agent.train import train
+    from rl_agent.visual import LatentVecEnv
+
+    env, inner = _latent_env(reacher_vae, goal_conditioned=True, goal="random")
+    her_env = VecMonitor(LatentVecEnv(inner, reacher_vae, "state-similarity", True, her=True))
+    try:
+        obs = her_env.reset()
+        assert set(obs) == {"observation", "achieved_goal", "desired_goal"} and obs["desired_goal"].shape == (2, 8)
+        assert np.array_equal(obs["observation"], obs["achieved_goal"])
+        for _ in range(3):
+            obs, rew, done, infos = her_env.step(np.array([[0.3, -0.2], [-0.1, 0.4]], np.float32))
+        term = infos[0]["terminal_observation"]  # a dict too, as HER's buffer stores it
+        assert done.all() and set(term) == {"observation", "achieved_goal", "desired_goal"}
+        assert rew[0] == pytest.approx(-infos[0]["latent_distance"] ** 2, rel=1e-4)
+        # relabelling goes through env_method("compute_reward") of the outermost VecEnv, as HerReplayBuffer calls it
+        a, g = np.random.default_rng(0).normal(size=(2, 5, 8)).astype(np.float32)
+        got = her_env.env_method("compute_reward", a, g, [{}] * 5, indices=[0])
+        assert len(got) == 1 and np.allclose(got[0], -np.sum((a.astype(np.float64) - g) ** 2, axis=1), rtol=1e-5)
+    finally:
+        her_env.close()
+        env.close()
+    with pytest.raises(ValueError, match="her needs goal_conditioned"):
+        TrainConfig(world="reacher", task="reach", obs="latent", vae=str(reacher_vae), algo="ppo", her=True,
+                    goal_conditioned=True)
+    c = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(reacher_vae), reward="state-similarity",
+                    algo="sac", her=True, goal_conditioned=True, goal="random", max_steps=5, total_steps=80,
+                    n_envs=2, batch_size=16, learning_starts=20, buffer_size=500, eval_episodes=0, net=(16, 16))
+    card = train(c, tmp_path / "run", progress=False, subprocess_envs=False)
+    assert card["finished"] and card["env_steps"] >= 80 and card["algo"] == "sac"
+    assert not (tmp_path / "run" / "normalization.npz").exists()  # raw latents
+    policy = Policy(tmp_path / "run")
+    assert policy.goal_dict and policy.obs_size == 16
+    action = policy.act(np.zeros(16, np.float32))
+    assert action.shape == (2,) and np.all(np.abs(action) <= 1)
+    assert evaluate([str(tmp_path / "run"), "--episodes", "1", "--distances", "30",
+                     "--json", str(tmp_path / "rows.json")]) == 0
+    assert json.loads((tmp_path / "rows.json").read_text())[0]["episodes"] == 1
+
+
 def test_reproduce_table_4_2_runs_end_to_end_on_tiny_models(tmp_path):
     from rl_agent.reproduce import main
 
