@@ -130,9 +130,9 @@ def unpin():
     os.sched_setaffinity(0, CPUS)
 
 
-def through_node(n, images="decoded"):
+def through_node(n, images="decoded", busy_wait_us=0):
     sim = subprocess.Popen([sys.executable, "-m", "kuka_sim.sim_node", "--ros-args", "-p", "max_steps:=100000",
-                            "-p", "seed:=1", "-p", "publish_images:=always"],
+                            "-p", "seed:=1", "-p", "publish_images:=always", "-p", f"busy_wait_us:={busy_wait_us}"],
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                            preexec_fn=(lambda: pin(0)) if PIN_MODE == "process" else unpin)
     try:
@@ -158,6 +158,8 @@ def main():
                    help="process: the simulator process and the in-process runs on core 0, the client process on "
                         "core 1 (default; the steadiest figures); main: pin only the main threads and let DDS threads "
                         "run anywhere; none: let the OS place everything")
+    p.add_argument("--busy-wait-us", type=int, default=1000,
+                   help="also measure sim_node with busy_wait_us:=this (0: skip that row)")
     opts = p.parse_args()
     global PIN_MODE
     PIN_MODE = opts.pin
@@ -168,13 +170,15 @@ def main():
     pinned = pin(0)
     n = opts.steps
     no_cam = in_process(n, False)
-    rows = {"decoded": [], "raw": [], "none": []}
+    rows = {"decoded": [], "raw": [], "none": [], "busy": []}
     baselines, full_mesh = [], []
     for _ in range(opts.rounds):
         # each round brackets its graph runs with in-process runs, so drift on the machine cancels
         full_mesh.append(in_process(n, True, "full"))  # the render path before the low-polygon meshes
         before = in_process(n, True)
-        graph = {mode: through_node(n, mode) for mode in rows}
+        graph = {mode: through_node(n, mode) for mode in ("decoded", "raw", "none")}
+        if opts.busy_wait_us:
+            graph["busy"] = through_node(n, "decoded", opts.busy_wait_us)
         after = in_process(n, True)
         base = 0.5 * (before + after)
         baselines.append(base)
@@ -200,6 +204,8 @@ def main():
     line("sim_node lockstep, client in another process", rows["decoded"])
     line("  same, client takes images raw (no decoding)", rows["raw"])
     line("  same, client waits for cell_state only", rows["none"])
+    if rows["busy"]:
+        line(f"  same as the first, sim_node busy_wait_us:={opts.busy_wait_us}", rows["busy"])
     ratio = float(np.median([r for _, r in rows["decoded"]]))
     how = {"main": "main threads pinned to separate cores", "process": "processes pinned to separate cores",
            "none": "processes not pinned"}[PIN_MODE if pinned else "none"]

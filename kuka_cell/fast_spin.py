@@ -17,6 +17,8 @@ multi-threaded callback group or a reentrant one is spun by the plain executor i
 """
 from __future__ import annotations
 
+import time
+
 
 def take_ready(subs, ready) -> None:
     """Take every queued message of each subscription in ``subs`` whose handle is in ``ready`` (a wait
@@ -60,7 +62,10 @@ class SubscriptionWaiter:
 class FastSpinner:
     """Spins ``node`` (alone) on ``executor`` with subscriptions on the fast path."""
 
-    def __init__(self, node, executor=None):
+    def __init__(self, node, executor=None, busy_wait: float = 0.0):
+        """``busy_wait`` > 0: poll the wait set (timeout 0) for up to that many seconds before sleeping in it.
+        A lockstep node's next message comes within a millisecond or two of its last publish; polling keeps
+        its core awake for it, where a VM's idle vCPU wakes slowly. It costs that much CPU per wait."""
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
         from rclpy.signals import SignalHandlerGuardCondition
@@ -73,6 +78,9 @@ class FastSpinner:
         self._sigint = SignalHandlerGuardCondition(context=node.context)
         self._ws = None
         self._shape = None
+        if not busy_wait >= 0:
+            raise ValueError(f"busy_wait must be >= 0 seconds, got {busy_wait!r}")
+        self.busy_wait = float(busy_wait)
 
     def _wait_set(self):
         """The wait set, rebuilt when the node's entities change (a new subscription, say)."""
@@ -91,8 +99,8 @@ class FastSpinner:
             self._shape = shape
         return self._ws, shape
 
-    def spin_once(self, timeout_sec: float | None) -> None:
-        ws, (subs, timers, clients, services, waitables) = self._wait_set()
+    def _fill(self, ws, shape) -> None:
+        subs, timers, clients, services, waitables = shape
         ws.clear_entities()
         for s in subs:
             ws.add_subscription(s.handle)
@@ -105,7 +113,26 @@ class FastSpinner:
             ws.add_service(s.handle)
         for w in waitables:
             w.add_to_wait_set(ws)
-        ws.wait(-1 if timeout_sec is None else int(timeout_sec * 1e9))
+
+    def spin_once(self, timeout_sec: float | None) -> None:
+        ws, shape = self._wait_set()
+        subs, waitables = shape[0], shape[4]
+        if self.busy_wait > 0:
+            end = time.perf_counter() + min(self.busy_wait, float("inf") if timeout_sec is None else timeout_sec)
+            while True:
+                self._fill(ws, shape)
+                ws.wait(0)
+                if (ws.get_ready_entities("subscription") or ws.get_ready_entities("timer")
+                        or ws.get_ready_entities("client") or ws.get_ready_entities("service")
+                        or ws.get_ready_entities("guard_condition") or any(w.is_ready(ws) for w in waitables)):
+                    break
+                if time.perf_counter() >= end:
+                    self._fill(ws, shape)
+                    ws.wait(-1 if timeout_sec is None else int(max(0.0, timeout_sec - self.busy_wait) * 1e9))
+                    break
+        else:
+            self._fill(ws, shape)
+            ws.wait(-1 if timeout_sec is None else int(timeout_sec * 1e9))
         take_ready(subs, ws.get_ready_entities("subscription"))
         other = (ws.get_ready_entities("timer") or ws.get_ready_entities("client")
                  or ws.get_ready_entities("service") or any(w.is_ready(ws) for w in waitables))

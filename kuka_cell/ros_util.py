@@ -112,7 +112,7 @@ def spin(node) -> None:
     from .fast_spin import FastSpinner, can_fast_spin
 
     if getattr(node, "fast_spin", False) and can_fast_spin(node):
-        spinner = FastSpinner(node)
+        spinner = FastSpinner(node, busy_wait=getattr(node, "busy_wait", 0.0))
         try:
             spinner.spin()
         finally:

@@ -62,6 +62,9 @@ SPECS = _cell_specs() + [
     ParamSpec("world_frame", "world", "frame_id of poses and accepted frame of commands"),
     ParamSpec("publish_images", "auto", "auto: render and publish camera images only while someone subscribes; "
               "always; never", choices=("auto", "always", "never")),
+    ParamSpec("busy_wait_us", 0, "lockstep: poll for the next command this many microseconds before sleeping "
+              "(latency for CPU: keeps the core awake for a client that answers fast; bench/sim_speed.py)",
+              min=0, max=100_000, read_only=True),
 ]
 
 
@@ -108,6 +111,7 @@ class SimNode(Node):
         p = self.params
         self.mode = p["mode"]
         self.fast_spin = self.mode == "lockstep"  # kuka_cell.fast_spin: commands straight from the wait set
+        self.busy_wait = p["busy_wait_us"] * 1e-6  # (read by kuka_cell.ros_util.spin)
         self.config = CellConfig(**{k: p[k] for k in CONFIG_FIELDS})
         self.cell = make_cell(self.config)
         self.episode_id = 0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 
+import pytest
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -21,7 +22,8 @@ def _spin_both(spinner, executor, predicate, timeout=10.0):
         executor.spin_once(timeout_sec=0.01)
 
 
-def test_subscriptions_services_timers_and_events_all_run(ros):
+@pytest.mark.parametrize("busy_wait", [0.0, 0.002])
+def test_subscriptions_services_timers_and_events_all_run(ros, busy_wait):
     context, executor = ros
     served = Node("served", context=context)
     got, infos, ticks, matched = [], [], [], []
@@ -29,7 +31,7 @@ def test_subscriptions_services_timers_and_events_all_run(ros):
     served.create_subscription(Int32, "numbers", lambda m, info: infos.append(info), 100)  # with MessageInfo
     served.create_service(Trigger, "trigger", lambda req, res: (setattr(res, "success", True), res)[1])
     served.create_timer(0.05, lambda: ticks.append(1))
-    spinner = FastSpinner(served)  # its own executor: served is spun by the spinner alone
+    spinner = FastSpinner(served, busy_wait=busy_wait)  # its own executor: served is spun by the spinner alone
     try:
         assert can_fast_spin(served)
         client = Node("client", context=context)
@@ -61,6 +63,24 @@ def test_subscriptions_services_timers_and_events_all_run(ros):
         spinner.close()
         spinner.executor.shutdown()
         served.destroy_node()
+
+
+def test_busy_wait_polls_then_sleeps_out_the_rest_of_the_timeout(ros):
+    context, _ = ros
+    node = Node("idle", context=context)
+    node.create_subscription(Int32, "nothing", lambda m: None, 10)
+    with pytest.raises(ValueError, match="busy_wait"):
+        FastSpinner(node, busy_wait=float("nan"))
+    spinner = FastSpinner(node, busy_wait=0.05)
+    try:
+        t0, c0 = time.monotonic(), time.process_time()
+        spinner.spin_once(0.3)  # nothing arrives: 0.05 s of polling, then asleep for the rest
+        wall, cpu = time.monotonic() - t0, time.process_time() - c0
+        assert 0.29 <= wall < 2.0, wall
+        assert cpu < 0.25, cpu  # it did not poll for the whole timeout
+    finally:
+        spinner.close()
+        node.destroy_node()
 
 
 def test_spin_returns_when_the_context_shuts_down():
