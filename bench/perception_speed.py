@@ -36,7 +36,8 @@ def start(module: str, ns: str, params: dict) -> subprocess.Popen:
     return subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=None, cwd=ROOT)  # start-up errors show
 
 
-def one_round(kind: str, checkpoint: str, steps: int, world: str, tag: str, torch_threads: int = 1) -> float:
+def one_round(kind: str, checkpoint: str, steps: int, world: str, tag: str, torch_threads: int = 1,
+              busy_wait_us: int = 0) -> float:
     import numpy as np
     import rclpy
     from kuka_cell_msgs.msg import CellState, GripperShift, JointShift, Reward
@@ -50,10 +51,11 @@ def one_round(kind: str, checkpoint: str, steps: int, world: str, tag: str, torc
     ns = f"/pbench{tag}"
     procs = [start("kuka_sim.sim_node", ns, {"world": world, "task": "reach", "layout": "free",
                                               "observation_space": "images", "auto_reset": "true",
-                                              "max_steps": 100000, "seed": 1})]
+                                              "max_steps": 100000, "seed": 1, "busy_wait_us": busy_wait_us})]
     if kind == "reward":
         procs.append(start("perception_vae.perception_node", ns, {"checkpoint": checkpoint,
-                                                                   "torch_threads": torch_threads}))
+                                                                   "torch_threads": torch_threads,
+                                                                   "busy_wait_us": busy_wait_us}))
     ctx = Context()
     rclpy.init(context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
@@ -122,6 +124,8 @@ def main() -> int:
     p.add_argument("--steps", type=int, default=100)
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--torch-threads", type=int, default=1, help="perception_node's torch_threads")
+    p.add_argument("--busy-wait-us", type=int, default=0,
+                   help="also measure both clients with sim_node and perception_node at busy_wait_us:=this")
     o = p.parse_args()
     checkpoint = o.checkpoint
     if o.untrained:
@@ -130,14 +134,19 @@ def main() -> int:
         c = VAEConfig(in_channels=6 if o.world == "kuka" else 3, action_dim=4 if o.world == "kuka" else 2)
         checkpoint = str(Path(tempfile.mkdtemp()) / "untrained.pt")
         save_checkpoint(checkpoint, StateVAE(c).eval(), ActionVAE(c).eval())
-    rates = {"images": [], "reward": []}
+    waits = [0] + ([o.busy_wait_us] if o.busy_wait_us else [])
+    rates = {(kind, w): [] for w in waits for kind in ("images", "reward")}
     for r in range(o.rounds):
-        for kind in ("images", "reward"):
-            rate = one_round(kind, checkpoint, o.steps, o.world, f"{r}{kind[0]}{int(time.time()) % 10000}",
-                             o.torch_threads)
-            rates[kind].append(rate)
-            print(f"round {r + 1} {kind:7s}: {rate:7.1f} steps/s", flush=True)
-    a, b = statistics.median(rates["images"]), statistics.median(rates["reward"])
+        for kind, w in rates:
+            rate = one_round(kind, checkpoint, o.steps, o.world, f"{r}{kind[0]}{w}{int(time.time()) % 10000}",
+                             o.torch_threads, w)
+            rates[kind, w].append(rate)
+            print(f"round {r + 1} {kind:7s} busy_wait_us {w}: {rate:7.1f} steps/s", flush=True)
+    for w in waits[1:]:
+        a, b = statistics.median(rates["images", w]), statistics.median(rates["reward", w])
+        print(f"\nwith busy_wait_us:={w} in sim_node and perception_node: images {a:.1f}, reward {b:.1f} steps/s, "
+              f"ratio {b / a:.2f}")
+    a, b = statistics.median(rates["images", 0]), statistics.median(rates["reward", 0])
     print(f"\n{o.world}, {o.steps} steps x {o.rounds} rounds, checkpoint {checkpoint}{' (untrained)' if o.untrained else ''}"
           f", perception torch_threads {o.torch_threads}")
     print(f"sim_node alone, waiting for the images : {a:7.1f} steps/s (median)")

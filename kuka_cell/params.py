@@ -47,3 +47,10 @@ def help_text(specs: list[ParamSpec]) -> str:
         extra = f" ({'; '.join(limits)})" if limits else ""
         lines.append(f"  {s.name} ({type(s.default).__name__}, default {s.default!r}){extra}\n      {s.description}")
     return "\n".join(lines)
+
+
+def busy_wait_spec(waits_for: str) -> ParamSpec:
+    """The ``busy_wait_us`` parameter of a lockstep node (kuka_cell.fast_spin.FastSpinner's ``busy_wait``)."""
+    return ParamSpec("busy_wait_us", 0, f"poll for {waits_for} this many microseconds before sleeping (latency for "
+                     "CPU: keeps the core awake for a peer that answers fast; 0: sleep at once)",
+                     min=0, max=100_000, read_only=True)

@@ -19,7 +19,7 @@ from rosgraph_msgs.msg import Clock
 
 from kuka_cell import cdr, contract, convert
 from kuka_cell.contract import COMMANDS, EVENTS, LATCHED, RELIABLE
-from kuka_cell.params import ParamSpec
+from kuka_cell.params import ParamSpec, busy_wait_spec
 from kuka_cell.ros_util import declare, parse_cli, run_node
 
 from . import make_cell
@@ -62,9 +62,7 @@ SPECS = _cell_specs() + [
     ParamSpec("world_frame", "world", "frame_id of poses and accepted frame of commands"),
     ParamSpec("publish_images", "auto", "auto: render and publish camera images only while someone subscribes; "
               "always; never", choices=("auto", "always", "never")),
-    ParamSpec("busy_wait_us", 0, "lockstep: poll for the next command this many microseconds before sleeping "
-              "(latency for CPU: keeps the core awake for a client that answers fast; bench/sim_speed.py)",
-              min=0, max=100_000, read_only=True),
+    busy_wait_spec("the next command (lockstep)"),
 ]
 
 

@@ -27,7 +27,7 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import Header
 
 from kuka_cell import cdr, contract, convert
-from kuka_cell.params import ParamSpec
+from kuka_cell.params import ParamSpec, busy_wait_spec
 from kuka_cell.ros_util import declare, parse_cli, run_node
 
 from .perception import Encoder, Pairing, reward
@@ -45,6 +45,7 @@ SPECS = [
               min=1, max=10000, read_only=True),
     ParamSpec("queue_size", 8, "stamps kept while waiting for the other camera (older ones are dropped, counted)",
               min=1, max=1000),
+    busy_wait_spec("the next images"),
 ]
 
 
@@ -55,6 +56,7 @@ class PerceptionNode(Node):
         super().__init__("perception_node", **kwargs)
         self.fast_spin = True  # kuka_cell.fast_spin: images and cell_state straight from the wait set
         p = self.params = declare(self, SPECS)
+        self.busy_wait = p["busy_wait_us"] * 1e-6  # (read by kuka_cell.ros_util.spin)
         import torch
 
         torch.set_num_threads(p["torch_threads"])

@@ -32,7 +32,7 @@ from kuka_cell.contract import (
     LATENT,
     RELIABLE,
 )
-from kuka_cell.params import ParamSpec
+from kuka_cell.params import ParamSpec, busy_wait_spec
 from kuka_cell.ros_util import NodeExit, declare, parse_cli, run_node
 
 from .agent_core import AgentCore
@@ -54,6 +54,7 @@ SPECS = [
     ParamSpec("deterministic", True, "act with the policy's mean action (false: sample)"),
     ParamSpec("world_frame", "world", "header.frame_id of the published commands"),
     ParamSpec("device", "cpu", "torch device of the policy", choices=("cpu", "cuda", "auto")),
+    busy_wait_spec("the next observation"),
 ]
 EVENT_NAMES = {EpisodeEvent.EVENT_STARTED: "started", EpisodeEvent.EVENT_SUCCEEDED: "success",
                EpisodeEvent.EVENT_FAILED: "failure", EpisodeEvent.EVENT_TRUNCATED: "truncated"}
@@ -66,6 +67,7 @@ class AgentNode(Node):
         super().__init__("agent_node", **kwargs)
         self.params = declare(self, SPECS)
         self.fast_spin = True  # kuka_cell.fast_spin: observations straight from the wait set (timers as before)
+        self.busy_wait = self.params["busy_wait_us"] * 1e-6  # (read by kuka_cell.ros_util.spin)
         import torch
 
         torch.set_num_threads(1)  # a small MLP per step: more threads only contend with the sim and perception
