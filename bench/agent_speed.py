@@ -20,7 +20,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
-def one_run(cells: int, graph: bool, steps: int, n_steps: int) -> dict:
+def one_run(cells: int, graph: bool, steps: int, n_steps: int, busy_wait_us: int = 0) -> dict:
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
@@ -32,8 +32,9 @@ def one_run(cells: int, graph: bool, steps: int, n_steps: int) -> dict:
     c = TrainConfig(task="pick", tower_height=3, obs="sens", n_envs=cells, n_steps=n_steps, batch_size=64)
     procs = []
     if graph:
-        names, procs = launch_cells(cells, c.env_kwargs(), prefix=f"/bench{int(time.time() * 1000) % 100000}_")
-        venv = VecMonitor(graph_vec_env(names, c.env_kwargs()))
+        names, procs = launch_cells(cells, c.env_kwargs(), prefix=f"/bench{int(time.time() * 1000) % 100000}_",
+                                    busy_wait_us=busy_wait_us)
+        venv = VecMonitor(graph_vec_env(names, c.env_kwargs(), busy_wait=busy_wait_us * 1e-6))
     else:
         venv = build_vec_env(c, cells, 0)
     venv.seed(0)
@@ -75,6 +76,9 @@ def main() -> int:
     parser.add_argument("--cells", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--torch-threads", type=int, default=0,
                         help="torch threads of the learner (0: what kuka-cell train-agent uses, rl_agent.train.learner_threads)")
+    parser.add_argument("--busy-wait-us", type=int, default=0,
+                        help="also measure the graph with the learner and the sim_nodes polling this long before "
+                             "they sleep (TrainConfig.busy_wait_us)")
     opts = parser.parse_args()
     import torch
 
@@ -84,25 +88,29 @@ def main() -> int:
     print(f"learner: {torch.get_num_threads()} torch thread(s)", flush=True)
     tempfile.tempdir = tempfile.mkdtemp(prefix="agent_speed_")
     results = {}
+    variants = [(False, 0), (True, 0)] + ([(True, opts.busy_wait_us)] if opts.busy_wait_us else [])
+    label = {(False, 0): "in-process", (True, 0): "graph", (True, opts.busy_wait_us): f"graph busy {opts.busy_wait_us} us"}
     for r in range(opts.rounds):
         for cells in opts.cells:
-            for graph in (False, True) if r % 2 == 0 else (True, False):
-                res = one_run(cells, graph, opts.steps, opts.n_steps)
-                results.setdefault((cells, graph), []).append(res)
-                print(f"round {r + 1} cells={cells} {'graph' if graph else 'in-process'}: "
+            for graph, busy in variants if r % 2 == 0 else variants[::-1]:
+                res = one_run(cells, graph, opts.steps, opts.n_steps, busy)
+                results.setdefault((cells, graph, busy), []).append(res)
+                print(f"round {r + 1} cells={cells} {label[graph, busy]}: "
                       f"{res['steps_per_s']:.1f} steps/s (env {res['env_s']:.1f} s, learner {res['learner_s']:.1f} s)",
                       flush=True)
-    print("\n| cells | in-process steps/s | graph steps/s | graph / in-process | env s : learner s (in-process) | "
-          "env s : learner s (graph) |")
-    print("|---|---|---|---|---|---|")
+    print("\n| cells | variant | steps/s | / in-process (per round) | env s : learner s |")
+    print("|---|---|---|---|---|")
     for cells in opts.cells:
-        med = {g: statistics.median(x["steps_per_s"] for x in results[(cells, g)]) for g in (False, True)}
-        split = {g: (statistics.median(x["env_s"] for x in results[(cells, g)]),
-                     statistics.median(x["learner_s"] for x in results[(cells, g)])) for g in (False, True)}
-        ratios = [gr["steps_per_s"] / ip["steps_per_s"] for gr, ip in zip(results[(cells, True)], results[(cells, False)])]
-        print(f"| {cells} | {med[False]:.1f} | {med[True]:.1f} | {statistics.median(ratios):.2f} "
-              f"(rounds {', '.join(f'{x:.2f}' for x in ratios)}) | {split[False][0]:.1f} : {split[False][1]:.1f} | "
-              f"{split[True][0]:.1f} : {split[True][1]:.1f} |")
+        base = results[(cells, False, 0)]
+        for graph, busy in variants:
+            runs = results[(cells, graph, busy)]
+            med = statistics.median(x["steps_per_s"] for x in runs)
+            env_s = statistics.median(x["env_s"] for x in runs)
+            learner_s = statistics.median(x["learner_s"] for x in runs)
+            ratios = [g["steps_per_s"] / b["steps_per_s"] for g, b in zip(runs, base)]
+            rel = "1.00" if not graph else (f"{statistics.median(ratios):.2f} "
+                                            f"(rounds {', '.join(f'{x:.2f}' for x in ratios)})")
+            print(f"| {cells} | {label[graph, busy]} | {med:.1f} | {rel} | {env_s:.1f} : {learner_s:.1f} |")
     return 0
 
 

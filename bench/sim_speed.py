@@ -40,8 +40,12 @@ def in_process(n, cameras, mesh="lowpoly"):
     return n / dt
 
 
-def client(n, images="decoded", sim_pid=0):
-    """Run in a separate process: drive sim_node in lockstep, waiting for both images of each step."""
+def client(n, images="decoded", sim_pid=0, busy_wait_us=0):
+    """Run in a separate process: drive sim_node in lockstep, waiting for both images of each step.
+
+    ``images``: ``decoded`` (message objects, rclpy's executor), ``raw`` (raw bytes, the executor),
+    ``fast`` (raw bytes taken from one wait set, kuka_cell.fast_spin.SubscriptionWaiter, as
+    rl_agent.graph_env waits; ``busy_wait_us`` polls before sleeping) or ``none`` (cell_state only)."""
     import rclpy
     from kuka_cell_msgs.msg import CellState, GripperShift
     from kuka_cell_msgs.srv import ResetCell
@@ -63,7 +67,16 @@ def client(n, images="decoded", sim_pid=0):
         last["state"] = m.step
         stamps[m.step] = (m.header.stamp.sec, m.header.stamp.nanosec)
 
-    node.create_subscription(CellState, "cell_state", on_state, RELIABLE)
+    def on_raw_state(data):
+        from kuka_cell import cdr
+
+        sec, nsec, step = cdr.read_stamp_step(data)
+        last["state"] = step
+        stamps[step] = (sec, nsec)
+
+    subs = [node.create_subscription(CellState, "cell_state", on_raw_state if images == "fast" else on_state, RELIABLE,
+                                     raw=images == "fast")]
+
     def on_raw_image(data, cam):
         # the header stamp sits right after the 4-byte CDR encapsulation: int32 sec, uint32 nanosec
         last[cam] = (int.from_bytes(data[4:8], "little", signed=True), int.from_bytes(data[8:12], "little"))
@@ -73,9 +86,9 @@ def client(n, images="decoded", sim_pid=0):
             node.create_subscription(Image, f"{cam}/image_raw",
                                      lambda m, c=cam: last.__setitem__(c, (m.header.stamp.sec, m.header.stamp.nanosec)),
                                      qos_profile_sensor_data)
-        elif images == "raw":
-            node.create_subscription(Image, f"{cam}/image_raw", lambda d, c=cam: on_raw_image(d, c),
-                                     qos_profile_sensor_data, raw=True)
+        elif images in ("raw", "fast"):
+            subs.append(node.create_subscription(Image, f"{cam}/image_raw", lambda d, c=cam: on_raw_image(d, c),
+                                                 qos_profile_sensor_data, raw=True))
     pub = node.create_publisher(GripperShift, "gripper_shift", RELIABLE)
     reset = node.create_client(ResetCell, "reset")
     if not reset.wait_for_service(timeout_sec=30):
@@ -97,6 +110,14 @@ def client(n, images="decoded", sim_pid=0):
         ex.spin_once(timeout_sec=0.05)
     acts = actions(n)
     t0 = None
+    if images == "fast":
+        from kuka_cell.fast_spin import SubscriptionWaiter
+
+        waiter = SubscriptionWaiter(node.context, subs, busy_wait=busy_wait_us * 1e-6)
+        wait = waiter.wait
+    else:
+        def wait(timeout):
+            ex.spin_once(timeout_sec=timeout)
     for i in range(n + 1):
         k = last["state"]
         if i == 1:
@@ -105,7 +126,7 @@ def client(n, images="decoded", sim_pid=0):
         pub.publish(GripperShift(step=k, dx=a[0], dy=a[1], dz=a[2], dyaw=a[3]))
         deadline = time.monotonic() + 10
         while not (last["state"] == k + 1 and last["camera_xz"] == last["camera_yz"] == stamps_for(k + 1)):
-            ex.spin_once(timeout_sec=0.01)
+            wait(0.01)
             if time.monotonic() > deadline:
                 raise SystemExit(f"step {k + 1} did not arrive")
     print(n / (time.perf_counter() - t0))
@@ -130,14 +151,15 @@ def unpin():
     os.sched_setaffinity(0, CPUS)
 
 
-def through_node(n, images="decoded", busy_wait_us=0):
+def through_node(n, images="decoded", busy_wait_us=0, client_busy_us=0):
     sim = subprocess.Popen([sys.executable, "-m", "kuka_sim.sim_node", "--ros-args", "-p", "max_steps:=100000",
                             "-p", "seed:=1", "-p", "publish_images:=always", "-p", f"busy_wait_us:={busy_wait_us}"],
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                            preexec_fn=(lambda: pin(0)) if PIN_MODE == "process" else unpin)
     try:
         out = subprocess.run([sys.executable, __file__, "--client", str(n), "--images", images, "--sim-pid", str(sim.pid),
-                              "--pin", PIN_MODE], capture_output=True, text=True, timeout=300,
+                              "--pin", PIN_MODE, "--busy-wait-us", str(client_busy_us)],
+                             capture_output=True, text=True, timeout=300,
                              preexec_fn=unpin)
         if out.returncode != 0:
             raise SystemExit(out.stderr)
@@ -158,27 +180,28 @@ def main():
                    help="process: the simulator process and the in-process runs on core 0, the client process on "
                         "core 1 (default; the steadiest figures); main: pin only the main threads and let DDS threads "
                         "run anywhere; none: let the OS place everything")
-    p.add_argument("--busy-wait-us", type=int, default=1000,
-                   help="also measure sim_node with busy_wait_us:=this (0: skip that row)")
+    p.add_argument("--busy-wait-us", type=int, default=10000,
+                   help="also measure the one-wait-set client and sim_node both polling this long before they "
+                        "sleep (sim_node's busy_wait_us; 0: skip that row)")
     opts = p.parse_args()
     global PIN_MODE
     PIN_MODE = opts.pin
     if opts.client:
         if PIN_MODE == "process":
             pin(1)
-        return client(opts.client, opts.images, opts.sim_pid)
+        return client(opts.client, opts.images, opts.sim_pid, opts.busy_wait_us)
     pinned = pin(0)
     n = opts.steps
     no_cam = in_process(n, False)
-    rows = {"decoded": [], "raw": [], "none": [], "busy": []}
+    rows = {"decoded": [], "raw": [], "fast": [], "none": [], "busy": []}
     baselines, full_mesh = [], []
     for _ in range(opts.rounds):
         # each round brackets its graph runs with in-process runs, so drift on the machine cancels
         full_mesh.append(in_process(n, True, "full"))  # the render path before the low-polygon meshes
         before = in_process(n, True)
-        graph = {mode: through_node(n, mode) for mode in ("decoded", "raw", "none")}
+        graph = {mode: through_node(n, mode) for mode in ("decoded", "raw", "fast", "none")}
         if opts.busy_wait_us:
-            graph["busy"] = through_node(n, "decoded", opts.busy_wait_us)
+            graph["busy"] = through_node(n, "fast", opts.busy_wait_us, opts.busy_wait_us)
         after = in_process(n, True)
         base = 0.5 * (before + after)
         baselines.append(base)
@@ -203,9 +226,10 @@ def main():
           f"median {np.median(render_ratios):.2f})")
     line("sim_node lockstep, client in another process", rows["decoded"])
     line("  same, client takes images raw (no decoding)", rows["raw"])
+    line("  same, raw, one wait set (as rl_agent.graph_env)", rows["fast"])
     line("  same, client waits for cell_state only", rows["none"])
     if rows["busy"]:
-        line(f"  same as the first, sim_node busy_wait_us:={opts.busy_wait_us}", rows["busy"])
+        line(f"  one wait set, both poll {opts.busy_wait_us} us before sleeping", rows["busy"])
     ratio = float(np.median([r for _, r in rows["decoded"]]))
     how = {"main": "main threads pinned to separate cores", "process": "processes pinned to separate cores",
            "none": "processes not pinned"}[PIN_MODE if pinned else "none"]

@@ -37,22 +37,42 @@ class SubscriptionWaiter:
     its node's services and clients stay with an executor: a message either path takes reaches the
     same callback."""
 
-    def __init__(self, context, subscriptions):
+    def __init__(self, context, subscriptions, busy_wait: float = 0.0):
+        """``busy_wait``: as :class:`FastSpinner`'s, poll that many seconds before sleeping."""
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
         from rclpy.signals import SignalHandlerGuardCondition
 
+        if not busy_wait >= 0:
+            raise ValueError(f"busy_wait must be >= 0 seconds, got {busy_wait!r}")
+        self.busy_wait = float(busy_wait)
         self.subs = list(subscriptions)
         self._sigint = SignalHandlerGuardCondition(context=context)
         self._ws = _rclpy.WaitSet(len(self.subs), 1, 0, 0, 0, 0, context.handle)
 
-    def wait(self, timeout_sec: float) -> None:
-        """Wait up to ``timeout_sec`` for a message, then take what is ready."""
+    def _fill(self):
         ws = self._ws
         ws.clear_entities()
         for s in self.subs:
             ws.add_subscription(s.handle)
         ws.add_guard_condition(self._sigint.handle)
-        ws.wait(int(timeout_sec * 1e9))
+        return ws
+
+    def wait(self, timeout_sec: float) -> None:
+        """Wait up to ``timeout_sec`` for a message, then take what is ready."""
+        if self.busy_wait > 0:
+            end = time.perf_counter() + min(self.busy_wait, timeout_sec)
+            while True:
+                ws = self._fill()
+                ws.wait(0)
+                if ws.get_ready_entities("subscription") or ws.get_ready_entities("guard_condition"):
+                    break
+                if time.perf_counter() >= end:
+                    ws = self._fill()
+                    ws.wait(int(max(0.0, timeout_sec - self.busy_wait) * 1e9))
+                    break
+        else:
+            ws = self._fill()
+            ws.wait(int(timeout_sec * 1e9))
         take_ready(self.subs, ws.get_ready_entities("subscription"))
 
     def close(self) -> None:

@@ -98,6 +98,10 @@ class TrainConfig:
     """Episodes of the evaluation written into the model card at the end (0: none)."""
     all_max_blocks: int = 19
     """``all`` only: blocks in the padded observation (19 = a row of two 9-block towers + goal block)."""
+    busy_wait_us: int = 0
+    """Through the graph: the learner polls for each step's messages this many microseconds before sleeping,
+    and the sim_nodes (and perception_nodes) that ``--cells`` starts get it as their ``busy_wait_us``. Latency
+    for CPU: worth it where each process has a core of its own (bench/agent_speed.py measures it)."""
     device: str = "auto"
     """torch device of the learner: ``auto`` (GPU when torch sees one), ``cpu``, ``cuda``."""
 
@@ -197,6 +201,8 @@ def validate(c: TrainConfig) -> None:
         raise ValueError("buffer_size must be >= 1 and learning_starts >= 0")
     if c.her and c.learning_starts <= c.max_steps:
         raise ValueError("her samples from finished episodes: learning_starts must exceed max_steps")
+    if not 0 <= c.busy_wait_us <= 100_000:
+        raise ValueError(f"busy_wait_us must be in [0, 100000], got {c.busy_wait_us}")
     if c.lr_schedule not in LR_SCHEDULES:
         raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {c.lr_schedule!r}")
     if not c.net or any(int(n) < 1 for n in c.net):

@@ -151,7 +151,7 @@ class GraphCells:
     """One client node and executor over the cells in ``namespaces``."""
 
     def __init__(self, namespaces: list[str], timeout: float = 20.0, context=None, executor=None,
-                 latent: bool = False, world: str = "kuka"):
+                 latent: bool = False, world: str = "kuka", busy_wait: float = 0.0):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
@@ -172,7 +172,8 @@ class GraphCells:
         # sim_node in the same process): then it keeps spinning them.
         from kuka_cell.fast_spin import SubscriptionWaiter
 
-        self._waiter = None if executor else SubscriptionWaiter(context, [s for c in self.cells for s in c.subscriptions])
+        self._waiter = None if executor else SubscriptionWaiter(context, [s for c in self.cells for s in c.subscriptions],
+                                                                busy_wait=busy_wait)
 
     def spin_until(self, predicate, what: str) -> None:
         """Take the cells' step messages until ``predicate()`` holds (GraphError after ``timeout`` s)."""
@@ -269,9 +270,9 @@ class GraphEnv(gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, namespace: str = "", env_kwargs: dict | None = None, all_max_blocks: int = 19,
-                 timeout: float = 20.0, cells: GraphCells | None = None):
+                 timeout: float = 20.0, cells: GraphCells | None = None, busy_wait: float = 0.0):
         self.env_kwargs = dict(env_kwargs or {})
-        self.graph = cells or GraphCells([namespace], timeout)
+        self.graph = cells or GraphCells([namespace], timeout, busy_wait=busy_wait)
         self._owns_graph = cells is None
         self.size = _obs_size(self.env_kwargs, all_max_blocks)
         self.action_scale = np.asarray(DEFAULT_SCALE["kuka"], dtype=np.float64)
@@ -301,7 +302,7 @@ class GraphEnv(gym.Env):
 
 
 def graph_vec_env(namespaces: list[str], env_kwargs: dict, all_max_blocks: int = 19, timeout: float = 20.0,
-                  latent: dict | None = None):
+                  latent: dict | None = None, busy_wait: float = 0.0):
     """An SB3 VecEnv over the cells (imported lazily: SB3 is only needed for training).
 
     ``latent`` = ``{"dim": latent_dim, "reward": "state-similarity"|"hand-crafted"}`` observes the cells'
@@ -313,7 +314,7 @@ def graph_vec_env(namespaces: list[str], env_kwargs: dict, all_max_blocks: int =
 
         def __init__(self):
             world = env_kwargs.get("world", "kuka")
-            self.graph = GraphCells(namespaces, timeout, latent=latent is not None, world=world)
+            self.graph = GraphCells(namespaces, timeout, latent=latent is not None, world=world, busy_wait=busy_wait)
             self.env_kwargs = dict(env_kwargs)
             self.size = int(latent["dim"]) if latent else _obs_size(self.env_kwargs, all_max_blocks)
             self.latent_reward = bool(latent) and latent.get("reward") == "state-similarity"
@@ -391,7 +392,7 @@ def graph_vec_env(namespaces: list[str], env_kwargs: dict, all_max_blocks: int =
 
 
 def launch_cells(n: int, env_kwargs: dict, prefix: str = "/cell", vae: str | None = None,
-                 log_dir: str | Path | None = None) -> tuple[list[str], list[subprocess.Popen]]:
+                 log_dir: str | Path | None = None, busy_wait_us: int = 0) -> tuple[list[str], list[subprocess.Popen]]:
     """Start n sim_node processes (lockstep, auto_reset off) in namespaces prefix1..prefixN: without images,
     or, with ``vae``, with images and a perception_node beside each (the visual loop).
 
@@ -419,11 +420,13 @@ def launch_cells(n: int, env_kwargs: dict, prefix: str = "/cell", vae: str | Non
     for i in range(1, n + 1):
         ns = f"{prefix}{i}"
         args = [sys.executable, "-m", "kuka_sim.sim_node", "--ros-args", "-r", f"__ns:={ns}",
-                "-p", "auto_reset:=false", "-p", f"publish_images:={'auto' if vae else 'never'}"]
+                "-p", "auto_reset:=false", "-p", f"publish_images:={'auto' if vae else 'never'}",
+                "-p", f"busy_wait_us:={int(busy_wait_us)}"]
         start(args + param_args(params), f"{ns.strip('/').replace('/', '_')}_sim_node")
         if vae:
             start([sys.executable, "-m", "perception_vae.perception_node", "--ros-args", "-r", f"__ns:={ns}",
-                   "-p", f"checkpoint:={vae}"], f"{ns.strip('/').replace('/', '_')}_perception_node")
+                   "-p", f"checkpoint:={vae}", "-p", f"busy_wait_us:={int(busy_wait_us)}"],
+                  f"{ns.strip('/').replace('/', '_')}_perception_node")
         names.append(ns)
     return names, procs
 

@@ -151,11 +151,11 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
             kwargs = vae_env_kwargs(kwargs, c.vae)
             latent = {"dim": load_checkpoint(c.vae)[0].config.latent_dim, "reward": c.reward}
         if cells:
-            launched, procs = launch_cells(cells, kwargs, vae=c.vae if latent else None)
+            launched, procs = launch_cells(cells, kwargs, vae=c.vae if latent else None, busy_wait_us=c.busy_wait_us)
             names += launched
         n_envs = len(names)
         try:
-            venv = graph_vec_env(names, kwargs, c.all_max_blocks, latent=latent)
+            venv = graph_vec_env(names, kwargs, c.all_max_blocks, latent=latent, busy_wait=c.busy_wait_us * 1e-6)
         except Exception as exc:
             from .graph_env import GraphError, stop_cells, with_cell_logs
 

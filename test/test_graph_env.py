@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from rclpy.parameter import Parameter
 
 from kuka_sim.envs import CellEnv
@@ -46,16 +47,18 @@ def test_graph_episode_equals_in_process_episode(ros):
     graph.close()
 
 
-def test_a_sim_node_process_gives_the_in_process_episode_through_the_fast_path():
+@pytest.mark.parametrize("busy_us", [0, 3000])
+def test_a_sim_node_process_gives_the_in_process_episode_through_the_fast_path(busy_us):
     """GraphEnv with its own executor (kuka_cell.fast_spin.SubscriptionWaiter, raw CellState/Features read by
-    kuka_cell.cdr) against a sim_node process (FastSpinner): bytes-identical observations, same rewards, endings."""
+    kuka_cell.cdr) against a sim_node process (FastSpinner): bytes-identical observations, same rewards, endings;
+    also with both sides polling before they sleep (busy_wait_us)."""
     from rl_agent.graph_env import cell_logs, launch_cells, stop_cells
 
-    names, procs = launch_cells(1, KW, prefix=f"/fast{np.random.randint(1e9)}_")
+    names, procs = launch_cells(1, KW, prefix=f"/fast{np.random.randint(1e9)}_", busy_wait_us=busy_us)
     genv = None
     try:
-        genv = GraphEnv(names[0], KW)
-        assert genv.graph._waiter is not None  # the lean path, not the executor
+        genv = GraphEnv(names[0], KW, busy_wait=busy_us * 1e-6)
+        assert genv.graph._waiter is not None and genv.graph._waiter.busy_wait == busy_us * 1e-6  # the lean path
         lenv = CellEnv(**KW)
         actions = np.random.default_rng(4).uniform(-1, 1, size=(12, 4)).astype(np.float32)
         for seed in (11, 12):
@@ -85,7 +88,7 @@ def test_ppo_trains_over_two_sim_node_processes(tmp_path):
     from rl_agent.train import train
 
     c = TrainConfig(task="pick", tower_height=1, obs="sens", max_steps=8, n_steps=16, batch_size=16, n_epochs=1,
-                    net=(16,), checkpoint_every=32, eval_episodes=0, total_steps=64)
+                    net=(16,), checkpoint_every=32, eval_episodes=0, total_steps=64, busy_wait_us=1000)
     card = train(c, tmp_path / "g", progress=False, command="test", cells=2)
     assert card["environments"] == {"through": "ros graph", "cells": ["/cell1", "/cell2"]}
     assert card["env_steps"] == 64 and card["n_envs"] == 2 and card["finished"]
