@@ -216,10 +216,26 @@ def write_csv(path: Path, results: list[dict]) -> None:
             w.writerow([r["policy"], r["label"], r["lam"]] + [r["row"][k] for k in keys])
 
 
+def _run_config(path: Path) -> dict:
+    """The training settings of a policy path (a run dir, its model.zip or a checkpoint zip): the card's, or, for
+    a run still training, its config.json ({} when neither exists)."""
+    run = path if path.is_dir() else path.parent
+    if run.name == "checkpoints":
+        run = run.parent
+    for name, key in (("card.json", "config"), ("config.json", None)):
+        f = run / name
+        if f.exists():
+            try:
+                d = json.loads(f.read_text())
+            except ValueError:
+                return {}
+            return d.get(key, {}) if key else d
+    return {}
+
+
 def _latent_policies(paths) -> bool:
-    cards = [(p if p.is_dir() else p.parent) / "card.json" for p in paths if str(p) != "scripted"]
-    return bool(cards) and all(c.exists() and json.loads(c.read_text()).get("config", {}).get("obs") == "latent"
-                               for c in cards)
+    configs = [_run_config(Path(p)) for p in paths if str(p) != "scripted"]
+    return bool(configs) and all(c.get("obs") == "latent" for c in configs)
 
 
 def _evaluate_visual(opts) -> int:

@@ -159,7 +159,8 @@ def test_her_sees_goal_dicts_relabels_with_the_latent_reward_and_its_policy_take
                     goal_conditioned=True)
     c = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(reacher_vae), reward="state-similarity",
                     algo="sac", her=True, goal_conditioned=True, goal="random", max_steps=5, total_steps=80,
-                    n_envs=2, batch_size=16, learning_starts=20, buffer_size=500, eval_episodes=0, net=(16, 16))
+                    n_envs=2, batch_size=16, learning_starts=20, buffer_size=500, eval_episodes=0, net=(16, 16),
+                    checkpoint_every=40)
     card = train(c, tmp_path / "run", progress=False, subprocess_envs=False)
     assert card["finished"] and card["env_steps"] >= 80 and card["algo"] == "sac"
     assert not (tmp_path / "run" / "normalization.npz").exists()  # raw latents
@@ -170,6 +171,11 @@ def test_her_sees_goal_dicts_relabels_with_the_latent_reward_and_its_policy_take
     assert evaluate([str(tmp_path / "run"), "--episodes", "1", "--distances", "30",
                      "--json", str(tmp_path / "rows.json")]) == 0
     assert json.loads((tmp_path / "rows.json").read_text())[0]["episodes"] == 1
+    # a checkpoint of a run still training (no card yet, only config.json) is evaluated as a latent policy too
+    (tmp_path / "run" / "card.json").unlink()
+    assert evaluate([str(tmp_path / "run" / "checkpoints" / "ckpt_80_steps.zip"), "--episodes", "1", "--distances",
+                     "30", "--json", str(tmp_path / "rows2.json")]) == 0
+    assert json.loads((tmp_path / "rows2.json").read_text())[0]["distance"] == 30.0
 
 
 def test_reproduce_table_4_2_runs_end_to_end_on_tiny_models(tmp_path):
