@@ -77,6 +77,25 @@ def build_vec_env(c: TrainConfig, n_envs: int, seed: int, subprocess_envs: bool 
     return VecMonitor(venv)
 
 
+def close_vec_env(venv, interrupted: bool = False) -> None:
+    """``venv.close()``, also after a Ctrl-C in the middle of a step.
+
+    SubprocVecEnv.step_wait reads one reply per worker; a KeyboardInterrupt between two reads leaves
+    it ``waiting`` with some replies taken, and its close() then waits for those again, forever
+    (seen: a ``kuka-cell reproduce`` hung after "saving the policy"). Every worker answers each
+    command it got and then reads the next one, so the wait can be dropped: close() sends "close"
+    behind the unread replies and joins the workers."""
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    v = venv
+    while interrupted and v is not None:
+        if isinstance(v, SubprocVecEnv):
+            v.waiting = False
+            break
+        v = getattr(v, "venv", None)
+    venv.close()
+
+
 def _make_callbacks(c: TrainConfig, run: Path, n_envs: int):
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 
@@ -248,7 +267,7 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
         if c.normalized:
             venv.save(str(run / "vecnormalize.pkl"))
             save_normalization(venv, run / "normalization.npz")
-        venv.close()
+        close_vec_env(venv, interrupted)
         if procs:
             from .graph_env import stop_cells
 

@@ -156,6 +156,34 @@ def test_ctrl_c_saves_and_exits_zero(tmp_path):
     assert Policy(out).obs_size == 138
 
 
+def test_closing_after_a_ctrl_c_between_two_workers_replies_does_not_hang():
+    """A KeyboardInterrupt inside SubprocVecEnv.step_wait, after worker 0's reply was read and before worker 1's:
+    close_vec_env still closes (SB3's close() alone waits again for worker 0's reply, forever)."""
+    import threading
+
+    from stable_baselines3.common.vec_env import SubprocVecEnv, VecMonitor
+
+    from rl_agent.envs import env_factory
+    from rl_agent.train import close_vec_env
+
+    kw = {"world": "kuka", "task": "pick", "tower_height": 1, "observation_space": "sens", "max_steps": 8}
+    venv = SubprocVecEnv([env_factory(kw) for _ in range(2)])
+    wrapped = VecMonitor(venv)
+    wrapped.reset()
+    wrapped.step_async(np.zeros((2, 4), np.float32))
+    venv.remotes[0].recv()  # step_wait got this far when the interrupt came
+    done = threading.Event()
+    t = threading.Thread(target=lambda: (close_vec_env(wrapped, interrupted=True), done.set()), daemon=True)
+    t.start()
+    try:
+        assert done.wait(60), "close hung"
+    finally:
+        for p in venv.processes:
+            if p.is_alive():
+                p.kill()
+    assert all(not p.is_alive() for p in venv.processes)
+
+
 class Still:
     """A policy that never moves (its success rate and trace are known exactly)."""
 
