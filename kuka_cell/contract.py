@@ -28,6 +28,7 @@ JOINT_SHIFT = "joint_shift"
 JOINT_STATES = "joint_states"
 CLOCK = "clock"
 LATENT = "latent"
+GOAL_LATENT = "goal_latent"
 REWARD = "reward"
 RESET_SERVICE = "reset"
 STEP_SERVICE = "step"
@@ -49,6 +50,7 @@ TOPICS: dict[str, tuple[str, str]] = {
     GRIPPER_SHIFT: ("kuka_cell_msgs/GripperShift", "reliable"),
     JOINT_SHIFT: ("kuka_cell_msgs/JointShift", "reliable"),
     LATENT: ("kuka_cell_msgs/LatentState", "latched"),
+    GOAL_LATENT: ("kuka_cell_msgs/LatentState", "latched"),
     REWARD: ("kuka_cell_msgs/Reward", "latched"),
 }
 SERVICES = {RESET_SERVICE: "kuka_cell_msgs/srv/ResetCell", STEP_SERVICE: "kuka_cell_msgs/srv/StepCell"}

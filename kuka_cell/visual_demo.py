@@ -182,7 +182,7 @@ def main(args=None, prog="kuka-cell demo") -> int:
 
             rec_node = Node("demo_bag_record", context=context, namespace=ns or None)
             executor.add_node(rec_node)
-            topics = [contract.CELL_STATE, contract.LATENT, contract.REWARD, contract.EPISODE_EVENTS,
+            topics = [contract.CELL_STATE, contract.LATENT, contract.GOAL_LATENT, contract.REWARD, contract.EPISODE_EVENTS,
                       contract.GRIPPER_SHIFT if opts.world == "kuka" else contract.JOINT_SHIFT, contract.JOINT_STATES]
             topics += [f"{c}/image_raw" for c in cameras] + [f"goal/{c}/image_raw" for c in cameras]
             recorder = Recorder(rec_node, str(out / "bag"), topics=topics, discovery_period=0.1)

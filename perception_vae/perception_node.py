@@ -9,8 +9,9 @@ publishes one ``latent`` (the encoder mean, ``model_id`` = checkpoint digest) an
 goal has been seen, one ``reward`` (-||z - z_goal||^2 and the distance), both with the
 images' stamp and step (images that arrive before their step's ``cell_state`` wait for it;
 0 when there is no cell_state publisher, e.g. a bag of images only). A new goal pair changes
-the reward from the next observation on; an observation encoded before any goal gets its
-reward when the first goal arrives.
+the reward from the next observation on, and is published as ``goal_latent`` (latched; what a
+goal-conditioned policy observes beside ``latent``); an observation encoded before any goal gets
+its reward when the first goal arrives.
 Malformed images, images that do not fit the checkpoint, unpaired or stale images and
 observations before any goal are counted and logged once per burst; nothing is published
 from them (no reward without a goal).
@@ -90,6 +91,8 @@ class PerceptionNode(Node):
         quiet_sub = SubscriptionEventCallbacks(use_default_callbacks=False)  # (the camera subscriptions keep theirs)
         self.pub_latent = self.create_publisher(LatentState, contract.LATENT, contract.LATCHED, event_callbacks=quiet)
         self.pub_reward = self.create_publisher(Reward, contract.REWARD, contract.LATCHED, event_callbacks=quiet)
+        self.pub_goal_latent = self.create_publisher(LatentState, contract.GOAL_LATENT, contract.LATCHED,
+                                                     event_callbacks=quiet)
         # cell_state first: where a step's cell_state and images wait together, the step is known before its images
         self.create_subscription(CellState, contract.CELL_STATE, self._on_state, contract.LATCHED,
                                  event_callbacks=quiet_sub, raw=True)
@@ -146,6 +149,10 @@ class PerceptionNode(Node):
         z = self.encoder.encode(obs)
         if goal:
             self.z_goal = z
+            goal_latent = LatentState(step=0, model_id=self.encoder.model_id)
+            goal_latent.header = msg.header
+            goal_latent.mean = convert.float32s(z)
+            self.pub_goal_latent.publish(goal_latent)  # what a goal-conditioned agent observes beside latent
             self.get_logger().info("new goal images: the reward changes from the next observation on")
             if self._unrewarded is not None:  # the latest observation came before any goal: its reward now
                 self._publish_reward(*self._unrewarded)

@@ -26,6 +26,7 @@ from kuka_cell.contract import (
     EPISODE_EVENTS,
     EVENTS,
     FEATURES,
+    GOAL_LATENT,
     GRIPPER_SHIFT,
     JOINT_SHIFT,
     LATCHED,
@@ -85,8 +86,14 @@ class AgentNode(Node):
         self.pub = self.create_publisher(GripperShift, GRIPPER_SHIFT, RELIABLE)
         self.pub_joint = self.create_publisher(JointShift, JOINT_SHIFT, RELIABLE)
         self.state_stamp: tuple | None = None
+        cfg = self.core.policy.card.get("config", {}) if self.core is not None else {}
+        self.goal_conditioned = bool(cfg.get("goal_conditioned", False))
+        self.goal_input = cfg.get("goal_input", "stack")
+        self.goal_latent: tuple | None = None  # (z_goal, model_id) from perception_node's goal_latent
         if self.input == "latent":
             self.create_subscription(LatentState, LATENT, self._on_latent, LATCHED)
+            if self.goal_conditioned:  # the policy observes [z_t, z_goal]: the goal's latent, too
+                self.create_subscription(LatentState, GOAL_LATENT, self._on_goal_latent, LATCHED)
         else:
             self.create_subscription(Features, FEATURES, self._on_features, LATCHED)
         self.create_subscription(CellState, CELL_STATE, self._on_state, LATCHED)
@@ -147,6 +154,10 @@ class AgentNode(Node):
         if self.params["mode"] == "lockstep":
             self._act()
 
+    def _on_goal_latent(self, msg: LatentState) -> None:
+        self.goal_latent = (np.asarray(msg.mean, dtype=np.float64), msg.model_id)
+        self.get_logger().info("new goal latent: the policy aims at it from the next observation on")
+
     def _ensure_policy(self, space: str, size: int) -> bool:
         if self.core is None:
             if not self.task:
@@ -177,6 +188,19 @@ class AgentNode(Node):
             return  # act once features and cell_state of the same step are both here
         if self.state[2] != CellState.STATUS_RUNNING:
             return  # the episode's last observation: nothing to answer
+        if space == "latent" and self.goal_conditioned:
+            if self.goal_latent is None:
+                self._burst += 1
+                if self._burst == 1:
+                    self.get_logger().warning("holding (no command sent): a goal-conditioned policy and no "
+                                              f"{self.resolve_topic_name(GOAL_LATENT)} yet")
+                return
+            if self.goal_latent[1] != self.latest[7]:
+                raise NodeExit(f"the goal latent comes from VAE {self.goal_latent[1]!r} and the latent from "
+                               f"{self.latest[7]!r}: one perception_node must publish both")
+            from .visual import policy_input
+
+            data = policy_input(data, self.goal_latent[0], True, self.goal_input)
         if not self._ensure_policy(space, data.size):
             return
         out = self.pub_joint if self.core.policy.action_size == 2 else self.pub

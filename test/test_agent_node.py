@@ -165,3 +165,67 @@ def test_with_no_policy_parameter_the_bundled_policy_drives_the_default_episode(
     executor.add_node(agent)
     assert spin_until(executor, lambda: agent.episodes["success"] >= 2, 60.0), (agent.episodes, sim.cell.step_index)
     assert agent.core.policy.run.name == "pick3-sens" and sim.rejected == 0
+
+
+@pytest.fixture(scope="module")
+def her_policy(tmp_path_factory):
+    """(run dir, VAE path) of a tiny goal-conditioned SAC + HER Reacher policy on a tiny VAE's latents (seconds)."""
+    import torch
+
+    from perception_vae.model import ActionVAE, StateVAE, VAEConfig, save_checkpoint
+    from rl_agent.config import TrainConfig
+    from rl_agent.train import train
+
+    out = tmp_path_factory.mktemp("her")
+    torch.manual_seed(0)
+    c = VAEConfig(kind="action", image_size=32, in_channels=3, latent_dim=8, channels=(8, 16, 16), action_dim=2,
+                  action_hidden=16)
+    save_checkpoint(out / "vae.pt", StateVAE(c), ActionVAE(c))
+    tc = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(out / "vae.pt"), reward="state-similarity",
+                     algo="sac", her=True, goal_conditioned=True, goal="random", max_steps=5, total_steps=40, n_envs=1,
+                     batch_size=8, learning_starts=10, buffer_size=100, eval_episodes=0, net=(8,))
+    train(tc, out / "policy", progress=False, subprocess_envs=False)
+    return out / "policy", out / "vae.pt"
+
+
+def test_a_goal_conditioned_policy_acts_on_latent_and_goal_latent_and_holds_without_a_goal(ros, her_policy):
+    from kuka_cell_msgs.msg import CellState, JointShift, LatentState
+    from rclpy.node import Node
+
+    from perception_vae.model import digest
+    from rl_agent.policy import Policy
+
+    context, executor = ros
+    run, vae = her_policy
+    agent = _agent(context, run, namespace="/gc")
+    assert agent.goal_conditioned
+    probe = Node("probe", context=context, namespace="/gc")
+    latent = probe.create_publisher(LatentState, "latent", LATCHED)
+    goal = probe.create_publisher(LatentState, "goal_latent", LATCHED)
+    state = probe.create_publisher(CellState, "cell_state", LATCHED)
+    got = []
+    probe.create_subscription(JointShift, "joint_shift", got.append, RELIABLE)
+    executor.add_node(agent)
+    executor.add_node(probe)
+    assert spin_until(executor, lambda: goal.get_subscription_count() > 0 and latent.get_subscription_count() > 0
+                      and agent.pub_joint.get_subscription_count() > 0, 10.0)
+    rng = np.random.default_rng(1)
+    z, zg = rng.normal(size=8), rng.normal(size=8)
+    model_id = digest(vae)
+
+    def msg(values, step, sec):
+        m = LatentState(step=step, model_id=model_id, mean=[float(v) for v in values])
+        m.header.stamp.sec = sec
+        return m
+
+    s = CellState(step=1, episode_id=1, task="reach", world="reacher", status=CellState.STATUS_RUNNING)
+    s.header.stamp.sec = 7
+    state.publish(s)
+    latent.publish(msg(z, 1, 7))
+    for _ in range(40):  # no goal latent yet: held, nothing is sent
+        executor.spin_once(timeout_sec=0.01)
+    assert got == []
+    goal.publish(msg(zg, 0, 6))
+    assert spin_until(executor, lambda: len(got) == 1, 10.0)  # the 0.1 s timer answers the waiting observation
+    want = np.clip(Policy(run).shift(np.concatenate([z, zg])), -0.5, 0.5)
+    assert got[0].step == 1 and np.allclose(got[0].shifts, want, atol=1e-5), (list(got[0].shifts), want)

@@ -61,7 +61,7 @@ def test_sim_node_publishes_the_contract(ros):
             if infos:
                 offered[rel] = (types[0].replace("/msg/", "/"), infos[0].qos_profile.durability)
     for name, (typ, qos) in contract.TOPICS.items():
-        if name in (contract.GRIPPER_SHIFT, contract.JOINT_SHIFT, contract.LATENT, contract.REWARD) or \
+        if name in (contract.GRIPPER_SHIFT, contract.JOINT_SHIFT, contract.LATENT, contract.GOAL_LATENT, contract.REWARD) or \
                 name.startswith(("camera/", "goal/camera/")):
             continue  # published by agents / perception, or by the Reacher world
         assert name in offered, f"sim_node does not publish {name}"

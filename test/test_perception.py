@@ -57,8 +57,9 @@ class Cameras:
         self.pubs = {c: self.node.create_publisher(Image, f"{c}/image_raw", contract.SENSOR) for c in contract.KUKA_CAMERAS}
         self.goal = {c: self.node.create_publisher(Image, f"goal/{c}/image_raw", contract.LATCHED)
                      for c in contract.KUKA_CAMERAS}
-        self.latents, self.rewards = [], []
+        self.latents, self.rewards, self.goal_latents = [], [], []
         self.node.create_subscription(LatentState, "latent", self.latents.append, contract.RELIABLE)
+        self.node.create_subscription(LatentState, "goal_latent", self.goal_latents.append, contract.LATCHED)
         self.node.create_subscription(Reward, "reward", self.rewards.append, contract.RELIABLE)
 
     def send(self, sec, images, goal=False, size=32):
@@ -90,6 +91,10 @@ def test_node_publishes_one_latent_and_reward_per_pair_with_its_stamp(ros, tiny_
     cams.send(2, (10, 20), goal=True)  # the first goal: the waiting observation (stamp 1) gets its reward now
     assert spin_until(executor, lambda: node.z_goal is not None and len(cams.rewards) == 1, 10.0)
     assert cams.rewards[0].header.stamp.sec == 1 and cams.rewards[0].reward == 0.0  # the same images as the goal
+    assert spin_until(executor, lambda: len(cams.goal_latents) == 1, 10.0)  # the goal's latent, for goal-conditioned
+    g = cams.goal_latents[0]
+    assert g.header.stamp.sec == 2 and g.model_id == node.encoder.model_id
+    np.testing.assert_array_equal(np.asarray(g.mean), node.z_goal)
     cams.send(3, (10, 20))  # the goal itself: reward 0
     assert spin_until(executor, lambda: len(cams.rewards) == 2, 10.0)
     assert cams.rewards[1].header.stamp.sec == 3 and cams.rewards[1].reward == 0.0
