@@ -52,10 +52,13 @@ def vae_image_size(path: Path, default: int = 128) -> int:
 
 
 def visual_loop(world: str = "kuka", max_steps: int = 20, seed: int = 1, vae: Path | None = None,
-                policy: Path | None = None) -> list[NodeSpec]:
-    """sim_node (lockstep, goal-image reach, fixed goal, episodes run to max_steps), perception_node, agent_node."""
+                policy: Path | None = None, goal: str = "fixed") -> list[NodeSpec]:
+    """sim_node (lockstep, goal-image reach, episodes run to max_steps; one ``fixed`` goal, or a ``random`` goal
+    per episode for a goal-conditioned policy), perception_node, agent_node."""
+    if goal not in ("fixed", "random"):
+        raise ValueError(f"goal must be fixed or random, got {goal!r}")
     vae = Path(vae or VAE[world])
-    sim = {"world": world, "task": "reach", "layout": "free", "goal": "fixed", "reach_terminate": False,
+    sim = {"world": world, "task": "reach", "layout": "free", "goal": goal, "reach_terminate": False,
            "observation_space": "none", "max_steps": max_steps, "auto_reset": False, "seed": seed,
            "image_size": vae_image_size(vae)}
     return [NodeSpec("sim_node", "kuka_sim.sim_node", "sim_node", sim),

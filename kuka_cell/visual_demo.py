@@ -4,7 +4,8 @@ The three nodes of ``kuka_cell.graph.visual_loop`` (the bundled action-regularis
 the bundled policy trained on its latents, each with a card) are started as separate
 processes, exactly as ``kuka-cell sim|perception|agent`` would run them, in the order
 ``--order`` gives (any order works: the loop starts by itself). This process only resets
-episodes (seeded, goal-image reach with a fixed goal), watches, and records:
+episodes (seeded, goal-image reach with a fixed goal; ``--goal random`` or a policy trained on random goals:
+a new goal each episode), watches, and records:
 
 - a live line per step: step, latent distance ||z_t - z_goal|| and the reward, from the
   ``reward`` topic that perception_node publishes;
@@ -92,6 +93,9 @@ def main(args=None, prog="kuka-cell demo") -> int:
     parser.add_argument("--vae", type=Path, default=None, help="VAE checkpoint (default: the bundled one)")
     parser.add_argument("--policy", type=Path, default=None, help="policy run dir (default: the bundled one)")
     parser.add_argument("--namespace", default="", help="run the graph in this namespace")
+    parser.add_argument("--goal", choices=("fixed", "random"), default=None,
+                        help="one fixed goal, or a random goal per episode (default: what the policy was trained on; "
+                             "random suits a goal-conditioned policy)")
     opts = parser.parse_args(args)
 
     from kuka_cell import contract
@@ -105,7 +109,8 @@ def main(args=None, prog="kuka-cell demo") -> int:
         return 2
     card = json.loads((policy / "card.json").read_text()) if (policy / "card.json").exists() else {}
     max_steps = opts.max_steps or int(card.get("config", {}).get("max_steps", 20))
-    specs = {s.name.split("_")[0]: s for s in visual_loop(opts.world, max_steps, opts.seed, vae, policy)}
+    goal_mode = opts.goal or card.get("config", {}).get("goal", "fixed")
+    specs = {s.name.split("_")[0]: s for s in visual_loop(opts.world, max_steps, opts.seed, vae, policy, goal_mode)}
     order = [x.strip() for x in opts.order.split(",")]
     if sorted(order) != sorted(specs):
         print(f"{prog}: --order must name sim, perception and agent once each", file=sys.stderr)

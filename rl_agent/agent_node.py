@@ -89,7 +89,8 @@ class AgentNode(Node):
         cfg = self.core.policy.card.get("config", {}) if self.core is not None else {}
         self.goal_conditioned = bool(cfg.get("goal_conditioned", False))
         self.goal_input = cfg.get("goal_input", "stack")
-        self.goal_latent: tuple | None = None  # (z_goal, model_id) from perception_node's goal_latent
+        self.goal_latent: tuple | None = None  # (z_goal, model_id, stamp) from perception_node's goal_latent
+        self.episode_start: tuple | None = None  # stamp of the current episode's first cell_state
         if self.input == "latent":
             self.create_subscription(LatentState, LATENT, self._on_latent, LATCHED)
             if self.goal_conditioned:  # the policy observes [z_t, z_goal]: the goal's latent, too
@@ -128,6 +129,8 @@ class AgentNode(Node):
         self.task, self.world = msg.task, msg.world
         self.state = (msg.episode_id, msg.step, msg.status)
         self.state_stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if msg.step == 1:
+            self.episode_start = self.state_stamp
         if self.params["mode"] == "lockstep":
             self._act()
 
@@ -155,7 +158,8 @@ class AgentNode(Node):
             self._act()
 
     def _on_goal_latent(self, msg: LatentState) -> None:
-        self.goal_latent = (np.asarray(msg.mean, dtype=np.float64), msg.model_id)
+        self.goal_latent = (np.asarray(msg.mean, dtype=np.float64), msg.model_id,
+                            (msg.header.stamp.sec, msg.header.stamp.nanosec))
         self.get_logger().info("new goal latent: the policy aims at it from the next observation on")
 
     def _ensure_policy(self, space: str, size: int) -> bool:
@@ -189,11 +193,15 @@ class AgentNode(Node):
         if self.state[2] != CellState.STATUS_RUNNING:
             return  # the episode's last observation: nothing to answer
         if space == "latent" and self.goal_conditioned:
-            if self.goal_latent is None:
+            # sim_node stamps a new episode's goal images with its first step's stamp: a goal latent older than
+            # the episode's first observation is the last episode's (this one's is on its way, on another topic)
+            stale = (self.goal_latent is not None and self.episode_start is not None
+                     and self.goal_latent[2] < self.episode_start)
+            if self.goal_latent is None or stale:
                 self._burst += 1
                 if self._burst == 1:
-                    self.get_logger().warning("holding (no command sent): a goal-conditioned policy and no "
-                                              f"{self.resolve_topic_name(GOAL_LATENT)} yet")
+                    self.get_logger().warning(f"holding (no command sent): a goal-conditioned policy and no "
+                                              f"{self.resolve_topic_name(GOAL_LATENT)} of this episode yet")
                 return
             if self.goal_latent[1] != self.latest[7]:
                 raise NodeExit(f"the goal latent comes from VAE {self.goal_latent[1]!r} and the latent from "

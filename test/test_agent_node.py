@@ -225,7 +225,11 @@ def test_a_goal_conditioned_policy_acts_on_latent_and_goal_latent_and_holds_with
     for _ in range(40):  # no goal latent yet: held, nothing is sent
         executor.spin_once(timeout_sec=0.01)
     assert got == []
-    goal.publish(msg(zg, 0, 6))
+    goal.publish(msg(-zg, 0, 6))  # a goal older than the episode's first cell_state (stamp 7): the last episode's
+    for _ in range(40):
+        executor.spin_once(timeout_sec=0.01)
+    assert got == [] and agent.goal_latent is not None
+    goal.publish(msg(zg, 0, 7))  # this episode's goal (sim_node stamps it with the first step's stamp)
     assert spin_until(executor, lambda: len(got) == 1, 10.0)  # the 0.1 s timer answers the waiting observation
     want = np.clip(Policy(run).shift(np.concatenate([z, zg])), -0.5, 0.5)
     assert got[0].step == 1 and np.allclose(got[0].shifts, want, atol=1e-5), (list(got[0].shifts), want)
