@@ -145,7 +145,7 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
     import torch
     from stable_baselines3 import DDPG, PPO, SAC
     from stable_baselines3.common.noise import NormalActionNoise
-    from stable_baselines3.common.utils import LinearSchedule, get_schedule_fn
+    from stable_baselines3.common.utils import FloatSchedule, LinearSchedule
     from stable_baselines3.common.vec_env import VecNormalize
 
     run.mkdir(parents=True, exist_ok=True)
@@ -233,7 +233,7 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
                 model = SAC(mlp, venv, **off_policy)
     if resume is not None and c.lr_schedule == "linear":  # the loaded schedule, over the new total_steps
         model.learning_rate = learning_rate
-        model.lr_schedule = get_schedule_fn(learning_rate)
+        model.lr_schedule = FloatSchedule(learning_rate)
     start_steps = model.num_timesteps
     interrupted = False
     t0 = time.monotonic()
