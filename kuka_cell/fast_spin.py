@@ -30,6 +30,25 @@ def take_ready(subs, ready) -> None:
                 s.callback(*taken) if with_info else s.callback(taken[0])
 
 
+def wait_polling(fill, ready, timeout_sec: float | None, busy_wait: float):
+    """Wait on the wait set that ``fill()`` returns filled: first poll it (timeout 0) for up to ``busy_wait``
+    seconds until ``ready(ws)``, then sleep in it for the rest of ``timeout_sec`` (None: forever).
+    Returns the wait set, waited."""
+    if busy_wait > 0:
+        end = time.perf_counter() + (busy_wait if timeout_sec is None else min(busy_wait, timeout_sec))
+        while True:
+            ws = fill()
+            ws.wait(0)
+            if ready(ws):
+                return ws
+            if time.perf_counter() >= end:
+                break
+        timeout_sec = None if timeout_sec is None else max(0.0, timeout_sec - busy_wait)
+    ws = fill()
+    ws.wait(-1 if timeout_sec is None else int(timeout_sec * 1e9))
+    return ws
+
+
 class SubscriptionWaiter:
     """Waits on some subscriptions alone (and rclpy's SIGINT guard condition) and runs their callbacks.
 
@@ -59,20 +78,8 @@ class SubscriptionWaiter:
 
     def wait(self, timeout_sec: float) -> None:
         """Wait up to ``timeout_sec`` for a message, then take what is ready."""
-        if self.busy_wait > 0:
-            end = time.perf_counter() + min(self.busy_wait, timeout_sec)
-            while True:
-                ws = self._fill()
-                ws.wait(0)
-                if ws.get_ready_entities("subscription") or ws.get_ready_entities("guard_condition"):
-                    break
-                if time.perf_counter() >= end:
-                    ws = self._fill()
-                    ws.wait(int(max(0.0, timeout_sec - self.busy_wait) * 1e9))
-                    break
-        else:
-            ws = self._fill()
-            ws.wait(int(timeout_sec * 1e9))
+        ws = wait_polling(self._fill, lambda w: w.get_ready_entities("subscription")
+                          or w.get_ready_entities("guard_condition"), timeout_sec, self.busy_wait)
         take_ready(self.subs, ws.get_ready_entities("subscription"))
 
     def close(self) -> None:
@@ -119,7 +126,7 @@ class FastSpinner:
             self._shape = shape
         return self._ws, shape
 
-    def _fill(self, ws, shape) -> None:
+    def _fill(self, ws, shape):
         subs, timers, clients, services, waitables = shape
         ws.clear_entities()
         for s in subs:
@@ -133,26 +140,18 @@ class FastSpinner:
             ws.add_service(s.handle)
         for w in waitables:
             w.add_to_wait_set(ws)
+        return ws
 
     def spin_once(self, timeout_sec: float | None) -> None:
         ws, shape = self._wait_set()
         subs, waitables = shape[0], shape[4]
-        if self.busy_wait > 0:
-            end = time.perf_counter() + min(self.busy_wait, float("inf") if timeout_sec is None else timeout_sec)
-            while True:
-                self._fill(ws, shape)
-                ws.wait(0)
-                if (ws.get_ready_entities("subscription") or ws.get_ready_entities("timer")
-                        or ws.get_ready_entities("client") or ws.get_ready_entities("service")
-                        or ws.get_ready_entities("guard_condition") or any(w.is_ready(ws) for w in waitables)):
-                    break
-                if time.perf_counter() >= end:
-                    self._fill(ws, shape)
-                    ws.wait(-1 if timeout_sec is None else int(max(0.0, timeout_sec - self.busy_wait) * 1e9))
-                    break
-        else:
-            self._fill(ws, shape)
-            ws.wait(-1 if timeout_sec is None else int(timeout_sec * 1e9))
+
+        def ready(w) -> bool:
+            return bool(w.get_ready_entities("subscription") or w.get_ready_entities("timer")
+                        or w.get_ready_entities("client") or w.get_ready_entities("service")
+                        or w.get_ready_entities("guard_condition") or any(x.is_ready(w) for x in waitables))
+
+        ws = wait_polling(lambda: self._fill(ws, shape), ready, timeout_sec, self.busy_wait)
         take_ready(subs, ws.get_ready_entities("subscription"))
         other = (ws.get_ready_entities("timer") or ws.get_ready_entities("client")
                  or ws.get_ready_entities("service") or any(w.is_ready(ws) for w in waitables))
