@@ -86,3 +86,20 @@ def tiny_policy(tmp_path_factory):
                          n_epochs=1, net=(16,), checkpoint_every=32, eval_episodes=0, total_steps=64)
     card = train(config, run, progress=False, command="test", subprocess_envs=False)
     return run, card
+
+
+TINY_REACHER_VAE = dict(image_size=32, in_channels=3, latent_dim=8, channels=(8, 16, 16), action_dim=2,
+                        action_hidden=16)
+"""An untrained action-regularised Reacher VAE small enough for tests (32x32 images, 8-d latent)."""
+
+
+def save_tiny_reacher_vae(path):
+    """Write the tiny Reacher VAE checkpoint (seeded: the same weights every time) to ``path``; return it."""
+    import torch
+
+    from perception_vae.model import ActionVAE, StateVAE, VAEConfig, save_checkpoint
+
+    torch.manual_seed(0)
+    c = VAEConfig(kind="action", **TINY_REACHER_VAE)
+    save_checkpoint(path, StateVAE(c), ActionVAE(c))
+    return path

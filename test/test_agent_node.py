@@ -170,17 +170,13 @@ def test_with_no_policy_parameter_the_bundled_policy_drives_the_default_episode(
 @pytest.fixture(scope="module")
 def her_policy(tmp_path_factory):
     """(run dir, VAE path) of a tiny goal-conditioned SAC + HER Reacher policy on a tiny VAE's latents (seconds)."""
-    import torch
+    from conftest import save_tiny_reacher_vae
 
-    from perception_vae.model import ActionVAE, StateVAE, VAEConfig, save_checkpoint
     from rl_agent.config import TrainConfig
     from rl_agent.train import train
 
     out = tmp_path_factory.mktemp("her")
-    torch.manual_seed(0)
-    c = VAEConfig(kind="action", image_size=32, in_channels=3, latent_dim=8, channels=(8, 16, 16), action_dim=2,
-                  action_hidden=16)
-    save_checkpoint(out / "vae.pt", StateVAE(c), ActionVAE(c))
+    save_tiny_reacher_vae(out / "vae.pt")
     tc = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(out / "vae.pt"), reward="state-similarity",
                      algo="sac", her=True, goal_conditioned=True, goal="random", max_steps=5, total_steps=40, n_envs=1,
                      batch_size=8, learning_starts=10, buffer_size=100, eval_episodes=0, net=(8,))

@@ -4,20 +4,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from conftest import TINY_REACHER_VAE as TINY_REACHER
+from conftest import save_tiny_reacher_vae
 
 from perception_vae.model import ActionVAE, StateVAE, VAEConfig, save_checkpoint
 from rl_agent.config import TrainConfig, validate
 
-TINY_REACHER = dict(image_size=32, in_channels=3, latent_dim=8, channels=(8, 16, 16), action_dim=2, action_hidden=16)
-
 
 @pytest.fixture(scope="module")
 def reacher_vae(tmp_path_factory):
-    torch.manual_seed(0)
-    path = tmp_path_factory.mktemp("vae") / "model.pt"
-    config = VAEConfig(kind="action", **TINY_REACHER)
-    save_checkpoint(path, StateVAE(config), ActionVAE(config))
-    return path
+    return save_tiny_reacher_vae(tmp_path_factory.mktemp("vae") / "model.pt")
 
 
 def _latent_env(vae, n=2, max_steps=4, **kw):

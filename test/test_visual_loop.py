@@ -9,7 +9,6 @@ import sys
 from pathlib import Path
 
 import pytest
-import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "kuka_cell.cli"]
@@ -18,15 +17,13 @@ CLI = [sys.executable, "-m", "kuka_cell.cli"]
 @pytest.fixture(scope="module")
 def tiny_models(tmp_path_factory):
     """A tiny Reacher VAE (32x32) and a PPO policy trained on its latents for a few steps, by the project's code."""
-    from perception_vae.model import ActionVAE, StateVAE, VAEConfig, save_checkpoint
+    from conftest import save_tiny_reacher_vae
+
     from rl_agent.config import TrainConfig
     from rl_agent.train import train
 
     out = tmp_path_factory.mktemp("loop")
-    torch.manual_seed(0)
-    c = VAEConfig(kind="action", image_size=32, in_channels=3, latent_dim=8, channels=(8, 16, 16), action_dim=2,
-                  action_hidden=16)
-    save_checkpoint(out / "vae.pt", StateVAE(c), ActionVAE(c))
+    save_tiny_reacher_vae(out / "vae.pt")
     tc = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(out / "vae.pt"), reward="state-similarity",
                      max_steps=5, total_steps=64, n_envs=1, n_steps=32, batch_size=32, n_epochs=1, eval_episodes=0)
     train(tc, out / "policy", progress=False, subprocess_envs=False)
