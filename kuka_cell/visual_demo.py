@@ -78,6 +78,10 @@ def write_strip(frames: list[dict], goal: dict, cameras: tuple[str, ...], out: P
     return out
 
 
+DRAIN_S = 0.5
+"""Seconds the demo keeps taking messages for the bag after the last episode, before it stops the processes."""
+
+
 def main(args=None, prog="kuka-cell demo") -> int:
     parser = argparse.ArgumentParser(prog=prog, description=DESCRIPTION)
     parser.add_argument("--world", choices=("kuka", "reacher"), default="kuka")
@@ -290,6 +294,16 @@ def main(args=None, prog="kuka-cell demo") -> int:
     finally:
         from rl_agent.graph_env import stop_cells
 
+        if recorder is not None:
+            # the recorder shares this executor, which runs one ready callback per spin_once: the waits above stop
+            # spinning as soon as their own message is in, so the last command may still sit unread in the
+            # recorder's queue (seen: a bag one joint_shift short). Take what is in flight before the cells stop
+            end = time.monotonic() + DRAIN_S
+            try:
+                while time.monotonic() < end:
+                    executor.spin_once(timeout_sec=0.02)
+            except KeyboardInterrupt:
+                pass
         stop_cells(list(procs.values()), timeout=15.0)
         if recorder is not None:
             rep = recorder.close()
