@@ -109,18 +109,24 @@ def test_replaying_the_demo_bag_into_perception_gives_the_live_latents_and_rewar
     r, out = demo_run
     assert r.returncode == 0, r.stderr
     store = typestore()
-    live, image_stamps = {}, {}
+    live, image_stamps, episode_of = {}, {}, {}
     with Reader(out / "bag") as reader:
         ns = next(c.topic for c in reader.connections if c.topic.endswith("/latent")).rsplit("/", 1)[0]
         for conn, _, raw in reader.messages():
-            if conn.topic.endswith(("/latent", "/reward")) or (conn.topic.endswith("image_raw")
-                                                                 and "/goal/" not in conn.topic):
+            if conn.topic.endswith(("/latent", "/reward", "/cell_state")) or (conn.topic.endswith("image_raw")
+                                                                                and "/goal/" not in conn.topic):
                 m = store.deserialize_cdr(bytes(raw), conn.msgtype)
                 key = (m.header.stamp.sec, m.header.stamp.nanosec)
                 if conn.topic.endswith("image_raw"):
                     image_stamps.setdefault(conn.topic, set()).add(key)
+                elif conn.topic.endswith("/cell_state"):
+                    episode_of[key] = m.episode_id
                 else:
                     live.setdefault(conn.topic.rsplit("/", 1)[-1], {})[key] = m
+    # the demo's own two episodes: sim_node's start-up episode (stepped by an agent that came up first, while the
+    # recorder was still joining the camera streams) is not one of them
+    ours = set(sorted(set(episode_of.values()))[-2:])
+    live = {k: {s: m for s, m in v.items() if episode_of.get(s) in ours} for k, v in live.items()}
     # what the replay can reproduce: the live observations whose images (every camera) are in the bag. Camera
     # images are best effort, so under load the recorder may miss one that the live perception_node got
     recorded = set.intersection(*image_stamps.values())
