@@ -219,9 +219,9 @@ def write_csv(path: Path, results: list[dict]) -> None:
 def _run_config(path: Path) -> dict:
     """The training settings of a policy path (a run dir, its model.zip or a checkpoint zip): the card's, or, for
     a run still training, its config.json ({} when neither exists)."""
-    run = path if path.is_dir() else path.parent
-    if run.name == "checkpoints":
-        run = run.parent
+    from .policy import run_dir
+
+    run = run_dir(path)
     for name, key in (("card.json", "config"), ("config.json", None)):
         f = run / name
         if f.exists():

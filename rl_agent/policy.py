@@ -25,14 +25,26 @@ def save_normalization(venv, path: Path) -> None:
     np.savez(path, mean=rms.mean, var=rms.var, clip_obs=np.float64(venv.clip_obs), epsilon=np.float64(venv.epsilon))
 
 
+def algo_class(name: str):
+    """The SB3 class of a card's ``algo``."""
+    from stable_baselines3 import DDPG, PPO, SAC
+
+    return {"ppo": PPO, "ddpg": DDPG, "sac": SAC}[name]
+
+
+def run_dir(path) -> Path:
+    """The run directory of a policy path: a run dir, its model.zip, or a checkpoint zip (one level further up)."""
+    path = Path(path)
+    run = path if path.is_dir() else path.parent
+    return run.parent if run.name == "checkpoints" else run
+
+
 class Policy:
     """Deterministic (by default) actions of an SB3 policy, with its normalisation."""
 
     def __init__(self, path: str | Path, device: str = "cpu"):
         path = Path(path)
-        run = path if path.is_dir() else path.parent
-        if run.name == "checkpoints":  # a checkpoint zip: the card and config are one level up
-            run = run.parent
+        run = run_dir(path)
         model_path = path / "model.zip" if path.is_dir() else path
         if not model_path.exists():
             raise PolicyError(f"no policy at {model_path}")
@@ -46,15 +58,13 @@ class Policy:
             self.card = {"algo": c.algo, "config": c.as_dict(), "env_kwargs": c.env_kwargs()}
         algo = self.card.get("algo", "ppo")
         from gymnasium import spaces
-        from stable_baselines3 import DDPG, PPO, SAC
 
         her = bool(self.card.get("config", {}).get("her", False))
         # acting needs no replay buffer: a HER model would otherwise insist on its training env at load time
         custom = ({"replay_buffer_class": None, "replay_buffer_kwargs": {}, "buffer_size": 1}
                   if algo != "ppo" else None)
         try:
-            self.model = {"ppo": PPO, "ddpg": DDPG, "sac": SAC}[algo].load(str(model_path), device=device,
-                                                                         custom_objects=custom)
+            self.model = algo_class(algo).load(str(model_path), device=device, custom_objects=custom)
         except Exception as exc:  # SB3 raises many kinds for a damaged or foreign zip
             raise PolicyError(f"cannot load the policy {model_path}: {exc}") from exc
         space = self.model.observation_space
@@ -62,8 +72,8 @@ class Policy:
         if self.goal_dict != her or (her and set(space.spaces) != {"observation", "achieved_goal", "desired_goal"}):
             raise PolicyError(f"{model_path} observes {space}, which its card (her={her}) does not describe")
         # a HER policy takes [z_t, z_goal] like a stacked goal-conditioned one; act() builds its dict
-        self.obs_size = (int(space["observation"].shape[0] + space["desired_goal"].shape[0]) if self.goal_dict
-                         else int(space.shape[0]))
+        self._z_size = int(space["observation"].shape[0]) if self.goal_dict else 0  # [z_t | z_goal] split
+        self.obs_size = self._z_size + int(space["desired_goal"].shape[0]) if self.goal_dict else int(space.shape[0])
         self.action_size = int(self.model.action_space.shape[0])
         norm = run / "normalization.npz"
         self.norm = None
@@ -107,7 +117,7 @@ class Policy:
         """Normalised action in [-1, 1] for one observation (PolicyError for a bad observation)."""
         arr = self.normalise(self.check(obs))
         if self.goal_dict:
-            d = self.model.observation_space["observation"].shape[0]
+            d = self._z_size
             x = {"observation": arr[None, :d], "achieved_goal": arr[None, :d], "desired_goal": arr[None, d:]}
         else:
             x = arr[None, :]

@@ -190,7 +190,9 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
         n_envs = c.n_envs or max(1, os.cpu_count() or 1)
         venv = build_vec_env(c, n_envs, c.seed, subprocess_envs)
         source = {"through": "in-process", "cells": []}
-    algo_cls = {"ppo": PPO, "ddpg": DDPG, "sac": SAC}[c.algo]
+    from .policy import algo_class
+
+    algo_cls = algo_class(c.algo)
     # SB3 computes progress as 1 - num_timesteps / total, and a resumed learn() counts the steps done
     learning_rate = LinearSchedule(c.learning_rate, 0.0, 1.0) if c.lr_schedule == "linear" else c.learning_rate
     device = "cuda" if c.device == "auto" and torch.cuda.is_available() else ("cpu" if c.device == "auto" else c.device)
