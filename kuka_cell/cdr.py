@@ -204,6 +204,26 @@ def cell_state(sec: int, nanosec: int, v) -> bytes:
     return w.bytes()
 
 
+
+def latent_state(sec: int, nanosec: int, frame_id: str, step: int, mean, model_id: str) -> bytes:
+    """kuka_cell_msgs/LatentState (perception_node's per-step latent)."""
+    w = Writer()
+    w.header(sec, nanosec, frame_id)
+    w.u64(step)
+    w.f32_seq(mean)
+    w.string(model_id)
+    return w.bytes()
+
+
+def reward(sec: int, nanosec: int, frame_id: str, step: int, value: float, distance: float) -> bytes:
+    """kuka_cell_msgs/Reward (perception_node's per-step state-similarity reward)."""
+    w = Writer()
+    w.header(sec, nanosec, frame_id)
+    w.u64(step)
+    w.f64(value)
+    w.f64(distance)
+    return w.bytes()
+
 # -- reading -------------------------------------------------------------------------------
 # The lockstep clients (rl_agent.graph_env) take the per-step messages raw and read only these
 # bytes: rclpy's conversion to message objects costs ~0.25 ms for a CellState (nested Poses),

@@ -21,11 +21,9 @@ from __future__ import annotations
 from collections import Counter, OrderedDict
 from pathlib import Path
 
-from builtin_interfaces.msg import Time
 from kuka_cell_msgs.msg import CellState, LatentState, Reward
 from rclpy.node import Node
 from sensor_msgs.msg import Image
-from std_msgs.msg import Header
 
 from kuka_cell import cdr, contract, convert
 from kuka_cell.params import ParamSpec, busy_wait_spec
@@ -135,7 +133,7 @@ class PerceptionNode(Node):
         except ValueError as exc:
             return self._problem("malformed", f"malformed image on {cam}: {exc}")
         stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-        msg.header = Header(stamp=Time(sec=stamp[0], nanosec=stamp[1]), frame_id=msg.header.frame_id)
+        head = (stamp[0], stamp[1], msg.header.frame_id)  # what the latent and the reward carry of the images
         pairing = self.goal_pairing if goal else self.pairing
         before = pairing.dropped["unpaired"] + pairing.dropped["stale"]
         obs = pairing.add(cam, stamp, img)
@@ -149,10 +147,8 @@ class PerceptionNode(Node):
         z = self.encoder.encode(obs)
         if goal:
             self.z_goal = z
-            goal_latent = LatentState(step=0, model_id=self.encoder.model_id)
-            goal_latent.header = msg.header
-            goal_latent.mean = convert.float32s(z)
-            self.pub_goal_latent.publish(goal_latent)  # what a goal-conditioned agent observes beside latent
+            # what a goal-conditioned agent observes beside latent
+            self.pub_goal_latent.publish(cdr.latent_state(*head, 0, z, self.encoder.model_id))
             self.get_logger().info("new goal images: the reward changes from the next observation on")
             if self._unrewarded is not None:  # the latest observation came before any goal: its reward now
                 self._publish_reward(*self._unrewarded)
@@ -168,27 +164,25 @@ class PerceptionNode(Node):
         if stamp not in self.steps and self.count_publishers(contract.CELL_STATE) > 0:
             # the images beat their cell_state here (two topics, no order between them): wait for it, so the
             # latent carries its step (an agent matches latents to cell_state by stamp, either way)
-            self._pending = (z, msg.header, stamp)
+            self._pending = (z, head, stamp)
             return
-        self._emit(z, msg.header, self.steps.get(stamp, 0))
+        self._emit(z, head, self.steps.get(stamp, 0))
 
-    def _emit(self, z, header, step: int) -> None:
-        latent = LatentState(step=step, model_id=self.encoder.model_id)
-        latent.header = header
-        latent.mean = convert.float32s(z)
-        self.pub_latent.publish(latent)
+    def _emit(self, z, head: tuple[int, int, str], step: int) -> None:
+        """Publish the latent of the images with header ``head`` (sec, nanosec, frame_id), then its reward.
+        Both go out serialized (kuka_cell.cdr, no message objects): bench/lockstep_trace.py measured 108 and
+        158 us per publish as message objects, on a path that adds to every lockstep step."""
+        self.pub_latent.publish(cdr.latent_state(*head, step, z, self.encoder.model_id))
         self.counts["encoded"] += 1
         if self.z_goal is None:
-            self._unrewarded = (z, header, step)
+            self._unrewarded = (z, head, step)
             return self._problem("no_goal", "no goal images yet: latents are published, rewards are not")
         self._unrewarded = None
-        self._publish_reward(z, header, step)
+        self._publish_reward(z, head, step)
 
-    def _publish_reward(self, z, header, step: int) -> None:
+    def _publish_reward(self, z, head: tuple[int, int, str], step: int) -> None:
         r, d = reward(z, self.z_goal)
-        out = Reward(step=step, reward=r, distance=d)
-        out.header = header
-        self.pub_reward.publish(out)
+        self.pub_reward.publish(cdr.reward(*head, step, r, d))
 
 
 DESCRIPTION = __doc__.split("\n\n")[0]

@@ -212,3 +212,18 @@ def test_reader_refuses_what_is_not_little_endian_cdr():
     for cut in (10, 60, len(whole) - 30):
         with pytest.raises(ValueError, match="read_cell_state: malformed or truncated"):
             cdr.read_cell_state(whole[:cut])
+
+
+@pytest.mark.parametrize("size", [0, 1, 3, 256])
+def test_perception_messages_match_their_message_objects(size):
+    """perception_node publishes latent, goal_latent and reward serialized by kuka_cell.cdr."""
+    from kuka_cell_msgs.msg import LatentState, Reward
+
+    mean = np.random.default_rng(size).standard_normal(size).astype(np.float32)
+    want = LatentState(step=7, model_id="abc123" * size, mean=convert.float32s(mean))
+    want.header = Header(stamp=Time(sec=3, nanosec=999_999_999), frame_id="camera_xz_optical")
+    _same(cdr.latent_state(3, 999_999_999, "camera_xz_optical", 7, mean, "abc123" * size), want)
+    r = Reward(step=2**40 + size, reward=-float(size) ** 2 / 3.0, distance=float(size) / 3.0 ** 0.5)
+    r.header = Header(stamp=Time(sec=-1, nanosec=5), frame_id="f" * size)
+    _same(cdr.reward(-1, 5, "f" * size, 2**40 + size, r.reward, r.distance), r)
+    assert cdr.read_reward(cdr.reward(-1, 5, "", 9, -4.0, 2.0)).reward == -4.0
