@@ -1,4 +1,4 @@
-"""Serialized ROS 2 messages built straight from numpy, for the simulator's per-step topics.
+"""Serialized ROS 2 messages built straight from numpy, for the per-step topics of sim_node and perception_node.
 
 ROS 2 puts messages on the wire as little-endian CDR (XCDR1): a 4-byte encapsulation
 header, then the fields in .msg order, each primitive aligned to its own size counted from
