@@ -204,7 +204,6 @@ def cell_state(sec: int, nanosec: int, v) -> bytes:
     return w.bytes()
 
 
-
 def latent_state(sec: int, nanosec: int, frame_id: str, step: int, mean, model_id: str) -> bytes:
     """kuka_cell_msgs/LatentState (perception_node's per-step latent)."""
     w = Writer()
@@ -223,6 +222,7 @@ def reward(sec: int, nanosec: int, frame_id: str, step: int, value: float, dista
     w.f64(value)
     w.f64(distance)
     return w.bytes()
+
 
 # -- reading -------------------------------------------------------------------------------
 # The lockstep clients (rl_agent.graph_env) take the per-step messages raw and read only these
