@@ -27,6 +27,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from bisect import bisect_left
 from pathlib import Path
 
 import numpy as np
@@ -78,8 +79,7 @@ def child(which: str, trace: str, ros_args: list[str]) -> int:
         try:
             return publish(self, msg)
         finally:
-            publishes[self.topic_name.rsplit("/", 1)[-1] if "image" not in self.topic_name
-                      else "/".join(self.topic_name.split("/")[-2:])].append(time.perf_counter_ns() - t)
+            publishes[self.topic_name.split("/", 2)[-1]].append(time.perf_counter_ns() - t)  # (namespace dropped)
     rclpy.publisher.Publisher.publish = timed_publish
     atexit.register(lambda: Path(trace).write_text(json.dumps({"marks": marks, "publishes": publishes})))
     module = importlib.import_module("kuka_sim.sim_node" if which == "sim" else "perception_vae.perception_node")
@@ -120,16 +120,13 @@ def drive(mode: str, steps: int, busy_wait_us: int, tmp: Path) -> tuple[list, di
         sec, nsec, step = cdr.read_stamp_step(data)
         got["state"][step] = (sec, nsec)
 
-    def stamp_of(data):  # the header stamp follows the 4-byte CDR encapsulation
-        return int.from_bytes(data[4:8], "little", signed=True), int.from_bytes(data[8:12], "little")
-
     subs = [node.create_subscription(CellState, contract.CELL_STATE, on_state, contract.LATCHED, raw=True)]
     if mode == "features":
-        subs.append(node.create_subscription(Features, contract.FEATURES, lambda d: got["features"].add(stamp_of(d)),
+        subs.append(node.create_subscription(Features, contract.FEATURES, lambda d: got["features"].add(cdr.read_stamp(d)),
                                              contract.LATCHED, raw=True))
     elif mode == "images":
         for cam in contract.KUKA_CAMERAS:
-            subs.append(node.create_subscription(Image, f"{cam}/image_raw", lambda d, c=cam: got[c].add(stamp_of(d)),
+            subs.append(node.create_subscription(Image, f"{cam}/image_raw", lambda d, c=cam: got[c].add(cdr.read_stamp(d)),
                                                  contract.SENSOR, raw=True))
     else:
         subs.append(node.create_subscription(Reward, contract.REWARD, lambda m: got["reward"].add(m.step),
@@ -216,8 +213,6 @@ def phases(mode: str, client: list, sim: dict, perception: dict) -> dict:
     events = sorted([(t, tag) for tag, t in sim["marks"]] + [(t, "p:" + tag) for tag, t in perception["marks"]])
     times = [t for t, _ in events]
     rows: dict[str, list] = {}
-    from bisect import bisect_left
-
     for i in range(10, len(sends) - 1):  # the first steps warm up
         lo, hi = bisect_left(times, sends[i]), bisect_left(times, sends[i + 1])
         first, last = {}, {}

@@ -54,6 +54,7 @@ def client(n, images="decoded", sim_pid=0, busy_wait_us=0):
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import Image
 
+    from kuka_cell import cdr
     from kuka_cell.contract import RELIABLE
 
     rclpy.init()
@@ -68,8 +69,6 @@ def client(n, images="decoded", sim_pid=0, busy_wait_us=0):
         stamps[m.step] = (m.header.stamp.sec, m.header.stamp.nanosec)
 
     def on_raw_state(data):
-        from kuka_cell import cdr
-
         sec, nsec, step = cdr.read_stamp_step(data)
         last["state"] = step
         stamps[step] = (sec, nsec)
@@ -78,8 +77,7 @@ def client(n, images="decoded", sim_pid=0, busy_wait_us=0):
                                      raw=images == "fast")]
 
     def on_raw_image(data, cam):
-        # the header stamp sits right after the 4-byte CDR encapsulation: int32 sec, uint32 nanosec
-        last[cam] = (int.from_bytes(data[4:8], "little", signed=True), int.from_bytes(data[8:12], "little"))
+        last[cam] = cdr.read_stamp(data)
 
     for cam in ("camera_xz", "camera_yz"):
         if images == "decoded":

@@ -392,6 +392,13 @@ def read_image(data: bytes) -> _Fields:
 
 
 @_checked
+def read_stamp(data: bytes) -> tuple[int, int]:
+    """(stamp sec, stamp nanosec) of any message that starts with a Header (an Image too): the 8 bytes
+    after the encapsulation, the inverse of :func:`with_stamp`."""
+    return _TIME.unpack_from(Reader(data).buf, 4)
+
+
+@_checked
 def read_stamp_step(data: bytes) -> tuple[int, int, int]:
     """(stamp sec, stamp nanosec, step) of a message that starts with a Header and a uint64 step
     (CellState, Features, LatentState, Reward): all a pairing by stamp needs."""

@@ -199,6 +199,10 @@ def test_image_and_stamp_readers():
     s = CellState(step=11)
     s.header.stamp.sec, s.header.stamp.nanosec = 1, 2
     assert cdr.read_stamp_step(serialize_message(s)) == (1, 2, 11)
+    assert cdr.read_stamp(serialize_message(img)) == (4, 5) and cdr.read_stamp(serialize_message(s)) == (1, 2)
+    assert cdr.read_stamp(cdr.with_stamp(serialize_message(img), -3, 7)) == (-3, 7)
+    with pytest.raises(ValueError, match="read_stamp: malformed"):
+        cdr.read_stamp(serialize_message(img)[:9])
 
 
 def test_reader_refuses_what_is_not_little_endian_cdr():
