@@ -2,9 +2,10 @@
 
 Every world lives in its own ``BulletClient`` in DIRECT mode (never the global ``pybullet``
 module), so several cells can share one process. One ``numpy.random.Generator`` per
-episode, seeded by ``reset(seed)``, drives every random draw; the physics world is rebuilt
-from scratch at each reset, so the same seed gives the same trajectory and the same image
-bytes.
+episode, seeded by ``reset(seed)``, drives every random draw; each reset starts from the
+same physics state (an empty world here; the Kuka cell keeps its table and arm loaded and
+removes the blocks, see ``KukaCell._clear_world``), so the same seed gives the same
+trajectory and the same image bytes, whatever ran before.
 """
 from __future__ import annotations
 
@@ -116,10 +117,7 @@ class CellBase:
         self.config = config
         self.seed = int(seed)
         self.rng = np.random.default_rng(self.seed)
-        self.client.resetSimulation()
-        self.client.setGravity(0, 0, -9.81)
-        self.client.setTimeStep(PHYSICS_DT)
-        self.client.setPhysicsEngineParameter(deterministicOverlappingPairs=1)
+        self._clear_world()
         self.step_index = 1
         self.sim_time = 0.0
         self.done = False
@@ -196,6 +194,13 @@ class CellBase:
 
     # -- subclass hooks ---------------------------------------------------------------
     world = ""
+
+    def _clear_world(self) -> None:
+        """An empty physics world with the cell's physics settings (before ``_build_episode``)."""
+        self.client.resetSimulation()
+        self.client.setGravity(0, 0, -9.81)
+        self.client.setTimeStep(PHYSICS_DT)
+        self.client.setPhysicsEngineParameter(deterministicOverlappingPairs=1)
 
     def _build_episode(self) -> None:
         raise NotImplementedError

@@ -11,7 +11,8 @@ Actions are normalised to [-1, 1] per component and multiplied by ``action_scale
 they reach the cell, whose own interface is unbounded. ``truncated`` (max_steps) is kept
 apart from ``terminated`` (success or failure). ``info["episode_metrics"]`` on the last
 step holds the section 3.5 indicators: success, trace (steps), displacement,
-displacement_success (None when not successful).
+displacement_success (None when not successful), and what ended the episode: the cell
+``seed``, ``outcome`` (success / failure / truncated) and the cell's ``reason``.
 """
 from __future__ import annotations
 
@@ -85,7 +86,8 @@ class CellEnv(gym.Env):
             success = result.status == "success" or bool(result.truncated and info.get("at_goal", False))
             disp = float(info.get("block_displacement", 0.0))
             info["episode_metrics"] = {"success": success, "trace": result.step - 1, "displacement": disp,
-                                       "displacement_success": disp if success else None}
+                                       "displacement_success": disp if success else None,
+                                       "seed": self.cell.seed, "outcome": result.status, "reason": result.reason}
         return self._obs(), float(result.reward), bool(result.terminated), bool(result.truncated), info
 
     def render(self):

@@ -119,6 +119,7 @@ BLUE = (0.1, 0.3, 0.9, 1.0)
 RED = (0.9, 0.1, 0.1, 1.0)
 GREY = (0.75, 0.7, 0.6, 1.0)
 SIDES = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+SIDE_NAMES = ("+x", "-x", "+y", "-y")  # of SIDES: where a Pick tower stands, seen from the goal block (world axes)
 GAP = 0.004  # between a tower and the goal block
 
 
@@ -142,9 +143,37 @@ class KukaCell(CellBase):
         self.finger = FINGER_OPEN
         self.toppled = False
         self.reach_goal = REACH_FIXED_GOAL.copy()
+        self.tower_sides: tuple[str, ...] = ()  # Pick: the side(s) of the goal block its tower(s) stand on
+        self._static = None  # (render_mesh, saveState id) of the loaded table, floor and arm; see _clear_world
 
     # -- building ---------------------------------------------------------------------
-    def _build_episode(self) -> None:
+    reuse_static_world = True
+    """Keep the table, floor and arm loaded between episodes (see ``_clear_world``); False rebuilds all."""
+
+    def _clear_world(self) -> None:
+        """The world without the episode's blocks, as it was right after the table, floor and arm loaded.
+
+        Loading the arm's SDF and the table is two thirds of a reset (23 of 36 ms here), so they are
+        loaded once per cell and saved (``saveState``); each reset removes the grasp constraint and
+        the blocks (last first, so the next episode's blocks get the same body ids as in a fresh
+        world) and restores that state. An episode is then the one a world built from scratch gives,
+        bit for bit: same features, rewards and images after episodes that grasped, placed, toppled
+        or used the other visual meshes (test_cell, against ``reuse_static_world = False``).
+        A change of ``render_mesh`` reloads everything.
+        """
+        c, static = self.client, self._static
+        if not (self.reuse_static_world and static is not None and static[0] == self.config.render_mesh):
+            super()._clear_world()
+            self._static = None
+            return
+        self._detach()
+        for uid in reversed(self.blocks):  # removeBody also drops the collision filter pairs a grasp set
+            c.removeBody(uid)
+        self.blocks = []
+        c.restoreState(static[1])
+
+    def _build_static(self) -> None:
+        """Table, invisible floor and arm, loaded and saved once per cell (``_clear_world``)."""
         c = self.client
         c.loadURDF(os.path.join(self._data, "table/table.urdf"), TABLE_POS, useFixedBase=True)
         # an invisible floor under the table: a block knocked off the table comes to rest there instead of
@@ -159,16 +188,24 @@ class KukaCell(CellBase):
             sdf = os.path.join(self._data, "kuka_iiwa/kuka_with_gripper2.sdf")
         self.arm = c.loadSDF(sdf)[0]
         c.resetBasePositionAndOrientation(self.arm, BASE_POS, (0, 0, 0, 1))
+        self._static = (self.config.render_mesh, c.saveState()) if self.reuse_static_world else None
+
+    def _build_episode(self) -> None:
+        if self._static is None:
+            self._build_static()
         self.blocks, self.tower, self.goal_block, self.grasp_cid = [], [], -1, -1
+        self.tower_sides = ()
         self.toppled = False
         cfg, rng = self.config, self.rng
         centre = rng.uniform(GOAL_REGION[0], GOAL_REGION[1])
         if cfg.task == "pick":
             self.goal_block = self._add_block((centre[0], centre[1], BLOCK / 2), BLUE)
             if cfg.layout == "tower":
-                sides = SIDES[[rng.integers(4)]]
+                picked = [int(rng.integers(4))]
             else:  # row: two opposite sides
-                sides = SIDES[[(0, 1), (2, 3)][rng.integers(2)], :]
+                picked = list((0, 1) if rng.integers(2) == 0 else (2, 3))
+            sides = SIDES[picked]
+            self.tower_sides = tuple(SIDE_NAMES[k] for k in picked)
             for side in sides:
                 xy = centre + side * (BLOCK + GAP)
                 for level in range(cfg.tower_height):

@@ -8,6 +8,9 @@ Indicators (Tables 3.2-3.5): success rate, mean policy execution trace (steps), 
 block displacement (metres, summed over the surrounding blocks) and the mean displacement
 in successful runs. Each comes with its relative standard error, RSE = SEM / mean, in
 percent (the thesis's "± x%"), where SEM is the standard error of the mean over episodes.
+Beneath the table, how each test's episodes ended: outcome counts, the failure reasons
+(the cell's own, numbers stripped) and, for Pick, success by the side of the goal block the
+tower stands on; ``--episodes-out`` writes every episode as a JSON line.
 """
 from __future__ import annotations
 
@@ -16,7 +19,9 @@ import csv
 import json
 import math
 import os
+import re
 import sys
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -97,7 +102,8 @@ def _run_episodes(job) -> list[dict]:
             while True:
                 obs, _, terminated, truncated, info = env.step(policy.act(obs))
                 if terminated or truncated:
-                    out.append(info["episode_metrics"])
+                    sides = getattr(env.unwrapped.cell, "tower_sides", ())
+                    out.append({**info["episode_metrics"], **({"tower_sides": " ".join(sides)} if sides else {})})
                     break
     finally:
         env.close()
@@ -121,6 +127,44 @@ def run_episodes(policy_path, env_kwargs: dict, episodes: int, seeds=(0,), worke
     with ctx.Pool(len(jobs), initializer=_init_worker, initargs=(str(policy_path),)) as pool:
         parts = pool.map(_run_episodes, jobs)
     return [m for part in parts for m in part]
+
+
+def reason_kind(reason: str) -> str:
+    """A cell's end reason without its measured numbers, so that reasons can be counted
+    ("goal block pushed 0.062 m from its start" -> "goal block pushed # m from its start")."""
+    return re.sub(r"-?\d+(?:\.\d+)?", "#", reason).strip() or "(no reason given)"
+
+
+def breakdown(metrics: list[dict]) -> dict:
+    """What ended the episodes of one test: outcome counts, failure reasons (numbers stripped),
+    and, for Pick, the success rate by the side of the goal block the tower stands on."""
+    outcomes = Counter(m.get("outcome", "success" if m["success"] else "unknown") for m in metrics)
+    reasons = Counter(reason_kind(m.get("reason", "")) for m in metrics if not m["success"])
+    sides: dict[str, list[int]] = {}
+    for m in metrics:
+        if "tower_sides" in m:
+            s = sides.setdefault(m["tower_sides"], [0, 0])
+            s[0] += bool(m["success"])
+            s[1] += 1
+    return {"outcomes": dict(sorted(outcomes.items())), "failure_reasons": dict(reasons.most_common()),
+            "success_by_tower_side": {k: {"successes": v[0], "episodes": v[1]} for k, v in sorted(sides.items())}}
+
+
+def breakdown_lines(results: list[dict]) -> str:
+    """One markdown bullet per test: how its episodes ended (beneath the table)."""
+    lines = []
+    for r in results:
+        b = r.get("breakdown")
+        if not b:
+            continue
+        text = ", ".join(f"{n} {k}" for k, n in b["outcomes"].items())
+        if b["failure_reasons"]:
+            text += "; not successful: " + ", ".join(f"{n}x {k}" for k, n in b["failure_reasons"].items())
+        if b["success_by_tower_side"]:
+            text += "; success by tower side: " + ", ".join(
+                f"{k} {v['successes']}/{v['episodes']}" for k, v in b["success_by_tower_side"].items())
+        lines.append(f"- {r['row']['name']} ({r['label']}, λ={r['lam']:g}): {text}")
+    return "\n".join(lines)
 
 
 def test_cells(card: dict, heights: list[int] | None, layouts: list[str] | None) -> list[tuple[str, dict]]:
@@ -180,7 +224,10 @@ def markdown_table(results: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def evaluate(policy_path, episodes: int, seeds=(0,), heights=None, layouts=None, workers: int = 0) -> list[dict]:
+def evaluate(policy_path, episodes: int, seeds=(0,), heights=None, layouts=None, workers: int = 0,
+             keep_episodes: bool = False) -> list[dict]:
+    """One result per test cell: the table row, how its episodes ended (``breakdown``), and with
+    ``keep_episodes`` every episode's record (``episodes``: metrics, seed, outcome, reason)."""
     card = load_policy(policy_path).card
     if not card.get("env_kwargs"):
         raise ValueError(f"{policy_path} has no card.json with env_kwargs; cannot tell which cell it was trained on")
@@ -189,7 +236,8 @@ def evaluate(policy_path, episodes: int, seeds=(0,), heights=None, layouts=None,
         metrics = run_episodes(policy_path, kw, episodes, seeds, workers)
         row = summarise_row(name, metrics)
         results.append({"row": row.as_dict(), "label": policy_label(card), "lam": kw.get("lam", 0.0),
-                        "env_kwargs": kw, "policy": str(policy_path)})
+                        "env_kwargs": kw, "policy": str(policy_path), "breakdown": breakdown(metrics)}
+                       | ({"episodes": metrics} if keep_episodes else {}))
     return results
 
 
@@ -273,6 +321,9 @@ def main(args=None, prog="kuka-cell evaluate") -> int:
     parser.add_argument("--workers", type=int, default=0, help="worker processes (0: one per core)")
     parser.add_argument("--csv", type=Path, default=None, help="also write the rows as CSV")
     parser.add_argument("--json", type=Path, default=None, help="also write the rows as JSON")
+    parser.add_argument("--episodes-out", type=Path, default=None,
+                        help="also write every episode as one JSON line (test, policy, seed, success, trace, "
+                             "displacement, outcome, reason, tower_sides)")
     parser.add_argument("--write-card", action="store_true", help="store the rows in each policy's card")
     parser.add_argument("--curves", type=Path, default=None, help="also plot the policies' training curves (PNG)")
     parser.add_argument("--strips", type=Path, default=None,
@@ -291,7 +342,8 @@ def main(args=None, prog="kuka-cell evaluate") -> int:
     results = []
     try:
         for p in opts.policies:
-            res = evaluate(p, opts.episodes, opts.seeds, opts.heights, opts.layouts, opts.workers)
+            res = evaluate(p, opts.episodes, opts.seeds, opts.heights, opts.layouts, opts.workers,
+                           keep_episodes=opts.episodes_out is not None)
             results += res
             if opts.write_card:
                 store_in_card(p if p.is_dir() else p.parent, res,
@@ -300,6 +352,12 @@ def main(args=None, prog="kuka-cell evaluate") -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(markdown_table(results))
+    print("\nHow the episodes ended:\n" + breakdown_lines(results))
+    if opts.episodes_out:
+        with open(opts.episodes_out, "w") as f:
+            for r in results:
+                for m in r.pop("episodes"):
+                    f.write(json.dumps({"test": r["row"]["name"], "policy": r["policy"], **m}) + "\n")
     if opts.curves:
         from .curves import plot_curves
 

@@ -252,7 +252,8 @@ def _outcome(state, features: np.ndarray, size: int, latent_reward: float | None
         success = status == STATUS_SUCCESS or bool(truncated and info.get("at_goal", False))
         disp = float(state.block_displacement)
         info["episode_metrics"] = {"success": success, "trace": int(state.step) - 1, "displacement": disp,
-                                   "displacement_success": disp if success else None}
+                                   "displacement_success": disp if success else None, "seed": info["seed"],
+                                   "outcome": info["status"], "reason": info["reason"]}
     obs = np.zeros(size, dtype=np.float32)
     obs[: features.size] = features  # ``all`` padded as in rl_agent.envs.PadBlocks
     return obs, float(state.reward if latent_reward is None else latent_reward), terminated, truncated, info

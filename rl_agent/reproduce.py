@@ -177,7 +177,7 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
     if opts.table == "table-4.2":
         return reproduce_visual(opts)
     from .curves import plot_curves
-    from .evaluate import evaluate, markdown_table, write_csv
+    from .evaluate import breakdown_lines, evaluate, markdown_table, write_csv
     from .strip import execution_strip
 
     table, budget = TABLES[opts.table], BUDGETS[opts.budget]
@@ -204,7 +204,7 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
         for test in table["tests"]:
             results += evaluate(run, episodes, (0,), test["heights"], test["layouts"], opts.n_envs)
         execution_strip(run, out / f"strip-{name}.png")
-    md = markdown_table(results)
+    md = markdown_table(results) + "\n\nHow the episodes ended:\n\n" + breakdown_lines(results)
     header = [f"# {opts.table}, budget {opts.budget}" + (" (reduced)" if reduced else ""), "",
               f"Command: `kuka-cell reproduce {opts.table} --budget {opts.budget} --seed {opts.seed}`; "
               f"{episodes} evaluation episodes per test (evaluation seed 0); wall time "

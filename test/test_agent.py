@@ -208,8 +208,16 @@ def test_evaluation_of_known_policies():
     scripted = summarise_row("s", run_episodes("scripted", kw, 6, seeds=(0,), workers=1))
     assert scripted.success_rate >= 5 / 6 and 3 <= scripted.trace <= 10
     ev._WORKER["policy"] = Still()
-    still = summarise_row("x", ev._run_episodes(({**kw, "observation_space": "sens"}, [0, 1, 2], 19)))
+    still_metrics = ev._run_episodes(({**kw, "observation_space": "sens"}, [0, 1, 2], 19))
+    still = summarise_row("x", still_metrics)
     assert still.success_rate == 0.0 and still.trace == 14 and still.displacement < 0.01
+    # every episode says what ended it, and the breakdown counts it
+    assert [m["seed"] for m in still_metrics] == [0, 1, 2]
+    assert {m["outcome"] for m in still_metrics} == {"truncated"} and all(m["tower_sides"] for m in still_metrics)
+    b = ev.breakdown(still_metrics)
+    assert b["outcomes"] == {"truncated": 3} and b["failure_reasons"] == {"max_steps=# reached": 3}
+    assert sum(v["episodes"] for v in b["success_by_tower_side"].values()) == 3
+    assert ev.reason_kind("goal block pushed 0.062 m from its start") == "goal block pushed # m from its start"
     assert rse(np.array([1.0, 1.0])) == 0.0 and np.isnan(rse(np.array([1.0])))
 
 
@@ -261,7 +269,7 @@ def test_reproduce_writes_the_table_beside_the_thesis_and_says_it_is_reduced(tmp
     printed = capsys.readouterr().out
     assert "REDUCED" in printed
     table = (out / "table.md").read_text()
-    assert "(reduced)" in table
+    assert "(reduced)" in table and "How the episodes ended:\n\n- pick 3 on 3 (sens, λ=0): " in table
     for test in ("pick 3 on 3", "pick 3 on 4", "pick 3 on 2", "pick 3 on row"):
         assert f"| {test} | sens | ours" in table and f"| {test} | none in obs | thesis | 2000 |" in table
     assert len((out / "table.csv").read_text().splitlines()) == 1 + 8
@@ -296,6 +304,22 @@ def test_evaluate_cli_writes_tables_curves_and_strips(tiny_run, tmp_path, capsys
     out = capsys.readouterr().out
     assert "| pick 1 on 1 | sens | ours (λ=0) | 2 |" in out and "| pick 1 on 2 | sens | ours" in out
     assert len(list((tmp_path / "strips").glob("*.png"))) == 2 and (tmp_path / "c.png").exists()
+    assert "How the episodes ended:\n- pick 1 on 1 (sens, λ=0): " in out and "success by tower side: " in out
+    results = json.loads((tmp_path / "t.json").read_text())
+    assert all(sum(r["breakdown"]["outcomes"].values()) == 2 and "episodes" not in r for r in results)
+
+
+def test_evaluate_cli_writes_every_episode(tmp_path, capsys):
+    from rl_agent.evaluate import main
+
+    out = tmp_path / "episodes.jsonl"
+    assert main(["scripted", "--episodes", "3", "--workers", "1", "--heights", "2", "--episodes-out", str(out)]) == 0
+    lines = [json.loads(line) for line in out.read_text().splitlines()]
+    assert [d["seed"] for d in lines] == [0, 1, 2] and {d["test"] for d in lines} == {"pick 3 on 2"}
+    assert all(d["outcome"] in ("success", "failure", "truncated") and d["tower_sides"] in ("+x", "-x", "+y", "-y")
+               and d["success"] == (d["outcome"] == "success") for d in lines)
+    printed = capsys.readouterr().out
+    assert "- pick 3 on 2 (scripted baseline, λ=0): " in printed
 
 
 def test_the_thesis_tables_are_complete():

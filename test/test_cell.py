@@ -56,6 +56,49 @@ def _digest(env, seed, actions):
     return h.hexdigest()
 
 
+def _episode_digest(cell, seed, scripted, **overrides):
+    """Features of every block, rewards and both images of one Kuka episode: scripted (grasps) or random shifts."""
+    from rl_agent.scripted import ScriptedPolicy
+
+    cell.reset(seed=seed, **overrides)
+    policy, rng, h = ScriptedPolicy(cell.config.task), np.random.default_rng(seed), hashlib.sha256()
+    for _ in range(25):
+        shift = policy.shift(cell.features("none")) if scripted else rng.uniform(-1, 1, 4) * (0.1, 0.1, 0.1, 0.5)
+        result = cell.step(shift)
+        for part in (cell.features("all"), np.float64(result.reward), cell.stacked_images()):
+            h.update(np.ascontiguousarray(part).tobytes())
+        if result.terminated or result.truncated:
+            break
+    return h.hexdigest(), result.status
+
+
+def test_an_episode_is_the_same_in_a_rebuilt_world_and_in_a_kept_one_after_grasps_and_releases():
+    """The table, floor and arm stay loaded between episodes (KukaCell._clear_world): an episode must still be the
+    one a world built from scratch gives, bit for bit, after episodes that grasped (collision filters, constraints),
+    placed and released, toppled towers, and after a change of the arm's visual meshes."""
+    kept = make_cell(CellConfig(task="pick"))
+    history = [(dict(task="pick", layout="tower", tower_height=3), True), (dict(task="place", layout="absolute",
+               tower_height=2), True), (dict(task="pick", layout="row", tower_height=3), False),
+               (dict(task="pick", layout="tower", tower_height=3, render_mesh="full"), True)]
+    try:
+        for k, (overrides, scripted) in enumerate(history):
+            _episode_digest(kept, 50 + k, scripted, **overrides)
+        for overrides, scripted, seed in ((dict(task="pick", layout="tower", tower_height=3, render_mesh="lowpoly"),
+                                           True, 50), (dict(task="pick", layout="row", tower_height=2), False, 3),
+                                          (dict(task="place", layout="absolute", tower_height=2), True, 51)):
+            fresh = make_cell(CellConfig(**overrides))
+            fresh.reuse_static_world = False  # resetSimulation and load everything, as before the world was kept
+            try:
+                want = _episode_digest(fresh, seed, scripted)
+            finally:
+                fresh.close()
+            got = _episode_digest(kept, seed, scripted, **overrides)
+            assert got == want, f"{overrides}, seed {seed}: a kept world gave another episode than a rebuilt one"
+        assert want[1] == "success"  # the place episode released its block on the tower
+    finally:
+        kept.close()
+
+
 @pytest.mark.parametrize("env_id", ["kuka_cell/Pick-images-v0", "kuka_cell/Place-images-v0",
                                     "kuka_cell/Reach-images-v0", "kuka_cell/Reacher-images-v0"])
 def test_same_seed_same_images(env_id):
