@@ -41,6 +41,12 @@ class CellConfig:
     """Observations per episode before it is truncated."""
     relative_radius: float = 0.15
     """Place/relative: radius r of the start half-sphere around the goal, metres."""
+    grasp_point: str = "link"
+    """Kuka: where X_grip is. ``link``: 0.25 m below the last arm link's origin, the point this project used
+    first (and its bundled models were trained with); it lies 2.4 cm off the centre of the fingers, toward
+    the gripper's own +y (world +y at yaw 0), so the fingers reach 2.4 cm further to one side than the
+    grasp point says. ``fingers``: the same height, midway between the two finger tips in x-y, where a
+    grasped block sits (kuka_sim.kuka)."""
     grasp_tolerance: float = 0.02
     """Pick: the scripted grasp closes when the grasp point is this close to the goal block centre, metres."""
     place_tolerance: float = 0.015
@@ -129,6 +135,8 @@ def validate(cfg: CellConfig) -> None:
             raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
     if not (cfg.lam >= 0 and cfg.lam != float("inf")):
         raise ValueError(f"lam must be finite and >= 0, got {cfg.lam!r}")
+    if cfg.grasp_point not in ("link", "fingers"):
+        raise ValueError(f"grasp_point must be link or fingers, got {cfg.grasp_point!r}")
     if cfg.render_mesh not in ("lowpoly", "full"):
         raise ValueError(f"render_mesh must be lowpoly or full, got {cfg.render_mesh!r}")
     if not isinstance(cfg.reach_terminate, bool):

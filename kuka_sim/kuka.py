@@ -12,6 +12,15 @@ unreachable target moves the gripper to the nearest point of the box (and within
 inverse kinematics does its best: the arm ends where its joints allow, and the next
 shift starts from where it really is).
 
+Grasp point X_grip (``grasp_point``): ``link`` (the default, what every bundled model was
+trained with) is 0.25 m below the last arm link's origin. The fingers of
+``kuka_with_gripper2.sdf`` do not hang under that point: their midpoint is 2.4 cm off it,
+along the gripper's own y axis (world +y at the reset yaw), so with ``link`` the fingers
+reach 2.4 cm further toward one side than the grasp point says, and a tower on that side
+(+y at yaw 0) is in their way where one on the other side is not. ``fingers`` puts X_grip
+midway between the finger tips (x-y; same height), where a grasped block sits, and inverse
+kinematics aims the link so that this point reaches the target at the target yaw.
+
 Yaw: ``gripper_yaw`` is the direction, in the world x-y plane, of the axis from the left
 to the right finger tip (pi at reset). A positive ``dyaw`` turns the gripper
 counter-clockwise seen from above (about world +z, as ``GripperShift.msg`` says): the
@@ -99,6 +108,9 @@ REACH_REGION = np.array([[0.45, -0.15, 0.2], [0.65, 0.15, 0.4]])
 REACH_TOWER_CLEARANCE = 0.1  # x-y distance between the reach goal and the tower, metres
 PLACE_ABSOLUTE_START = np.array([0.45, 0.0, 0.55])
 GRASP_OFFSET = 0.25  # grasp point below the last arm link's frame, metres
+# where the finger tips' midpoint lies from the last arm link's axis, in the gripper base's frame (x-y): measured
+# from the model (tips' link origins at yaw joint 0, test_cell); in the world it turns by minus the yaw joint angle
+FINGER_CENTRE = np.array([0.0, 0.024])
 LIFT = 0.1
 ARM_JOINTS = tuple(range(7))
 YAW_JOINT = 7
@@ -259,8 +271,16 @@ class KukaCell(CellBase):
         self.touch()
         return len(self.blocks) - 1
 
-    def _ik(self, grasp_target: np.ndarray) -> list[float]:
+    def _finger_offset(self, yaw_joint: float) -> np.ndarray:
+        """World x-y vector from the last arm link's axis to the grasp point at this yaw joint angle."""
+        if self.config.grasp_point == "link":
+            return np.zeros(2)
+        c, s = math.cos(-yaw_joint), math.sin(-yaw_joint)
+        return np.array([[c, -s], [s, c]]) @ FINGER_CENTRE
+
+    def _ik(self, grasp_target: np.ndarray, yaw_joint: float) -> list[float]:
         link_target = np.asarray(grasp_target, dtype=np.float64) + (0.0, 0.0, GRASP_OFFSET)
+        link_target[:2] -= self._finger_offset(yaw_joint)
         q = self.client.calculateInverseKinematics(
             self.arm, 6, link_target.tolist(), self.client.getQuaternionFromEuler(DOWN),
             IK_LOWER, IK_UPPER, IK_RANGE, IK_REST, maxNumIterations=100, residualThreshold=1e-5)
@@ -272,7 +292,7 @@ class KukaCell(CellBase):
         for i, qi in zip(ARM_JOINTS, HOME):  # IK from the folded home pose finds the elbow-up branch
             c.resetJointState(self.arm, i, qi)
         for _ in range(4):  # and converges in a few rounds
-            q = self._ik(grasp_target)
+            q = self._ik(grasp_target, yaw)
             for i, qi in zip(ARM_JOINTS, q):
                 c.resetJointState(self.arm, i, qi)
         c.resetJointState(self.arm, YAW_JOINT, yaw)
@@ -285,7 +305,7 @@ class KukaCell(CellBase):
     def _drive(self) -> None:
         """Send motor targets for self.target / target_yaw / finger."""
         c, arm = self.client, self.arm
-        q = self._ik(self.target)
+        q = self._ik(self.target, self.target_yaw)
         c.setJointMotorControlArray(arm, ARM_JOINTS, pb.POSITION_CONTROL, targetPositions=q,
                                     targetVelocities=[0.0] * 7, forces=[200.0] * 7,
                                     positionGains=[0.3] * 7, velocityGains=[1.0] * 7)
@@ -333,12 +353,16 @@ class KukaCell(CellBase):
 
     # -- measuring ----------------------------------------------------------------------
     def grasp_point(self) -> np.ndarray:
-        """X_grip: the point between the finger tips, world frame."""
+        """X_grip, world frame: below the last arm link, or midway between the finger tips (``grasp_point``)."""
         return self.cached("grasp", self._grasp_point).copy()
 
     def _grasp_point(self) -> np.ndarray:
-        link = self.client.getLinkState(self.arm, 6, computeForwardKinematics=True)
-        return np.array(link[4]) - (0.0, 0.0, GRASP_OFFSET)
+        c = self.client
+        point = np.array(c.getLinkState(self.arm, 6, computeForwardKinematics=True)[4]) - (0.0, 0.0, GRASP_OFFSET)
+        if self.config.grasp_point == "fingers":  # midway between the finger tips (x-y), at the same height
+            tips = [c.getLinkState(self.arm, t, computeForwardKinematics=True)[4] for t in TIPS]
+            point[:2] = np.mean(np.array(tips)[:, :2], axis=0)
+        return point
 
     def gripper_pose(self) -> tuple[np.ndarray, np.ndarray, float]:
         """Grasp point, gripper orientation quaternion (xyzw) and yaw."""

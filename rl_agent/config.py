@@ -60,6 +60,9 @@ class TrainConfig:
     Reacher a random start), see kuka_sim's CellConfig."""
     lam: float = 0.0
     """Lambda of eq. 3.8 (block-disturbance penalty)."""
+    grasp_point: str = "link"
+    """Kuka: where the cell puts X_grip, ``link`` or ``fingers`` (midway between the finger tips; see kuka_sim's
+    CellConfig). A policy's card records it, and its evaluation and agent use the same."""
     max_steps: int = 50
     """Observations per episode before truncation."""
     total_steps: int = 200_000
@@ -126,6 +129,8 @@ class TrainConfig:
               "observation_space": "images" if self.obs == "latent" else self.obs}
         if self.world == "kuka":
             kw.update(tower_height=self.tower_height, lam=self.lam)
+            if self.grasp_point != "link":  # cards written before this setting existed mean "link"
+                kw["grasp_point"] = self.grasp_point
         if self.task == "reach":
             kw.update(goal=self.goal, reach_distance=self.reach_distance)
             if self.obs == "latent":
@@ -164,6 +169,8 @@ def validate(c: TrainConfig) -> None:
         raise ValueError(f"algo must be one of {ALGOS}, got {c.algo!r}")
     if c.world not in ("kuka", "reacher"):
         raise ValueError(f"world must be kuka or reacher, got {c.world!r}")
+    if c.grasp_point not in ("link", "fingers"):
+        raise ValueError(f"grasp_point must be link or fingers, got {c.grasp_point!r}")
     if c.task not in TASK_LAYOUTS or (c.world == "reacher" and c.task != "reach"):
         raise ValueError(f"task must be one of {tuple(TASK_LAYOUTS) if c.world == 'kuka' else ('reach',)} "
                          f"for {c.world}, got {c.task!r}")

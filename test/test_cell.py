@@ -116,6 +116,53 @@ def test_same_seed_same_images(env_id):
         other.close()
 
 
+def _tips_midpoint(cell):
+    tips = [cell.client.getLinkState(cell.arm, t, computeForwardKinematics=True)[4] for t in (10, 13)]
+    return np.mean(np.array(tips)[:, :2], axis=0)
+
+
+def test_the_link_grasp_point_is_off_the_fingers_and_the_fingers_one_is_between_them_at_any_yaw():
+    from kuka_sim.kuka import FINGER_CENTRE
+
+    link = make_cell(CellConfig(task="pick", grasp_point="link"))
+    fingers = make_cell(CellConfig(task="pick", grasp_point="fingers"))
+    try:
+        link.reset(seed=3)
+        off = _tips_midpoint(link) - link.grasp_point()[:2]
+        np.testing.assert_allclose(off, FINGER_CENTRE, atol=1e-3)  # at the reset yaw the fingers sit 2.4 cm to +y
+        fingers.reset(seed=3)
+        np.testing.assert_allclose(fingers.grasp_point(), (0.45, 0.0, 0.35), atol=5e-3)  # the start is the start
+        for shift in ([0, 0, 0, 0.5], [0.03, -0.02, -0.05, 0.0], [0, 0, 0, -1.5], [-0.04, 0.05, 0.02, 0.0],
+                      [0, 0, 0, 2.5], [0.02, 0.02, -0.03, 0.0]):
+            before = fingers.grasp_point()
+            fingers.step(shift)
+            here = fingers.grasp_point()
+            np.testing.assert_allclose(here[:2], _tips_midpoint(fingers), atol=1e-9)
+            # inverse kinematics aims the link so that the point between the fingers lands on the target
+            np.testing.assert_allclose(here, before + shift[:3], atol=6e-3)
+    finally:
+        link.close()
+        fingers.close()
+
+
+def test_pick_succeeds_from_above_with_the_fingers_grasp_point():
+    """Centred fingers open across x at the reset yaw: a tower on the +-y side leaves them room, one on the +-x side
+    is in their way until the gripper turns a quarter turn (the fingers then open across y)."""
+    cell = make_cell(CellConfig(task="pick", tower_height=3, grasp_point="fingers"))
+    try:
+        sides = set()
+        for seed in range(10):
+            cell.reset(seed=seed)
+            sides |= set(cell.tower_sides)
+            if cell.tower_sides[0] in ("+x", "-x"):
+                cell.step([0.0, 0.0, 0.0, np.pi / 2])
+            goal = lambda: cell.block_poses()[0][cell.goal_block]  # noqa: E731
+            assert drive_to(cell, goal).status == "success", f"seed {seed}: {cell.last.reason}"
+        assert sides == {"+x", "-x", "+y", "-y"}
+    finally:
+        cell.close()
+
+
 def test_pick_success_path():
     with make_cell(CellConfig(task="pick", tower_height=3)) as cell:
         cell.reset(seed=1)
