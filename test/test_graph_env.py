@@ -13,19 +13,22 @@ KW = {"world": "kuka", "task": "pick", "layout": "tower", "tower_height": 2, "ob
       "max_steps": 12}
 
 
-def _sim(context, ns):
+def _sim(context, ns, grasp_point="link"):
     return SimNode(context=context, namespace=ns, parameter_overrides=[
         Parameter("auto_reset", value=False), Parameter("publish_images", value="never"),
-        Parameter("tower_height", value=2), Parameter("max_steps", value=12)])
+        Parameter("tower_height", value=2), Parameter("max_steps", value=12),
+        Parameter("grasp_point", value=grasp_point)])
 
 
-def test_graph_episode_equals_in_process_episode(ros):
+@pytest.mark.parametrize("grasp_point", ["link", "fingers"])
+def test_graph_episode_equals_in_process_episode(ros, grasp_point):
     """Same seed, same actions: identical observations (bytes), rewards, terminations and metrics."""
     context, executor = ros
-    executor.add_node(_sim(context, "/cellA"))
+    executor.add_node(_sim(context, "/cellA", grasp_point))
+    kw = {**KW, "grasp_point": grasp_point}
     graph = GraphCells(["/cellA"], timeout=20.0, context=context, executor=executor)
-    genv = GraphEnv(env_kwargs=KW, cells=graph)
-    lenv = CellEnv(**KW)
+    genv = GraphEnv(env_kwargs=kw, cells=graph)
+    lenv = CellEnv(**kw)
     rng = np.random.default_rng(3)
     actions = rng.uniform(-1, 1, size=(12, 4)).astype(np.float32)
     actions[:, 3] = 0.0
