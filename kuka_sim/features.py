@@ -48,7 +48,7 @@ def sensing_sphere(
     - Polar sectors span ``pi / o``, not the text's ``phi = 2 pi / o``: the polar angle of a
       sphere only runs over [0, pi], so with ``2 pi / o`` half of the o parallels would
       never hold a block (and S_{16,8} would have 64 dead sectors). ``pi / o`` uses all of them.
-    - The origin is the grasp point (between the finger tips), not the gripper's centre of
+    - The origin is the grasp point X_grip (the cell's ``grasp_point``), not the gripper's centre of
       mass: the grasp point is what the task and reward measure (X_grip of eq. 3.8), and it
       is where contact happens, so the distances the agent sees are the ones that matter to
       it; the centre of mass sits ~0.1 m above it and inside the gripper.

@@ -13,7 +13,7 @@ string task                      # "pick" | "place" | "reach"
 string layout                    # "tower" | "row" | "absolute" | "relative" | ...
 uint32 tower_height
 
-geometry_msgs/Pose gripper_pose  # grasp point of the gripper (between the finger tips)
+geometry_msgs/Pose gripper_pose  # grasp point X_grip (parameter grasp_point: link or fingers, kuka_sim/kuka.py)
 float64 gripper_yaw              # radians
 geometry_msgs/Point goal         # X_goal, world frame
 geometry_msgs/Pose[] block_poses # every block, in spawn order
