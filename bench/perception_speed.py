@@ -10,10 +10,14 @@ client in this process. Each round measures
     step instead (the encode time adds to every step).
 
 Rounds alternate (a) and (b); medians and the ratio (b)/(a) are printed (target: >= 0.8).
+``--engines`` measures (b) once per encoder engine of perception_node (default ``auto``, which
+is onnxruntime on this CPU; ``--engines auto torch`` puts torch eager beside it), and each
+engine's encode time in this process (median of 200, hot) is printed at the end.
 The encoder is the checkpoint given, or the default architecture untrained (``--untrained``:
 the same compute as a trained one, for when no model exists yet).
 
     .venv/bin/python bench/perception_speed.py [--checkpoint M.pt | --untrained] [--steps 100] [--rounds 3]
+        [--engines auto torch]
 """
 from __future__ import annotations
 
@@ -37,7 +41,7 @@ def start(module: str, ns: str, params: dict) -> subprocess.Popen:
 
 
 def one_round(kind: str, checkpoint: str, steps: int, world: str, tag: str, torch_threads: int = 1,
-              busy_wait_us: int = 0) -> float:
+              busy_wait_us: int = 0, engine: str = "auto") -> float:
     import numpy as np
     import rclpy
     from kuka_cell_msgs.msg import CellState, GripperShift, JointShift, Reward
@@ -54,7 +58,7 @@ def one_round(kind: str, checkpoint: str, steps: int, world: str, tag: str, torc
                                               "max_steps": 100000, "seed": 1, "busy_wait_us": busy_wait_us})]
     if kind == "reward":
         procs.append(start("perception_vae.perception_node", ns, {"checkpoint": checkpoint,
-                                                                   "torch_threads": torch_threads,
+                                                                   "torch_threads": torch_threads, "engine": engine,
                                                                    "busy_wait_us": busy_wait_us}))
     ctx = Context()
     rclpy.init(context=ctx)
@@ -124,6 +128,8 @@ def main() -> int:
     p.add_argument("--steps", type=int, default=100)
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--torch-threads", type=int, default=1, help="perception_node's torch_threads")
+    p.add_argument("--engines", nargs="+", default=["auto"], choices=("auto", "torch", "onnxruntime"),
+                   help="perception_node's encoder engine(s), each measured in every round")
     p.add_argument("--busy-wait-us", type=int, default=0,
                    help="also measure both clients with sim_node and perception_node at busy_wait_us:=this")
     o = p.parse_args()
@@ -135,23 +141,45 @@ def main() -> int:
         checkpoint = str(Path(tempfile.mkdtemp()) / "untrained.pt")
         save_checkpoint(checkpoint, StateVAE(c).eval(), ActionVAE(c).eval())
     waits = [0] + ([o.busy_wait_us] if o.busy_wait_us else [])
-    rates = {(kind, w): [] for w in waits for kind in ("images", "reward")}
+    rates = {(kind, w): [] for w in waits for kind in ["images"] + [f"reward:{e}" for e in o.engines]}
     for r in range(o.rounds):
         for kind, w in rates:
-            rate = one_round(kind, checkpoint, o.steps, o.world, f"{r}{kind[0]}{w}{int(time.time()) % 10000}",
-                             o.torch_threads, w)
+            base, _, engine = kind.partition(":")
+            rate = one_round(base, checkpoint, o.steps, o.world, f"{r}{kind[0]}{w}{int(time.time()) % 10000}",
+                             o.torch_threads, w, engine or "auto")
             rates[kind, w].append(rate)
-            print(f"round {r + 1} {kind:7s} busy_wait_us {w}: {rate:7.1f} steps/s", flush=True)
+            print(f"round {r + 1} {kind:20s} busy_wait_us {w}: {rate:7.1f} steps/s", flush=True)
+    first = f"reward:{o.engines[0]}"
     for w in waits[1:]:
-        a, b = statistics.median(rates["images", w]), statistics.median(rates["reward", w])
+        a, b = statistics.median(rates["images", w]), statistics.median(rates[first, w])
         print(f"\nwith busy_wait_us:={w} in sim_node and perception_node: images {a:.1f}, reward {b:.1f} steps/s, "
               f"ratio {b / a:.2f}")
-    a, b = statistics.median(rates["images", 0]), statistics.median(rates["reward", 0])
+    a = statistics.median(rates["images", 0])
     print(f"\n{o.world}, {o.steps} steps x {o.rounds} rounds, checkpoint {checkpoint}{' (untrained)' if o.untrained else ''}"
           f", perception torch_threads {o.torch_threads}")
     print(f"sim_node alone, waiting for the images : {a:7.1f} steps/s (median)")
-    print(f"through perception_node, the reward    : {b:7.1f} steps/s (median)")
-    print(f"ratio reward / images                  : {b / a:.2f} (target >= 0.8)")
+    for e in o.engines:
+        b = statistics.median(rates[f"reward:{e}", 0])
+        print(f"through perception_node ({e:11s}): {b:7.1f} steps/s (median), ratio reward / images {b / a:.2f} "
+              f"(target >= 0.8)")
+    import numpy as np
+    import torch
+
+    from perception_vae.perception import Encoder
+
+    torch.set_num_threads(o.torch_threads)
+    obs = np.random.default_rng(0).integers(0, 256, (128, 128, 6 if o.world == "kuka" else 3), dtype=np.uint8)
+    for e in o.engines:
+        enc = Encoder(checkpoint, engine=e, threads=o.torch_threads)
+        for _ in range(20):
+            enc.encode(obs)
+        times = []
+        for _ in range(200):
+            t0 = time.perf_counter()
+            enc.encode(obs)
+            times.append(time.perf_counter() - t0)
+        print(f"encode in this process, engine {e} ({enc.engine}): {statistics.median(times) * 1e3:.3f} ms "
+              f"(median of 200, hot)")
     return 0
 
 

@@ -37,8 +37,12 @@ SPECS = [
     ParamSpec("checkpoint", "", "VAE checkpoint (kuka-cell train-vae); empty: the bundled one for world"),
     ParamSpec("world", "kuka", "which cameras to pair when checkpoint is empty", choices=("kuka", "reacher")),
     ParamSpec("device", "cpu", "torch device of the encoder", choices=("cpu", "cuda")),
-    ParamSpec("torch_threads", 1, "torch CPU threads of the encoder (1: measured 1.4 ms per Kuka encode beside a busy "
-              "process, 160 ms with torch's default of one thread per core)", min=1, max=256, read_only=True),
+    ParamSpec("engine", "auto", "what runs the encoder: onnxruntime (CPU, 2-2.5x faster here than torch eager; "
+              "the checkpoint exported with torch.onnx, cached), torch, or auto (onnxruntime on the CPU when it "
+              "imports, else torch)", choices=("auto", "torch", "onnxruntime"), read_only=True),
+    ParamSpec("torch_threads", 1, "CPU threads of the encoder, torch or onnxruntime (1: measured 1.4 ms per Kuka "
+              "encode with torch beside a busy process, 160 ms with torch's default of one thread per core)", min=1,
+              max=256, read_only=True),
     ParamSpec("image_depth", 5, "QoS depth of the camera subscriptions (best effort; 5 = the sensor-data profile). "
               "A bag replayed faster than the encoder keeps up needs more: a full queue drops the oldest image",
               min=1, max=10000, read_only=True),
@@ -65,7 +69,7 @@ class PerceptionNode(Node):
         from .model import CheckpointError
 
         try:
-            self.encoder = Encoder(path, device=p["device"])
+            self.encoder = Encoder(path, device=p["device"], engine=p["engine"], threads=p["torch_threads"])
         except CheckpointError as exc:
             raise ValueError(str(exc)) from None
         ch = self.encoder.config.in_channels
@@ -103,8 +107,8 @@ class PerceptionNode(Node):
                                      image_qos, raw=True)
             self.create_subscription(Image, f"goal/{cam}/image_raw", lambda m, c=cam: self._on_image(c, m, True),
                                      contract.LATCHED, event_callbacks=quiet_sub, raw=True)
-        self.get_logger().info(f"VAE {path} ({self.encoder.config.kind}, model_id {self.encoder.model_id}) on "
-                               f"{', '.join(self.cameras)}")
+        self.get_logger().info(f"VAE {path} ({self.encoder.config.kind}, model_id {self.encoder.model_id}, encoder "
+                               f"on {self.encoder.engine}) on {', '.join(self.cameras)}")
 
     def _problem(self, kind: str, why: str) -> None:
         self.counts[kind] += 1

@@ -43,6 +43,35 @@ def tiny_vae(tmp_path_factory):
     return path
 
 
+def test_onnxruntime_engine_gives_the_torch_latents_and_caches_its_export(tiny_vae, tmp_path, monkeypatch):
+    import torch
+
+    from perception_vae.perception import Encoder
+
+    monkeypatch.setenv("KUKA_CELL_CACHE", str(tmp_path / "cache"))
+    obs = np.random.default_rng(0).integers(0, 256, (5, 32, 32, 6), dtype=np.uint8)
+    ref = Encoder(tiny_vae, engine="torch")
+    ort = Encoder(tiny_vae)  # auto: onnxruntime on the CPU (it is a pinned dependency)
+    assert (ref.engine, ort.engine) == ("torch", "onnxruntime") and ort.model_id == ref.model_id
+    with torch.inference_mode():
+        direct = ref.model.encode_mean(torch.from_numpy(obs)).numpy()
+    np.testing.assert_allclose(ref.encode_batch(obs), direct, rtol=0, atol=0)
+    np.testing.assert_allclose(ort.encode_batch(obs), direct, rtol=0, atol=1e-5)
+    np.testing.assert_allclose(ort.encode(obs[2]), direct[2], rtol=0, atol=1e-5)
+    assert ort.encode_batch(obs[:0]).shape == (0, 8)
+    exported = list((tmp_path / "cache" / "onnx").glob(f"encoder-{ort.model_id}-32x6-torch*.onnx"))
+    assert len(exported) == 1
+    stamp = exported[0].stat().st_mtime_ns
+    np.testing.assert_array_equal(Encoder(tiny_vae, engine="onnxruntime").encode_batch(obs), ort.encode_batch(obs))
+    assert exported[0].stat().st_mtime_ns == stamp  # the second encoder read the export instead of making it
+    with pytest.raises(ValueError, match="engine must be one of"):
+        Encoder(tiny_vae, engine="tensorrt")
+    with pytest.raises(ValueError, match="runs on the cpu"):
+        Encoder(tiny_vae, engine="onnxruntime", device="cuda")
+    with pytest.raises(ValueError, match="does not fit the model"):
+        ort.encode(obs[0, :16])
+
+
 class Cameras:
     """Publishes camera pairs as sim_node does, records latent and reward."""
 
