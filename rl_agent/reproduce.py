@@ -134,7 +134,8 @@ def _train_if_needed(name: str, run: Path, config: TrainConfig, opts, table: str
         return None
     print(f"== {name}: {'resuming' if state == 'resume' else 'training'} for {config.total_steps} env steps", flush=True)
     card = train(config, run, resume=run if state == "resume" else None, progress=not opts.no_progress,
-                 command=f"kuka-cell reproduce {table} --budget {opts.budget} --seed {opts.seed}")
+                 command=f"kuka-cell reproduce {table} --budget {opts.budget} --seed {opts.seed}"
+                         + (" --grasp-point fingers" if getattr(opts, "grasp_point", "link") == "fingers" else ""))
     if card["interrupted"]:
         print(f"reproduce: interrupted while training {name}; run the same command again to resume", flush=True)
         return 0
@@ -147,7 +148,11 @@ def _needs_training(run: Path, config: TrainConfig) -> str:
     if not (run / "model.zip").exists() or not card_path.exists():
         return "train"
     card = json.loads(card_path.read_text())
-    if card.get("config") != config.as_dict():
+    try:  # a card written before a setting existed holds that setting's default
+        same = TrainConfig.from_dict(card.get("config") or {}).as_dict() == config.as_dict()
+    except (TypeError, ValueError):
+        same = False
+    if not same:
         raise ValueError(f"{run} holds a policy trained with other settings; use another --out")
     return "done" if card.get("finished") else "resume"
 
@@ -163,6 +168,9 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
     parser.add_argument("--steps", type=int, default=None,
                         help="training steps per policy instead of the budget's (marks the table reduced)")
     parser.add_argument("--rollout", type=int, default=512, help="PPO steps per environment per update")
+    parser.add_argument("--grasp-point", choices=("link", "fingers"), default="link",
+                        help="Chapter 3 tables: the cells' X_grip (kuka_sim's CellConfig; fingers: midway between the "
+                             "finger tips)")
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--vaes", type=Path, default=Path("runs/vae"),
                         help="table-4.2: folder with {kuka,reacher}-{vanilla,action}/model.pt")
@@ -193,7 +201,7 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
     results, runs = [], []
     for name, spec in table["policies"]:
         config = TrainConfig(seed=opts.seed, n_envs=opts.n_envs, n_steps=opts.rollout,
-                             batch_size=min(256, opts.rollout), eval_episodes=0,
+                             batch_size=min(256, opts.rollout), eval_episodes=0, grasp_point=opts.grasp_point,
                              total_steps=opts.steps or budget["total_steps"][spec["task"]], **spec)
         run = out / name
         runs.append(run)
@@ -206,7 +214,8 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
         execution_strip(run, out / f"strip-{name}.png")
     md = markdown_table(results) + "\n\nHow the episodes ended:\n\n" + breakdown_lines(results)
     header = [f"# {opts.table}, budget {opts.budget}" + (" (reduced)" if reduced else ""), "",
-              f"Command: `kuka-cell reproduce {opts.table} --budget {opts.budget} --seed {opts.seed}`; "
+              f"Command: `kuka-cell reproduce {opts.table} --budget {opts.budget} --seed {opts.seed}"
+              f"{' --grasp-point fingers' if opts.grasp_point == 'fingers' else ''}`; "
               f"{episodes} evaluation episodes per test (evaluation seed 0); wall time "
               f"{time.monotonic() - t0:.0f} s. Training steps per policy: "
               + ", ".join(f"{r.name} {json.loads((r / 'card.json').read_text())['env_steps']}" for r in runs) + ".",
