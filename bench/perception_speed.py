@@ -128,7 +128,9 @@ def main() -> int:
     p.add_argument("--steps", type=int, default=100)
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--torch-threads", type=int, default=1, help="perception_node's torch_threads")
-    p.add_argument("--engines", nargs="+", default=["auto"], choices=("auto", "torch", "onnxruntime"),
+    from perception_vae.perception import ENGINES
+
+    p.add_argument("--engines", nargs="+", default=["auto"], choices=ENGINES,
                    help="perception_node's encoder engine(s), each measured in every round")
     p.add_argument("--busy-wait-us", type=int, default=0,
                    help="also measure both clients with sim_node and perception_node at busy_wait_us:=this")

@@ -9,6 +9,7 @@ WORLDS = ("kuka", "reacher")
 TASKS = {"kuka": ("pick", "place", "reach"), "reacher": ("reach",)}
 LAYOUTS = {"pick": ("tower", "row"), "place": ("absolute", "relative"), "reach": ("free",)}
 OBS_SPACES = SPACES + ("images",)
+GRASP_POINTS = ("link", "fingers")  # where X_grip is: CellConfig.grasp_point
 
 
 @dataclass(frozen=True)
@@ -135,8 +136,8 @@ def validate(cfg: CellConfig) -> None:
             raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
     if not (cfg.lam >= 0 and cfg.lam != float("inf")):
         raise ValueError(f"lam must be finite and >= 0, got {cfg.lam!r}")
-    if cfg.grasp_point not in ("link", "fingers"):
-        raise ValueError(f"grasp_point must be link or fingers, got {cfg.grasp_point!r}")
+    if cfg.grasp_point not in GRASP_POINTS:
+        raise ValueError(f"grasp_point must be one of {GRASP_POINTS}, got {cfg.grasp_point!r}")
     if cfg.render_mesh not in ("lowpoly", "full"):
         raise ValueError(f"render_mesh must be lowpoly or full, got {cfg.render_mesh!r}")
     if not isinstance(cfg.reach_terminate, bool):

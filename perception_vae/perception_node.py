@@ -29,7 +29,7 @@ from kuka_cell import cdr, contract, convert
 from kuka_cell.params import ParamSpec, busy_wait_spec
 from kuka_cell.ros_util import declare, parse_cli, run_node
 
-from .perception import Encoder, Pairing, reward
+from .perception import ENGINES, Encoder, Pairing, reward
 
 MODELS = Path(__file__).resolve().parent / "models"
 BUNDLED = {6: MODELS / "kuka-action" / "model.pt", 3: MODELS / "reacher-action" / "model.pt"}
@@ -39,7 +39,7 @@ SPECS = [
     ParamSpec("device", "cpu", "torch device of the encoder", choices=("cpu", "cuda")),
     ParamSpec("engine", "auto", "what runs the encoder: onnxruntime (CPU, 2-2.5x faster here than torch eager; "
               "the checkpoint exported with torch.onnx, cached), torch, or auto (onnxruntime on the CPU when it "
-              "imports, else torch)", choices=("auto", "torch", "onnxruntime"), read_only=True),
+              "imports, else torch)", choices=ENGINES, read_only=True),
     ParamSpec("torch_threads", 1, "CPU threads of the encoder, torch or onnxruntime (1: measured 1.4 ms per Kuka "
               "encode with torch beside a busy process, 160 ms with torch's default of one thread per core)", min=1,
               max=256, read_only=True),

@@ -169,8 +169,10 @@ def validate(c: TrainConfig) -> None:
         raise ValueError(f"algo must be one of {ALGOS}, got {c.algo!r}")
     if c.world not in ("kuka", "reacher"):
         raise ValueError(f"world must be kuka or reacher, got {c.world!r}")
-    if c.grasp_point not in ("link", "fingers"):
-        raise ValueError(f"grasp_point must be link or fingers, got {c.grasp_point!r}")
+    from kuka_sim.config import GRASP_POINTS
+
+    if c.grasp_point not in GRASP_POINTS:
+        raise ValueError(f"grasp_point must be one of {GRASP_POINTS}, got {c.grasp_point!r}")
     if c.task not in TASK_LAYOUTS or (c.world == "reacher" and c.task != "reach"):
         raise ValueError(f"task must be one of {tuple(TASK_LAYOUTS) if c.world == 'kuka' else ('reach',)} "
                          f"for {c.world}, got {c.task!r}")

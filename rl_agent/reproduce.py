@@ -105,7 +105,7 @@ def reproduce_visual(opts) -> int:
             rows += evaluate_visual(run, VISUAL["worlds"][world], episodes, seed=0, name=name)
     md = markdown(rows, THESIS_TABLE_4_2)
     header = [f"# Table 4.2, budget {opts.budget}" + (" (reduced)" if reduced else ""), "",
-              f"Command: `kuka-cell reproduce table-4.2 --budget {opts.budget} --seed {opts.seed}`; {episodes} "
+              f"Command: `{_command('table-4.2', opts)}`; {episodes} "
               f"evaluation episodes per initial distance (evaluation seed 0), {VISUAL['max_steps']} observations per "
               f"episode, one fixed goal (Kuka: grasp point (0.55, 0, 0.3); Reacher: joints (0, 1) rad); wall time "
               f"{time.monotonic() - t0:.0f} s. Initial distance: Kuka blocks, Reacher degrees. Latent distances are "
@@ -134,12 +134,17 @@ def _train_if_needed(name: str, run: Path, config: TrainConfig, opts, table: str
         return None
     print(f"== {name}: {'resuming' if state == 'resume' else 'training'} for {config.total_steps} env steps", flush=True)
     card = train(config, run, resume=run if state == "resume" else None, progress=not opts.no_progress,
-                 command=f"kuka-cell reproduce {table} --budget {opts.budget} --seed {opts.seed}"
-                         + (" --grasp-point fingers" if getattr(opts, "grasp_point", "link") == "fingers" else ""))
+                 command=_command(table, opts, config.grasp_point))
     if card["interrupted"]:
         print(f"reproduce: interrupted while training {name}; run the same command again to resume", flush=True)
         return 0
     return None
+
+
+def _command(table: str, opts, grasp_point: str = "link") -> str:
+    """The reproduce command line that made a table (and its policies' cards)."""
+    return (f"kuka-cell reproduce {table} --budget {opts.budget} --seed {opts.seed}"
+            + (f" --grasp-point {grasp_point}" if grasp_point != "link" else ""))
 
 
 def _needs_training(run: Path, config: TrainConfig) -> str:
@@ -158,6 +163,8 @@ def _needs_training(run: Path, config: TrainConfig) -> str:
 
 
 def main(args=None, prog="kuka-cell reproduce") -> int:
+    from kuka_sim.config import GRASP_POINTS
+
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
     parser.add_argument("table", choices=sorted(TABLES) + ["table-4.2"])
     parser.add_argument("--budget", choices=sorted(BUDGETS), default="small")
@@ -168,7 +175,7 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
     parser.add_argument("--steps", type=int, default=None,
                         help="training steps per policy instead of the budget's (marks the table reduced)")
     parser.add_argument("--rollout", type=int, default=512, help="PPO steps per environment per update")
-    parser.add_argument("--grasp-point", choices=("link", "fingers"), default="link",
+    parser.add_argument("--grasp-point", choices=GRASP_POINTS, default="link",
                         help="Chapter 3 tables: the cells' X_grip (kuka_sim's CellConfig; fingers: midway between the "
                              "finger tips)")
     parser.add_argument("--no-progress", action="store_true")
@@ -214,8 +221,7 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
         execution_strip(run, out / f"strip-{name}.png")
     md = markdown_table(results) + "\n\nHow the episodes ended:\n\n" + breakdown_lines(results)
     header = [f"# {opts.table}, budget {opts.budget}" + (" (reduced)" if reduced else ""), "",
-              f"Command: `kuka-cell reproduce {opts.table} --budget {opts.budget} --seed {opts.seed}"
-              f"{' --grasp-point fingers' if opts.grasp_point == 'fingers' else ''}`; "
+              f"Command: `{_command(opts.table, opts, opts.grasp_point)}`; "
               f"{episodes} evaluation episodes per test (evaluation seed 0); wall time "
               f"{time.monotonic() - t0:.0f} s. Training steps per policy: "
               + ", ".join(f"{r.name} {json.loads((r / 'card.json').read_text())['env_steps']}" for r in runs) + ".",
