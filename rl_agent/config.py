@@ -10,6 +10,8 @@ from dataclasses import asdict, dataclass, fields, replace
 ALGOS = ("ppo", "ddpg", "sac")
 FEATURE_SPACES = ("all", "none", "sens", "sens_no_gr")
 OBS = FEATURE_SPACES + ("latent",)
+CPU_AFFINITIES = ("auto", "none")
+"""How ``kuka-cell train-agent --cells N`` places the learner and the cells it starts (rl_agent.graph_env.pinned)."""
 LR_SCHEDULES = ("constant", "linear")
 TASK_LAYOUTS = {"pick": ("tower", "row"), "place": ("absolute", "relative"), "reach": ("free",)}
 REWARDS = ("hand-crafted", "state-similarity")
@@ -105,6 +107,11 @@ class TrainConfig:
     """Through the graph: the learner polls for each step's messages this many microseconds before sleeping,
     and the sim_nodes (and perception_nodes) that ``--cells`` starts get it as their ``busy_wait_us``. Latency
     for CPU: worth it where each process has a core of its own (bench/agent_speed.py measures it)."""
+    cpu_affinity: str = "auto"
+    """Through the graph, one feature cell started by ``--cells 1``: ``auto`` pins the learner and the cell
+    to one CPU (a lockstep hand-over then stays on one CPU; rl_agent.graph_env.pinned); several cells,
+    cells with a perception_node, and ``none`` let the OS place the processes. No effect in-process or
+    on ``--attach`` cells."""
     device: str = "auto"
     """torch device of the learner: ``auto`` (GPU when torch sees one), ``cpu``, ``cuda``."""
 
@@ -212,6 +219,8 @@ def validate(c: TrainConfig) -> None:
         raise ValueError("her samples from finished episodes: learning_starts must exceed max_steps")
     if not 0 <= c.busy_wait_us <= 100_000:
         raise ValueError(f"busy_wait_us must be in [0, 100000], got {c.busy_wait_us}")
+    if c.cpu_affinity not in CPU_AFFINITIES:
+        raise ValueError(f"cpu_affinity must be one of {', '.join(CPU_AFFINITIES)}, got {c.cpu_affinity!r}")
     if c.lr_schedule not in LR_SCHEDULES:
         raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {c.lr_schedule!r}")
     if not c.net or any(int(n) < 1 for n in c.net):

@@ -23,6 +23,8 @@ cell with the VAE checkpoint. The same policy trains in-process (rl_agent.visual
 """
 from __future__ import annotations
 
+import contextlib
+import os
 import subprocess
 import sys
 import tempfile
@@ -36,6 +38,8 @@ from gymnasium import spaces
 from kuka_cell import cdr
 from kuka_sim.config import reach_success_tolerance
 from kuka_sim.envs import DEFAULT_SCALE
+
+from .config import CPU_AFFINITIES
 
 STATUS_RUNNING, STATUS_SUCCESS, STATUS_FAILURE, STATUS_TRUNCATED = 0, 1, 2, 3
 
@@ -392,29 +396,72 @@ def graph_vec_env(namespaces: list[str], env_kwargs: dict, all_max_blocks: int =
     return GraphVecEnv()
 
 
+@contextlib.contextmanager
+def pinned(n_cells: int, mode: str = "auto", perception: bool = False):
+    """While the block runs, pin this process (the learner) to one CPU if ``mode`` says so; yields the CPU
+    of each of the ``n_cells`` cells to launch (None: no pinning) and gives this process all its CPUs
+    back on exit.
+
+    ``auto`` pins one cell, on a machine with two or more CPUs: the learner and the cell's processes
+    on the first CPU. In lockstep the learner and a cell never compute at once: on one CPU their
+    hand-over is a context switch, while on two each idles half of every step, and on this project's
+    2-vCPU VM that left the cell's physics 30-40 % slower than in one busy process. Several cells
+    step in parallel and run unpinned: pinning 2 cells on 2 CPUs (cell 1 with the learner) was 15-20 %
+    slower (``bench/agent_speed.py``, README "Benchmarks"). Cells with a perception_node (``perception``)
+    run unpinned too: a camera step overlaps rendering one image with receiving the other, and on one
+    CPU the reward lockstep ran at 0.69 of the images-only rate against 0.74 placed by the OS
+    (``bench/perception_speed.py --one-cpu``). ``none``: the OS places everything."""
+    if mode not in CPU_AFFINITIES:
+        raise ValueError(f"cpu affinity must be one of {', '.join(CPU_AFFINITIES)}, got {mode!r}")
+    if mode == "none" or n_cells != 1 or perception or not hasattr(os, "sched_setaffinity"):
+        yield None
+        return
+    before = os.sched_getaffinity(0)
+    if len(before) < 2:
+        yield None
+        return
+    cpu = min(before)
+    os.sched_setaffinity(0, {cpu})
+    try:
+        yield [cpu]
+    finally:
+        os.sched_setaffinity(0, before)
+
+
+def cell_parameters(env_kwargs: dict, vae: str | None = None) -> dict:
+    """The sim_node parameters of a cell that serves ``env_kwargs`` (every CellConfig field in it)."""
+    from kuka_sim.config import CONFIG_FIELDS
+
+    params = {k: v for k, v in env_kwargs.items() if k in CONFIG_FIELDS}
+    if vae:
+        params["observation_space"] = "none"  # the features topic is not used; the cameras are
+    return params
+
+
 def launch_cells(n: int, env_kwargs: dict, prefix: str = "/cell", vae: str | None = None,
-                 log_dir: str | Path | None = None, busy_wait_us: int = 0) -> tuple[list[str], list[subprocess.Popen]]:
+                 log_dir: str | Path | None = None, busy_wait_us: int = 0,
+                 cpus: list[int] | None = None) -> tuple[list[str], list[subprocess.Popen]]:
     """Start n sim_node processes (lockstep, auto_reset off) in namespaces prefix1..prefixN: without images,
     or, with ``vae``, with images and a perception_node beside each (the visual loop).
 
     Each process logs to its own file in ``log_dir`` (a new temporary folder by default; the path is
     ``proc.log_path``, :func:`cell_logs` gives their tails): a pipe that nobody reads would block a
-    node once it has logged 64 KiB, in the middle of a long training run."""
+    node once it has logged 64 KiB, in the middle of a long training run. ``cpus`` (from
+    :func:`pinned`): the CPU each cell's processes are pinned to."""
     from kuka_cell.graph import param_args
 
     log_dir = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="kuka_cells_"))
     log_dir.mkdir(parents=True, exist_ok=True)
     names, procs = [], []
-    keys = ("world", "task", "layout", "tower_height", "observation_space", "lam", "max_steps", "goal",
-            "reach_distance", "reach_terminate", "reacher_reward", "image_size")
-    params = {k: v for k, v in env_kwargs.items() if k in keys}
-    if vae:
-        params["observation_space"] = "none"  # the features topic is not used; the cameras are
+    params = cell_parameters(env_kwargs, vae)
+    if cpus is not None and len(cpus) != n:
+        raise ValueError(f"{n} cells need {n} CPUs, got {cpus}")
 
-    def start(args, name):
+    def start(args, name, cpu=None):
         path = log_dir / f"{name}.log"
         with open(path, "w") as log:  # the child keeps its own descriptor
-            proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=log)
+            proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=log,
+                                    preexec_fn=None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu})))
         proc.log_path = path
         procs.append(proc)
 
@@ -423,11 +470,12 @@ def launch_cells(n: int, env_kwargs: dict, prefix: str = "/cell", vae: str | Non
         args = [sys.executable, "-m", "kuka_sim.sim_node", "--ros-args", "-r", f"__ns:={ns}",
                 "-p", "auto_reset:=false", "-p", f"publish_images:={'auto' if vae else 'never'}",
                 "-p", f"busy_wait_us:={int(busy_wait_us)}"]
-        start(args + param_args(params), f"{ns.strip('/').replace('/', '_')}_sim_node")
+        cpu = None if cpus is None else cpus[i - 1]
+        start(args + param_args(params), f"{ns.strip('/').replace('/', '_')}_sim_node", cpu)
         if vae:
             start([sys.executable, "-m", "perception_vae.perception_node", "--ros-args", "-r", f"__ns:={ns}",
                    "-p", f"checkpoint:={vae}", "-p", f"busy_wait_us:={int(busy_wait_us)}"],
-                  f"{ns.strip('/').replace('/', '_')}_perception_node")
+                  f"{ns.strip('/').replace('/', '_')}_perception_node", cpu)
         names.append(ns)
     return names, procs
 

@@ -16,6 +16,7 @@ one per core by default); each worker ignores SIGINT so the learner can save fir
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import re
@@ -152,10 +153,11 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
     (run / "config.json").write_text(json.dumps(c.as_dict(), indent=2) + "\n")
     revision = git_revision()  # of the code that trains, taken before training starts
     procs = []
+    placement = contextlib.ExitStack()  # the learner's CPU pinning while it trains through launched cells
     if cells or attach:
         from stable_baselines3.common.vec_env import VecMonitor
 
-        from .graph_env import graph_vec_env, launch_cells
+        from .graph_env import graph_vec_env, launch_cells, pinned
 
         names = list(attach or [])
         kwargs, latent = c.env_kwargs(), None
@@ -170,7 +172,9 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
             kwargs = vae_env_kwargs(kwargs, c.vae)
             latent = {"dim": load_checkpoint(c.vae)[0].config.latent_dim, "reward": c.reward}
         if cells:
-            launched, procs = launch_cells(cells, kwargs, vae=c.vae if latent else None, busy_wait_us=c.busy_wait_us)
+            cpus = placement.enter_context(pinned(cells, c.cpu_affinity, perception=latent is not None))
+            launched, procs = launch_cells(cells, kwargs, vae=c.vae if latent else None, busy_wait_us=c.busy_wait_us,
+                                           cpus=cpus)
             names += launched
         n_envs = len(names)
         try:
@@ -180,6 +184,7 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
 
             logged = with_cell_logs(exc, procs) if isinstance(exc, GraphError) and procs else None
             stop_cells(procs)
+            placement.close()
             if logged is not None:
                 raise logged from None
             raise
@@ -274,6 +279,7 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
             from .graph_env import stop_cells
 
             stop_cells(procs)
+        placement.close()  # the evaluation below runs on every CPU again
     previous = {}
     if (run / "card.json").exists():
         try:

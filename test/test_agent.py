@@ -32,6 +32,8 @@ def test_config_refuses_bad_values():
         TrainConfig(task="pick", layout="relative")
     with pytest.raises(ValueError, match="tower_height"):
         TrainConfig(tower_height=10)
+    with pytest.raises(ValueError, match="cpu_affinity must be one of auto, none"):
+        TrainConfig(cpu_affinity="spread")
     c = TrainConfig(task="place")
     assert c.resolved_layout == "relative" and TrainConfig.from_dict(c.as_dict()) == c
     with pytest.raises(ValueError, match="unknown training settings"):

@@ -50,38 +50,72 @@ def test_graph_episode_equals_in_process_episode(ros, grasp_point):
     graph.close()
 
 
-@pytest.mark.parametrize("busy_us", [0, 3000])
-def test_a_sim_node_process_gives_the_in_process_episode_through_the_fast_path(busy_us):
+@pytest.mark.parametrize("busy_us,grasp_point,affinity", [(0, "fingers", "auto"), (3000, "link", "none")])
+def test_a_sim_node_process_gives_the_in_process_episode_through_the_fast_path(busy_us, grasp_point, affinity):
     """GraphEnv with its own executor (kuka_cell.fast_spin.SubscriptionWaiter, raw CellState/Features read by
-    kuka_cell.cdr) against a sim_node process (FastSpinner): bytes-identical observations, same rewards, endings;
-    also with both sides polling before they sleep (busy_wait_us)."""
-    from rl_agent.graph_env import cell_logs, launch_cells, stop_cells
+    kuka_cell.cdr) against a sim_node process (FastSpinner) that launch_cells started: bytes-identical
+    observations, same rewards, endings; also with both sides polling before they sleep (busy_wait_us). The
+    cell gets every CellConfig field of the env (grasp_point too) and, with ``auto``, the learner's CPU."""
+    import os
 
-    names, procs = launch_cells(1, KW, prefix=f"/fast{np.random.randint(1e9)}_", busy_wait_us=busy_us)
-    genv = None
-    try:
-        genv = GraphEnv(names[0], KW, busy_wait=busy_us * 1e-6)
-        assert genv.graph._waiter is not None and genv.graph._waiter.busy_wait == busy_us * 1e-6  # the lean path
-        lenv = CellEnv(**KW)
-        actions = np.random.default_rng(4).uniform(-1, 1, size=(12, 4)).astype(np.float32)
-        for seed in (11, 12):
-            go, _ = genv.reset(seed=seed)
-            lo, _ = lenv.reset(seed=seed)
-            assert go.tobytes() == lo.tobytes()
-            for a in actions:
-                g, loc = genv.step(a), lenv.step(a)
-                assert g[0].tobytes() == loc[0].tobytes(), cell_logs(procs)
-                assert g[1:4] == loc[1:4]
-                if g[2] or g[3]:
-                    assert g[4]["episode_metrics"] == loc[4]["episode_metrics"]
-                    break
-        assert genv.graph.cells[0].malformed == 0
-        lenv.close()
-    finally:
-        if genv is not None:
-            genv.close()
-        stop_cells(procs)
+    from rl_agent.graph_env import cell_logs, launch_cells, pinned, stop_cells
+
+    kw = {**KW, "grasp_point": grasp_point}
+    with pinned(1, affinity) as cpus:
+        names, procs = launch_cells(1, kw, prefix=f"/fast{np.random.randint(1e9)}_", busy_wait_us=busy_us, cpus=cpus)
+        genv = None
+        try:
+            if cpus is not None:
+                assert os.sched_getaffinity(procs[0].pid) == os.sched_getaffinity(0) == {cpus[0]}
+            genv = GraphEnv(names[0], kw, busy_wait=busy_us * 1e-6)
+            assert genv.graph._waiter is not None and genv.graph._waiter.busy_wait == busy_us * 1e-6  # the lean path
+            lenv = CellEnv(**kw)
+            actions = np.random.default_rng(4).uniform(-1, 1, size=(12, 4)).astype(np.float32)
+            for seed in (11, 12):
+                go, _ = genv.reset(seed=seed)
+                lo, _ = lenv.reset(seed=seed)
+                assert go.tobytes() == lo.tobytes(), cell_logs(procs)
+                for a in actions:
+                    g, loc = genv.step(a), lenv.step(a)
+                    assert g[0].tobytes() == loc[0].tobytes(), cell_logs(procs)
+                    assert g[1:4] == loc[1:4]
+                    if g[2] or g[3]:
+                        assert g[4]["episode_metrics"] == loc[4]["episode_metrics"]
+                        break
+            assert genv.graph.cells[0].malformed == 0
+            lenv.close()
+        finally:
+            if genv is not None:
+                genv.close()
+            stop_cells(procs)
     assert all(p.returncode == 0 for p in procs), cell_logs(procs)
+
+
+def test_pinned_places_the_learner_and_the_cells_and_gives_the_cpus_back():
+    """--cpu-affinity auto: one cell and this process on the first CPU while it trains, all CPUs back
+    afterwards, also when the block raises; several cells, cells with perception, or none: nothing pinned; a bad
+    mode is refused."""
+    import os
+
+    from rl_agent.graph_env import cell_parameters, pinned
+
+    before = os.sched_getaffinity(0)
+    for n, mode, perception in ((1, "none", False), (2, "auto", False), (3, "auto", False), (1, "auto", True)):
+        with pinned(n, mode, perception) as cpus:
+            assert cpus is None and os.sched_getaffinity(0) == before
+    with pytest.raises(RuntimeError):
+        with pinned(1, "auto") as cpus:
+            if len(before) >= 2:
+                assert cpus == [min(before)] and os.sched_getaffinity(0) == {min(before)}
+            else:
+                assert cpus is None
+            raise RuntimeError("a failed training run")
+    assert os.sched_getaffinity(0) == before
+    with pytest.raises(ValueError, match="auto, none"):
+        with pinned(1, "cores"):
+            pass
+    params = cell_parameters({**KW, "grasp_point": "fingers", "n_envs": 3})
+    assert params["grasp_point"] == "fingers" and "n_envs" not in params
 
 
 def test_ppo_trains_over_two_sim_node_processes(tmp_path):
