@@ -2,7 +2,9 @@
 
 For each cell count the same PPO configuration learns for ``--steps`` environment steps
 (a) in-process (DummyVecEnv for 1 cell, SubprocVecEnv for more) and (b) through the graph
-(``sim_node`` processes in /cell1.., stepped by GraphVecEnv). Rounds alternate the two,
+(``sim_node`` processes in /cell1.., stepped by GraphVecEnv), with the CPU placement of
+``train-agent --cells`` (``--cpu-affinity auto``: one cell and the learner on one CPU; several
+cells unpinned) and unpinned (``none``). Rounds alternate the variants,
 and the medians are reported with the ratio graph / in-process at equal cell count, and
 where the time goes: environment (rollout collection) vs learner (PPO updates).
 
@@ -11,7 +13,9 @@ where the time goes: environment (rollout collection) vs learner (PPO updates).
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -20,20 +24,22 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
-def one_run(cells: int, graph: bool, steps: int, n_steps: int, busy_wait_us: int = 0) -> dict:
+def one_run(cells: int, graph: bool, steps: int, n_steps: int, busy_wait_us: int = 0, affinity: str = "none") -> dict:
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from rl_agent.config import TrainConfig
-    from rl_agent.graph_env import graph_vec_env, launch_cells, stop_cells
+    from rl_agent.graph_env import graph_vec_env, launch_cells, pinned, stop_cells
     from rl_agent.train import build_vec_env
 
     c = TrainConfig(task="pick", tower_height=3, obs="sens", n_envs=cells, n_steps=n_steps, batch_size=64)
     procs = []
+    placement = pinned(cells, affinity if graph else "none")  # what train-agent --cells does (--cpu-affinity)
+    cpus = placement.__enter__()
     if graph:
         names, procs = launch_cells(cells, c.env_kwargs(), prefix=f"/bench{int(time.time() * 1000) % 100000}_",
-                                    busy_wait_us=busy_wait_us)
+                                    busy_wait_us=busy_wait_us, cpus=cpus)
         venv = VecMonitor(graph_vec_env(names, c.env_kwargs(), busy_wait=busy_wait_us * 1e-6))
     else:
         venv = build_vec_env(c, cells, 0)
@@ -65,7 +71,20 @@ def one_run(cells: int, graph: bool, steps: int, n_steps: int, busy_wait_us: int
     finally:
         venv.close()
         stop_cells(procs)
+        placement.__exit__(None, None, None)
     return {"steps_per_s": steps / total, "env_s": timer.env_s, "learner_s": total - timer.env_s, "total_s": total}
+
+
+def run_in_child(cells: int, graph: bool, steps: int, n_steps: int, busy_wait_us: int, affinity: str,
+                 torch_threads: int) -> dict:
+    """one_run in a fresh Python process, as each ``kuka-cell train-agent`` is: no DDS threads, thread pools
+    or CPU affinities left over from the runs before it."""
+    args = [sys.executable, __file__, "--one", json.dumps([cells, graph, steps, n_steps, busy_wait_us, affinity]),
+            "--torch-threads", str(torch_threads)]
+    out = subprocess.run(args, capture_output=True, text=True, timeout=900)
+    if out.returncode != 0:
+        raise SystemExit(f"agent_speed: a run failed:\n{out.stderr[-3000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def main() -> int:
@@ -79,38 +98,54 @@ def main() -> int:
     parser.add_argument("--busy-wait-us", type=int, default=0,
                         help="also measure the graph with the learner and the sim_nodes polling this long before "
                              "they sleep (TrainConfig.busy_wait_us)")
+    parser.add_argument("--one", help=argparse.SUPPRESS)  # a child: one run, its result as JSON on stdout
     opts = parser.parse_args()
     import torch
 
     from rl_agent.train import learner_threads
 
-    torch.set_num_threads(opts.torch_threads or learner_threads())
-    print(f"learner: {torch.get_num_threads()} torch thread(s)", flush=True)
-    tempfile.tempdir = tempfile.mkdtemp(prefix="agent_speed_")
+    threads = opts.torch_threads or learner_threads()
+    if opts.one:
+        torch.set_num_threads(threads)
+        tempfile.tempdir = tempfile.mkdtemp(prefix="agent_speed_")
+        print(json.dumps(one_run(*json.loads(opts.one))))
+        return 0
+    print(f"learner: {threads} torch thread(s); each run in a fresh process", flush=True)
     results = {}
-    variants = [(False, 0), (True, 0)] + ([(True, opts.busy_wait_us)] if opts.busy_wait_us else [])
-    label = {(False, 0): "in-process", (True, 0): "graph", (True, opts.busy_wait_us): f"graph busy {opts.busy_wait_us} us"}
+    # (graph, busy_wait_us, cpu affinity): in-process, the graph as train-agent --cells runs it (auto), unpinned
+    variants = [(False, 0, "none"), (True, 0, "auto"), (True, 0, "none")]
+    if opts.busy_wait_us:
+        variants.append((True, opts.busy_wait_us, "none"))
+    label = {(False, 0, "none"): "in-process", (True, 0, "auto"): "graph (--cpu-affinity auto)",
+             (True, 0, "none"): "graph (--cpu-affinity none)"}
+    if opts.busy_wait_us:
+        label[True, opts.busy_wait_us, "none"] = f"graph busy {opts.busy_wait_us} us, unpinned"
     for r in range(opts.rounds):
         for cells in opts.cells:
-            for graph, busy in variants if r % 2 == 0 else variants[::-1]:
-                res = one_run(cells, graph, opts.steps, opts.n_steps, busy)
-                results.setdefault((cells, graph, busy), []).append(res)
-                print(f"round {r + 1} cells={cells} {label[graph, busy]}: "
+            vs = [v for v in variants if v[2] != "auto" or cells == 1]  # auto pins one cell only: else it is none
+            for v in vs if r % 2 == 0 else vs[::-1]:
+                graph, busy, affinity = v
+                res = run_in_child(cells, graph, opts.steps, opts.n_steps, busy, affinity, threads)
+                results.setdefault((cells, *v), []).append(res)
+                print(f"round {r + 1} cells={cells} {label[v]}: "
                       f"{res['steps_per_s']:.1f} steps/s (env {res['env_s']:.1f} s, learner {res['learner_s']:.1f} s)",
                       flush=True)
     print("\n| cells | variant | steps/s | / in-process (per round) | env s : learner s |")
     print("|---|---|---|---|---|")
     for cells in opts.cells:
-        base = results[(cells, False, 0)]
-        for graph, busy in variants:
-            runs = results[(cells, graph, busy)]
+        base = results[(cells, False, 0, "none")]
+        for v in variants:
+            if (cells, *v) not in results:
+                continue
+            graph = v[0]
+            runs = results[(cells, *v)]
             med = statistics.median(x["steps_per_s"] for x in runs)
             env_s = statistics.median(x["env_s"] for x in runs)
             learner_s = statistics.median(x["learner_s"] for x in runs)
             ratios = [g["steps_per_s"] / b["steps_per_s"] for g, b in zip(runs, base)]
             rel = "1.00" if not graph else (f"{statistics.median(ratios):.2f} "
                                             f"(rounds {', '.join(f'{x:.2f}' for x in ratios)})")
-            print(f"| {cells} | {label[graph, busy]} | {med:.1f} | {rel} | {env_s:.1f} : {learner_s:.1f} |")
+            print(f"| {cells} | {label[v]} | {med:.1f} | {rel} | {env_s:.1f} : {learner_s:.1f} |")
     return 0
 
 

@@ -22,6 +22,7 @@ the same compute as a trained one, for when no model exists yet).
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import subprocess
 import sys
@@ -33,15 +34,28 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def start(module: str, ns: str, params: dict) -> subprocess.Popen:
+def start(module: str, ns: str, params: dict, cpu: int | None = None) -> subprocess.Popen:
     from kuka_cell.graph import param_args
 
     args = [sys.executable, "-m", module, "--ros-args", "-r", f"__ns:={ns}"] + param_args(params)
-    return subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=None, cwd=ROOT)  # start-up errors show
+    return subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=None, cwd=ROOT,  # start-up errors show
+                            preexec_fn=None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu})))
 
 
 def one_round(kind: str, checkpoint: str, steps: int, world: str, tag: str, torch_threads: int = 1,
-              busy_wait_us: int = 0, engine: str = "auto") -> float:
+              busy_wait_us: int = 0, engine: str = "auto", one_cpu: bool = False) -> float:
+    """Steps/s of one lockstep run; ``one_cpu``: this client, sim_node and perception_node all on one CPU."""
+    before = os.sched_getaffinity(0)
+    cpu = min(before) if one_cpu and len(before) >= 2 else None
+    if cpu is not None:
+        os.sched_setaffinity(0, {cpu})  # before the context: its DDS threads inherit it
+    try:
+        return _round(kind, checkpoint, steps, world, tag, torch_threads, busy_wait_us, engine, cpu)
+    finally:
+        os.sched_setaffinity(0, before)
+
+
+def _round(kind, checkpoint, steps, world, tag, torch_threads, busy_wait_us, engine, cpu) -> float:
     import numpy as np
     import rclpy
     from kuka_cell_msgs.msg import CellState, GripperShift, JointShift, Reward
@@ -55,11 +69,12 @@ def one_round(kind: str, checkpoint: str, steps: int, world: str, tag: str, torc
     ns = f"/pbench{tag}"
     procs = [start("kuka_sim.sim_node", ns, {"world": world, "task": "reach", "layout": "free",
                                               "observation_space": "images", "auto_reset": "true",
-                                              "max_steps": 100000, "seed": 1, "busy_wait_us": busy_wait_us})]
+                                              "max_steps": 100000, "seed": 1, "busy_wait_us": busy_wait_us},
+                   cpu)]
     if kind == "reward":
         procs.append(start("perception_vae.perception_node", ns, {"checkpoint": checkpoint,
                                                                    "torch_threads": torch_threads, "engine": engine,
-                                                                   "busy_wait_us": busy_wait_us}))
+                                                                   "busy_wait_us": busy_wait_us}, cpu))
     ctx = Context()
     rclpy.init(context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
@@ -75,7 +90,8 @@ def one_round(kind: str, checkpoint: str, steps: int, world: str, tag: str, torc
                                                                               + m.header.stamp.nanosec),
                                      contract.SENSOR)
     else:
-        node.create_subscription(Reward, contract.REWARD, lambda m: got.__setitem__("reward", m.step), contract.RELIABLE)
+        # latched like its writer: a reward published before this reader matched still arrives
+        node.create_subscription(Reward, contract.REWARD, lambda m: got.__setitem__("reward", m.step), contract.LATCHED)
     pub = node.create_publisher(GripperShift if world == "kuka" else JointShift,
                                 contract.GRIPPER_SHIFT if world == "kuka" else contract.JOINT_SHIFT, contract.RELIABLE)
     rng = np.random.default_rng(0)
@@ -134,6 +150,9 @@ def main() -> int:
                    help="perception_node's encoder engine(s), each measured in every round")
     p.add_argument("--busy-wait-us", type=int, default=0,
                    help="also measure both clients with sim_node and perception_node at busy_wait_us:=this")
+    p.add_argument("--one-cpu", action="store_true",
+                   help="also measure both clients with every process of the run (this client, sim_node, "
+                        "perception_node) pinned to one CPU")
     o = p.parse_args()
     checkpoint = o.checkpoint
     if o.untrained:
@@ -142,28 +161,38 @@ def main() -> int:
         c = VAEConfig(in_channels=6 if o.world == "kuka" else 3, action_dim=4 if o.world == "kuka" else 2)
         checkpoint = str(Path(tempfile.mkdtemp()) / "untrained.pt")
         save_checkpoint(checkpoint, StateVAE(c).eval(), ActionVAE(c).eval())
-    waits = [0] + ([o.busy_wait_us] if o.busy_wait_us else [])
-    rates = {(kind, w): [] for w in waits for kind in ["images"] + [f"reward:{e}" for e in o.engines]}
+    # placements: (busy_wait_us, all on one CPU)
+    places = [(0, False)] + ([(o.busy_wait_us, False)] if o.busy_wait_us else []) + ([(0, True)] if o.one_cpu else [])
+    kinds = ["images"] + [f"reward:{e}" for e in o.engines]
+    rates = {(kind, w, one): [] for w, one in places for kind in kinds}
     for r in range(o.rounds):
-        for kind, w in rates:
+        order = list(rates) if r % 2 == 0 else list(rates)[::-1]
+        for kind, w, one in order:
             base, _, engine = kind.partition(":")
-            rate = one_round(base, checkpoint, o.steps, o.world, f"{r}{kind[0]}{w}{int(time.time()) % 10000}",
-                             o.torch_threads, w, engine or "auto")
-            rates[kind, w].append(rate)
-            print(f"round {r + 1} {kind:20s} busy_wait_us {w}: {rate:7.1f} steps/s", flush=True)
+            rate = one_round(base, checkpoint, o.steps, o.world, f"{r}{kind[0]}{w}{int(one)}{int(time.time()) % 10000}",
+                             o.torch_threads, w, engine or "auto", one)
+            rates[kind, w, one].append(rate)
+            print(f"round {r + 1} {kind:20s} busy_wait_us {w}{', one CPU' if one else ''}: {rate:7.1f} steps/s",
+                  flush=True)
     first = f"reward:{o.engines[0]}"
-    for w in waits[1:]:
-        a, b = statistics.median(rates["images", w]), statistics.median(rates[first, w])
-        print(f"\nwith busy_wait_us:={w} in sim_node and perception_node: images {a:.1f}, reward {b:.1f} steps/s, "
-              f"ratio {b / a:.2f}")
-    a = statistics.median(rates["images", 0])
+
+    def ratios(w, one, kind=first):
+        per_round = [b / a for a, b in zip(rates["images", w, one], rates[kind, w, one])]
+        return statistics.median(per_round), ", ".join(f"{x:.2f}" for x in per_round)
+
+    for w, one in places[1:]:
+        a, b = statistics.median(rates["images", w, one]), statistics.median(rates[first, w, one])
+        how = "every process on one CPU" if one else f"busy_wait_us:={w} in sim_node and perception_node"
+        print(f"\nwith {how}: images {a:.1f}, reward {b:.1f} steps/s, ratio of medians {b / a:.2f}; "
+              f"per round {ratios(w, one)[1]}")
+    a = statistics.median(rates["images", 0, False])
     print(f"\n{o.world}, {o.steps} steps x {o.rounds} rounds, checkpoint {checkpoint}{' (untrained)' if o.untrained else ''}"
-          f", perception torch_threads {o.torch_threads}")
+          f", perception torch_threads {o.torch_threads}, processes placed by the OS")
     print(f"sim_node alone, waiting for the images : {a:7.1f} steps/s (median)")
     for e in o.engines:
-        b = statistics.median(rates[f"reward:{e}", 0])
+        b = statistics.median(rates[f"reward:{e}", 0, False])
         print(f"through perception_node ({e:11s}): {b:7.1f} steps/s (median), ratio reward / images {b / a:.2f} "
-              f"(target >= 0.8)")
+              f"(target >= 0.8); per round {ratios(0, False, f'reward:{e}')[1]}")
     import numpy as np
     import torch
 

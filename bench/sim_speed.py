@@ -4,7 +4,7 @@ the in-process figure with cameras, measured in the same run: each round bracket
 graph runs with two in-process runs, and medians over rounds are reported, because this
 2-vCPU VM drifts by several percent within a minute.
 
-    .venv/bin/python bench/sim_speed.py [--steps 300] [--rounds 3] [--pin process|main|none]
+    .venv/bin/python bench/sim_speed.py [--steps 300] [--rounds 3] [--pin process|same|main|none]
 """
 from __future__ import annotations
 
@@ -153,7 +153,7 @@ def through_node(n, images="decoded", busy_wait_us=0, client_busy_us=0):
     sim = subprocess.Popen([sys.executable, "-m", "kuka_sim.sim_node", "--ros-args", "-p", "max_steps:=100000",
                             "-p", "seed:=1", "-p", "publish_images:=always", "-p", f"busy_wait_us:={busy_wait_us}"],
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                           preexec_fn=(lambda: pin(0)) if PIN_MODE == "process" else unpin)
+                           preexec_fn=(lambda: pin(0)) if PIN_MODE in ("process", "same") else unpin)
     try:
         out = subprocess.run([sys.executable, __file__, "--client", str(n), "--images", images, "--sim-pid", str(sim.pid),
                               "--pin", PIN_MODE, "--busy-wait-us", str(client_busy_us)],
@@ -174,10 +174,11 @@ def main():
     p.add_argument("--client", type=int, default=0, help=argparse.SUPPRESS)
     p.add_argument("--images", default="decoded", help=argparse.SUPPRESS)
     p.add_argument("--sim-pid", type=int, default=0, help=argparse.SUPPRESS)
-    p.add_argument("--pin", choices=("process", "main", "none"), default="process",
+    p.add_argument("--pin", choices=("process", "same", "main", "none"), default="process",
                    help="process: the simulator process and the in-process runs on core 0, the client process on "
-                        "core 1 (default; the steadiest figures); main: pin only the main threads and let DDS threads "
-                        "run anywhere; none: let the OS place everything")
+                        "core 1 (default; the steadiest figures); same: the client on core 0 too (a lockstep "
+                        "hand-over then stays on one core, as train-agent --cells 1 places them); main: pin only the "
+                        "main threads and let DDS threads run anywhere; none: let the OS place everything")
     p.add_argument("--busy-wait-us", type=int, default=10000,
                    help="also measure the one-wait-set client and sim_node both polling this long before they "
                         "sleep (sim_node's busy_wait_us; 0: skip that row)")
@@ -185,8 +186,8 @@ def main():
     global PIN_MODE
     PIN_MODE = opts.pin
     if opts.client:
-        if PIN_MODE == "process":
-            pin(1)
+        if PIN_MODE in ("process", "same"):
+            pin(1 if PIN_MODE == "process" else 0)
         return client(opts.client, opts.images, opts.sim_pid, opts.busy_wait_us)
     pinned = pin(0)
     n = opts.steps
@@ -230,7 +231,7 @@ def main():
         line(f"  one wait set, both poll {opts.busy_wait_us} us before sleeping", rows["busy"])
     ratio = float(np.median([r for _, r in rows["decoded"]]))
     how = {"main": "main threads pinned to separate cores", "process": "processes pinned to separate cores",
-           "none": "processes not pinned"}[PIN_MODE if pinned else "none"]
+           "same": "sim_node and client pinned to one core", "none": "processes not pinned"}[PIN_MODE if pinned else "none"]
     print(f"graph overhead vs in-process with cameras: {100 * (1 / ratio - 1):+.1f}% time per step ({how})")
 
 if __name__ == "__main__":
