@@ -13,8 +13,9 @@ Tables (``../shared/thesis.md``, section 3.5):
   ``{kuka,reacher}-{vanilla,action}/model.pt`` as ``kuka-cell train-vae`` writes them
   (default ``runs/vae``; see README "Learning from pictures").
 
-``small`` is a reduced budget that finishes in about 30 minutes on 2 cores (table-3.5:
-about an hour); every table it writes says so. ``full`` is the real reproduction (more
+``small`` is a reduced budget that finishes in about 30 minutes on 2 cores; every table it
+writes says so. Table 3.5 trains six policies, so its ``small`` gives each half the steps of
+the other tables' (30k instead of 60k: at 60k it took about an hour). ``full`` is the real reproduction (more
 steps, 2000 evaluation episodes like the thesis; scales with cores via ``--n-envs``).
 Runs are kept in ``OUT/<policy>`` and reused: a finished run is evaluated again, an
 interrupted one resumed. Output: ``OUT/table.md``, ``table.csv``, ``results.json``,
@@ -46,6 +47,7 @@ TABLES = {
         "tests": [{"heights": [3, 4, 8], "layouts": None}],
     },
     "table-3.5": {
+        "total_steps": {"small": {"pick": 30_000}},  # six policies in about 30 minutes (budget's own: 60k)
         "policies": [(f"pick3-{obs}-lam{name}", dict(task="pick", tower_height=3, obs=obs, lam=lam))
                      for obs, lams in (("none", ((0.0, "0"), (1 / 36, "1_36"), (1 / 25, "1_25"), (1 / 16, "1_16"))),
                                        ("sens", ((0.0, "0"), (1 / 25, "1_25"))))
@@ -53,6 +55,12 @@ TABLES = {
         "tests": [{"heights": [3, 2], "layouts": ["tower"]}],
     },
 }
+
+
+def table_steps(table: str, budget: str, task: str) -> int:
+    """Training steps of each policy of ``table`` under ``budget`` (a table may set its own)."""
+    own = TABLES[table].get("total_steps", {}).get(budget, {})
+    return own.get(task, BUDGETS[budget]["total_steps"][task])
 
 
 VISUAL = {
@@ -209,7 +217,7 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
     for name, spec in table["policies"]:
         config = TrainConfig(seed=opts.seed, n_envs=opts.n_envs, n_steps=opts.rollout,
                              batch_size=min(256, opts.rollout), eval_episodes=0, grasp_point=opts.grasp_point,
-                             total_steps=opts.steps or budget["total_steps"][spec["task"]], **spec)
+                             total_steps=opts.steps or table_steps(opts.table, opts.budget, spec["task"]), **spec)
         run = out / name
         runs.append(run)
         stop = _train_if_needed(name, run, config, opts, opts.table)

@@ -290,6 +290,17 @@ def test_reproduce_writes_the_table_beside_the_thesis_and_says_it_is_reduced(tmp
                  "--no-progress"]) == 2
 
 
+def test_table_3_5_small_gives_each_of_its_six_policies_half_the_steps():
+    """Its small budget fits about 30 minutes: 30k steps per policy; the other tables and full keep the budget's."""
+    from rl_agent.reproduce import BUDGETS, TABLES, table_steps
+
+    assert len(TABLES["table-3.5"]["policies"]) == 6
+    assert table_steps("table-3.5", "small", "pick") == 30_000 == BUDGETS["small"]["total_steps"]["pick"] // 2
+    assert table_steps("table-3.4", "small", "pick") == 60_000
+    assert table_steps("table-3.2", "small", "place") == 50_000
+    assert table_steps("table-3.5", "full", "pick") == 1_000_000
+
+
 def test_ddpg_is_selectable_and_saves_a_policy(tmp_path):
     from rl_agent.train import train
 
