@@ -404,8 +404,9 @@ def pinned(n_cells: int, mode: str = "auto", perception: bool = False):
 
     ``auto`` pins one cell, on a machine with two or more CPUs: the learner and the cell's processes
     on the first CPU. In lockstep the learner and a cell never compute at once: on one CPU their
-    hand-over is a context switch, while on two each idles half of every step, and on this project's
-    2-vCPU VM that left the cell's physics 30-40 % slower than in one busy process. Several cells
+    hand-over is a context switch, while on two each CPU idles part of every step. On this project's
+    2-vCPU VM, PPO through one cell ran at 0.78-0.86 of in-process pinned against 0.65-0.70 placed by
+    the OS, in the same runs (``bench/agent_speed.py``). Several cells
     step in parallel and run unpinned: pinning 2 cells on 2 CPUs (cell 1 with the learner) was 15-20 %
     slower (``bench/agent_speed.py``, README "Benchmarks"). Cells with a perception_node (``perception``)
     run unpinned too: a camera step overlaps rendering one image with receiving the other, and on one
