@@ -3,8 +3,8 @@
 For each cell count the same PPO configuration learns for ``--steps`` environment steps
 (a) in-process (DummyVecEnv for 1 cell, SubprocVecEnv for more) and (b) through the graph
 (``sim_node`` processes in /cell1.., stepped by GraphVecEnv), with the CPU placement of
-``train-agent --cells`` (``--cpu-affinity auto``: one cell and the learner on one CPU; several
-cells unpinned) and unpinned (``none``). Rounds alternate the variants,
+``train-agent`` (``--cpu-affinity auto``: SubprocVecEnv workers and several cells on CPU i mod n,
+one cell on the learner's CPU) and as the OS places them (``none``). Rounds alternate the variants,
 and the medians are reported with the ratio graph / in-process at equal cell count, and
 where the time goes: environment (rollout collection) vs learner (PPO updates).
 
@@ -30,12 +30,14 @@ def one_run(cells: int, graph: bool, steps: int, n_steps: int, busy_wait_us: int
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from rl_agent.config import TrainConfig
-    from rl_agent.graph_env import graph_vec_env, launch_cells, pinned, stop_cells
+    from rl_agent.graph_env import graph_vec_env, launch_cells, stop_cells
+    from rl_agent.placement import pinned
     from rl_agent.train import build_vec_env
 
-    c = TrainConfig(task="pick", tower_height=3, obs="sens", n_envs=cells, n_steps=n_steps, batch_size=64)
+    c = TrainConfig(task="pick", tower_height=3, obs="sens", n_envs=cells, n_steps=n_steps, batch_size=64,
+                    cpu_affinity=affinity)
     procs = []
-    placement = pinned(cells, affinity if graph else "none")  # what train-agent --cells does (--cpu-affinity)
+    placement = pinned(cells, affinity if graph else "none")  # train-agent --cells (in-process: build_vec_env)
     cpus = placement.__enter__()
     if graph:
         names, procs = launch_cells(cells, c.env_kwargs(), prefix=f"/bench{int(time.time() * 1000) % 100000}_",
@@ -112,17 +114,18 @@ def main() -> int:
         return 0
     print(f"learner: {threads} torch thread(s); each run in a fresh process", flush=True)
     results = {}
-    # (graph, busy_wait_us, cpu affinity): in-process, the graph as train-agent --cells runs it (auto), unpinned
-    variants = [(False, 0, "none"), (True, 0, "auto"), (True, 0, "none")]
+    # (graph, busy_wait_us, cpu affinity): in-process and through the graph, each placed as train-agent does
+    # by default (auto) and by the OS (none); the ratios are against in-process auto (train-agent's default)
+    variants = [(False, 0, "auto"), (False, 0, "none"), (True, 0, "auto"), (True, 0, "none")]
     if opts.busy_wait_us:
         variants.append((True, opts.busy_wait_us, "none"))
-    label = {(False, 0, "none"): "in-process", (True, 0, "auto"): "graph (--cpu-affinity auto)",
-             (True, 0, "none"): "graph (--cpu-affinity none)"}
+    label = {(False, 0, "auto"): "in-process (--cpu-affinity auto)", (False, 0, "none"): "in-process (none)",
+             (True, 0, "auto"): "graph (--cpu-affinity auto)", (True, 0, "none"): "graph (none)"}
     if opts.busy_wait_us:
         label[True, opts.busy_wait_us, "none"] = f"graph busy {opts.busy_wait_us} us, unpinned"
     for r in range(opts.rounds):
         for cells in opts.cells:
-            vs = [v for v in variants if v[2] != "auto" or cells == 1]  # auto pins one cell only: else it is none
+            vs = [v for v in variants if v[0] or v[2] == "auto" or cells > 1]  # 1 env in-process: nothing to pin
             for v in vs if r % 2 == 0 else vs[::-1]:
                 graph, busy, affinity = v
                 res = run_in_child(cells, graph, opts.steps, opts.n_steps, busy, affinity, threads)
@@ -133,7 +136,7 @@ def main() -> int:
     print("\n| cells | variant | steps/s | / in-process (per round) | env s : learner s |")
     print("|---|---|---|---|---|")
     for cells in opts.cells:
-        base = results[(cells, False, 0, "none")]
+        base = results[(cells, False, 0, "auto")]
         for v in variants:
             if (cells, *v) not in results:
                 continue
@@ -143,7 +146,7 @@ def main() -> int:
             env_s = statistics.median(x["env_s"] for x in runs)
             learner_s = statistics.median(x["learner_s"] for x in runs)
             ratios = [g["steps_per_s"] / b["steps_per_s"] for g, b in zip(runs, base)]
-            rel = "1.00" if not graph else (f"{statistics.median(ratios):.2f} "
+            rel = "1.00" if v == (False, 0, "auto") else (f"{statistics.median(ratios):.2f} "
                                             f"(rounds {', '.join(f'{x:.2f}' for x in ratios)})")
             print(f"| {cells} | {label[v]} | {med:.1f} | {rel} | {env_s:.1f} : {learner_s:.1f} |")
     return 0

@@ -23,7 +23,6 @@ cell with the VAE checkpoint. The same policy trains in-process (rl_agent.visual
 """
 from __future__ import annotations
 
-import contextlib
 import os
 import subprocess
 import sys
@@ -38,8 +37,6 @@ from gymnasium import spaces
 from kuka_cell import cdr
 from kuka_sim.config import reach_success_tolerance
 from kuka_sim.envs import DEFAULT_SCALE
-
-from .config import CPU_AFFINITIES
 
 STATUS_RUNNING, STATUS_SUCCESS, STATUS_FAILURE, STATUS_TRUNCATED = 0, 1, 2, 3
 
@@ -396,39 +393,6 @@ def graph_vec_env(namespaces: list[str], env_kwargs: dict, all_max_blocks: int =
     return GraphVecEnv()
 
 
-@contextlib.contextmanager
-def pinned(n_cells: int, mode: str = "auto", perception: bool = False):
-    """While the block runs, pin this process (the learner) to one CPU if ``mode`` says so; yields the CPU
-    of each of the ``n_cells`` cells to launch (None: no pinning) and gives this process all its CPUs
-    back on exit.
-
-    ``auto`` pins one cell, on a machine with two or more CPUs: the learner and the cell's processes
-    on the first CPU. In lockstep the learner and a cell never compute at once: on one CPU their
-    hand-over is a context switch, while on two each CPU idles part of every step. On this project's
-    2-vCPU VM, PPO through one cell ran at 0.78-0.86 of in-process pinned against 0.65-0.70 placed by
-    the OS, in the same runs (``bench/agent_speed.py``). Several cells
-    step in parallel and run unpinned: pinning 2 cells on 2 CPUs (cell 1 with the learner) was 15-20 %
-    slower (``bench/agent_speed.py``, README "Benchmarks"). Cells with a perception_node (``perception``)
-    run unpinned too: a camera step overlaps rendering one image with receiving the other, and on one
-    CPU the reward lockstep ran at 0.69 of the images-only rate against 0.74 placed by the OS
-    (``bench/perception_speed.py --one-cpu``). ``none``: the OS places everything."""
-    if mode not in CPU_AFFINITIES:
-        raise ValueError(f"cpu affinity must be one of {', '.join(CPU_AFFINITIES)}, got {mode!r}")
-    if mode == "none" or n_cells != 1 or perception or not hasattr(os, "sched_setaffinity"):
-        yield None
-        return
-    before = os.sched_getaffinity(0)
-    if len(before) < 2:
-        yield None
-        return
-    cpu = min(before)
-    os.sched_setaffinity(0, {cpu})
-    try:
-        yield [cpu]
-    finally:
-        os.sched_setaffinity(0, before)
-
-
 def cell_parameters(env_kwargs: dict, vae: str | None = None) -> dict:
     """The sim_node parameters of a cell that serves ``env_kwargs`` (every CellConfig field in it)."""
     from kuka_sim.config import CONFIG_FIELDS
@@ -448,7 +412,7 @@ def launch_cells(n: int, env_kwargs: dict, prefix: str = "/cell", vae: str | Non
     Each process logs to its own file in ``log_dir`` (a new temporary folder by default; the path is
     ``proc.log_path``, :func:`cell_logs` gives their tails): a pipe that nobody reads would block a
     node once it has logged 64 KiB, in the middle of a long training run. ``cpus`` (from
-    :func:`pinned`): the CPU each cell's processes are pinned to."""
+    :func:`rl_agent.placement.pinned`): the CPU each cell's processes are pinned to."""
     from kuka_cell.graph import param_args
 
     log_dir = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="kuka_cells_"))

@@ -71,7 +71,12 @@ def build_vec_env(c: TrainConfig, n_envs: int, seed: int, subprocess_envs: bool 
         fns = [visual_factory(kwargs) for _ in range(n_envs)]
     else:
         fns = [env_factory(c.env_kwargs(), c.all_max_blocks) for _ in range(n_envs)]
-    venv = SubprocVecEnv(fns) if subprocess_envs and n_envs > 1 else DummyVecEnv(fns)
+    if subprocess_envs and n_envs > 1:
+        from .placement import worker_factories
+
+        venv = SubprocVecEnv(worker_factories(fns, c.cpu_affinity))
+    else:
+        venv = DummyVecEnv(fns)
     venv.seed(seed)
     if c.obs == "latent":
         venv = LatentVecEnv(venv, c.vae, c.reward, c.goal_conditioned, goal_input=c.goal_input, her=c.her)
@@ -157,7 +162,8 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
     if cells or attach:
         from stable_baselines3.common.vec_env import VecMonitor
 
-        from .graph_env import graph_vec_env, launch_cells, pinned
+        from .graph_env import graph_vec_env, launch_cells
+        from .placement import pinned
 
         names = list(attach or [])
         kwargs, latent = c.env_kwargs(), None

@@ -290,6 +290,25 @@ def test_reproduce_writes_the_table_beside_the_thesis_and_says_it_is_reduced(tmp
                  "--no-progress"]) == 2
 
 
+def test_subprocess_workers_run_on_their_own_cpus_with_cpu_affinity_auto():
+    """--cpu-affinity auto: SubprocVecEnv worker i on CPU i mod n (none: the workers keep every CPU)."""
+    import os
+
+    from rl_agent.train import build_vec_env
+
+    cpus = sorted(os.sched_getaffinity(0))
+    for mode in ("auto", "none"):
+        venv = build_vec_env(TrainConfig(task="pick", tower_height=1, obs="none", cpu_affinity=mode), 3, 0)
+        try:
+            got = [os.sched_getaffinity(p.pid) for p in venv.venv.processes]
+        finally:
+            venv.close()
+        if mode == "auto" and len(cpus) >= 2:
+            assert got == [{cpus[i % len(cpus)]} for i in range(3)]
+        else:
+            assert got == [set(cpus)] * 3
+
+
 def test_table_3_5_small_gives_each_of_its_six_policies_half_the_steps():
     """Its small budget fits about 30 minutes: 30k steps per policy; the other tables and full keep the budget's."""
     from rl_agent.reproduce import BUDGETS, TABLES, table_steps

@@ -58,7 +58,8 @@ def test_a_sim_node_process_gives_the_in_process_episode_through_the_fast_path(b
     cell gets every CellConfig field of the env (grasp_point too) and, with ``auto``, the learner's CPU."""
     import os
 
-    from rl_agent.graph_env import cell_logs, launch_cells, pinned, stop_cells
+    from rl_agent.graph_env import cell_logs, launch_cells, stop_cells
+    from rl_agent.placement import pinned
 
     kw = {**KW, "grasp_point": grasp_point}
     with pinned(1, affinity) as cpus:
@@ -93,43 +94,58 @@ def test_a_sim_node_process_gives_the_in_process_episode_through_the_fast_path(b
 
 def test_pinned_places_the_learner_and_the_cells_and_gives_the_cpus_back():
     """--cpu-affinity auto: one cell and this process on the first CPU while it trains, all CPUs back
-    afterwards, also when the block raises; several cells, cells with perception, or none: nothing pinned; a bad
-    mode is refused."""
+    afterwards, also when the block raises; several cells round-robin with this process unpinned; cells with
+    perception, or none: nothing pinned; SubprocVecEnv workers round-robin; a bad mode is refused."""
     import os
 
-    from rl_agent.graph_env import cell_parameters, pinned
+    from rl_agent.graph_env import cell_parameters
+    from rl_agent.placement import pinned, worker_factories
 
     before = os.sched_getaffinity(0)
-    for n, mode, perception in ((1, "none", False), (2, "auto", False), (3, "auto", False), (1, "auto", True)):
-        with pinned(n, mode, perception) as cpus:
-            assert cpus is None and os.sched_getaffinity(0) == before
+    cpus = sorted(before)
+    many = len(cpus) >= 2
+    for n, mode, perception in ((1, "none", False), (3, "none", False), (1, "auto", True)):
+        with pinned(n, mode, perception) as placed:
+            assert placed is None and os.sched_getaffinity(0) == before
+    with pinned(3, "auto") as placed:
+        assert placed == ([cpus[i % len(cpus)] for i in range(3)] if many else None)
+        assert os.sched_getaffinity(0) == before
     with pytest.raises(RuntimeError):
-        with pinned(1, "auto") as cpus:
-            if len(before) >= 2:
-                assert cpus == [min(before)] and os.sched_getaffinity(0) == {min(before)}
-            else:
-                assert cpus is None
+        with pinned(1, "auto") as placed:
+            assert placed == ([cpus[0]] if many else None)
+            assert os.sched_getaffinity(0) == ({cpus[0]} if many else before)
             raise RuntimeError("a failed training run")
     assert os.sched_getaffinity(0) == before
     with pytest.raises(ValueError, match="auto, none"):
         with pinned(1, "cores"):
             pass
+    fns = [lambda: "env"] * 3
+    assert worker_factories(fns, "none") == fns
+    wrapped = worker_factories(fns, "auto")
+    assert [getattr(w, "cpu", None) for w in wrapped] == ([cpus[i % len(cpus)] for i in range(3)] if many else [None] * 3)
     params = cell_parameters({**KW, "grasp_point": "fingers", "n_envs": 3})
     assert params["grasp_point"] == "fingers" and "n_envs" not in params
 
 
-def test_ppo_trains_over_two_sim_node_processes(tmp_path):
-    """kuka-cell train-agent --cells 2: two sim_node processes in /cell1 and /cell2, PPO updates, saved policy."""
+@pytest.mark.parametrize("cells", [1, 2])
+def test_ppo_trains_over_sim_node_processes(tmp_path, cells):
+    """kuka-cell train-agent --cells N: sim_node processes in /cell1.., PPO updates, saved policy; with one cell
+    the learner ran pinned (--cpu-affinity auto) and has all its CPUs back for what follows."""
+    import os
+
     from rl_agent.config import TrainConfig
     from rl_agent.policy import Policy
     from rl_agent.train import train
 
+    before = os.sched_getaffinity(0)
     c = TrainConfig(task="pick", tower_height=1, obs="sens", max_steps=8, n_steps=16, batch_size=16, n_epochs=1,
-                    net=(16,), checkpoint_every=32, eval_episodes=0, total_steps=64, busy_wait_us=1000)
-    card = train(c, tmp_path / "g", progress=False, command="test", cells=2)
-    assert card["environments"] == {"through": "ros graph", "cells": ["/cell1", "/cell2"]}
-    assert card["env_steps"] == 64 and card["n_envs"] == 2 and card["finished"]
+                    net=(16,), checkpoint_every=32, eval_episodes=0, total_steps=32 * cells, busy_wait_us=1000)
+    card = train(c, tmp_path / "g", progress=False, command="test", cells=cells)
+    assert card["environments"] == {"through": "ros graph", "cells": [f"/cell{i}" for i in range(1, cells + 1)]}
+    assert card["env_steps"] == 32 * cells and card["n_envs"] == cells and card["finished"]
+    assert card["config"]["cpu_affinity"] == "auto"
     assert Policy(tmp_path / "g").obs_size == 138
+    assert os.sched_getaffinity(0) == before
 
 
 def test_launched_cells_log_to_files_and_errors_carry_their_tails(tmp_path):

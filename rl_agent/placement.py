@@ -1,0 +1,83 @@
+"""Where training's processes run: CPU affinity for lockstep cells and SubprocVecEnv workers (``--cpu-affinity``).
+
+Lockstep work hands over between processes every step: the learner waits while the cells
+step, and the cells wait while the learner picks actions. On this project's 2-vCPU VM a
+process that has waited on one CPU and wakes on another runs its next step slower than a
+process that stayed busy; keeping a hand-over on one CPU avoids that. Measured, each in the
+same run (README "Benchmarks", ``docs/results/bench_session9.log``):
+
+- through the graph, one cell: 0.78-0.86 of in-process with the cell on the learner's CPU,
+  0.65-0.70 placed by the OS;
+- in-process with SubprocVecEnv workers, and several cells: ``bench/agent_speed.py`` measures
+  ``--cpu-affinity auto`` against ``none`` (``docs/results/bench_session9.log``).
+
+Pinning changes no result: the same seeds give the same episodes wherever they run.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+
+from .config import CPU_AFFINITIES
+
+
+def _cpus() -> list[int]:
+    return sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+
+
+def _check(mode: str) -> None:
+    if mode not in CPU_AFFINITIES:
+        raise ValueError(f"cpu affinity must be one of {', '.join(CPU_AFFINITIES)}, got {mode!r}")
+
+
+@contextlib.contextmanager
+def pinned(n_cells: int, mode: str = "auto", perception: bool = False):
+    """The CPUs of the ``n_cells`` feature cells that training is about to launch (None: not pinned),
+    while the block runs. ``auto``, with two or more CPUs:
+
+    - one cell: this process (the learner) and the cell on the first CPU, this process's CPUs given
+      back on exit. In lockstep the learner and a cell never compute at once, so on one CPU each
+      hand-over is a context switch instead of a wake-up on the other CPU;
+    - several cells: cell i on CPU (i - 1) mod n, the learner unpinned (as :func:`worker_factories`);
+      pinning the learner with cell 1 was 15-20 % slower with 2 cells on 2 CPUs;
+    - cells with a perception_node (``perception``): not pinned. A camera step overlaps rendering one
+      image with receiving the other; all on one CPU, the reward lockstep ran at 0.69 of the
+      images-only rate against 0.74 placed by the OS (``bench/perception_speed.py --one-cpu``).
+
+    ``none``: the OS places everything."""
+    _check(mode)
+    cpus = _cpus()
+    if mode == "none" or n_cells < 1 or perception or len(cpus) < 2 or not hasattr(os, "sched_setaffinity"):
+        yield None
+        return
+    if n_cells > 1:
+        yield [cpus[i % len(cpus)] for i in range(n_cells)]
+        return
+    before = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {cpus[0]})
+    try:
+        yield [cpus[0]]
+    finally:
+        os.sched_setaffinity(0, before)
+
+
+class _OnCpu:
+    """An env factory that pins the worker process it runs in to one CPU first (picklable: SB3's
+    SubprocVecEnv sends factories to forkserver workers with cloudpickle)."""
+
+    def __init__(self, make, cpu: int):
+        self.make, self.cpu = make, cpu
+
+    def __call__(self):
+        os.sched_setaffinity(0, {self.cpu})
+        return self.make()
+
+
+def worker_factories(factories: list, mode: str = "auto") -> list:
+    """``auto``, with two or more CPUs: SubprocVecEnv worker i on CPU i mod n (the learner stays unpinned).
+    ``none``, or one CPU: the factories unchanged."""
+    _check(mode)
+    cpus = _cpus()
+    if mode == "none" or len(cpus) < 2 or not hasattr(os, "sched_setaffinity"):
+        return list(factories)
+    return [_OnCpu(f, cpus[i % len(cpus)]) for i, f in enumerate(factories)]
