@@ -1,15 +1,15 @@
 """Where training's processes run: CPU affinity for lockstep cells and SubprocVecEnv workers (``--cpu-affinity``).
 
 Lockstep work hands over between processes every step: the learner waits while the cells
-step, and the cells wait while the learner picks actions. On this project's 2-vCPU VM a
-process that has waited on one CPU and wakes on another runs its next step slower than a
-process that stayed busy; keeping a hand-over on one CPU avoids that. Measured, each in the
-same run (README "Benchmarks", ``docs/results/bench_session9.log``):
+step, and the cells wait while the learner picks actions. On this project's 2-vCPU VM such
+hand-overs ran faster when the two sides shared a CPU, or when each worker kept one CPU, than
+when the OS moved them between CPUs. The likely cause is the cost of waking an idle vCPU; that
+is not established. Measured, each in the same run (``bench/agent_speed.py``, ``docs/results/bench_session9.log``):
 
-- through the graph, one cell: 0.78-0.86 of in-process with the cell on the learner's CPU,
-  0.65-0.70 placed by the OS;
-- in-process with SubprocVecEnv workers, and several cells: ``bench/agent_speed.py`` measures
-  ``--cpu-affinity auto`` against ``none`` (``docs/results/bench_session9.log``).
+- in-process PPO, 2 SubprocVecEnv workers pinned: 1.22x the steps/s of unpinned workers
+  (207.5 against 170.4); through the graph, 2 cells pinned: 1.10x (186.7 against 170.4);
+- through the graph, one cell on the learner's CPU: 0.86 and 0.78 of in-process against 0.65 and
+  0.70 unpinned in a slow period of the VM; no difference in a fast one (0.79 against 0.80).
 
 Pinning changes no result: the same seeds give the same episodes wherever they run.
 """
@@ -39,7 +39,7 @@ def pinned(n_cells: int, mode: str = "auto", perception: bool = False):
       back on exit. In lockstep the learner and a cell never compute at once, so on one CPU each
       hand-over is a context switch instead of a wake-up on the other CPU;
     - several cells: cell i on CPU (i - 1) mod n, the learner unpinned (as :func:`worker_factories`);
-      pinning the learner with cell 1 was 15-20 % slower with 2 cells on 2 CPUs;
+      pinning the learner with cell 1 was about 20 % slower with 2 cells on 2 CPUs;
     - cells with a perception_node (``perception``): not pinned. A camera step overlaps rendering one
       image with receiving the other; all on one CPU, the reward lockstep ran at 0.69 of the
       images-only rate against 0.74 placed by the OS (``bench/perception_speed.py --one-cpu``).
