@@ -108,10 +108,10 @@ class TrainConfig:
     and the sim_nodes (and perception_nodes) that ``--cells`` starts get it as their ``busy_wait_us``. Latency
     for CPU: worth it where each process has a core of its own (bench/agent_speed.py measures it)."""
     cpu_affinity: str = "auto"
-    """``auto``: in-process, SubprocVecEnv worker i runs on CPU i mod n; through the graph, one feature cell
-    started by ``--cells 1`` runs on the learner's CPU (several cells and cells with a perception_node
-    are not pinned). Lockstep hand-overs then stay on one CPU (rl_agent.placement, measured there).
-    ``none``: the OS places every process."""
+    """``auto``: in-process, SubprocVecEnv worker i runs on CPU i mod n; through the graph, ``--cells 1`` runs
+    its cell on the learner's CPU and ``--cells N`` cell i on CPU i-1 mod n (the learner unpinned); cells
+    with a perception_node are not pinned. Lockstep hand-overs then stay on one CPU (rl_agent.placement,
+    measured there). ``none``: the OS places every process."""
     device: str = "auto"
     """torch device of the learner: ``auto`` (GPU when torch sees one), ``cpu``, ``cuda``."""
 
