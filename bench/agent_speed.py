@@ -140,7 +140,6 @@ def main() -> int:
         for v in variants:
             if (cells, *v) not in results:
                 continue
-            graph = v[0]
             runs = results[(cells, *v)]
             med = statistics.median(x["steps_per_s"] for x in runs)
             env_s = statistics.median(x["env_s"] for x in runs)

@@ -38,8 +38,10 @@ def start(module: str, ns: str, params: dict, cpu: int | None = None) -> subproc
     from kuka_cell.graph import param_args
 
     args = [sys.executable, "-m", module, "--ros-args", "-r", f"__ns:={ns}"] + param_args(params)
+    from rl_agent.placement import on_cpu
+
     return subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=None, cwd=ROOT,  # start-up errors show
-                            preexec_fn=None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu})))
+                            preexec_fn=on_cpu(cpu))
 
 
 def one_round(kind: str, checkpoint: str, steps: int, world: str, tag: str, torch_threads: int = 1,
@@ -176,15 +178,14 @@ def main() -> int:
                   flush=True)
     first = f"reward:{o.engines[0]}"
 
-    def ratios(w, one, kind=first):
-        per_round = [b / a for a, b in zip(rates["images", w, one], rates[kind, w, one])]
-        return statistics.median(per_round), ", ".join(f"{x:.2f}" for x in per_round)
+    def per_round(w, one, kind=first) -> str:
+        return ", ".join(f"{b / a:.2f}" for a, b in zip(rates["images", w, one], rates[kind, w, one]))
 
     for w, one in places[1:]:
         a, b = statistics.median(rates["images", w, one]), statistics.median(rates[first, w, one])
         how = "every process on one CPU" if one else f"busy_wait_us:={w} in sim_node and perception_node"
         print(f"\nwith {how}: images {a:.1f}, reward {b:.1f} steps/s, ratio of medians {b / a:.2f}; "
-              f"per round {ratios(w, one)[1]}")
+              f"per round {per_round(w, one)}")
     a = statistics.median(rates["images", 0, False])
     print(f"\n{o.world}, {o.steps} steps x {o.rounds} rounds, checkpoint {checkpoint}{' (untrained)' if o.untrained else ''}"
           f", perception torch_threads {o.torch_threads}, processes placed by the OS")
@@ -192,7 +193,7 @@ def main() -> int:
     for e in o.engines:
         b = statistics.median(rates[f"reward:{e}", 0, False])
         print(f"through perception_node ({e:11s}): {b:7.1f} steps/s (median), ratio reward / images {b / a:.2f} "
-              f"(target >= 0.8); per round {ratios(0, False, f'reward:{e}')[1]}")
+              f"(target >= 0.8); per round {per_round(0, False, f'reward:{e}')}")
     import numpy as np
     import torch
 

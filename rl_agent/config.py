@@ -11,7 +11,7 @@ ALGOS = ("ppo", "ddpg", "sac")
 FEATURE_SPACES = ("all", "none", "sens", "sens_no_gr")
 OBS = FEATURE_SPACES + ("latent",)
 CPU_AFFINITIES = ("auto", "none")
-"""How ``kuka-cell train-agent --cells N`` places the learner and the cells it starts (rl_agent.graph_env.pinned)."""
+"""Where training's processes run (``TrainConfig.cpu_affinity``; rl_agent.placement)."""
 LR_SCHEDULES = ("constant", "linear")
 TASK_LAYOUTS = {"pick": ("tower", "row"), "place": ("absolute", "relative"), "reach": ("free",)}
 REWARDS = ("hand-crafted", "state-similarity")

@@ -23,7 +23,6 @@ cell with the VAE checkpoint. The same policy trains in-process (rl_agent.visual
 """
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 import tempfile
@@ -415,6 +414,8 @@ def launch_cells(n: int, env_kwargs: dict, prefix: str = "/cell", vae: str | Non
     :func:`rl_agent.placement.pinned`): the CPU each cell's processes are pinned to."""
     from kuka_cell.graph import param_args
 
+    from .placement import on_cpu
+
     log_dir = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="kuka_cells_"))
     log_dir.mkdir(parents=True, exist_ok=True)
     names, procs = [], []
@@ -425,8 +426,7 @@ def launch_cells(n: int, env_kwargs: dict, prefix: str = "/cell", vae: str | Non
     def start(args, name, cpu=None):
         path = log_dir / f"{name}.log"
         with open(path, "w") as log:  # the child keeps its own descriptor
-            proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=log,
-                                    preexec_fn=None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu})))
+            proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=log, preexec_fn=on_cpu(cpu))
         proc.log_path = path
         procs.append(proc)
 

@@ -21,13 +21,20 @@ import os
 from .config import CPU_AFFINITIES
 
 
-def _cpus() -> list[int]:
-    return sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
-
-
-def _check(mode: str) -> None:
+def _placeable_cpus(mode: str) -> list[int]:
+    """The CPUs that ``mode`` may pin processes to: this process's, when ``auto`` and there are two or
+    more (pinning to the only CPU changes nothing); else none."""
     if mode not in CPU_AFFINITIES:
         raise ValueError(f"cpu affinity must be one of {', '.join(CPU_AFFINITIES)}, got {mode!r}")
+    if mode == "none" or not hasattr(os, "sched_setaffinity"):
+        return []
+    cpus = sorted(os.sched_getaffinity(0))
+    return cpus if len(cpus) >= 2 else []
+
+
+def on_cpu(cpu: int | None):
+    """A ``subprocess.Popen`` ``preexec_fn`` that pins the child to ``cpu`` (None: no preexec_fn)."""
+    return None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu}))
 
 
 @contextlib.contextmanager
@@ -45,20 +52,18 @@ def pinned(n_cells: int, mode: str = "auto", perception: bool = False):
       images-only rate against 0.74 placed by the OS (``bench/perception_speed.py --one-cpu``).
 
     ``none``: the OS places everything."""
-    _check(mode)
-    cpus = _cpus()
-    if mode == "none" or n_cells < 1 or perception or len(cpus) < 2 or not hasattr(os, "sched_setaffinity"):
+    cpus = _placeable_cpus(mode)
+    if not cpus or n_cells < 1 or perception:
         yield None
         return
     if n_cells > 1:
         yield [cpus[i % len(cpus)] for i in range(n_cells)]
         return
-    before = os.sched_getaffinity(0)
     os.sched_setaffinity(0, {cpus[0]})
     try:
         yield [cpus[0]]
     finally:
-        os.sched_setaffinity(0, before)
+        os.sched_setaffinity(0, cpus)
 
 
 class _OnCpu:
@@ -76,8 +81,7 @@ class _OnCpu:
 def worker_factories(factories: list, mode: str = "auto") -> list:
     """``auto``, with two or more CPUs: SubprocVecEnv worker i on CPU i mod n (the learner stays unpinned).
     ``none``, or one CPU: the factories unchanged."""
-    _check(mode)
-    cpus = _cpus()
-    if mode == "none" or len(cpus) < 2 or not hasattr(os, "sched_setaffinity"):
+    cpus = _placeable_cpus(mode)
+    if not cpus:
         return list(factories)
     return [_OnCpu(f, cpus[i % len(cpus)]) for i, f in enumerate(factories)]

@@ -148,6 +148,23 @@ def test_ppo_trains_over_sim_node_processes(tmp_path, cells):
     assert os.sched_getaffinity(0) == before
 
 
+def test_launch_cells_pins_each_cell_to_its_cpu():
+    """launch_cells(cpus=...) pins each cell's process itself, not only by inheriting this process's CPUs."""
+    import os
+
+    from rl_agent.graph_env import launch_cells, stop_cells
+
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        pytest.skip("needs two CPUs")
+    wanted = [cpus[-1], cpus[0]]
+    names, procs = launch_cells(2, KW, prefix=f"/pin{np.random.randint(1e9)}_", cpus=wanted)
+    try:
+        assert [os.sched_getaffinity(p.pid) for p in procs] == [{c} for c in wanted]
+    finally:
+        stop_cells(procs)
+
+
 def test_launched_cells_log_to_files_and_errors_carry_their_tails(tmp_path):
     """launch_cells writes each node's stderr to its own file (no unread pipe); a GraphError gets the tails."""
     from rl_agent.graph_env import GraphError, cell_logs, launch_cells, stop_cells, with_cell_logs
