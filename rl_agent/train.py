@@ -285,7 +285,7 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
             from .graph_env import stop_cells
 
             stop_cells(procs)
-        placement.close()  # the evaluation below runs on every CPU again
+        placement.close()  # what runs after training (the card's evaluation in main) gets every CPU back
     previous = {}
     if (run / "card.json").exists():
         try:
