@@ -19,18 +19,19 @@ import numpy as np
 DESCRIPTION = __doc__.split("\n\n")[0]
 
 
-def scripted_shift(state, limit: float = 0.1) -> np.ndarray:
-    """Move the grasp point (Pick) or the held block (Place) toward the goal, from above."""
+def scripted_shift(state, limit: float = 0.1, limit_yaw: float = 0.5) -> np.ndarray:
+    """Move the grasp point (Pick, turning the fingers to a diagonal first) or the held block (Place) toward the
+    goal, from above: rl_agent.scripted.approach on this step's cell_state. (dx, dy, dz, dyaw)."""
+    from rl_agent.scripted import PLACE_CLEAR, approach
+
     grip = np.array([state.gripper_pose.position.x, state.gripper_pose.position.y, state.gripper_pose.position.z])
-    here = grip
+    goal = np.array([state.goal.x, state.goal.y, state.goal.z])
     if state.task == "place" and state.goal_block >= 0:
         b = state.block_poses[state.goal_block].position
-        here = np.array([b.x, b.y, b.z])
-    goal = np.array([state.goal.x, state.goal.y, state.goal.z])
-    d = goal - here
-    if np.linalg.norm(d[:2]) > 0.005:
-        d[2] = max(d[2], 0.0)
-    return np.clip(d, -limit, limit)
+        d = approach(goal, np.array([b.x, b.y, b.z]), clear=PLACE_CLEAR)
+    else:
+        d = approach(goal, grip, yaw=state.gripper_yaw)
+    return np.clip(d, -np.array([limit] * 3 + [limit_yaw]), [limit] * 3 + [limit_yaw])
 
 
 def main(args=None, prog="kuka-cell demo") -> int:
@@ -56,7 +57,7 @@ def main(args=None, prog="kuka-cell demo") -> int:
 
     from kuka_cell.contract import CELL_STATE, GRIPPER_SHIFT, LATCHED, RELIABLE, RESET_SERVICE
 
-    space, agent_args = "sens", None
+    space, agent_args, cell = "sens", None, []
     if opts.driver == "agent":
         from rl_agent.bundled import BUNDLED, bundled_policy
 
@@ -68,6 +69,10 @@ def main(args=None, prog="kuka-cell demo") -> int:
             return 2
         space, policy = choices[0]
         agent_args = [sys.executable, "-m", "rl_agent.agent_node", "--ros-args", "-p", f"policy:={policy}"]
+        from rl_agent.policy import trained_cell
+
+        trained = trained_cell(policy)  # the sim runs the cell the policy was trained on
+        cell = ["-p", f"grasp_point:={trained['grasp_point']}"] if "grasp_point" in trained else []
     # each node logs to a file (read when it fails): an unread pipe blocks a node once it has logged 64 KiB
     import tempfile
 
@@ -80,7 +85,7 @@ def main(args=None, prog="kuka-cell demo") -> int:
 
     sim = subprocess.Popen([sys.executable, "-m", "kuka_sim.sim_node", "--ros-args", "-p", f"task:={opts.task}",
                             "-p", f"layout:={layout}", "-p", f"tower_height:={opts.tower_height}",
-                            "-p", f"observation_space:={space}", "-p", "auto_reset:=false"],
+                            "-p", f"observation_space:={space}", "-p", "auto_reset:=false", *cell],
                            stdout=subprocess.DEVNULL, stderr=sim_log)
     agent = None
     if agent_args:
@@ -140,8 +145,8 @@ def main(args=None, prog="kuka-cell demo") -> int:
                         print("demo: agent_node exited:\n" + said(agent_log))
                         return 1
                     continue
-                dx, dy, dz = scripted_shift(s)
-                cmd = GripperShift(step=s.step, dx=float(dx), dy=float(dy), dz=float(dz), dyaw=0.0)
+                dx, dy, dz, dyaw = scripted_shift(s)
+                cmd = GripperShift(step=s.step, dx=float(dx), dy=float(dy), dz=float(dz), dyaw=float(dyaw))
                 cmd.header.stamp, cmd.header.frame_id = s.header.stamp, s.header.frame_id
                 answered = s.step
                 pub.publish(cmd)

@@ -58,10 +58,16 @@ def visual_loop(world: str = "kuka", max_steps: int = 20, seed: int = 1, vae: Pa
     if goal not in ("fixed", "random"):
         raise ValueError(f"goal must be fixed or random, got {goal!r}")
     vae = Path(vae or VAE[world])
+    policy = Path(policy or POLICY[world])
     sim = {"world": world, "task": "reach", "layout": "free", "goal": goal, "reach_terminate": False,
            "observation_space": "none", "max_steps": max_steps, "auto_reset": False, "seed": seed,
            "image_size": vae_image_size(vae)}
+    from rl_agent.policy import trained_cell
+
+    trained = trained_cell(policy)  # the cell the policy was trained on (the bundled Kuka latent policy: link)
+    if world == "kuka" and "grasp_point" in trained:
+        sim["grasp_point"] = trained["grasp_point"]
     return [NodeSpec("sim_node", "kuka_sim.sim_node", "sim_node", sim),
             NodeSpec("perception_node", "perception_vae.perception_node", "perception_node",
                      {"checkpoint": str(vae)}),
-            NodeSpec("agent_node", "rl_agent.agent_node", "agent_node", {"policy": str(policy or POLICY[world])})]
+            NodeSpec("agent_node", "rl_agent.agent_node", "agent_node", {"policy": str(policy)})]

@@ -42,12 +42,13 @@ class CellConfig:
     """Observations per episode before it is truncated."""
     relative_radius: float = 0.15
     """Place/relative: radius r of the start half-sphere around the goal, metres."""
-    grasp_point: str = "link"
-    """Kuka: where X_grip is. ``link``: 0.25 m below the last arm link's origin, the point this project used
-    first (and its bundled models were trained with); it lies 2.4 cm off the centre of the fingers, toward
-    the gripper's own +y (world +y at yaw 0), so the fingers reach 2.4 cm further to one side than the
-    grasp point says. ``fingers``: the same height, midway between the two finger tips in x-y, where a
-    grasped block sits (kuka_sim.kuka)."""
+    grasp_point: str = "fingers"
+    """Kuka: where X_grip is. ``fingers`` (the default since session 10): midway between the two finger
+    tips in x-y, at the height below, where a grasped block sits (kuka_sim.kuka). ``link``: 0.25 m below the
+    last arm link's origin, the point this project used first; it lies 2.4 cm off the centre of the fingers,
+    toward the gripper's own +y (world +y at yaw 0), so the fingers reach 2.4 cm further to one side than the
+    grasp point says. A policy's card records the point it was trained with (cards that predate this
+    setting mean ``link``), and its evaluation, demo and agent_node use the same."""
     grasp_tolerance: float = 0.02
     """Pick: the scripted grasp closes when the grasp point is this close to the goal block centre, metres."""
     place_tolerance: float = 0.015

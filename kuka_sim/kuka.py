@@ -12,12 +12,12 @@ unreachable target moves the gripper to the nearest point of the box (and within
 inverse kinematics does its best: the arm ends where its joints allow, and the next
 shift starts from where it really is).
 
-Grasp point X_grip (``grasp_point``): ``link`` (the default, what every bundled model was
-trained with) is 0.25 m below the last arm link's origin. The fingers of
+Grasp point X_grip (``grasp_point``): ``link`` (the first default; the bundled latent
+policy was trained with it) is 0.25 m below the last arm link's origin. The fingers of
 ``kuka_with_gripper2.sdf`` do not hang under that point: their midpoint is 2.4 cm off it,
 along the gripper's own y axis (world +y at the reset yaw), so with ``link`` the fingers
 reach 2.4 cm further toward one side than the grasp point says, and a tower on that side
-(+y at yaw 0) is in their way where one on the other side is not. ``fingers`` puts X_grip
+(+y at yaw 0) is in their way where one on the other side is not. ``fingers`` (the default) puts X_grip
 midway between the finger tips (x-y; same height), where a grasped block sits, and inverse
 kinematics aims the link so that this point reaches the target at the target yaw.
 
@@ -50,13 +50,17 @@ Tasks (section 3.4) and their end conditions:
   ``absolute``: the arm starts with the grasp point at (0.45, 0, 0.55);
   ``relative``: on the upper half-sphere of radius ``relative_radius`` around X_goal
   (elevation at least 30 degrees). Deviation, measured (60 seeds per height, held block's
-  distance to X_goal after reset): on the sphere (within 1 cm) for every start of towers
-  1..3 and 59/60 of 4..5; off it in 5/60 starts for 6, 13/60 for 7, 36/60 for 8 and 53/60
-  for 9, with mean distances 0.149, 0.144, 0.129 and 0.098 m for 6..9 (nearest 0.023 m).
+  distance to X_goal after reset), ``grasp_point=fingers``: on the sphere (within 1 cm) for
+  every start of towers 1..3; off it in 1, 2, 4, 6, 33 and 47 of 60 starts for 4..9, with
+  mean distances 0.151, 0.150, 0.149, 0.147, 0.138 and 0.112 m (nearest 0.049 m, farthest
+  0.177 m); ``link``: 59/60 on it for 4..5, off in 5, 13, 36 and 53 of 60 for 6..9, means
+  0.149, 0.144, 0.129 and 0.098 m (nearest 0.023 m).
   The tall towers' half-sphere lies above z = 0.55 or beyond the arm's reach there (the
   grasp point cannot get within 1 cm of (0.65, 0.15, 0.55), nor above z = 0.6 anywhere
   near the goal region), so those starts are clipped to the workspace and end where
-  inverse kinematics gets: closer to the goal. ``place 4 on 8/9`` start nearer than r.
+  inverse kinematics gets: mostly closer to the goal (with ``fingers``, where the arm
+  cannot keep the gripper pointing down, the tilted fingers may also end up to 2.7 cm
+  farther than r). ``place 4 on 8/9`` start off the sphere, mostly nearer than r.
   Success: the held block comes within ``place_tolerance`` of X_goal; the script opens
   the fingers, releases and retracts; success requires the block to rest on the tower
   (centre within half a block of X_goal) and the tower to stand.

@@ -62,9 +62,10 @@ class TrainConfig:
     Reacher a random start), see kuka_sim's CellConfig."""
     lam: float = 0.0
     """Lambda of eq. 3.8 (block-disturbance penalty)."""
-    grasp_point: str = "link"
-    """Kuka: where the cell puts X_grip, ``link`` or ``fingers`` (midway between the finger tips; see kuka_sim's
-    CellConfig). A policy's card records it, and its evaluation and agent use the same."""
+    grasp_point: str = "fingers"
+    """Kuka: where the cell puts X_grip, ``fingers`` (midway between the finger tips) or ``link`` (the first
+    default; see kuka_sim's CellConfig). A policy's card records it, and its evaluation and agent use the
+    same; a card that predates this setting means ``link``."""
     max_steps: int = 50
     """Observations per episode before truncation."""
     total_steps: int = 200_000
@@ -135,9 +136,7 @@ class TrainConfig:
         kw = {"world": self.world, "task": self.task, "layout": self.resolved_layout, "max_steps": self.max_steps,
               "observation_space": "images" if self.obs == "latent" else self.obs}
         if self.world == "kuka":
-            kw.update(tower_height=self.tower_height, lam=self.lam)
-            if self.grasp_point != "link":  # cards written before this setting existed mean "link"
-                kw["grasp_point"] = self.grasp_point
+            kw.update(tower_height=self.tower_height, lam=self.lam, grasp_point=self.grasp_point)
         if self.task == "reach":
             kw.update(goal=self.goal, reach_distance=self.reach_distance)
             if self.obs == "latent":
@@ -160,7 +159,24 @@ class TrainConfig:
         d = dict(d)
         if "net" in d:
             d["net"] = tuple(int(x) for x in d["net"])
+        if d.get("world", "kuka") == "kuka":
+            d.setdefault("grasp_point", LEGACY_GRASP_POINT)
         return cls(**d)
+
+
+LEGACY_GRASP_POINT = "link"
+"""What a Kuka card or config.json that does not name a grasp point was trained with: ``as_dict`` and
+``env_kwargs`` write ``grasp_point`` since it exists (session 8), so a record without it is older, and older
+runs used the link point (the default until session 10)."""
+
+
+def card_env_kwargs(env_kwargs: dict) -> dict:
+    """A card's ``env_kwargs`` with what it leaves out read as it was meant when it was written: a Kuka cell
+    without ``grasp_point`` is a ``link`` cell (LEGACY_GRASP_POINT), not today's default."""
+    kw = dict(env_kwargs)
+    if kw and kw.get("world", "kuka") == "kuka":
+        kw.setdefault("grasp_point", LEGACY_GRASP_POINT)
+    return kw
 
 
 def field_docs() -> dict[str, str]:

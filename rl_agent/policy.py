@@ -39,6 +39,28 @@ def run_dir(path) -> Path:
     return run.parent if run.name == "checkpoints" else run
 
 
+def read_card(run: Path) -> dict:
+    """The card of a run directory; for a run still training, what its config.json says ({} when neither
+    exists). A card older than a cell setting gets that setting as the cell had it then (``card_env_kwargs``:
+    a Kuka card without ``grasp_point`` is a ``link`` cell)."""
+    from .config import TrainConfig, card_env_kwargs
+
+    card_path = run / "card.json"
+    card = json.loads(card_path.read_text()) if card_path.exists() else {}
+    if not card and (run / "config.json").exists():  # a run still training: its settings only
+        c = TrainConfig.from_dict(json.loads((run / "config.json").read_text()))
+        card = {"algo": c.algo, "config": c.as_dict(), "env_kwargs": c.env_kwargs()}
+    if "env_kwargs" in card:
+        card["env_kwargs"] = card_env_kwargs(card["env_kwargs"])
+    return card
+
+
+def trained_cell(path) -> dict:
+    """The CellConfig fields a policy (run dir, model.zip or checkpoint) was trained on ({} if unknown): what a
+    simulator driven by it must be set to (kuka_cell.graph, kuka_cell.demo)."""
+    return dict(read_card(run_dir(path)).get("env_kwargs", {}))
+
+
 class Policy:
     """Deterministic (by default) actions of an SB3 policy, with its normalisation."""
 
@@ -49,13 +71,7 @@ class Policy:
         if not model_path.exists():
             raise PolicyError(f"no policy at {model_path}")
         self.run = run
-        card_path = run / "card.json"
-        self.card = json.loads(card_path.read_text()) if card_path.exists() else {}
-        if not self.card and (run / "config.json").exists():  # a run still training: its settings only
-            from .config import TrainConfig
-
-            c = TrainConfig.from_dict(json.loads((run / "config.json").read_text()))
-            self.card = {"algo": c.algo, "config": c.as_dict(), "env_kwargs": c.env_kwargs()}
+        self.card = read_card(run)
         algo = self.card.get("algo", "ppo")
         from gymnasium import spaces
 

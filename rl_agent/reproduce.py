@@ -101,7 +101,7 @@ def reproduce_visual(opts) -> int:
             config = TrainConfig(world=world, task="reach", obs="latent", reward=reward, goal="fixed",
                                  vae=str(opts.vaes / f"{world}-{kind}" / "model.pt"), max_steps=VISUAL["max_steps"],
                                  seed=opts.seed, n_envs=opts.n_envs, n_steps=opts.rollout,
-                                 batch_size=min(256, opts.rollout), eval_episodes=0,
+                                 batch_size=min(256, opts.rollout), eval_episodes=0, grasp_point=opts.grasp_point,
                                  total_steps=opts.steps or budget["total_steps"][world])
             run = out / name.replace(", ", "-").replace(" ", "-")
             runs.append(run)
@@ -113,7 +113,7 @@ def reproduce_visual(opts) -> int:
             rows += evaluate_visual(run, VISUAL["worlds"][world], episodes, seed=0, name=name)
     md = markdown(rows, THESIS_TABLE_4_2)
     header = [f"# Table 4.2, budget {opts.budget}" + (" (reduced)" if reduced else ""), "",
-              f"Command: `{_command('table-4.2', opts)}`; {episodes} "
+              f"Command: `{_command('table-4.2', opts, opts.grasp_point)}`; {episodes} "
               f"evaluation episodes per initial distance (evaluation seed 0), {VISUAL['max_steps']} observations per "
               f"episode, one fixed goal (Kuka: grasp point (0.55, 0, 0.3); Reacher: joints (0, 1) rad); wall time "
               f"{time.monotonic() - t0:.0f} s. Initial distance: Kuka blocks, Reacher degrees. Latent distances are "
@@ -149,10 +149,9 @@ def _train_if_needed(name: str, run: Path, config: TrainConfig, opts, table: str
     return None
 
 
-def _command(table: str, opts, grasp_point: str = "link") -> str:
+def _command(table: str, opts, grasp_point: str) -> str:
     """The reproduce command line that made a table (and its policies' cards)."""
-    return (f"kuka-cell reproduce {table} --budget {opts.budget} --seed {opts.seed}"
-            + (f" --grasp-point {grasp_point}" if grasp_point != "link" else ""))
+    return f"kuka-cell reproduce {table} --budget {opts.budget} --seed {opts.seed} --grasp-point {grasp_point}"
 
 
 def _needs_training(run: Path, config: TrainConfig) -> str:
@@ -161,7 +160,7 @@ def _needs_training(run: Path, config: TrainConfig) -> str:
     if not (run / "model.zip").exists() or not card_path.exists():
         return "train"
     card = json.loads(card_path.read_text())
-    try:  # a card written before a setting existed holds that setting's default
+    try:  # a card written before a setting existed holds that setting's default (grasp_point: link, from_dict)
         same = TrainConfig.from_dict(card.get("config") or {}).as_dict() == config.as_dict()
     except (TypeError, ValueError):
         same = False
@@ -183,9 +182,9 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
     parser.add_argument("--steps", type=int, default=None,
                         help="training steps per policy instead of the budget's (marks the table reduced)")
     parser.add_argument("--rollout", type=int, default=512, help="PPO steps per environment per update")
-    parser.add_argument("--grasp-point", choices=GRASP_POINTS, default="link",
-                        help="Chapter 3 tables: the cells' X_grip (kuka_sim's CellConfig; fingers: midway between the "
-                             "finger tips)")
+    parser.add_argument("--grasp-point", choices=GRASP_POINTS, default="fingers",
+                        help="the Kuka cells' X_grip (kuka_sim's CellConfig; fingers: midway between the finger tips, "
+                             "the default; link: the first default, 2.4 cm off them)")
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--vaes", type=Path, default=Path("runs/vae"),
                         help="table-4.2: folder with {kuka,reacher}-{vanilla,action}/model.pt")

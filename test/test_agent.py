@@ -277,17 +277,23 @@ def test_reproduce_writes_the_table_beside_the_thesis_and_says_it_is_reduced(tmp
     assert len((out / "table.csv").read_text().splitlines()) == 1 + 8
     for png in ("curves.png", "strip-pick3-sens.png", "strip-pick3-none.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    # a second call reuses the finished runs (no training), also one whose card predates a setting (grasp_point),
-    # and refuses runs made with other settings
+    # a second call reuses the finished runs (no training), also one whose card predates a setting (cpu_affinity:
+    # its default), and refuses runs made with other settings, such as a card with no grasp_point (a link run)
     card_path = out / "pick3-sens" / "card.json"
     card = json.loads(card_path.read_text())
-    del card["config"]["grasp_point"]
+    assert card["config"]["grasp_point"] == "fingers" and card["env_kwargs"]["grasp_point"] == "fingers"
+    del card["config"]["cpu_affinity"]
     card_path.write_text(json.dumps(card))
     assert main(["table-3.4", "--out", str(out), "--steps", "32", "--rollout", "32", "--episodes", "1", "--n-envs", "1",
                  "--no-progress"]) == 0
     assert "training for" not in capsys.readouterr().out
     assert main(["table-3.4", "--out", str(out), "--steps", "64", "--rollout", "32", "--episodes", "1", "--n-envs", "1",
                  "--no-progress"]) == 2
+    del card["config"]["grasp_point"]
+    card_path.write_text(json.dumps(card))
+    assert main(["table-3.4", "--out", str(out), "--steps", "32", "--rollout", "32", "--episodes", "1", "--n-envs", "1",
+                 "--no-progress"]) == 2
+    assert "trained with other settings" in capsys.readouterr().err
 
 
 def test_subprocess_workers_run_on_their_own_cpus_with_cpu_affinity_auto():

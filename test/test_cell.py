@@ -13,16 +13,22 @@ from kuka_sim import CellConfig, InvalidCommand, make_cell
 from kuka_sim.kuka import BLOCK, WORKSPACE
 
 
-def drive_to(cell, target_fn, steps=30, approach_from_above=True, key="grasp"):
-    """A hand-written controller: move the grasp point (or the held block) to target_fn()."""
+def drive_to(cell, target_fn, steps=30, approach_from_above=True, key="grasp", turn=None):
+    """A hand-written controller: move the grasp point (or the held block) to target_fn(); from above, Pick also
+    turns the fingers to open across a diagonal first (rl_agent.scripted.approach, the scripted baseline's rule;
+    ``turn=False``: it keeps the yaw)."""
+    from rl_agent.scripted import approach
+
     result = cell.last
     for _ in range(steps):
         here = cell.grasp_point() if key == "grasp" else np.array(
             cell.client.getBasePositionAndOrientation(cell.blocks[cell.goal_block])[0])
-        d = target_fn() - here
-        if approach_from_above and np.linalg.norm(d[:2]) > 0.005:
-            d[2] = max(d[2], 0.0)
-        result = cell.step([*np.clip(d, -0.1, 0.1), 0.0])
+        if approach_from_above:
+            turn = key == "grasp" and cell.config.task == "pick" if turn is None else turn
+            d = approach(target_fn(), here, yaw=cell.gripper_pose()[2] if turn else None)
+        else:
+            d = np.append(target_fn() - here, 0.0)
+        result = cell.step(np.clip(d, (-0.1, -0.1, -0.1, -0.5), (0.1, 0.1, 0.1, 0.5)))
         if result.terminated or result.truncated:
             break
     return result
@@ -146,19 +152,21 @@ def test_the_link_grasp_point_is_off_the_fingers_and_the_fingers_one_is_between_
 
 
 def test_pick_succeeds_from_above_with_the_fingers_grasp_point():
-    """Centred fingers open across x at the reset yaw: a tower on the +-y side leaves them room, one on the +-x side
-    is in their way until the gripper turns a quarter turn (the fingers then open across y)."""
+    """Centred fingers open across x at the reset yaw: a tower on the +-x side is in their way there; turned to open
+    across a diagonal (drive_to, rl_agent.scripted.DIAGONAL_YAW) they clear a tower on any side."""
     cell = make_cell(CellConfig(task="pick", tower_height=3, grasp_point="fingers"))
     try:
-        sides = set()
+        sides, straight = set(), []
         for seed in range(10):
+            goal = lambda: cell.block_poses()[0][cell.goal_block]  # noqa: E731
             cell.reset(seed=seed)
             sides |= set(cell.tower_sides)
-            if cell.tower_sides[0] in ("+x", "-x"):
-                cell.step([0.0, 0.0, 0.0, np.pi / 2])
-            goal = lambda: cell.block_poses()[0][cell.goal_block]  # noqa: E731
             assert drive_to(cell, goal).status == "success", f"seed {seed}: {cell.last.reason}"
+            if cell.tower_sides[0] == "+x":  # the same start without the turn fails
+                cell.reset(seed=seed)
+                straight.append(drive_to(cell, goal, turn=False).status)
         assert sides == {"+x", "-x", "+y", "-y"}
+        assert straight and "success" not in straight, straight
     finally:
         cell.close()
 
@@ -182,7 +190,7 @@ def test_pick_failure_when_goal_block_pushed_away():
                 break
         goal = cell.goal_position()
         beside = goal + np.array([-0.15, 0.0, 0.03])  # above grasp tolerance; the fingers open along x, one leads
-        drive_to(cell, lambda: beside)
+        drive_to(cell, lambda: beside, turn=False)
         result = cell.last
         for _ in range(8):
             if result.terminated:
@@ -371,7 +379,7 @@ def test_place_relative_starts_lie_on_the_half_sphere_where_the_arm_reaches_it()
     short = distances(3, range(8))
     assert np.all(np.abs(short - 0.15) < 0.01), short
     tall = distances(9, range(8))
-    assert tall.mean() < 0.13 and np.all(tall <= 0.155), tall
+    assert tall.mean() < 0.13 and np.all(tall <= 0.18), tall  # mostly nearer; tilted fingers up to 2.7 cm farther
 
 
 def test_low_polygon_visual_meshes_change_the_pictures_little_and_the_physics_not_at_all():
