@@ -51,6 +51,33 @@ def test_training_saves_model_normalisation_checkpoints_card_and_tensorboard(tin
     assert card["seed"] == 0 and card["revision"] and card["command"] == "test"
 
 
+def test_a_card_names_its_grasp_point_and_one_without_it_is_a_link_policy(tiny_run, tmp_path):
+    """Since fingers became the default, a card that predates the grasp_point setting must still run on the link
+    cell it was trained on: in evaluation (Policy.env_kwargs), the demos' sim (trained_cell, visual_loop) and resume
+    (TrainConfig.from_dict)."""
+    import shutil
+
+    from kuka_cell.graph import visual_loop
+    from rl_agent.policy import trained_cell
+
+    run, card = tiny_run
+    assert card["env_kwargs"]["grasp_point"] == "fingers" and card["config"]["grasp_point"] == "fingers"
+    assert Policy(run).env_kwargs["grasp_point"] == "fingers"
+    old = tmp_path / "old"
+    shutil.copytree(run, old)
+    for name in ("card.json", "config.json"):
+        d = json.loads((old / name).read_text())
+        for part in (d, d.get("config", {}), d.get("env_kwargs", {})):
+            part.pop("grasp_point", None)
+        (old / name).write_text(json.dumps(d))
+    assert Policy(old).env_kwargs["grasp_point"] == "link" and trained_cell(old / "model.zip")["grasp_point"] == "link"
+    assert TrainConfig.from_dict(json.loads((old / "config.json").read_text())).grasp_point == "link"
+    assert TrainConfig.from_dict({"world": "reacher", "task": "reach", "obs": "none"}).grasp_point == "fingers"  # no Kuka
+    sim = {s.name: s.parameters for s in visual_loop("kuka", policy=old)}["sim_node"]
+    assert sim["grasp_point"] == "link"
+    assert {s.name: s.parameters for s in visual_loop("kuka", policy=run)}["sim_node"]["grasp_point"] == "fingers"
+
+
 def test_policy_matches_sb3_with_vecnormalize(tiny_run):
     """Our numpy normalisation + predict equals SB3's own VecNormalize.normalize_obs + predict."""
     import pickle
