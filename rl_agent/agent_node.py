@@ -12,6 +12,10 @@ realtime mode it publishes at ``rate_hz`` for the latest observation while that 
 With an empty ``policy`` it loads the bundled policy for the task and feature space it
 sees (``rl_agent/models``, each with its card); with ``input:=latent``, the bundled
 visual-loop policy of the world it sees.
+Kuka: before its first command it asks the node that publishes ``cell_state`` for its
+``grasp_point`` parameter (``get_parameters``); a sim whose X_grip is not the one the policy was
+trained with (its card) stops the node with a message saying which to start. A driver with no
+such parameter (a real arm's, a bag) is not checked, after at most ``cell_check_timeout``.
 """
 from __future__ import annotations
 
@@ -55,6 +59,8 @@ SPECS = [
     ParamSpec("deterministic", True, "act with the policy's mean action (false: sample)"),
     ParamSpec("world_frame", "world", "header.frame_id of the published commands"),
     ParamSpec("device", "cpu", "torch device of the policy", choices=("cpu", "cuda", "auto")),
+    ParamSpec("cell_check_timeout", 3.0, "Kuka: how long (s) to wait for the cell_state publisher's get_parameters "
+              "service before acting without knowing its grasp_point", min=0.0, max=3600.0, read_only=True),
     busy_wait_spec("the next observation"),
 ]
 EVENT_NAMES = {EpisodeEvent.EVENT_STARTED: "started", EpisodeEvent.EVENT_SUCCEEDED: "success",
@@ -83,6 +89,7 @@ class AgentNode(Node):
         self.episodes = {"success": 0, "failure": 0, "truncated": 0}
         self._burst = 0
         self._checked = False
+        self._cell_check: dict | None = None  # the grasp_point question to the sim: None (not asked), or its state
         self.pub = self.create_publisher(GripperShift, GRIPPER_SHIFT, RELIABLE)
         self.pub_joint = self.create_publisher(JointShift, JOINT_SHIFT, RELIABLE)
         self.state_stamp: tuple | None = None
@@ -178,6 +185,46 @@ class AgentNode(Node):
             self._checked = True
         return True
 
+    def _cell_checked(self) -> bool:
+        """True once the sim's grasp_point is known to be the policy's, or cannot be known (see the module
+        docstring); False while the question is out. Raises NodeExit on a mismatch."""
+        check = self._cell_check
+        want = self.core.policy.env_kwargs.get("grasp_point")
+        if (check is not None and check["done"]) or self.world != "kuka" or not want:
+            return True
+        from rcl_interfaces.msg import ParameterType
+        from rcl_interfaces.srv import GetParameters
+
+        if check is None:
+            pubs = self.get_publishers_info_by_topic(self.resolve_topic_name(CELL_STATE))
+            if not pubs:
+                return True  # (a message from a publisher already gone: nothing to ask)
+            sim = f"{pubs[0].node_namespace.rstrip('/')}/{pubs[0].node_name}"
+            check = self._cell_check = {"done": False, "sim": sim, "future": None,
+                                        "client": self.create_client(GetParameters, f"{sim}/get_parameters"),
+                                        "deadline": time.monotonic() + self.params["cell_check_timeout"]}
+        client, sim = check["client"], check["sim"]
+        if check["future"] is None:
+            if client.service_is_ready():
+                check["future"] = client.call_async(GetParameters.Request(names=["grasp_point"]))
+            elif time.monotonic() > check["deadline"]:
+                self.get_logger().info(f"{sim} answers no get_parameters: its grasp_point is not checked")
+                check["done"] = True
+            return check["done"]
+        if not check["future"].done():
+            return False
+        values = check["future"].result().values
+        check["done"] = True
+        self.destroy_client(client)
+        got = values[0].string_value if values and values[0].type == ParameterType.PARAMETER_STRING else None
+        if got is None:
+            self.get_logger().info(f"{sim} has no grasp_point parameter: not checked")
+        elif got != want:
+            raise NodeExit(f"the policy was trained on cells with grasp_point={want} and {sim} runs "
+                           f"grasp_point={got} (X_grip elsewhere: other observations); start the sim with "
+                           f"-p grasp_point:={want}")
+        return True
+
     def _act(self) -> None:
         if self.latest is None:
             return
@@ -209,7 +256,7 @@ class AgentNode(Node):
             from .visual import policy_input
 
             data = policy_input(data, self.goal_latent[0], True, self.goal_input)
-        if not self._ensure_policy(space, data.size):
+        if not self._ensure_policy(space, data.size) or not self._cell_checked():
             return
         out = self.pub_joint if self.core.policy.action_size == 2 else self.pub
         if out.get_subscription_count() == 0:

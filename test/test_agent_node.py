@@ -96,6 +96,39 @@ def test_a_policy_that_does_not_fit_the_topic_stops_the_node(ros, tiny_policy):
     assert probe.got == []
 
 
+def test_a_sim_with_another_grasp_point_than_the_policy_stops_the_node_before_any_command(ros, tiny_policy):
+    """The policy (card: fingers) asks the cell_state publisher for its grasp_point; a link sim is refused."""
+    context, executor = ros
+    run, card = tiny_policy
+    assert card["env_kwargs"]["grasp_point"] == "fingers"
+    sim = SimNode(context=context, namespace="/otherpoint", parameter_overrides=[
+        Parameter("tower_height", value=1), Parameter("grasp_point", value="link"),
+        Parameter("publish_images", value="never")])
+    agent = _agent(context, run, namespace="/otherpoint")
+    executor.add_node(sim)
+    executor.add_node(agent)
+    with pytest.raises(NodeExit, match="trained on cells with grasp_point=fingers and /otherpoint/sim_node runs "
+                                       "grasp_point=link"):
+        spin_until(executor, lambda: False, 10.0)
+    assert sim.cell.step_index == 1 and agent.core.sent == 0  # no command went out
+
+
+def test_a_kuka_driver_without_a_grasp_point_parameter_is_driven_unchecked(ros, tiny_policy):
+    """A publisher of cell_state that is not sim_node (a real arm's driver): nothing to compare, the loop runs."""
+    context, executor = ros
+    run, _ = tiny_policy
+    agent = _agent(context, run, namespace="/driver")
+    probe = Probe(context, "/driver")
+    executor.add_node(agent)
+    executor.add_node(probe.node)
+    assert spin_until(executor, lambda: probe.features.get_subscription_count() > 0 and
+                      agent.pub.get_subscription_count() > 0, 10.0)
+    probe.features.publish(probe.Features(step=1, episode_id=1, space="sens", data=[0.0] * 138))
+    probe.state.publish(probe.CellState(step=1, episode_id=1, task="pick", world="kuka", status=0))
+    assert spin_until(executor, lambda: len(probe.got) == 1, 10.0)
+    assert agent._cell_check["done"] and agent._cell_check["sim"] == "/driver/probe"
+
+
 def test_missing_policy_fails_at_start_up(ros, tmp_path):
     context, _ = ros
     with pytest.raises(ValueError, match="no policy at"):
