@@ -171,6 +171,27 @@ def test_pick_succeeds_from_above_with_the_fingers_grasp_point():
         cell.close()
 
 
+def test_fingers_closing_across_a_diagonal_turn_the_block_into_the_tower_and_parallel_to_it_do_not():
+    """Why Pick's block displacement is large for every policy here: the fingers closing on the goal block across a
+    diagonal (the scripted baseline's yaw, the one that clears a tower on any side) turn the cube, whose corners
+    sweep into the tower 4 mm away and topple it; fingers that close along the tower's face (across x, with the
+    tower on +-y) leave it standing. Both grasps succeed."""
+    with make_cell(CellConfig(task="pick", tower_height=3, grasp_point="fingers")) as cell:
+        moved = {"diagonal": [], "parallel": []}
+        for seed in range(12):
+            cell.reset(seed=seed)
+            if cell.tower_sides[0] not in ("+y", "-y"):
+                continue
+            goal = lambda: cell.block_poses()[0][cell.goal_block]  # noqa: E731
+            for kind, turn in (("diagonal", True), ("parallel", False)):
+                cell.reset(seed=seed)
+                result = drive_to(cell, goal, turn=turn)
+                assert result.status == "success", (kind, seed, result.reason)
+                moved[kind].append(result.info["block_displacement"])
+        assert len(moved["parallel"]) >= 3
+        assert max(moved["parallel"]) < 0.01 and min(moved["diagonal"]) > 0.1, moved
+
+
 def test_pick_success_path():
     with make_cell(CellConfig(task="pick", tower_height=3)) as cell:
         cell.reset(seed=1)
