@@ -19,6 +19,10 @@ def main(args=None, prog="kuka-cell collect") -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--shard-size", type=int, default=500, help="triples per shard file")
     p.add_argument("--image-size", type=int, default=128)
+    from kuka_sim.config import GRASP_POINTS, CellConfig
+
+    p.add_argument("--grasp-point", choices=GRASP_POINTS, default=CellConfig.grasp_point,
+                   help="Kuka: the cells' X_grip (kuka_sim's CellConfig; the bundled Kuka VAE's data: link)")
     p.add_argument("--no-progress", action="store_true")
     o = p.parse_args(args)
     if o.episodes < 1 or o.steps < 1 or o.shard_size < 1 or not 0 < o.unit_scale <= 1:
@@ -28,7 +32,7 @@ def main(args=None, prog="kuka-cell collect") -> int:
 
     try:
         index = collect(o.out, o.world, o.episodes, o.steps, o.policy, o.seed, o.shard_size, o.image_size,
-                        o.unit_scale, progress=not o.no_progress)
+                        o.unit_scale, progress=not o.no_progress, grasp_point=o.grasp_point)
     except (FileExistsError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

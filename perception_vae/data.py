@@ -57,8 +57,14 @@ def episode_kwargs(world: str, rng: np.random.Generator, image_size: int) -> dic
 
 def collect(out: Path, world: str = "kuka", episodes: int = 100, steps: int = 20, policy: str = "mix",
             seed: int = 0, shard_size: int = 500, image_size: int = 128, unit_scale: float = 0.5,
-            progress: bool = True) -> dict:
-    """Write ``episodes`` x up to ``steps`` triples as shards into ``out``; returns the index."""
+            progress: bool = True, grasp_point: str | None = None) -> dict:
+    """Write ``episodes`` x up to ``steps`` triples as shards into ``out``; returns the index. ``grasp_point``
+    (Kuka): the cells' X_grip, None for the default (the index records which)."""
+    from kuka_sim.config import GRASP_POINTS, CellConfig
+
+    if grasp_point is not None and grasp_point not in GRASP_POINTS:
+        raise ValueError(f"grasp_point must be one of {GRASP_POINTS}, got {grasp_point!r}")
+    grasp_point = grasp_point or CellConfig.grasp_point
     from kuka_sim.envs import CellEnv
 
     out = Path(out)
@@ -91,7 +97,7 @@ def collect(out: Path, world: str = "kuka", episodes: int = 100, steps: int = 20
     env = None
     try:
         for ep in range(episodes):
-            kw = episode_kwargs(world, rng, image_size)
+            kw = episode_kwargs(world, rng, image_size) | ({"grasp_point": grasp_point} if world == "kuka" else {})
             if env is not None:
                 env.close()
             env = CellEnv(**kw, max_steps=steps + 1)
@@ -119,6 +125,8 @@ def collect(out: Path, world: str = "kuka", episodes: int = 100, steps: int = 20
             bar.close()
     index = {"format": "kuka_cell triples v1", "world": world, "episodes": episodes, "steps": steps, "policy": policy,
              "seed": seed, "image_size": image_size, "unit_scale": unit_scale, "triples": total, "shards": shards}
+    if world == "kuka":
+        index["grasp_point"] = grasp_point
     (out / "index.json").write_text(json.dumps(index, indent=2) + "\n")
     return index
 
