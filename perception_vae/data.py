@@ -44,15 +44,17 @@ def exploration_action(rng: np.random.Generator, n: int, policy: str, unit_scale
     raise ValueError(f"policy must be random, unit or mix, got {policy!r}")
 
 
-def episode_kwargs(world: str, rng: np.random.Generator, image_size: int) -> dict:
+def episode_kwargs(world: str, rng: np.random.Generator, image_size: int, grasp_point: str | None = None) -> dict:
+    """The cell of one collected episode (Kuka: half Reach, half Pick); ``grasp_point`` None: the default."""
     if world == "reacher":
         return {"world": "reacher", "task": "reach", "layout": "free", "observation_space": "images",
                 "image_size": image_size}
+    point = {} if grasp_point is None else {"grasp_point": grasp_point}
     if rng.random() < 0.5:
         return {"world": "kuka", "task": "reach", "layout": "free", "goal": "random",
-                "tower_height": int(rng.integers(1, 5)), "observation_space": "images", "image_size": image_size}
+                "tower_height": int(rng.integers(1, 5)), "observation_space": "images", "image_size": image_size} | point
     return {"world": "kuka", "task": "pick", "layout": "row" if rng.random() < 0.2 else "tower",
-            "tower_height": int(rng.integers(1, 10)), "observation_space": "images", "image_size": image_size}
+            "tower_height": int(rng.integers(1, 10)), "observation_space": "images", "image_size": image_size} | point
 
 
 def collect(out: Path, world: str = "kuka", episodes: int = 100, steps: int = 20, policy: str = "mix",
@@ -97,7 +99,7 @@ def collect(out: Path, world: str = "kuka", episodes: int = 100, steps: int = 20
     env = None
     try:
         for ep in range(episodes):
-            kw = episode_kwargs(world, rng, image_size) | ({"grasp_point": grasp_point} if world == "kuka" else {})
+            kw = episode_kwargs(world, rng, image_size, grasp_point)
             if env is not None:
                 env.close()
             env = CellEnv(**kw, max_steps=steps + 1)

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 
-def trajectories(world: str, episodes: int, steps: int, seed: int, image_size: int):
+def trajectories(world: str, episodes: int, steps: int, seed: int, image_size: int, grasp_point: str | None = None):
     """obs (N,H,W,C) uint8, states (N,k), and per transition: index pairs (M,2) and actions (M,A)."""
     from kuka_sim.envs import CellEnv
 
@@ -36,7 +36,7 @@ def trajectories(world: str, episodes: int, steps: int, seed: int, image_size: i
     rng = np.random.default_rng(seed)
     obs, states, pairs, actions = [], [], [], []
     for _ in range(episodes):
-        kw = episode_kwargs(world, rng, image_size)
+        kw = episode_kwargs(world, rng, image_size, grasp_point)
         env = CellEnv(**kw, max_steps=steps + 1)
         o, _ = env.reset(seed=int(rng.integers(0, 2**62)))
         obs.append(o)
@@ -68,13 +68,14 @@ def state_of(env) -> np.ndarray:
     return np.concatenate([grip, [0.05 * np.cos(yaw), 0.05 * np.sin(yaw)], pos.reshape(-1)])
 
 
-def unit_sequences(world: str, seed: int, image_size: int, repeats: int = 5, scale: float = 0.5):
+def unit_sequences(world: str, seed: int, image_size: int, repeats: int = 5, scale: float = 0.5,
+                   grasp_point: str | None = None):
     """Observations: the start state, then for each signed unit action its ``repeats`` successive steps."""
     from kuka_sim.envs import CellEnv
 
     from .data import episode_kwargs, unit_actions
 
-    kw = episode_kwargs(world, np.random.default_rng(seed), image_size)
+    kw = episode_kwargs(world, np.random.default_rng(seed), image_size, grasp_point)
     env = CellEnv(**kw, max_steps=repeats + 2)
     o, _ = env.reset(seed=seed)
     out, labels = [o], [-1]
@@ -118,6 +119,10 @@ def main(args=None, prog="kuka-cell eval-vae") -> int:
     p.add_argument("--episodes", type=int, default=20, help="held-out episodes")
     p.add_argument("--steps", type=int, default=20)
     p.add_argument("--seed", type=int, default=12345, help="held-out seed (use one collect never used)")
+    from kuka_sim.config import GRASP_POINTS, CellConfig
+
+    p.add_argument("--grasp-point", choices=GRASP_POINTS, default=CellConfig.grasp_point,
+                   help="Kuka: the held-out cells' X_grip (as the VAE's data was collected; the bundled one: link)")
     o = p.parse_args(args)
     from .model import CheckpointError, load_checkpoint
 
@@ -134,8 +139,8 @@ def main(args=None, prog="kuka-cell eval-vae") -> int:
         world = "kuka" if c.in_channels == 6 else "reacher"
         key = (world, c.image_size)
         if key not in data_cache:
-            data_cache[key] = (trajectories(world, o.episodes, o.steps, o.seed, c.image_size),
-                               unit_sequences(world, o.seed, c.image_size))
+            data_cache[key] = (trajectories(world, o.episodes, o.steps, o.seed, c.image_size, o.grasp_point),
+                               unit_sequences(world, o.seed, c.image_size, grasp_point=o.grasp_point))
         (obs, states, pairs, actions), (seq_obs, seq_labels) = data_cache[key]
         from .metrics import all_metrics
 
