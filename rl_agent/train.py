@@ -353,7 +353,8 @@ def write_card(run: Path, card: dict) -> None:
     (run / "card.md").write_text("\n".join(lines) + "\n")
 
 
-def add_config_args(parser: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> None:
+def add_config_args(parser: argparse.ArgumentParser, skip: tuple[str, ...] = (), suppress: bool = False) -> None:
+    """One --flag per TrainConfig field, defaulting to the field's default (``suppress``: absent unless given)."""
     docs = field_docs()
     defaults = TrainConfig()
     for name, doc in docs.items():
@@ -361,13 +362,24 @@ def add_config_args(parser: argparse.ArgumentParser, skip: tuple[str, ...] = ())
             continue
         value = getattr(defaults, name)
         flag = "--" + name.replace("_", "-")
+        default = argparse.SUPPRESS if suppress else value
         if isinstance(value, bool):
-            parser.add_argument(flag, type=lambda s: s.lower() in ("1", "true", "yes"), default=value, metavar="BOOL",
+            parser.add_argument(flag, type=lambda s: s.lower() in ("1", "true", "yes"), default=default, metavar="BOOL",
                                 help=f"{doc} (default {value})")
         elif isinstance(value, tuple):
-            parser.add_argument(flag, type=int, nargs="+", default=list(value), help=f"{doc} (default {list(value)})")
+            parser.add_argument(flag, type=int, nargs="+", default=argparse.SUPPRESS if suppress else list(value),
+                                help=f"{doc} (default {list(value)})")
         else:
-            parser.add_argument(flag, type=type(value), default=value, help=f"{doc} (default {value!r})")
+            parser.add_argument(flag, type=type(value), default=default, help=f"{doc} (default {value!r})")
+
+
+def given_config_fields(argv: list[str]) -> set[str]:
+    """The TrainConfig fields named on the command line ``argv``, whatever their value (a value that happens to
+    equal the default counts as given)."""
+    probe = argparse.ArgumentParser(add_help=False)
+    add_config_args(probe, suppress=True)
+    known, _ = probe.parse_known_args(argv)
+    return set(vars(known))
 
 
 def config_from_args(opts, names) -> TrainConfig:
@@ -399,8 +411,15 @@ def main(args=None, prog="kuka-cell train-agent") -> int:
                 print(f"error: cannot resume: {cfg_path} not found", file=sys.stderr)
                 return 2
             c = TrainConfig.from_dict(json.loads(cfg_path.read_text()))
-            # only the budget may change on resume
-            c = c.replace(total_steps=opts.total_steps if opts.total_steps != TrainConfig().total_steps else c.total_steps)
+            # only the budget may change on resume: --total-steps if given (even when it equals the default)
+            given = given_config_fields(sys.argv[1:] if args is None else list(args))
+            other = sorted(given - {"total_steps"})
+            if other:
+                print(f"error: a resumed run keeps its settings ({cfg_path}); only --total-steps may change, got "
+                      + ", ".join("--" + n.replace("_", "-") for n in other), file=sys.stderr)
+                return 2
+            if "total_steps" in given:
+                c = c.replace(total_steps=opts.total_steps)
             run = opts.out or (opts.resume if opts.resume.is_dir() else opts.resume.parent.parent)
         else:
             c = config_from_args(opts, field_docs())

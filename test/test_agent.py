@@ -113,6 +113,39 @@ def test_resume_continues_from_the_newest_checkpoint(tiny_run, tmp_path):
     assert (copy / "checkpoints" / "ckpt_96_steps.zip").exists()
 
 
+def test_resume_takes_a_total_steps_that_equals_the_default_and_refuses_other_settings(tiny_run, tmp_path, capsys,
+                                                                                          monkeypatch):
+    """--resume RUN --total-steps 200000 (TrainConfig's default) once resumed a 100k run to 100k: a flag counted as
+    given only when its value differed from the default."""
+    import shutil
+
+    from rl_agent.train import given_config_fields, main
+
+    assert TrainConfig().total_steps == 200_000
+    assert given_config_fields(["--resume", "r", "--total-steps", "200000", "--no-progress"]) == {"total_steps"}
+    assert given_config_fields(["--out", "o", "--seed", "3", "--net", "8", "8", "--cells", "2"]) == {"seed", "net"}
+    assert given_config_fields(["--resume", "r"]) == set()
+    run, _ = tiny_run
+    copy = tmp_path / "resumed"
+    shutil.copytree(run, copy)
+    assert main(["--resume", str(copy), "--total-steps", "96", "--seed", "5", "--no-progress"]) == 2
+    assert "only --total-steps may change, got --seed" in capsys.readouterr().err
+    assert json.loads((copy / "card.json").read_text())["env_steps"] == 64  # nothing was trained
+    import rl_agent.train as train_module
+
+    asked = {}
+
+    def fake_train(c, run, **kw):  # what main hands to train (200k steps would take minutes)
+        asked["config"], asked["resume"] = c, kw["resume"]
+        return {"interrupted": True, "env_steps": 64, "train_seconds": 0.0}
+
+    monkeypatch.setattr(train_module, "train", fake_train)
+    assert main(["--resume", str(copy), "--total-steps", "200000", "--no-progress"]) == 0
+    assert asked["config"].total_steps == 200_000 and asked["resume"] == copy
+    assert asked["config"].replace(total_steps=64) == TrainConfig.from_dict(
+        json.loads((copy / "config.json").read_text())).replace(total_steps=64)  # the run's own settings
+
+
 def _scalars(run: Path, tag: str) -> list[tuple[int, float]]:
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
