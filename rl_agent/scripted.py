@@ -16,15 +16,16 @@ from kuka_sim.envs import DEFAULT_SCALE
 DIAGONAL_YAW = 3 * np.pi / 4
 """The gripper yaw a scripted Pick turns to first (``gripper_yaw`` is pi at reset). With the grasp point between
 the fingers (``grasp_point=fingers``) the fingers straddle the goal block, and if they open across x or y one of
-them comes down on a tower beside it; across a diagonal they clear a tower on any of the four sides (measured on
-16 seeds at tower heights 2 and 3: 16/16 turned, 5/16 and 7/16 at the reset yaw, 0/8 with the tower on +x)."""
+them comes down on a tower beside it; across a diagonal they clear a tower on any of the four sides (a one-off
+probe, 16 seeds at tower heights 2 and 3: 16/16 turned, 5/16 and 7/16 at the reset yaw, 0/8 with the tower on +x;
+test_cell asserts the turned and the +x cases)."""
 
 
 PLACE_CLEAR = 0.15
 """Place: the height above the goal (metres, three blocks) down to which the held block may descend before it is
 within 5 mm of the goal in x-y. Near the top of the workspace the arm cannot keep the gripper pointing straight
 down, and the tilted fingers (where ``grasp_point=fingers`` measures) stay 2.5-3.5 cm off the point inverse
-kinematics aims at, so a rule that waits for x-y alignment up there waits forever. Measured over 12 seeds each
+kinematics aims at, so a rule that waits for x-y alignment up there waits forever. A one-off probe, 12 seeds each
 (Place, towers of 2/4/8, absolute and relative starts): fingers 12/12/10 and 12/12/10 with 0.15, against 10/10/10
 and 12/12/10 waiting at any height; link 12/12/12 and 12/12/6 either way."""
 
