@@ -51,10 +51,11 @@ Tasks (section 3.4) and their end conditions:
   ``relative``: on the upper half-sphere of radius ``relative_radius`` around X_goal
   (elevation at least 30 degrees). Deviation, measured (a one-off probe, 60 seeds per
   height, held block's distance to X_goal after reset; test_cell asserts its bounds),
-  ``grasp_point=fingers``: on the sphere (within 1 cm) for every start of towers 1..3; off
-  it in 1, 2, 4, 6, 33 and 47 of 60 starts for 4..9, with mean distances 0.151, 0.150,
-  0.149, 0.147, 0.138 and 0.112 m (nearest 0.049 m, farthest 0.177 m); ``link``: 59/60 on it for 4..5, off in 5, 13, 36 and 53 of 60 for 6..9, means
-  0.149, 0.144, 0.129 and 0.098 m (nearest 0.023 m).
+  ``grasp_point=fingers``: on the sphere (within 1 cm) for every start of towers 1..3;
+  off it in 1, 2, 4, 6, 33 and 47 of 60 starts for 4..9, with mean distances 0.151,
+  0.150, 0.149, 0.147, 0.138 and 0.112 m (nearest 0.049 m, farthest 0.177 m); ``link``:
+  59/60 on it for 4..5, off in 5, 13, 36 and 53 of 60 for 6..9, means 0.149, 0.144,
+  0.129 and 0.098 m (nearest 0.023 m).
   The tall towers' half-sphere lies above z = 0.55 or beyond the arm's reach there (the
   grasp point cannot get within 1 cm of (0.65, 0.15, 0.55), nor above z = 0.6 anywhere
   near the goal region), so those starts are clipped to the workspace and end where
