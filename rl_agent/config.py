@@ -165,9 +165,9 @@ class TrainConfig:
 
 
 LEGACY_GRASP_POINT = "link"
-"""What a Kuka card or config.json that does not name a grasp point was trained with: ``as_dict`` and
-``env_kwargs`` write ``grasp_point`` since it exists (session 8), so a record without it is older, and older
-runs used the link point (the default until session 10)."""
+"""What a Kuka card or config.json that does not name a grasp point was trained with: the link point, the
+default until session 10. (``as_dict`` has written ``grasp_point`` since the setting exists, session 8;
+``env_kwargs`` wrote it only for ``fingers`` until session 10 and always since.)"""
 
 
 def card_env_kwargs(env_kwargs: dict) -> dict:
