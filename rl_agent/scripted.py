@@ -2,8 +2,8 @@
 
 Pick: turn the fingers to open across a diagonal (DIAGONAL_YAW) and move the grasp point
 toward X_goal, staying at or above the current height until it is within 5 mm over the goal
-in x-y and turned. Place: the same with the held block, free to descend to PLACE_CLEAR over
-the goal. It knows nothing about the tower, so it is the reference a learned policy
+in x-y and turned. Place: the same, without the turn (the held block sits at the grasp
+point), free to descend to PLACE_CLEAR over the goal. It knows nothing about the tower, so it is the reference a learned policy
 is compared with, and the known answer of the evaluation tests. ``approach`` is the rule;
 ``kuka-cell demo-features --driver scripted`` drives sim_node with the same one.
 """
