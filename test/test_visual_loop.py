@@ -50,8 +50,10 @@ def test_three_processes_close_the_visual_loop_in_any_order(demo_run):
     assert "episodes ended at the goal (state space)" in r.stdout, said
     assert "latent distance" in r.stdout and "reward" in r.stdout, said  # the live lines
     results = json.loads((out / "results.json").read_text())
-    assert len(results["episodes"]) == 2 and all(e["steps"] == 4 for e in results["episodes"]), (results, said)
-    assert all(e["final_latent_distance"] is not None for e in results["episodes"]), (results, said)
+    # on failure, the episodes and the demo's own lines (pytest cuts a long message from its start)
+    shown = (json.dumps(results["episodes"]), "\n".join(line for line in said.splitlines() if "[INFO]" not in line))
+    assert len(results["episodes"]) == 2 and all(e["steps"] == 4 for e in results["episodes"]), shown
+    assert all(e["final_latent_distance"] is not None for e in results["episodes"]), shown
     assert (out / "strip.png").stat().st_size > 1000
     from rosbags.rosbag2 import Reader
 
