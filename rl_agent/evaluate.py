@@ -266,19 +266,13 @@ def write_csv(path: Path, results: list[dict]) -> None:
 
 def _run_config(path: Path) -> dict:
     """The training settings of a policy path (a run dir, its model.zip or a checkpoint zip): the card's, or, for
-    a run still training, its config.json ({} when neither exists)."""
-    from .policy import run_dir
+    a run still training, its config.json ({} when neither exists or cannot be read)."""
+    from .policy import read_card, run_dir
 
-    run = run_dir(path)
-    for name, key in (("card.json", "config"), ("config.json", None)):
-        f = run / name
-        if f.exists():
-            try:
-                d = json.loads(f.read_text())
-            except ValueError:
-                return {}
-            return d.get(key, {}) if key else d
-    return {}
+    try:
+        return read_card(run_dir(path)).get("config", {})
+    except (ValueError, TypeError):  # a damaged or foreign card: nothing known of its settings
+        return {}
 
 
 def _latent_policies(paths) -> bool:
