@@ -62,11 +62,10 @@ def collect(out: Path, world: str = "kuka", episodes: int = 100, steps: int = 20
             progress: bool = True, grasp_point: str | None = None) -> dict:
     """Write ``episodes`` x up to ``steps`` triples as shards into ``out``; returns the index. ``grasp_point``
     (Kuka): the cells' X_grip, None for the default (the index records which)."""
-    from kuka_sim.config import GRASP_POINTS, CellConfig
+    from kuka_sim.config import CellConfig
 
-    if grasp_point is not None and grasp_point not in GRASP_POINTS:
-        raise ValueError(f"grasp_point must be one of {GRASP_POINTS}, got {grasp_point!r}")
-    grasp_point = grasp_point or CellConfig.grasp_point
+    # the cell's own check (before anything is written) and its default
+    grasp_point = CellConfig(**({} if grasp_point is None else {"grasp_point": grasp_point})).grasp_point
     from kuka_sim.envs import CellEnv
 
     out = Path(out)
