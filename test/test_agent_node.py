@@ -51,22 +51,27 @@ class Probe:
         self.node.create_subscription(GripperShift, "gripper_shift", self.got.append, RELIABLE)
         self.Features, self.CellState = Features, CellState
 
-    def send(self, step, data, space="sens"):
+    def send(self, step, data, space="sens", world=""):
         self.features.publish(self.Features(step=step, episode_id=1, space=space, data=list(map(float, data))))
-        self.state.publish(self.CellState(step=step, episode_id=1, task="pick", status=0))
+        self.state.publish(self.CellState(step=step, episode_id=1, task="pick", world=world, status=0))
 
 
-def test_bad_observations_are_held_counted_and_never_published(ros, tiny_policy):
+def _agent_and_probe(ros, run, namespace):
+    """An agent_node and a Probe in a namespace of their own (relative names resolve under it, nothing of other
+    tests leaks in), connected both ways."""
     context, executor = ros
-    run, _ = tiny_policy
-    # a namespace of its own: relative names resolve under it, and nothing of other tests leaks in
-    agent = _agent(context, run, namespace="/held")
-    probe = Probe(context, "/held")
+    agent, probe = _agent(context, run, namespace=namespace), Probe(context, namespace)
     executor.add_node(agent)
     executor.add_node(probe.node)
     assert spin_until(executor, lambda: probe.features.get_subscription_count() > 0 and
                       probe.node.count_subscribers("gripper_shift") >= 1 and
                       agent.pub.get_subscription_count() > 0, 10.0)
+    return agent, probe
+
+
+def test_bad_observations_are_held_counted_and_never_published(ros, tiny_policy):
+    _, executor = ros
+    agent, probe = _agent_and_probe(ros, tiny_policy[0], "/held")
     probe.send(1, np.zeros(138))
     assert spin_until(executor, lambda: len(probe.got) == 1, 10.0)
     assert probe.got[0].step == 1 and abs(probe.got[0].dx) <= 0.1
@@ -83,13 +88,8 @@ def test_bad_observations_are_held_counted_and_never_published(ros, tiny_policy)
 
 
 def test_a_policy_that_does_not_fit_the_topic_stops_the_node(ros, tiny_policy):
-    context, executor = ros
-    run, _ = tiny_policy
-    agent = _agent(context, run, namespace="/misfit")
-    probe = Probe(context, "/misfit")
-    executor.add_node(agent)
-    executor.add_node(probe.node)
-    assert spin_until(executor, lambda: probe.features.get_subscription_count() > 0, 10.0)
+    _, executor = ros
+    agent, probe = _agent_and_probe(ros, tiny_policy[0], "/misfit")
     probe.send(1, np.zeros(10), space="none")
     with pytest.raises(NodeExit, match="trained on 'sens' features but the topic carries 'none'"):
         spin_until(executor, lambda: False, 5.0)
@@ -115,16 +115,9 @@ def test_a_sim_with_another_grasp_point_than_the_policy_stops_the_node_before_an
 
 def test_a_kuka_driver_without_a_grasp_point_parameter_is_driven_unchecked(ros, tiny_policy):
     """A publisher of cell_state that is not sim_node (a real arm's driver): nothing to compare, the loop runs."""
-    context, executor = ros
-    run, _ = tiny_policy
-    agent = _agent(context, run, namespace="/driver")
-    probe = Probe(context, "/driver")
-    executor.add_node(agent)
-    executor.add_node(probe.node)
-    assert spin_until(executor, lambda: probe.features.get_subscription_count() > 0 and
-                      agent.pub.get_subscription_count() > 0, 10.0)
-    probe.features.publish(probe.Features(step=1, episode_id=1, space="sens", data=[0.0] * 138))
-    probe.state.publish(probe.CellState(step=1, episode_id=1, task="pick", world="kuka", status=0))
+    _, executor = ros
+    agent, probe = _agent_and_probe(ros, tiny_policy[0], "/driver")
+    probe.send(1, np.zeros(138), world="kuka")
     assert spin_until(executor, lambda: len(probe.got) == 1, 10.0)
     assert agent._cell_check["done"] and agent._cell_check["sim"] == "/driver/probe"
 
