@@ -69,10 +69,10 @@ def main(args=None, prog="kuka-cell demo") -> int:
             return 2
         space, policy = choices[0]
         agent_args = [sys.executable, "-m", "rl_agent.agent_node", "--ros-args", "-p", f"policy:={policy}"]
-        from rl_agent.policy import trained_cell
+        from kuka_cell.graph import param_args
+        from rl_agent.policy import sim_parameters
 
-        trained = trained_cell(policy)  # the sim runs the cell the policy was trained on
-        cell = ["-p", f"grasp_point:={trained['grasp_point']}"] if "grasp_point" in trained else []
+        cell = param_args(sim_parameters(policy))  # the sim runs the cell the policy was trained on
     # each node logs to a file (read when it fails): an unread pipe blocks a node once it has logged 64 KiB
     import tempfile
 

@@ -62,11 +62,9 @@ def visual_loop(world: str = "kuka", max_steps: int = 20, seed: int = 1, vae: Pa
     sim = {"world": world, "task": "reach", "layout": "free", "goal": goal, "reach_terminate": False,
            "observation_space": "none", "max_steps": max_steps, "auto_reset": False, "seed": seed,
            "image_size": vae_image_size(vae)}
-    from rl_agent.policy import trained_cell
+    from rl_agent.policy import sim_parameters
 
-    trained = trained_cell(policy)  # the cell the policy was trained on (the bundled Kuka latent policy: link)
-    if world == "kuka" and "grasp_point" in trained:
-        sim["grasp_point"] = trained["grasp_point"]
+    sim.update(sim_parameters(policy))  # the cell the policy was trained on (the bundled Kuka latent policy: link)
     return [NodeSpec("sim_node", "kuka_sim.sim_node", "sim_node", sim),
             NodeSpec("perception_node", "perception_vae.perception_node", "perception_node",
                      {"checkpoint": str(vae)}),

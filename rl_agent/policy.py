@@ -61,6 +61,13 @@ def trained_cell(path) -> dict:
     return dict(read_card(run_dir(path)).get("env_kwargs", {}))
 
 
+def sim_parameters(path) -> dict:
+    """The sim_node parameters a policy needs beyond its task and features: the grasp point it was trained with
+    (Kuka; {} when its card does not say, e.g. Reacher)."""
+    kw = trained_cell(path)
+    return {"grasp_point": kw["grasp_point"]} if "grasp_point" in kw else {}
+
+
 class Policy:
     """Deterministic (by default) actions of an SB3 policy, with its normalisation."""
 
