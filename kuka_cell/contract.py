@@ -15,6 +15,12 @@ depth 1, so a subscriber that joins late (an agent started after the simulator) 
 COMMANDS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
 """What a cell's command *subscriptions* use: reliable, KEEP_ALL, so bursts are queued, never overwritten
 (publishers keep the reliable depth-10 profile; the two are compatible)."""
+LATCHED_QUEUE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""What a *subscriber* of a latched topic uses when it must see every step, not only the latest (a client
+that trains or watches in lockstep): transient-local, so the sample published before this reader was
+matched on the writer's side still comes (a volatile reader loses it, and with it a whole episode's
+rewards: seen in ``kuka-cell demo``), and a queue of 10 (a terminal step and the next reset's step 1)."""
 EVENTS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 """``episode_events``: reliable, transient-local, depth 10."""
 SENSOR = qos_profile_sensor_data

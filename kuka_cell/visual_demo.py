@@ -78,6 +78,22 @@ def write_strip(frames: list[dict], goal: dict, cameras: tuple[str, ...], out: P
     return out
 
 
+def watch(node, states: list, rewards: dict) -> None:
+    """Subscribe ``node`` to ``cell_state`` (appended to ``states``) and ``reward`` (into ``rewards`` by stamp).
+
+    Both with transient-local readers and a queue (``contract.LATCHED_QUEUE``): a volatile reader loses what
+    perception published before its writer had matched the reader, which was a whole first episode of rewards
+    (1 demo in 40, before this)."""
+    from kuka_cell_msgs.msg import CellState, Reward
+
+    from kuka_cell import contract
+
+    node.create_subscription(CellState, contract.CELL_STATE, states.append, contract.LATCHED_QUEUE)
+    node.create_subscription(Reward, contract.REWARD,
+                             lambda m: rewards.__setitem__((m.header.stamp.sec, m.header.stamp.nanosec), m),
+                             contract.LATCHED_QUEUE)
+
+
 DRAIN_S = 0.5
 """Seconds the demo keeps taking messages for the bag after the last episode, before it stops the processes."""
 
@@ -125,7 +141,7 @@ def main(args=None, prog="kuka-cell demo") -> int:
     logs.mkdir(exist_ok=True)
 
     import rclpy
-    from kuka_cell_msgs.msg import CellState, Reward
+    from kuka_cell_msgs.msg import CellState
     from kuka_cell_msgs.srv import ResetCell
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
@@ -143,13 +159,10 @@ def main(args=None, prog="kuka-cell demo") -> int:
     executor.add_node(node)
     recorder = rec_node = None
     states: list = []
-    rewards: dict[tuple, Reward] = {}
+    rewards: dict[tuple, object] = {}  # Reward messages by stamp
     images: dict[tuple, dict] = {}
     goal: dict = {}
-    node.create_subscription(CellState, contract.CELL_STATE, states.append, contract.LATCHED)
-    node.create_subscription(Reward, contract.REWARD,
-                             lambda m: rewards.__setitem__((m.header.stamp.sec, m.header.stamp.nanosec), m),
-                             contract.RELIABLE)
+    watch(node, states, rewards)
     record_images = {"on": True}
 
     def on_image(cam, msg, is_goal):
@@ -199,6 +212,13 @@ def main(args=None, prog="kuka-cell demo") -> int:
         command_topic = contract.GRIPPER_SHIFT if opts.world == "kuka" else contract.JOINT_SHIFT
         spin(lambda: node.count_publishers(contract.LATENT) > 0 and node.count_publishers(command_topic) > 0,
              120.0, "perception_node and agent_node")
+        # A publisher counted here is matched on this reader's side; perception's writer may not know this reader
+        # yet. Its latched reward of the sim's first observation (encoded once the goal came) arriving proves it does.
+        try:
+            spin(lambda: len(rewards) > 0, 30.0, "perception_node's first reward")
+        except TimeoutError:
+            print("demo: warning: no reward from perception_node after 30 s; the first episode may lack rewards",
+                  file=sys.stderr)
         if recorder is not None:  # every topic subscribed (and matched) before the first episode: a complete bag
             spin(lambda: len([c for c in recorder.connections.values() if c is not None]) == len(topics)
                  and all(sub.get_publisher_count() > 0 for sub in recorder._subs), 60.0, "the bag recorder")

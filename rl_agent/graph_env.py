@@ -50,14 +50,12 @@ class CellClient:
     def __init__(self, node, namespace: str, latent: bool = False, world: str = "kuka"):
         from kuka_cell_msgs.msg import CellState, Features, GripperShift, JointShift, LatentState, Reward
         from kuka_cell_msgs.srv import ResetCell
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
         from kuka_cell import contract
 
         ns = namespace.rstrip("/")
         self.namespace = ns or "/"
-        # transient-local like the contract's writers, with room for a terminal step and the next reset's step 1
-        obs_qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        obs_qos = contract.LATCHED_QUEUE  # transient-local like the contract's writers, a queue of 10
         self.features: dict[tuple[int, int], np.ndarray] = {}
         self.states: dict[tuple[int, int], object] = {}
         self.latent, self.world = latent, world

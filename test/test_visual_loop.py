@@ -51,7 +51,9 @@ def test_three_processes_close_the_visual_loop_in_any_order(demo_run):
     assert "latent distance" in r.stdout and "reward" in r.stdout, said  # the live lines
     results = json.loads((out / "results.json").read_text())
     # on failure, the episodes and the demo's own lines (pytest cuts a long message from its start)
-    shown = (json.dumps(results["episodes"]), "\n".join(line for line in said.splitlines() if "[INFO]" not in line))
+    logs = {p.name: p.read_text(errors="replace")[-1500:] for p in sorted((out / "logs").glob("*.log"))}
+    shown = (json.dumps(results["episodes"]), "\n".join(line for line in said.splitlines() if "[INFO]" not in line),
+             logs)
     assert len(results["episodes"]) == 2 and all(e["steps"] == 4 for e in results["episodes"]), shown
     assert all(e["final_latent_distance"] is not None for e in results["episodes"]), shown
     assert (out / "strip.png").stat().st_size > 1000
@@ -64,6 +66,34 @@ def test_three_processes_close_the_visual_loop_in_any_order(demo_run):
             counts[conn.topic.rsplit("/", 1)[-1]] = counts.get(conn.topic.rsplit("/", 1)[-1], 0) + 1
     assert {"latent", "reward", "cell_state", "joint_shift", "image_raw"} <= topics, topics
     assert counts["joint_shift"] >= 8 and counts["reward"] >= 8, (counts, said)  # 2 episodes x 4 commands
+
+
+def test_the_demo_gets_rewards_published_before_it_was_matched(ros):
+    """The demo's watcher (kuka_cell.visual_demo.watch) takes a latched reward and cell_state published before
+    it subscribed: a volatile reader loses them, and lost a whole first episode of rewards in 1 demo of 40."""
+    from conftest import spin_until
+    from kuka_cell_msgs.msg import CellState, Reward
+    from rclpy.node import Node
+
+    from kuka_cell import contract
+    from kuka_cell.visual_demo import watch
+
+    context, executor = ros
+    ns = f"/vw{os.getpid()}"
+    perception = Node("perception_like", context=context, namespace=ns)
+    pub_reward = perception.create_publisher(Reward, contract.REWARD, contract.LATCHED)
+    pub_state = perception.create_publisher(CellState, contract.CELL_STATE, contract.LATCHED)
+    reward, state = Reward(distance=0.5), CellState(step=5)
+    reward.header.stamp.sec = state.header.stamp.sec = 7
+    pub_reward.publish(reward)
+    pub_state.publish(state)
+    demo = Node("demo_like", context=context, namespace=ns)
+    for n in (perception, demo):
+        executor.add_node(n)
+    states, rewards = [], {}
+    watch(demo, states, rewards)
+    assert spin_until(executor, lambda: (7, 0) in rewards and states, timeout=10.0), (rewards, states)
+    assert rewards[(7, 0)].distance == 0.5 and states[0].step == 5
 
 
 def test_a_process_that_dies_stops_the_others_and_is_named(tiny_models, tmp_path):
