@@ -17,6 +17,7 @@ times the same work in this process: ``cell.step``, ``cell.features()``, ``cell.
 for ``reward``, one encode with the same checkpoint.
 
     .venv/bin/python bench/lockstep_trace.py [--mode features|images|reward] [--steps 300] [--busy-wait-us 0]
+        [--pin none|same|separate]
 """
 from __future__ import annotations
 
@@ -86,16 +87,32 @@ def child(which: str, trace: str, ros_args: list[str]) -> int:
     return module.main(ros_args)
 
 
-def start(which: str, ns: str, params: dict, trace: Path) -> subprocess.Popen:
+def start(which: str, ns: str, params: dict, trace: Path, cpu: int | None = None) -> subprocess.Popen:
     from kuka_cell.graph import param_args
+    from rl_agent.placement import on_cpu
 
     args = [sys.executable, __file__, "--child", which, "--trace", str(trace), "--", "--ros-args",
             "-r", f"__ns:={ns}"] + param_args(params)
-    return subprocess.Popen(args, stdout=subprocess.DEVNULL, cwd=ROOT)
+    return subprocess.Popen(args, stdout=subprocess.DEVNULL, cwd=ROOT, preexec_fn=on_cpu(cpu))
 
 
-def drive(mode: str, steps: int, busy_wait_us: int, tmp: Path) -> tuple[list, dict, dict]:
+def placement(pin: str) -> dict:
+    """CPU of each process for ``--pin``: none (the OS places them), same (all on the first CPU), separate
+    (sim_node on the first CPU; the client and perception_node on the second)."""
+    import os
+
+    cpus = sorted(os.sched_getaffinity(0))
+    if pin == "none" or len(cpus) < 2 and pin == "separate":
+        return {"sim": None, "perception": None, "client": None}
+    if pin == "same":
+        return {"sim": cpus[0], "perception": cpus[0], "client": cpus[0]}
+    return {"sim": cpus[0], "perception": cpus[1], "client": cpus[1]}
+
+
+def drive(mode: str, steps: int, busy_wait_us: int, tmp: Path, pin: str = "none") -> tuple[list, dict, dict]:
     """Lockstep through the graph: (client marks, sim trace, perception trace)."""
+    import os
+
     import rclpy
     from kuka_cell_msgs.msg import CellState, Features, GripperShift, Reward
     from rclpy.node import Node
@@ -108,9 +125,14 @@ def drive(mode: str, steps: int, busy_wait_us: int, tmp: Path) -> tuple[list, di
     ns = f"/trace{int(time.time() * 1000) % 10**6}"
     sim = dict(CELL, observation_space="sens" if mode == "features" else "images",
                publish_images="never" if mode == "features" else "auto", busy_wait_us=busy_wait_us)
-    procs = [start("sim", ns, sim, tmp / "sim.json")]
+    where = placement(pin)
+    procs = [start("sim", ns, sim, tmp / "sim.json", where["sim"])]
     if mode == "reward":
-        procs.append(start("perception", ns, {"busy_wait_us": busy_wait_us}, tmp / "perception.json"))
+        procs.append(start("perception", ns, {"busy_wait_us": busy_wait_us}, tmp / "perception.json",
+                           where["perception"]))
+    before = os.sched_getaffinity(0)
+    if where["client"] is not None:
+        os.sched_setaffinity(0, {where["client"]})  # before the context: its DDS threads inherit it
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     node = Node("trace_client", namespace=ns, context=ctx)
@@ -164,6 +186,7 @@ def drive(mode: str, steps: int, busy_wait_us: int, tmp: Path) -> tuple[list, di
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
         stop_cells(procs, timeout=15.0)
+        os.sched_setaffinity(0, before)
     traces = [json.loads(p.read_text()) if p.exists() else {"marks": [], "publishes": {}}
               for p in (tmp / "sim.json", tmp / "perception.json")]
     if not traces[0]["marks"]:
@@ -252,6 +275,9 @@ def main() -> int:
     p.add_argument("--mode", choices=("features", "images", "reward"), default="images")
     p.add_argument("--steps", type=int, default=300)
     p.add_argument("--busy-wait-us", type=int, default=0, help="busy_wait_us of the nodes and of the client")
+    p.add_argument("--pin", choices=("none", "same", "separate"), default="none",
+                   help="CPU placement: the OS's (none), all on one CPU (same), or sim_node on one and the client "
+                        "and perception_node on the other (separate)")
     p.add_argument("--checkpoint", default=str(ROOT / "perception_vae" / "models" / "kuka-action" / "model.pt"),
                    help="the VAE of the in-process encode (perception_node uses its bundled one: the same file)")
     p.add_argument("--child", choices=("sim", "perception"), help=argparse.SUPPRESS)
@@ -260,11 +286,11 @@ def main() -> int:
     if o.child:
         return child(o.child, o.trace, [a for a in rest if a != "--"])
     with tempfile.TemporaryDirectory() as tmp:
-        client, sim, perception = drive(o.mode, o.steps + 11, o.busy_wait_us, Path(tmp))
+        client, sim, perception = drive(o.mode, o.steps + 11, o.busy_wait_us, Path(tmp), o.pin)
     local = in_process(o.mode, o.steps, o.checkpoint)
     ph = phases(o.mode, client, sim, perception)
     inproc = sum(local.values())
-    print(f"\n{o.mode}: {ph['_steps']} lockstep steps (medians, ms), busy_wait_us {o.busy_wait_us}\n")
+    print(f"\n{o.mode}: {ph['_steps']} lockstep steps (medians, ms), busy_wait_us {o.busy_wait_us}, pin {o.pin}\n")
     print("| phase | graph | in-process |\n|---|---|---|")
     same = {"sim_node: the step (physics, reward, features)": local["step"] + local["features"],
             "sim_node: render and publish both images": local.get("images"),
