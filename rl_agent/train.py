@@ -6,6 +6,8 @@ A run directory holds everything a policy needs and everything that says how it 
     RUN/vecnormalize.pkl     its observation/reward normalisation
     RUN/card.json, card.md   command, seed, revision, training time, env steps, evaluation
     RUN/checkpoints/         ckpt_<steps>_steps.zip + ckpt_vecnormalize_<steps>_steps.pkl
+                             (sac/ddpg: + the newest ckpt_replay_buffer_<steps>_steps.npz, rl_agent.replay)
+    RUN/replay_buffer.npz    sac/ddpg: the filled part of the final replay buffer (resume continues with it)
     RUN/tb/                  TensorBoard logs (losses, episode reward, success rate, trace, displacement)
 
 Ctrl-C (or SIGTERM) stops learning, saves ``model.zip`` and a card marked ``interrupted``,
@@ -119,9 +121,15 @@ def _make_callbacks(c: TrainConfig, run: Path, n_envs: int):
                         self.logger.record_mean("episode/final_latent_distance", float(info["latent_distance"]))
             return True
 
-    ckpt = CheckpointCallback(save_freq=max(1, c.checkpoint_every // n_envs), save_path=str(run / "checkpoints"),
-                              name_prefix="ckpt", save_vecnormalize=True)
-    return CallbackList([ckpt, EpisodeMetrics()])
+    freq = max(1, c.checkpoint_every // n_envs)
+    ckpt = CheckpointCallback(save_freq=freq, save_path=str(run / "checkpoints"), name_prefix="ckpt",
+                              save_vecnormalize=True)
+    callbacks = [ckpt, EpisodeMetrics()]
+    if c.algo != "ppo":  # the filled part of the replay buffer, beside each checkpoint (rl_agent.replay)
+        from . import replay
+
+        callbacks.append(replay.checkpoint_callback(freq, run / "checkpoints"))
+    return CallbackList(callbacks)
 
 
 def newest_checkpoint(path: Path) -> tuple[Path, Path | None]:
@@ -215,8 +223,15 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
             venv = VecNormalize.load(str(stats_path), venv)
             venv.training = True
         model = algo_cls.load(str(model_path), env=venv, device=device, tensorboard_log=str(run / "tb"))
-        if c.algo != "ppo":  # the replay buffer is not saved (SB3 pickles all buffer_size rows: GBs for latents)
-            print("train-agent: an off-policy run resumes with an empty replay buffer", flush=True)
+        if c.algo != "ppo":
+            from . import replay
+
+            saved = replay.beside(model_path)
+            if saved is not None and replay.saveable(model):
+                print(f"train-agent: {replay.load(model, saved)} replay transitions restored from {saved}", flush=True)
+            else:
+                why = "HER buffers are not saved" if not replay.saveable(model) else f"no saved buffer beside {model_path}"
+                print(f"train-agent: an off-policy run resumes with an empty replay buffer ({why})", flush=True)
         print(f"train-agent: resuming from {model_path} at {model.num_timesteps} env steps", flush=True)
     else:
         if c.normalized:
@@ -277,6 +292,11 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
         signal.signal(signal.SIGINT, old_int)
         train_s = time.monotonic() - t0
         model.save(str(run / "model.zip"))
+        if c.algo != "ppo":
+            from . import replay
+
+            if replay.saveable(model):
+                replay.save(model, run / replay.FINAL)
         if c.normalized:
             venv.save(str(run / "vecnormalize.pkl"))
             save_normalization(venv, run / "normalization.npz")

@@ -397,6 +397,37 @@ def test_ddpg_is_selectable_and_saves_a_policy(tmp_path):
     assert policy.act(np.zeros(10)).shape == (4,)
 
 
+def test_an_off_policy_run_resumes_with_its_replay_buffer(tmp_path, capsys):
+    """sac/ddpg: the filled rows of the replay buffer are saved beside each checkpoint (the newest only) and
+    the final model, and a resume restores them, so it goes on learning from what it had collected."""
+    from rl_agent import replay
+    from rl_agent.train import train
+
+    c = TrainConfig(algo="ddpg", task="pick", tower_height=1, obs="none", max_steps=8, n_envs=1, batch_size=16,
+                    net=(16,), checkpoint_every=60, eval_episodes=0, total_steps=120, buffer_size=1000,
+                    learning_starts=20)
+    run = tmp_path / "d"
+    train(c, run, progress=False, command="test", subprocess_envs=False)
+    with np.load(run / replay.FINAL) as z:
+        first = {k: z[k].copy() for k in z.files}
+    assert int(first["pos"]) == 120 and len(first["observations"]) == 120 and not first["full"]
+    assert [p.name for p in (run / "checkpoints").glob("ckpt_replay_buffer_*")] == ["ckpt_replay_buffer_120_steps.npz"]
+    capsys.readouterr()
+    train(c.replace(total_steps=160), run, resume=run, progress=False, command="resume", subprocess_envs=False)
+    assert "120 replay transitions restored" in capsys.readouterr().out
+    with np.load(run / replay.FINAL) as z:
+        assert int(z["pos"]) == 160
+        for k in replay.FIELDS:
+            np.testing.assert_array_equal(z[k][:120], first[k])  # the old rows, then 40 new ones
+
+    from stable_baselines3 import DDPG
+
+    model = DDPG.load(str(run / "model.zip"))
+    np.savez(tmp_path / "small.npz", pos=3, full=False, buffer_size=5, **{k: first[k][:3] for k in replay.FIELDS})
+    with pytest.raises(replay.ReplayError, match="5 transitions; this run's has 1000"):
+        replay.load(model, tmp_path / "small.npz")
+
+
 def test_evaluate_cli_writes_tables_curves_and_strips(tiny_run, tmp_path, capsys):
     from rl_agent.evaluate import main
 
