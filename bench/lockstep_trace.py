@@ -301,6 +301,9 @@ def main() -> int:
         ref = same.get(k)
         print(f"| {k} | {v:.3f} | {'' if ref is None else f'{ref:.3f}'} |")
     print(f"| **one step** | **{ph['total']:.3f}** | **{inproc:.3f}** |")
+    if o.pin == "same":
+        print("\n(--pin same: the processes take turns on one CPU, so a mark can wait for the CPU after the next "
+              "process has run; the phases between processes are not meaningful there, only the whole step)")
     print(f"\nthe graph takes {ph['total'] / inproc:.2f}x the in-process time per step "
           f"(ratio in-process / graph {inproc / ph['total']:.2f}); in-process parts: "
           + ", ".join(f"{k} {v:.3f}" for k, v in local.items()))
