@@ -11,7 +11,10 @@ images' stamp and step (images that arrive before their step's ``cell_state`` wa
 0 when there is no cell_state publisher, e.g. a bag of images only). A new goal pair changes
 the reward from the next observation on, and is published as ``goal_latent`` (latched; what a
 goal-conditioned policy observes beside ``latent``); an observation encoded before any goal gets
-its reward when the first goal arrives.
+its reward when the first goal arrives. An episode's first observation (step 1) whose images came
+before that episode's goal images (sim_node gives both the same stamp) gets its reward when they
+arrive, against its own goal, not the last episode's; a newer observation first releases it with the
+goal there is.
 Malformed images, images that do not fit the checkpoint, unpaired or stale images and
 observations before any goal are counted and logged once per burst; nothing is published
 from them (no reward without a goal).
@@ -81,6 +84,9 @@ class PerceptionNode(Node):
         self.z_goal = None
         self._pending = None  # (z, header, stamp) of an encoded pair whose cell_state has not arrived yet
         self._unrewarded = None  # (z, header, step) of the latest observation, published before any goal
+        self.goal_stamp = None  # stamp of the goal images that z_goal encodes
+        # (z, header, step) of an episode's first observation whose goal images (same stamp) are still on their way
+        self._awaiting_goal = None
         self.steps: OrderedDict[tuple[int, int], int] = OrderedDict()
         self.counts = Counter()
         self._burst: Counter = Counter()
@@ -150,13 +156,16 @@ class PerceptionNode(Node):
             return self._problem("mismatch", f"{'goal ' if goal else ''}{why}")
         z = self.encoder.encode(obs)
         if goal:
-            self.z_goal = z
+            self.z_goal, self.goal_stamp = z, stamp
             # what a goal-conditioned agent observes beside latent
             self.pub_goal_latent.publish(cdr.latent_state(*head, 0, z, self.encoder.model_id))
             self.get_logger().info("new goal images: the reward changes from the next observation on")
             if self._unrewarded is not None:  # the latest observation came before any goal: its reward now
                 self._publish_reward(*self._unrewarded)
                 self._unrewarded = None
+            if self._awaiting_goal is not None and stamp >= self._awaiting_goal[1][:2]:
+                self._publish_reward(*self._awaiting_goal)  # the episode's first observation, with its own goal
+                self._awaiting_goal = None
             return
         for kind in list(self._burst):
             if self._burst[kind] > 1:
@@ -178,10 +187,19 @@ class PerceptionNode(Node):
         158 us per publish as message objects, on a path that adds to every lockstep step."""
         self.pub_latent.publish(cdr.latent_state(*head, step, z, self.encoder.model_id))
         self.counts["encoded"] += 1
+        if self._awaiting_goal is not None:  # a newer observation: that episode's goal images are not coming
+            self._publish_reward(*self._awaiting_goal)
+            self._awaiting_goal = None
         if self.z_goal is None:
             self._unrewarded = (z, head, step)
             return self._problem("no_goal", "no goal images yet: latents are published, rewards are not")
         self._unrewarded = None
+        if step == 1 and self.goal_stamp is not None and head[:2] > self.goal_stamp:
+            # sim_node stamps a new episode's goal images with its first step's stamp, on another topic: these
+            # images beat them here. The reward waits for them (the latent is out), else it would measure the
+            # distance to the last episode's goal (seen: a demo's first reward differing from run to run)
+            self._awaiting_goal = (z, head, step)
+            return
         self._publish_reward(z, head, step)
 
     def _publish_reward(self, z, head: tuple[int, int, str], step: int) -> None:

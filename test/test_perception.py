@@ -204,3 +204,49 @@ def test_images_before_their_cell_state_wait_for_its_step(ros, tiny_vae):
     cams.send(8, (3, 4))
     assert spin_until(executor, lambda: len(cams.latents) == 2, 10.0)
     assert cams.latents[1].header.stamp.sec == 6 and cams.latents[1].step == 0
+
+
+def test_an_episodes_first_reward_waits_for_its_own_goal_images(ros, tiny_vae):
+    """sim_node stamps a new episode's goal images with its step 1: images of step 1 that arrive before them
+    get their reward against that goal (not the last episode's) once it comes; a newer observation releases
+    a reward still waiting, with the goal there is."""
+    from builtin_interfaces.msg import Time
+    from kuka_cell_msgs.msg import CellState
+
+    from kuka_cell import contract
+    from perception_vae.perception_node import PerceptionNode
+
+    context, executor = ros
+    node = PerceptionNode(context=context, namespace="/ep",
+                          parameter_overrides=[Parameter("checkpoint", value=str(tiny_vae))])
+    cams = Cameras(context, "/ep")
+    state_pub = cams.node.create_publisher(CellState, "cell_state", contract.LATCHED)
+    for n in (node, cams.node):
+        executor.add_node(n)
+    assert spin_until(executor, lambda: all(p.get_subscription_count() > 0 for p in cams.pubs.values())
+                      and state_pub.get_subscription_count() > 0 and node.pub_reward.get_subscription_count() > 0)
+
+    def step(sec, k):
+        state_pub.publish(CellState(step=k, header=type(CellState().header)(stamp=Time(sec=sec))))
+        assert spin_until(executor, lambda: (sec, 0) in node.steps, 10.0)
+
+    cams.send(1, (10, 20), goal=True)  # episode 1's goal, then its step 1: the goal itself, reward 0
+    assert spin_until(executor, lambda: node.goal_stamp == (1, 0), 10.0)
+    step(1, 1)
+    cams.send(1, (10, 20))
+    assert spin_until(executor, lambda: len(cams.rewards) == 1, 10.0) and cams.rewards[0].reward == 0.0
+    step(5, 1)  # episode 2: its step 1's images come before its goal images (the same images as that goal)
+    cams.send(5, (200, 30))
+    assert spin_until(executor, lambda: len(cams.latents) == 2, 10.0)  # the latent goes out at once ...
+    spin_until(executor, lambda: False, 0.3)
+    assert len(cams.rewards) == 1  # ... the reward waits for the episode's goal
+    cams.send(5, (200, 30), goal=True)
+    assert spin_until(executor, lambda: len(cams.rewards) == 2, 10.0)
+    assert cams.rewards[1].header.stamp.sec == 5 and cams.rewards[1].reward == 0.0  # against its own goal
+    step(9, 1)  # episode 3 never gets goal images: its step 2 releases step 1's reward, with the goal there is
+    cams.send(9, (10, 20))
+    assert spin_until(executor, lambda: len(cams.latents) == 3, 10.0)
+    step(10, 2)
+    cams.send(10, (10, 20))
+    assert spin_until(executor, lambda: len(cams.rewards) == 4, 10.0)
+    assert [r.header.stamp.sec for r in cams.rewards] == [1, 5, 9, 10] and cams.rewards[2].reward < 0
