@@ -1,4 +1,5 @@
 #!/bin/bash
+# /work/bench11 is a snapshot: git worktree add --detach /work/bench11 c9854ed
 # Session 11 benches: each block is the command, then its output (noise lines removed).
 export PYTHONPATH=/work/bench11
 cd /work/bench11

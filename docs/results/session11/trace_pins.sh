@@ -1,5 +1,6 @@
 #!/bin/bash
 # session 11: where a lockstep features step goes, with the processes placed by the OS, both on one CPU, and on
+# SNAPSHOT (default /work/bench11) is a snapshot: git worktree add --detach /work/bench11 c9854ed
 # separate CPUs (bench/lockstep_trace.py --pin), two rounds each, alternating; output in trace_pins.log
 export PYTHONPATH=${SNAPSHOT:-/work/bench11}
 cd $PYTHONPATH
