@@ -1,7 +1,7 @@
 #!/bin/bash
 # session 11: where a lockstep features step goes, with the processes placed by the OS, both on one CPU, and on
-# SNAPSHOT (default /work/bench11) is a snapshot: git worktree add --detach /work/bench11 c9854ed
 # separate CPUs (bench/lockstep_trace.py --pin), two rounds each, alternating; output in trace_pins.log
+# SNAPSHOT (default /work/bench11) is a snapshot: git worktree add --detach /work/bench11 c9854ed
 export PYTHONPATH=${SNAPSHOT:-/work/bench11}
 cd $PYTHONPATH
 for r in 1 2; do
