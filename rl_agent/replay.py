@@ -15,7 +15,6 @@ resumes with an empty buffer, and says so.
 from __future__ import annotations
 
 import os
-import re
 from pathlib import Path
 
 import numpy as np
@@ -56,9 +55,9 @@ def load(model, path: Path) -> int:
             raise ReplayError(f"{path} holds a buffer of {size} transitions; this run's has {buf.buffer_size}")
         for name in FIELDS:
             mine = getattr(buf, name, None)
-            if mine is None or name not in z.files:
-                if (mine is None) != (name not in z.files):
-                    raise ReplayError(f"{path}: {name} is {'missing' if mine is not None else 'not expected'}")
+            if (mine is None) != (name not in z.files):
+                raise ReplayError(f"{path}: {name} is {'missing' if mine is not None else 'not expected'}")
+            if mine is None:
                 continue
             rows = z[name]
             if rows.shape[1:] != mine.shape[1:]:
@@ -70,9 +69,9 @@ def load(model, path: Path) -> int:
 
 def beside(model_zip: Path) -> Path | None:
     """The buffer saved with ``model_zip`` (a checkpoint or the final model), or None."""
-    model_zip = Path(model_zip)
-    m = re.search(r"_(\d+)_steps\.zip$", model_zip.name)
-    path = model_zip.with_name(f"ckpt_replay_buffer_{m.group(1)}_steps.npz") if m else model_zip.with_name(FINAL)
+    from .train import saved_beside
+
+    path = saved_beside(Path(model_zip), "replay_buffer", FINAL)
     return path if path.exists() else None
 
 

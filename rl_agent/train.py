@@ -132,11 +132,17 @@ def _make_callbacks(c: TrainConfig, run: Path, n_envs: int):
     return CallbackList(callbacks)
 
 
+def saved_beside(model_zip: Path, kind: str, final: str) -> Path:
+    """The file saved with the model ``model_zip``: ``ckpt_<kind>_<steps>_steps.<ext>`` beside a checkpoint
+    ``ckpt_<steps>_steps.zip`` (CheckpointCallback's names), else ``final`` beside a final ``model.zip``."""
+    m = re.search(r"_(\d+)_steps\.zip$", model_zip.name)
+    return model_zip.with_name(f"ckpt_{kind}_{m.group(1)}_steps{Path(final).suffix}" if m else final)
+
+
 def newest_checkpoint(path: Path) -> tuple[Path, Path | None]:
     """(model zip, normalisation pkl or None) of the newest save in a run dir, or of a given zip."""
     if path.is_file():
-        m = re.search(r"_(\d+)_steps\.zip$", path.name)
-        stats = path.with_name(f"ckpt_vecnormalize_{m.group(1)}_steps.pkl") if m else path.with_name("vecnormalize.pkl")
+        stats = saved_beside(path, "vecnormalize", "vecnormalize.pkl")
         return path, stats if stats.exists() else None
     if not path.is_dir():
         raise FileNotFoundError(f"nothing to resume at {path}: no such run directory or checkpoint")
@@ -227,11 +233,11 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
             from . import replay
 
             saved = replay.beside(model_path)
-            if saved is not None and replay.saveable(model):
-                print(f"train-agent: {replay.load(model, saved)} replay transitions restored from {saved}", flush=True)
-            else:
+            if not replay.saveable(model) or saved is None:
                 why = "HER buffers are not saved" if not replay.saveable(model) else f"no saved buffer beside {model_path}"
                 print(f"train-agent: an off-policy run resumes with an empty replay buffer ({why})", flush=True)
+            else:
+                print(f"train-agent: {replay.load(model, saved)} replay transitions restored from {saved}", flush=True)
         print(f"train-agent: resuming from {model_path} at {model.num_timesteps} env steps", flush=True)
     else:
         if c.normalized:
@@ -292,11 +298,10 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
         signal.signal(signal.SIGINT, old_int)
         train_s = time.monotonic() - t0
         model.save(str(run / "model.zip"))
-        if c.algo != "ppo":
-            from . import replay
+        from . import replay
 
-            if replay.saveable(model):
-                replay.save(model, run / replay.FINAL)
+        if replay.saveable(model):  # sac/ddpg without HER (PPO has no replay buffer)
+            replay.save(model, run / replay.FINAL)
         if c.normalized:
             venv.save(str(run / "vecnormalize.pkl"))
             save_normalization(venv, run / "normalization.npz")
