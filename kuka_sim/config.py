@@ -23,6 +23,11 @@ class CellConfig:
     Place: ``absolute`` (fixed arm start) or ``relative`` (start on a half-sphere above the tower)."""
     tower_height: int = 3
     """Blocks in the tower, 1..9 (each row tower too; Kuka reach: the tower standing beside the goal)."""
+    tower_gap: float = 0.004
+    """Pick: the gap between the goal block and each tower, metres. The default 4 mm is the thesis's "adjacent"
+    tower (Figure 3.3); there, fingers that close on the 5 cm cube across a diagonal turn it, and its corners
+    (1 cm beyond its faces) sweep into the tower, so displacement measures the grasp's yaw as much as the path
+    (docs/results/gap). 0..0.2."""
     observation_space: str = "sens"
     """``all``, ``none``, ``sens``, ``sens_no_gr`` (feature vectors) or ``images`` (cameras)."""
     image_size: int = 128
@@ -135,6 +140,8 @@ def validate(cfg: CellConfig) -> None:
         v = getattr(cfg, name)
         if not (isinstance(v, (int, float)) and v > 0 and v == v and v != float("inf")):
             raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+    if not (isinstance(cfg.tower_gap, (int, float)) and 0.0 <= cfg.tower_gap <= 0.2):
+        raise ValueError(f"tower_gap must be a number in [0, 0.2] metres, got {cfg.tower_gap!r}")
     if not (cfg.lam >= 0 and cfg.lam != float("inf")):
         raise ValueError(f"lam must be finite and >= 0, got {cfg.lam!r}")
     if cfg.grasp_point not in GRASP_POINTS:

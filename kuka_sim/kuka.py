@@ -137,7 +137,6 @@ RED = (0.9, 0.1, 0.1, 1.0)
 GREY = (0.75, 0.7, 0.6, 1.0)
 SIDES = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
 SIDE_NAMES = ("+x", "-x", "+y", "-y")  # of SIDES: where a Pick tower stands, seen from the goal block (world axes)
-GAP = 0.004  # between a tower and the goal block
 
 
 class KukaCell(CellBase):
@@ -224,7 +223,7 @@ class KukaCell(CellBase):
             sides = SIDES[picked]
             self.tower_sides = tuple(SIDE_NAMES[k] for k in picked)
             for side in sides:
-                xy = centre + side * (BLOCK + GAP)
+                xy = centre + side * (BLOCK + cfg.tower_gap)
                 for level in range(cfg.tower_height):
                     self.tower.append(self._add_block((xy[0], xy[1], BLOCK / 2 + level * BLOCK), GREY))
             start, yaw, finger = PICK_START, 0.0, FINGER_OPEN

@@ -39,6 +39,7 @@ def _cell_specs() -> list[ParamSpec]:
               "layout": {"choices": tuple(dict.fromkeys(x for xs in LAYOUTS.values() for x in xs))},
               "goal": {"choices": ("random", "fixed")}, "reach_distance": {"min": 0.0, "max": 180.0},
               "observation_space": {"choices": OBS_SPACES}, "tower_height": {"min": 1, "max": 9},
+              "tower_gap": {"min": 0.0, "max": 0.2},
               "reacher_reward": {"choices": ("shaped", "distance")}, "render_mesh": {"choices": ("lowpoly", "full")},
               "image_size": {"min": 16, "max": 1024}, "sens_meridians": {"min": 1, "max": 256},
               "sens_parallels": {"min": 1, "max": 256}, "max_steps": {"min": 1, "max": 100000},

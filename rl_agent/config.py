@@ -31,6 +31,9 @@ class TrainConfig:
     """Pick: ``tower``/``row``; Place: ``absolute``/``relative``; reach: ``free``; empty: the first of these."""
     tower_height: int = 3
     """Blocks in the training tower, 1..9 (the thesis trains Pick on 3 and Place on 4)."""
+    tower_gap: float = 0.004
+    """Pick: the gap between the goal block and its tower, metres (kuka_sim's CellConfig; 0.004, the thesis's
+    adjacent tower, unless an experiment asks otherwise: docs/results/gap)."""
     obs: str = "sens"
     """Feature space: ``all`` (padded to ``all_max_blocks``), ``none``, ``sens`` or ``sens_no_gr``; or ``latent``
     (the encoder mean of the cameras' images under ``vae``, rl_agent.visual)."""
@@ -137,6 +140,8 @@ class TrainConfig:
               "observation_space": "images" if self.obs == "latent" else self.obs}
         if self.world == "kuka":
             kw.update(tower_height=self.tower_height, lam=self.lam, grasp_point=self.grasp_point)
+            if self.task == "pick":
+                kw["tower_gap"] = self.tower_gap
         if self.task == "reach":
             kw.update(goal=self.goal, reach_distance=self.reach_distance)
             if self.obs == "latent":
@@ -203,6 +208,8 @@ def validate(c: TrainConfig) -> None:
         raise ValueError(f"layout for {c.task} must be one of {TASK_LAYOUTS[c.task]}, got {c.layout!r}")
     if not 1 <= c.tower_height <= 9:
         raise ValueError(f"tower_height must be in 1..9, got {c.tower_height}")
+    if not (isinstance(c.tower_gap, (int, float)) and 0.0 <= c.tower_gap <= 0.2):
+        raise ValueError(f"tower_gap must be a number in [0, 0.2] metres, got {c.tower_gap!r}")
     if c.obs not in OBS or (c.world == "reacher" and c.obs not in ("none", "latent")):
         raise ValueError(f"obs must be one of {OBS if c.world == 'kuka' else ('none', 'latent')} for {c.world}, "
                          f"got {c.obs!r}")

@@ -27,7 +27,12 @@ from pathlib import Path
 
 import numpy as np
 
+from kuka_sim.config import CellConfig
+
 from .thesis import thesis_row
+
+THESIS_GAP = CellConfig().tower_gap
+"""The thesis's Pick tower gap (adjacent: 4 mm), which its tables' rows mean."""
 
 _WORKER = {}
 
@@ -167,10 +172,20 @@ def breakdown_lines(results: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def test_cells(card: dict, heights: list[int] | None, layouts: list[str] | None) -> list[tuple[str, dict]]:
-    """(row name, env kwargs) for each test: the training cell with other heights/layouts."""
+def gap_suffix(env_kwargs: dict) -> str:
+    """`` (gap 3 cm)`` for a Pick cell whose tower is not the thesis's adjacent one (CellConfig.tower_gap), else ``""``."""
+    gap = env_kwargs.get("tower_gap", THESIS_GAP)
+    return "" if env_kwargs.get("task") != "pick" or gap == THESIS_GAP else f" (gap {100 * gap:g} cm)"
+
+
+def test_cells(card: dict, heights: list[int] | None, layouts: list[str] | None,
+               tower_gap: float | None = None) -> list[tuple[str, dict]]:
+    """(row name, env kwargs) for each test: the training cell with other heights/layouts (and, for Pick, another
+    ``tower_gap``; a gap other than the thesis's is named in the row)."""
     base = dict(card["env_kwargs"])
     task, train_h = base["task"], base["tower_height"]
+    if tower_gap is not None and task == "pick":
+        base["tower_gap"] = float(tower_gap)
     heights = heights or [train_h]
     layouts = layouts or [base["layout"]]
     cells = []
@@ -181,7 +196,7 @@ def test_cells(card: dict, heights: list[int] | None, layouts: list[str] | None)
                 name = f"pick {train_h} on row" if h == train_h else f"pick {train_h} on row of {h}"
             else:
                 name = f"{task} {train_h} on {h}"
-            cells.append((name, kw))
+            cells.append((name + gap_suffix(kw), kw))
     return cells
 
 
@@ -216,23 +231,25 @@ def markdown_table(results: list[dict]) -> str:
                      f"{fmt(row['success_rate'], row['success_rse'])} | {fmt(row['trace'], row['trace_rse'])} | "
                      f"{fmt(row['displacement'], row['displacement_rse'])} | "
                      f"{fmt(row['displacement_success'], row['displacement_success_rse'])} |")
-        t = thesis_row(row["name"], r["label"], r["lam"])
+        thesis_test = row["name"].removesuffix(gap_suffix(r.get("env_kwargs", {})))  # its own (adjacent) tower
+        t = thesis_row(thesis_test, r["label"], r["lam"])
         if t:
-            lines.append(f"| {row['name']} | {r['label']} | thesis | 2000 | " + " | ".join(t) + " |")
+            lines.append(f"| {thesis_test} | {r['label']} | thesis | 2000 | " + " | ".join(t) + " |")
         else:
-            lines.append(f"| {row['name']} | {r['label']} | thesis | - | not reported | | | |")
+            lines.append(f"| {thesis_test} | {r['label']} | thesis | - | not reported | | | |")
     return "\n".join(lines)
 
 
 def evaluate(policy_path, episodes: int, seeds=(0,), heights=None, layouts=None, workers: int = 0,
-             keep_episodes: bool = False) -> list[dict]:
+             keep_episodes: bool = False, tower_gap: float | None = None) -> list[dict]:
     """One result per test cell: the table row, how its episodes ended (``breakdown``), and with
-    ``keep_episodes`` every episode's record (``episodes``: metrics, seed, outcome, reason)."""
+    ``keep_episodes`` every episode's record (``episodes``: metrics, seed, outcome, reason). ``tower_gap``: test
+    Pick on cells with this gap instead of the trained one."""
     card = load_policy(policy_path).card
     if not card.get("env_kwargs"):
         raise ValueError(f"{policy_path} has no card.json with env_kwargs; cannot tell which cell it was trained on")
     results = []
-    for name, kw in test_cells(card, heights, layouts):
+    for name, kw in test_cells(card, heights, layouts, tower_gap):
         metrics = run_episodes(policy_path, kw, episodes, seeds, workers)
         row = summarise_row(name, metrics)
         results.append({"row": row.as_dict(), "label": policy_label(card), "lam": kw.get("lam", 0.0),
@@ -312,6 +329,9 @@ def main(args=None, prog="kuka-cell evaluate") -> int:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0], help="evaluation seeds")
     parser.add_argument("--heights", type=int, nargs="+", default=None, help="test tower heights (default: trained)")
     parser.add_argument("--layouts", nargs="+", default=None, help="test layouts (default: trained), e.g. tower row")
+    parser.add_argument("--tower-gap", type=float, default=None,
+                        help="Pick: test on cells whose tower stands this far from the goal block, metres (default: "
+                             "the trained gap; the thesis's is 0.004)")
     parser.add_argument("--workers", type=int, default=0, help="worker processes (0: one per core)")
     parser.add_argument("--csv", type=Path, default=None, help="also write the rows as CSV")
     parser.add_argument("--json", type=Path, default=None, help="also write the rows as JSON")
@@ -329,6 +349,9 @@ def main(args=None, prog="kuka-cell evaluate") -> int:
     if opts.episodes < 1:
         print("error: --episodes must be >= 1", file=sys.stderr)
         return 2
+    if opts.tower_gap is not None and not 0.0 <= opts.tower_gap <= 0.2:
+        print(f"error: --tower-gap must be in [0, 0.2] metres, got {opts.tower_gap}", file=sys.stderr)
+        return 2
     if _latent_policies(opts.policies):
         return _evaluate_visual(opts)
     from .policy import PolicyError
@@ -337,7 +360,7 @@ def main(args=None, prog="kuka-cell evaluate") -> int:
     try:
         for p in opts.policies:
             res = evaluate(p, opts.episodes, opts.seeds, opts.heights, opts.layouts, opts.workers,
-                           keep_episodes=opts.episodes_out is not None)
+                           keep_episodes=opts.episodes_out is not None, tower_gap=opts.tower_gap)
             results += res
             if opts.write_card:
                 store_in_card(p if p.is_dir() else p.parent, res,

@@ -63,9 +63,9 @@ def trained_cell(path) -> dict:
 
 def sim_parameters(path) -> dict:
     """The sim_node parameters a policy needs beyond its task and features: the grasp point it was trained with
-    (Kuka; {} when its card does not say, e.g. Reacher)."""
+    (Kuka; {} when its card does not say, e.g. Reacher) and a Pick policy's tower gap."""
     kw = trained_cell(path)
-    return {"grasp_point": kw["grasp_point"]} if "grasp_point" in kw else {}
+    return {k: kw[k] for k in ("grasp_point", "tower_gap") if k in kw}
 
 
 class Policy:

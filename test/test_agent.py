@@ -293,6 +293,23 @@ def test_thesis_rows_sit_beside_ours():
     assert "| pick 3 on 3 | sens | thesis | 2000 | 0.9940 ± 0.34% |" in table
 
 
+def test_a_pick_test_on_another_tower_gap_says_so_in_its_row():
+    """The thesis's rows mean its adjacent tower (4 mm): a test cell with another gap names it, and the thesis's
+    row for the same test still sits beside it (for comparison, under its own name)."""
+    from rl_agent.evaluate import gap_suffix, markdown_table, test_cells
+
+    card = {"env_kwargs": {"world": "kuka", "task": "pick", "layout": "tower", "tower_height": 3, "tower_gap": 0.03}}
+    assert [n for n, _ in test_cells(card, [3, 4], None)] == ["pick 3 on 3 (gap 3 cm)", "pick 3 on 4 (gap 3 cm)"]
+    name, kw = test_cells(card, None, ["row"], tower_gap=0.004)[0]
+    assert name == "pick 3 on row" and kw["tower_gap"] == 0.004 and gap_suffix(kw) == ""
+    place = {"env_kwargs": {"world": "kuka", "task": "place", "layout": "relative", "tower_height": 4}}
+    assert test_cells(place, None, None, tower_gap=0.03) == [("place 4 on 4", place["env_kwargs"])]
+    row = summarise_row("pick 3 on 3 (gap 3 cm)", [{"success": True, "trace": 4, "displacement": 0.1}])
+    table = markdown_table([{"row": row.as_dict(), "label": "sens", "lam": 0.0, "env_kwargs": card["env_kwargs"]}])
+    assert "| pick 3 on 3 (gap 3 cm) | sens | ours (λ=0) |" in table
+    assert "| pick 3 on 3 | sens | thesis | 2000 | 0.9940 ± 0.34% |" in table
+
+
 class Fixed(Still):
     def __init__(self, shift):
         self._shift = np.asarray(shift, dtype=np.float64)

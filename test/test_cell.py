@@ -171,25 +171,66 @@ def test_pick_succeeds_from_above_with_the_fingers_grasp_point():
         cell.close()
 
 
-def test_fingers_closing_across_a_diagonal_turn_the_block_into_the_tower_and_parallel_to_it_do_not():
-    """Why Pick's block displacement is large for every policy here: the fingers closing on the goal block across a
-    diagonal (the scripted baseline's yaw, the one that clears a tower on any side) turn the cube, whose corners
-    sweep into the tower 4 mm away and topple it; fingers that close along the tower's face (across x, with the
-    tower on +-y) leave it standing. Both grasps succeed."""
+def _pick_with_scripted_yaw(cell, seed, turn):
+    """Drive one Pick episode like drive_to; return (result, tower displacement when the fingers began to close)."""
+    from rl_agent.scripted import approach
+
+    cell.reset(seed=seed)
+    result, before_grasp = cell.last, None
+    goal = cell.block_poses()[0][cell.goal_block]
+    for _ in range(30):
+        open_before = cell.tower_displacement()
+        d = approach(goal, cell.grasp_point(), yaw=cell.gripper_pose()[2] if turn else None)
+        result = cell.step(np.clip(d, (-0.1, -0.1, -0.1, -0.5), (0.1, 0.1, 0.1, 0.5)))
+        if before_grasp is None and result.info.get("grasped"):
+            before_grasp = open_before
+        if result.terminated or result.truncated:
+            break
+    return result, before_grasp
+
+
+def test_the_open_hand_on_a_diagonal_topples_an_adjacent_tower_on_the_way_down_and_parallel_to_it_does_not():
+    """Why Pick's block displacement is large for every policy here. The open hand is far wider than the 4 mm
+    between the goal block and the tower (the finger bases flare out): coming down across a diagonal (the
+    scripted baseline's yaw, the one that reaches the goal block with a tower on any side), a finger base lands
+    on the tower and topples it before the fingers close; fingers that open along the tower's face (across x,
+    with the tower on +-y) pass beside it. Both grasps succeed. With the tower 3 cm away (tower_gap) the
+    diagonal hand mostly clears it (docs/results/gap)."""
+    moved = {"diagonal": [], "parallel": [], "diagonal, 3 cm": []}
     with make_cell(CellConfig(task="pick", tower_height=3, grasp_point="fingers")) as cell:
-        moved = {"diagonal": [], "parallel": []}
         for seed in range(12):
             cell.reset(seed=seed)
             if cell.tower_sides[0] not in ("+y", "-y"):
                 continue
-            goal = lambda: cell.block_poses()[0][cell.goal_block]  # noqa: E731
             for kind, turn in (("diagonal", True), ("parallel", False)):
-                cell.reset(seed=seed)
-                result = drive_to(cell, goal, turn=turn)
+                result, before_grasp = _pick_with_scripted_yaw(cell, seed, turn)
                 assert result.status == "success", (kind, seed, result.reason)
-                moved[kind].append(result.info["block_displacement"])
-        assert len(moved["parallel"]) >= 3
-        assert max(moved["parallel"]) < 0.01 and min(moved["diagonal"]) > 0.1, moved
+                moved[kind].append((before_grasp, result.info["block_displacement"]))
+    with make_cell(CellConfig(task="pick", tower_height=3, grasp_point="fingers", tower_gap=0.03)) as cell:
+        for seed in range(12):
+            result, before_grasp = _pick_with_scripted_yaw(cell, seed, True)
+            assert result.status == "success", (seed, result.reason)
+            moved["diagonal, 3 cm"].append((before_grasp, result.info["block_displacement"]))
+    assert len(moved["parallel"]) >= 3
+    assert max(d for _, d in moved["parallel"]) < 0.01, moved
+    assert min(b for b, _ in moved["diagonal"]) > 0.1, moved  # toppled before the fingers closed
+    far = sorted(d for _, d in moved["diagonal, 3 cm"])
+    assert far[len(far) // 2] < 0.1 < min(d for _, d in moved["diagonal"]), moved
+
+
+def test_the_tower_stands_tower_gap_from_the_goal_block():
+    for gap in (0.004, 0.03):
+        with make_cell(CellConfig(task="pick", layout="row", tower_height=2, tower_gap=gap)) as cell:
+            cell.reset(seed=3)
+            pos = cell.block_poses()[0]
+            centre = pos[cell.goal_block][:2]
+            bottoms = [pos[i][:2] for i in cell.tower if pos[i][2] < BLOCK]
+            assert len(bottoms) == 2
+            for b in bottoms:
+                assert np.linalg.norm(b - centre) == pytest.approx(BLOCK + gap, abs=1e-3)
+    for bad in (-0.01, 0.5, float("nan")):
+        with pytest.raises(ValueError, match="tower_gap"):
+            CellConfig(task="pick", tower_gap=bad)
 
 
 def test_pick_success_path():
