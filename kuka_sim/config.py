@@ -24,10 +24,11 @@ class CellConfig:
     tower_height: int = 3
     """Blocks in the tower, 1..9 (each row tower too; Kuka reach: the tower standing beside the goal)."""
     tower_gap: float = 0.004
-    """Pick: the gap between the goal block and each tower, metres. The default 4 mm is the thesis's "adjacent"
-    tower (Figure 3.3); there, fingers that close on the 5 cm cube across a diagonal turn it, and its corners
-    (1 cm beyond its faces) sweep into the tower, so displacement measures the grasp's yaw as much as the path
-    (docs/results/gap). 0..0.2."""
+    """Pick: the gap between the goal block and each tower, metres, 0..0.2. The default 4 mm is the thesis's
+    "adjacent" tower (Figure 3.3). The open hand is far wider than that: coming down with the fingers across a
+    diagonal, a finger base lands on the tower and topples it before the fingers close, so with 4 mm the
+    displacement measures the yaw of the descent as much as the path; at 3 cm the diagonal hand mostly passes
+    beside the tower (test_cell, docs/results/gap)."""
     observation_space: str = "sens"
     """``all``, ``none``, ``sens``, ``sens_no_gr`` (feature vectors) or ``images`` (cameras)."""
     image_size: int = 128

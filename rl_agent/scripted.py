@@ -16,7 +16,8 @@ from kuka_sim.envs import DEFAULT_SCALE
 DIAGONAL_YAW = 3 * np.pi / 4
 """The gripper yaw a scripted Pick turns to first (``gripper_yaw`` is pi at reset). With the grasp point between
 the fingers (``grasp_point=fingers``) the fingers straddle the goal block, and if they open across x or y one of
-them comes down on a tower beside it; across a diagonal they clear a tower on any of the four sides (a one-off
+them comes down on a tower beside it; across a diagonal they reach the goal block with a tower on any of the four
+sides, though a finger base still lands on an adjacent (4 mm) tower and topples it (test_cell) (a one-off
 probe, 16 seeds at tower heights 2 and 3: 16/16 turned, 5/16 and 7/16 at the reset yaw, 0/8 with the tower on +x;
 test_cell asserts the turned and the +x cases)."""
 

@@ -3,21 +3,24 @@
 # sens and none, lambda = 0, the bundled pick3-sens settings at a reduced budget of 200k env steps each, one after
 # the other on the 2 cores; then each evaluated on 3, 4 and row at its own gap and at the thesis's.
 # Run from the repository root: nohup bash docs/results/gap/queue.sh > runs/gap/queue.log 2>&1 &
+# (session 12 ran it from a snapshot, so that edits to the tree could not reach the runs: in a worktree of 335ea45,
+# cd /work/gapwt && OUT=/work/main VENV=/work/main/.venv nohup bash docs/results/gap/queue.sh > /work/main/runs/gap/queue.log 2>&1 &)
 set -u
-K=.venv/bin/kuka-cell
+OUT=${OUT:-.}
+K=${VENV:-.venv}/bin/kuka-cell
 for obs in sens none; do
   echo "=== train $obs $(date +%T)"
   $K train-agent --task pick --tower-height 3 --obs $obs --grasp-point fingers --tower-gap 0.03 \
     --total-steps 200000 --n-envs 4 --n-steps 512 --batch-size 256 --seed 1 --lr-schedule linear \
-    --out runs/gap/pick3-$obs-gap3 --no-progress --eval-episodes 0
+    --out $OUT/runs/gap/pick3-$obs-gap3 --no-progress --eval-episodes 0
 done
 for obs in sens none; do
   for gap in 0.03 0.004; do
     echo "=== evaluate $obs at gap $gap $(date +%T)"
-    $K evaluate runs/gap/pick3-$obs-gap3 --episodes 500 --heights 3 4 --layouts tower --tower-gap $gap --workers 2 \
-      --json docs/results/gap/pick3-$obs-gap3_tower_at$gap.json
-    $K evaluate runs/gap/pick3-$obs-gap3 --episodes 500 --heights 3 --layouts row --tower-gap $gap --workers 2 \
-      --json docs/results/gap/pick3-$obs-gap3_row_at$gap.json
+    $K evaluate $OUT/runs/gap/pick3-$obs-gap3 --episodes 500 --heights 3 4 --layouts tower --tower-gap $gap --workers 2 \
+      --json $OUT/docs/results/gap/pick3-$obs-gap3_tower_at$gap.json
+    $K evaluate $OUT/runs/gap/pick3-$obs-gap3 --episodes 500 --heights 3 --layouts row --tower-gap $gap --workers 2 \
+      --json $OUT/docs/results/gap/pick3-$obs-gap3_row_at$gap.json
   done
 done
 echo "=== end $(date +%T)"
