@@ -24,3 +24,5 @@ for obs in sens none; do
   done
 done
 echo "=== end $(date +%T)"
+# The scripted baseline on the same tests (run beside the training at nice 19, session 12):
+# for gap in 0.03 0.004; do nice -n 19 $K evaluate scripted --episodes 500 --heights 3 4 --layouts tower --tower-gap $gap --workers 1 --json $OUT/docs/results/gap/scripted_tower_at$gap.json; nice -n 19 $K evaluate scripted --episodes 500 --heights 3 --layouts row --tower-gap $gap --workers 1 --json $OUT/docs/results/gap/scripted_row_at$gap.json; done
