@@ -26,3 +26,6 @@ done
 echo "=== end $(date +%T)"
 # The scripted baseline on the same tests (run beside the training at nice 19, session 12):
 # for gap in 0.03 0.004; do nice -n 19 $K evaluate scripted --episodes 500 --heights 3 4 --layouts tower --tower-gap $gap --workers 1 --json $OUT/docs/results/gap/scripted_tower_at$gap.json; nice -n 19 $K evaluate scripted --episodes 500 --heights 3 --layouts row --tower-gap $gap --workers 1 --json $OUT/docs/results/gap/scripted_row_at$gap.json; done
+# Per-episode records for trace_vs_displacement.py (session 12, after bundled.sh):
+# for obs in sens none; do $K evaluate $OUT/runs/gap/pick3-$obs-gap3 --episodes 500 --heights 3 --workers 2 --episodes-out $OUT/docs/results/gap/pick3-$obs-gap3_3on3_episodes.jsonl; done
+# .venv/bin/python docs/results/gap/trace_vs_displacement.py docs/results/gap/pick3-*-gap3_3on3_episodes.jsonl > docs/results/gap/trace_vs_displacement.txt
