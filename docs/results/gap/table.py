@@ -18,6 +18,8 @@ GROUPS = [
     ("Trained on a 3 cm gap (200k env steps, reduced budget), tested on 3 cm", "pick3-{obs}-gap3_{layout}_at0.03.json"),
     ("The same policies tested on the thesis's 4 mm gap", "pick3-{obs}-gap3_{layout}_at0.004.json"),
     ("The bundled policies (trained on 4 mm, 540k/600k env steps) tested on 3 cm", "bundled-pick3-{obs}_{layout}_at0.03.json"),
+    ("sens with λ = 1/25 (eq. 3.8), trained and tested on 3 cm (200k env steps, reduced budget)",
+     "pick3-{obs}-gap3-lam0.04_{layout}_at0.03.json"),
 ]
 
 
@@ -25,7 +27,7 @@ def main() -> None:
     out = ["# Pick with the tower 3 cm from the goal block: tables", "",
            "Made by `.venv/bin/python docs/results/gap/table.py` from the `evaluate --json` files here "
            "(commands: `queue.sh`, `bundled.sh`, `scripted.md`). 500 episodes per row, evaluation seed 0, "
-           "deterministic actions; λ = 0.", ""]
+           "deterministic actions; λ = 0 unless a section says otherwise.", ""]
     for title, pattern in GROUPS:
         results = []
         for obs in ("sens", "none"):
