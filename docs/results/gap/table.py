@@ -26,7 +26,7 @@ GROUPS = [
 def main() -> None:
     out = ["# Pick with the tower 3 cm from the goal block: tables", "",
            "Made by `.venv/bin/python docs/results/gap/table.py` from the `evaluate --json` files here "
-           "(commands: `queue.sh`, `bundled.sh`, `scripted.md`). 500 episodes per row, evaluation seed 0, "
+           "(commands: `queue.sh`, `bundled.sh`, `queue_lam.sh`, `scripted.md`). 500 episodes per row, evaluation seed 0, "
            "deterministic actions; λ = 0 unless a section says otherwise.", ""]
     for title, pattern in GROUPS:
         results = []
