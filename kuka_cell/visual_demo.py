@@ -195,19 +195,25 @@ def main(args=None, prog="kuka-cell demo") -> int:
             check_alive()
 
     try:
-        for name in order:
-            procs[name] = _start(specs[name], logs, ns)
-        print(f"demo: the visual loop, {opts.world}: " + ", ".join(f"{specs[n].name} pid {procs[n].pid}" for n in order)
-              + f" (started in this order)\n  VAE {vae}\n  policy {policy}\n  logs {logs}")
         if not opts.no_bag:
             from kuka_cell.bag.record import Recorder
 
             rec_node = Node("demo_bag_record", context=context, namespace=ns or None)
             executor.add_node(rec_node)
+            command = contract.GRIPPER_SHIFT if opts.world == "kuka" else contract.JOINT_SHIFT
             topics = [contract.CELL_STATE, contract.LATENT, contract.GOAL_LATENT, contract.REWARD, contract.EPISODE_EVENTS,
-                      contract.GRIPPER_SHIFT if opts.world == "kuka" else contract.JOINT_SHIFT, contract.JOINT_STATES]
+                      command, contract.JOINT_STATES]
             topics += [f"{c}/image_raw" for c in cameras] + [f"goal/{c}/image_raw" for c in cameras]
-            recorder = Recorder(rec_node, str(out / "bag"), topics=topics, discovery_period=0.1)
+            # the commands are volatile and not re-sent: their reader is made before agent_node exists, so the
+            # agent's writer matches it when it is created (a reader made on discovery missed an episode's first
+            # commands under load); the other topics are latched or re-sent on a match (below)
+            msgtype = "kuka_cell_msgs/msg/" + ("GripperShift" if opts.world == "kuka" else "JointShift")
+            recorder = Recorder(rec_node, str(out / "bag"), topics=topics, discovery_period=0.1,
+                                declared={command: (msgtype, contract.RELIABLE)})
+        for name in order:
+            procs[name] = _start(specs[name], logs, ns)
+        print(f"demo: the visual loop, {opts.world}: " + ", ".join(f"{specs[n].name} pid {procs[n].pid}" for n in order)
+              + f" (started in this order)\n  VAE {vae}\n  policy {policy}\n  logs {logs}")
         spin(lambda: reset.service_is_ready(), 120.0, "sim_node's reset service")
         command_topic = contract.GRIPPER_SHIFT if opts.world == "kuka" else contract.JOINT_SHIFT
         spin(lambda: node.count_publishers(contract.LATENT) > 0 and node.count_publishers(command_topic) > 0,

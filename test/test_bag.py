@@ -400,6 +400,47 @@ def test_a_burst_on_a_reliable_topic_is_recorded_whole(ros, tmp_path):
     assert _steps_in(tmp_path / "burst") == list(range(1, n + 1))
 
 
+def test_a_declared_topic_records_what_a_new_publisher_sends_at_once(ros, tmp_path):
+    """A volatile command topic declared to the Recorder is subscribed before its publisher exists, so a writer
+    created later matches it on creation and the messages it sends at once are recorded (the demo's bag of the
+    agent's commands). The same topic left to discovery loses them: nobody reads it yet."""
+    import rclpy
+    from kuka_cell_msgs.msg import GripperShift
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from kuka_cell.contract import RELIABLE
+
+    context, executor = ros
+    rec_node = Node("bag_record", context=context)
+    executor.add_node(rec_node)
+    declared = Recorder(rec_node, str(tmp_path / "declared"), topics=["gripper_shift"], discovery_period=0.05,
+                        declared={"gripper_shift": ("kuka_cell_msgs/msg/GripperShift", RELIABLE)})
+    other = rclpy.Context()  # the agent: another participant
+    rclpy.init(context=other)
+    try:
+        agent = Node("agent", context=other)
+        agent_ex = SingleThreadedExecutor(context=other)
+        agent_ex.add_node(agent)
+        assert spin_until(agent_ex, lambda: agent.count_subscribers("gripper_shift") > 0, 10.0)
+        pub = agent.create_publisher(GripperShift, "gripper_shift", RELIABLE)
+        for k in range(1, 6):  # at once: no wait for a match
+            pub.publish(GripperShift(step=k))
+        assert spin_until(executor, lambda: declared.total == 5, 10.0), declared.counts
+        late = Recorder(rec_node, str(tmp_path / "discovered"), topics=["gripper_shift2"], discovery_period=0.05)
+        pub2 = agent.create_publisher(GripperShift, "gripper_shift2", RELIABLE)
+        for k in range(1, 6):
+            pub2.publish(GripperShift(step=k))
+        spin_until(executor, lambda: False, 1.0)
+        assert late.total == 0 and late._subs, late.counts  # subscribed on discovery, after the messages went
+        agent.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=other)
+    declared.close()
+    late.close()
+    assert _steps_in(tmp_path / "declared") == [1, 2, 3, 4, 5]
+
+
 def _meta(bag):
     import yaml
 

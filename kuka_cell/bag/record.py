@@ -52,7 +52,13 @@ class Recorder:
 
     def __init__(self, node, output: str, storage: str = "mcap", topics: list[str] | None = None,
                  all_topics: bool = False, flush_interval: float = 1.0, discovery_period: float = 0.2,
-                 max_bag_size: int = 0, max_bag_duration: float = 0.0):
+                 max_bag_size: int = 0, max_bag_duration: float = 0.0,
+                 declared: dict[str, tuple[str, object]] | None = None):
+        """``declared``: topic -> (message type, the QoS its publishers offer), subscribed at once instead of when
+        discovery finds a publisher. A reader that exists before its writer is matched by the writer when the
+        writer is created; one created on discovery is matched when the writer's process has taken in its
+        announcement, which under load can come after the first messages (a volatile topic then loses them:
+        seen, a demo bag without an episode's first commands)."""
         self.node = node
         self.path = Path(output)
         if not output:
@@ -74,6 +80,8 @@ class Recorder:
         self.t0 = time.monotonic()
         self.closed = False
         self._subs = []
+        for topic, (msgtype, qos) in (declared or {}).items():
+            self._subscribe(node.resolve_topic_name(topic), msgtype, [qos])
         self.discover()
         node.create_timer(discovery_period, self.discover)
         if storage == "mcap":
@@ -84,56 +92,57 @@ class Recorder:
         return sum(self.counts.values())
 
     def discover(self) -> None:
-        from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
-        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
         for topic, types in self.node.get_topic_names_and_types():
             if topic in self.connections or not (self.all_topics or topic in self.wanted):
                 continue
             if "/_action/" in topic:  # action internals: record the action's own topics instead
                 continue
             infos = self.node.get_publishers_info_by_topic(topic)
-            if not infos:
-                continue
-            msgtype = types[0]
-            try:
-                cls = import_type(msgtype)
-            except BagError as exc:
-                self.node.get_logger().warning(f"not recording {topic}: {exc}")
-                self.connections[topic] = None
-                continue
-            reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
-            latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
-            # reliable: KEEP_ALL, so a burst back-pressures the writer instead of being overwritten in our
-            # history (a KEEP_LAST reader acknowledges and then drops, and no event reports it)
-            qos = QoSProfile(history=HistoryPolicy.KEEP_ALL if reliable else HistoryPolicy.KEEP_LAST,
-                             depth=max(1000, max(i.qos_profile.depth for i in infos)),
-                             reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
-            conn = self.writer.add_connection(topic, msgtype, offered_qos_profiles=[to_bag_qos(i.qos_profile)
-                                                                                    for i in infos[:1]])
-            self.connections[topic] = conn
-            self.counts[topic] = 0
-            self.lost[topic] = 0
+            if infos:
+                self._subscribe(topic, types[0], [i.qos_profile for i in infos])
 
-            def on_lost(event, topic=topic):
-                self.lost[topic] += event.total_count_change
+    def _subscribe(self, topic: str, msgtype: str, offered: list) -> None:
+        """Record ``topic`` with a subscription that takes what every one of the ``offered`` QoS profiles sends."""
+        from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-            def on_data(data, topic=topic, conn=conn):
-                if self.closed:
-                    return
-                self.writer.write(conn, time.time_ns(), data)
-                self.counts[topic] += 1
-                self.bytes += len(data)
+        try:
+            cls = import_type(msgtype)
+        except BagError as exc:
+            self.node.get_logger().warning(f"not recording {topic}: {exc}")
+            self.connections[topic] = None
+            return
+        reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+        latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+        # reliable: KEEP_ALL, so a burst back-pressures the writer instead of being overwritten in our
+        # history (a KEEP_LAST reader acknowledges and then drops, and no event reports it)
+        qos = QoSProfile(history=HistoryPolicy.KEEP_ALL if reliable else HistoryPolicy.KEEP_LAST,
+                         depth=max(1000, max(q.depth for q in offered)),
+                         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+        conn = self.writer.add_connection(topic, msgtype, offered_qos_profiles=[to_bag_qos(offered[0])])
+        self.connections[topic] = conn
+        self.counts[topic] = 0
+        self.lost[topic] = 0
 
-            events = SubscriptionEventCallbacks(message_lost=on_lost)
-            try:
-                sub = self.node.create_subscription(cls, topic, on_data, qos, raw=True, event_callbacks=events)
-            except UnsupportedEventTypeError:  # an RMW without the message-lost event: record without loss counts
-                sub = self.node.create_subscription(cls, topic, on_data, qos, raw=True)
-            self._subs.append(sub)
-            self.node.get_logger().info(f"recording {topic} [{msgtype}] ({'reliable' if reliable else 'best effort'}"
-                                        f"{', transient-local' if latched else ''})")
+        def on_lost(event, topic=topic):
+            self.lost[topic] += event.total_count_change
+
+        def on_data(data, topic=topic, conn=conn):
+            if self.closed:
+                return
+            self.writer.write(conn, time.time_ns(), data)
+            self.counts[topic] += 1
+            self.bytes += len(data)
+
+        events = SubscriptionEventCallbacks(message_lost=on_lost)
+        try:
+            sub = self.node.create_subscription(cls, topic, on_data, qos, raw=True, event_callbacks=events)
+        except UnsupportedEventTypeError:  # an RMW without the message-lost event: record without loss counts
+            sub = self.node.create_subscription(cls, topic, on_data, qos, raw=True)
+        self._subs.append(sub)
+        self.node.get_logger().info(f"recording {topic} [{msgtype}] ({'reliable' if reliable else 'best effort'}"
+                                    f"{', transient-local' if latched else ''})")
 
     def flush(self) -> None:
         """MCAP: write the pending chunk and flush the file, so a crash loses at most one interval."""
