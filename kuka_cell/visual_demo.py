@@ -96,6 +96,8 @@ def watch(node, states: list, rewards: dict) -> None:
 
 DRAIN_S = 0.5
 """Seconds the demo keeps taking messages for the bag after the last episode, before it stops the processes."""
+WARM_UP_S = 20.0
+"""Seconds of warm-up episodes the demo runs at most until its bag recorder has agent_node's first command."""
 
 
 def main(args=None, prog="kuka-cell demo") -> int:
@@ -239,6 +241,24 @@ def main(args=None, prog="kuka-cell demo") -> int:
             except TimeoutError:
                 print("demo: warning: the recorder has no camera image yet after 10 s; the bag may lack the "
                       "first images", file=sys.stderr)
+            # The commands are volatile and nothing re-sends them, and a reader counting its publisher proves only
+            # its own side of the match: agent_node's writer may learn of the recorder seconds later (seen: a bag
+            # without the first episode's commands, though the recorder's reader existed before the agent did).
+            # A command in the recorder proves the writer side, so warm-up episodes (seeds above the demo's, not
+            # counted) run until one is in.
+            cmd = rec_node.resolve_topic_name(command)
+            end, warm = time.monotonic() + WARM_UP_S, 0
+            while recorder.counts.get(cmd, 0) == 0 and time.monotonic() < end:
+                warm += 1
+                future = reset.call_async(ResetCell.Request(use_seed=True, seed=opts.seed + 1000 + warm))
+                spin(future.done, 30.0, "a warm-up reset")
+                step_end = time.monotonic() + 1.0
+                spin(lambda t=step_end: recorder.counts.get(cmd, 0) > 0 or time.monotonic() > t, 2.0, "a warm-up command")
+            if recorder.counts.get(cmd, 0) == 0:
+                print(f"demo: warning: the recorder has no command after {WARM_UP_S:g} s; the bag may lack the first "
+                      "episode's commands", file=sys.stderr)
+            elif warm:
+                print(f"demo: {warm} warm-up episode(s) until the bag recorder had agent_node's commands (not counted)")
         for ep in range(opts.episodes):
             states.clear()
             rewards.clear()
