@@ -17,7 +17,8 @@ from rl_agent.evaluate import breakdown_lines, markdown_table  # noqa: E402
 GROUPS = [
     ("Trained on a 3 cm gap (200k env steps, reduced budget), tested on 3 cm", "pick3-{obs}-gap3_{layout}_at0.03.json"),
     ("The same policies tested on the thesis's 4 mm gap", "pick3-{obs}-gap3_{layout}_at0.004.json"),
-    ("The bundled policies (trained on 4 mm, 540k/600k env steps) tested on 3 cm", "bundled-pick3-{obs}_{layout}_at0.03.json"),
+    ("The bundled policies (trained on 4 mm: sens 540k env steps, none 81k) tested on 3 cm",
+     "bundled-pick3-{obs}_{layout}_at0.03.json"),
     ("sens with λ = 1/25 (eq. 3.8), trained and tested on 3 cm (200k env steps, reduced budget)",
      "pick3-{obs}-gap3-lam0.04_{layout}_at0.03.json"),
 ]
