@@ -196,28 +196,28 @@ def main(args=None, prog="kuka-cell demo") -> int:
             executor.spin_once(timeout_sec=0.02)
             check_alive()
 
+    command_topic = contract.GRIPPER_SHIFT if opts.world == "kuka" else contract.JOINT_SHIFT
     try:
         if not opts.no_bag:
             from kuka_cell.bag.record import Recorder
 
             rec_node = Node("demo_bag_record", context=context, namespace=ns or None)
             executor.add_node(rec_node)
-            command = contract.GRIPPER_SHIFT if opts.world == "kuka" else contract.JOINT_SHIFT
             topics = [contract.CELL_STATE, contract.LATENT, contract.GOAL_LATENT, contract.REWARD, contract.EPISODE_EVENTS,
-                      command, contract.JOINT_STATES]
+                      command_topic, contract.JOINT_STATES]
             topics += [f"{c}/image_raw" for c in cameras] + [f"goal/{c}/image_raw" for c in cameras]
             # the commands are volatile and not re-sent: their reader is made before agent_node exists, so the
             # agent's writer matches it when it is created (a reader made on discovery missed an episode's first
             # commands under load); the other topics are latched or re-sent on a match (below)
-            msgtype = "kuka_cell_msgs/msg/" + ("GripperShift" if opts.world == "kuka" else "JointShift")
+            msgtype, profile = contract.TOPICS[command_topic]
+            pkg, type_name = msgtype.split("/")
             recorder = Recorder(rec_node, str(out / "bag"), topics=topics, discovery_period=0.1,
-                                declared={command: (msgtype, contract.RELIABLE)})
+                                declared={command_topic: (f"{pkg}/msg/{type_name}", contract.PROFILES[profile])})
         for name in order:
             procs[name] = _start(specs[name], logs, ns)
         print(f"demo: the visual loop, {opts.world}: " + ", ".join(f"{specs[n].name} pid {procs[n].pid}" for n in order)
               + f" (started in this order)\n  VAE {vae}\n  policy {policy}\n  logs {logs}")
         spin(lambda: reset.service_is_ready(), 120.0, "sim_node's reset service")
-        command_topic = contract.GRIPPER_SHIFT if opts.world == "kuka" else contract.JOINT_SHIFT
         spin(lambda: node.count_publishers(contract.LATENT) > 0 and node.count_publishers(command_topic) > 0,
              120.0, "perception_node and agent_node")
         # A publisher counted here is matched on this reader's side; perception's writer may not know this reader
@@ -246,7 +246,7 @@ def main(args=None, prog="kuka-cell demo") -> int:
             # without the first episode's commands, though the recorder's reader existed before the agent did).
             # A command in the recorder proves the writer side, so warm-up episodes (seeds above the demo's, not
             # counted) run until one is in.
-            cmd = rec_node.resolve_topic_name(command)
+            cmd = rec_node.resolve_topic_name(command_topic)
             end, warm = time.monotonic() + WARM_UP_S, 0
             while recorder.counts.get(cmd, 0) == 0 and time.monotonic() < end:
                 warm += 1

@@ -10,6 +10,14 @@ TASKS = {"kuka": ("pick", "place", "reach"), "reacher": ("reach",)}
 LAYOUTS = {"pick": ("tower", "row"), "place": ("absolute", "relative"), "reach": ("free",)}
 OBS_SPACES = SPACES + ("images",)
 GRASP_POINTS = ("link", "fingers")  # where X_grip is: CellConfig.grasp_point
+TOWER_GAP_MAX = 0.2  # metres: CellConfig.tower_gap is in [0, TOWER_GAP_MAX]
+
+
+def tower_gap_problem(value) -> str | None:
+    """Why ``value`` is no tower gap (CellConfig.tower_gap, TrainConfig.tower_gap, ``evaluate --tower-gap``), or None."""
+    if isinstance(value, (int, float)) and 0.0 <= value <= TOWER_GAP_MAX:
+        return None
+    return f"must be a number in [0, {TOWER_GAP_MAX:g}] metres, got {value!r}"
 
 
 @dataclass(frozen=True)
@@ -141,8 +149,8 @@ def validate(cfg: CellConfig) -> None:
         v = getattr(cfg, name)
         if not (isinstance(v, (int, float)) and v > 0 and v == v and v != float("inf")):
             raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
-    if not (isinstance(cfg.tower_gap, (int, float)) and 0.0 <= cfg.tower_gap <= 0.2):
-        raise ValueError(f"tower_gap must be a number in [0, 0.2] metres, got {cfg.tower_gap!r}")
+    if tower_gap_problem(cfg.tower_gap):
+        raise ValueError(f"tower_gap {tower_gap_problem(cfg.tower_gap)}")
     if not (cfg.lam >= 0 and cfg.lam != float("inf")):
         raise ValueError(f"lam must be finite and >= 0, got {cfg.lam!r}")
     if cfg.grasp_point not in GRASP_POINTS:

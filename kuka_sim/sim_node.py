@@ -24,7 +24,7 @@ from kuka_cell.ros_util import declare, parse_cli, run_node
 
 from . import make_cell
 from .cell import InvalidCommand
-from .config import CONFIG_FIELDS, LAYOUTS, OBS_SPACES, TASKS, WORLDS, CellConfig, field_docs
+from .config import CONFIG_FIELDS, LAYOUTS, OBS_SPACES, TASKS, TOWER_GAP_MAX, WORLDS, CellConfig, field_docs
 
 STATUS = {"running": CellState.STATUS_RUNNING, "success": CellState.STATUS_SUCCESS,
           "failure": CellState.STATUS_FAILURE, "truncated": CellState.STATUS_TRUNCATED}
@@ -39,7 +39,7 @@ def _cell_specs() -> list[ParamSpec]:
               "layout": {"choices": tuple(dict.fromkeys(x for xs in LAYOUTS.values() for x in xs))},
               "goal": {"choices": ("random", "fixed")}, "reach_distance": {"min": 0.0, "max": 180.0},
               "observation_space": {"choices": OBS_SPACES}, "tower_height": {"min": 1, "max": 9},
-              "tower_gap": {"min": 0.0, "max": 0.2},
+              "tower_gap": {"min": 0.0, "max": TOWER_GAP_MAX},
               "reacher_reward": {"choices": ("shaped", "distance")}, "render_mesh": {"choices": ("lowpoly", "full")},
               "image_size": {"min": 16, "max": 1024}, "sens_meridians": {"min": 1, "max": 256},
               "sens_parallels": {"min": 1, "max": 256}, "max_steps": {"min": 1, "max": 100000},

@@ -197,7 +197,7 @@ def validate(c: TrainConfig) -> None:
         raise ValueError(f"algo must be one of {ALGOS}, got {c.algo!r}")
     if c.world not in ("kuka", "reacher"):
         raise ValueError(f"world must be kuka or reacher, got {c.world!r}")
-    from kuka_sim.config import GRASP_POINTS
+    from kuka_sim.config import GRASP_POINTS, tower_gap_problem
 
     if c.grasp_point not in GRASP_POINTS:
         raise ValueError(f"grasp_point must be one of {GRASP_POINTS}, got {c.grasp_point!r}")
@@ -208,8 +208,8 @@ def validate(c: TrainConfig) -> None:
         raise ValueError(f"layout for {c.task} must be one of {TASK_LAYOUTS[c.task]}, got {c.layout!r}")
     if not 1 <= c.tower_height <= 9:
         raise ValueError(f"tower_height must be in 1..9, got {c.tower_height}")
-    if not (isinstance(c.tower_gap, (int, float)) and 0.0 <= c.tower_gap <= 0.2):
-        raise ValueError(f"tower_gap must be a number in [0, 0.2] metres, got {c.tower_gap!r}")
+    if tower_gap_problem(c.tower_gap):
+        raise ValueError(f"tower_gap {tower_gap_problem(c.tower_gap)}")
     if c.obs not in OBS or (c.world == "reacher" and c.obs not in ("none", "latent")):
         raise ValueError(f"obs must be one of {OBS if c.world == 'kuka' else ('none', 'latent')} for {c.world}, "
                          f"got {c.obs!r}")

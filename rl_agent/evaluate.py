@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kuka_sim.config import CellConfig
+from kuka_sim.config import CellConfig, tower_gap_problem
 
 from .thesis import thesis_row
 
@@ -349,8 +349,8 @@ def main(args=None, prog="kuka-cell evaluate") -> int:
     if opts.episodes < 1:
         print("error: --episodes must be >= 1", file=sys.stderr)
         return 2
-    if opts.tower_gap is not None and not 0.0 <= opts.tower_gap <= 0.2:
-        print(f"error: --tower-gap must be in [0, 0.2] metres, got {opts.tower_gap}", file=sys.stderr)
+    if opts.tower_gap is not None and tower_gap_problem(opts.tower_gap):
+        print(f"error: --tower-gap {tower_gap_problem(opts.tower_gap)}", file=sys.stderr)
         return 2
     if _latent_policies(opts.policies):
         return _evaluate_visual(opts)

@@ -13,10 +13,11 @@ from kuka_sim import CellConfig, InvalidCommand, make_cell
 from kuka_sim.kuka import BLOCK, WORKSPACE
 
 
-def drive_to(cell, target_fn, steps=30, approach_from_above=True, key="grasp", turn=None):
+def drive_to(cell, target_fn, steps=30, approach_from_above=True, key="grasp", turn=None, history=None):
     """A hand-written controller: move the grasp point (or the held block) to target_fn(); from above, Pick also
     turns the fingers to open across a diagonal first (rl_agent.scripted.approach, the scripted baseline's rule;
-    ``turn=False``: it keeps the yaw)."""
+    ``turn=False``: it keeps the yaw). ``history`` (a list, Kuka): each step appends (the tower's displacement
+    before it, its StepResult)."""
     from rl_agent.scripted import approach
 
     result = cell.last
@@ -28,7 +29,10 @@ def drive_to(cell, target_fn, steps=30, approach_from_above=True, key="grasp", t
             d = approach(target_fn(), here, yaw=cell.gripper_pose()[2] if turn else None)
         else:
             d = np.append(target_fn() - here, 0.0)
+        before = cell.tower_displacement() if history is not None else None
         result = cell.step(np.clip(d, (-0.1, -0.1, -0.1, -0.5), (0.1, 0.1, 0.1, 0.5)))
+        if history is not None:
+            history.append((before, result))
         if result.terminated or result.truncated:
             break
     return result
@@ -172,21 +176,12 @@ def test_pick_succeeds_from_above_with_the_fingers_grasp_point():
 
 
 def _pick_with_scripted_yaw(cell, seed, turn):
-    """Drive one Pick episode like drive_to; return (result, tower displacement when the fingers began to close)."""
-    from rl_agent.scripted import approach
-
+    """One Pick episode of drive_to toward the goal block; (result, tower displacement when the fingers began to
+    close)."""
     cell.reset(seed=seed)
-    result, before_grasp = cell.last, None
-    goal = cell.block_poses()[0][cell.goal_block]
-    for _ in range(30):
-        open_before = cell.tower_displacement()
-        d = approach(goal, cell.grasp_point(), yaw=cell.gripper_pose()[2] if turn else None)
-        result = cell.step(np.clip(d, (-0.1, -0.1, -0.1, -0.5), (0.1, 0.1, 0.1, 0.5)))
-        if before_grasp is None and result.info.get("grasped"):
-            before_grasp = open_before
-        if result.terminated or result.truncated:
-            break
-    return result, before_grasp
+    goal, history = cell.block_poses()[0][cell.goal_block], []
+    result = drive_to(cell, lambda: goal, turn=turn, history=history)
+    return result, next((before for before, r in history if r.info.get("grasped")), None)
 
 
 def test_the_open_hand_on_a_diagonal_topples_an_adjacent_tower_on_the_way_down_and_parallel_to_it_does_not():
