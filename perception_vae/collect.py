@@ -36,6 +36,9 @@ def main(args=None, prog="kuka-cell collect") -> int:
     except (FileExistsError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # the output folder cannot be made or written
+        print(f"error: cannot write {o.out}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"\ncollect: interrupted; {o.out} holds the finished shards but no index.json", file=sys.stderr)
         return 130

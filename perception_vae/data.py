@@ -143,6 +143,25 @@ def dataset_files(path: Path) -> list[Path]:
     return [path / s["file"] for s in json.loads(index.read_text())["shards"]]
 
 
+def open_triples(f: Path):
+    """``np.load`` of a triples file (no pickles), or a ValueError that says what is wrong with it."""
+    import zipfile
+
+    try:
+        z = np.load(f, allow_pickle=False)
+    except OSError as exc:
+        raise ValueError(f"cannot read {f}: {exc.strerror or exc}") from None
+    except (ValueError, EOFError, zipfile.BadZipFile):  # numpy's text would suggest loading pickles: not repeated
+        raise ValueError(f"{f} is not a triples npz file (not a NumPy .npz archive, or a damaged one)") from None
+    if not hasattr(z, "files"):
+        raise ValueError(f"{f} is a single .npy array, not a triples npz file")
+    missing = [k for k in ("obs", "actions", "next_obs") if k not in z.files]
+    if missing:
+        z.close()
+        raise ValueError(f"{f} lacks {missing}; not a triples file")
+    return z
+
+
 class TripleShards:
     """Iterates minibatches over shard files, one shard in memory at a time (shuffled within it)."""
 
@@ -152,12 +171,9 @@ class TripleShards:
         self.rng = np.random.default_rng(seed)
         self.episodes, self.exclude = episodes, exclude
 
-    def _load(self, f: Path) -> dict:
-        with np.load(f) as z:
-            missing = [k for k in ("obs", "actions", "next_obs") if k not in z]
-            if missing:
-                raise ValueError(f"{f} lacks {missing}; not a triples file")
-            d = {k: z[k] for k in z.files}
+    def _load(self, f: Path, keys: tuple[str, ...] | None = None) -> dict:
+        with open_triples(f) as z:
+            d = {k: z[k] for k in (z.files if keys is None else [k for k in keys if k in z.files])}
         if self.episodes is not None and "episode" in d:
             keep = np.isin(d["episode"], list(self.episodes))
             keep = ~keep if self.exclude else keep
@@ -165,28 +181,57 @@ class TripleShards:
         return d
 
     def shapes(self) -> tuple[tuple, int]:
-        with np.load(self.files[0]) as z:
+        with open_triples(self.files[0]) as z:
             return tuple(z["obs"].shape[1:]), int(z["actions"].shape[1])
 
+    def count(self) -> int:
+        """Triples in this selection (reads only the small ``episode`` and ``actions`` arrays)."""
+        return sum(len(self._load(f, ("actions", "episode"))["actions"]) for f in self.files)
+
     def __iter__(self):
+        """One pass: shards in a random order, shuffled within each; a shard's last partial batch is carried
+        into the next shard, so shards smaller than a batch still train (only the pass's final remainder is
+        dropped). Memory: one shard plus less than one batch."""
+        keys = ("obs", "actions", "next_obs")
+        carry = None
         for i in self.rng.permutation(len(self.files)):
             d = self._load(self.files[i])
             order = self.rng.permutation(len(d["obs"]))
-            for s in range(0, len(order) - self.batch_size + 1, self.batch_size):
-                idx = order[s:s + self.batch_size]
-                yield d["obs"][idx], d["actions"][idx], d["next_obs"][idx]
+            d = {k: d[k][order] for k in keys}
+            if carry is not None:
+                d = {k: np.concatenate([carry[k], d[k]]) for k in keys}
+            n = len(d["obs"]) - len(d["obs"]) % self.batch_size
+            for s in range(0, n, self.batch_size):
+                yield d["obs"][s:s + self.batch_size], d["actions"][s:s + self.batch_size], \
+                    d["next_obs"][s:s + self.batch_size]
+            carry = {k: d[k][n:] for k in keys}
+
+    def head(self, limit: int) -> dict:
+        """The first ``limit`` triples of the selection in file order, reading no more shards than it needs
+        (the held-out error is measured on these: bounded memory however large the held-out split is)."""
+        parts, n = [], 0
+        for f in self.files:
+            if n >= limit:
+                break
+            d = self._load(f)
+            parts.append({k: d[k][:limit - n] for k in ("obs", "actions", "next_obs")})
+            n += len(parts[-1]["obs"])
+        if not parts:
+            return {"obs": np.zeros((0,)), "actions": np.zeros((0,)), "next_obs": np.zeros((0,))}
+        return {k: np.concatenate([p[k] for p in parts]) for k in ("obs", "actions", "next_obs")}
 
     def all(self) -> dict:
-        parts = [self._load(f) for f in self.files]
-        return {k: np.concatenate([p[k] for p in parts]) for k in ("obs", "actions", "next_obs")}
+        return self.head(2**62)
 
 
 def split_episodes(files: list[Path], heldout: float, seed: int) -> set:
-    """Episodes held out for evaluation: a fraction of the dataset's (file, episode) ids, by seed."""
+    """Episodes held out for evaluation: a fraction of the datasets' episode ids, by seed. Ids are
+    per dataset (``collect`` numbers its episodes from 0), so with several datasets an id holds out that
+    episode of each: whole episodes still never train."""
     ids = []
     for f in files:
-        with np.load(f) as z:
-            ids += sorted(set(z["episode"].tolist())) if "episode" in z else []
+        with open_triples(f) as z:
+            ids += sorted(set(z["episode"].tolist())) if "episode" in z.files else []
     ids = sorted(set(ids))
     rng = np.random.default_rng(seed)
     n = max(1, int(round(heldout * len(ids)))) if ids and heldout > 0 else 0

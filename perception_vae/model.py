@@ -274,7 +274,10 @@ def load_checkpoint(path, kind: str | None = None, in_channels: int | None = Non
     try:
         blob = torch.load(path, map_location=device, weights_only=True)
     except Exception as exc:  # torch raises several types for a file that is not a checkpoint
-        raise CheckpointError(f"{path} is not a readable checkpoint: {str(exc).splitlines()[0][:200]}") from None
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        if first.startswith("Weights only load failed"):  # torch's text goes on to advise an unsafe load: not repeated
+            first = "not a torch file, or one holding Python objects that a safe load (weights_only=True) refuses"
+        raise CheckpointError(f"{path} is not a readable checkpoint: {first[:200]}") from None
     if not isinstance(blob, dict) or "model_state" not in blob or "config" not in blob:
         raise CheckpointError(f"{path} is not a kuka_cell VAE checkpoint (no model_state/config)")
     if blob.get("version") != CHECKPOINT_VERSION:

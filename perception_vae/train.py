@@ -18,8 +18,11 @@ import sys
 import time
 from pathlib import Path
 
+HELDOUT_LIMIT = 256
+"""Held-out triples the held-out reconstruction error is measured on (the first ones, in file order)."""
 
-def heldout_mse(model, held: dict, device, limit: int = 256) -> float:
+
+def heldout_mse(model, held: dict, device, limit: int = HELDOUT_LIMIT) -> float:
     import torch
 
     from .model import StateVAE
@@ -64,7 +67,13 @@ def train_vae(data: list[Path], out: Path, kind: str = "action", steps: int = 20
     files = [f for d in data for f in dataset_files(d)]
     held_eps = split_episodes(files, heldout, seed)
     train_set = TripleShards(files, batch_size, seed, held_eps, exclude=True)
-    held = TripleShards(files, batch_size, seed, held_eps, exclude=False).all() if held_eps else {"obs": []}
+    n_train = train_set.count()
+    if n_train < batch_size:
+        raise ValueError(f"the training split holds {n_train} triple(s), fewer than one batch ({batch_size}); "
+                         "collect more episodes, lower --batch-size or --heldout")
+    # the held-out error is measured on the first HELDOUT_LIMIT held-out triples: bounded memory for any dataset
+    held = (TripleShards(files, batch_size, seed, held_eps, exclude=False).head(HELDOUT_LIMIT) if held_eps
+            else {"obs": []})
     (h, w, ch), n_act = train_set.shapes()
     out.mkdir(parents=True, exist_ok=True)
     (out / "checkpoints").mkdir(exist_ok=True)
@@ -202,6 +211,21 @@ def train_vae(data: list[Path], out: Path, kind: str = "action", steps: int = 20
     return card
 
 
+def train_args_problem(o) -> str | None:
+    """What is wrong with train-vae's numeric options, or None."""
+    import math
+
+    if o.steps < 1 or o.action_steps < 1:
+        return f"--steps and --action-steps must be >= 1, got {o.steps} and {o.action_steps}"
+    if o.batch_size < 1 or o.checkpoint_every < 1:
+        return f"--batch-size and --checkpoint-every must be >= 1, got {o.batch_size} and {o.checkpoint_every}"
+    if not (math.isfinite(o.lr) and o.lr > 0):
+        return f"--lr must be a finite number > 0, got {o.lr}"
+    if not 0 <= o.heldout < 1:
+        return f"--heldout must be a fraction in [0, 1), got {o.heldout}"
+    return None
+
+
 def main(args=None, prog="kuka-cell train-vae") -> int:
     p = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -224,8 +248,18 @@ def main(args=None, prog="kuka-cell train-vae") -> int:
     overrides = {"latent_dim": o.latent_dim}
     if o.channels:
         overrides["channels"] = tuple(o.channels)
+    problem = train_args_problem(o)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
     if not o.resume and (o.out / "model.pt").exists():
         print(f"error: {o.out} already holds a model; use --resume or another --out", file=sys.stderr)
+        return 2
+    from kuka_cell.outputs import output_dir_problem
+
+    problem = output_dir_problem(o.out)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
         return 2
     from .model import CheckpointError
 

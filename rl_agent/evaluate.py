@@ -321,6 +321,21 @@ def _evaluate_visual(opts) -> int:
     return 0
 
 
+def options_problem(opts) -> str | None:
+    """What is wrong with evaluate's seeds, workers or output paths, or None: checked before any episode runs,
+    so that the results are never computed and then lost to an output path that cannot be written."""
+    from kuka_cell.outputs import output_dir_problem, output_file_problem
+
+    if any(s < 0 for s in opts.seeds):
+        return f"--seeds must be >= 0, got {' '.join(map(str, opts.seeds))}"
+    if opts.workers < 0:
+        return f"--workers must be >= 0 (0: one per core), got {opts.workers}"
+    for path in (opts.csv, opts.json, opts.episodes_out, opts.curves):
+        if path is not None and (problem := output_file_problem(path)):
+            return problem
+    return output_dir_problem(opts.strips) if opts.strips is not None else None
+
+
 def main(args=None, prog="kuka-cell evaluate") -> int:
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
     parser.add_argument("policies", nargs="+", type=Path,
@@ -351,6 +366,10 @@ def main(args=None, prog="kuka-cell evaluate") -> int:
         return 2
     if opts.tower_gap is not None and tower_gap_problem(opts.tower_gap):
         print(f"error: --tower-gap {tower_gap_problem(opts.tower_gap)}", file=sys.stderr)
+        return 2
+    problem = options_problem(opts)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
         return 2
     if _latent_policies(opts.policies):
         return _evaluate_visual(opts)

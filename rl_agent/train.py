@@ -431,6 +431,9 @@ def main(args=None, prog="kuka-cell train-agent") -> int:
     command = " ".join(["kuka-cell train-agent"] + list(sys.argv[2:] if args is None else args))
     try:
         if opts.resume is not None:
+            if not opts.resume.exists():
+                print(f"error: cannot resume: no run directory or checkpoint at {opts.resume}", file=sys.stderr)
+                return 2
             cfg_path = (opts.resume if opts.resume.is_dir() else opts.resume.parent.parent) / "config.json"
             if not cfg_path.exists():
                 print(f"error: cannot resume: {cfg_path} not found", file=sys.stderr)

@@ -473,6 +473,27 @@ def test_evaluate_cli_writes_every_episode(tmp_path, capsys):
     assert "- pick 3 on 2 (scripted baseline, λ=0): " in printed
 
 
+def test_evaluate_refuses_bad_seeds_and_unwritable_outputs_before_any_episode_runs(tmp_path, capsys, monkeypatch):
+    import rl_agent.evaluate as ev
+    from rl_agent.train import main as train_main
+
+    def no_episodes(*a, **k):
+        raise AssertionError("episodes ran before the options were checked")
+
+    monkeypatch.setattr(ev, "evaluate", no_episodes)
+    (tmp_path / "file").write_text("")
+    for extra, says in ((["--seeds", "3", "-1"], "--seeds must be >= 0"),
+                        (["--json", str(tmp_path / "missing" / "x.json")], "does not exist"),
+                        (["--csv", str(tmp_path)], "it is a folder"),
+                        (["--strips", str(tmp_path / "file" / "strips")], "cannot create the folder")):
+        assert ev.main(["scripted", "--episodes", "2"] + extra) == 2
+        err = capsys.readouterr().err
+        assert says in err and "Traceback" not in err
+    assert not (tmp_path / "missing").exists()
+    assert train_main(["--resume", str(tmp_path / "nowhere")]) == 2
+    assert f"no run directory or checkpoint at {tmp_path / 'nowhere'}" in capsys.readouterr().err
+
+
 def test_the_thesis_tables_are_complete():
     from rl_agent.thesis import THESIS_ROWS, thesis_row
 

@@ -249,3 +249,54 @@ def test_export_drops_the_optimiser_and_keeps_the_model_id(tmp_path):
     save_checkpoint(tmp_path / "other.pt", StateVAE(config), g)
     assert digest(tmp_path / "other.pt") != digest(tmp_path / "full.pt")  # other weights, other id
     assert export([str(tmp_path / "full.pt"), str(tmp_path / "small.pt")]) == 2  # never overwrites
+
+
+def _triples_file(path, n, episode0=0, size=8):
+    rng = np.random.default_rng(n + episode0)
+    obs = rng.integers(0, 256, (n, size, size, 6), dtype=np.uint8)
+    np.savez(path, obs=obs, actions=np.arange(n * 4, dtype=np.float32).reshape(n, 4) + 1000 * episode0,
+             next_obs=obs[::-1].copy(), episode=np.arange(episode0, episode0 + n), step=np.ones(n, np.int64))
+    return path
+
+
+def test_shards_smaller_than_a_batch_still_train_and_every_triple_keeps_its_own_action(tmp_path):
+    from perception_vae.data import TripleShards
+
+    files = [_triples_file(tmp_path / f"s{k}.npz", 3, episode0=10 * k) for k in range(4)]  # 12 triples, 3 per shard
+    batches = list(TripleShards(files, batch_size=5, seed=0))
+    assert [len(o) for o, _, _ in batches] == [5, 5]  # carried across shards; only the last 2 are dropped
+    by_action = {}
+    for f in files:
+        with np.load(f) as z:
+            by_action.update({tuple(a): (o, nx) for a, o, nx in zip(z["actions"], z["obs"], z["next_obs"])})
+    for obs, acts, nxt in batches:  # obs, action and next_obs of a triple stay together through the shuffles
+        for o, a, nx in zip(obs, acts, nxt):
+            assert np.array_equal(by_action[tuple(a)][0], o) and np.array_equal(by_action[tuple(a)][1], nx)
+    assert len(TripleShards(files, batch_size=5).head(7)["obs"]) == 7  # bounded: the held-out error reads 7, not 12
+
+
+@pytest.mark.timeout(60)
+def test_train_vae_refuses_bad_numbers_a_split_smaller_than_a_batch_and_a_file_that_is_not_triples(tmp_path, capsys):
+    from perception_vae.train import main, train_vae
+
+    _triples_file(tmp_path / "small.npz", 3, size=64)  # 64x64: the default model's smallest image
+    with pytest.raises(ValueError, match="fewer than one batch"):  # it used to wait forever for a first batch
+        train_vae([tmp_path / "small.npz"], tmp_path / "run", "vanilla", steps=2, batch_size=32, heldout=0.0,
+                  progress=False)
+    (tmp_path / "junk.npz").write_bytes(b"\x00\xffgarbage")
+    for args, says in ([str(tmp_path / "small.npz"), "--steps", "-5"], "--steps and --action-steps must be >= 1"), \
+                      ([str(tmp_path / "small.npz"), "--lr", "nan"], "--lr must be a finite number"), \
+                      ([str(tmp_path / "small.npz"), "--heldout", "1"], "--heldout must be a fraction"), \
+                      ([str(tmp_path / "junk.npz")], "is not a triples npz file"):
+        assert main(args + ["--out", str(tmp_path / "out"), "--no-progress"]) == 2
+        err = capsys.readouterr().err
+        assert says in err and "unsafely" not in err and "Traceback" not in err
+
+
+def test_collect_into_a_folder_that_cannot_be_made_is_one_line(tmp_path, capsys):
+    from perception_vae.collect import main
+
+    (tmp_path / "file").write_text("")
+    assert main([str(tmp_path / "file" / "data"), "--episodes", "1", "--steps", "1", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: cannot write {tmp_path / 'file' / 'data'}") and "Traceback" not in err
