@@ -129,6 +129,10 @@ class Encoder:
             raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
         if engine == "onnxruntime" and device != "cpu":
             raise ValueError(f"the onnxruntime engine runs on the cpu here, not on {device!r}; use engine torch")
+        from kuka_cell.devices import device_problem
+
+        if problem := device_problem(device):
+            raise ValueError(problem)
         self.model, _, _ = load_checkpoint(checkpoint, in_channels=in_channels, device=device)
         self.model.eval()
         self.config = self.model.config

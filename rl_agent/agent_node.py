@@ -78,6 +78,10 @@ class AgentNode(Node):
         import torch
 
         torch.set_num_threads(1)  # a small MLP per step: more threads only contend with the sim and perception
+        from kuka_cell.devices import device_problem
+
+        if problem := device_problem(self.params["device"]):  # at start-up, also when the policy is chosen later
+            raise ValueError(problem)
         self.core: AgentCore | None = None
         self.input = self.params["input"]
         if self.params["policy"]:

@@ -6,8 +6,10 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 KUKA_CELL = str(Path(sys.executable).parent / "kuka-cell")
+NEEDS_NO_GPU = pytest.mark.skipif(torch.cuda.is_available(), reason="asks for CUDA on a machine that has none")
 
 
 @pytest.fixture
@@ -28,6 +30,8 @@ def garbage_bag(tmp_path):
     (["evaluate", "{tmp}/no_policy"], "no policy at"),
     (["train-agent", "--obs", "pixels"], "obs must be one of"),
     (["train-agent", "--resume", "{tmp}/nothing"], "cannot resume"),
+    pytest.param(["perception", "--ros-args", "-p", "device:=cuda"], "torch sees no CUDA device", marks=NEEDS_NO_GPU),
+    pytest.param(["agent", "--ros-args", "-p", "device:=cuda"], "torch sees no CUDA device", marks=NEEDS_NO_GPU),
 ])
 def test_one_line_and_exit_2(args, reason, garbage_bag, tmp_path):
     args = [a.format(tmp=tmp_path, bag=garbage_bag) for a in args]
