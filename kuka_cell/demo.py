@@ -47,6 +47,9 @@ def main(args=None, prog="kuka-cell demo") -> int:
     parser.add_argument("--warmup", type=float, default=0.0,
                         help="wait this long once the graph is up before the first episode (lets a recorder join)")
     opts = parser.parse_args(args)
+    if opts.episodes < 1 or opts.seed < 0 or not opts.timeout > 0:
+        parser.error(f"--episodes must be >= 1, --seed >= 0 and --timeout > 0, got {opts.episodes}, {opts.seed} and "
+                     f"{opts.timeout}")
     layout = opts.layout or ("tower" if opts.task == "pick" else "relative")
 
     import rclpy

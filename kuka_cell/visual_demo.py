@@ -119,6 +119,9 @@ def main(args=None, prog="kuka-cell demo") -> int:
                         help="one fixed goal, or a random goal per episode (default: what the policy was trained on; "
                              "random suits a goal-conditioned policy)")
     opts = parser.parse_args(args)
+    if opts.episodes < 1 or opts.seed < 0 or opts.max_steps < 0 or not opts.timeout > 0:
+        parser.error(f"--episodes must be >= 1, --seed and --max-steps >= 0 and --timeout > 0, got {opts.episodes}, "
+                     f"{opts.seed}, {opts.max_steps} and {opts.timeout}")
 
     from kuka_cell import contract
     from kuka_cell.graph import POLICY, VAE, visual_loop

@@ -28,9 +28,12 @@ def main(args=None, prog="kuka-cell collect") -> int:
     if o.episodes < 1 or o.steps < 1 or o.shard_size < 1 or not 0 < o.unit_scale <= 1:
         print("error: --episodes, --steps and --shard-size must be >= 1 and --unit-scale in (0, 1]", file=sys.stderr)
         return 2
+    from kuka_sim.config import validate
+
     from .data import collect
 
     try:
+        validate(CellConfig(world=o.world, image_size=o.image_size))  # before the progress bar starts
         index = collect(o.out, o.world, o.episodes, o.steps, o.policy, o.seed, o.shard_size, o.image_size,
                         o.unit_scale, progress=not o.no_progress, grasp_point=o.grasp_point)
     except (FileExistsError, ValueError) as exc:

@@ -124,6 +124,12 @@ def main(args=None, prog="kuka-cell eval-vae") -> int:
     p.add_argument("--grasp-point", choices=GRASP_POINTS, default=CellConfig.grasp_point,
                    help="Kuka: the held-out cells' X_grip (as the VAE's data was collected; the bundled one: link)")
     o = p.parse_args(args)
+    if o.episodes < 1 or o.steps < 1 or o.seed < 0:
+        print(f"error: --episodes and --steps must be >= 1 and --seed >= 0, got {o.episodes}, {o.steps} and {o.seed}",
+              file=sys.stderr)
+        return 2
+    from kuka_cell.outputs import output_dir_problem
+
     from .model import CheckpointError, load_checkpoint
 
     try:
@@ -131,7 +137,9 @@ def main(args=None, prog="kuka-cell eval-vae") -> int:
     except CheckpointError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    o.out.mkdir(parents=True, exist_ok=True)
+    if problem := output_dir_problem(o.out):
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
     results, recon_rows, tsne_panels = [], [], []
     data_cache = {}
     for path, model in models:

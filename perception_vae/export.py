@@ -18,8 +18,12 @@ def main(args=None, prog="kuka-cell export-vae") -> int:
     if o.out.exists():
         print(f"error: {o.out} exists; not overwriting", file=sys.stderr)
         return 2
+    from kuka_cell.outputs import output_file_problem
+
     try:
         o.out.parent.mkdir(parents=True, exist_ok=True)
+        if problem := output_file_problem(o.out):  # torch.save's own error is a RuntimeError from C++
+            raise OSError(problem)
         info = export_checkpoint(o.checkpoint, o.out)
     except (CheckpointError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -169,6 +169,20 @@ def _needs_training(run: Path, config: TrainConfig) -> str:
     return "done" if card.get("finished") else "resume"
 
 
+def _options_problem(opts) -> str | None:
+    """What is wrong with reproduce's numbers or output folder, or None (an explicit 0 is refused, not read as
+    "the budget's")."""
+    from kuka_cell.outputs import output_dir_problem
+
+    for name in ("steps", "episodes"):
+        if getattr(opts, name) is not None and getattr(opts, name) < 1:
+            return f"--{name} must be >= 1 (leave it out for the budget's), got {getattr(opts, name)}"
+    if opts.n_envs < 0 or opts.rollout < 1 or opts.seed < 0:
+        return (f"--n-envs must be >= 0, --rollout >= 1 and --seed >= 0, got {opts.n_envs}, {opts.rollout} and "
+                f"{opts.seed}")
+    return output_dir_problem(opts.out) if opts.out is not None else None
+
+
 def main(args=None, prog="kuka-cell reproduce") -> int:
     from kuka_sim.config import GRASP_POINTS
 
@@ -191,6 +205,9 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
     parser.add_argument("--worlds", nargs="+", choices=("kuka", "reacher"), default=None,
                         help="table-4.2: only these worlds (default both)")
     opts = parser.parse_args(args)
+    if problem := _options_problem(opts):
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
     import torch
 
     from .train import learner_threads

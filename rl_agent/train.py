@@ -414,6 +414,23 @@ def config_from_args(opts, names) -> TrainConfig:
     return TrainConfig(**values)
 
 
+def graph_options_problem(cells: int, attach: list[str] | None) -> str | None:
+    """What is wrong with --cells / --attach, or None: checked before anything starts."""
+    if cells < 0:
+        return f"--cells must be >= 0 (0: in-process), got {cells}"
+    if not attach:
+        return None
+    from rclpy.exceptions import InvalidNamespaceException  # the graph needs rclpy anyway; in-process does not
+    from rclpy.validate_namespace import validate_namespace
+
+    for ns in attach:
+        try:
+            validate_namespace(ns if ns.startswith("/") else "/" + ns)
+        except InvalidNamespaceException as exc:
+            return f"--attach {ns!r} is not a valid ROS namespace: {str(exc).splitlines()[0]}"
+    return None
+
+
 def main(args=None, prog="kuka-cell train-agent") -> int:
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -428,6 +445,9 @@ def main(args=None, prog="kuka-cell train-agent") -> int:
                         help="train through the ROS graph over cells already running in these namespaces "
                              "(any process or machine of the ROS domain; lockstep, auto_reset:=false)")
     opts = parser.parse_args(args)
+    if problem := graph_options_problem(opts.cells, opts.attach):
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
     command = " ".join(["kuka-cell train-agent"] + list(sys.argv[2:] if args is None else args))
     try:
         if opts.resume is not None:

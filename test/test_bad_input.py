@@ -9,6 +9,7 @@ import pytest
 import torch
 
 KUKA_CELL = str(Path(sys.executable).parent / "kuka-cell")
+BUNDLED_VAE = Path(__file__).resolve().parents[1] / "perception_vae" / "models" / "kuka-action" / "model.pt"
 NEEDS_NO_GPU = pytest.mark.skipif(torch.cuda.is_available(), reason="asks for CUDA on a machine that has none")
 
 
@@ -30,6 +31,12 @@ def garbage_bag(tmp_path):
     (["evaluate", "{tmp}/no_policy"], "no policy at"),
     (["train-agent", "--obs", "pixels"], "obs must be one of"),
     (["train-agent", "--resume", "{tmp}/nothing"], "cannot resume"),
+    (["train-agent", "--cells", "-1"], "--cells must be >= 0"),
+    (["train-agent", "--attach", "bad ns!!"], "is not a valid ROS namespace"),
+    (["reproduce", "table-3.4", "--steps", "0"], "--steps must be >= 1"),
+    (["eval-vae", "{tmp}/none.pt", "--out", "{tmp}/e", "--episodes", "0"], "--episodes and --steps must be >= 1"),
+    (["export-vae", str(BUNDLED_VAE), "/proc/x.pt"], "cannot write /proc/x.pt"),
+    (["demo", "--episodes", "0"], "--episodes must be >= 1"),
     pytest.param(["perception", "--ros-args", "-p", "device:=cuda"], "torch sees no CUDA device", marks=NEEDS_NO_GPU),
     pytest.param(["agent", "--ros-args", "-p", "device:=cuda"], "torch sees no CUDA device", marks=NEEDS_NO_GPU),
 ])
