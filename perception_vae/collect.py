@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 
@@ -32,6 +33,10 @@ def main(args=None, prog="kuka-cell collect") -> int:
 
     from .data import collect
 
+    def on_term(signum, frame):  # SIGTERM ends a collection as Ctrl-C does: what was collected is kept
+        raise KeyboardInterrupt
+
+    old_term = signal.signal(signal.SIGTERM, on_term)
     try:
         validate(CellConfig(world=o.world, image_size=o.image_size))  # before the progress bar starts
         index = collect(o.out, o.world, o.episodes, o.steps, o.policy, o.seed, o.shard_size, o.image_size,
@@ -43,7 +48,18 @@ def main(args=None, prog="kuka-cell collect") -> int:
         print(f"error: cannot write {o.out}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"\ncollect: interrupted; {o.out} holds the finished shards but no index.json", file=sys.stderr)
+        import json
+
+        index_path = o.out / "index.json"
+        if index_path.exists():
+            index = json.loads(index_path.read_text())
+            print(f"\ncollect: interrupted after {index['episodes_finished']} of {o.episodes} episodes; {o.out} holds "
+                  f"{index['triples']} triples and its index.json (marked interrupted): it trains as it is",
+                  file=sys.stderr)
+        else:
+            print(f"\ncollect: interrupted before anything was written to {o.out}", file=sys.stderr)
         return 130
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
     print(f"collect: {index['triples']} triples in {len(index['shards'])} shard(s) -> {o.out}")
     return 0

@@ -16,7 +16,8 @@ from it, a tower of 1..4 blocks beside it), so the latent space has seen the pos
 visual loop asks for; Reacher with random start and goal configurations. The exploration policy is ``random`` (uniform shifts in
 [-1, 1] times the environment's action scale), ``unit`` (one of the 2A signed unit
 actions of Figure 4.5, times ``unit_scale``) or ``mix`` (each step one or the other).
-Same seed, same bytes.
+Same seed, same bytes. An interrupted collection (Ctrl-C, SIGTERM) writes what it has, the
+episode cut short included, with an ``index.json`` marked ``interrupted``: a dataset that trains.
 """
 from __future__ import annotations
 
@@ -96,6 +97,7 @@ def collect(out: Path, world: str = "kuka", episodes: int = 100, steps: int = 20
 
         bar = tqdm(total=episodes, unit="ep", desc=f"collect {world}")
     env = None
+    done, interrupted = 0, False
     try:
         for ep in range(episodes):
             kw = episode_kwargs(world, rng, image_size, grasp_point)
@@ -115,20 +117,27 @@ def collect(out: Path, world: str = "kuka", episodes: int = 100, steps: int = 20
                 obs = nxt
                 if term or trunc:
                     break
+            done += 1
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(triples=total)
-        flush()
+    except KeyboardInterrupt:  # Ctrl-C (or SIGTERM, see collect.py): keep what was collected, as a usable dataset
+        interrupted = True
     finally:
         if env is not None:
             env.close()
         if bar is not None:
             bar.close()
+    flush()
     index = {"format": "kuka_cell triples v1", "world": world, "episodes": episodes, "steps": steps, "policy": policy,
              "seed": seed, "image_size": image_size, "unit_scale": unit_scale, "triples": total, "shards": shards}
     if world == "kuka":
         index["grasp_point"] = grasp_point
+    if interrupted:  # the triples of the episode cut short are kept too: each is a whole (o_t, a_t, o_t+1)
+        index.update({"interrupted": True, "episodes_finished": done})
     (out / "index.json").write_text(json.dumps(index, indent=2) + "\n")
+    if interrupted:
+        raise KeyboardInterrupt
     return index
 
 

@@ -300,3 +300,32 @@ def test_collect_into_a_folder_that_cannot_be_made_is_one_line(tmp_path, capsys)
     assert main([str(tmp_path / "file" / "data"), "--episodes", "1", "--steps", "1", "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert err.startswith(f"error: cannot write {tmp_path / 'file' / 'data'}") and "Traceback" not in err
+
+
+def test_an_interrupted_collect_keeps_its_triples_as_a_dataset_that_trains(tmp_path):
+    import json
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    from perception_vae.data import TripleShards, dataset_files
+
+    out = tmp_path / "data"
+    kuka_cell = str(Path(sys.executable).parent / "kuka-cell")
+    proc = subprocess.Popen([kuka_cell, "collect", str(out), "--episodes", "1000", "--steps", "5", "--shard-size", "4",
+                             "--image-size", "32", "--no-progress"], stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (out / "shard_00001.npz").exists():  # two shards written: mid-run
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "Traceback" not in err and "it trains as it is" in err
+    index = json.loads((out / "index.json").read_text())
+    assert index["interrupted"] and index["episodes_finished"] < 1000
+    assert index["triples"] == sum(s["triples"] for s in index["shards"]) >= 8
+    files = dataset_files(out)
+    assert all(f.exists() for f in files) and not list(out.glob("*.partial.npz"))
+    assert len(list(TripleShards(files, batch_size=4))) == index["triples"] // 4
