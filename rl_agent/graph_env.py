@@ -322,7 +322,7 @@ def graph_vec_env(namespaces: list[str], env_kwargs: dict, all_max_blocks: int =
                              spaces.Box(-1.0, 1.0, (n_act,), dtype=np.float32))
             self.graph.wait_for_cells()
             self.action_scale = np.asarray(DEFAULT_SCALE[world], dtype=np.float64)
-            self._actions = None
+            self._keys = None  # the step keys of the commands step_async sent
             self._rng = np.random.default_rng()
 
         def _seed_for(self, i):
@@ -343,10 +343,12 @@ def graph_vec_env(namespaces: list[str], env_kwargs: dict, all_max_blocks: int =
             return obs
 
         def step_async(self, actions):
-            self._actions = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0) * self.action_scale
+            # sent at once: the cells step while the learner files the previous step (rl_agent.overlap)
+            actions = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0) * self.action_scale
+            self._keys = [c.send(a) for c, a in zip(self.graph.cells, actions)]
 
         def step_wait(self):
-            keys = [c.send(a) for c, a in zip(self.graph.cells, self._actions)]
+            keys, self._keys = self._keys, None
             self.graph.spin_until(lambda: all(c.ready(k) for c, k in zip(self.graph.cells, keys)),
                                   "answers of " + ", ".join(c.namespace for c, k in zip(self.graph.cells, keys)
                                                             if not c.ready(k)))

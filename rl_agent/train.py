@@ -163,7 +163,7 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
     ``cells`` > 0 trains through the ROS graph over that many sim_node processes started here
     (namespaces /cell1..); ``attach`` names cells that already run anywhere in the ROS domain."""
     import torch
-    from stable_baselines3 import DDPG, PPO, SAC
+    from stable_baselines3 import DDPG, SAC
     from stable_baselines3.common.noise import NormalActionNoise
     from stable_baselines3.common.utils import FloatSchedule, LinearSchedule
     from stable_baselines3.common.vec_env import VecNormalize
@@ -218,6 +218,8 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
     from .policy import algo_class
 
     algo_cls = algo_class(c.algo)
+    if c.algo == "ppo":  # SB3's PPO with a rollout that files a step while the environments compute the next
+        from .overlap import OverlappedPPO as algo_cls
     # SB3 computes progress as 1 - num_timesteps / total, and a resumed learn() counts the steps done
     learning_rate = LinearSchedule(c.learning_rate, 0.0, 1.0) if c.lr_schedule == "linear" else c.learning_rate
     device = "cuda" if c.device == "auto" and torch.cuda.is_available() else ("cpu" if c.device == "auto" else c.device)
@@ -254,7 +256,7 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
         mlp = "MultiInputPolicy" if c.her else "MlpPolicy"
         if c.algo == "ppo":
             policy_kwargs["log_std_init"] = c.log_std_init
-            model = PPO("MlpPolicy", venv, n_steps=c.n_steps, batch_size=c.batch_size, n_epochs=c.n_epochs,
+            model = algo_cls("MlpPolicy", venv, n_steps=c.n_steps, batch_size=c.batch_size, n_epochs=c.n_epochs,
                         learning_rate=learning_rate, gamma=c.gamma, ent_coef=c.ent_coef, seed=c.seed,
                         policy_kwargs=policy_kwargs, tensorboard_log=str(run / "tb"), device=device, verbose=0)
         else:

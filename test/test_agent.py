@@ -503,3 +503,87 @@ def test_the_thesis_tables_are_complete():
                         ("place 4 on 8", "sens, relative, no gr")):
         assert thesis_row(test, label), (test, label)
     assert thesis_row("pick 3 on 2", "sens", 1 / 25)[0] == "0.7165 ± 2.76%"  # Table 3.5
+
+
+def _ppo_after(cls, subprocess_envs: bool, stop_at: int | None = None):
+    """Two PPO updates on two real Pick cells (VecNormalize, seed 3); the model and its env after them."""
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from rl_agent.config import TrainConfig
+    from rl_agent.train import build_vec_env
+
+    c = TrainConfig(task="pick", tower_height=3, obs="sens", n_envs=2, cpu_affinity="none")
+    venv = VecNormalize(build_vec_env(c, 2, 3, subprocess_envs=subprocess_envs), gamma=c.gamma)
+    model = cls("MlpPolicy", venv, n_steps=32, batch_size=32, n_epochs=2, seed=3, device="cpu",
+                policy_kwargs={"net_arch": [16, 16]})
+
+    class Stop(BaseCallback):
+        def _on_step(self):
+            return stop_at is None or self.num_timesteps < stop_at
+
+    model.learn(total_timesteps=128, callback=Stop())
+    return model, venv
+
+
+def test_the_overlapped_rollout_trains_exactly_as_sb3s_ppo():
+    import torch
+    from stable_baselines3 import PPO
+
+    from rl_agent.overlap import OverlappedPPO
+
+    # in-process, and with SubprocVecEnv workers stepping while a step is filed (against SB3 on the same kind of
+    # VecEnv: the two kinds differ in the last bits of an observation)
+    for subprocess_envs in (False, True):
+        ref, ref_env = _ppo_after(PPO, subprocess_envs=subprocess_envs)
+        got, env = _ppo_after(OverlappedPPO, subprocess_envs=subprocess_envs)
+        assert got.num_timesteps == ref.num_timesteps == 128
+        for (name, a), b in zip(ref.policy.state_dict().items(), got.policy.state_dict().values()):
+            assert torch.equal(a, b), name
+        assert np.array_equal(ref_env.obs_rms.mean, env.obs_rms.mean) and ref_env.ret_rms.var == env.ret_rms.var
+        assert np.array_equal(ref._last_obs, got._last_obs)
+        env.close()
+        ref_env.close()
+    # a callback that stops training finds the next step in flight: it is collected, so the model's last
+    # observation is where the environments are
+    got, env = _ppo_after(OverlappedPPO, subprocess_envs=False, stop_at=40)
+    assert got.num_timesteps == 40
+    assert np.array_equal(got._last_obs, env.normalize_obs(env.get_original_obs()))
+    env.close()
+
+
+def test_the_overlapped_rollout_sends_the_next_actions_before_it_files_a_step():
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    from rl_agent.config import TrainConfig
+    from rl_agent.overlap import OverlappedPPO
+    from rl_agent.train import build_vec_env
+
+    events = []
+
+    class Recorder(VecEnvWrapper):
+        def step_async(self, actions):
+            events.append("send")
+            self.venv.step_async(actions)
+
+        def step_wait(self):
+            events.append("answer")
+            return self.venv.step_wait()
+
+        def reset(self):
+            return self.venv.reset()
+
+    class Filed(BaseCallback):
+        def _on_step(self):
+            events.append("file")
+            return True
+
+    c = TrainConfig(task="pick", tower_height=3, obs="sens", n_envs=1, cpu_affinity="none")
+    venv = Recorder(build_vec_env(c, 1, 0, subprocess_envs=False))
+    OverlappedPPO("MlpPolicy", venv, n_steps=4, batch_size=4, n_epochs=1, seed=0, device="cpu",
+                  policy_kwargs={"net_arch": [8]}).learn(total_timesteps=8, callback=Filed())
+    # step k is filed after step k+1 was sent; the rollout's last step is filed before anything more is sent
+    rollout = ["send"] + ["answer", "send", "file"] * 3 + ["answer", "file"]
+    assert events == rollout * 2
+    venv.close()
