@@ -7,8 +7,8 @@ For each cell count the same PPO configuration learns for ``--steps`` environmen
 one cell on the learner's CPU) and as the OS places them (``none``). Rounds alternate the variants,
 and the medians are reported with the ratio graph / in-process at equal cell count, and
 where the time goes: environment (rollout collection) vs learner (PPO updates). Every variant uses
-train-agent's PPO (``rl_agent.overlap.OverlappedPPO``: a step's bookkeeping runs while the environments
-compute the next step); two more rows run SB3's own rollout loop, to show what the overlap is worth.
+train-agent's default PPO (SB3's rollout loop); two more rows run ``--rollout-loop overlapped``
+(``rl_agent.overlap.OverlappedPPO``: a step's bookkeeping runs while the environments compute the next).
 
     .venv/bin/python bench/agent_speed.py [--steps 2048] [--rounds 3] [--cells 1 2]
 """
@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def one_run(cells: int, graph: bool, steps: int, n_steps: int, busy_wait_us: int = 0, affinity: str = "none",
-            rollout: str = "overlapped") -> dict:
+            rollout: str = "sb3") -> dict:
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
@@ -67,7 +67,7 @@ def one_run(cells: int, graph: bool, steps: int, n_steps: int, busy_wait_us: int
 
     from rl_agent.overlap import OverlappedPPO
 
-    algo = OverlappedPPO if rollout == "overlapped" else PPO  # train-agent's PPO, or SB3's own rollout loop
+    algo = OverlappedPPO if rollout == "overlapped" else PPO  # as train-agent --rollout-loop
     model = algo("MlpPolicy", venv, n_steps=n_steps, batch_size=64, n_epochs=10, seed=0, device="cpu",
                 policy_kwargs={"net_arch": [128, 128], "log_std_init": -1.5})
     timer = Timer()
@@ -121,25 +121,24 @@ def main() -> int:
         return 0
     print(f"learner: {threads} torch thread(s); each run in a fresh process", flush=True)
     results = {}
-    # (graph, busy_wait_us, cpu affinity, rollout): in-process and through the graph, each placed as train-agent
-    # does by default (auto) and by the OS (none), with train-agent's PPO (rl_agent.overlap: a step is filed while
-    # the envs compute the next) and with SB3's own rollout loop; the ratios are against in-process auto
-    # with train-agent's PPO
+    # (graph, busy_wait_us, cpu affinity, rollout loop): in-process and through the graph, each placed as
+    # train-agent does by default (auto) and by the OS (none), with train-agent's default rollout loop (SB3's) and
+    # with --rollout-loop overlapped (rl_agent.overlap); the ratios are against in-process auto, SB3's loop
     O, S = "overlapped", "sb3"  # noqa: E741
-    variants = [(False, 0, "auto", O), (False, 0, "none", O), (True, 0, "auto", O), (True, 0, "none", O),
-                (False, 0, "auto", S), (True, 0, "auto", S)]
+    variants = [(False, 0, "auto", S), (False, 0, "none", S), (True, 0, "auto", S), (True, 0, "none", S),
+                (False, 0, "auto", O), (True, 0, "auto", O)]
     if opts.busy_wait_us:
-        variants.append((True, opts.busy_wait_us, "none", O))
-    label = {(False, 0, "auto", O): "in-process (--cpu-affinity auto)", (False, 0, "none", O): "in-process (none)",
-             (True, 0, "auto", O): "graph (--cpu-affinity auto)", (True, 0, "none", O): "graph (none)",
-             (False, 0, "auto", S): "in-process (auto), SB3's rollout loop",
-             (True, 0, "auto", S): "graph (auto), SB3's rollout loop"}
+        variants.append((True, opts.busy_wait_us, "none", S))
+    label = {(False, 0, "auto", S): "in-process (--cpu-affinity auto)", (False, 0, "none", S): "in-process (none)",
+             (True, 0, "auto", S): "graph (--cpu-affinity auto)", (True, 0, "none", S): "graph (none)",
+             (False, 0, "auto", O): "in-process (auto), --rollout-loop overlapped",
+             (True, 0, "auto", O): "graph (auto), --rollout-loop overlapped"}
     if opts.busy_wait_us:
-        label[True, opts.busy_wait_us, "none", O] = f"graph busy {opts.busy_wait_us} us, unpinned"
+        label[True, opts.busy_wait_us, "none", S] = f"graph busy {opts.busy_wait_us} us, unpinned"
     for r in range(opts.rounds):
         for cells in opts.cells:
             # 1 env in-process is a DummyVecEnv: nothing to pin, nothing to overlap
-            vs = [v for v in variants if v[0] or (v[2] == "auto" and v[3] == O) or cells > 1]
+            vs = [v for v in variants if v[0] or (v[2] == "auto" and v[3] == S) or cells > 1]
             for v in vs if r % 2 == 0 else vs[::-1]:
                 graph, busy, affinity, rollout = v
                 res = run_in_child(cells, graph, opts.steps, opts.n_steps, busy, affinity, rollout, threads)
@@ -150,7 +149,7 @@ def main() -> int:
     print("\n| cells | variant | steps/s | / in-process (per round) | env s : learner s |")
     print("|---|---|---|---|---|")
     for cells in opts.cells:
-        base = results[(cells, False, 0, "auto", O)]
+        base = results[(cells, False, 0, "auto", S)]
         for v in variants:
             if (cells, *v) not in results:
                 continue
@@ -159,7 +158,7 @@ def main() -> int:
             env_s = statistics.median(x["env_s"] for x in runs)
             learner_s = statistics.median(x["learner_s"] for x in runs)
             ratios = [g["steps_per_s"] / b["steps_per_s"] for g, b in zip(runs, base)]
-            rel = "1.00" if v == (False, 0, "auto", O) else (f"{statistics.median(ratios):.2f} "
+            rel = "1.00" if v == (False, 0, "auto", S) else (f"{statistics.median(ratios):.2f} "
                                             f"(rounds {', '.join(f'{x:.2f}' for x in ratios)})")
             print(f"| {cells} | {label[v]} | {med:.1f} | {rel} | {env_s:.1f} : {learner_s:.1f} |")
     return 0

@@ -13,6 +13,7 @@ OBS = FEATURE_SPACES + ("latent",)
 CPU_AFFINITIES = ("auto", "none")
 """Where training's processes run (``TrainConfig.cpu_affinity``; rl_agent.placement)."""
 LR_SCHEDULES = ("constant", "linear")
+ROLLOUTS = ("sb3", "overlapped")
 TASK_LAYOUTS = {"pick": ("tower", "row"), "place": ("absolute", "relative"), "reach": ("free",)}
 REWARDS = ("hand-crafted", "state-similarity")
 GOAL_INPUTS = ("stack", "difference")
@@ -89,6 +90,12 @@ class TrainConfig:
     """``constant``, or ``linear``: the learning rate falls linearly from ``learning_rate`` to 0 at
     ``total_steps`` (SB3's LinearSchedule, the rl-zoo's usual PPO setting). A resumed run keeps the schedule
     over its new ``total_steps``."""
+    rollout_loop: str = "sb3"
+    """PPO's rollout loop: ``sb3`` (stable-baselines3's own) or ``overlapped`` (``rl_agent.overlap``: a step's
+    bookkeeping runs after the next actions are sent, while the environments compute; same parameters). Measured
+    slower on a 2-core machine, where the learner shares its CPUs with the environments (``bench/agent_speed.py``,
+    session 13: 0.83x-0.93x of its rate, medians); it can pay where the environments run on CPUs of their own
+    (``--attach`` cells on other machines)."""
     gamma: float = 0.99
     """Discount factor."""
     ent_coef: float = 0.0
@@ -244,6 +251,8 @@ def validate(c: TrainConfig) -> None:
         raise ValueError(f"busy_wait_us must be in [0, 100000], got {c.busy_wait_us}")
     if c.cpu_affinity not in CPU_AFFINITIES:
         raise ValueError(f"cpu_affinity must be one of {', '.join(CPU_AFFINITIES)}, got {c.cpu_affinity!r}")
+    if c.rollout_loop not in ROLLOUTS:
+        raise ValueError(f"rollout_loop must be one of {ROLLOUTS}, got {c.rollout_loop!r}")
     if c.lr_schedule not in LR_SCHEDULES:
         raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {c.lr_schedule!r}")
     if not c.net or any(int(n) < 1 for n in c.net):

@@ -21,7 +21,11 @@ parameters as SB3's PPO (``test_agent.py`` trains both and compares every parame
   tied to the step count at each forward pass.
 
 With a DummyVecEnv (the environments in the learner's own process) ``step_async`` does no work, so there
-is nothing to overlap and the loop costs what SB3's does. ``bench/agent_speed.py`` measures it.
+is nothing to overlap and the loop costs what SB3's does. ``bench/agent_speed.py`` measures it: on this
+2-core machine it is *slower* than SB3's loop (session 13, medians of 3 rounds: 0.93x with 1 graph cell,
+0.83x with 2 SubprocVecEnv workers, 0.86x with 2 graph cells), because there is no idle CPU for the overlap:
+the bookkeeping then competes with the environments it was meant to hide behind. So it is opt-in
+(``train-agent --rollout-loop overlapped``), for environments on CPUs of their own.
 """
 from __future__ import annotations
 

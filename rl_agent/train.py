@@ -218,7 +218,7 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
     from .policy import algo_class
 
     algo_cls = algo_class(c.algo)
-    if c.algo == "ppo":  # SB3's PPO with a rollout that files a step while the environments compute the next
+    if c.algo == "ppo" and c.rollout_loop == "overlapped":  # files a step while the environments compute the next
         from .overlap import OverlappedPPO as algo_cls
     # SB3 computes progress as 1 - num_timesteps / total, and a resumed learn() counts the steps done
     learning_rate = LinearSchedule(c.learning_rate, 0.0, 1.0) if c.lr_schedule == "linear" else c.learning_rate

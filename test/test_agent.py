@@ -177,6 +177,8 @@ def test_linear_learning_rate_falls_to_zero_at_total_steps_also_when_resumed(tmp
         from rl_agent.config import validate
 
         validate(c.replace(lr_schedule="cosine"))
+    with pytest.raises(ValueError, match="rollout_loop"):
+        validate(c.replace(rollout_loop="async"))
 
 
 def test_missing_policy_and_resume_give_clear_errors(tmp_path):
@@ -587,3 +589,25 @@ def test_the_overlapped_rollout_sends_the_next_actions_before_it_files_a_step():
     rollout = ["send"] + ["answer", "send", "file"] * 3 + ["answer", "file"]
     assert events == rollout * 2
     venv.close()
+
+
+def test_rollout_loop_overlapped_trains_with_the_overlapped_ppo(tmp_path, monkeypatch):
+    import rl_agent.overlap as overlap
+    from rl_agent.config import TrainConfig
+    from rl_agent.train import train
+
+    used = []
+    original = overlap.OverlappedPPO.collect_rollouts
+
+    def counted(self, *args, **kwargs):
+        used.append(1)
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(overlap.OverlappedPPO, "collect_rollouts", counted)
+    c = TrainConfig(task="pick", tower_height=3, obs="sens", total_steps=64, n_envs=1, n_steps=32, batch_size=32,
+                    n_epochs=1, eval_episodes=0, rollout_loop="overlapped")
+    card = train(c, tmp_path / "run", progress=False, subprocess_envs=False)
+    assert used and card["config"]["rollout_loop"] == "overlapped"
+    used.clear()
+    train(c.replace(rollout_loop="sb3"), tmp_path / "run2", progress=False, subprocess_envs=False)
+    assert not used

@@ -21,13 +21,16 @@ GROUPS = [
      "bundled-pick3-{obs}_{layout}_at0.03.json"),
     ("sens with λ = 1/25 (eq. 3.8), trained and tested on 3 cm (200k env steps, reduced budget)",
      "pick3-{obs}-gap3-lam0.04_{layout}_at0.03.json"),
+    ("sens with λ = 1/25, trained and tested on 3 cm (600k env steps, reduced budget)",
+     "pick3-{obs}-gap3-lam0.04-600k_{layout}_at0.03.json"),
 ]
 
 
 def main() -> None:
     out = ["# Pick with the tower 3 cm from the goal block: tables", "",
            "Made by `.venv/bin/python docs/results/gap/table.py` from the `evaluate --json` files here "
-           "(commands: `queue.sh`, `bundled.sh`, `queue_lam.sh`, `scripted.md`). 500 episodes per row, evaluation seed 0, "
+           "(commands: `queue.sh`, `bundled.sh`, `queue_lam.sh`, `queue_lam600k.sh`, `scripted.md`). "
+           "500 episodes per row, evaluation seed 0, "
            "deterministic actions; λ = 0 unless a section says otherwise.", ""]
     for title, pattern in GROUPS:
         results = []
