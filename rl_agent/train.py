@@ -257,8 +257,8 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
         if c.algo == "ppo":
             policy_kwargs["log_std_init"] = c.log_std_init
             model = algo_cls("MlpPolicy", venv, n_steps=c.n_steps, batch_size=c.batch_size, n_epochs=c.n_epochs,
-                        learning_rate=learning_rate, gamma=c.gamma, ent_coef=c.ent_coef, seed=c.seed,
-                        policy_kwargs=policy_kwargs, tensorboard_log=str(run / "tb"), device=device, verbose=0)
+                             learning_rate=learning_rate, gamma=c.gamma, ent_coef=c.ent_coef, seed=c.seed,
+                             policy_kwargs=policy_kwargs, tensorboard_log=str(run / "tb"), device=device, verbose=0)
         else:
             import numpy as np
 
