@@ -29,16 +29,14 @@ def main(args=None, prog="kuka-cell collect") -> int:
     if o.episodes < 1 or o.steps < 1 or o.shard_size < 1 or not 0 < o.unit_scale <= 1:
         print("error: --episodes, --steps and --shard-size must be >= 1 and --unit-scale in (0, 1]", file=sys.stderr)
         return 2
-    from kuka_sim.config import validate
-
-    from .data import collect
+    from .data import CollectionInterrupted, collect
 
     def on_term(signum, frame):  # SIGTERM ends a collection as Ctrl-C does: what was collected is kept
         raise KeyboardInterrupt
 
     old_term = signal.signal(signal.SIGTERM, on_term)
     try:
-        validate(CellConfig(world=o.world, image_size=o.image_size))  # before the progress bar starts
+        CellConfig(world=o.world, image_size=o.image_size)  # its own check, before the progress bar starts
         index = collect(o.out, o.world, o.episodes, o.steps, o.policy, o.seed, o.shard_size, o.image_size,
                         o.unit_scale, progress=not o.no_progress, grasp_point=o.grasp_point)
     except (FileExistsError, ValueError) as exc:
@@ -47,17 +45,13 @@ def main(args=None, prog="kuka-cell collect") -> int:
     except OSError as exc:  # the output folder cannot be made or written
         print(f"error: cannot write {o.out}: {exc.strerror or exc}", file=sys.stderr)
         return 2
+    except CollectionInterrupted as stop:
+        print(f"\ncollect: interrupted after {stop.index['episodes_finished']} of {o.episodes} episodes; {o.out} "
+              f"holds {stop.index['triples']} triples and its index.json (marked interrupted): it trains as it is",
+              file=sys.stderr)
+        return 130
     except KeyboardInterrupt:
-        import json
-
-        index_path = o.out / "index.json"
-        if index_path.exists():
-            index = json.loads(index_path.read_text())
-            print(f"\ncollect: interrupted after {index['episodes_finished']} of {o.episodes} episodes; {o.out} holds "
-                  f"{index['triples']} triples and its index.json (marked interrupted): it trains as it is",
-                  file=sys.stderr)
-        else:
-            print(f"\ncollect: interrupted before anything was written to {o.out}", file=sys.stderr)
+        print(f"\ncollect: interrupted before anything was written to {o.out}", file=sys.stderr)
         return 130
     finally:
         signal.signal(signal.SIGTERM, old_term)

@@ -58,6 +58,14 @@ def episode_kwargs(world: str, rng: np.random.Generator, image_size: int, grasp_
             "tower_height": int(rng.integers(1, 10)), "observation_space": "images", "image_size": image_size} | point
 
 
+class CollectionInterrupted(KeyboardInterrupt):
+    """Ctrl-C (or SIGTERM) ended :func:`collect`; ``index`` is the written ``index.json`` of what it kept."""
+
+    def __init__(self, index: dict):
+        super().__init__("collection interrupted")
+        self.index = index
+
+
 def collect(out: Path, world: str = "kuka", episodes: int = 100, steps: int = 20, policy: str = "mix",
             seed: int = 0, shard_size: int = 500, image_size: int = 128, unit_scale: float = 0.5,
             progress: bool = True, grasp_point: str | None = None) -> dict:
@@ -137,7 +145,7 @@ def collect(out: Path, world: str = "kuka", episodes: int = 100, steps: int = 20
         index.update({"interrupted": True, "episodes_finished": done})
     (out / "index.json").write_text(json.dumps(index, indent=2) + "\n")
     if interrupted:
-        raise KeyboardInterrupt
+        raise CollectionInterrupted(index)
     return index
 
 
@@ -228,9 +236,6 @@ class TripleShards:
         if not parts:
             return {"obs": np.zeros((0,)), "actions": np.zeros((0,)), "next_obs": np.zeros((0,))}
         return {k: np.concatenate([p[k] for p in parts]) for k in ("obs", "actions", "next_obs")}
-
-    def all(self) -> dict:
-        return self.head(2**62)
 
 
 def split_episodes(files: list[Path], heldout: float, seed: int) -> set:
