@@ -90,6 +90,12 @@ class CellEnv(gym.Env):
                                        "seed": self.cell.seed, "outcome": result.status, "reason": result.reason}
         return self._obs(), float(result.reward), bool(result.terminated), bool(result.truncated), info
 
+    def set_lam(self, lam: float) -> None:
+        """Set eq. 3.8's lambda from the next step on, mid-episode too (a training curriculum:
+        rl_agent's ``lam_delay``/``lam_warmup``); validated like any CellConfig field."""
+        self.cell.config = self.cell.config.replace(lam=float(lam))
+        self.config = self.cell.config
+
     def render(self):
         if self.render_mode == "rgb_array":
             return np.concatenate([img for img in self.cell.images().values()], axis=1)

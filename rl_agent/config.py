@@ -65,7 +65,14 @@ class TrainConfig:
     """Reach: the start's distance from the goal (Kuka blocks, Reacher degrees; 0: Kuka 1..5 blocks at random,
     Reacher a random start), see kuka_sim's CellConfig."""
     lam: float = 0.0
-    """Lambda of eq. 3.8 (block-disturbance penalty)."""
+    """Lambda of eq. 3.8 (block-disturbance penalty); with ``lam_delay``/``lam_warmup``, the value it reaches."""
+    lam_delay: int = 0
+    """Environment steps trained at lambda = 0 before ``lam_warmup`` begins (a curriculum: first learn to do the
+    task, then to do it without disturbing the tower; docs/results/gap). 0: no delay."""
+    lam_warmup: int = 0
+    """Environment steps over which lambda rises linearly from 0 to ``lam``, after ``lam_delay`` (set in every
+    environment at the start of each rollout, logged as ``train/lam``). 0: ``lam`` from the first step (after
+    the delay)."""
     grasp_point: str = "fingers"
     """Kuka: where the cell puts X_grip, ``fingers`` (midway between the finger tips) or ``link`` (the first
     default; see kuka_sim's CellConfig). A policy's card records it, and its evaluation and agent use the
@@ -131,6 +138,21 @@ class TrainConfig:
 
     def replace(self, **changes) -> TrainConfig:
         return replace(self, **changes)
+
+    @property
+    def lam_scheduled(self) -> bool:
+        """Whether lambda changes during training (``lam_delay`` or ``lam_warmup``)."""
+        return bool(self.lam_delay or self.lam_warmup)
+
+    def lam_at(self, env_steps: int) -> float:
+        """Lambda of eq. 3.8 after ``env_steps`` environment steps of training: 0 until ``lam_delay``, then a
+        linear rise over ``lam_warmup`` steps to ``lam``."""
+        t = env_steps - self.lam_delay
+        if t < 0:
+            return 0.0
+        if self.lam_warmup <= 0 or t >= self.lam_warmup:
+            return self.lam
+        return self.lam * t / self.lam_warmup
 
     @property
     def normalized(self) -> bool:
@@ -232,6 +254,11 @@ def validate(c: TrainConfig) -> None:
         raise ValueError(f"goal must be fixed or random, got {c.goal!r}")
     if not (c.lam >= 0 and c.lam != float("inf")):
         raise ValueError(f"lam must be finite and >= 0, got {c.lam!r}")
+    if c.lam_delay < 0 or c.lam_warmup < 0:
+        raise ValueError(f"lam_delay and lam_warmup must be >= 0, got {c.lam_delay} and {c.lam_warmup}")
+    if c.lam_scheduled and not (c.lam > 0 and c.world == "kuka" and c.task != "reach"):
+        raise ValueError("lam_delay and lam_warmup schedule eq. 3.8's lambda: they need lam > 0 on a Kuka pick or "
+                         "place task")
     for name in ("max_steps", "total_steps", "n_steps", "batch_size", "n_epochs", "checkpoint_every"):
         if getattr(c, name) < 1:
             raise ValueError(f"{name} must be >= 1, got {getattr(c, name)}")

@@ -121,10 +121,33 @@ def _make_callbacks(c: TrainConfig, run: Path, n_envs: int):
                         self.logger.record_mean("episode/final_latent_distance", float(info["latent_distance"]))
             return True
 
+    class LamSchedule(BaseCallback):
+        """Sets eq. 3.8's lambda of ``c.lam_at(num_timesteps)`` in every environment before each rollout."""
+
+        def __init__(self):
+            super().__init__()
+            self.lam = None
+
+        def _set(self) -> None:
+            lam = c.lam_at(self.num_timesteps)
+            if lam != self.lam:
+                self.training_env.env_method("set_lam", lam)
+                self.lam = lam
+            self.logger.record("train/lam", lam)
+
+        def _on_training_start(self) -> None:
+            self._set()
+
+        def _on_rollout_start(self) -> None:
+            self._set()
+
+        def _on_step(self) -> bool:
+            return True
+
     freq = max(1, c.checkpoint_every // n_envs)
     ckpt = CheckpointCallback(save_freq=freq, save_path=str(run / "checkpoints"), name_prefix="ckpt",
                               save_vecnormalize=True)
-    callbacks = [ckpt, EpisodeMetrics()]
+    callbacks = [ckpt, EpisodeMetrics()] + ([LamSchedule()] if c.lam_scheduled else [])
     if c.algo != "ppo":  # the filled part of the replay buffer, beside each checkpoint (rl_agent.replay)
         from . import replay
 
@@ -171,6 +194,9 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
     run.mkdir(parents=True, exist_ok=True)
     (run / "config.json").write_text(json.dumps(c.as_dict(), indent=2) + "\n")
     revision = git_revision()  # of the code that trains, taken before training starts
+    if (cells or attach) and c.lam_scheduled:
+        raise ValueError("lam_delay/lam_warmup change lambda in in-process environments only (a graph cell's lam "
+                         "is its sim_node's parameter)")
     procs = []
     placement = contextlib.ExitStack()  # the learner's CPU pinning while it trains through launched cells
     if cells or attach:
@@ -479,6 +505,10 @@ def main(args=None, prog="kuka-cell train-agent") -> int:
                 return 2
     except (ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if (opts.cells or opts.attach) and c.lam_scheduled:
+        print("error: --lam-delay/--lam-warmup change lambda in in-process environments only (a graph cell's lam is "
+              "its sim_node's parameter)", file=sys.stderr)
         return 2
     import torch
 

@@ -181,6 +181,37 @@ def test_linear_learning_rate_falls_to_zero_at_total_steps_also_when_resumed(tmp
         validate(c.replace(rollout_loop="async"))
 
 
+def test_a_lambda_schedule_holds_zero_then_rises_to_lam_in_the_environments(tmp_path):
+    from kuka_sim.envs import CellEnv
+    from rl_agent.train import train
+
+    c = TrainConfig(task="pick", obs="sens", max_steps=8, total_steps=96, n_envs=1, n_steps=16, batch_size=16,
+                    n_epochs=1, eval_episodes=0, checkpoint_every=64, lam=0.5, lam_delay=32, lam_warmup=32)
+    assert [c.lam_at(t) for t in (0, 31, 32, 48, 64, 10**6)] == [0.0, 0.0, 0.0, 0.25, 0.5, 0.5]
+    assert TrainConfig(lam=0.2, lam_delay=10).lam_at(9) == 0.0 and TrainConfig(lam=0.2, lam_delay=10).lam_at(10) == 0.2
+    train(c, tmp_path / "run", progress=False, subprocess_envs=False)
+    # each rollout's lambda (set at its start: steps 0, 16, .., 80), logged at the dump after it
+    assert _scalars(tmp_path / "run", "train/lam") == [(16, 0.0), (32, 0.0), (48, 0.0), (64, pytest.approx(0.25)),
+                                                       (80, 0.5), (96, 0.5)]
+    env = CellEnv(task="pick", observation_space="sens")
+    try:
+        env.reset(seed=3)
+        env.set_lam(0.125)
+        assert env.config.lam == env.cell.config.lam == 0.125
+        env.reset(seed=4)
+        assert env.cell.config.lam == 0.125  # kept across episodes
+        with pytest.raises(ValueError, match="lam"):
+            env.set_lam(float("nan"))
+        assert env.cell.config.lam == 0.125
+    finally:
+        env.close()
+    for bad, why in (({"lam_warmup": 10}, "need lam > 0"), ({"lam": 0.1, "lam_delay": -1}, "must be >= 0")):
+        with pytest.raises(ValueError, match=why):
+            TrainConfig(**bad)
+    with pytest.raises(ValueError, match="in-process environments only"):
+        train(c, tmp_path / "graph", progress=False, cells=1)
+
+
 def test_missing_policy_and_resume_give_clear_errors(tmp_path):
     with pytest.raises(PolicyError, match="no policy at"):
         Policy(tmp_path / "nothing")
