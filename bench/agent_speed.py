@@ -7,8 +7,10 @@ For each cell count the same PPO configuration learns for ``--steps`` environmen
 one cell on the learner's CPU) and as the OS places them (``none``). Rounds alternate the variants,
 and the medians are reported with the ratio graph / in-process at equal cell count, and
 where the time goes: environment (rollout collection) vs learner (PPO updates). Every variant uses
-train-agent's default PPO (SB3's rollout loop); two more rows run ``--rollout-loop overlapped``
-(``rl_agent.overlap.OverlappedPPO``: a step's bookkeeping runs while the environments compute the next).
+train-agent's default PPO (SB3's rollout loop); three more rows run ``--rollout-loop overlapped``
+(``rl_agent.overlap.OverlappedPPO``: a step's bookkeeping runs while the environments compute the next),
+in-process and through the graph placed both ways (with ``none`` a single cell is not on the learner's CPU,
+so its step can run beside the learner's bookkeeping).
 
     .venv/bin/python bench/agent_speed.py [--steps 2048] [--rounds 3] [--cells 1 2]
 """
@@ -126,13 +128,14 @@ def main() -> int:
     # with --rollout-loop overlapped (rl_agent.overlap); the ratios are against in-process auto, SB3's loop
     O, S = "overlapped", "sb3"  # noqa: E741
     variants = [(False, 0, "auto", S), (False, 0, "none", S), (True, 0, "auto", S), (True, 0, "none", S),
-                (False, 0, "auto", O), (True, 0, "auto", O)]
+                (False, 0, "auto", O), (True, 0, "auto", O), (True, 0, "none", O)]
     if opts.busy_wait_us:
         variants.append((True, opts.busy_wait_us, "none", S))
     label = {(False, 0, "auto", S): "in-process (--cpu-affinity auto)", (False, 0, "none", S): "in-process (none)",
              (True, 0, "auto", S): "graph (--cpu-affinity auto)", (True, 0, "none", S): "graph (none)",
              (False, 0, "auto", O): "in-process (auto), --rollout-loop overlapped",
-             (True, 0, "auto", O): "graph (auto), --rollout-loop overlapped"}
+             (True, 0, "auto", O): "graph (auto), --rollout-loop overlapped",
+             (True, 0, "none", O): "graph (none), --rollout-loop overlapped"}
     if opts.busy_wait_us:
         label[True, opts.busy_wait_us, "none", S] = f"graph busy {opts.busy_wait_us} us, unpinned"
     for r in range(opts.rounds):
