@@ -20,6 +20,7 @@ from kuka_cell.bag.common import BagError, fail, typestore
 from kuka_cell.contract import CELL_STATE, GRIPPER_SHIFT, JOINT_SHIFT
 from kuka_cell.contract import KUKA_CAMERAS as KUKA_CAMS
 from kuka_cell.contract import REACHER_CAMERAS as REACHER_CAMS
+from kuka_cell.images import stack_channels
 
 
 def _image(msg) -> np.ndarray:
@@ -78,8 +79,8 @@ def triples_from_bag(bag: str) -> dict:
         if s0 is None or s1 is None or any(s not in images[c] for c in cams for s in (s0, s1)):
             skipped += 1
             continue
-        obs.append(np.concatenate([images[c][s0] for c in cams], axis=2))
-        nxt.append(np.concatenate([images[c][s1] for c in cams], axis=2))
+        obs.append(stack_channels([images[c][s0] for c in cams]))
+        nxt.append(stack_channels([images[c][s1] for c in cams]))
         acts.append(action)
         eps.append(ep)
         steps.append(step)

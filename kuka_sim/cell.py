@@ -16,6 +16,8 @@ import pybullet as pb
 import pybullet_data
 from pybullet_utils import bullet_client
 
+from kuka_cell.images import stack_channels
+
 from .cameras import Camera, render
 from .config import CellConfig
 
@@ -190,7 +192,7 @@ class CellBase:
     def stacked_images(self, goal: bool = False) -> np.ndarray:
         """All cameras stacked by colour channel, (H, W, 3 * n_cameras) uint8 (128x128x6 for Kuka)."""
         imgs = self.goal_images() if goal else self.images()
-        return np.concatenate([imgs[c.name] for c in self.cameras], axis=2)
+        return stack_channels([imgs[c.name] for c in self.cameras])
 
     # -- subclass hooks ---------------------------------------------------------------
     world = ""

@@ -24,6 +24,8 @@ from collections import Counter, OrderedDict
 
 import numpy as np
 
+from kuka_cell.images import stack_channels
+
 ENGINES = ("auto", "torch", "onnxruntime")
 ONNX_CACHE_KEEP = 16  # exported encoders kept in the cache folder (the newest)
 
@@ -58,7 +60,7 @@ class Pairing:
             del self.pending[old]
             self.dropped["unpaired"] += 1
         self.last = stamp
-        return np.concatenate([entry[c] for c in self.cameras], axis=2)
+        return stack_channels([entry[c] for c in self.cameras])
 
 
 def reward(z: np.ndarray, z_goal: np.ndarray) -> tuple[float, float]:

@@ -27,6 +27,8 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
+from kuka_cell.images import stack_channels
+
 REWARDS = ("state-similarity", "hand-crafted")
 
 
@@ -41,7 +43,7 @@ class GoalStack(gym.ObservationWrapper):
         self.observation_space = spaces.Box(0, 255, (h, w, 2 * c), dtype=np.uint8)
 
     def observation(self, observation):
-        return np.concatenate([observation, self.env.unwrapped.goal_observation()], axis=2)
+        return stack_channels([observation, self.env.unwrapped.goal_observation()])
 
 
 def policy_input(z: np.ndarray, zg: np.ndarray, goal_conditioned: bool, goal_input: str = "stack") -> np.ndarray:

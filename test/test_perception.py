@@ -250,3 +250,20 @@ def test_an_episodes_first_reward_waits_for_its_own_goal_images(ros, tiny_vae):
     cams.send(10, (10, 20))
     assert spin_until(executor, lambda: len(cams.rewards) == 4, 10.0)
     assert [r.header.stamp.sec for r in cams.rewards] == [1, 5, 9, 10] and cams.rewards[2].reward < 0
+
+
+def test_stack_channels_is_a_channel_concatenation_into_a_new_array():
+    from kuka_cell.images import stack_channels
+
+    rng = np.random.default_rng(5)
+    cases = [[rng.integers(0, 256, (128, 128, 3), dtype=np.uint8) for _ in range(2)],
+             [rng.integers(0, 256, (32, 48, 3), dtype=np.uint8)],
+             [rng.integers(0, 256, (8, 8, 6), dtype=np.uint8) for _ in range(3)],
+             [rng.integers(0, 256, (8, 8, 3), dtype=np.uint8), rng.integers(0, 256, (8, 8, 1), dtype=np.uint8)],
+             [rng.random((4, 4, 3)), rng.random((4, 4, 3))],
+             [rng.integers(0, 256, (8, 16, 3), dtype=np.uint8)[:, ::2], rng.integers(0, 256, (8, 8, 3), dtype=np.uint8)]]
+    for images in cases:
+        out = stack_channels(images)
+        ref = np.concatenate(images, axis=2)
+        assert out.dtype == ref.dtype and out.shape == ref.shape and np.array_equal(out, ref)
+        assert not any(np.shares_memory(out, x) for x in images)
