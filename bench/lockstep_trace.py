@@ -243,15 +243,15 @@ def phases(mode: str, client: list, sim: dict, perception: dict) -> dict:
             first.setdefault(tag, t)
             last[tag] = t
         try:
-            sim_end = last["publish_step<"]
             parts = {"command reaches sim_node": first["command>"] - sends[i],
                      "sim_node: the step (physics, reward, features)": first["publish_step>"] - first["command>"]}
             if mode == "features":
+                sim_end = last["publish_step<"]
                 parts["sim_node: publish features, cell_state, clock, joints"] = sim_end - first["publish_step>"]
-            else:
-                parts["sim_node: publish features, cell_state, clock, joints, camera_info"] = (
-                    first["publish_images>"] - first["publish_step>"])
-                parts["sim_node: render and publish both images"] = last["publish_images<"] - first["publish_images>"]
+            else:  # camera_info, clock and joint_states follow the images, beside the client's part of the step
+                sim_end = last["publish_images<"]
+                parts["sim_node: publish features, cell_state"] = first["publish_images>"] - first["publish_step>"]
+                parts["sim_node: render and publish both images"] = sim_end - first["publish_images>"]
             end = sim_end
             if mode == "reward":
                 parts["perception_node: last image in, until the encode"] = first["p:encode>"] - sim_end

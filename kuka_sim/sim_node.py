@@ -293,28 +293,29 @@ class SimNode(Node):
         return msg
 
     def _publish_step(self) -> None:
-        """One step's messages, cheapest first: everything that needs no rendering (features and
-        cell_state, which a lockstep client waits for, then clock, joint states, camera_info), then
-        each image as soon as it is rendered.
-        A feature-based agent thus gets its observation before the cameras are rendered, and an
-        image subscriber decodes one camera while the node renders the other. Clients match
-        messages by stamp or step, not by arrival order (docs/interfaces.md). The messages go
-        out already serialized (kuka_cell.cdr): no Python message objects on this path."""
+        """One step's messages, in the order lockstep clients wait for them: ``features`` and ``cell_state``
+        (a feature-based agent's observation, before any rendering), then each camera image as soon as it is
+        rendered (an image client's observation; perception decodes one camera while the node renders the
+        other), then what no lockstep client waits for: ``camera_info``, ``clock`` and ``joint_states``, which
+        go out while the client computes its next command. Clients match messages by stamp or step, not by
+        arrival order (docs/interfaces.md). The messages go out already serialized (kuka_cell.cdr): no Python
+        message objects on this path."""
         stamp = self.stamp()
         sec, nsec, frame = stamp.sec, stamp.nanosec, self.params["world_frame"]
         c = self.cell
         space, data = self.feature_values()
         self.pub_features.publish(cdr.features(sec, nsec, frame, c.step_index, self.episode_id, space, data))
         self.pub_state.publish(cdr.cell_state(sec, nsec, self.state_values()))
+        images = self._images_wanted()
+        if images:
+            self._publish_images(sec, nsec)
+            for cam in c.cameras:
+                self.pub_info[cam.name].publish(cdr.with_stamp(self._camera_info(cam), sec, nsec))
+        else:
+            self._image_subscribers = 0
         self.pub_clock.publish(cdr.clock(sec, nsec))
         names, pos, vel = c.joint_state()
         self.pub_joints.publish(cdr.joint_state(sec, nsec, "", names, pos, vel))
-        if not self._images_wanted():
-            self._image_subscribers = 0
-            return
-        for cam in c.cameras:
-            self.pub_info[cam.name].publish(cdr.with_stamp(self._camera_info(cam), sec, nsec))
-        self._publish_images(sec, nsec)
 
     def _publish_images(self, sec: int, nsec: int) -> None:
         c = self.cell
