@@ -230,3 +230,26 @@ def test_reacher_world_through_the_node(ros):
     rec.joint_shift.publish(JointShift(step=2, shifts=[0.1]))  # wrong size
     send_shift(rec, 2, [0.1, 0, 0, 0])                          # wrong world
     assert spin_until(executor, lambda: sim.rejected == 2, 10.0)
+
+
+def test_a_step_publishes_what_lockstep_clients_wait_for_first(ros):
+    """features and cell_state, then the images, then camera_info, clock and joint_states (docs/interfaces.md):
+    the order of the node's publish calls within one step."""
+    import numpy as np
+
+    context, _ = ros
+    sim = SimNode(context=context, parameter_overrides=[Parameter("publish_images", value="always"),
+                                                       Parameter("auto_reset", value=False)])
+    order = []
+    try:
+        for pub in [sim.pub_features, sim.pub_state, sim.pub_clock, sim.pub_joints, *sim.pub_images.values(),
+                    *sim.pub_info.values()]:
+            def publish(data, pub=pub, real=pub.publish):
+                order.append(pub.topic_name.split("/", 1)[-1])
+                real(data)
+            pub.publish = publish
+        sim._apply(np.zeros(4))
+    finally:
+        sim.destroy_node()
+    assert order == ["features", "cell_state", "camera_xz/image_raw", "camera_yz/image_raw", "camera_xz/camera_info",
+                     "camera_yz/camera_info", "clock", "joint_states"], order
