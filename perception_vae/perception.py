@@ -151,6 +151,10 @@ class Encoder:
             options = ort.SessionOptions()
             options.intra_op_num_threads = options.inter_op_num_threads = max(1, int(threads))
             options.log_severity_level = 3
+            # more than one thread: the pool's workers sleep between encodes instead of spinning (onnxruntime's
+            # default), since in lockstep the sim_node needs the core right after each encode
+            options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+            options.add_session_config_entry("session.inter_op.allow_spinning", "0")
             self._session = ort.InferenceSession(_onnx_bytes(self.model, self.model_id), options,
                                                  providers=["CPUExecutionProvider"])
 
