@@ -23,13 +23,17 @@ GROUPS = [
      "pick3-{obs}-gap3-lam0.04_{layout}_at0.03.json"),
     ("sens with λ = 1/25, trained and tested on 3 cm (600k env steps, reduced budget)",
      "pick3-{obs}-gap3-lam0.04-600k_{layout}_at0.03.json"),
+    ("sens with a λ curriculum (0 for 150k env steps, rising to 1/25 over 150k, 1/25 for the last 100k), trained on "
+     "3 cm (400k env steps, reduced budget), tested on 3 cm", "pick3-{obs}-gap3-lam0.04-curriculum-400k_{layout}_at0.03.json"),
+    ("The same λ-curriculum policy tested on the thesis's 4 mm gap",
+     "pick3-{obs}-gap3-lam0.04-curriculum-400k_{layout}_at0.004.json"),
 ]
 
 
 def main() -> None:
     out = ["# Pick with the tower 3 cm from the goal block: tables", "",
            "Made by `.venv/bin/python docs/results/gap/table.py` from the `evaluate --json` files here "
-           "(commands: `queue.sh`, `bundled.sh`, `queue_lam.sh`, `queue_lam600k.sh`, `scripted.md`). "
+           "(commands: `queue.sh`, `bundled.sh`, `queue_lam.sh`, `queue_lam600k.sh`, `queue_lam_curriculum.sh`, `scripted.md`). "
            "500 episodes per row, evaluation seed 0, "
            "deterministic actions; λ = 0 unless a section says otherwise.", ""]
     for title, pattern in GROUPS:
