@@ -191,12 +191,12 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
     from stable_baselines3.common.utils import FloatSchedule, LinearSchedule
     from stable_baselines3.common.vec_env import VecNormalize
 
-    run.mkdir(parents=True, exist_ok=True)
-    (run / "config.json").write_text(json.dumps(c.as_dict(), indent=2) + "\n")
-    revision = git_revision()  # of the code that trains, taken before training starts
     if (cells or attach) and c.lam_scheduled:
         raise ValueError("lam_delay/lam_warmup change lambda in in-process environments only (a graph cell's lam "
                          "is its sim_node's parameter)")
+    run.mkdir(parents=True, exist_ok=True)
+    (run / "config.json").write_text(json.dumps(c.as_dict(), indent=2) + "\n")
+    revision = git_revision()  # of the code that trains, taken before training starts
     procs = []
     placement = contextlib.ExitStack()  # the learner's CPU pinning while it trains through launched cells
     if cells or attach:

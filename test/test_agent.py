@@ -210,6 +210,7 @@ def test_a_lambda_schedule_holds_zero_then_rises_to_lam_in_the_environments(tmp_
             TrainConfig(**bad)
     with pytest.raises(ValueError, match="in-process environments only"):
         train(c, tmp_path / "graph", progress=False, cells=1)
+    assert not (tmp_path / "graph").exists()  # refused before anything is written
 
 
 def test_missing_policy_and_resume_give_clear_errors(tmp_path):
