@@ -197,6 +197,7 @@ def drive(mode: str, steps: int, busy_wait_us: int, tmp: Path, pin: str = "none"
 def in_process(mode: str, steps: int, checkpoint: str) -> dict:
     """Median ms of each part of the same steps in this process."""
     from kuka_cell import contract
+    from kuka_cell.images import stack_channels
     from kuka_sim import CellConfig, make_cell
 
     cell = make_cell(CellConfig(task="reach", layout="free", max_steps=10**6))
@@ -223,7 +224,7 @@ def in_process(mode: str, steps: int, checkpoint: str) -> dict:
             t3 = time.perf_counter()
             parts["images"].append(t3 - t2)
             if encoder is not None:
-                encoder.encode(np.concatenate([imgs[c] for c in contract.KUKA_CAMERAS], axis=2))
+                encoder.encode(stack_channels([imgs[c] for c in contract.KUKA_CAMERAS]))  # as perception_node
                 parts["encode"].append(time.perf_counter() - t3)
     cell.close()
     return {k: statistics.median(v) * 1e3 for k, v in parts.items() if v}

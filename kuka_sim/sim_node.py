@@ -306,8 +306,7 @@ class SimNode(Node):
         space, data = self.feature_values()
         self.pub_features.publish(cdr.features(sec, nsec, frame, c.step_index, self.episode_id, space, data))
         self.pub_state.publish(cdr.cell_state(sec, nsec, self.state_values()))
-        images = self._images_wanted()
-        if images:
+        if self._images_wanted():
             self._publish_images(sec, nsec)
             for cam in c.cameras:
                 self.pub_info[cam.name].publish(cdr.with_stamp(self._camera_info(cam), sec, nsec))

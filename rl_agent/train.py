@@ -191,9 +191,8 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
     from stable_baselines3.common.utils import FloatSchedule, LinearSchedule
     from stable_baselines3.common.vec_env import VecNormalize
 
-    if (cells or attach) and c.lam_scheduled:
-        raise ValueError("lam_delay/lam_warmup change lambda in in-process environments only (a graph cell's lam "
-                         "is its sim_node's parameter)")
+    if problem := schedule_problem(c, cells, attach):
+        raise ValueError(problem)
     run.mkdir(parents=True, exist_ok=True)
     (run / "config.json").write_text(json.dumps(c.as_dict(), indent=2) + "\n")
     revision = git_revision()  # of the code that trains, taken before training starts
@@ -459,6 +458,14 @@ def graph_options_problem(cells: int, attach: list[str] | None) -> str | None:
     return None
 
 
+def schedule_problem(c: TrainConfig, cells: int, attach: list[str] | None) -> str | None:
+    """Why ``c``'s lambda schedule cannot train over these graph cells, or None (checked before anything starts)."""
+    if (cells or attach) and c.lam_scheduled:
+        return ("--lam-delay/--lam-warmup change lambda in in-process environments only (a graph cell's lam is its "
+                "sim_node's parameter)")
+    return None
+
+
 def main(args=None, prog="kuka-cell train-agent") -> int:
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -506,9 +513,8 @@ def main(args=None, prog="kuka-cell train-agent") -> int:
     except (ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    if (opts.cells or opts.attach) and c.lam_scheduled:
-        print("error: --lam-delay/--lam-warmup change lambda in in-process environments only (a graph cell's lam is "
-              "its sim_node's parameter)", file=sys.stderr)
+    if problem := schedule_problem(c, opts.cells, opts.attach):
+        print(f"error: {problem}", file=sys.stderr)
         return 2
     import torch
 
