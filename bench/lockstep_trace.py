@@ -227,7 +227,7 @@ def in_process(mode: str, steps: int, checkpoint: str) -> dict:
                 encoder.encode(stack_channels([imgs[c] for c in contract.KUKA_CAMERAS]))  # as perception_node
                 parts["encode"].append(time.perf_counter() - t3)
     cell.close()
-    return {k: statistics.median(v) * 1e3 for k, v in parts.items() if v}
+    return {k: [x * 1e3 for x in v] for k, v in parts.items() if v}
 
 
 def phases(mode: str, client: list, sim: dict, perception: dict) -> dict:
@@ -268,7 +268,7 @@ def phases(mode: str, client: list, sim: dict, perception: dict) -> dict:
         rows.setdefault("total", []).append((sends[i + 1] - sends[i]) / 1e6)
     if not rows:
         raise SystemExit("lockstep_trace: no complete step in the trace")
-    return {k: statistics.median(v) for k, v in rows.items()} | {"_steps": len(rows["total"])}
+    return rows
 
 
 def main() -> int:
@@ -289,19 +289,30 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         client, sim, perception = drive(o.mode, o.steps + 11, o.busy_wait_us, Path(tmp), o.pin)
     local = in_process(o.mode, o.steps, o.checkpoint)
-    ph = phases(o.mode, client, sim, perception)
+    rows = phases(o.mode, client, sim, perception)
+    ph = {k: statistics.median(v) for k, v in rows.items()}
+    mean = {k: statistics.fmean(v) for k, v in rows.items()}
+    local_mean = {k: statistics.fmean(v) for k, v in local.items()}
+    local = {k: statistics.median(v) for k, v in local.items()}
     inproc = sum(local.values())
-    print(f"\n{o.mode}: {ph['_steps']} lockstep steps (medians, ms), busy_wait_us {o.busy_wait_us}, pin {o.pin}\n")
-    print("| phase | graph | in-process |\n|---|---|---|")
-    same = {"sim_node: the step (physics, reward, features)": local["step"] + local["features"],
-            "sim_node: render and publish both images": local.get("images"),
-            "perception_node: encode": local.get("encode")}
+    print(f"\n{o.mode}: {len(rows['total'])} lockstep steps (ms: median, and mean, which the tails raise), "
+          f"busy_wait_us {o.busy_wait_us}, pin {o.pin}\n")
+    print("| phase | graph median | graph mean | in-process median | in-process mean |\n|---|---|---|---|---|")
+    same = {"sim_node: the step (physics, reward, features)": ("step", "features"),
+            "sim_node: render and publish both images": ("images",), "perception_node: encode": ("encode",)}
+
+    def ref(table, k):
+        keys = same.get(k, ())
+        return f"{sum(table[x] for x in keys):.3f}" if keys and all(x in table for x in keys) else ""
+
     for k, v in ph.items():
-        if k.startswith("_") or k == "total":
-            continue
-        ref = same.get(k)
-        print(f"| {k} | {v:.3f} | {'' if ref is None else f'{ref:.3f}'} |")
-    print(f"| **one step** | **{ph['total']:.3f}** | **{inproc:.3f}** |")
+        if k != "total":
+            print(f"| {k} | {v:.3f} | {mean[k]:.3f} | {ref(local, k)} | {ref(local_mean, k)} |")
+    print(f"| **one step** | **{ph['total']:.3f}** | **{mean['total']:.3f}** | **{inproc:.3f}** | "
+          f"**{sum(local_mean.values()):.3f}** |")
+    p90 = float(np.percentile(rows["total"], 90))
+    print(f"\none graph step: p90 {p90:.3f} ms, max {max(rows['total']):.3f} ms; steps over twice the median: "
+          f"{sum(t > 2 * ph['total'] for t in rows['total'])} of {len(rows['total'])}")
     if o.pin == "same":
         print("\n(--pin same: the processes take turns on one CPU, so a mark can wait for the CPU after the next "
               "process has run; the phases between processes are not meaningful there, only the whole step)")

@@ -42,8 +42,9 @@ class CellConfig:
     image_size: int = 128
     """Width and height of every camera image, pixels."""
     render_mesh: str = "lowpoly"
-    """Kuka arm visual meshes for the cameras: ``lowpoly`` (decimated to 10% of the triangles, kuka_sim.lowpoly;
-    rendering is about twice as fast) or ``full`` (pybullet_data's originals). Physics is the same for both."""
+    """Kuka arm visual meshes for the cameras: ``lowpoly`` (decimated to 5% of the triangles, kuka_sim.lowpoly;
+    the two cameras render about 2.5x as fast, bench/render_views.py) or ``full`` (pybullet_data's originals).
+    Physics is the same for both."""
     sens_meridians: int = 16
     """Sensing sphere: number of meridians a (azimuth sectors)."""
     sens_parallels: int = 8

@@ -23,6 +23,11 @@ import numpy as np
 
 VERSION = 1
 SDF = "kuka_iiwa/kuka_with_gripper2.sdf"
+RATIO = 0.05
+"""The fraction of each link mesh's triangles kept: 740 of 14,758. At 0.05 the pictures still show every link's
+shape and colours (``bench/render_views.py`` writes both views beside the originals); at 0.03 gaps open between
+links. 0.1 was the default until session 15: both cameras took 4.10 ms there against 3.72 ms at 0.05 and 9.63 ms
+with the originals (``docs/results/session15/render_views.log``)."""
 
 
 def cache_root() -> Path:
@@ -78,7 +83,7 @@ def decimate(verts: np.ndarray, faces: np.ndarray, ratio: float) -> tuple[np.nda
     return np.asarray(points, dtype=np.float64), np.asarray(tris, dtype=np.int64)
 
 
-def lowpoly_sdf(data_dir: str | Path, ratio: float = 0.1) -> Path:
+def lowpoly_sdf(data_dir: str | Path, ratio: float = RATIO) -> Path:
     """Path of the Kuka SDF with decimated visual meshes (built once per inputs and ratio)."""
     if not 0.0 < ratio <= 1.0:
         raise ValueError(f"ratio must be in (0, 1], got {ratio}")

@@ -460,7 +460,7 @@ def test_low_polygon_visual_meshes_change_the_pictures_little_and_the_physics_no
     sdf = lowpoly_sdf(pybullet_data.getDataPath())
     assert sdf == lowpoly_sdf(pybullet_data.getDataPath())  # cached
     tris = sum(len(read_obj(p)[1]) for p in sdf.parent.glob("link_*.obj"))
-    assert tris < 0.15 * 14758, tris
+    assert tris < 0.06 * 14758, tris  # lowpoly.RATIO of the originals
 
 
 @pytest.mark.parametrize("r", [1, 2, 4])
