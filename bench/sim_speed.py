@@ -2,9 +2,11 @@
 through sim_node in lockstep driven by a client in a separate process. Ratios are against
 the in-process figure with cameras, measured in the same run: each round brackets its
 graph runs with two in-process runs, and medians over rounds are reported, because this
-2-vCPU VM drifts by several percent within a minute.
+2-vCPU VM drifts by several percent within a minute. The paired rows go further: one client process alternates
+blocks of lockstep steps with blocks of in-process steps of its own cell (on sim_node's core, while sim_node
+waits), so each ratio compares two runs a few hundred milliseconds apart.
 
-    .venv/bin/python bench/sim_speed.py [--steps 300] [--rounds 3] [--pin process|same|main|none]
+    .venv/bin/python bench/sim_speed.py [--steps 300] [--rounds 3] [--pin process|same|main|none] [--paired-block 25]
 """
 from __future__ import annotations
 
@@ -40,8 +42,12 @@ def in_process(n, cameras, mesh="lowpoly"):
     return n / dt
 
 
-def client(n, images="decoded", sim_pid=0, busy_wait_us=0):
+def client(n, images="decoded", sim_pid=0, busy_wait_us=0, paired_block=0):
     """Run in a separate process: drive sim_node in lockstep, waiting for both images of each step.
+
+    ``paired_block`` > 0: blocks of that many lockstep steps alternate with as many in-process steps of a cell of
+    this process (the same work as :func:`in_process`, run on sim_node's core while sim_node waits), so both see
+    the same minutes of the machine; prints the graph rate, the in-process rate and the median per-block ratio.
 
     ``images``: ``decoded`` (message objects, rclpy's executor), ``raw`` (raw bytes, the executor),
     ``fast`` (raw bytes taken from one wait set, kuka_cell.fast_spin.SubscriptionWaiter, as
@@ -116,19 +122,61 @@ def client(n, images="decoded", sim_pid=0, busy_wait_us=0):
     else:
         def wait(timeout):
             ex.spin_once(timeout_sec=timeout)
-    for i in range(n + 1):
+    def graph_step(a):
         k = last["state"]
-        if i == 1:
-            t0 = time.perf_counter()  # the first step warms up discovery
-        a = acts[min(i, n - 1)]
         pub.publish(GripperShift(step=k, dx=a[0], dy=a[1], dz=a[2], dyaw=a[3]))
         deadline = time.monotonic() + 10
         while not (last["state"] == k + 1 and last["camera_xz"] == last["camera_yz"] == stamps_for(k + 1)):
             wait(0.01)
             if time.monotonic() > deadline:
                 raise SystemExit(f"step {k + 1} did not arrive")
+
+    if paired_block:
+        print(paired(graph_step, acts, paired_block))
+        rclpy.shutdown()
+        return
+    for i in range(n + 1):
+        if i == 1:
+            t0 = time.perf_counter()  # the first step warms up discovery
+        graph_step(acts[min(i, n - 1)])
     print(n / (time.perf_counter() - t0))
     rclpy.shutdown()
+
+
+def paired(graph_step, acts, block):
+    """Alternate blocks of lockstep steps (``graph_step``, this process on core 1) and in-process steps (a cell of
+    this process, moved to core 0, sim_node's, while sim_node waits for its next command), first one then the
+    other in turn. Returns "graph_rate inproc_rate median_block_ratio" (ratio: in-process time / graph time)."""
+    from kuka_sim import CellConfig, make_cell
+
+    cell = make_cell(CellConfig(task="pick", max_steps=10**6))
+    cell.reset(seed=1)
+    here = os.sched_getaffinity(0)
+    graph_step(acts[0])  # the first step warms up discovery
+    cell.step(acts[0])
+    cell.features()
+    cell.images()
+
+    def local_step(a):
+        cell.step(a)
+        cell.features()
+        cell.images()
+
+    times = {"graph": [], "local": []}
+    for b in range(len(acts) // block):
+        chunk = acts[b * block:(b + 1) * block]
+        for kind in (("graph", "local") if b % 2 == 0 else ("local", "graph")):
+            if kind == "local" and len(CPUS) >= 2 and PIN_MODE in ("process", "same"):
+                os.sched_setaffinity(0, {CPUS[0]})
+            t0 = time.perf_counter()
+            for a in chunk:
+                (graph_step if kind == "graph" else local_step)(a)
+            times[kind].append(time.perf_counter() - t0)
+            os.sched_setaffinity(0, here)
+    cell.close()
+    steps = block * len(times["graph"])
+    ratios = [lo / g for lo, g in zip(times["local"], times["graph"])]
+    return f"{steps / sum(times['graph'])} {steps / sum(times['local'])} {np.median(ratios)}"
 
 
 def pin(core):
@@ -149,19 +197,21 @@ def unpin():
     os.sched_setaffinity(0, CPUS)
 
 
-def through_node(n, images="decoded", busy_wait_us=0, client_busy_us=0):
+def through_node(n, images="decoded", busy_wait_us=0, client_busy_us=0, paired_block=0):
     sim = subprocess.Popen([sys.executable, "-m", "kuka_sim.sim_node", "--ros-args", "-p", "max_steps:=100000",
                             "-p", "seed:=1", "-p", "publish_images:=always", "-p", f"busy_wait_us:={busy_wait_us}"],
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                            preexec_fn=(lambda: pin(0)) if PIN_MODE in ("process", "same") else unpin)
     try:
         out = subprocess.run([sys.executable, __file__, "--client", str(n), "--images", images, "--sim-pid", str(sim.pid),
-                              "--pin", PIN_MODE, "--busy-wait-us", str(client_busy_us)],
+                              "--pin", PIN_MODE, "--busy-wait-us", str(client_busy_us),
+                              "--paired-block", str(paired_block)],
                              capture_output=True, text=True, timeout=300,
                              preexec_fn=unpin)
         if out.returncode != 0:
             raise SystemExit(out.stderr)
-        return float(out.stdout.strip().splitlines()[-1])
+        last = out.stdout.strip().splitlines()[-1]
+        return tuple(map(float, last.split())) if paired_block else float(last)
     finally:
         sim.terminate()
         sim.wait(timeout=10)
@@ -179,6 +229,9 @@ def main():
                         "core 1 (default; the steadiest figures); same: the client on core 0 too (a lockstep "
                         "hand-over then stays on one core, as train-agent --cells 1 places them); main: pin only the "
                         "main threads and let DDS threads run anywhere; none: let the OS place everything")
+    p.add_argument("--paired-block", type=int, default=25,
+                   help="also measure lockstep in paired blocks: the client alternates this many lockstep steps with "
+                        "as many in-process steps of its own cell on sim_node's core (0: skip those rows)")
     p.add_argument("--busy-wait-us", type=int, default=10000,
                    help="also measure the one-wait-set client and sim_node both polling this long before they "
                         "sleep (sim_node's busy_wait_us; 0: skip that row)")
@@ -188,17 +241,21 @@ def main():
     if opts.client:
         if PIN_MODE in ("process", "same"):
             pin(1 if PIN_MODE == "process" else 0)
-        return client(opts.client, opts.images, opts.sim_pid, opts.busy_wait_us)
+        return client(opts.client, opts.images, opts.sim_pid, opts.busy_wait_us, opts.paired_block)
     pinned = pin(0)
     n = opts.steps
     no_cam = in_process(n, False)
     rows = {"decoded": [], "raw": [], "fast": [], "none": [], "busy": []}
+    paired_rows = {"decoded": [], "fast": []}
     baselines, full_mesh = [], []
     for _ in range(opts.rounds):
         # each round brackets its graph runs with in-process runs, so drift on the machine cancels
         full_mesh.append(in_process(n, True, "full"))  # the render path before the low-polygon meshes
         before = in_process(n, True)
         graph = {mode: through_node(n, mode) for mode in ("decoded", "raw", "fast", "none")}
+        if opts.paired_block:
+            for mode in paired_rows:
+                paired_rows[mode].append(through_node(n, mode, paired_block=opts.paired_block))
         if opts.busy_wait_us:
             graph["busy"] = through_node(n, "fast", opts.busy_wait_us, opts.busy_wait_us)
         after = in_process(n, True)
@@ -229,6 +286,11 @@ def main():
     line("  same, client waits for cell_state only", rows["none"])
     if rows["busy"]:
         line(f"  one wait set, both poll {opts.busy_wait_us} us before sleeping", rows["busy"])
+    for mode, label in (("decoded", "client in another process"), ("fast", "raw, one wait set")):
+        if paired_rows[mode]:
+            g, lo, r = zip(*paired_rows[mode])
+            print(f"{'paired blocks of ' + str(opts.paired_block) + ': ' + label:<46}{np.median(g):>10.1f}{np.median(r):>8.2f}"
+                  f"   (in-process in the same blocks {np.median(lo):.1f} steps/s; per round {' '.join(f'{x:.2f}' for x in r)})")
     ratio = float(np.median([r for _, r in rows["decoded"]]))
     how = {"main": "main threads pinned to separate cores", "process": "processes pinned to separate cores",
            "same": "sim_node and client pinned to one core", "none": "processes not pinned"}[PIN_MODE if pinned else "none"]
