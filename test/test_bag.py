@@ -273,6 +273,50 @@ def test_sigterm_mid_record_gives_a_complete_bag(ros, tmp_path):
     assert f"/gripper_shift: {len(steps)}" in out
 
 
+def test_a_stop_writes_what_the_reader_already_acknowledged(ros, tmp_path):
+    """Messages a reliable writer saw acknowledged but the recorder has not yet taken (it lags behind a burst)
+    are written when a signal or the duration stops the recording (record.drain), not dropped at close."""
+    from kuka_cell_msgs.msg import GripperShift
+    from rclpy.duration import Duration
+    from rclpy.node import Node
+    from rclpy.qos import HistoryPolicy
+
+    from kuka_cell.bag.record import drain
+
+    context, executor = ros
+    pub_node, rec_node = Node("burst", context=context), Node("bag_record", context=context)
+    executor.add_node(pub_node)
+    executor.add_node(rec_node)
+    # KEEP_ALL: the writer keeps every message until the recorder's reader acknowledged it
+    pub = pub_node.create_publisher(GripperShift, "gripper_shift",
+                                    QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE))
+    rec = Recorder(rec_node, str(tmp_path / "burst"), "mcap", ["gripper_shift"], discovery_period=0.05)
+    assert spin_until(executor, lambda: pub.get_subscription_count() > 0, 15.0)
+    n = 300
+    for k in range(1, n + 1):  # nothing spins meanwhile: the recorder takes none of them yet
+        pub.publish(GripperShift(step=k))
+    assert pub.wait_for_all_acked(Duration(seconds=20))  # all in the recorder's reader, acknowledged
+    assert rec.total == 0  # what a close at this point wrote before: nothing of the burst
+    stop = [True]  # as the signal handler leaves it
+    drain(executor, rec, stop)
+    assert rec.total == n
+    rec.close()
+    assert _steps_in(tmp_path / "burst") == list(range(1, n + 1))
+    # a further signal during the drain (here: after 10 messages reach a watcher) closes without the rest
+    stop = [True]
+    seen = []
+    pub_node.create_subscription(GripperShift, "gripper_shift",
+                                 lambda m: seen.append(m.step) or (len(seen) == 10 and stop.append(True)), 1000)
+    rec2 = Recorder(rec_node, str(tmp_path / "again"), "mcap", ["gripper_shift"], discovery_period=0.05)
+    assert spin_until(executor, lambda: pub.get_subscription_count() > 2, 15.0)
+    for k in range(1, n + 1):
+        pub.publish(GripperShift(step=k))
+    assert pub.wait_for_all_acked(Duration(seconds=20))
+    drain(executor, rec2, stop)
+    assert len(stop) == 2 and rec2.total < n
+    rec2.close()
+
+
 def test_kill_9_mid_record_loses_at_most_one_flush_interval(ros, tmp_path):
     bag = tmp_path / "killed"
     flush, rate = 0.25, 100.0

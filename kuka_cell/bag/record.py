@@ -5,7 +5,8 @@ re-encode), with each topic's offered QoS and full message definition, so other 
 (ros2 bag, rosbags, mcap) read our custom types without our code. Topics are found in
 the graph as their publishers appear; each is subscribed with a QoS compatible with every
 publisher (reliable only when all are; transient-local only when all are, so latched goal
-images are kept). SIGINT/SIGTERM close the bag with complete metadata. With MCAP, the
+images are kept). SIGINT/SIGTERM close the bag with complete metadata, after writing what the readers
+already hold (every message a reliable writer saw acknowledged; a second signal closes at once). With MCAP, the
 pending chunk is written and flushed every ``flush_interval`` seconds, so after a crash
 or ``kill -9`` the file stays readable up to the last flush: ``kuka-cell bag-repair BAG``
 rebuilds its index and metadata. Never overwrites: an existing output path is an error.
@@ -192,6 +193,21 @@ def parse(args, prog):
     return p.parse_args(own), ros
 
 
+def drain(executor, recorder, stop: list, idle: float = 0.05, limit: float = 5.0) -> None:
+    """Before the bag closes on a signal or at ``duration``: take and write what the readers already hold.
+
+    A reliable writer counts a message as delivered once it is in our reader's history, not once we wrote
+    it; a recorder that lags behind a burst holds many such messages, and closing at once dropped them (a
+    SIGINT right after a publisher's ``wait_for_all_acked`` lost the last ones). Spins until nothing new has
+    come for ``idle`` seconds, at most ``limit`` seconds; a further signal stops at once."""
+    signals, end = len(stop), time.monotonic() + limit
+    quiet_since, seen = time.monotonic(), recorder.total
+    while len(stop) == signals and time.monotonic() < end and time.monotonic() - quiet_since < idle:
+        executor.spin_once(timeout_sec=idle / 5)
+        if recorder.total != seen:
+            quiet_since, seen = time.monotonic(), recorder.total
+
+
 def main(args=None, prog="bag_record") -> int:
     opts, ros_args = parse(args, prog)
     import rclpy
@@ -234,6 +250,8 @@ def main(args=None, prog="bag_record") -> int:
         t_end = time.monotonic() + p["duration"] if p["duration"] > 0 else float("inf")
         while not stop and time.monotonic() < t_end and not (p["max_messages"] and recorder.total >= p["max_messages"]):
             executor.spin_once(timeout_sec=0.05)
+        if not (p["max_messages"] and recorder.total >= p["max_messages"]):
+            drain(executor, recorder, stop)
         print_report(recorder.close())
         return 0
     except (BagError, ValueError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
