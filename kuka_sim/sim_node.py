@@ -56,7 +56,9 @@ SPECS = _cell_specs() + [
     ParamSpec("mode", "lockstep", "lockstep: one step per command; realtime: steps at rate_hz applying the latest "
               "command", choices=("lockstep", "realtime"), read_only=True),
     ParamSpec("rate_hz", 10.0, "realtime mode: steps per second", min=0.1, max=1000.0, read_only=True),
-    ParamSpec("command_timeout", 0.5, "realtime mode: with no command for this long (s) the arm holds still",
+    ParamSpec("command_timeout", 0.5, "realtime mode: the arm holds still once the latest command is this old (s): "
+              "a numbered command (step k) by its step, command_timeout * rate_hz steps after step k, so a command "
+              "that DDS delivered late is stale however late; an unnumbered one (step 0) by its arrival",
               min=0.01, max=3600.0),
     ParamSpec("seed", -1, "seed of the first episode (-1: random); episode k uses seed + k - 1", min=-1, max=2**62),
     ParamSpec("auto_reset", True, "start the next episode as soon as one ends"),
@@ -117,7 +119,7 @@ class SimNode(Node):
         self.time_offset = 0.0  # sim time of earlier episodes, so the clock never runs backwards
         self.rejected = 0
         self._burst = 0
-        self._latest = None  # realtime: (shift vector, arrival time)
+        self._latest = None  # realtime: (shift vector, arrival time, step it answers or 0)
         self._holding = False
         self._infos = {}  # (camera, image size) -> serialized CameraInfo, built once
         self._image_prefixes = {}  # (camera, height, width) -> cdr.image_prefix
@@ -191,6 +193,7 @@ class SimNode(Node):
         self.config = config
         self.cell.reset(seed=seed, **config.as_dict())
         self.episode_id += 1
+        self._latest = None  # realtime: the last episode's command does not drive this one
         self._publish_goal()
         self._publish_event(EpisodeEvent.EVENT_STARTED, "")
         self._publish_step()
@@ -379,7 +382,7 @@ class SimNode(Node):
         why = self._check_header(msg, True, "")
         if why:
             return self._reject(why)
-        self._command(np.array([msg.dx, msg.dy, msg.dz, msg.dyaw]))
+        self._command(np.array([msg.dx, msg.dy, msg.dz, msg.dyaw]), msg.step)
 
     def _on_joint_shift(self, msg: JointShift) -> None:
         if self.cell.world != "reacher":
@@ -387,16 +390,25 @@ class SimNode(Node):
         why = self._check_header(msg, len(msg.shifts) == 2, f"joint_shift needs 2 shifts, got {len(msg.shifts)}")
         if why:
             return self._reject(why)
-        self._command(np.asarray(msg.shifts, dtype=np.float64))
+        self._command(np.asarray(msg.shifts, dtype=np.float64), msg.step)
 
-    def _command(self, shift: np.ndarray) -> None:
+    def _command(self, shift: np.ndarray, step: int = 0) -> None:
         if self.mode == "realtime":
             if not np.all(np.isfinite(shift)):
                 return self._reject(f"non-finite shift {shift.tolist()}")
+            if step and self._stale(step):
+                return self._reject(f"stale command: it answers step {step}, {self.cell.step_index - step} steps ago "
+                                    f"(command_timeout {self.params['command_timeout']:g} s at rate_hz "
+                                    f"{self.params['rate_hz']:g})")
             self._accepted()
-            self._latest = (shift, self.get_clock().now().nanoseconds * 1e-9)
+            self._latest = (shift, self.get_clock().now().nanoseconds * 1e-9, step)
             return
         self._apply(shift)
+
+    def _stale(self, step: int) -> bool:
+        """Realtime: whether a command answering observation ``step`` of this episode is older than
+        ``command_timeout``, counted in steps at ``rate_hz`` (so a late delivery does not make it new)."""
+        return (self.cell.step_index - step) / self.params["rate_hz"] > self.params["command_timeout"]
 
     def _apply(self, shift: np.ndarray) -> tuple[bool, str]:
         if self.cell.done:
@@ -422,7 +434,8 @@ class SimNode(Node):
     def _tick(self) -> None:
         now = self.get_clock().now().nanoseconds * 1e-9
         shift = np.zeros(self.cell.action_size)
-        if self._latest is not None and now - self._latest[1] <= self.params["command_timeout"]:
+        if self._latest is not None and (not self._stale(self._latest[2]) if self._latest[2]
+                                         else now - self._latest[1] <= self.params["command_timeout"]):
             shift = self._latest[0]
             if self._holding:
                 self.get_logger().info("commands resumed")

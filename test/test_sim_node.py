@@ -200,22 +200,34 @@ def test_episode_end_is_announced_and_auto_reset_starts_the_next(ros):
 
 
 def test_realtime_mode_applies_commands_and_watchdog_holds(ros):
+    """Commands numbered with the step they answer (as agent_node sends them) drive the arm; once the latest is
+    command_timeout * rate_hz steps old the arm holds, and a command DDS delivers later than that stays stale."""
     sim, rec = start(ros, mode="realtime", rate_hz=50.0, command_timeout=0.2, publish_images="never",
-                     max_steps=1000)  # room for the steps of a loaded machine before the watchdog
+                     max_steps=100000)
     executor = ros[1]
     reset(ros, rec, use_seed=True, seed=6)
     z0 = sim.cell.grasp_point()[2]
-    t_end = time.monotonic() + 0.5
-    while time.monotonic() < t_end:  # a stream of commands: the arm rises
-        send_shift(rec, 0, [0.0, 0.0, 0.01, 0.0])
+    deadline = time.monotonic() + 20.0
+    while sim.cell.grasp_point()[2] <= z0 + 0.02 and time.monotonic() < deadline:  # a stream: the arm rises
+        send_shift(rec, sim.cell.step_index, [0.0, 0.0, 0.01, 0.0])
         executor.spin_once(timeout_sec=0.02)
     assert sim.cell.grasp_point()[2] > z0 + 0.02
-    assert spin_until(executor, lambda: sim._holding, 5.0), "watchdog did not trigger"
-    z_hold = sim.cell.grasp_point()[2]
-    steps = sim.cell.step_index
-    spin_until(executor, lambda: sim.cell.step_index >= steps + 10, 5.0)
+    assert spin_until(executor, lambda: sim._holding, 20.0), "watchdog did not trigger"
+    z_hold, steps, rejected = sim.cell.grasp_point()[2], sim.cell.step_index, sim.rejected
+    spin_until(executor, lambda: sim.cell.step_index >= steps + 10, 20.0)
     assert sim.cell.step_index >= steps + 10  # still stepping (physics runs) ...
     assert abs(sim.cell.grasp_point()[2] - z_hold) < 0.005  # ... but holding still
+    assert sim._holding
+    # a command answering a step 11 steps back (0.22 s at 50 Hz) arrives: stale, counted, the arm stays
+    send_shift(rec, sim.cell.step_index - 11, [0.0, 0.0, 0.01, 0.0])
+    assert spin_until(executor, lambda: sim.rejected == rejected + 1, 20.0)
+    steps = sim.cell.step_index
+    spin_until(executor, lambda: sim.cell.step_index >= steps + 5, 20.0)
+    assert sim._holding and abs(sim.cell.grasp_point()[2] - z_hold) < 0.005
+    # one answering the current step resumes
+    send_shift(rec, sim.cell.step_index, [0.0, 0.0, 0.01, 0.0])
+    assert spin_until(executor, lambda: not sim._holding, 20.0)
+    assert sim.rejected == rejected + 1
 
 
 def test_reacher_world_through_the_node(ros):
