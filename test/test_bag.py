@@ -539,13 +539,20 @@ def test_split_by_duration_and_kill_9_after_a_split(ros, tmp_path):
     assert "timed_0.mcap" in out and f"/gripper_shift: {len(steps)}" in out
     # killed after some splits: the finished files stay described; repair adds the one being written
     bag = tmp_path / "cut"
-    proc = _recorder_process(bag, "--max-bag-duration", "0.5", "--flush-interval", "0.25", "gripper_shift")
+    proc = _recorder_process(bag, "--max-bag-duration", "2.0", "--flush-interval", "0.25", "gripper_shift")
 
-    def two_files_done():  # the recorder has just started its third file
-        return (bag / "metadata.yaml").exists() and len(_meta(bag)["relative_file_paths"]) >= 2
+    def third_file_flushed():  # two files closed and described, the third one on disk (flushed) in its folder
+        from kuka_cell.bag.split import unfinished_files
 
-    # killed 0.35 s into a file, so that file was flushed (every 0.25 s) at least once
-    last = _publish_numbered(ros, proc, 20.0, 50.0, kill_when=(two_files_done, 0.35))
+        try:
+            return (bag / "metadata.yaml").exists() and len(_meta(bag)["relative_file_paths"]) >= 2 and any(
+                f.stat().st_size > 0 for f in unfinished_files(bag))
+        except FileNotFoundError:  # a file moved up as we looked: not yet
+            return False
+
+    # killed when the third file was first flushed (an event, not a time: a loaded machine splits late), about
+    # 0.25 s into a 2 s file: mid-file, far from a split (the kills inside a split: the test after this one)
+    last = _publish_numbered(ros, proc, 60.0, 50.0, kill_when=(third_file_flushed, 0.0))
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == -signal.SIGKILL, err
     finished = _meta(bag)["relative_file_paths"]
@@ -625,6 +632,37 @@ def test_repair_describes_a_file_closed_just_before_the_kill(tmp_path):
     assert rep["files"] == ["late_0.mcap", "late_1.mcap", "late_2.mcap"] and rep["total"] == 1
     assert not (bag / "late_2").exists() and (bag / "late_2.mcap.orig").exists()
     assert _steps_in(bag) == [1, 2, 3]
+
+
+def test_repair_completes_a_split_killed_after_its_file_closed(tmp_path):
+    """A split is a close in the writing folder, a move up, the folder's removal and the bag's metadata: a kill
+    between the close and the move leaves a complete file beside its own metadata.yaml in BAG_k/ (seen in one
+    kill of five in test_split_by_duration_and_kill_9_after_a_split at 0.5 s files). Repair moves it up as it
+    is (no rebuild, no .orig); an emptied writing folder is removed."""
+    from kuka_cell_msgs.msg import GripperShift
+
+    from kuka_cell.bag.repair import repair
+    from kuka_cell.bag.split import SplitWriter
+
+    bag = tmp_path / "closed"
+    writer = SplitWriter(bag, max_bytes=1)  # one message per file: closed_0 and closed_1 finished, closed_2 open
+    h = writer.add_connection("/gripper_shift", "kuka_cell_msgs/msg/GripperShift", [to_bag_qos(RELIABLE)])
+    for k in range(1, 4):
+        writer.write(h, 1_000_000_000 + k, serialize_message(GripperShift(step=k)))
+    writer.writer.close()  # closed in closed_2/ with its metadata.yaml; killed before the move
+    assert sorted(p.name for p in (bag / "closed_2").iterdir()) == ["closed_2.mcap", "metadata.yaml"]
+    assert _meta(bag)["relative_file_paths"] == ["closed_0.mcap", "closed_1.mcap"]
+    rep = repair(str(bag))
+    assert rep["moved"] == ["closed_2.mcap"] and not rep["original"] and not rep["cleaned"]
+    assert rep["files"] == ["closed_0.mcap", "closed_1.mcap", "closed_2.mcap"]
+    assert sorted(p.name for p in bag.iterdir()) == ["closed_0.mcap", "closed_1.mcap", "closed_2.mcap", "metadata.yaml"]
+    assert _steps_in(bag) == [1, 2, 3]
+    (bag / "closed_3").mkdir()  # killed between a move and the folder's removal (its metadata.yaml already gone)
+    rep = repair(str(bag))
+    assert rep["cleaned"] == ["closed_3"] and not rep["moved"] and not (bag / "closed_3").exists()
+    assert _steps_in(bag) == [1, 2, 3]
+    with pytest.raises(BagError, match="nothing to repair"):
+        repair(str(bag))
 
 
 def test_repair_drops_a_split_killed_before_its_first_flush(tmp_path):

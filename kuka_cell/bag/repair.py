@@ -5,8 +5,10 @@ file without metadata) is read record by record up to its last complete record
 (everything the recorder had flushed) and rewritten as a complete file (index, summary)
 with the same topics, types, definitions, QoS and timestamps, as ``BAG/BAG_k.mcap``; the
 damaged file is kept beside it as ``BAG_k.mcap.orig``. ``metadata.yaml`` is then written
-over every file, the finished splits included. Nothing is overwritten, and a bag whose
-metadata describes all its files is left alone. Prints how many messages were recovered.
+over every file, the finished splits included. A split the kill interrupted is completed
+(a file already closed in its writing folder is moved up as it is; an emptied folder is
+removed). Nothing is overwritten, and a bag whose metadata describes all its files is left
+alone. Prints how many messages were recovered.
 """
 from __future__ import annotations
 
@@ -17,7 +19,7 @@ from pathlib import Path
 from rosbags.interfaces import Qos
 
 from .common import BagError, fail, typestore
-from .split import finish_file, read_metadata, unfinished_files, write_metadata
+from .split import SplitError, finish_file, read_metadata, unfinished_files, write_metadata
 
 
 def qos_from_yaml(text: str) -> list[Qos]:
@@ -96,16 +98,14 @@ def repair(bag: str) -> dict:
         raise BagError(f"{path} is not a bag folder")
     meta_path = path / "metadata.yaml"
     parts = [read_metadata(meta_path)] if meta_path.exists() else []
-    for sub in path.glob(f"{path.name}_*"):  # a writing folder whose closed file was already moved up
-        if sub.is_dir() and (sub / "metadata.yaml").exists() and not any(sub.glob("*.mcap")):
-            shutil.rmtree(sub)
+    moved, cleaned = finish_splits(path, parts)
     described = {f for p in parts for f in p["relative_file_paths"]}
     unfinished = unfinished_files(path)
     orphans = [f for f in path.glob("*.mcap") if f.name not in described]
     if any(f.suffix == ".db3" for f in unfinished) or (not parts and not orphans and list(path.glob("*.db3"))):
         raise BagError(f"{path}: only MCAP bags can be repaired (sqlite3 storage is not)")
     todo = sorted(orphans + unfinished, key=_order)
-    if not todo:
+    if not todo and not (moved or cleaned):
         if parts:
             raise BagError(f"{path} has metadata.yaml for all its files already; nothing to repair")
         raise BagError(f"{path} has no .mcap file (only MCAP bags can be repaired)")
@@ -142,7 +142,35 @@ def repair(bag: str) -> dict:
     parts.sort(key=lambda p: _order(Path(p["relative_file_paths"][0])))
     write_metadata(path, parts)
     return {"bag": str(path), "messages": counts, "total": sum(counts.values()), "original": ", ".join(originals),
-            "stopped_at": "; ".join(stops), "files": [f for p in parts for f in p["relative_file_paths"]]}
+            "stopped_at": "; ".join(stops), "files": [f for p in parts for f in p["relative_file_paths"]],
+            "moved": moved, "cleaned": cleaned}
+
+
+def finish_splits(path: Path, parts: list[dict]) -> tuple[list[str], list[str]]:
+    """Complete a split that a kill interrupted (SplitWriter._close_current closes the file in its ``BAG_k/``
+    writing folder, which writes the folder's metadata.yaml, moves the file up, removes the folder, then
+    rewrites the bag's metadata.yaml; each step takes milliseconds, and a kill can fall between any two).
+    A folder holding its closed file and readable metadata: the file is moved up and its metadata appended
+    to ``parts``. A folder whose file was already moved up (only metadata.yaml, or empty): removed. A folder
+    whose metadata.yaml is unreadable (killed while rosbags wrote it) loses that metadata.yaml, and its file
+    is then rebuilt as an unfinished one. Returns (files moved up, folders removed)."""
+    moved, cleaned = [], []
+    for sub in sorted(path.glob(f"{path.name}_*"), key=_order):
+        if not sub.is_dir():
+            continue
+        files = sorted(sub.glob("*.mcap"))
+        if not files and (not any(sub.iterdir()) or (sub / "metadata.yaml").exists()):
+            shutil.rmtree(sub)
+            cleaned.append(sub.name)
+        elif files and (sub / "metadata.yaml").exists():
+            try:
+                parts.append(finish_file(path, sub))
+                moved.extend(f.name for f in files)
+            except BagError:
+                (sub / "metadata.yaml").unlink()
+            except SplitError as exc:  # its file is in the bag folder already: leave both for a person to look at
+                raise BagError(str(exc)) from None
+    return moved, cleaned
 
 
 def main(args=None, prog="kuka-cell bag-repair") -> int:
@@ -153,8 +181,15 @@ def main(args=None, prog="kuka-cell bag-repair") -> int:
         rep = repair(opts.bag)
     except BagError as exc:
         return fail(prog, exc)
-    print(f"bag-repair: {rep['bag']}: recovered {rep['total']} messages (reading stopped at: {rep['stopped_at']}); "
-          f"the damaged file is kept as {rep['original']}; metadata.yaml now lists {', '.join(rep['files'])}")
+    done = []
+    if rep["moved"]:
+        done.append(f"moved up {', '.join(rep['moved'])}, closed before the kill")
+    if rep["cleaned"]:
+        done.append(f"removed the emptied writing folder {', '.join(rep['cleaned'])}")
+    if rep["original"]:
+        done.append(f"recovered {rep['total']} messages (reading stopped at: {rep['stopped_at']}); "
+                    f"the damaged file is kept as {rep['original']}")
+    print(f"bag-repair: {rep['bag']}: {'; '.join(done)}; metadata.yaml now lists {', '.join(rep['files'])}")
     for topic, n in sorted(rep["messages"].items()):
         print(f"  {topic}: {n}")
     return 0
