@@ -64,7 +64,7 @@ def visual_loop(world: str = "kuka", max_steps: int = 20, seed: int = 1, vae: Pa
            "image_size": vae_image_size(vae)}
     from rl_agent.policy import sim_parameters
 
-    sim.update(sim_parameters(policy))  # the cell the policy was trained on (the bundled Kuka latent policy: link)
+    sim.update(sim_parameters(policy))  # the cell the policy was trained on (its card's grasp point)
     return [NodeSpec("sim_node", "kuka_sim.sim_node", "sim_node", sim),
             NodeSpec("perception_node", "perception_vae.perception_node", "perception_node",
                      {"checkpoint": str(vae)}),

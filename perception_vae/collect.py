@@ -23,7 +23,7 @@ def main(args=None, prog="kuka-cell collect") -> int:
     from kuka_sim.config import GRASP_POINTS, CellConfig
 
     p.add_argument("--grasp-point", choices=GRASP_POINTS, default=CellConfig.grasp_point,
-                   help="Kuka: the cells' X_grip (kuka_sim's CellConfig; the bundled Kuka VAE's data: link)")
+                   help="Kuka: the cells' X_grip (kuka_sim's CellConfig; the bundled Kuka VAE's data: fingers)")
     p.add_argument("--no-progress", action="store_true")
     o = p.parse_args(args)
     if o.episodes < 1 or o.steps < 1 or o.shard_size < 1 or not 0 < o.unit_scale <= 1:

@@ -122,7 +122,7 @@ def main(args=None, prog="kuka-cell eval-vae") -> int:
     from kuka_sim.config import GRASP_POINTS, CellConfig
 
     p.add_argument("--grasp-point", choices=GRASP_POINTS, default=CellConfig.grasp_point,
-                   help="Kuka: the held-out cells' X_grip (as the VAE's data was collected; the bundled one: link)")
+                   help="Kuka: the held-out cells' X_grip (as the VAE's data was collected; the bundled one: fingers)")
     o = p.parse_args(args)
     if o.episodes < 1 or o.steps < 1 or o.seed < 0:
         print(f"error: --episodes and --steps must be >= 1 and --seed >= 0, got {o.episodes}, {o.steps} and {o.seed}",

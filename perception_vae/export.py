@@ -47,7 +47,8 @@ def write_card(src: Path, out: Path, info: dict, metrics: Path | None) -> None:
             i = json.loads(index.read_text())
             card.setdefault("data_made_by", []).append(
                 f"kuka-cell collect {d} --world {i['world']} --episodes {i['episodes']} --steps {i['steps']} "
-                f"--policy {i['policy']} --seed {i['seed']} ({i['triples']} triples)")
+                f"--policy {i['policy']} --seed {i['seed']}"
+                + (f" --grasp-point {i['grasp_point']}" if i.get("grasp_point") else "") + f" ({i['triples']} triples)")
     if metrics is not None and metrics.exists():
         rows = [r for r in json.loads(metrics.read_text()) if Path(r["checkpoint"]).resolve() == src.resolve()]
         if rows:

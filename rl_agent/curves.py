@@ -34,7 +34,11 @@ def plot_curves(runs: list[Path], out: Path, tags=("episode/success_rate", "roll
         ax.set_title(tag)
         ax.set_xlabel("environment steps")
         ax.grid(alpha=0.3)
-    axes[0][0].legend(fontsize=7)
+        if not ax.lines:  # e.g. a run too short for one logged episode: say so instead of an empty frame
+            ax.text(0.5, 0.5, f"no {tag} scalars yet", ha="center", va="center", transform=ax.transAxes)
+    drawn = [ax for ax in axes[0] if ax.lines]
+    if drawn:
+        drawn[0].legend(fontsize=7)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=100)

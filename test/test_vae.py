@@ -144,7 +144,7 @@ def test_collect_is_deterministic_sharded_and_streams(tmp_path):
     assert json.loads((tmp_path / "a" / "index.json").read_text())["seed"] == 4
     assert json.loads((tmp_path / "a" / "index.json").read_text())["grasp_point"] == "fingers"  # the default
     link = collect(tmp_path / "l", "kuka", episodes=3, steps=3, seed=4, shard_size=4, image_size=32, progress=False,
-                   grasp_point="link")  # the bundled Kuka VAE's data: the same episodes, the arm 2.4 cm aside
+                   grasp_point="link")  # the first default: the same episodes, the arm 2.4 cm aside
     assert link["grasp_point"] == "link"
     assert (tmp_path / "l" / link["shards"][0]["file"]).read_bytes() != (tmp_path / "a" / a["shards"][0]["file"]).read_bytes()
     files = dataset_files(tmp_path / "a")
