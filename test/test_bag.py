@@ -636,9 +636,9 @@ def test_repair_describes_a_file_closed_just_before_the_kill(tmp_path):
 
 def test_repair_completes_a_split_killed_after_its_file_closed(tmp_path):
     """A split is a close in the writing folder, a move up, the folder's removal and the bag's metadata: a kill
-    between the close and the move leaves a complete file beside its own metadata.yaml in BAG_k/ (seen in one
-    kill of five in test_split_by_duration_and_kill_9_after_a_split at 0.5 s files). Repair moves it up as it
-    is (no rebuild, no .orig); an emptied writing folder is removed."""
+    between the close and the move leaves a complete file beside its own metadata.yaml in BAG_k/ (seen in at
+    least 4 of 8 runs of test_split_by_duration_and_kill_9_after_a_split at 0.5 s files on a loaded machine).
+    Repair moves it up as it is (no rebuild, no .orig); an emptied writing folder is removed."""
     from kuka_cell_msgs.msg import GripperShift
 
     from kuka_cell.bag.repair import repair
