@@ -278,20 +278,11 @@ def test_a_stop_writes_what_the_reader_already_acknowledged(ros, tmp_path):
     are written when a signal or the duration stops the recording (record.drain), not dropped at close."""
     from kuka_cell_msgs.msg import GripperShift
     from rclpy.duration import Duration
-    from rclpy.node import Node
-    from rclpy.qos import HistoryPolicy
 
     from kuka_cell.bag.record import drain
 
-    context, executor = ros
-    pub_node, rec_node = Node("burst", context=context), Node("bag_record", context=context)
-    executor.add_node(pub_node)
-    executor.add_node(rec_node)
-    # KEEP_ALL: the writer keeps every message until the recorder's reader acknowledged it
-    pub = pub_node.create_publisher(GripperShift, "gripper_shift",
-                                    QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE))
-    rec = Recorder(rec_node, str(tmp_path / "burst"), "mcap", ["gripper_shift"], discovery_period=0.05)
-    assert spin_until(executor, lambda: pub.get_subscription_count() > 0, 15.0)
+    executor = ros[1]
+    pub_node, rec_node, pub, rec = _keep_all_burst(ros, tmp_path / "burst")
     n = 300
     for k in range(1, n + 1):  # nothing spins meanwhile: the recorder takes none of them yet
         pub.publish(GripperShift(step=k))
@@ -421,8 +412,9 @@ def test_unknown_topic_on_play_and_dataset_from_a_recorded_demo(ros, tmp_path):
 
 
 
-def test_a_burst_on_a_reliable_topic_is_recorded_whole(ros, tmp_path):
-    """2000 messages published with no spinning in between: a KEEP_LAST reader would overwrite most of them."""
+def _keep_all_burst(ros, bag):
+    """A KEEP_ALL reliable gripper_shift publisher (it keeps every message until the recorder's reader
+    acknowledged it) and a Recorder of that topic at ``bag``, in-process and matched both ways."""
     from kuka_cell_msgs.msg import GripperShift
     from rclpy.node import Node
     from rclpy.qos import HistoryPolicy
@@ -433,9 +425,18 @@ def test_a_burst_on_a_reliable_topic_is_recorded_whole(ros, tmp_path):
     executor.add_node(rec_node)
     pub = pub_node.create_publisher(GripperShift, "gripper_shift",
                                     QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE))
-    rec = Recorder(rec_node, str(tmp_path / "burst"), topics=["gripper_shift"], discovery_period=0.05)
+    rec = Recorder(rec_node, str(bag), topics=["gripper_shift"], discovery_period=0.05)
     assert spin_until(executor, lambda: pub.get_subscription_count() > 0 and rec._subs
-                      and rec._subs[0].get_publisher_count() > 0, 10.0)
+                      and rec._subs[0].get_publisher_count() > 0, 15.0)
+    return pub_node, rec_node, pub, rec
+
+
+def test_a_burst_on_a_reliable_topic_is_recorded_whole(ros, tmp_path):
+    """2000 messages published with no spinning in between: a KEEP_LAST reader would overwrite most of them."""
+    from kuka_cell_msgs.msg import GripperShift
+
+    executor = ros[1]
+    _, _, pub, rec = _keep_all_burst(ros, tmp_path / "burst")
     n = 2000
     for k in range(1, n + 1):
         pub.publish(GripperShift(step=k))
