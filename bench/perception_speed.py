@@ -9,7 +9,10 @@ client in this process. Each round measures
 (b) **reward**: sim_node + perception_node; the client waits for the ``reward`` of that
     step instead (the encode time adds to every step).
 
-Rounds alternate (a) and (b); medians and the ratio (b)/(a) are printed (target: >= 0.8).
+Rounds alternate (a) and (b); medians and the ratio (b)/(a) are printed (target: >= 0.8). Then the
+paired rounds (``--paired-block``): both graphs run at once in two namespaces, and one client alternates
+blocks of steps between them while the other graph waits, so each ratio compares runs a few hundred
+milliseconds apart (this 2-vCPU VM drifts by more than the gap to the target within a minute).
 ``--engines`` measures (b) once per encoder engine of perception_node (default ``auto``, which
 is onnxruntime on this CPU; ``--engines auto torch`` puts torch eager beside it), and each
 engine's encode time in this process (median of 200, hot) is printed at the end.
@@ -17,7 +20,7 @@ The encoder is the checkpoint given, or the default architecture untrained (``--
 the same compute as a trained one, for when no model exists yet).
 
     .venv/bin/python bench/perception_speed.py [--checkpoint M.pt | --untrained] [--steps 100] [--rounds 3]
-        [--engines auto torch]
+        [--engines auto torch] [--paired-block 20]
 """
 from __future__ import annotations
 
@@ -57,18 +60,9 @@ def one_round(kind: str, checkpoint: str, steps: int, world: str, tag: str, torc
         os.sched_setaffinity(0, before)
 
 
-def _round(kind, checkpoint, steps, world, tag, torch_threads, busy_wait_us, engine, cpu) -> float:
-    import numpy as np
-    import rclpy
-    from kuka_cell_msgs.msg import CellState, GripperShift, JointShift, Reward
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from sensor_msgs.msg import Image
-
-    from kuka_cell import contract
-
-    ns = f"/pbench{tag}"
+def graph(kind: str, ns: str, checkpoint: str, world: str, torch_threads: int = 1, busy_wait_us: int = 0,
+          engine: str = "auto", cpu: int | None = None) -> list:
+    """The processes of one measured graph in namespace ``ns``: sim_node, and for ``reward`` perception_node."""
     procs = [start("kuka_sim.sim_node", ns, {"world": world, "task": "reach", "layout": "free",
                                               "observation_space": "images", "auto_reset": "true",
                                               "max_steps": 100000, "seed": 1, "busy_wait_us": busy_wait_us},
@@ -77,60 +71,137 @@ def _round(kind, checkpoint, steps, world, tag, torch_threads, busy_wait_us, eng
         procs.append(start("perception_vae.perception_node", ns, {"checkpoint": checkpoint,
                                                                    "torch_threads": torch_threads, "engine": engine,
                                                                    "busy_wait_us": busy_wait_us}, cpu))
-    ctx = Context()
-    rclpy.init(context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    node = Node("perception_bench", namespace=ns, context=ctx)
-    ex.add_node(node)
-    cams = contract.KUKA_CAMERAS if world == "kuka" else contract.REACHER_CAMERAS
-    got = {"step": 0, "images": {}, "reward": 0}
-    node.create_subscription(CellState, contract.CELL_STATE, lambda m: got.__setitem__("step", m.step), contract.LATCHED)
-    if kind == "images":
-        for c in cams:
-            node.create_subscription(Image, f"{c}/image_raw",
-                                     lambda m, c=c: got["images"].__setitem__(c, m.header.stamp.sec * 10**9
-                                                                              + m.header.stamp.nanosec),
-                                     contract.SENSOR)
-    else:
-        # latched like its writer: a reward published before this reader matched still arrives
-        node.create_subscription(Reward, contract.REWARD, lambda m: got.__setitem__("reward", m.step), contract.LATCHED)
-    pub = node.create_publisher(GripperShift if world == "kuka" else JointShift,
-                                contract.GRIPPER_SHIFT if world == "kuka" else contract.JOINT_SHIFT, contract.RELIABLE)
-    rng = np.random.default_rng(0)
+    return procs
 
-    def wait(cond, timeout=60.0):
+
+class Client:
+    """A lockstep client of one graph: ``step()`` sends a shift and waits for what ``kind`` waits for (images:
+    both camera images of the new step; reward: its reward)."""
+
+    def __init__(self, ex, ctx, ns: str, kind: str, world: str):
+        import numpy as np
+        from kuka_cell_msgs.msg import CellState, GripperShift, JointShift, Reward
+        from rclpy.node import Node
+        from sensor_msgs.msg import Image
+
+        from kuka_cell import contract
+
+        self.ex, self.kind, self.world = ex, kind, world
+        self.node = Node("perception_bench", namespace=ns, context=ctx)
+        ex.add_node(self.node)
+        self.cams = contract.KUKA_CAMERAS if world == "kuka" else contract.REACHER_CAMERAS
+        self.got = got = {"step": 0, "images": {}, "reward": 0}
+        self.node.create_subscription(CellState, contract.CELL_STATE, lambda m: got.__setitem__("step", m.step),
+                                      contract.LATCHED)
+        if kind == "images":
+            for c in self.cams:
+                self.node.create_subscription(Image, f"{c}/image_raw",
+                                              lambda m, c=c: got["images"].__setitem__(c, m.header.stamp.sec * 10**9
+                                                                                       + m.header.stamp.nanosec),
+                                              contract.SENSOR)
+        else:
+            # latched like its writer: a reward published before this reader matched still arrives
+            self.node.create_subscription(Reward, contract.REWARD, lambda m: got.__setitem__("reward", m.step),
+                                          contract.LATCHED)
+        self.msg = GripperShift if world == "kuka" else JointShift
+        self.pub = self.node.create_publisher(self.msg, contract.GRIPPER_SHIFT if world == "kuka" else
+                                              contract.JOINT_SHIFT, contract.RELIABLE)
+        self.rng = np.random.default_rng(0)
+        self.last = None
+
+    def wait(self, cond, timeout=60.0):
         end = time.monotonic() + timeout
         while not cond():
             if time.monotonic() > end:
-                raise TimeoutError(f"{kind}: no answer in {timeout} s")
-            ex.spin_once(timeout_sec=0.01)
+                raise TimeoutError(f"{self.kind}: no answer in {timeout} s")
+            self.ex.spin_once(timeout_sec=0.01)
 
-    def ready(k):
-        if kind == "images":
-            return got["step"] >= k and len(got["images"]) == len(cams) and len(set(got["images"].values())) == 1 \
-                and got["images"] != ready.last
+    def ready(self, k) -> bool:
+        got = self.got
+        if self.kind == "images":
+            return got["step"] >= k and len(got["images"]) == len(self.cams) and len(set(got["images"].values())) == 1 \
+                and got["images"] != self.last
         return got["reward"] >= k
 
-    ready.last = None
+    def start(self) -> None:
+        got = self.got
+        self.wait(lambda: got["step"] >= 1 and self.pub.get_subscription_count() > 0, 120.0)
+        self.wait(lambda: (self.kind == "images" and len(got["images"]) == len(self.cams))
+                  or (self.kind == "reward" and got["reward"] >= 1),
+                  120.0)  # the late-subscriber re-send of step 1 (and, with perception, its first reward)
+
+    def step(self) -> None:
+        k = self.got["step"]
+        self.last = dict(self.got["images"])
+        if self.world == "kuka":
+            a = self.rng.uniform(-0.03, 0.03, 4)
+            self.pub.publish(self.msg(step=int(k), dx=a[0], dy=a[1], dz=a[2], dyaw=a[3]))
+        else:
+            self.pub.publish(self.msg(step=int(k), shifts=list(self.rng.uniform(-0.2, 0.2, 2))))
+        self.wait(lambda: self.ready(k + 1))
+
+
+def _round(kind, checkpoint, steps, world, tag, torch_threads, busy_wait_us, engine, cpu) -> float:
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    ns = f"/pbench{tag}"
+    procs = graph(kind, ns, checkpoint, world, torch_threads, busy_wait_us, engine, cpu)
+    ctx = Context()
+    rclpy.init(context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    client = Client(ex, ctx, ns, kind, world)
     try:
-        wait(lambda: got["step"] >= 1 and pub.get_subscription_count() > 0, 120.0)
-        wait(lambda: (kind == "images" and len(got["images"]) == len(cams)) or (kind == "reward" and got["reward"] >= 1),
-             120.0)  # the late-subscriber re-send of step 1 (and, with perception, its first reward)
+        client.start()
         t0 = None
         for i in range(steps + 5):  # 5 warm-up steps
             if i == 5:
                 t0 = time.perf_counter()
-            k = got["step"]
-            ready.last = dict(got["images"])
-            if world == "kuka":
-                a = rng.uniform(-0.03, 0.03, 4)
-                pub.publish(GripperShift(step=int(k), dx=a[0], dy=a[1], dz=a[2], dyaw=a[3]))
-            else:
-                pub.publish(JointShift(step=int(k), shifts=list(rng.uniform(-0.2, 0.2, 2))))
-            wait(lambda k=k: ready(k + 1))
+            client.step()
         return steps / (time.perf_counter() - t0)
     finally:
-        node.destroy_node()
+        client.node.destroy_node()
+        ex.shutdown()
+        rclpy.try_shutdown(context=ctx)
+        from rl_agent.graph_env import stop_cells
+
+        stop_cells(procs, timeout=15.0)
+
+
+def paired_round(checkpoint, steps, world, tag, block, torch_threads=1, engine="auto") -> tuple[float, float, float]:
+    """Both graphs at once, in two namespaces: sim_node alone, and sim_node + perception_node. One client
+    alternates blocks of ``block`` lockstep steps between them, first one then the other in turn, while the
+    other graph waits for its next command (idle). So each ratio compares runs a few hundred milliseconds
+    apart. Returns (images steps/s, reward steps/s, median over block pairs of the reward / images ratio)."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    spaces = {"images": f"/pbpairA{tag}", "reward": f"/pbpairB{tag}"}
+    procs = [p for kind, ns in spaces.items() for p in graph(kind, ns, checkpoint, world, torch_threads, 0, engine)]
+    ctx = Context()
+    rclpy.init(context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    clients = {kind: Client(ex, ctx, ns, kind, world) for kind, ns in spaces.items()}
+    try:
+        for c in clients.values():
+            c.start()
+            for _ in range(5):  # warm-up
+                c.step()
+        times = {"images": [], "reward": []}
+        for b in range(max(1, steps // block)):
+            for kind in (("images", "reward") if b % 2 == 0 else ("reward", "images")):
+                t0 = time.perf_counter()
+                for _ in range(block):
+                    clients[kind].step()
+                times[kind].append(time.perf_counter() - t0)
+        n = block * len(times["images"])
+        ratios = [ti / tr for ti, tr in zip(times["images"], times["reward"])]
+        return n / sum(times["images"]), n / sum(times["reward"]), statistics.median(ratios)
+    finally:
+        for c in clients.values():
+            c.node.destroy_node()
         ex.shutdown()
         rclpy.try_shutdown(context=ctx)
         from rl_agent.graph_env import stop_cells
@@ -152,6 +223,9 @@ def main() -> int:
                    help="perception_node's encoder engine(s), each measured in every round")
     p.add_argument("--busy-wait-us", type=int, default=0,
                    help="also measure both clients with sim_node and perception_node at busy_wait_us:=this")
+    p.add_argument("--paired-block", type=int, default=20,
+                   help="also measure in paired blocks: both graphs run at once (two namespaces) and one client "
+                        "alternates this many steps between them (0: skip)")
     p.add_argument("--one-cpu", action="store_true",
                    help="also measure both clients with every process of the run (this client, sim_node, "
                         "perception_node) pinned to one CPU")
@@ -177,6 +251,12 @@ def main() -> int:
             print(f"round {r + 1} {kind:20s} busy_wait_us {w}{', one CPU' if one else ''}: {rate:7.1f} steps/s",
                   flush=True)
     first = f"reward:{o.engines[0]}"
+    paired = []
+    for r in range(o.rounds if o.paired_block else 0):
+        paired.append(paired_round(checkpoint, o.steps, o.world, f"{r}{int(time.time()) % 10000}", o.paired_block,
+                                   o.torch_threads, o.engines[0]))
+        print(f"round {r + 1} paired blocks of {o.paired_block}: images {paired[-1][0]:.1f}, reward {paired[-1][1]:.1f} "
+              f"steps/s, ratio {paired[-1][2]:.2f}", flush=True)
 
     def per_round(w, one, kind=first) -> str:
         return ", ".join(f"{b / a:.2f}" for a, b in zip(rates["images", w, one], rates[kind, w, one]))
@@ -194,6 +274,11 @@ def main() -> int:
         b = statistics.median(rates[f"reward:{e}", 0, False])
         print(f"through perception_node ({e:11s}): {b:7.1f} steps/s (median), ratio reward / images {b / a:.2f} "
               f"(target >= 0.8); per round {per_round(0, False, f'reward:{e}')}")
+    if paired:
+        print(f"paired blocks of {o.paired_block} ({o.engines[0]}): images {statistics.median([p[0] for p in paired]):.1f}, "
+              f"reward {statistics.median([p[1] for p in paired]):.1f} steps/s (medians), ratio reward / images "
+              f"{statistics.median([p[2] for p in paired]):.2f} (target >= 0.8); per round "
+              + ", ".join(f"{p[2]:.2f}" for p in paired))
     import numpy as np
     import torch
 
