@@ -1,8 +1,10 @@
 """Both Kuka camera views with the arm's original visual meshes and with decimated ones, as one PNG, and the
-render time of the two cameras for each (medians, alternating rounds in one run).
+render time of the two cameras for each (medians, alternating rounds in one run); then the same with the
+table drawn from its backdrop (kuka_sim.cameras.Backdrop) instead of rasterised on every frame.
 
 Each row of the PNG is one mesh set (``full``, then each ``--ratios`` value of kuka_sim.lowpoly), both
-cameras side by side, after the same seed and shifts; the arm's link triangles are printed per row.
+cameras side by side, after the same seed and shifts; the arm's link triangles are printed per row. The
+backdrop rows are not drawn: their bytes are checked equal to the row with the same meshes.
 
     .venv/bin/python bench/render_views.py [--ratios 0.1 0.05 0.03] [--rounds 5] [--renders 40]
         [--png docs/results/views_full_vs_lowpoly.png]
@@ -21,19 +23,22 @@ sys.path.insert(0, str(ROOT))
 SHIFTS = [(0.02, 0.01, -0.03, 0.1)] * 5
 
 
-def cell_for(ratio):
-    """A pick cell (tower 3, seed 1, five shifts) whose arm has ``ratio`` of its triangles (None: the originals)."""
+def cell_for(ratio, backdrop=False):
+    """A pick cell (tower 3, seed 1, five shifts) whose arm has ``ratio`` of its triangles (None: the originals),
+    its table drawn from the backdrop or rasterised on every frame."""
     import kuka_sim.lowpoly as lowpoly
     from kuka_sim import CellConfig, make_cell
+    from kuka_sim.kuka import KukaCell
 
-    default = lowpoly.lowpoly_sdf
+    default, default_backdrop = lowpoly.lowpoly_sdf, KukaCell.static_backdrop
     if ratio is not None:  # the cell asks lowpoly_sdf for its meshes at load time: hand it this ratio
         lowpoly.lowpoly_sdf = lambda data_dir, _r=ratio: default(data_dir, _r)
+    KukaCell.static_backdrop = backdrop  # read when the cell loads its table
     try:
         cell = make_cell(CellConfig(task="pick", max_steps=10**6, render_mesh="full" if ratio is None else "lowpoly"))
         cell.reset(seed=1)
     finally:
-        lowpoly.lowpoly_sdf = default
+        lowpoly.lowpoly_sdf, KukaCell.static_backdrop = default, default_backdrop
     for a in SHIFTS:
         cell.step(np.array(a))
     return cell
@@ -52,7 +57,6 @@ def triangles(ratio) -> int:
 
 
 def main() -> int:
-    from kuka_sim.cameras import render
     from kuka_sim.lowpoly import RATIO
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -64,25 +68,35 @@ def main() -> int:
     from PIL import Image
 
     sets = [None] + o.ratios
-    cells = {r: cell_for(r) for r in sets}
-    times = {r: [] for r in sets}
+    variants = [(r, False) for r in sets] + [(None, True), (RATIO, True)]
+    cells = {v: cell_for(*v) for v in variants}
+    times = {v: [] for v in variants}
     for rnd in range(o.rounds):
-        for r in (sets if rnd % 2 == 0 else sets[::-1]):
-            cell = cells[r]
+        for v in (variants if rnd % 2 == 0 else variants[::-1]):
+            cell = cells[v]
             t0 = time.perf_counter()
             for _ in range(o.renders):
-                for cam in cell.cameras:  # Cell.images() renders once per step: call the renderer itself
-                    render(cell.client, cam, cell.config.image_size)
-            times[r].append((time.perf_counter() - t0) / o.renders * 1e3)
-    full = float(np.median(times[None]))
+                for cam in cell.cameras:  # Cell.images() renders once per step: call the cell's renderer itself
+                    cell.render_camera(cam)
+            times[v].append((time.perf_counter() - t0) / o.renders * 1e3)
+    full = float(np.median(times[(None, False)]))
     print(f"{o.rounds} rounds of {o.renders} renders of both 128x128 cameras (pick, tower 3, seed 1)")
-    print("| arm meshes | link triangles | ms for both cameras (median) | rounds | full / this |\n|---|---|---|---|---|")
-    for r in sets:
-        ms = float(np.median(times[r]))
-        per_round = " ".join(f"{t:.2f}" for t in times[r])
+    print("| arm meshes | table | link triangles | ms for both cameras (median) | rounds | full / this |\n"
+          "|---|---|---|---|---|---|")
+    for v in variants:
+        r, backdrop = v
+        ms = float(np.median(times[v]))
+        per_round = " ".join(f"{t:.2f}" for t in times[v])
         label = "full (pybullet_data)" if r is None else f"lowpoly {r:g}" + (" (default)" if r == RATIO else "")
-        print(f"| {label} | {triangles(r)} | {ms:.2f} | {per_round} | {full / ms:.2f} |")
-    rows = [np.concatenate([cells[r].images()[cam] for cam in ("camera_xz", "camera_yz")], axis=1) for r in sets]
+        table = "backdrop" + (" (default)" if r == RATIO else "") if backdrop else "rasterised"
+        print(f"| {label} | {table} | {triangles(r)} | {ms:.2f} | {per_round} | {full / ms:.2f} |")
+    for r in (None, RATIO):
+        same = all(np.array_equal(cells[(r, True)].render_camera(cam), cells[(r, False)].render_camera(cam))
+                   for cam in cells[(r, True)].cameras)
+        print(f"{'full' if r is None else f'lowpoly {r:g}'}: the backdrop's images are "
+              + ("the same bytes as the rasterised table's" if same else "NOT the same bytes as the rasterised table's"))
+    rows = [np.concatenate([cells[(r, False)].images()[cam] for cam in ("camera_xz", "camera_yz")], axis=1)
+            for r in sets]
     Path(o.png).parent.mkdir(parents=True, exist_ok=True)
     grid = np.concatenate(rows, axis=0)
     Image.fromarray(grid).resize((grid.shape[1] * 2, grid.shape[0] * 2), Image.NEAREST).save(o.png)

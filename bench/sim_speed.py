@@ -4,7 +4,8 @@ the in-process figure with cameras, measured in the same run: each round bracket
 graph runs with two in-process runs, and medians over rounds are reported, because this
 2-vCPU VM drifts by several percent within a minute. The paired rows go further: one client process alternates
 blocks of lockstep steps with blocks of in-process steps of its own cell (on sim_node's core, while sim_node
-waits), so each ratio compares two runs a few hundred milliseconds apart.
+waits), so each ratio compares two runs a few hundred milliseconds apart; one paired row runs both with the full
+meshes, a slower render, to show how the ratio depends on the cost of a step.
 
     .venv/bin/python bench/sim_speed.py [--steps 300] [--rounds 3] [--pin process|same|main|none] [--paired-block 25]
 """
@@ -26,11 +27,18 @@ def actions(n):
     return rng.uniform(-0.03, 0.03, (n, 4))
 
 
-def in_process(n, cameras, mesh="lowpoly"):
+def in_process(n, cameras, mesh="lowpoly", backdrop=True):
+    """Steps/s of a cell of this process; ``backdrop`` False rasterises the table on every frame (with ``mesh``
+    "full": the render path before this project made it faster, the baseline of issue 8's render target)."""
     from kuka_sim import CellConfig, make_cell
+    from kuka_sim.kuka import KukaCell
 
-    cell = make_cell(CellConfig(task="pick", max_steps=10**6, render_mesh=mesh))
-    cell.reset(seed=1)
+    default, KukaCell.static_backdrop = KukaCell.static_backdrop, backdrop  # read when the cell loads its table
+    try:
+        cell = make_cell(CellConfig(task="pick", max_steps=10**6, render_mesh=mesh))
+        cell.reset(seed=1)
+    finally:
+        KukaCell.static_backdrop = default
     t0 = time.perf_counter()
     for a in actions(n):
         cell.step(a)
@@ -42,7 +50,7 @@ def in_process(n, cameras, mesh="lowpoly"):
     return n / dt
 
 
-def client(n, images="decoded", sim_pid=0, busy_wait_us=0, paired_block=0):
+def client(n, images="decoded", sim_pid=0, busy_wait_us=0, paired_block=0, mesh="lowpoly"):
     """Run in a separate process: drive sim_node in lockstep, waiting for both images of each step.
 
     ``paired_block`` > 0: blocks of that many lockstep steps alternate with as many in-process steps of a cell of
@@ -132,7 +140,7 @@ def client(n, images="decoded", sim_pid=0, busy_wait_us=0, paired_block=0):
                 raise SystemExit(f"step {k + 1} did not arrive")
 
     if paired_block:
-        print(paired(graph_step, acts, paired_block))
+        print(paired(graph_step, acts, paired_block, mesh))
         rclpy.shutdown()
         return
     for i in range(n + 1):
@@ -143,13 +151,13 @@ def client(n, images="decoded", sim_pid=0, busy_wait_us=0, paired_block=0):
     rclpy.shutdown()
 
 
-def paired(graph_step, acts, block):
+def paired(graph_step, acts, block, mesh="lowpoly"):
     """Alternate blocks of lockstep steps (``graph_step``, this process on core 1) and in-process steps (a cell of
     this process, moved to core 0, sim_node's, while sim_node waits for its next command), first one then the
     other in turn. Returns "graph_rate inproc_rate median_block_ratio" (ratio: in-process time / graph time)."""
     from kuka_sim import CellConfig, make_cell
 
-    cell = make_cell(CellConfig(task="pick", max_steps=10**6))
+    cell = make_cell(CellConfig(task="pick", max_steps=10**6, render_mesh=mesh))
     cell.reset(seed=1)
     here = os.sched_getaffinity(0)
     graph_step(acts[0])  # the first step warms up discovery
@@ -197,15 +205,16 @@ def unpin():
     os.sched_setaffinity(0, CPUS)
 
 
-def through_node(n, images="decoded", busy_wait_us=0, client_busy_us=0, paired_block=0):
+def through_node(n, images="decoded", busy_wait_us=0, client_busy_us=0, paired_block=0, mesh="lowpoly"):
     sim = subprocess.Popen([sys.executable, "-m", "kuka_sim.sim_node", "--ros-args", "-p", "max_steps:=100000",
-                            "-p", "seed:=1", "-p", "publish_images:=always", "-p", f"busy_wait_us:={busy_wait_us}"],
+                            "-p", "seed:=1", "-p", "publish_images:=always", "-p", f"busy_wait_us:={busy_wait_us}",
+                            "-p", f"render_mesh:={mesh}"],
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                            preexec_fn=(lambda: pin(0)) if PIN_MODE in ("process", "same") else unpin)
     try:
         out = subprocess.run([sys.executable, __file__, "--client", str(n), "--images", images, "--sim-pid", str(sim.pid),
                               "--pin", PIN_MODE, "--busy-wait-us", str(client_busy_us),
-                              "--paired-block", str(paired_block)],
+                              "--paired-block", str(paired_block), "--mesh", mesh],
                              capture_output=True, text=True, timeout=300,
                              preexec_fn=unpin)
         if out.returncode != 0:
@@ -224,6 +233,7 @@ def main():
     p.add_argument("--client", type=int, default=0, help=argparse.SUPPRESS)
     p.add_argument("--images", default="decoded", help=argparse.SUPPRESS)
     p.add_argument("--sim-pid", type=int, default=0, help=argparse.SUPPRESS)
+    p.add_argument("--mesh", default="lowpoly", help=argparse.SUPPRESS)
     p.add_argument("--pin", choices=("process", "same", "main", "none"), default="process",
                    help="process: the simulator process and the in-process runs on core 0, the client process on "
                         "core 1 (default; the steadiest figures); same: the client on core 0 too (a lockstep "
@@ -241,21 +251,23 @@ def main():
     if opts.client:
         if PIN_MODE in ("process", "same"):
             pin(1 if PIN_MODE == "process" else 0)
-        return client(opts.client, opts.images, opts.sim_pid, opts.busy_wait_us, opts.paired_block)
+        return client(opts.client, opts.images, opts.sim_pid, opts.busy_wait_us, opts.paired_block, opts.mesh)
     pinned = pin(0)
     n = opts.steps
     no_cam = in_process(n, False)
     rows = {"decoded": [], "raw": [], "fast": [], "none": [], "busy": []}
-    paired_rows = {"decoded": [], "fast": []}
-    baselines, full_mesh = [], []
+    paired_rows = {"decoded": [], "fast": [], "full": []}
+    baselines, full_mesh, rasterised = [], [], []
     for _ in range(opts.rounds):
         # each round brackets its graph runs with in-process runs, so drift on the machine cancels
-        full_mesh.append(in_process(n, True, "full"))  # the render path before the low-polygon meshes
+        full_mesh.append(in_process(n, True, "full", backdrop=False))  # the render path before issue 8
+        rasterised.append(in_process(n, True, backdrop=False))  # low-poly meshes, the table rasterised
         before = in_process(n, True)
         graph = {mode: through_node(n, mode) for mode in ("decoded", "raw", "fast", "none")}
         if opts.paired_block:
-            for mode in paired_rows:
+            for mode in ("decoded", "fast"):
                 paired_rows[mode].append(through_node(n, mode, paired_block=opts.paired_block))
+            paired_rows["full"].append(through_node(n, "decoded", paired_block=opts.paired_block, mesh="full"))
         if opts.busy_wait_us:
             graph["busy"] = through_node(n, "fast", opts.busy_wait_us, opts.busy_wait_us)
         after = in_process(n, True)
@@ -277,16 +289,20 @@ def main():
           f"   (rounds {' '.join(f'{b:.1f}' for b in baselines)})")
     full = float(np.median(full_mesh))
     render_ratios = [b / f for b, f in zip(baselines, full_mesh)]
-    print(f"{'  same, full visual meshes (previous render)':<46}{full:>10.1f}{full / cams:>8.2f}"
-          f"   (low-poly / full per round: {' '.join(f'{r:.2f}' for r in render_ratios)}; "
+    print(f"{'  same, full meshes, table rasterised (before)':<46}{full:>10.1f}{full / cams:>8.2f}"
+          f"   (this render / that one per round: {' '.join(f'{r:.2f}' for r in render_ratios)}; "
           f"median {np.median(render_ratios):.2f})")
+    raster = float(np.median(rasterised))
+    print(f"{'  same, low-poly meshes, table rasterised':<46}{raster:>10.1f}{raster / cams:>8.2f}"
+          f"   (backdrop / rasterised table per round: {' '.join(f'{b / r:.2f}' for b, r in zip(baselines, rasterised))})")
     line("sim_node lockstep, client in another process", rows["decoded"])
     line("  same, client takes images raw (no decoding)", rows["raw"])
     line("  same, raw, one wait set (as rl_agent.graph_env)", rows["fast"])
     line("  same, client waits for cell_state only", rows["none"])
     if rows["busy"]:
         line(f"  one wait set, both poll {opts.busy_wait_us} us before sleeping", rows["busy"])
-    for mode, label in (("decoded", "client in another process"), ("fast", "raw, one wait set")):
+    for mode, label in (("decoded", "client in another process"), ("fast", "raw, one wait set"),
+                        ("full", "full meshes (slower render)")):
         if paired_rows[mode]:
             g, lo, r = zip(*paired_rows[mode])
             print(f"{'paired blocks of ' + str(opts.paired_block) + ': ' + label:<46}{np.median(g):>10.1f}{np.median(r):>8.2f}"

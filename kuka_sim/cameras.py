@@ -1,6 +1,7 @@
 """Two perpendicular cameras (x-z and y-z planes) rendered with PyBullet's tiny renderer."""
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,12 +36,70 @@ KUKA_CAMERAS = (
 REACHER_CAMERAS = (Camera("camera", eye=(0.0, 0.0, 0.75), target=(0.0, 0.0, 0.0), up=(0.0, 1.0, 0.0), fov_deg=40.0),)
 
 
-def render(client, camera: Camera, size: int) -> np.ndarray:
-    """RGB image (size, size, 3) uint8 of ``camera`` in the ``client``'s world."""
+def _camera_image(client, camera: Camera, size: int):
     view = client.computeViewMatrix(camera.eye, camera.target, camera.up)
     proj = client.computeProjectionMatrixFOV(camera.fov_deg, 1.0, camera.near, camera.far)
-    _, _, rgba, _, _ = client.getCameraImage(
+    _, _, rgba, depth, _ = client.getCameraImage(
         size, size, viewMatrix=view, projectionMatrix=proj, renderer=pb.ER_TINY_RENDERER,
         flags=pb.ER_NO_SEGMENTATION_MASK,
     )
-    return np.ascontiguousarray(np.reshape(np.asarray(rgba, dtype=np.uint8), (size, size, 4))[:, :, :3])
+    return np.reshape(np.asarray(rgba, dtype=np.uint8), (size, size, 4)), np.reshape(np.asarray(depth), (size, size))
+
+
+def render(client, camera: Camera, size: int) -> np.ndarray:
+    """RGB image (size, size, 3) uint8 of ``camera`` in the ``client``'s world."""
+    return np.ascontiguousarray(_camera_image(client, camera, size)[0][:, :, :3])
+
+
+class Backdrop:
+    """Render a world's static bodies once per camera and image size, and only the moving ones each frame.
+
+    PyBullet's tiny renderer rasterises every visible triangle on every frame. The Kuka table fills
+    most of both views, the Reacher's floor and walls all of its view, and neither ever moves. So a
+    world hides its static bodies from its own client's cameras (alpha 0, which the tiny renderer
+    skips; their collision shapes are unchanged), and a Backdrop renders them alone, once per camera
+    and size, in a client of its own, keeping colour and depth. Each frame then renders the moving
+    bodies with their depth and takes, pixel by pixel, the backdrop's colour where the backdrop is
+    nearer: the depth test the renderer would have done with the static bodies in the scene. The
+    result is the same bytes as rendering everything (test_cell compares them over episodes, with
+    blocks the table hides wholly or in part and the goal images); only the cost changes
+    (``bench/render_views.py`` and ``bench/sim_speed.py`` measure it).
+
+    ``build(client)`` loads the static bodies, and nothing else, into an empty client.
+    """
+
+    def __init__(self, build: Callable[[object], None]):
+        self.build = build
+        self._layers: dict[tuple[Camera, int], tuple[np.ndarray, np.ndarray]] = {}
+
+    def layer(self, camera: Camera, size: int) -> tuple[np.ndarray, np.ndarray]:
+        """(RGB uint8 (size, size, 3), depth float32 (size, size)) of the static bodies alone."""
+        key = (camera, size)
+        if key not in self._layers:
+            from pybullet_utils import bullet_client
+
+            client = bullet_client.BulletClient(connection_mode=pb.DIRECT)
+            try:
+                self.build(client)
+                rgba, depth = _camera_image(client, camera, size)
+            finally:
+                client.disconnect()
+            self._layers[key] = (np.ascontiguousarray(rgba[:, :, :3]), depth.copy())
+        return self._layers[key]
+
+    def render(self, client, camera: Camera, size: int) -> np.ndarray:
+        """RGB image (size, size, 3) uint8 of ``camera`` in ``client``'s world (whose static bodies are
+        hidden) with the static bodies in front of or behind what it shows, as the renderer would draw them."""
+        rgba, depth = _camera_image(client, camera, size)
+        back_rgb, back_depth = self.layer(camera, size)
+        img = np.ascontiguousarray(rgba[:, :, :3])
+        nearer = back_depth < depth
+        img[nearer] = back_rgb[nearer]
+        return img
+
+
+def hide(client, bodies) -> None:
+    """Make ``bodies`` (every link) invisible to ``client``'s cameras; their physics is unchanged."""
+    for body in bodies:
+        for link in range(-1, client.getNumJoints(body)):
+            client.changeVisualShape(body, link, rgbaColor=(1.0, 1.0, 1.0, 0.0))

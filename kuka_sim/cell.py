@@ -18,7 +18,7 @@ from pybullet_utils import bullet_client
 
 from kuka_cell.images import stack_channels
 
-from .cameras import Camera, render
+from .cameras import Backdrop, Camera, render
 from .config import CellConfig
 
 PHYSICS_DT = 1.0 / 240.0
@@ -166,8 +166,26 @@ class CellBase:
         cams = {c.name: c for c in self.cameras}
         if name not in cams:
             raise KeyError(f"no camera {name!r} in the {self.world} world (cameras: {', '.join(cams)})")
-        img = self._images[name] = render(self.client, cams[name], self.config.image_size)
+        img = self._images[name] = self.render_camera(cams[name])
         return img
+
+    static_backdrop = True
+    """Draw the world's static bodies from a backdrop rendered once per camera (``kuka_sim.cameras.Backdrop``):
+    the same image bytes without rasterising them on every frame. False (read when the world loads its bodies)
+    rasterises everything on every frame, as the render did before the backdrop (``bench/sim_speed.py``'s
+    baseline for issue 8's render target: ``render_mesh="full"`` and False)."""
+
+    _backdrop_on = False  # set by the world once it has hidden its static bodies from its own cameras
+
+    def backdrop(self) -> Backdrop | None:
+        """This world's backdrop (None: it has none)."""
+        return None
+
+    def render_camera(self, camera: Camera) -> np.ndarray:
+        """Render ``camera`` now at the configured image size."""
+        if self._backdrop_on:
+            return self.backdrop().render(self.client, camera, self.config.image_size)
+        return render(self.client, camera, self.config.image_size)
 
     def images(self) -> dict[str, np.ndarray]:
         """Camera name -> RGB uint8 (H, W, 3) of the current step, each rendered once per step on demand."""
@@ -181,7 +199,7 @@ class CellBase:
             try:
                 self._pose_goal()
                 self.touch()
-                self._goal_images = {c.name: render(self.client, c, self.config.image_size) for c in self.cameras}
+                self._goal_images = {c.name: self.render_camera(c) for c in self.cameras}
             finally:
                 self.client.restoreState(state)
                 self.client.removeState(state)
@@ -199,6 +217,7 @@ class CellBase:
 
     def _clear_world(self) -> None:
         """An empty physics world with the cell's physics settings (before ``_build_episode``)."""
+        self._backdrop_on = False
         self.client.resetSimulation()
         self.client.setGravity(0, 0, -9.81)
         self.client.setTimeStep(PHYSICS_DT)

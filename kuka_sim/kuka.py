@@ -97,13 +97,16 @@ import pybullet as pb
 import pybullet_data
 
 from . import features as feat
-from .cameras import KUKA_CAMERAS
+from .cameras import KUKA_CAMERAS, Backdrop, hide
 from .cell import CellBase, StepResult
 from .reward import block_configs, displacement, hand_crafted_reward
 
 BLOCK = 0.05
 TABLE_POS = (0.5, 0.0, -0.626)
 FLOOR_Z = -0.626  # the floor the table stands on
+# the table alone, as the cameras see it: the Kuka cell draws it from here (kuka_sim.cameras.Backdrop)
+_TABLE = Backdrop(lambda c: c.loadURDF(os.path.join(pybullet_data.getDataPath(), "table/table.urdf"), TABLE_POS,
+                                       useFixedBase=True))
 BASE_POS = (-0.1, 0.0, 0.0)
 WORKSPACE = np.array([[0.3, -0.35, 0.02], [0.75, 0.35, 0.55]])
 GOAL_REGION = np.array([[0.45, -0.15], [0.65, 0.15]])
@@ -160,11 +163,14 @@ class KukaCell(CellBase):
         self.toppled = False
         self.reach_goal = REACH_FIXED_GOAL.copy()
         self.tower_sides: tuple[str, ...] = ()  # Pick: the side(s) of the goal block its tower(s) stand on
-        self._static = None  # (render_mesh, saveState id) of the loaded table, floor and arm; see _clear_world
+        self._static = None  # (render_mesh, saveState id, backdrop) of the loaded table, floor and arm; see _clear_world
 
     # -- building ---------------------------------------------------------------------
     reuse_static_world = True
     """Keep the table, floor and arm loaded between episodes (see ``_clear_world``); False rebuilds all."""
+
+    def backdrop(self) -> Backdrop:
+        return _TABLE
 
     def _clear_world(self) -> None:
         """The world without the episode's blocks, as it was right after the table, floor and arm loaded.
@@ -175,10 +181,11 @@ class KukaCell(CellBase):
         world) and restores that state. An episode is then the one a world built from scratch gives,
         bit for bit: same features, rewards and images after episodes that grasped, placed, toppled
         or used the other visual meshes (test_cell, against ``reuse_static_world = False``).
-        A change of ``render_mesh`` reloads everything.
+        A change of ``render_mesh`` or ``static_backdrop`` reloads everything.
         """
         c, static = self.client, self._static
-        if not (self.reuse_static_world and static is not None and static[0] == self.config.render_mesh):
+        if not (self.reuse_static_world and static is not None
+                and (static[0], static[2]) == (self.config.render_mesh, self.static_backdrop)):
             super()._clear_world()
             self._static = None
             return
@@ -191,7 +198,10 @@ class KukaCell(CellBase):
     def _build_static(self) -> None:
         """Table, invisible floor and arm, loaded and saved once per cell (``_clear_world``)."""
         c = self.client
-        c.loadURDF(os.path.join(self._data, "table/table.urdf"), TABLE_POS, useFixedBase=True)
+        table = c.loadURDF(os.path.join(self._data, "table/table.urdf"), TABLE_POS, useFixedBase=True)
+        backdrop = self.static_backdrop
+        if backdrop:  # the cameras draw the table from its backdrop (CellBase.render_camera); physics is unchanged
+            hide(c, [table])
         # an invisible floor under the table: a block knocked off the table comes to rest there instead of
         # falling forever (which made every later step run the full substep cap); the cameras do not see it
         floor = c.loadURDF(os.path.join(self._data, "plane.urdf"), (0.0, 0.0, FLOOR_Z), useFixedBase=True)
@@ -204,7 +214,8 @@ class KukaCell(CellBase):
             sdf = os.path.join(self._data, "kuka_iiwa/kuka_with_gripper2.sdf")
         self.arm = c.loadSDF(sdf)[0]
         c.resetBasePositionAndOrientation(self.arm, BASE_POS, (0, 0, 0, 1))
-        self._static = (self.config.render_mesh, c.saveState()) if self.reuse_static_world else None
+        self._static = (self.config.render_mesh, c.saveState() if self.reuse_static_world else None, backdrop)
+        self._backdrop_on = backdrop
 
     def _build_episode(self) -> None:
         if self._static is None:

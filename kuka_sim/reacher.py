@@ -24,7 +24,7 @@ import os
 import numpy as np
 import pybullet_data
 
-from .cameras import REACHER_CAMERAS
+from .cameras import REACHER_CAMERAS, Backdrop, hide
 from .cell import CellBase, StepResult
 from .reward import SUCCESS_BONUS
 
@@ -78,6 +78,24 @@ def fingertip(q: np.ndarray) -> np.ndarray:
     return np.array([LINK * np.cos(a) + TIP * np.cos(a + b), LINK * np.sin(a) + TIP * np.sin(a + b)])
 
 
+def _load_static(c) -> None:
+    """The bodies of the Reacher world that never move (floor, walls, root, the hidden target), as
+    ``ReacherCell`` loads them, without the arm."""
+    bodies = c.loadMJCF(visible_mjcf())
+    arm = None
+    for b in bodies:
+        for j in range(c.getNumJoints(b)):
+            name = c.getJointInfo(b, j)[1].decode()
+            if name in ("target_x", "target_y"):
+                c.resetJointState(b, j, 0.0)
+            elif name == "joint0":
+                arm = b
+    c.removeBody(arm)
+
+
+_STATIC = Backdrop(_load_static)  # kuka_sim.cameras.Backdrop
+
+
 class ReacherCell(CellBase):
     world = "reacher"
     cameras = REACHER_CAMERAS
@@ -90,6 +108,9 @@ class ReacherCell(CellBase):
         self.q = np.zeros(2)
         self.q_goal = np.zeros(2)
         self.body = -1
+
+    def backdrop(self) -> Backdrop:
+        return _STATIC
 
     def _build_episode(self) -> None:
         c = self.client
@@ -107,6 +128,9 @@ class ReacherCell(CellBase):
         # the original task's target ball hides inside the root cylinder: the goal is an image
         for name in ("target_x", "target_y"):
             c.resetJointState(*joints[name], 0.0)
+        if self.static_backdrop:  # the camera draws the floor, walls, root and target from _STATIC
+            hide(c, [b for b in bodies if b != self.body])
+            self._backdrop_on = True
         cfg = self.config
         self.q = np.array([self.rng.uniform(-np.pi, np.pi), self.rng.uniform(-ELBOW_LIMIT, ELBOW_LIMIT)])
         self.q_goal = np.array([self.rng.uniform(-np.pi, np.pi), self.rng.uniform(-ELBOW_LIMIT, ELBOW_LIMIT)])

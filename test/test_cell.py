@@ -463,6 +463,58 @@ def test_low_polygon_visual_meshes_change_the_pictures_little_and_the_physics_no
     assert tris < 0.06 * 14758, tris  # lowpoly.RATIO of the originals
 
 
+# blocks moved by hand to where the table hides them wholly or in part from one camera or both: under the top,
+# behind its far edges, between the legs
+_HIDDEN_SPOTS = ((0.4, 0.3, -0.1), (0.4, 0.6, -0.05), (0.4, 0.55, -0.2), (1.1, 0.0, -0.05), (1.05, 0.2, -0.15),
+                 (0.5, -0.52, -0.1), (1.01, 0.0, -0.3))
+
+
+@pytest.mark.parametrize("world,mesh", [("kuka", "lowpoly"), ("kuka", "full"), ("reacher", "lowpoly")])
+def test_static_bodies_drawn_from_a_backdrop_give_the_bytes_of_rasterising_them(world, mesh):
+    """kuka_sim.cameras.Backdrop: a cell that draws its static bodies (the Kuka table; the Reacher's floor, walls and
+    root) from a backdrop rendered once must give, byte for byte, the images of a cell that rasterises them on every
+    frame: goal images, every step of episodes with random shifts, and (Kuka) blocks the table hides wholly or in
+    part, where the depth test decides what shows."""
+    overrides = (dict(task="pick", render_mesh=mesh) if world == "kuka" else
+                 dict(world="reacher", task="reach", layout="free", observation_space="images"))
+    cells = {}
+    for backdrop in (True, False):
+        cells[backdrop] = make_cell(CellConfig(max_steps=40, **overrides))
+        cells[backdrop].static_backdrop = backdrop  # read when the cell loads its bodies, at its first reset
+    try:
+        frames = {}
+        for backdrop, cell in cells.items():
+            rng, out = np.random.default_rng(3), []
+            for seed in (1, 2):
+                cell.reset(seed=seed)
+                out.append(cell.stacked_images(goal=True))
+                for _ in range(6):
+                    cell.step(rng.uniform(-1.0, 1.0, cell.action_size) * ([0.03, 0.03, 0.03, 0.3] if world == "kuka"
+                                                                          else 0.3))
+                    out.append(cell.stacked_images())
+            if world == "kuka":
+                for spot in _HIDDEN_SPOTS + ((100.0, 100.0, 100.0),):  # the last one: out of sight
+                    cell.client.resetBasePositionAndOrientation(cell.blocks[-1], spot, (0.0, 0.0, 0.0, 1.0))
+                    cell.touch()
+                    out.append(cell.stacked_images())
+            frames[backdrop] = out
+        for k, (got, want) in enumerate(zip(frames[True], frames[False], strict=True)):
+            assert np.array_equal(got, want), f"frame {k}: {int((got != want).any(axis=2).sum())} pixels differ"
+        assert len({f.tobytes() for f in frames[False]}) > 10  # the arm moved in the pictures
+        if world == "kuka":
+            *hidden, away = frames[False][-len(_HIDDEN_SPOTS) - 1:]
+            seen = sum(not np.array_equal(h, away) for h in hidden)
+            assert 0 < seen < len(hidden), seen  # some spots hide the block wholly, some show a part of it
+        # the backdrop cell's own client does not draw its static bodies: the saving is real
+        c = cells[True].client
+        assert cells[True]._backdrop_on and not cells[False]._backdrop_on
+        assert c.getVisualShapeData(0)[0][7][3] == 0.0  # the table; the Reacher's floor
+        assert cells[False].client.getVisualShapeData(0)[0][7][3] == 1.0
+    finally:
+        for cell in cells.values():
+            cell.close()
+
+
 @pytest.mark.parametrize("r", [1, 2, 4])
 def test_kuka_reach_starts_r_blocks_from_a_fixed_goal_and_succeeds_there(r):
     cell = make_cell(CellConfig(task="reach", layout="free", observation_space="none", goal="fixed", reach_distance=r))
