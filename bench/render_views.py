@@ -24,23 +24,32 @@ SHIFTS = [(0.02, 0.01, -0.03, 0.1)] * 5
 
 
 def cell_for(ratio, backdrop=False):
-    """A pick cell (tower 3, seed 1, five shifts) whose arm has ``ratio`` of its triangles (None: the originals),
-    its table drawn from the backdrop or rasterised on every frame."""
+    """A pick cell (tower 3, seed 1, five shifts) whose arm has ``ratio`` of its triangles (None: the originals;
+    "reacher": a Reacher cell), its static bodies drawn from the backdrop or rasterised on every frame."""
     import kuka_sim.lowpoly as lowpoly
     from kuka_sim import CellConfig, make_cell
-    from kuka_sim.kuka import KukaCell
 
-    default, default_backdrop = lowpoly.lowpoly_sdf, KukaCell.static_backdrop
+    if ratio == "reacher":
+        cell = make_cell(CellConfig(world="reacher", task="reach", layout="free", observation_space="images",
+                                    max_steps=10**6))
+        cell.static_backdrop = backdrop  # read when the cell loads its bodies
+        cell.reset(seed=1)
+        for _ in SHIFTS:
+            cell.step(np.array([0.1, -0.1]))
+        cell.images()  # a backdrop renders its layer at the first frame: not in the timed rounds
+        return cell
+    default = lowpoly.lowpoly_sdf
     if ratio is not None:  # the cell asks lowpoly_sdf for its meshes at load time: hand it this ratio
         lowpoly.lowpoly_sdf = lambda data_dir, _r=ratio: default(data_dir, _r)
-    KukaCell.static_backdrop = backdrop  # read when the cell loads its table
     try:
         cell = make_cell(CellConfig(task="pick", max_steps=10**6, render_mesh="full" if ratio is None else "lowpoly"))
+        cell.static_backdrop = backdrop  # read when the cell loads its table
         cell.reset(seed=1)
     finally:
-        lowpoly.lowpoly_sdf, KukaCell.static_backdrop = default, default_backdrop
+        lowpoly.lowpoly_sdf = default
     for a in SHIFTS:
         cell.step(np.array(a))
+    cell.images()  # a backdrop renders its layer at the first frame: not in the timed rounds
     return cell
 
 
@@ -68,7 +77,7 @@ def main() -> int:
     from PIL import Image
 
     sets = [None] + o.ratios
-    variants = [(r, False) for r in sets] + [(None, True), (RATIO, True)]
+    variants = [(r, False) for r in sets] + [(None, True), (RATIO, True), ("reacher", False), ("reacher", True)]
     cells = {v: cell_for(*v) for v in variants}
     times = {v: [] for v in variants}
     for rnd in range(o.rounds):
@@ -80,21 +89,28 @@ def main() -> int:
                     cell.render_camera(cam)
             times[v].append((time.perf_counter() - t0) / o.renders * 1e3)
     full = float(np.median(times[(None, False)]))
-    print(f"{o.rounds} rounds of {o.renders} renders of both 128x128 cameras (pick, tower 3, seed 1)")
-    print("| arm meshes | table | link triangles | ms for both cameras (median) | rounds | full / this |\n"
+    print(f"{o.rounds} rounds of {o.renders} renders of both 128x128 cameras (pick, tower 3, seed 1; "
+          "Reacher: its one camera, seed 1)")
+    print("| arm meshes | static bodies | link triangles | ms for both cameras (median) | rounds | full / this |\n"
           "|---|---|---|---|---|---|")
     for v in variants:
         r, backdrop = v
         ms = float(np.median(times[v]))
         per_round = " ".join(f"{t:.2f}" for t in times[v])
+        if r == "reacher":
+            base = float(np.median(times[("reacher", False)]))
+            print(f"| Reacher | {'backdrop (default)' if backdrop else 'rasterised'} | - | {ms:.2f} | {per_round} | "
+                  f"{base / ms:.2f} (against the Reacher rasterised) |")
+            continue
         label = "full (pybullet_data)" if r is None else f"lowpoly {r:g}" + (" (default)" if r == RATIO else "")
         table = "backdrop" + (" (default)" if r == RATIO else "") if backdrop else "rasterised"
         print(f"| {label} | {table} | {triangles(r)} | {ms:.2f} | {per_round} | {full / ms:.2f} |")
-    for r in (None, RATIO):
+    for r in (None, RATIO, "reacher"):
         same = all(np.array_equal(cells[(r, True)].render_camera(cam), cells[(r, False)].render_camera(cam))
                    for cam in cells[(r, True)].cameras)
-        print(f"{'full' if r is None else f'lowpoly {r:g}'}: the backdrop's images are "
-              + ("the same bytes as the rasterised table's" if same else "NOT the same bytes as the rasterised table's"))
+        label = "full" if r is None else "Reacher" if r == "reacher" else f"lowpoly {r:g}"
+        print(f"{label}: the backdrop's images are " + ("the same bytes as" if same else "NOT the same bytes as")
+              + " the rasterised ones")
     rows = [np.concatenate([cells[(r, False)].images()[cam] for cam in ("camera_xz", "camera_yz")], axis=1)
             for r in sets]
     Path(o.png).parent.mkdir(parents=True, exist_ok=True)

@@ -73,7 +73,7 @@ class Backdrop:
         self._layers: dict[tuple[Camera, int], tuple[np.ndarray, np.ndarray]] = {}
 
     def layer(self, camera: Camera, size: int) -> tuple[np.ndarray, np.ndarray]:
-        """(RGB uint8 (size, size, 3), depth float32 (size, size)) of the static bodies alone."""
+        """(RGBA pixels as uint32 (size, size), depth float32 (size, size)) of the static bodies alone."""
         key = (camera, size)
         if key not in self._layers:
             from pybullet_utils import bullet_client
@@ -84,18 +84,22 @@ class Backdrop:
                 rgba, depth = _camera_image(client, camera, size)
             finally:
                 client.disconnect()
-            self._layers[key] = (np.ascontiguousarray(rgba[:, :, :3]), depth.copy())
+            self._layers[key] = (_pixels(rgba).copy(), depth.copy())
         return self._layers[key]
 
     def render(self, client, camera: Camera, size: int) -> np.ndarray:
         """RGB image (size, size, 3) uint8 of ``camera`` in ``client``'s world (whose static bodies are
         hidden) with the static bodies in front of or behind what it shows, as the renderer would draw them."""
         rgba, depth = _camera_image(client, camera, size)
-        back_rgb, back_depth = self.layer(camera, size)
-        img = np.ascontiguousarray(rgba[:, :, :3])
-        nearer = back_depth < depth
-        img[nearer] = back_rgb[nearer]
-        return img
+        back, back_depth = self.layer(camera, size)
+        # whole 4-byte pixels: cheaper than a boolean-indexed copy of 3-byte pixels
+        px = np.where(back_depth < depth, back, _pixels(rgba))
+        return np.ascontiguousarray(px.view(np.uint8).reshape(size, size, 4)[:, :, :3])
+
+
+def _pixels(rgba: np.ndarray) -> np.ndarray:
+    """(H, W, 4) uint8 RGBA as (H, W) uint32, one element per pixel (a view)."""
+    return np.ascontiguousarray(rgba).view(np.uint32)[..., 0]
 
 
 def hide(client, bodies) -> None:
