@@ -42,7 +42,8 @@ TRACED = {"sim": [("kuka_sim.sim_node", "SimNode", "_command", "command"),
                   ("kuka_sim.sim_node", "SimNode", "_publish_images", "publish_images")],
           "perception": [("perception_vae.perception_node", "PerceptionNode", "_on_image", "on_image"),
                          ("perception_vae.perception", "Encoder", "encode", "encode"),
-                         ("perception_vae.perception_node", "PerceptionNode", "_emit", "emit")]}
+                         ("perception_vae.perception_node", "PerceptionNode", "_emit", "emit"),
+                         ("perception_vae.perception_node", "PerceptionNode", "_publish_reward", "reward")]}
 
 
 def actions(n: int) -> np.ndarray:
@@ -257,8 +258,9 @@ def phases(mode: str, client: list, sim: dict, perception: dict) -> dict:
             if mode == "reward":
                 parts["perception_node: last image in, until the encode"] = first["p:encode>"] - sim_end
                 parts["perception_node: encode"] = last["p:encode<"] - first["p:encode>"]
-                parts["perception_node: publish latent and reward"] = last["p:emit<"] - last["p:encode<"]
-                end = last["p:emit<"]
+                # the reward goes out first; the latent follows while the reward travels to the client
+                parts["perception_node: publish the reward"] = last["p:reward<"] - last["p:encode<"]
+                end = last["p:reward<"]
             parts["delivery to the client"] = arrived[i] - end
             parts["client, until its next command"] = sends[i + 1] - arrived[i]
         except KeyError:

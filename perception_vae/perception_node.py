@@ -182,25 +182,29 @@ class PerceptionNode(Node):
         self._emit(z, head, self.steps.get(stamp, 0))
 
     def _emit(self, z, head: tuple[int, int, str], step: int) -> None:
-        """Publish the latent of the images with header ``head`` (sec, nanosec, frame_id), then its reward.
+        """Publish the reward of the images with header ``head`` (sec, nanosec, frame_id), then their latent: a
+        lockstep client that waits for the reward gets it one publish sooner (clients match the two by stamp).
         Both go out serialized (kuka_cell.cdr, no message objects): bench/lockstep_trace.py measured 108 and
         158 us per publish as message objects, on a path that adds to every lockstep step."""
-        self.pub_latent.publish(cdr.latent_state(*head, step, z, self.encoder.model_id))
+        latent = cdr.latent_state(*head, step, z, self.encoder.model_id)
         self.counts["encoded"] += 1
         if self._awaiting_goal is not None:  # a newer observation: that episode's goal images are not coming
             self._publish_reward(*self._awaiting_goal)
             self._awaiting_goal = None
         if self.z_goal is None:
+            self.pub_latent.publish(latent)
             self._unrewarded = (z, head, step)
             return self._problem("no_goal", "no goal images yet: latents are published, rewards are not")
         self._unrewarded = None
         if step == 1 and self.goal_stamp is not None and head[:2] > self.goal_stamp:
             # sim_node stamps a new episode's goal images with its first step's stamp, on another topic: these
-            # images beat them here. The reward waits for them (the latent is out), else it would measure the
-            # distance to the last episode's goal (seen: a demo's first reward differing from run to run)
+            # images beat them here. The reward waits for them (the latent goes out now), else it would measure
+            # the distance to the last episode's goal (seen: a demo's first reward differing from run to run)
+            self.pub_latent.publish(latent)
             self._awaiting_goal = (z, head, step)
             return
         self._publish_reward(z, head, step)
+        self.pub_latent.publish(latent)
 
     def _publish_reward(self, z, head: tuple[int, int, str], step: int) -> None:
         r, d = reward(z, self.z_goal)
