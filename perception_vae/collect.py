@@ -31,14 +31,22 @@ def main(args=None, prog="kuka-cell collect") -> int:
         return 2
     from .data import CollectionInterrupted, collect
 
-    def on_term(signum, frame):  # SIGTERM ends a collection as Ctrl-C does: what was collected is kept
-        raise KeyboardInterrupt
+    signals = []
 
-    old_term = signal.signal(signal.SIGTERM, on_term)
+    def on_signal(signum, frame):
+        """Ctrl-C or SIGTERM: the collection stops before its next step and keeps what it collected
+        (data.collect's should_stop); a second one stops at once."""
+        signals.append(signum)
+        if len(signals) > 1:
+            raise KeyboardInterrupt
+
+    old_term = signal.signal(signal.SIGTERM, on_signal)
+    old_int = signal.signal(signal.SIGINT, on_signal)
     try:
         CellConfig(world=o.world, image_size=o.image_size)  # its own check, before the progress bar starts
         index = collect(o.out, o.world, o.episodes, o.steps, o.policy, o.seed, o.shard_size, o.image_size,
-                        o.unit_scale, progress=not o.no_progress, grasp_point=o.grasp_point)
+                        o.unit_scale, progress=not o.no_progress, grasp_point=o.grasp_point,
+                        should_stop=lambda: bool(signals))
     except (FileExistsError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -55,5 +63,6 @@ def main(args=None, prog="kuka-cell collect") -> int:
         return 130
     finally:
         signal.signal(signal.SIGTERM, old_term)
+        signal.signal(signal.SIGINT, old_int)
     print(f"collect: {index['triples']} triples in {len(index['shards'])} shard(s) -> {o.out}")
     return 0

@@ -68,9 +68,14 @@ class CollectionInterrupted(KeyboardInterrupt):
 
 def collect(out: Path, world: str = "kuka", episodes: int = 100, steps: int = 20, policy: str = "mix",
             seed: int = 0, shard_size: int = 500, image_size: int = 128, unit_scale: float = 0.5,
-            progress: bool = True, grasp_point: str | None = None) -> dict:
+            progress: bool = True, grasp_point: str | None = None, should_stop=None) -> dict:
     """Write ``episodes`` x up to ``steps`` triples as shards into ``out``; returns the index. ``grasp_point``
-    (Kuka): the cells' X_grip, None for the default (the index records which)."""
+    (Kuka): the cells' X_grip, None for the default (the index records which).
+
+    Ctrl-C (KeyboardInterrupt) keeps what was collected. ``should_stop()`` (polled before each step) ends the
+    collection the same way, but only there, between steps: a signal handler that sets a flag for it cannot
+    cut a cell's construction in half (``kuka-cell collect`` does this; an interrupt raised inside
+    pybullet_utils' BulletClient.__init__ left a client whose ``__del__`` printed a traceback)."""
     from kuka_sim.config import CellConfig
 
     # the cell's own check (before anything is written) and its default
@@ -115,6 +120,8 @@ def collect(out: Path, world: str = "kuka", episodes: int = 100, steps: int = 20
             obs, _ = env.reset(seed=int(rng.integers(0, 2**62)))
             n = env.action_space.shape[0]
             for k in range(steps):
+                if should_stop is not None and should_stop():
+                    raise KeyboardInterrupt
                 a = exploration_action(rng, n, policy, unit_scale)
                 nxt, _, term, trunc, _ = env.step(a)
                 for key, v in zip(KEYS, (obs, a * env.action_scale.astype(np.float32), nxt, ep, k + 1)):

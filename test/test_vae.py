@@ -329,3 +329,34 @@ def test_an_interrupted_collect_keeps_its_triples_as_a_dataset_that_trains(tmp_p
     files = dataset_files(out)
     assert all(f.exists() for f in files) and not list(out.glob("*.partial.npz"))
     assert len(list(TripleShards(files, batch_size=4))) == index["triples"] // 4
+
+
+def test_a_signal_during_a_cells_construction_stops_collect_after_the_construction(tmp_path, monkeypatch, capsys):
+    """kuka-cell collect builds a cell per episode. A SIGTERM or Ctrl-C that raised at once could land inside
+    pybullet_utils' BulletClient.__init__ and leave a half-built client whose __del__ printed a traceback (seen
+    once in three fresh-clone runs of the test above). The first signal now only asks collect to stop before its
+    next step: the construction it arrived in completes, and the collection ends as an interrupted dataset."""
+    import json
+    import os
+    import signal
+
+    import kuka_sim.envs
+    from perception_vae import collect as collect_cli
+
+    built, original = [], kuka_sim.envs.CellEnv.__init__
+
+    def init(self, *a, **k):
+        if len(built) == 2:  # the third episode's cell: the signal arrives in the middle of its construction
+            os.kill(os.getpid(), signal.SIGTERM)
+        original(self, *a, **k)
+        built.append(True)
+    monkeypatch.setattr(kuka_sim.envs.CellEnv, "__init__", init)
+    out = tmp_path / "data"
+    rc = collect_cli.main([str(out), "--episodes", "10", "--steps", "2", "--shard-size", "4", "--image-size", "32",
+                           "--no-progress"], prog="kuka-cell collect")
+    err = capsys.readouterr().err
+    assert rc == 130 and "it trains as it is" in err, err
+    assert len(built) == 3  # the cell the signal arrived in was built whole, and no further one
+    index = json.loads((out / "index.json").read_text())
+    assert index["interrupted"] and index["episodes_finished"] == 2 and index["triples"] == 4
+    assert signal.getsignal(signal.SIGTERM) is not None and signal.getsignal(signal.SIGINT) is signal.default_int_handler
