@@ -60,7 +60,8 @@ class Backdrop:
     skips; their collision shapes are unchanged), and a Backdrop renders them alone, once per camera
     and size, in a client of its own, keeping colour and depth. Each frame then renders the moving
     bodies with their depth and takes, pixel by pixel, the backdrop's colour where the backdrop is
-    nearer: the depth test the renderer would have done with the static bodies in the scene. The
+    nearer or as near: the depth test the renderer would have done with the static bodies in the scene,
+    drawn first. The
     result is the same bytes as rendering everything (test_cell compares them over episodes, with
     blocks the table hides wholly or in part and the goal images); only the cost changes
     (``bench/render_views.py`` and ``bench/sim_speed.py`` measure it).
@@ -92,8 +93,11 @@ class Backdrop:
         hidden) with the static bodies in front of or behind what it shows, as the renderer would draw them."""
         rgba, depth = _camera_image(client, camera, size)
         back, back_depth = self.layer(camera, size)
-        # whole 4-byte pixels: cheaper than a boolean-indexed copy of 3-byte pixels
-        px = np.where(back_depth < depth, back, _pixels(rgba))
+        # a tie goes to the backdrop: the renderer draws bodies in order and keeps the first of equal depths,
+        # and the static bodies come first (the Kuka table is body 0; the Reacher's target, loaded after its arm,
+        # is inside the root cylinder, out of sight). Seen: one pixel of one frame in 800 of a collect run
+        # differed with '<' (test_cell). Whole 4-byte pixels: cheaper than a boolean-indexed copy of 3-byte ones
+        px = np.where(back_depth <= depth, back, _pixels(rgba))
         return np.ascontiguousarray(px.view(np.uint8).reshape(size, size, 4)[:, :, :3])
 
 

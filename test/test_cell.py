@@ -515,6 +515,26 @@ def test_static_bodies_drawn_from_a_backdrop_give_the_bytes_of_rasterising_them(
             cell.close()
 
 
+def test_a_collected_dataset_has_the_same_bytes_with_the_backdrop_and_without(tmp_path, monkeypatch):
+    """The case that showed a tie in depth must go to the backdrop: ``kuka-cell collect --world kuka --seed 0``,
+    episode 12, its last step, where one pixel of a block's edge and the table had the same depth; with '<' for
+    the depth test that pixel showed the block, where the renderer, which draws the table first, shows the table."""
+    from kuka_sim.cell import CellBase
+    from perception_vae.data import collect
+
+    shards = {}
+    for backdrop in (True, False):
+        monkeypatch.setattr(CellBase, "static_backdrop", backdrop)
+        index = collect(tmp_path / str(backdrop), "kuka", episodes=13, steps=20, seed=0, shard_size=1000,
+                        progress=False)
+        shards[backdrop] = np.load(tmp_path / str(backdrop) / index["shards"][0]["file"])
+    for key in ("obs", "next_obs"):
+        got, want = shards[True][key], shards[False][key]
+        differ = (got != want).reshape(len(got), -1).any(axis=1)
+        assert not differ.any(), f"{key}: frames {np.flatnonzero(differ).tolist()} differ"
+    assert shards[True]["episode"][-1] == 12
+
+
 @pytest.mark.parametrize("r", [1, 2, 4])
 def test_kuka_reach_starts_r_blocks_from_a_fixed_goal_and_succeeds_there(r):
     cell = make_cell(CellConfig(task="reach", layout="free", observation_space="none", goal="fixed", reach_distance=r))
