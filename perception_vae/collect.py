@@ -29,7 +29,9 @@ def main(args=None, prog="kuka-cell collect") -> int:
     if o.episodes < 1 or o.steps < 1 or o.shard_size < 1 or not 0 < o.unit_scale <= 1:
         print("error: --episodes, --steps and --shard-size must be >= 1 and --unit-scale in (0, 1]", file=sys.stderr)
         return 2
-    from .data import CollectionInterrupted, collect
+    import numpy as np
+
+    from .data import CollectionInterrupted, collect, episode_kwargs
 
     signals = []
 
@@ -43,7 +45,8 @@ def main(args=None, prog="kuka-cell collect") -> int:
     old_term = signal.signal(signal.SIGTERM, on_signal)
     old_int = signal.signal(signal.SIGINT, on_signal)
     try:
-        CellConfig(world=o.world, image_size=o.image_size)  # its own check, before the progress bar starts
+        # the cell's own check of --image-size, before the progress bar starts, on a cell of this world
+        CellConfig(**episode_kwargs(o.world, np.random.default_rng(0), o.image_size))
         index = collect(o.out, o.world, o.episodes, o.steps, o.policy, o.seed, o.shard_size, o.image_size,
                         o.unit_scale, progress=not o.no_progress, grasp_point=o.grasp_point,
                         should_stop=lambda: bool(signals))

@@ -331,6 +331,21 @@ def test_an_interrupted_collect_keeps_its_triples_as_a_dataset_that_trains(tmp_p
     assert len(list(TripleShards(files, batch_size=4))) == index["triples"] // 4
 
 
+@pytest.mark.parametrize("world,channels", [("kuka", 6), ("reacher", 3)])
+def test_the_collect_command_writes_a_dataset_for_each_world(tmp_path, world, channels):
+    """``kuka-cell collect --world reacher`` (a command of the README's Chapter 4) refused to start from session 13
+    on: its --image-size check built a Kuka-task cell for the Reacher ("task for world 'reacher' must be one of
+    ('reach',), got 'pick'")."""
+    from perception_vae import collect as collect_cli
+    from perception_vae.data import TripleShards, dataset_files
+
+    out = tmp_path / world
+    assert collect_cli.main([str(out), "--world", world, "--episodes", "2", "--steps", "3", "--image-size", "32",
+                             "--no-progress"]) == 0
+    (batch,) = TripleShards(dataset_files(out), batch_size=6)
+    assert batch[0].shape == (6, 32, 32, channels)
+
+
 def test_a_signal_during_a_cells_construction_stops_collect_after_the_construction(tmp_path, monkeypatch, capsys):
     """kuka-cell collect builds a cell per episode. A SIGTERM or Ctrl-C that raised at once could land inside
     pybullet_utils' BulletClient.__init__ and leave a half-built client whose __del__ printed a traceback (seen
