@@ -61,10 +61,12 @@ class Backdrop:
     and size, in a client of its own, keeping colour and depth. Each frame then renders the moving
     bodies with their depth and takes, pixel by pixel, the backdrop's colour where the backdrop is
     nearer or as near: the depth test the renderer would have done with the static bodies in the scene,
-    drawn first. The
-    result is the same bytes as rendering everything (test_cell compares them over episodes, with
-    blocks the table hides wholly or in part and the goal images); only the cost changes
-    (``bench/render_views.py`` and ``bench/sim_speed.py`` measure it).
+    drawn first. The result is the image of rendering everything, byte for byte (test_cell compares them
+    over episodes, with blocks the table hides wholly or in part and the goal images), but for a rare
+    pixel where a moving surface and a static one lie within a float32 step of each other in depth: the
+    renderer decides those by values its depth buffer does not return exactly. In a 100-episode
+    collection one pixel of one image in 3962 differed (``docs/results/session16/collect_ab.sh``). Only
+    the cost changes otherwise (``bench/render_views.py`` and ``bench/sim_speed.py`` measure it).
 
     ``build(client)`` loads the static bodies, and nothing else, into an empty client.
     """
@@ -93,10 +95,10 @@ class Backdrop:
         hidden) with the static bodies in front of or behind what it shows, as the renderer would draw them."""
         rgba, depth = _camera_image(client, camera, size)
         back, back_depth = self.layer(camera, size)
-        # a tie goes to the backdrop: the renderer draws bodies in order and keeps the first of equal depths,
-        # and the static bodies come first (the Kuka table is body 0; the Reacher's target, loaded after its arm,
-        # is inside the root cylinder, out of sight). Seen: one pixel of one frame in 800 of a collect run
-        # differed with '<' (test_cell). Whole 4-byte pixels: cheaper than a boolean-indexed copy of 3-byte ones
+        # a tie goes to the backdrop: the renderer draws bodies in order and kept the first of equal depths
+        # where we looked, and the static bodies come first (the Kuka table is body 0; the Reacher's target,
+        # loaded after its arm, is inside the root cylinder, out of sight). With '<' one pixel of one image in
+        # 800 of a collection differed (test_cell). Whole 4-byte pixels: cheaper than a boolean-indexed copy
         px = np.where(back_depth <= depth, back, _pixels(rgba))
         return np.ascontiguousarray(px.view(np.uint8).reshape(size, size, 4)[:, :, :3])
 

@@ -171,7 +171,8 @@ class CellBase:
 
     static_backdrop = True
     """Draw the world's static bodies from a backdrop rendered once per camera (``kuka_sim.cameras.Backdrop``):
-    the same image bytes without rasterising them on every frame. False (read when the world loads its bodies)
+    the same image bytes (but for a rare pixel at a tie in depth, see there) without rasterising them on every
+    frame. False (read when the world loads its bodies)
     rasterises everything on every frame, as the render did before the backdrop (``bench/sim_speed.py``'s
     baseline for issue 8's render target: ``render_mesh="full"`` and False)."""
 
