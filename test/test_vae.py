@@ -367,6 +367,7 @@ def test_a_signal_during_a_cells_construction_stops_collect_after_the_constructi
         built.append(True)
     monkeypatch.setattr(kuka_sim.envs.CellEnv, "__init__", init)
     out = tmp_path / "data"
+    handlers = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
     rc = collect_cli.main([str(out), "--episodes", "10", "--steps", "2", "--shard-size", "4", "--image-size", "32",
                            "--no-progress"], prog="kuka-cell collect")
     err = capsys.readouterr().err
@@ -374,4 +375,4 @@ def test_a_signal_during_a_cells_construction_stops_collect_after_the_constructi
     assert len(built) == 3  # the cell the signal arrived in was built whole, and no further one
     index = json.loads((out / "index.json").read_text())
     assert index["interrupted"] and index["episodes_finished"] == 2 and index["triples"] == 4
-    assert signal.getsignal(signal.SIGTERM) is not None and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)) == handlers  # restored
