@@ -31,14 +31,10 @@ def in_process(n, cameras, mesh="lowpoly", backdrop=True):
     """Steps/s of a cell of this process; ``backdrop`` False rasterises the table on every frame (with ``mesh``
     "full": the render path before this project made it faster, the baseline of issue 8's render target)."""
     from kuka_sim import CellConfig, make_cell
-    from kuka_sim.kuka import KukaCell
 
-    default, KukaCell.static_backdrop = KukaCell.static_backdrop, backdrop  # read when the cell loads its table
-    try:
-        cell = make_cell(CellConfig(task="pick", max_steps=10**6, render_mesh=mesh))
-        cell.reset(seed=1)
-    finally:
-        KukaCell.static_backdrop = default
+    cell = make_cell(CellConfig(task="pick", max_steps=10**6, render_mesh=mesh))
+    cell.static_backdrop = backdrop  # read when the cell loads its table, at its first reset
+    cell.reset(seed=1)
     t0 = time.perf_counter()
     for a in actions(n):
         cell.step(a)

@@ -104,9 +104,6 @@ from .reward import block_configs, displacement, hand_crafted_reward
 BLOCK = 0.05
 TABLE_POS = (0.5, 0.0, -0.626)
 FLOOR_Z = -0.626  # the floor the table stands on
-# the table alone, as the cameras see it: the Kuka cell draws it from here (kuka_sim.cameras.Backdrop)
-_TABLE = Backdrop(lambda c: c.loadURDF(os.path.join(pybullet_data.getDataPath(), "table/table.urdf"), TABLE_POS,
-                                       useFixedBase=True))
 BASE_POS = (-0.1, 0.0, 0.0)
 WORKSPACE = np.array([[0.3, -0.35, 0.02], [0.75, 0.35, 0.55]])
 GOAL_REGION = np.array([[0.45, -0.15], [0.65, 0.15]])
@@ -142,6 +139,14 @@ SIDES = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
 SIDE_NAMES = ("+x", "-x", "+y", "-y")  # of SIDES: where a Pick tower stands, seen from the goal block (world axes)
 
 
+def _load_table(c) -> int:
+    return c.loadURDF(os.path.join(pybullet_data.getDataPath(), "table/table.urdf"), TABLE_POS, useFixedBase=True)
+
+
+# the table alone, as the cameras see it: the Kuka cell draws it from here (kuka_sim.cameras.Backdrop)
+_TABLE = Backdrop(_load_table)
+
+
 class KukaCell(CellBase):
     """The Kuka block cell. See the module docstring for the world, tasks and end conditions."""
 
@@ -163,7 +168,7 @@ class KukaCell(CellBase):
         self.toppled = False
         self.reach_goal = REACH_FIXED_GOAL.copy()
         self.tower_sides: tuple[str, ...] = ()  # Pick: the side(s) of the goal block its tower(s) stand on
-        self._static = None  # (render_mesh, saveState id, backdrop) of the loaded table, floor and arm; see _clear_world
+        self._static = None  # (render_mesh, saveState id) of the loaded table, floor and arm; see _clear_world
 
     # -- building ---------------------------------------------------------------------
     reuse_static_world = True
@@ -185,7 +190,7 @@ class KukaCell(CellBase):
         """
         c, static = self.client, self._static
         if not (self.reuse_static_world and static is not None
-                and (static[0], static[2]) == (self.config.render_mesh, self.static_backdrop)):
+                and (static[0], self._backdrop_on) == (self.config.render_mesh, self.static_backdrop)):
             super()._clear_world()
             self._static = None
             return
@@ -198,10 +203,11 @@ class KukaCell(CellBase):
     def _build_static(self) -> None:
         """Table, invisible floor and arm, loaded and saved once per cell (``_clear_world``)."""
         c = self.client
-        table = c.loadURDF(os.path.join(self._data, "table/table.urdf"), TABLE_POS, useFixedBase=True)
-        backdrop = self.static_backdrop
-        if backdrop:  # the cameras draw the table from its backdrop (CellBase.render_camera); physics is unchanged
+        table = _load_table(c)
+        # the cameras draw the table from its backdrop (CellBase.render_camera); physics is unchanged
+        if self.static_backdrop:
             hide(c, [table])
+            self._backdrop_on = True
         # an invisible floor under the table: a block knocked off the table comes to rest there instead of
         # falling forever (which made every later step run the full substep cap); the cameras do not see it
         floor = c.loadURDF(os.path.join(self._data, "plane.urdf"), (0.0, 0.0, FLOOR_Z), useFixedBase=True)
@@ -214,8 +220,7 @@ class KukaCell(CellBase):
             sdf = os.path.join(self._data, "kuka_iiwa/kuka_with_gripper2.sdf")
         self.arm = c.loadSDF(sdf)[0]
         c.resetBasePositionAndOrientation(self.arm, BASE_POS, (0, 0, 0, 1))
-        self._static = (self.config.render_mesh, c.saveState() if self.reuse_static_world else None, backdrop)
-        self._backdrop_on = backdrop
+        self._static = (self.config.render_mesh, c.saveState()) if self.reuse_static_world else None
 
     def _build_episode(self) -> None:
         if self._static is None:

@@ -78,19 +78,21 @@ def fingertip(q: np.ndarray) -> np.ndarray:
     return np.array([LINK * np.cos(a) + TIP * np.cos(a + b), LINK * np.sin(a) + TIP * np.sin(a + b)])
 
 
+def _load_world(c) -> tuple[list[int], dict[str, tuple[int, int]]]:
+    """Load the Reacher world (visible_mjcf) into client ``c`` with the original task's target ball inside the
+    root cylinder (the goal is an image); returns (its bodies, joint name -> (body, index))."""
+    bodies = c.loadMJCF(visible_mjcf())
+    joints = {c.getJointInfo(b, j)[1].decode(): (b, j) for b in bodies for j in range(c.getNumJoints(b))}
+    for name in ("target_x", "target_y"):
+        c.resetJointState(*joints[name], 0.0)
+    return bodies, joints
+
+
 def _load_static(c) -> None:
     """The bodies of the Reacher world that never move (floor, walls, root, the hidden target), as
     ``ReacherCell`` loads them, without the arm."""
-    bodies = c.loadMJCF(visible_mjcf())
-    arm = None
-    for b in bodies:
-        for j in range(c.getNumJoints(b)):
-            name = c.getJointInfo(b, j)[1].decode()
-            if name in ("target_x", "target_y"):
-                c.resetJointState(b, j, 0.0)
-            elif name == "joint0":
-                arm = b
-    c.removeBody(arm)
+    _, joints = _load_world(c)
+    c.removeBody(joints["joint0"][0])
 
 
 _STATIC = Backdrop(_load_static)  # kuka_sim.cameras.Backdrop
@@ -114,20 +116,13 @@ class ReacherCell(CellBase):
 
     def _build_episode(self) -> None:
         c = self.client
-        bodies = c.loadMJCF(visible_mjcf())
-        joints = {}  # joint name -> (body, index)
-        for b in bodies:
-            for j in range(c.getNumJoints(b)):
-                joints[c.getJointInfo(b, j)[1].decode()] = (b, j)
+        bodies, joints = _load_world(c)
         self.body = joints["joint0"][0]
         self.joints = {name: j for name, (b, j) in joints.items() if b == self.body}
         for j in range(c.getNumJoints(self.body)):
             link = c.getJointInfo(self.body, j)[12].decode()
             if link in ("body0", "body1", "fingertip"):
                 c.changeVisualShape(self.body, j, rgbaColor=COLOURS[{"body0": "link0", "body1": "link1"}.get(link, link)])
-        # the original task's target ball hides inside the root cylinder: the goal is an image
-        for name in ("target_x", "target_y"):
-            c.resetJointState(*joints[name], 0.0)
         if self.static_backdrop:  # the camera draws the floor, walls, root and target from _STATIC
             hide(c, [b for b in bodies if b != self.body])
             self._backdrop_on = True
