@@ -89,7 +89,7 @@ def one_run(cells: int, graph: bool, steps: int, n_steps: int, busy_wait_us: int
     return {"steps_per_s": steps / total, "env_s": timer.env_s, "learner_s": total - timer.env_s, "total_s": total}
 
 
-def paired_run(cells: int, steps: int, n_steps: int, affinity: str = "auto") -> dict:
+def paired_run(cells: int, steps: int, n_steps: int, affinity: str = "auto", rollout: str = "sb3") -> dict:
     """One PPO learner alternating rollouts between an in-process VecEnv and the graph at equal cell count.
 
     The unpaired rows compare runs in separate processes tens of seconds apart, and this VM's speed drifts
@@ -98,7 +98,9 @@ def paired_run(cells: int, steps: int, n_steps: int, affinity: str = "auto") -> 
     A B B A A B ..., ``steps`` environment steps on each. Each side keeps its own VecNormalize and continues
     its own episodes across blocks (the model's last observation is swapped with the environment), so
     neither pays extra resets. Placement as train-agent's: the in-process side as ``build_vec_env`` places
-    its workers; for the graph, ``pinned`` (with one cell, the learner joins the cell's CPU for graph blocks)."""
+    its workers; for the graph, ``pinned`` (with one cell, the learner joins the cell's CPU for graph blocks).
+    ``rollout``: the loop of both sides, SB3's or ``overlapped`` (rl_agent.overlap; with one in-process env, a
+    DummyVecEnv, it has nothing to overlap and costs what SB3's loop does)."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
@@ -134,8 +136,11 @@ def paired_run(cells: int, steps: int, n_steps: int, affinity: str = "auto") -> 
             def _on_step(self):
                 return True
 
-        model = PPO("MlpPolicy", envs["in-process"], n_steps=n_steps, batch_size=64, n_epochs=10, seed=0,
-                    device="cpu", policy_kwargs={"net_arch": [128, 128], "log_std_init": -1.5})
+        from rl_agent.overlap import OverlappedPPO
+
+        algo = OverlappedPPO if rollout == "overlapped" else PPO
+        model = algo("MlpPolicy", envs["in-process"], n_steps=n_steps, batch_size=64, n_epochs=10, seed=0,
+                     device="cpu", policy_kwargs={"net_arch": [128, 128], "log_std_init": -1.5})
         state = {}  # each side's (last observation, episode starts) between its blocks
 
         def block(side: str, timer=None) -> float:
@@ -183,9 +188,10 @@ def _child(args: list[str]) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def paired_in_child(cells: int, steps: int, n_steps: int, affinity: str, torch_threads: int) -> dict:
+def paired_in_child(cells: int, steps: int, n_steps: int, affinity: str, torch_threads: int,
+                    rollout: str = "sb3") -> dict:
     """paired_run in a fresh Python process."""
-    return _child([sys.executable, __file__, "--one-paired", json.dumps([cells, steps, n_steps, affinity]),
+    return _child([sys.executable, __file__, "--one-paired", json.dumps([cells, steps, n_steps, affinity, rollout]),
                    "--torch-threads", str(torch_threads)])
 
 
