@@ -17,7 +17,7 @@ times the same work in this process: ``cell.step``, ``cell.features()``, ``cell.
 for ``reward``, one encode with the same checkpoint.
 
     .venv/bin/python bench/lockstep_trace.py [--mode features|images|reward] [--steps 300] [--busy-wait-us 0]
-        [--pin none|same|separate]
+        [--pin none|same|separate] [--task reach|pick]
 """
 from __future__ import annotations
 
@@ -35,7 +35,10 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-CELL = {"world": "kuka", "task": "reach", "layout": "free", "auto_reset": "true", "max_steps": 100000, "seed": 1}
+CELL = {"world": "kuka", "auto_reset": "true", "max_steps": 100000, "seed": 1}
+# --task: reach in free space (the default), or the cell of bench/agent_speed.py's PPO runs (pick 3 on a tower of 3;
+# with these small shifts and seed 1 its episode did not end within 400 steps; if one ends, the client says so)
+TASKS = {"reach": {"task": "reach", "layout": "free"}, "pick": {"task": "pick", "layout": "tower", "tower_height": 3}}
 # the traced methods: a rename in the nodes makes the child fail loudly (AttributeError), never trace nothing
 TRACED = {"sim": [("kuka_sim.sim_node", "SimNode", "_command", "command"),
                   ("kuka_sim.sim_node", "SimNode", "_publish_step", "publish_step"),
@@ -110,7 +113,8 @@ def placement(pin: str) -> dict:
     return {"sim": cpus[0], "perception": cpus[1], "client": cpus[1]}
 
 
-def drive(mode: str, steps: int, busy_wait_us: int, tmp: Path, pin: str = "none") -> tuple[list, dict, dict]:
+def drive(mode: str, steps: int, busy_wait_us: int, tmp: Path, pin: str = "none",
+          task: str = "reach") -> tuple[list, dict, dict]:
     """Lockstep through the graph: (client marks, sim trace, perception trace)."""
     import os
 
@@ -124,7 +128,7 @@ def drive(mode: str, steps: int, busy_wait_us: int, tmp: Path, pin: str = "none"
     from rl_agent.graph_env import stop_cells
 
     ns = f"/trace{int(time.time() * 1000) % 10**6}"
-    sim = dict(CELL, observation_space="sens" if mode == "features" else "images",
+    sim = dict(CELL, **TASKS[task], observation_space="sens" if mode == "features" else "images",
                publish_images="never" if mode == "features" else "auto", busy_wait_us=busy_wait_us)
     where = placement(pin)
     procs = [start("sim", ns, sim, tmp / "sim.json", where["sim"])]
@@ -180,7 +184,9 @@ def drive(mode: str, steps: int, busy_wait_us: int, tmp: Path, pin: str = "none"
         for k, a in enumerate(actions(steps), start=1):
             marks.append(("send", time.monotonic_ns()))
             pub.publish(GripperShift(step=k, dx=a[0], dy=a[1], dz=a[2], dyaw=a[3]))
-            wait_for(lambda k=k: arrived(k + 1), 30.0, f"step {k + 1}")
+            wait_for(lambda k=k: arrived(k + 1), 30.0, f"step {k + 1}" + (
+                " (a Pick episode ends on success or failure, and the trace follows one episode: try fewer --steps)"
+                if task == "pick" else ""))
             marks.append(("arrived", time.monotonic_ns()))
     finally:
         waiter.close()
@@ -195,13 +201,13 @@ def drive(mode: str, steps: int, busy_wait_us: int, tmp: Path, pin: str = "none"
     return marks, traces[0], traces[1]
 
 
-def in_process(mode: str, steps: int, checkpoint: str) -> dict:
+def in_process(mode: str, steps: int, checkpoint: str, task: str = "reach") -> dict:
     """Median ms of each part of the same steps in this process."""
     from kuka_cell import contract
     from kuka_cell.images import stack_channels
     from kuka_sim import CellConfig, make_cell
 
-    cell = make_cell(CellConfig(task="reach", layout="free", max_steps=10**6))
+    cell = make_cell(CellConfig(**TASKS[task], max_steps=10**6))
     cell.reset(seed=1)
     encoder = None
     if mode == "reward":
@@ -277,6 +283,8 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--mode", choices=("features", "images", "reward"), default="images")
     p.add_argument("--steps", type=int, default=300)
+    p.add_argument("--task", choices=tuple(TASKS), default="reach",
+                   help="the cell: reach in free space, or pick 3 on a tower of 3 (bench/agent_speed.py's)")
     p.add_argument("--busy-wait-us", type=int, default=0, help="busy_wait_us of the nodes and of the client")
     p.add_argument("--pin", choices=("none", "same", "separate"), default="none",
                    help="CPU placement: the OS's (none), all on one CPU (same), or sim_node on one and the client "
@@ -289,8 +297,8 @@ def main() -> int:
     if o.child:
         return child(o.child, o.trace, [a for a in rest if a != "--"])
     with tempfile.TemporaryDirectory() as tmp:
-        client, sim, perception = drive(o.mode, o.steps + 11, o.busy_wait_us, Path(tmp), o.pin)
-    local = in_process(o.mode, o.steps, o.checkpoint)
+        client, sim, perception = drive(o.mode, o.steps + 11, o.busy_wait_us, Path(tmp), o.pin, o.task)
+    local = in_process(o.mode, o.steps, o.checkpoint, o.task)
     rows = phases(o.mode, client, sim, perception)
     ph = {k: statistics.median(v) for k, v in rows.items()}
     mean = {k: statistics.fmean(v) for k, v in rows.items()}
@@ -298,7 +306,7 @@ def main() -> int:
     local = {k: statistics.median(v) for k, v in local.items()}
     inproc = sum(local.values())
     print(f"\n{o.mode}: {len(rows['total'])} lockstep steps (ms: median, and mean, which the tails raise), "
-          f"busy_wait_us {o.busy_wait_us}, pin {o.pin}\n")
+          f"busy_wait_us {o.busy_wait_us}, pin {o.pin}, task {o.task}\n")
     print("| phase | graph median | graph mean | in-process median | in-process mean |\n|---|---|---|---|---|")
     same = {"sim_node: the step (physics, reward, features)": ("step", "features"),
             "sim_node: render and publish both images": ("images",), "perception_node: encode": ("encode",)}
