@@ -32,10 +32,30 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
+def rollout_timer():
+    """An SB3 callback that sums the time of rollout collection (``env_s``); the rest of ``learn`` is the learner's."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Timer(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.env_s, self._t = 0.0, 0.0
+
+        def _on_rollout_start(self):
+            self._t = time.perf_counter()
+
+        def _on_rollout_end(self):
+            self.env_s += time.perf_counter() - self._t
+
+        def _on_step(self):
+            return True
+
+    return Timer()
+
+
 def one_run(cells: int, graph: bool, steps: int, n_steps: int, busy_wait_us: int = 0, affinity: str = "none",
             rollout: str = "sb3") -> dict:
     from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from rl_agent.config import TrainConfig
@@ -57,26 +77,12 @@ def one_run(cells: int, graph: bool, steps: int, n_steps: int, busy_wait_us: int
     venv.seed(0)
     venv = VecNormalize(venv, gamma=c.gamma)
 
-    class Timer(BaseCallback):
-        def __init__(self):
-            super().__init__()
-            self.env_s, self._t = 0.0, 0.0
-
-        def _on_rollout_start(self):
-            self._t = time.perf_counter()
-
-        def _on_rollout_end(self):
-            self.env_s += time.perf_counter() - self._t
-
-        def _on_step(self):
-            return True
-
     from rl_agent.overlap import OverlappedPPO
 
     algo = OverlappedPPO if rollout == "overlapped" else PPO  # as train-agent --rollout-loop
     model = algo("MlpPolicy", venv, n_steps=n_steps, batch_size=64, n_epochs=10, seed=0, device="cpu",
                 policy_kwargs={"net_arch": [128, 128], "log_std_init": -1.5})
-    timer = Timer()
+    timer = rollout_timer()
     try:
         model.learn(total_timesteps=n_steps * cells)  # warm-up rollout (imports, first resets)
         t0 = time.perf_counter()
@@ -102,7 +108,6 @@ def paired_run(cells: int, steps: int, n_steps: int, affinity: str = "auto", rol
     ``rollout``: the loop of both sides, SB3's or ``overlapped`` (rl_agent.overlap; with one in-process env, a
     DummyVecEnv, it has nothing to overlap and costs what SB3's loop does)."""
     from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from rl_agent.config import TrainConfig
@@ -121,20 +126,6 @@ def paired_run(cells: int, steps: int, n_steps: int, affinity: str = "auto", rol
         envs["in-process"] = VecNormalize(build_vec_env(c, cells, 0), gamma=c.gamma)
         for v in envs.values():
             v.seed(0)
-
-        class Timer(BaseCallback):
-            def __init__(self):
-                super().__init__()
-                self.env_s, self._t = 0.0, 0.0
-
-            def _on_rollout_start(self):
-                self._t = time.perf_counter()
-
-            def _on_rollout_end(self):
-                self.env_s += time.perf_counter() - self._t
-
-            def _on_step(self):
-                return True
 
         from rl_agent.overlap import OverlappedPPO
 
@@ -157,7 +148,7 @@ def paired_run(cells: int, steps: int, n_steps: int, affinity: str = "auto", rol
         block("in-process"), block("graph")  # warm-up: first resets, imports
         sides = ["in-process", "graph"]
         total = {s: 0.0 for s in sides}
-        timers = {s: Timer() for s in sides}
+        timers = {s: rollout_timer() for s in sides}
         blocks = max(1, steps // (n_steps * cells))
         for i in range(blocks):
             for side in sides if i % 2 == 0 else sides[::-1]:
