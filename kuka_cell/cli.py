@@ -5,8 +5,19 @@ arguments after the subcommand (including ``--ros-args ...``) are passed through
 """
 from __future__ import annotations
 
+import argparse
 import importlib
 import sys
+
+
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """argparse's formatter that appends each option's default to its help, but not a default of None: such an
+    option says in its own help what it falls back to (``--out``: a run directory named after the run)."""
+
+    def _get_help_string(self, action):
+        if action.default is None:
+            return action.help
+        return super()._get_help_string(action)
 
 # subcommand -> (module with main(args, prog), ros2 run executable or "", summary)
 COMMANDS = {

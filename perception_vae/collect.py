@@ -8,8 +8,10 @@ from pathlib import Path
 
 
 def main(args=None, prog="kuka-cell collect") -> int:
+    from kuka_cell.cli import DefaultsHelpFormatter
+
     p = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                formatter_class=DefaultsHelpFormatter)
     p.add_argument("out", type=Path, help="dataset folder to create (shards + index.json)")
     p.add_argument("--world", choices=("kuka", "reacher"), default="kuka")
     p.add_argument("--episodes", type=int, default=100)

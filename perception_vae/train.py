@@ -227,8 +227,10 @@ def train_args_problem(o) -> str | None:
 
 
 def main(args=None, prog="kuka-cell train-vae") -> int:
+    from kuka_cell.cli import DefaultsHelpFormatter
+
     p = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                formatter_class=DefaultsHelpFormatter)
     p.add_argument("data", nargs="+", type=Path, help="datasets: collect folders or from-bag npz files")
     p.add_argument("--out", type=Path, required=True, help="run directory")
     p.add_argument("--kind", choices=("vanilla", "action"), default="action")

@@ -406,7 +406,9 @@ def write_card(run: Path, card: dict) -> None:
 
 
 def add_config_args(parser: argparse.ArgumentParser, skip: tuple[str, ...] = (), suppress: bool = False) -> None:
-    """One --flag per TrainConfig field, defaulting to the field's default (``suppress``: absent unless given)."""
+    """One --flag per TrainConfig field, defaulting to the field's default (``suppress``: absent unless given).
+    Each help ends with the default as ``repr`` shows it (so an empty string reads ``''``); the ``%(default)``
+    in it also keeps ArgumentDefaultsHelpFormatter from appending the default a second time."""
     docs = field_docs()
     defaults = TrainConfig()
     for name, doc in docs.items():
@@ -417,12 +419,12 @@ def add_config_args(parser: argparse.ArgumentParser, skip: tuple[str, ...] = (),
         default = argparse.SUPPRESS if suppress else value
         if isinstance(value, bool):
             parser.add_argument(flag, type=lambda s: s.lower() in ("1", "true", "yes"), default=default, metavar="BOOL",
-                                help=f"{doc} (default {value})")
+                                help=f"{doc} (default: %(default)r)")
         elif isinstance(value, tuple):
             parser.add_argument(flag, type=int, nargs="+", default=argparse.SUPPRESS if suppress else list(value),
-                                help=f"{doc} (default {list(value)})")
+                                help=f"{doc} (default: %(default)r)")
         else:
-            parser.add_argument(flag, type=type(value), default=default, help=f"{doc} (default {value!r})")
+            parser.add_argument(flag, type=type(value), default=default, help=f"{doc} (default: %(default)r)")
 
 
 def given_config_fields(argv: list[str]) -> set[str]:
@@ -467,8 +469,10 @@ def schedule_problem(c: TrainConfig, cells: int, attach: list[str] | None) -> st
 
 
 def main(args=None, prog="kuka-cell train-agent") -> int:
+    from kuka_cell.cli import DefaultsHelpFormatter
+
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                     formatter_class=DefaultsHelpFormatter)
     add_config_args(parser)
     parser.add_argument("--out", type=Path, default=None, help="run directory (default runs/<algo>-<task>-...)")
     parser.add_argument("--resume", type=Path, default=None,

@@ -113,6 +113,31 @@ def test_resume_continues_from_the_newest_checkpoint(tiny_run, tmp_path):
     assert (copy / "checkpoints" / "ckpt_96_steps.zip").exists()
 
 
+def test_the_training_commands_help_gives_each_default_once(capsys):
+    """train-agent's help said every setting's default twice ("(default 'ppo') (default: ppo)"), and options
+    with no default "(default: None)" after their own words for the fallback."""
+    import re
+
+    import pytest
+
+    from perception_vae.collect import main as collect_main
+    from perception_vae.train import main as train_vae_main
+    from rl_agent.train import main
+
+    for command in (main, train_vae_main, collect_main):
+        with pytest.raises(SystemExit):
+            command(["--help"])
+        text = " ".join(capsys.readouterr().out.split())  # argparse wraps lines anywhere
+        assert "(default: None)" not in text
+        options = re.split(r" (?=--[a-z])", text.split("options:", 1)[1])
+        twice = [o.split()[0] for o in options if len(re.findall(r"\(default", o)) > 1]
+        assert not twice, f"{command.__module__}: defaults given twice for {twice}"
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "(default: 'ppo')" in text and "(default: [128, 128])" in text and "(default: True)" in text
+
+
 def test_resume_takes_a_total_steps_that_equals_the_default_and_refuses_other_settings(tiny_run, tmp_path, capsys,
                                                                                           monkeypatch):
     """--resume RUN --total-steps 200000 (TrainConfig's default) once resumed a 100k run to 100k: a flag counted as
