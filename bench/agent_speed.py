@@ -145,7 +145,8 @@ def paired_run(cells: int, steps: int, n_steps: int, affinity: str = "auto", rol
             state[side] = (model._last_obs, model._last_episode_starts)
             return dt
 
-        block("in-process"), block("graph")  # warm-up: first resets, imports
+        for side in ("in-process", "graph"):  # warm-up: first resets, imports
+            block(side)
         sides = ["in-process", "graph"]
         total = {s: 0.0 for s in sides}
         timers = {s: rollout_timer() for s in sides}
