@@ -53,18 +53,34 @@ def rollout_timer():
     return Timer()
 
 
+def bench_config(cells: int, n_steps: int, affinity: str):
+    """The TrainConfig of every run here: PPO on pick 3 on 3 with the sensing sphere, ``cells`` environments."""
+    from rl_agent.config import TrainConfig
+
+    return TrainConfig(task="pick", tower_height=3, obs="sens", n_envs=cells, n_steps=n_steps, batch_size=64,
+                       cpu_affinity=affinity)
+
+
+def bench_model(venv, n_steps: int, rollout: str):
+    """The learner of every run here, with SB3's rollout loop or ``overlapped`` (as train-agent --rollout-loop)."""
+    from stable_baselines3 import PPO
+
+    from rl_agent.overlap import OverlappedPPO
+
+    algo = OverlappedPPO if rollout == "overlapped" else PPO
+    return algo("MlpPolicy", venv, n_steps=n_steps, batch_size=64, n_epochs=10, seed=0, device="cpu",
+                policy_kwargs={"net_arch": [128, 128], "log_std_init": -1.5})
+
+
 def one_run(cells: int, graph: bool, steps: int, n_steps: int, busy_wait_us: int = 0, affinity: str = "none",
             rollout: str = "sb3") -> dict:
-    from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-    from rl_agent.config import TrainConfig
     from rl_agent.graph_env import graph_vec_env, launch_cells, stop_cells
     from rl_agent.placement import pinned
     from rl_agent.train import build_vec_env
 
-    c = TrainConfig(task="pick", tower_height=3, obs="sens", n_envs=cells, n_steps=n_steps, batch_size=64,
-                    cpu_affinity=affinity)
+    c = bench_config(cells, n_steps, affinity)
     procs = []
     placement = pinned(cells, affinity if graph else "none")  # train-agent --cells (in-process: build_vec_env)
     cpus = placement.__enter__()
@@ -77,11 +93,7 @@ def one_run(cells: int, graph: bool, steps: int, n_steps: int, busy_wait_us: int
     venv.seed(0)
     venv = VecNormalize(venv, gamma=c.gamma)
 
-    from rl_agent.overlap import OverlappedPPO
-
-    algo = OverlappedPPO if rollout == "overlapped" else PPO  # as train-agent --rollout-loop
-    model = algo("MlpPolicy", venv, n_steps=n_steps, batch_size=64, n_epochs=10, seed=0, device="cpu",
-                policy_kwargs={"net_arch": [128, 128], "log_std_init": -1.5})
+    model = bench_model(venv, n_steps, rollout)
     timer = rollout_timer()
     try:
         model.learn(total_timesteps=n_steps * cells)  # warm-up rollout (imports, first resets)
@@ -107,16 +119,13 @@ def paired_run(cells: int, steps: int, n_steps: int, affinity: str = "auto", rol
     its workers; for the graph, ``pinned`` (with one cell, the learner joins the cell's CPU for graph blocks).
     ``rollout``: the loop of both sides, SB3's or ``overlapped`` (rl_agent.overlap; with one in-process env, a
     DummyVecEnv, it has nothing to overlap and costs what SB3's loop does)."""
-    from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-    from rl_agent.config import TrainConfig
     from rl_agent.graph_env import graph_vec_env, launch_cells, stop_cells
     from rl_agent.placement import pinned
     from rl_agent.train import build_vec_env
 
-    c = TrainConfig(task="pick", tower_height=3, obs="sens", n_envs=cells, n_steps=n_steps, batch_size=64,
-                    cpu_affinity=affinity)
+    c = bench_config(cells, n_steps, affinity)
     with pinned(cells, affinity) as cpus:  # the cells' CPUs; the learner is pinned per graph block below
         names, procs = launch_cells(cells, c.env_kwargs(), prefix=f"/paired{int(time.time() * 1000) % 100000}_",
                                     cpus=cpus)
@@ -127,11 +136,7 @@ def paired_run(cells: int, steps: int, n_steps: int, affinity: str = "auto", rol
         for v in envs.values():
             v.seed(0)
 
-        from rl_agent.overlap import OverlappedPPO
-
-        algo = OverlappedPPO if rollout == "overlapped" else PPO
-        model = algo("MlpPolicy", envs["in-process"], n_steps=n_steps, batch_size=64, n_epochs=10, seed=0,
-                     device="cpu", policy_kwargs={"net_arch": [128, 128], "log_std_init": -1.5})
+        model = bench_model(envs["in-process"], n_steps, rollout)
         state = {}  # each side's (last observation, episode starts) between its blocks
 
         def block(side: str, timer=None) -> float:
@@ -145,9 +150,9 @@ def paired_run(cells: int, steps: int, n_steps: int, affinity: str = "auto", rol
             state[side] = (model._last_obs, model._last_episode_starts)
             return dt
 
-        for side in ("in-process", "graph"):  # warm-up: first resets, imports
-            block(side)
         sides = ["in-process", "graph"]
+        for side in sides:  # warm-up: first resets, imports
+            block(side)
         total = {s: 0.0 for s in sides}
         timers = {s: rollout_timer() for s in sides}
         blocks = max(1, steps // (n_steps * cells))

@@ -417,14 +417,15 @@ def add_config_args(parser: argparse.ArgumentParser, skip: tuple[str, ...] = (),
         value = getattr(defaults, name)
         flag = "--" + name.replace("_", "-")
         default = argparse.SUPPRESS if suppress else value
+        help_ = f"{doc} (default: %(default)r)"
         if isinstance(value, bool):
             parser.add_argument(flag, type=lambda s: s.lower() in ("1", "true", "yes"), default=default, metavar="BOOL",
-                                help=f"{doc} (default: %(default)r)")
+                                help=help_)
         elif isinstance(value, tuple):
             parser.add_argument(flag, type=int, nargs="+", default=argparse.SUPPRESS if suppress else list(value),
-                                help=f"{doc} (default: %(default)r)")
+                                help=help_)
         else:
-            parser.add_argument(flag, type=type(value), default=default, help=f"{doc} (default: %(default)r)")
+            parser.add_argument(flag, type=type(value), default=default, help=help_)
 
 
 def given_config_fields(argv: list[str]) -> set[str]:
