@@ -44,7 +44,7 @@ TRACED = {"sim": [("kuka_sim.sim_node", "SimNode", "_command", "command"),
                   ("kuka_sim.sim_node", "SimNode", "_publish_step", "publish_step"),
                   ("kuka_sim.sim_node", "SimNode", "_publish_images", "publish_images")],
           "perception": [("perception_vae.perception_node", "PerceptionNode", "_on_image", "on_image"),
-                         ("perception_vae.perception", "Encoder", "encode", "encode"),
+                         ("perception_vae.perception", "Encoder", "combine", "encode"),
                          ("perception_vae.perception_node", "PerceptionNode", "_emit", "emit"),
                          ("perception_vae.perception_node", "PerceptionNode", "_publish_reward", "reward")]}
 

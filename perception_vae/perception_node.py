@@ -55,6 +55,15 @@ SPECS = [
 ]
 
 
+class _Misfit:
+    """What a camera's image that does not fit the model leaves in the pairing: the reason."""
+
+    __slots__ = ("why",)
+
+    def __init__(self, why: str):
+        self.why = why
+
+
 class PerceptionNode(Node):
     """See the module docstring."""
 
@@ -79,8 +88,10 @@ class PerceptionNode(Node):
         if ch not in (3, 6):
             raise ValueError(f"{path} takes {ch} channels; the cells have 1 camera (3) or 2 cameras (6)")
         self.cameras = contract.KUKA_CAMERAS if ch == 6 else contract.REACHER_CAMERAS
-        self.pairing = Pairing(self.cameras, p["queue_size"])
-        self.goal_pairing = Pairing(self.cameras, 4)
+        # the pairings hold each image's Encoder.part, made as it arrives (a camera's share of the first layer,
+        # while sim_node still renders the other camera): only the last camera's part is on the lockstep path
+        self.pairing = Pairing(self.cameras, p["queue_size"], join=list)
+        self.goal_pairing = Pairing(self.cameras, 4, join=list)
         self.z_goal = None
         self._pending = None  # (z, header, stamp) of an encoded pair whose cell_state has not arrived yet
         self._unrewarded = None  # (z, header, step) of the latest observation, published before any goal
@@ -145,16 +156,19 @@ class PerceptionNode(Node):
         stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
         head = (stamp[0], stamp[1], msg.header.frame_id)  # what the latent and the reward carry of the images
         pairing = self.goal_pairing if goal else self.pairing
+        why = self.encoder.check_image(img)
+        # a misfit still pairs, so that its observation counts once as a mismatch (not its partner as unpaired)
+        part = _Misfit(why) if why else self.encoder.part(self.cameras.index(cam), img)
         before = pairing.dropped["unpaired"] + pairing.dropped["stale"]
-        obs = pairing.add(cam, stamp, img)
+        parts = pairing.add(cam, stamp, part)
         if pairing.dropped["unpaired"] + pairing.dropped["stale"] > before:  # a duplicate (a re-send) is no problem
             self._problem("unpaired", "images without a partner of the same stamp, or stale ones, were dropped")
-        if obs is None:
+        if parts is None:
             return
-        why = self.encoder.check(obs)
-        if why:
-            return self._problem("mismatch", f"{'goal ' if goal else ''}{why}")
-        z = self.encoder.encode(obs)
+        misfits = [x.why for x in parts if isinstance(x, _Misfit)]
+        if misfits:
+            return self._problem("mismatch", f"{'goal ' if goal else ''}{misfits[0]}")
+        z = self.encoder.combine(parts)
         if goal:
             self.z_goal, self.goal_stamp = z, stamp
             # what a goal-conditioned agent observes beside latent

@@ -59,17 +59,44 @@ def test_onnxruntime_engine_gives_the_torch_latents_and_caches_its_export(tiny_v
     np.testing.assert_allclose(ort.encode_batch(obs), direct, rtol=0, atol=1e-5)
     np.testing.assert_allclose(ort.encode(obs[2]), direct[2], rtol=0, atol=1e-5)
     assert ort.encode_batch(obs[:0]).shape == (0, 8)
-    exported = list((tmp_path / "cache" / "onnx").glob(f"encoder-{ort.model_id}-32x6-torch*.onnx"))
-    assert len(exported) == 1
-    stamp = exported[0].stat().st_mtime_ns
+    exported = sorted((tmp_path / "cache" / "onnx").glob(f"encoder-{ort.model_id}-32x6-*-torch*.onnx"))
+    assert [f.name.split("-")[3] for f in exported] == ["part0", "part1", "parts", "rest"]  # the split first layer
+    stamps = [f.stat().st_mtime_ns for f in exported]
     np.testing.assert_array_equal(Encoder(tiny_vae, engine="onnxruntime").encode_batch(obs), ort.encode_batch(obs))
-    assert exported[0].stat().st_mtime_ns == stamp  # the second encoder read the export instead of making it
+    assert [f.stat().st_mtime_ns for f in exported] == stamps  # the second encoder read the export, not made it
     with pytest.raises(ValueError, match="engine must be one of"):
         Encoder(tiny_vae, engine="tensorrt")
     with pytest.raises(ValueError, match="runs on the cpu"):
         Encoder(tiny_vae, engine="onnxruntime", device="cuda")
     with pytest.raises(ValueError, match="does not fit the model"):
         ort.encode(obs[0, :16])
+
+
+def test_the_parts_of_each_camera_give_the_observations_latent_bitwise(tiny_vae, tmp_path, monkeypatch):
+    """perception_node encodes by camera parts (each made when its image arrives); in-process code encodes stacked
+    observations. Both must give the same latent to the bit (graph and in-process runs stay identical), on both
+    engines, and the split must match torch's unsplit model."""
+    from perception_vae.perception import Encoder
+
+    monkeypatch.setenv("KUKA_CELL_CACHE", str(tmp_path / "cache"))
+    obs = np.random.default_rng(1).integers(0, 256, (3, 32, 32, 6), dtype=np.uint8)
+    for engine in ("onnxruntime", "torch"):
+        enc = Encoder(tiny_vae, engine=engine)
+        assert enc.cameras == 2 and enc.split == (engine == "onnxruntime")
+        for k in range(3):
+            parts = [enc.part(i, np.ascontiguousarray(obs[k, ..., 3 * i:3 * i + 3])) for i in (1, 0)][::-1]
+            np.testing.assert_array_equal(enc.combine(parts), enc.encode(obs[k]))
+    ref = Encoder(tiny_vae, engine="torch")
+    np.testing.assert_allclose(enc.encode_batch(obs), ref.encode_batch(obs), rtol=0, atol=1e-5)
+    enc = Encoder(tiny_vae)
+    with pytest.raises(ValueError, match=r"does not fit the model \(\(32, 32, 3\) uint8 per camera\)"):
+        enc.part(0, obs[0, :16, :, :3])
+    with pytest.raises(ValueError, match="per camera"):
+        enc.part(0, obs[0])  # a stacked observation is not one camera's image
+    with pytest.raises(IndexError, match="camera index 2"):
+        enc.part(2, np.ascontiguousarray(obs[0, ..., :3]))
+    with pytest.raises(ValueError, match="1 parts for a model of 2 cameras"):
+        enc.combine([enc.part(0, np.ascontiguousarray(obs[0, ..., :3]))])
 
 
 class Cameras:
