@@ -92,9 +92,7 @@ class FastSpinner:
     def __init__(self, node, executor=None, busy_wait: float = 0.0):
         """``busy_wait`` > 0: poll the wait set (timeout 0) for up to that many seconds before sleeping in it.
         A lockstep node's next message comes within a millisecond or two of its last publish; polling keeps
-        its core awake for it, where a VM's idle vCPU wakes slowly. It costs that much CPU per wait.
-        ``busy_wait`` may also be a function of no arguments giving the seconds of each wait (a node that knows
-        when a message is due: perception_node while one camera's image waits for the other's)."""
+        its core awake for it, where a VM's idle vCPU wakes slowly. It costs that much CPU per wait."""
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
         from rclpy.signals import SignalHandlerGuardCondition
@@ -107,9 +105,9 @@ class FastSpinner:
         self._sigint = SignalHandlerGuardCondition(context=node.context)
         self._ws = None
         self._shape = None
-        if not callable(busy_wait) and not busy_wait >= 0:
+        if not busy_wait >= 0:
             raise ValueError(f"busy_wait must be >= 0 seconds, got {busy_wait!r}")
-        self.busy_wait = busy_wait if callable(busy_wait) else float(busy_wait)
+        self.busy_wait = float(busy_wait)
 
     def _wait_set(self):
         """The wait set, rebuilt when the node's entities change (a new subscription, say)."""
@@ -153,8 +151,7 @@ class FastSpinner:
                         or w.get_ready_entities("client") or w.get_ready_entities("service")
                         or w.get_ready_entities("guard_condition") or any(x.is_ready(w) for x in waitables))
 
-        busy = self.busy_wait() if callable(self.busy_wait) else self.busy_wait
-        ws = wait_polling(lambda: self._fill(ws, shape), ready, timeout_sec, busy)
+        ws = wait_polling(lambda: self._fill(ws, shape), ready, timeout_sec, self.busy_wait)
         take_ready(subs, ws.get_ready_entities("subscription"))
         other = (ws.get_ready_entities("timer") or ws.get_ready_entities("client")
                  or ws.get_ready_entities("service") or any(w.is_ready(ws) for w in waitables))

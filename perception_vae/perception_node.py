@@ -21,7 +21,6 @@ from them (no reward without a goal).
 """
 from __future__ import annotations
 
-import time
 from collections import Counter, OrderedDict
 from pathlib import Path
 
@@ -53,10 +52,6 @@ SPECS = [
     ParamSpec("queue_size", 8, "stamps kept while waiting for the other camera (older ones are dropped, counted)",
               min=1, max=1000),
     busy_wait_spec("the next images"),
-    ParamSpec("partner_wait_us", 3000, "after an image whose other camera's image of the same stamp has not come "
-              "yet (sim_node renders the cameras one after the other, about 1 ms each here), poll for it this many "
-              "microseconds before sleeping: a VM's idle vCPU wakes slowly, and that wake-up is on every lockstep "
-              "step's path (0: sleep at once)", min=0, max=100_000, read_only=True),
 ]
 
 
@@ -76,10 +71,7 @@ class PerceptionNode(Node):
         super().__init__("perception_node", **kwargs)
         self.fast_spin = True  # kuka_cell.fast_spin: images and cell_state straight from the wait set
         p = self.params = declare(self, SPECS)
-        self._busy_wait = p["busy_wait_us"] * 1e-6
-        self._partner_wait = max(self._busy_wait, p["partner_wait_us"] * 1e-6)
-        self._lonely_at = None  # time.perf_counter() of the last image that left its stamp waiting for a partner
-        self.busy_wait = self._next_busy_wait  # (read by kuka_cell.ros_util.spin, before each wait)
+        self.busy_wait = p["busy_wait_us"] * 1e-6  # (read by kuka_cell.ros_util.spin)
         import torch
 
         torch.set_num_threads(p["torch_threads"])
@@ -135,17 +127,6 @@ class PerceptionNode(Node):
         self.get_logger().info(f"VAE {path} ({self.encoder.config.kind}, model_id {self.encoder.model_id}, encoder "
                                f"on {self.encoder.engine}) on {', '.join(self.cameras)}")
 
-    def _next_busy_wait(self) -> float:
-        """Seconds to poll before the next wait sleeps: up to ``partner_wait_us`` after an image whose stamp lacks
-        another camera's (its partner is due within a render), else ``busy_wait_us``. Bounded from that image's
-        arrival, so a partner that never comes (a lost image, a one-camera stream) costs one such poll."""
-        if self._lonely_at is not None and self.pairing.pending:
-            left = self._lonely_at + self._partner_wait - time.perf_counter()
-            if left > self._busy_wait:
-                return left
-        self._lonely_at = None
-        return self._busy_wait
-
     def _problem(self, kind: str, why: str) -> None:
         self.counts[kind] += 1
         self._burst[kind] += 1
@@ -183,11 +164,7 @@ class PerceptionNode(Node):
         if pairing.dropped["unpaired"] + pairing.dropped["stale"] > before:  # a duplicate (a re-send) is no problem
             self._problem("unpaired", "images without a partner of the same stamp, or stale ones, were dropped")
         if parts is None:
-            if not goal and stamp in pairing.pending:
-                self._lonely_at = time.perf_counter()
             return
-        if not goal:
-            self._lonely_at = None
         misfits = [x.why for x in parts if isinstance(x, _Misfit)]
         if misfits:
             return self._problem("mismatch", f"{'goal ' if goal else ''}{misfits[0]}")

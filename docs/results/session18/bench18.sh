@@ -13,7 +13,7 @@ run() {  # run REV CMD...
 }
 {
   echo "=== base $(git -C /work/main rev-parse --short $BASE), new $(git -C /work/main rev-parse --short $NEW), $(date +%H:%M:%S)"
-  for k in 1 2; do
+  for k in ${ROUNDS:-1 2}; do
     for r in $BASE $NEW; do run $r bench/perception_speed.py --rounds 4 --steps 200; done
   done
   for r in $BASE $NEW; do run $r bench/lockstep_trace.py --mode reward --steps 300; done
