@@ -262,14 +262,17 @@ def phases(mode: str, client: list, sim: dict, perception: dict) -> dict:
                 parts["sim_node: render and publish both images"] = sim_end - first["publish_images>"]
             end = sim_end
             if mode == "reward":
-                parts["perception_node: last image in, until the encode"] = first["p:encode>"] - sim_end
+                # the last image's callback before the encode: its delivery, then its reading and its camera's part
+                last_in = max(t for t, tag in events[lo:hi] if tag == "p:on_image>" and t <= first["p:encode>"])
+                parts["perception_node: the last image delivered"] = last_in - sim_end
+                parts["perception_node: read it, its camera's part"] = first["p:encode>"] - last_in
                 parts["perception_node: encode"] = last["p:encode<"] - first["p:encode>"]
                 # the reward goes out first; the latent follows while the reward travels to the client
                 parts["perception_node: publish the reward"] = last["p:reward<"] - last["p:encode<"]
                 end = last["p:reward<"]
             parts["delivery to the client"] = arrived[i] - end
             parts["client, until its next command"] = sends[i + 1] - arrived[i]
-        except KeyError:
+        except (KeyError, ValueError):  # (ValueError: no image callback before the encode)
             continue  # a step whose marks fell outside its window (a reset, a late mark): not counted
         for k, v in parts.items():
             rows.setdefault(k, []).append(v / 1e6)
