@@ -2,7 +2,7 @@
 # Session 18: perception_node's encoder on 1 or 2 onnxruntime threads (-p torch_threads), alternating 1 2 1 2,
 # on a snapshot of REV, the machine otherwise idle. usage: docs/results/session18/threads18.sh REV LOG
 set -u
-REV=$1; LOG=$2; W=/work/t18
+REV=$1; LOG=$(realpath -m $2); W=/work/t18
 git -C /work/main worktree add --detach $W $REV >/dev/null 2>&1 || exit 1
 cd $W
 {
