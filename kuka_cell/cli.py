@@ -38,6 +38,8 @@ COMMANDS = {
     "eval-vae": ("perception_vae.evaluate", "", "held-out error, latent-structure metrics and Figures 4.4/4.5 of VAEs"),
     "train-agent": ("rl_agent.train", "", "train a PPO/DDPG policy on the cell's features or VAE latents (in-process)"),
     "evaluate": ("rl_agent.evaluate", "", "evaluate a policy over many episodes; the thesis's table rows beside ours"),
+    "select-policy": ("rl_agent.selection", "", "the best checkpoint of a run by a deterministic evaluation on its "
+                      "training cell, kept as RUN/best"),
     "reproduce": ("rl_agent.reproduce", "", "train and evaluate what a thesis table needs (3.2, 3.4, 3.5, 4.2; "
                   "--budget small|full)"),
 }

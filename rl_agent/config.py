@@ -119,6 +119,10 @@ class TrainConfig:
     """Save a checkpoint (model + normalisation) every this many environment steps."""
     eval_episodes: int = 100
     """Episodes of the evaluation written into the model card at the end (0: none)."""
+    select_episodes: int = 0
+    """Score each checkpoint by this many deterministic episodes on the training cell as it is saved, and keep
+    the best as ``RUN/best`` (``rl_agent.selection``; ``kuka-cell select-policy RUN`` does it afterwards). 0: none.
+    Feature policies only."""
     all_max_blocks: int = 19
     """``all`` only: blocks in the padded observation (19 = a row of two 9-block towers + goal block)."""
     busy_wait_us: int = 0
@@ -262,8 +266,10 @@ def validate(c: TrainConfig) -> None:
     for name in ("max_steps", "total_steps", "n_steps", "batch_size", "n_epochs", "checkpoint_every"):
         if getattr(c, name) < 1:
             raise ValueError(f"{name} must be >= 1, got {getattr(c, name)}")
-    if c.n_envs < 0 or c.eval_episodes < 0:
-        raise ValueError("n_envs and eval_episodes must be >= 0")
+    if c.n_envs < 0 or c.eval_episodes < 0 or c.select_episodes < 0:
+        raise ValueError("n_envs, eval_episodes and select_episodes must be >= 0")
+    if c.select_episodes and c.obs == "latent":
+        raise ValueError("select_episodes scores feature policies; a latent policy's evaluation needs its VAE")
     if not (0 < c.learning_rate < 1 and 0 < c.gamma <= 1):
         raise ValueError("learning_rate must be in (0, 1) and gamma in (0, 1]")
     if c.her and not (c.goal_conditioned and c.algo in ("sac", "ddpg")):

@@ -147,7 +147,24 @@ def _make_callbacks(c: TrainConfig, run: Path, n_envs: int):
     freq = max(1, c.checkpoint_every // n_envs)
     ckpt = CheckpointCallback(save_freq=freq, save_path=str(run / "checkpoints"), name_prefix="ckpt",
                               save_vecnormalize=True)
+    class SelectCheckpoint(BaseCallback):
+        """After each checkpoint: score it (rl_agent.selection, deterministic episodes on the training cell) and
+        log the score; RUN/best is written at the end of training, when the run has its card."""
+
+        def _on_step(self) -> bool:
+            if self.n_calls % freq == 0 and (run / "checkpoints" / f"ckpt_{self.num_timesteps}_steps.zip").exists():
+                from .selection import select
+
+                sel = select(run, c.select_episodes, write_best=False, log=lambda m: None)
+                new = next(e for e in sel["entries"] if e["env_steps"] == self.num_timesteps)
+                self.logger.record("select/success_rate", new["success_rate"])
+                self.logger.record("select/trace", new["trace"])
+                self.logger.record("select/best_success_rate", sel["best"]["success_rate"])
+            return True
+
     callbacks = [ckpt, EpisodeMetrics()] + ([LamSchedule()] if c.lam_scheduled else [])
+    if c.select_episodes:  # after ckpt in the list: the checkpoint of this step is saved first
+        callbacks.append(SelectCheckpoint())
     if c.algo != "ppo":  # the filled part of the replay buffer, beside each checkpoint (rl_agent.replay)
         from . import replay
 
@@ -541,6 +558,12 @@ def main(args=None, prog="kuka-cell train-agent") -> int:
         from .evaluate import evaluate_into_card
 
         evaluate_into_card(run, c.eval_episodes)
+    if c.select_episodes and not card["interrupted"]:  # the final model too, then RUN/best
+        from .selection import select
+
+        b = select(run, c.select_episodes)["best"]
+        print(f"train-agent: best of {run.name}: {b['checkpoint']} ({b['env_steps']} env steps), success "
+              f"{b['success_rate']:.3f} on the training cell; saved {run / 'best'}", flush=True)
     print(f"train-agent: {'interrupted at' if card['interrupted'] else 'done,'} {card['env_steps']} env steps in "
           f"{card['train_seconds']} s; saved {run / 'model.zip'}", flush=True)
     return 0
