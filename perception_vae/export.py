@@ -18,6 +18,9 @@ def main(args=None, prog="kuka-cell export-vae") -> int:
     if o.out.exists():
         print(f"error: {o.out} exists; not overwriting", file=sys.stderr)
         return 2
+    if o.metrics is not None and (problem := metrics_problem(o.metrics, o.checkpoint)):
+        print(f"error: {problem}", file=sys.stderr)  # before anything is written: a card without its metrics
+        return 2
     from kuka_cell.outputs import output_file_problem
 
     try:
@@ -31,6 +34,26 @@ def main(args=None, prog="kuka-cell export-vae") -> int:
     write_card(o.checkpoint, o.out, info, o.metrics)
     print(f"export-vae: {o.out} ({info['bytes'] / 1e6:.1f} MB), model_id {info['model_id']}; card beside it")
     return 0
+
+
+def metrics_rows(metrics: Path, src: Path) -> list[dict]:
+    """The rows of an eval-vae metrics.json for the checkpoint ``src``."""
+    import json
+
+    return [r for r in json.loads(metrics.read_text()) if Path(r["checkpoint"]).resolve() == Path(src).resolve()]
+
+
+def metrics_problem(metrics: Path, src: Path) -> str | None:
+    """Why ``--metrics`` cannot give the card its eval-vae row (a missing or foreign file, no row for ``src``)."""
+    try:
+        rows = metrics_rows(metrics, src)
+    except OSError as exc:
+        return f"cannot read --metrics {metrics}: {exc.strerror or exc}"
+    except (ValueError, TypeError, KeyError) as exc:
+        return f"--metrics {metrics} is not an eval-vae metrics.json ({type(exc).__name__}: {exc})"
+    if not rows:
+        return f"--metrics {metrics} has no row for {src} (eval-vae it first, with this checkpoint path)"
+    return None
 
 
 def write_card(src: Path, out: Path, info: dict, metrics: Path | None) -> None:
@@ -49,10 +72,8 @@ def write_card(src: Path, out: Path, info: dict, metrics: Path | None) -> None:
                 f"kuka-cell collect {d} --world {i['world']} --episodes {i['episodes']} --steps {i['steps']} "
                 f"--policy {i['policy']} --seed {i['seed']}"
                 + (f" --grasp-point {i['grasp_point']}" if i.get("grasp_point") else "") + f" ({i['triples']} triples)")
-    if metrics is not None and metrics.exists():
-        rows = [r for r in json.loads(metrics.read_text()) if Path(r["checkpoint"]).resolve() == src.resolve()]
-        if rows:
-            card["eval_vae"] = rows[0]
+    if metrics is not None:
+        card["eval_vae"] = metrics_rows(metrics, src)[0]
     (out.parent / "card.json").write_text(json.dumps(card, indent=2) + "\n")
     lines = [f"# VAE card: {out.parent.name}", "",
              f"- command: `{card.get('command', '?')}`; exported with `kuka-cell export-vae {src} {out}`",

@@ -251,6 +251,31 @@ def test_export_drops_the_optimiser_and_keeps_the_model_id(tmp_path):
     assert export([str(tmp_path / "full.pt"), str(tmp_path / "small.pt")]) == 2  # never overwrites
 
 
+def test_export_refuses_metrics_it_cannot_put_in_the_card(tmp_path, capsys):
+    """--metrics that is missing, not eval-vae's, or without this checkpoint's row: an error and no export (a
+    card silently without its metrics would read as a model never evaluated)."""
+    import json
+
+    from perception_vae.export import main as export
+
+    torch.manual_seed(0)
+    config = VAEConfig(kind="action", **TINY)
+    save_checkpoint(tmp_path / "m.pt", StateVAE(config), ActionVAE(config))
+    (tmp_path / "junk.json").write_text("{not json")
+    (tmp_path / "other.json").write_text(json.dumps([{"checkpoint": str(tmp_path / "x.pt"), "spearman": 0.5}]))
+    for metrics, says in (("none.json", "cannot read --metrics"), ("junk.json", "is not an eval-vae metrics.json"),
+                          ("other.json", "has no row for")):
+        out = tmp_path / f"out-{metrics}" / "model.pt"
+        assert export([str(tmp_path / "m.pt"), str(out), "--metrics", str(tmp_path / metrics)]) == 2
+        assert says in capsys.readouterr().err and not out.parent.exists()
+    row = {"checkpoint": str(tmp_path / "m.pt"), "observations": 4, "triplet_order": 0.6, "triangle_violation_rate": 0.7,
+           "spearman": 0.2, "action_alignment": 0.4}
+    (tmp_path / "metrics.json").write_text(json.dumps([row]))
+    assert export([str(tmp_path / "m.pt"), str(tmp_path / "ok" / "model.pt"), "--metrics",
+                   str(tmp_path / "metrics.json")]) == 0
+    assert json.loads((tmp_path / "ok" / "card.json").read_text())["eval_vae"] == row
+
+
 def _triples_file(path, n, episode0=0, size=8):
     rng = np.random.default_rng(n + episode0)
     obs = rng.integers(0, 256, (n, size, size, 6), dtype=np.uint8)

@@ -21,7 +21,7 @@ step() {  # step NAME CMD...: run, print the exit code, seconds and the output's
     step collect-$w $K collect $R/data-$w --world $w --episodes 16 --steps 10 --seed 0 --no-progress
     step train-$w-action $K train-vae $R/data-$w --out $R/$w-action --kind action --steps 30 --action-steps 20 --seed 0 --no-progress
     step train-$w-vanilla $K train-vae $R/data-$w --out $R/$w-vanilla --kind vanilla --steps 30 --seed 0 --no-progress
-    TAILN=12 step eval-$w $K eval-vae $R/$w-vanilla/model.pt $R/$w-action/model.pt --out $R/eval-$w --episodes 4 --steps 10 --seed 12345 --world $w
+    TAILN=12 step eval-$w $K eval-vae $R/$w-vanilla/model.pt $R/$w-action/model.pt --out $R/eval-$w --episodes 4 --steps 10 --seed 12345
     echo "    files: $(cd $R/eval-$w && ls | tr '\n' ' ')"
     step export-$w $K export-vae $R/$w-action/model.pt $R/$w-action-export/model.pt --metrics $R/eval-$w/metrics.json
   done
