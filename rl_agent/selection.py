@@ -10,6 +10,7 @@ trace, then by the earlier checkpoint, and keeps the best as a policy directory:
     RUN/best/model.zip          a copy of the chosen checkpoint
     RUN/best/normalization.npz  its observation statistics
     RUN/best/card.json, card.md the run's card, ``selected`` saying from which checkpoint, how chosen
+    RUN/best/config.json        the run's settings
     RUN/selection.json          every checkpoint's score (a later call scores new checkpoints only)
 
 so ``kuka-cell evaluate RUN/best`` and ``kuka-cell agent -p policy:=RUN/best`` use it as any run.
@@ -122,6 +123,8 @@ def _write_best(run: Path, best: dict, sel: dict) -> None:
     shutil.copyfile(src, tmp / "model.zip")
     if policy.norm is not None:
         np.savez(tmp / "normalization.npz", **policy.norm)
+    if (run / "config.json").exists():  # the run's settings, as in any run directory
+        shutil.copyfile(run / "config.json", tmp / "config.json")
     card = json.loads((run / "card.json").read_text())
     card.pop("evaluation", None)  # the final model's rows; this is another policy
     card["env_steps"] = best["env_steps"]
