@@ -176,9 +176,9 @@ def _graph_modules(model) -> dict:
     return graphs
 
 
-def _onnx_graphs(model, model_id: str) -> dict[str, bytes]:
+def _onnx_graphs(model, model_id: str, use_cache: bool = True) -> dict[str, bytes]:
     """The encoder mean of ``model`` as ONNX graphs by name (:func:`onnx_graph_names`), from the cache when this
-    checkpoint was exported before by this torch version."""
+    checkpoint was exported before by this torch version (``use_cache=False``: export again and replace it)."""
     import io
 
     import torch
@@ -189,7 +189,7 @@ def _onnx_graphs(model, model_id: str) -> dict[str, bytes]:
     folder = cache_root() / "onnx"
     paths = {n: folder / f"encoder-{model_id}-{c.image_size}x{c.in_channels}-{n}-torch{torch.__version__}.onnx"
              for n in onnx_graph_names(c)}
-    if all(p.exists() for p in paths.values()):
+    if use_cache and all(p.exists() for p in paths.values()):
         try:
             return {n: p.read_bytes() for n, p in paths.items()}
         except OSError:
@@ -254,8 +254,18 @@ class Encoder:
             # default), since in lockstep the sim_node needs the core right after each encode
             options.add_session_config_entry("session.intra_op.allow_spinning", "0")
             options.add_session_config_entry("session.inter_op.allow_spinning", "0")
-            self._sessions = {n: ort.InferenceSession(g, options, providers=["CPUExecutionProvider"])
-                              for n, g in _onnx_graphs(self.model, self.model_id).items()}
+            def sessions(graphs: dict) -> dict:
+                return {n: ort.InferenceSession(g, options, providers=["CPUExecutionProvider"])
+                        for n, g in graphs.items()}
+
+            try:
+                self._sessions = sessions(_onnx_graphs(self.model, self.model_id))
+            except Exception as exc:  # noqa: BLE001 (onnxruntime raises its own kinds for a damaged graph)
+                # a damaged cached export (a truncated or foreign file) must not stop the encoder: export it
+                # again from the checkpoint and replace the cache; a second failure is reported as it is
+                warnings.warn(f"the cached ONNX export of {self.model_id} did not load ({type(exc).__name__}: "
+                              f"{str(exc)[:200]}); exporting it again", RuntimeWarning, stacklevel=2)
+                self._sessions = sessions(_onnx_graphs(self.model, self.model_id, use_cache=False))
         self.split = "rest" in self._sessions  # the first layer runs per camera (see the module docstring)
 
     def check(self, obs: np.ndarray) -> str | None:

@@ -72,6 +72,23 @@ def test_onnxruntime_engine_gives_the_torch_latents_and_caches_its_export(tiny_v
         ort.encode(obs[0, :16])
 
 
+def test_a_damaged_cached_export_is_exported_again_not_fatal(tiny_vae, tmp_path, monkeypatch):
+    """A truncated (or foreign) file in the ONNX cache: the encoder warns, exports the checkpoint again, replaces the
+    file and gives the latents it gave before."""
+    from perception_vae.perception import Encoder
+
+    monkeypatch.setenv("KUKA_CELL_CACHE", str(tmp_path / "cache"))
+    obs = np.random.default_rng(2).integers(0, 256, (2, 32, 32, 6), dtype=np.uint8)
+    before = Encoder(tiny_vae).encode_batch(obs)
+    rest = next((tmp_path / "cache" / "onnx").glob("encoder-*-rest-*.onnx"))
+    good = rest.read_bytes()
+    rest.write_bytes(good[: len(good) // 3])
+    with pytest.warns(RuntimeWarning, match="did not load .* exporting it again"):
+        again = Encoder(tiny_vae)
+    np.testing.assert_array_equal(again.encode_batch(obs), before)
+    assert rest.read_bytes() == good  # the cache holds a whole export again
+
+
 def test_the_parts_of_each_camera_give_the_observations_latent_bitwise(tiny_vae, tmp_path, monkeypatch):
     """perception_node encodes by camera parts (each made when its image arrives); in-process code encodes stacked
     observations. Both must give the same latent to the bit (graph and in-process runs stay identical), on both
