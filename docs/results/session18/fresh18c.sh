@@ -9,6 +9,6 @@ rm -rf $D; git clone -q /work/main $D && cd $D && git checkout -q $REV
   t=$(date +%s); scripts/test.sh > /tmp/fresh18c_test.log 2>&1; rc=$?
   echo "scripts/test.sh exit $rc in $(( $(date +%s) - t )) s: $(grep -E 'passed|failed' /tmp/fresh18c_test.log | tail -1)"
   t=$(date +%s); scripts/demo.sh > /tmp/fresh18c_demo.log 2>&1; rc=$?
-  echo "scripts/demo.sh exit $rc in $(( $(date +%s) - t )) s: $(grep -E '^demo:' /tmp/fresh18c_demo.log | head -1)"
+  echo "scripts/demo.sh exit $rc in $(( $(date +%s) - t )) s: $(grep -E '^demo:' /tmp/fresh18c_demo.log | tail -2 | head -1)"
   echo "=== end $(date +%H:%M:%S)"
 } > $LOG 2>&1
