@@ -105,13 +105,13 @@ def onnx_graph_names(config) -> tuple[str, ...]:
 
 
 def _graph_modules(model) -> dict:
-    """The torch modules that are exported, by graph name (see :func:`onnx_graph_names`), with example inputs."""
+    """The torch modules that are exported, by graph name (see :func:`onnx_graph_names`): (module, its example
+    inputs, its number of outputs)."""
     import torch
     from torch.nn import functional as F
 
     c = model.config
-    names = onnx_graph_names(c)
-    if names == ("full",):
+    if onnx_graph_names(c) == ("full",):
         class Full(torch.nn.Module):
             def __init__(self, m):
                 super().__init__()
@@ -120,7 +120,8 @@ def _graph_modules(model) -> dict:
             def forward(self, obs):
                 return self.m.encode_mean(obs)
 
-        return {"full": (Full(model), torch.zeros((1, c.image_size, c.image_size, c.in_channels), dtype=torch.uint8))}
+        return {"full": (Full(model), (torch.zeros((1, c.image_size, c.image_size, c.in_channels), dtype=torch.uint8),),
+                         1)}
     first = model.encoder[0]
 
     class Part(torch.nn.Module):
@@ -168,11 +169,11 @@ def _graph_modules(model) -> dict:
 
     img = torch.zeros((1, c.image_size, c.image_size, CAMERA_CHANNELS), dtype=torch.uint8)
     share = torch.zeros((1, first.out_channels, c.image_size // 2, c.image_size // 2))
-    cams = len(names) - 2
-    graphs = {f"part{i}": (Part(i), img) for i in range(cams)}
-    graphs["parts"] = (Parts([graphs[f"part{i}"][0] for i in range(cams)]),
-                       torch.zeros((1, c.image_size, c.image_size, c.in_channels), dtype=torch.uint8))
-    graphs["rest"] = (Rest(model), (share,) * cams)
+    parts = [Part(i) for i in range(c.in_channels // CAMERA_CHANNELS)]
+    graphs = {f"part{i}": (part, (img,), 1) for i, part in enumerate(parts)}
+    graphs["parts"] = (Parts(parts), (torch.zeros((1, c.image_size, c.image_size, c.in_channels), dtype=torch.uint8),),
+                       len(parts))
+    graphs["rest"] = (Rest(model), (share,) * len(parts), 1)
     return graphs
 
 
@@ -194,11 +195,9 @@ def _onnx_graphs(model, model_id: str, use_cache: bool = True) -> dict[str, byte
             return {n: p.read_bytes() for n, p in paths.items()}
         except OSError:
             pass  # pruned by another process meanwhile: export again
-    graphs, names = {}, onnx_graph_names(c)
-    for name, (module, example) in _graph_modules(model).items():
-        example = example if isinstance(example, tuple) else (example,)
-        inputs = [f"x{i}" for i in range(len(example))]
-        outputs = [f"y{i}" for i in range(len(names) - 2)] if name == "parts" else ["y0"]
+    graphs = {}
+    for name, (module, example, n_out) in _graph_modules(model).items():
+        inputs, outputs = [f"x{i}" for i in range(len(example))], [f"y{i}" for i in range(n_out)]
         buf = io.BytesIO()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the TorchScript exporter's notice that a newer one exists
@@ -306,7 +305,7 @@ class Encoder:
         if len(parts) != self.cameras:
             raise ValueError(f"{len(parts)} parts for a model of {self.cameras} cameras")
         if not self.split:
-            return self.encode_batch(stack_channels(parts)[None])[0]
+            return self.encode(stack_channels(parts))
         return self._rest(parts)[0]
 
     def _rest(self, parts) -> np.ndarray:
@@ -330,10 +329,10 @@ class Encoder:
         if self._sessions:
             if not len(obs):
                 return np.zeros((0, self.config.latent_dim), dtype=np.float32)
+            feed = {"x0": np.ascontiguousarray(obs, dtype=np.uint8)}
             if self.split:
-                return self._rest(self._sessions["parts"].run(None, {"x0": np.ascontiguousarray(obs, dtype=np.uint8)}))
-            full = self._sessions["full"].run(None, {"x0": np.ascontiguousarray(obs, dtype=np.uint8)})[0]
-            return full.astype(np.float32, copy=False)
+                return self._rest(self._sessions["parts"].run(None, feed))
+            return self._sessions["full"].run(None, feed)[0].astype(np.float32, copy=False)
         torch = self._torch
         with torch.inference_mode():
             mu = self.model.encode_mean(torch.from_numpy(np.ascontiguousarray(obs)).to(self.device))

@@ -156,9 +156,11 @@ class PerceptionNode(Node):
         stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
         head = (stamp[0], stamp[1], msg.header.frame_id)  # what the latent and the reward carry of the images
         pairing = self.goal_pairing if goal else self.pairing
-        why = self.encoder.check_image(img)
-        # a misfit still pairs, so that its observation counts once as a mismatch (not its partner as unpaired)
-        part = _Misfit(why) if why else self.encoder.part(self.cameras.index(cam), img)
+        try:
+            part = self.encoder.part(self.cameras.index(cam), img)
+        except ValueError as exc:  # the image does not fit the model (Encoder.check_image says why)
+            # a misfit still pairs, so that its observation counts once as a mismatch (not its partner as unpaired)
+            part = _Misfit(str(exc))
         before = pairing.dropped["unpaired"] + pairing.dropped["stale"]
         parts = pairing.add(cam, stamp, part)
         if pairing.dropped["unpaired"] + pairing.dropped["stale"] > before:  # a duplicate (a re-send) is no problem
