@@ -4,24 +4,23 @@ from setuptools import find_packages, setup
 
 PACKAGE = "kuka_cell"
 NODES = {
-    "sim_node": "kuka_sim.sim_node:main",
-    "perception_node": "perception_vae.perception_node:main",
-    "agent_node": "rl_agent.agent_node:main",
-    "bag_record": "kuka_cell.bag.record:main",
-    "bag_play": "kuka_cell.bag.play:main",
+    "sim_node": "kuka_cell.sim.sim_node:main",
+    "perception_node": "kuka_cell.perception.perception_node:main",
+    "agent_node": "kuka_cell.agent.agent_node:main",
+    "bag_record": "kuka_cell.apps.bag.record:main",
+    "bag_play": "kuka_cell.apps.bag.play:main",
 }
 
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=find_packages(include=["kuka_cell", "kuka_cell.*", "kuka_sim", "kuka_sim.*", "perception_vae",
-                                    "perception_vae.*", "rl_agent", "rl_agent.*"]),
+    packages=find_packages(include=["kuka_cell", "kuka_cell.*"]),
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/launch", ["launch/visual_loop.launch.py"]),
     ],
-    package_data={"rl_agent": ["models/*/*"], "perception_vae": ["models/*/*"]},  # bundled policies / VAEs + cards
+    package_data={"kuka_cell.agent": ["models/*/*"], "kuka_cell.perception": ["models/*/*"]},  # bundled policies / VAEs + cards
     install_requires=["setuptools"],
     zip_safe=False,
     maintainer="kuka_cell developers",
@@ -30,6 +29,6 @@ setup(
     license="Apache-2.0",
     tests_require=["pytest"],
     entry_points={
-        "console_scripts": ["kuka-cell = kuka_cell.cli:main"] + [f"{name} = {target}" for name, target in NODES.items()],
+        "console_scripts": ["kuka-cell = kuka_cell.apps.cli:main"] + [f"{name} = {target}" for name, target in NODES.items()],
     },
 )

@@ -13,14 +13,12 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
 from pathlib import Path
 
+from kuka_cell.perception.bundled import BUNDLED_VAE
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-
 def median_ms(f, repeats: int) -> float:
     f()  # warm-up
     times = []
@@ -33,7 +31,7 @@ def median_ms(f, repeats: int) -> float:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--checkpoint", default=str(ROOT / "perception_vae" / "models" / "kuka-action" / "model.pt"))
+    p.add_argument("--checkpoint", default=str(BUNDLED_VAE["kuka"]))
     p.add_argument("--engine", default="auto")
     p.add_argument("--batches", type=int, nargs="+", default=[1, 4, 16])
     p.add_argument("--repeats", type=int, default=200)
@@ -41,7 +39,7 @@ def main() -> int:
     import numpy as np
     import torch
 
-    from perception_vae.perception import Encoder
+    from kuka_cell.perception.core import Encoder
 
     torch.set_num_threads(1)
     enc = Encoder(o.checkpoint, engine=o.engine)

@@ -7,7 +7,7 @@ for ``--mode reward``, ``perception_node``) run as separate processes under a tr
 (``--child``). The wrapper records ``time.monotonic_ns()`` (one clock for every process of the
 machine) on entry to and exit from the node methods of the hot path, and the duration of every
 ``publish``. A client in this process drives the cell in lockstep. It takes raw messages from one
-wait set, as ``rl_agent.graph_env`` does, and records when it sends each command and when the last
+wait set, as ``kuka_cell.agent.graph_env`` does, and records when it sends each command and when the last
 awaited message of the step arrives.
 
 Modes: ``features`` (no cameras; the client waits for ``features`` and ``cell_state``, as graph
@@ -33,20 +33,21 @@ from pathlib import Path
 
 import numpy as np
 
+from kuka_cell.perception.bundled import BUNDLED_VAE
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 CELL = {"world": "kuka", "auto_reset": "true", "max_steps": 100000, "seed": 1}
 # --task: reach in free space (the default), or the cell of bench/agent_speed.py's PPO runs (pick 3 on a tower of 3;
 # with these small shifts and seed 1 its episode did not end within 400 steps; if one ends, the client says so)
 TASKS = {"reach": {"task": "reach", "layout": "free"}, "pick": {"task": "pick", "layout": "tower", "tower_height": 3}}
 # the traced methods: a rename in the nodes makes the child fail loudly (AttributeError), never trace nothing
-TRACED = {"sim": [("kuka_sim.sim_node", "SimNode", "_command", "command"),
-                  ("kuka_sim.sim_node", "SimNode", "_publish_step", "publish_step"),
-                  ("kuka_sim.sim_node", "SimNode", "_publish_images", "publish_images")],
-          "perception": [("perception_vae.perception_node", "PerceptionNode", "_on_image", "on_image"),
-                         ("perception_vae.perception", "Encoder", "combine", "encode"),
-                         ("perception_vae.perception_node", "PerceptionNode", "_emit", "emit"),
-                         ("perception_vae.perception_node", "PerceptionNode", "_publish_reward", "reward")]}
+TRACED = {"sim": [("kuka_cell.sim.sim_node", "SimNode", "_command", "command"),
+                  ("kuka_cell.sim.sim_node", "SimNode", "_publish_step", "publish_step"),
+                  ("kuka_cell.sim.sim_node", "SimNode", "_publish_images", "publish_images")],
+          "perception": [("kuka_cell.perception.perception_node", "PerceptionNode", "_on_image", "on_image"),
+                         ("kuka_cell.perception.core", "Encoder", "combine", "encode"),
+                         ("kuka_cell.perception.perception_node", "PerceptionNode", "_emit", "emit"),
+                         ("kuka_cell.perception.perception_node", "PerceptionNode", "_publish_reward", "reward")]}
 
 
 def actions(n: int) -> np.ndarray:
@@ -87,13 +88,13 @@ def child(which: str, trace: str, ros_args: list[str]) -> int:
             publishes[self.topic_name.split("/", 2)[-1]].append(time.perf_counter_ns() - t)  # (namespace dropped)
     rclpy.publisher.Publisher.publish = timed_publish
     atexit.register(lambda: Path(trace).write_text(json.dumps({"marks": marks, "publishes": publishes})))
-    module = importlib.import_module("kuka_sim.sim_node" if which == "sim" else "perception_vae.perception_node")
+    module = importlib.import_module("kuka_cell.sim.sim_node" if which == "sim" else "kuka_cell.perception.perception_node")
     return module.main(ros_args)
 
 
 def start(which: str, ns: str, params: dict, trace: Path, cpu: int | None = None) -> subprocess.Popen:
-    from kuka_cell.graph import param_args
-    from rl_agent.placement import on_cpu
+    from kuka_cell.agent.placement import on_cpu
+    from kuka_cell.apps.graph import param_args
 
     args = [sys.executable, __file__, "--child", which, "--trace", str(trace), "--", "--ros-args",
             "-r", f"__ns:={ns}"] + param_args(params)
@@ -123,9 +124,9 @@ def drive(mode: str, steps: int, busy_wait_us: int, tmp: Path, pin: str = "none"
     from rclpy.node import Node
     from sensor_msgs.msg import Image
 
-    from kuka_cell import cdr, contract
-    from kuka_cell.fast_spin import SubscriptionWaiter
-    from rl_agent.graph_env import stop_cells
+    from kuka_cell.agent.graph_env import stop_cells
+    from kuka_cell.base import cdr, contract
+    from kuka_cell.base.fast_spin import SubscriptionWaiter
 
     ns = f"/trace{int(time.time() * 1000) % 10**6}"
     sim = dict(CELL, **TASKS[task], observation_space="sens" if mode == "features" else "images",
@@ -203,9 +204,10 @@ def drive(mode: str, steps: int, busy_wait_us: int, tmp: Path, pin: str = "none"
 
 def in_process(mode: str, steps: int, checkpoint: str, task: str = "reach") -> dict:
     """Median ms of each part of the same steps in this process."""
-    from kuka_cell import contract
-    from kuka_cell.images import stack_channels
-    from kuka_sim import CellConfig, make_cell
+    from kuka_cell.base import contract
+    from kuka_cell.base.images import stack_channels
+    from kuka_cell.sim.config import CellConfig
+    from kuka_cell.sim.worlds import make_cell
 
     cell = make_cell(CellConfig(**TASKS[task], max_steps=10**6))
     cell.reset(seed=1)
@@ -213,7 +215,7 @@ def in_process(mode: str, steps: int, checkpoint: str, task: str = "reach") -> d
     if mode == "reward":
         import torch
 
-        from perception_vae.perception import Encoder
+        from kuka_cell.perception.core import Encoder
 
         torch.set_num_threads(1)
         encoder = Encoder(checkpoint)
@@ -292,7 +294,7 @@ def main() -> int:
     p.add_argument("--pin", choices=("none", "same", "separate"), default="none",
                    help="CPU placement: the OS's (none), all on one CPU (same), or sim_node on one and the client "
                         "and perception_node on the other (separate)")
-    p.add_argument("--checkpoint", default=str(ROOT / "perception_vae" / "models" / "kuka-action" / "model.pt"),
+    p.add_argument("--checkpoint", default=str(BUNDLED_VAE["kuka"]),
                    help="the VAE of the in-process encode (perception_node uses its bundled one: the same file)")
     p.add_argument("--child", choices=("sim", "perception"), help=argparse.SUPPRESS)
     p.add_argument("--trace", help=argparse.SUPPRESS)

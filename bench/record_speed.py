@@ -38,7 +38,7 @@ def publisher(n: int, subscribers: int) -> None:
     from rclpy.node import Node
     from sensor_msgs.msg import Image
 
-    from kuka_cell import convert
+    from kuka_cell.base import convert
 
     rclpy.init()
     node = Node("bench_camera_pub")

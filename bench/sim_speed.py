@@ -30,7 +30,8 @@ def actions(n):
 def in_process(n, cameras, mesh="lowpoly", backdrop=True):
     """Steps/s of a cell of this process; ``backdrop`` False rasterises the table on every frame (with ``mesh``
     "full": the render path before this project made it faster, the baseline of issue 8's render target)."""
-    from kuka_sim import CellConfig, make_cell
+    from kuka_cell.sim.config import CellConfig
+    from kuka_cell.sim.worlds import make_cell
 
     cell = make_cell(CellConfig(task="pick", max_steps=10**6, render_mesh=mesh))
     cell.static_backdrop = backdrop  # read when the cell loads its table, at its first reset
@@ -54,8 +55,8 @@ def client(n, images="decoded", sim_pid=0, busy_wait_us=0, paired_block=0, mesh=
     the same minutes of the machine; prints the graph rate, the in-process rate and the median per-block ratio.
 
     ``images``: ``decoded`` (message objects, rclpy's executor), ``raw`` (raw bytes, the executor),
-    ``fast`` (raw bytes taken from one wait set, kuka_cell.fast_spin.SubscriptionWaiter, as
-    rl_agent.graph_env waits; ``busy_wait_us`` polls before sleeping) or ``none`` (cell_state only)."""
+    ``fast`` (raw bytes taken from one wait set, kuka_cell.base.fast_spin.SubscriptionWaiter, as
+    kuka_cell.agent.graph_env waits; ``busy_wait_us`` polls before sleeping) or ``none`` (cell_state only)."""
     import rclpy
     from kuka_cell_msgs.msg import CellState, GripperShift
     from kuka_cell_msgs.srv import ResetCell
@@ -64,8 +65,8 @@ def client(n, images="decoded", sim_pid=0, busy_wait_us=0, paired_block=0, mesh=
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import Image
 
-    from kuka_cell import cdr
-    from kuka_cell.contract import RELIABLE
+    from kuka_cell.base import cdr
+    from kuka_cell.base.contract import RELIABLE
 
     rclpy.init()
     node = Node("bench_client")
@@ -119,7 +120,7 @@ def client(n, images="decoded", sim_pid=0, busy_wait_us=0, paired_block=0, mesh=
     acts = actions(n)
     t0 = None
     if images == "fast":
-        from kuka_cell.fast_spin import SubscriptionWaiter
+        from kuka_cell.base.fast_spin import SubscriptionWaiter
 
         waiter = SubscriptionWaiter(node.context, subs, busy_wait=busy_wait_us * 1e-6)
         wait = waiter.wait
@@ -151,7 +152,8 @@ def paired(graph_step, acts, block, mesh="lowpoly"):
     """Alternate blocks of lockstep steps (``graph_step``, this process on core 1) and in-process steps (a cell of
     this process, moved to core 0, sim_node's, while sim_node waits for its next command), first one then the
     other in turn. Returns "graph_rate inproc_rate median_block_ratio" (ratio: in-process time / graph time)."""
-    from kuka_sim import CellConfig, make_cell
+    from kuka_cell.sim.config import CellConfig
+    from kuka_cell.sim.worlds import make_cell
 
     cell = make_cell(CellConfig(task="pick", max_steps=10**6, render_mesh=mesh))
     cell.reset(seed=1)
@@ -202,7 +204,7 @@ def unpin():
 
 
 def through_node(n, images="decoded", busy_wait_us=0, client_busy_us=0, paired_block=0, mesh="lowpoly"):
-    sim = subprocess.Popen([sys.executable, "-m", "kuka_sim.sim_node", "--ros-args", "-p", "max_steps:=100000",
+    sim = subprocess.Popen([sys.executable, "-m", "kuka_cell.sim.sim_node", "--ros-args", "-p", "max_steps:=100000",
                             "-p", "seed:=1", "-p", "publish_images:=always", "-p", f"busy_wait_us:={busy_wait_us}",
                             "-p", f"render_mesh:={mesh}"],
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
@@ -293,7 +295,7 @@ def main():
           f"   (backdrop / rasterised table per round: {' '.join(f'{b / r:.2f}' for b, r in zip(baselines, rasterised))})")
     line("sim_node lockstep, client in another process", rows["decoded"])
     line("  same, client takes images raw (no decoding)", rows["raw"])
-    line("  same, raw, one wait set (as rl_agent.graph_env)", rows["fast"])
+    line("  same, raw, one wait set (as kuka_cell.agent.graph_env)", rows["fast"])
     line("  same, client waits for cell_state only", rows["none"])
     if rows["busy"]:
         line(f"  one wait set, both poll {opts.busy_wait_us} us before sleeping", rows["busy"])

@@ -1,4 +1,4 @@
-"""The cameras' channel stack: ``kuka_cell.images.stack_channels`` against ``np.concatenate(axis=2)``, the
+"""The cameras' channel stack: ``kuka_cell.base.images.stack_channels`` against ``np.concatenate(axis=2)``, the
 baseline, in one run (alternating rounds, medians), with the same bytes checked.
 
     .venv/bin/python bench/stack_speed.py [--size 128] [--cameras 2] [--calls 500] [--rounds 5]
@@ -7,13 +7,9 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def main() -> int:
@@ -23,7 +19,7 @@ def main() -> int:
     p.add_argument("--calls", type=int, default=500)
     p.add_argument("--rounds", type=int, default=5)
     o = p.parse_args()
-    from kuka_cell.images import stack_channels
+    from kuka_cell.base.images import stack_channels
 
     rng = np.random.default_rng(0)
     images = [rng.integers(0, 256, (o.size, o.size, 3), dtype=np.uint8) for _ in range(o.cameras)]

@@ -12,17 +12,13 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def collect(n: int, seed: int = 0):
     import numpy as np
 
-    from kuka_sim.envs import CellEnv
+    from kuka_cell.sim.envs import CellEnv
 
     rng = np.random.default_rng(seed)
     out = []
@@ -46,7 +42,7 @@ def run(channels, data, held, budget: float, batch: int = 32):
     import numpy as np
     import torch
 
-    from perception_vae.model import StateVAE, VAEConfig, parameter_count, vanilla_loss
+    from kuka_cell.perception.model import StateVAE, VAEConfig, parameter_count, vanilla_loss
 
     torch.manual_seed(0)
     model = StateVAE(VAEConfig(kind="vanilla", channels=tuple(channels)))

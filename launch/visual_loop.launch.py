@@ -1,6 +1,6 @@
 """ros2 launch kuka_cell visual_loop.launch.py [world:=kuka|reacher]: sim_node, perception_node and agent_node.
 
-The nodes and their parameters come from ``kuka_cell.graph.visual_loop`` (the same list
+The nodes and their parameters come from ``kuka_cell.apps.graph.visual_loop`` (the same list
 ``kuka-cell demo`` starts as processes on a pip install), with the bundled models.
 """
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
@@ -11,7 +11,7 @@ from launch import LaunchDescription
 
 
 def _nodes(context):
-    from kuka_cell.graph import visual_loop
+    from kuka_cell.apps.graph import visual_loop
 
     world = LaunchConfiguration("world").perform(context)
     return [Node(package=n.package, executable=n.executable, name=n.name, output="screen",

@@ -77,9 +77,9 @@ def call(executor, node, client, request, timeout: float = 10.0):
 
 @pytest.fixture(scope="session")
 def tiny_policy(tmp_path_factory):
-    """(run dir, card) of a tiny PPO policy on Pick/sens trained for 64 steps by rl_agent.train (seconds)."""
-    from rl_agent.config import TrainConfig
-    from rl_agent.train import train
+    """(run dir, card) of a tiny PPO policy on Pick/sens trained for 64 steps by kuka_cell.agent.train (seconds)."""
+    from kuka_cell.agent.config import TrainConfig
+    from kuka_cell.agent.train import train
 
     run = tmp_path_factory.mktemp("policy") / "tiny"
     config = TrainConfig(task="pick", tower_height=1, obs="sens", max_steps=8, n_envs=1, n_steps=32, batch_size=16,
@@ -97,7 +97,7 @@ def save_tiny_reacher_vae(path):
     """Write the tiny Reacher VAE checkpoint (seeded: the same weights every time) to ``path``; return it."""
     import torch
 
-    from perception_vae.model import ActionVAE, StateVAE, VAEConfig, save_checkpoint
+    from kuka_cell.perception.model import ActionVAE, StateVAE, VAEConfig, save_checkpoint
 
     torch.manual_seed(0)
     c = VAEConfig(kind="action", **TINY_REACHER_VAE)

@@ -1,4 +1,4 @@
-"""rl_agent: PPO training (real SB3, real PyBullet), checkpoints, resume, Ctrl-C, evaluation, the core's safety."""
+"""kuka_cell.agent: PPO training (real SB3, real PyBullet), checkpoints, resume, Ctrl-C, evaluation, the core's safety."""
 from __future__ import annotations
 
 import json
@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rl_agent.agent_core import AgentCore
-from rl_agent.config import TrainConfig
-from rl_agent.evaluate import rse, run_episodes, summarise_row
-from rl_agent.policy import Policy, PolicyError
+from kuka_cell.agent.config import TrainConfig
+from kuka_cell.agent.core import AgentCore
+from kuka_cell.agent.evaluate import rse, run_episodes, summarise_row
+from kuka_cell.agent.policy import Policy, PolicyError
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -57,8 +57,8 @@ def test_a_card_names_its_grasp_point_and_one_without_it_is_a_link_policy(tiny_r
     (TrainConfig.from_dict)."""
     import shutil
 
-    from kuka_cell.graph import visual_loop
-    from rl_agent.policy import trained_cell
+    from kuka_cell.agent.policy import trained_cell
+    from kuka_cell.apps.graph import visual_loop
 
     run, card = tiny_run
     assert card["env_kwargs"]["grasp_point"] == "fingers" and card["config"]["grasp_point"] == "fingers"
@@ -101,7 +101,7 @@ def test_policy_matches_sb3_with_vecnormalize(tiny_run):
 def test_resume_continues_from_the_newest_checkpoint(tiny_run, tmp_path):
     import shutil
 
-    from rl_agent.train import train
+    from kuka_cell.agent.train import train
 
     run, card = tiny_run
     copy = tmp_path / "resumed"
@@ -120,9 +120,9 @@ def test_the_training_commands_help_gives_each_default_once(capsys):
 
     import pytest
 
-    from perception_vae.collect import main as collect_main
-    from perception_vae.train import main as train_vae_main
-    from rl_agent.train import main
+    from kuka_cell.agent.train import main
+    from kuka_cell.perception.collect import main as collect_main
+    from kuka_cell.perception.train import main as train_vae_main
 
     for command in (main, train_vae_main, collect_main):
         with pytest.raises(SystemExit):
@@ -144,7 +144,7 @@ def test_resume_takes_a_total_steps_that_equals_the_default_and_refuses_other_se
     given only when its value differed from the default."""
     import shutil
 
-    from rl_agent.train import given_config_fields, main
+    from kuka_cell.agent.train import given_config_fields, main
 
     assert TrainConfig().total_steps == 200_000
     assert given_config_fields(["--resume", "r", "--total-steps", "200000", "--no-progress"]) == {"total_steps"}
@@ -156,7 +156,7 @@ def test_resume_takes_a_total_steps_that_equals_the_default_and_refuses_other_se
     assert main(["--resume", str(copy), "--total-steps", "96", "--seed", "5", "--no-progress"]) == 2
     assert "only --total-steps may change, got --seed" in capsys.readouterr().err
     assert json.loads((copy / "card.json").read_text())["env_steps"] == 64  # nothing was trained
-    import rl_agent.train as train_module
+    import kuka_cell.agent.train as train_module
 
     asked = {}
 
@@ -184,7 +184,7 @@ def _scalars(run: Path, tag: str) -> list[tuple[int, float]]:
 
 
 def test_linear_learning_rate_falls_to_zero_at_total_steps_also_when_resumed(tmp_path):
-    from rl_agent.train import train
+    from kuka_cell.agent.train import train
 
     c = TrainConfig(task="pick", obs="sens", max_steps=8, total_steps=128, n_envs=1, n_steps=32, batch_size=32,
                     n_epochs=1, eval_episodes=0, checkpoint_every=64, lr_schedule="linear", learning_rate=1e-3)
@@ -199,7 +199,7 @@ def test_linear_learning_rate_falls_to_zero_at_total_steps_also_when_resumed(tmp
     # resumed with a total of 128: the schedule runs over the new total, from the steps done (update at 96)
     assert lr[1:] == [(128, pytest.approx(1e-3 * (1 - 96 / 128), rel=1e-4))], lr
     with pytest.raises(ValueError, match="lr_schedule"):
-        from rl_agent.config import validate
+        from kuka_cell.agent.config import validate
 
         validate(c.replace(lr_schedule="cosine"))
     with pytest.raises(ValueError, match="rollout_loop"):
@@ -207,8 +207,8 @@ def test_linear_learning_rate_falls_to_zero_at_total_steps_also_when_resumed(tmp
 
 
 def test_a_lambda_schedule_holds_zero_then_rises_to_lam_in_the_environments(tmp_path):
-    from kuka_sim.envs import CellEnv
-    from rl_agent.train import train
+    from kuka_cell.agent.train import train
+    from kuka_cell.sim.envs import CellEnv
 
     c = TrainConfig(task="pick", obs="sens", max_steps=8, total_steps=96, n_envs=1, n_steps=16, batch_size=16,
                     n_epochs=1, eval_episodes=0, checkpoint_every=64, lam=0.5, lam_delay=32, lam_warmup=32)
@@ -241,7 +241,7 @@ def test_a_lambda_schedule_holds_zero_then_rises_to_lam_in_the_environments(tmp_
 def test_missing_policy_and_resume_give_clear_errors(tmp_path):
     with pytest.raises(PolicyError, match="no policy at"):
         Policy(tmp_path / "nothing")
-    from rl_agent.train import newest_checkpoint
+    from kuka_cell.agent.train import newest_checkpoint
 
     with pytest.raises(FileNotFoundError, match="nothing to resume"):
         newest_checkpoint(tmp_path)
@@ -254,7 +254,7 @@ def test_missing_policy_and_resume_give_clear_errors(tmp_path):
 def test_ctrl_c_saves_and_exits_zero(tmp_path):
     """SIGINT during learning (after the first checkpoint) saves model.zip and a card marked interrupted."""
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "kuka_cell.cli", "train-agent", "--task", "pick", "--tower-height", "1", "--max-steps",
+    cmd = [sys.executable, "-m", "kuka_cell.apps.cli", "train-agent", "--task", "pick", "--tower-height", "1", "--max-steps",
            "8", "--n-envs", "2", "--n-steps", "32", "--batch-size", "16", "--net", "16", "--checkpoint-every", "64",
            "--total-steps", "100000", "--eval-episodes", "0", "--no-progress", "--out", str(out)]
     proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -284,8 +284,8 @@ def test_closing_after_a_ctrl_c_between_two_workers_replies_does_not_hang():
 
     from stable_baselines3.common.vec_env import SubprocVecEnv, VecMonitor
 
-    from rl_agent.envs import env_factory
-    from rl_agent.train import close_vec_env
+    from kuka_cell.agent.envs import env_factory
+    from kuka_cell.agent.train import close_vec_env
 
     kw = {"world": "kuka", "task": "pick", "tower_height": 1, "observation_space": "sens", "max_steps": 8}
     venv = SubprocVecEnv([env_factory(kw) for _ in range(2)])
@@ -322,7 +322,7 @@ class Still:
 
 def test_evaluation_of_known_policies():
     """The scripted driver succeeds on Pick; a policy that never moves never does, and is truncated."""
-    from rl_agent import evaluate as ev
+    from kuka_cell.agent import evaluate as ev
 
     kw = {"world": "kuka", "task": "pick", "layout": "tower", "tower_height": 2, "observation_space": "none",
           "max_steps": 15}
@@ -343,7 +343,7 @@ def test_evaluation_of_known_policies():
 
 
 def test_thesis_rows_sit_beside_ours():
-    from rl_agent.evaluate import markdown_table
+    from kuka_cell.agent.evaluate import markdown_table
 
     row = summarise_row("pick 3 on 3", [{"success": True, "trace": 4, "displacement": 0.1, "displacement_success": 0.1},
                                         {"success": False, "trace": 49, "displacement": 0.3, "displacement_success": None}])
@@ -355,7 +355,7 @@ def test_thesis_rows_sit_beside_ours():
 def test_a_pick_test_on_another_tower_gap_says_so_in_its_row():
     """The thesis's rows mean its adjacent tower (4 mm): a test cell with another gap names it, and the thesis's
     row for the same test still sits beside it (for comparison, under its own name)."""
-    from rl_agent.evaluate import gap_suffix, markdown_table, test_cells
+    from kuka_cell.agent.evaluate import gap_suffix, markdown_table, test_cells
 
     card = {"env_kwargs": {"world": "kuka", "task": "pick", "layout": "tower", "tower_height": 3, "tower_gap": 0.03}}
     assert [n for n, _ in test_cells(card, [3, 4], None)] == ["pick 3 on 3 (gap 3 cm)", "pick 3 on 4 (gap 3 cm)"]
@@ -399,7 +399,7 @@ def test_core_clamps_and_holds_bad_input():
 
 def test_reproduce_writes_the_table_beside_the_thesis_and_says_it_is_reduced(tmp_path, capsys):
     """A tiny reproduce of table-3.4: trains both policies, evaluates 4 tests each, writes table, CSV, PNGs."""
-    from rl_agent.reproduce import main
+    from kuka_cell.agent.reproduce import main
 
     out = tmp_path / "t34"
     assert main(["table-3.4", "--out", str(out), "--steps", "32", "--rollout", "32", "--episodes", "2", "--n-envs", "1",
@@ -436,7 +436,7 @@ def test_subprocess_workers_run_on_their_own_cpus_with_cpu_affinity_auto():
     """--cpu-affinity auto: SubprocVecEnv worker i on CPU i mod n (none: the workers keep every CPU)."""
     import os
 
-    from rl_agent.train import build_vec_env
+    from kuka_cell.agent.train import build_vec_env
 
     cpus = sorted(os.sched_getaffinity(0))
     for mode in ("auto", "none"):
@@ -453,7 +453,7 @@ def test_subprocess_workers_run_on_their_own_cpus_with_cpu_affinity_auto():
 
 def test_table_3_5_small_gives_each_of_its_six_policies_half_the_steps():
     """Its small budget fits about 30 minutes: 30k steps per policy; the other tables and full keep the budget's."""
-    from rl_agent.reproduce import BUDGETS, TABLES, table_steps
+    from kuka_cell.agent.reproduce import BUDGETS, TABLES, table_steps
 
     assert len(TABLES["table-3.5"]["policies"]) == 6
     assert table_steps("table-3.5", "small", "pick") == 30_000 == BUDGETS["small"]["total_steps"]["pick"] // 2
@@ -463,7 +463,7 @@ def test_table_3_5_small_gives_each_of_its_six_policies_half_the_steps():
 
 
 def test_ddpg_is_selectable_and_saves_a_policy(tmp_path):
-    from rl_agent.train import train
+    from kuka_cell.agent.train import train
 
     c = TrainConfig(algo="ddpg", task="pick", tower_height=1, obs="none", max_steps=8, n_envs=1, batch_size=16,
                     net=(16,), checkpoint_every=200, eval_episodes=0, total_steps=160)
@@ -476,8 +476,8 @@ def test_ddpg_is_selectable_and_saves_a_policy(tmp_path):
 def test_an_off_policy_run_resumes_with_its_replay_buffer(tmp_path, capsys):
     """sac/ddpg: the filled rows of the replay buffer are saved beside each checkpoint (the newest only) and
     the final model, and a resume restores them, so it goes on learning from what it had collected."""
-    from rl_agent import replay
-    from rl_agent.train import train
+    from kuka_cell.agent import replay
+    from kuka_cell.agent.train import train
 
     c = TrainConfig(algo="ddpg", task="pick", tower_height=1, obs="none", max_steps=8, n_envs=1, batch_size=16,
                     net=(16,), checkpoint_every=60, eval_episodes=0, total_steps=120, buffer_size=1000,
@@ -505,7 +505,7 @@ def test_an_off_policy_run_resumes_with_its_replay_buffer(tmp_path, capsys):
 
 
 def test_evaluate_cli_writes_tables_curves_and_strips(tiny_run, tmp_path, capsys):
-    from rl_agent.evaluate import main
+    from kuka_cell.agent.evaluate import main
 
     run, _ = tiny_run
     assert main([str(run), "--episodes", "2", "--workers", "1", "--heights", "1", "2", "--csv", str(tmp_path / "t.csv"),
@@ -520,7 +520,7 @@ def test_evaluate_cli_writes_tables_curves_and_strips(tiny_run, tmp_path, capsys
 
 
 def test_evaluate_cli_writes_every_episode(tmp_path, capsys):
-    from rl_agent.evaluate import main
+    from kuka_cell.agent.evaluate import main
 
     out = tmp_path / "episodes.jsonl"
     assert main(["scripted", "--episodes", "3", "--workers", "1", "--heights", "2", "--episodes-out", str(out)]) == 0
@@ -533,8 +533,8 @@ def test_evaluate_cli_writes_every_episode(tmp_path, capsys):
 
 
 def test_evaluate_refuses_bad_seeds_and_unwritable_outputs_before_any_episode_runs(tmp_path, capsys, monkeypatch):
-    import rl_agent.evaluate as ev
-    from rl_agent.train import main as train_main
+    import kuka_cell.agent.evaluate as ev
+    from kuka_cell.agent.train import main as train_main
 
     def no_episodes(*a, **k):
         raise AssertionError("episodes ran before the options were checked")
@@ -554,7 +554,7 @@ def test_evaluate_refuses_bad_seeds_and_unwritable_outputs_before_any_episode_ru
 
 
 def test_the_thesis_tables_are_complete():
-    from rl_agent.thesis import THESIS_ROWS, thesis_row
+    from kuka_cell.agent.thesis import THESIS_ROWS, thesis_row
 
     assert len([k for k in THESIS_ROWS if k.startswith("place 4 on")]) == 23  # Table 3.2
     for test, label in (("pick 3 on row", "sens"), ("pick 3 on row", "sens, no gr"), ("pick 3 on 4", "none in obs"),
@@ -569,8 +569,8 @@ def _ppo_after(cls, subprocess_envs: bool, stop_at: int | None = None):
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from rl_agent.config import TrainConfig
-    from rl_agent.train import build_vec_env
+    from kuka_cell.agent.config import TrainConfig
+    from kuka_cell.agent.train import build_vec_env
 
     c = TrainConfig(task="pick", tower_height=3, obs="sens", n_envs=2, cpu_affinity="none")
     venv = VecNormalize(build_vec_env(c, 2, 3, subprocess_envs=subprocess_envs), gamma=c.gamma)
@@ -589,7 +589,7 @@ def test_the_overlapped_rollout_trains_exactly_as_sb3s_ppo():
     import torch
     from stable_baselines3 import PPO
 
-    from rl_agent.overlap import OverlappedPPO
+    from kuka_cell.agent.overlap import OverlappedPPO
 
     # in-process, and with SubprocVecEnv workers stepping while a step is filed (against SB3 on the same kind of
     # VecEnv: the two kinds differ in the last bits of an observation)
@@ -615,9 +615,9 @@ def test_the_overlapped_rollout_sends_the_next_actions_before_it_files_a_step():
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import VecEnvWrapper
 
-    from rl_agent.config import TrainConfig
-    from rl_agent.overlap import OverlappedPPO
-    from rl_agent.train import build_vec_env
+    from kuka_cell.agent.config import TrainConfig
+    from kuka_cell.agent.overlap import OverlappedPPO
+    from kuka_cell.agent.train import build_vec_env
 
     events = []
 
@@ -649,9 +649,9 @@ def test_the_overlapped_rollout_sends_the_next_actions_before_it_files_a_step():
 
 
 def test_rollout_loop_overlapped_trains_with_the_overlapped_ppo(tmp_path, monkeypatch):
-    import rl_agent.overlap as overlap
-    from rl_agent.config import TrainConfig
-    from rl_agent.train import train
+    import kuka_cell.agent.overlap as overlap
+    from kuka_cell.agent.config import TrainConfig
+    from kuka_cell.agent.train import train
 
     used = []
     original = overlap.OverlappedPPO.collect_rollouts
@@ -673,9 +673,9 @@ def test_rollout_loop_overlapped_trains_with_the_overlapped_ppo(tmp_path, monkey
 def test_select_policy_scores_each_checkpoint_and_keeps_the_best_as_a_policy_directory(tmp_path, capsys):
     import numpy as np
 
-    from rl_agent import selection
-    from rl_agent.policy import Policy
-    from rl_agent.train import train
+    from kuka_cell.agent import selection
+    from kuka_cell.agent.policy import Policy
+    from kuka_cell.agent.train import train
 
     # the rule: success rate, then the shorter trace, then the earlier checkpoint
     entries = [{"env_steps": 10, "success_rate": 0.5, "trace": 9.0}, {"env_steps": 20, "success_rate": 0.9, "trace": 30.0},

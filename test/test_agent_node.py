@@ -6,10 +6,10 @@ import pytest
 from conftest import spin_until
 from rclpy.parameter import Parameter
 
-from kuka_cell.contract import LATCHED, RELIABLE
-from kuka_cell.ros_util import NodeExit
-from kuka_sim.sim_node import SimNode
-from rl_agent.agent_node import AgentNode
+from kuka_cell.agent.agent_node import AgentNode
+from kuka_cell.base.contract import LATCHED, RELIABLE
+from kuka_cell.base.ros import NodeExit
+from kuka_cell.sim.sim_node import SimNode
 
 
 def _agent(context, run, namespace="", **params):
@@ -155,7 +155,7 @@ def test_sim_and_agent_processes_close_the_loop_and_stop_cleanly_on_signals(tiny
 
     run, _ = tiny_policy
     ns = f"/procs{os.getpid()}"
-    cli = [sys.executable, "-m", "kuka_cell.cli"]
+    cli = [sys.executable, "-m", "kuka_cell.apps.cli"]
     import tempfile
 
     sim_log = tempfile.TemporaryFile(mode="w+")  # a file, not a pipe nobody reads while the sim runs
@@ -180,9 +180,9 @@ def test_sim_and_agent_processes_close_the_loop_and_stop_cleanly_on_signals(tiny
 
 def test_with_no_policy_parameter_the_bundled_policy_drives_the_default_episode(ros):
     """kuka-cell sim + kuka-cell agent out of the box: the bundled Pick/sens policy loads and picks."""
-    from rl_agent.bundled import bundled_policy
+    from kuka_cell.agent.bundled import bundled_policy
 
-    assert bundled_policy("pick", "sens") is not None, "the bundled policy is missing from rl_agent/models"
+    assert bundled_policy("pick", "sens") is not None, "the bundled policy is missing from kuka_cell/agent/models"
     context, executor = ros
     sim = SimNode(context=context, namespace="/bundled", parameter_overrides=[Parameter("seed", value=3),
                                                                               Parameter("publish_images", value="never")])
@@ -198,8 +198,8 @@ def her_policy(tmp_path_factory):
     """(run dir, VAE path) of a tiny goal-conditioned SAC + HER Reacher policy on a tiny VAE's latents (seconds)."""
     from conftest import save_tiny_reacher_vae
 
-    from rl_agent.config import TrainConfig
-    from rl_agent.train import train
+    from kuka_cell.agent.config import TrainConfig
+    from kuka_cell.agent.train import train
 
     out = tmp_path_factory.mktemp("her")
     save_tiny_reacher_vae(out / "vae.pt")
@@ -214,8 +214,8 @@ def test_a_goal_conditioned_policy_acts_on_latent_and_goal_latent_and_holds_with
     from kuka_cell_msgs.msg import CellState, JointShift, LatentState
     from rclpy.node import Node
 
-    from perception_vae.model import digest
-    from rl_agent.policy import Policy
+    from kuka_cell.agent.policy import Policy
+    from kuka_cell.perception.model import digest
 
     context, executor = ros
     run, vae = her_policy

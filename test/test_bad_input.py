@@ -8,8 +8,10 @@ from pathlib import Path
 import pytest
 import torch
 
+from kuka_cell.perception.bundled import BUNDLED_VAE as _BUNDLED
+
 KUKA_CELL = str(Path(sys.executable).parent / "kuka-cell")
-BUNDLED_VAE = Path(__file__).resolve().parents[1] / "perception_vae" / "models" / "kuka-action" / "model.pt"
+BUNDLED_VAE = _BUNDLED["kuka"]
 NEEDS_NO_GPU = pytest.mark.skipif(torch.cuda.is_available(), reason="asks for CUDA on a machine that has none")
 
 
@@ -51,8 +53,8 @@ def test_one_line_and_exit_2(args, reason, garbage_bag, tmp_path):
 
 
 def test_ros_args_are_split_as_rclpy_splits_them():
-    from kuka_cell.bag.common import msg_dirs
-    from kuka_cell.ros_util import split_ros_args
+    from kuka_cell.apps.bag.common import msg_dirs
+    from kuka_cell.base.ros import split_ros_args
 
     assert split_ros_args(["-o", "x", "--ros-args", "-p", "a:=1", "--", "topic"]) == \
         (["-o", "x", "topic"], ["--ros-args", "-p", "a:=1", "--"])

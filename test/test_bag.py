@@ -13,10 +13,10 @@ from conftest import spin_until
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.serialization import deserialize_message, serialize_message
 
-from kuka_cell import convert
-from kuka_cell.bag.common import BagError, to_bag_qos
-from kuka_cell.bag.play import Player
-from kuka_cell.bag.record import Recorder
+from kuka_cell.apps.bag.common import BagError, to_bag_qos
+from kuka_cell.apps.bag.play import Player
+from kuka_cell.apps.bag.record import Recorder
+from kuka_cell.base import convert
 
 RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -135,7 +135,7 @@ def test_lockstep_episode_recorded_and_replayed_is_identical(ros, tmp_path):
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import Image
 
-    from kuka_sim.sim_node import SimNode
+    from kuka_cell.sim.sim_node import SimNode
 
     context, executor = ros
     # cell_state is latched (docs/interfaces.md): the recorder and the watch, both transient-local,
@@ -279,7 +279,7 @@ def test_a_stop_writes_what_the_reader_already_acknowledged(ros, tmp_path):
     from kuka_cell_msgs.msg import GripperShift
     from rclpy.duration import Duration
 
-    from kuka_cell.bag.record import drain
+    from kuka_cell.apps.bag.record import drain
 
     executor = ros[1]
     pub_node, rec_node, pub, rec = _keep_all_burst(ros, tmp_path / "burst")
@@ -315,7 +315,7 @@ def test_kill_9_mid_record_loses_at_most_one_flush_interval(ros, tmp_path):
     last = _publish_numbered(ros, proc, 2.5, rate, kill_at=2.0)  # killed while messages keep coming
     proc.communicate(timeout=30)
     assert not (bag / "metadata.yaml").exists()
-    from kuka_cell.bag.play import open_bag
+    from kuka_cell.apps.bag.play import open_bag
 
     with pytest.raises(BagError, match="bag-repair"):
         open_bag(str(bag))
@@ -333,7 +333,7 @@ def test_kill_9_mid_record_loses_at_most_one_flush_interval(ros, tmp_path):
 def test_clear_errors_for_existing_path_corrupt_bag_unknown_topic(ros, tmp_path):
     from rclpy.node import Node
 
-    from kuka_cell.bag.play import open_bag
+    from kuka_cell.apps.bag.play import open_bag
 
     context, _ = ros
     node = Node("errors", context=context)
@@ -454,7 +454,7 @@ def test_a_declared_topic_records_what_a_new_publisher_sends_at_once(ros, tmp_pa
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
 
-    from kuka_cell.contract import RELIABLE
+    from kuka_cell.base.contract import RELIABLE
 
     context, executor = ros
     rec_node = Node("bag_record", context=context)
@@ -522,7 +522,7 @@ def test_split_by_size_gives_complete_files_that_read_as_one_bag(ros, tmp_path):
 def test_split_by_duration_and_kill_9_after_a_split(ros, tmp_path):
     import yaml
 
-    from kuka_cell.bag.play import open_bag
+    from kuka_cell.apps.bag.play import open_bag
 
     # closed normally: every file spans at most the limit, and together they hold every step
     bag = tmp_path / "timed"
@@ -543,7 +543,7 @@ def test_split_by_duration_and_kill_9_after_a_split(ros, tmp_path):
     proc = _recorder_process(bag, "--max-bag-duration", "2.0", "--flush-interval", "0.25", "gripper_shift")
 
     def third_file_flushed():  # two files closed and described, the third one on disk (flushed) in its folder
-        from kuka_cell.bag.split import unfinished_files
+        from kuka_cell.apps.bag.split import unfinished_files
 
         try:
             return (bag / "metadata.yaml").exists() and len(_meta(bag)["relative_file_paths"]) >= 2 and any(
@@ -581,7 +581,7 @@ def test_loop_plays_the_bag_again_in_order(ros, tmp_path):
     from kuka_cell_msgs.msg import GripperShift
     from rclpy.node import Node
 
-    from kuka_cell.bag.split import SplitWriter
+    from kuka_cell.apps.bag.split import SplitWriter
 
     bag = tmp_path / "loop"
     writer = SplitWriter(bag)  # a five-message bag, 10 ms apart
@@ -612,8 +612,8 @@ def test_repair_describes_a_file_closed_just_before_the_kill(tmp_path):
     not listed, and its writing folder still holds its own metadata.yaml."""
     from kuka_cell_msgs.msg import GripperShift
 
-    from kuka_cell.bag.repair import repair
-    from kuka_cell.bag.split import SplitWriter, read_metadata, write_metadata
+    from kuka_cell.apps.bag.repair import repair
+    from kuka_cell.apps.bag.split import SplitWriter, read_metadata, write_metadata
 
     bag = tmp_path / "late"
     writer = SplitWriter(bag, max_bytes=1)  # one message per file
@@ -642,8 +642,8 @@ def test_repair_completes_a_split_killed_after_its_file_closed(tmp_path):
     Repair moves it up as it is (no rebuild, no .orig); an emptied writing folder is removed."""
     from kuka_cell_msgs.msg import GripperShift
 
-    from kuka_cell.bag.repair import repair
-    from kuka_cell.bag.split import SplitWriter
+    from kuka_cell.apps.bag.repair import repair
+    from kuka_cell.apps.bag.split import SplitWriter
 
     bag = tmp_path / "closed"
     writer = SplitWriter(bag, max_bytes=1)  # one message per file: closed_0 and closed_1 finished, closed_2 open
@@ -670,8 +670,8 @@ def test_repair_drops_a_split_killed_before_its_first_flush(tmp_path):
     """The file just opened by a split holds only its MCAP header: the finished files stay described."""
     from kuka_cell_msgs.msg import GripperShift
 
-    from kuka_cell.bag.repair import repair
-    from kuka_cell.bag.split import SplitWriter
+    from kuka_cell.apps.bag.repair import repair
+    from kuka_cell.apps.bag.split import SplitWriter
 
     bag = tmp_path / "early"
     writer = SplitWriter(bag, max_bytes=1)
@@ -714,7 +714,7 @@ def test_the_rosbags_internals_that_flush_uses_are_there(tmp_path):
     """SplitWriter.flush reaches into rosbags' MCAP writer: fail loudly, naming the versions, if they change."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
-    from kuka_cell.bag.split import ROSBAGS_FLUSH_TESTED, flush_internals_ok, rosbags_version
+    from kuka_cell.apps.bag.split import ROSBAGS_FLUSH_TESTED, flush_internals_ok, rosbags_version
 
     w = Writer(tmp_path / "w", version=9, storage_plugin=StoragePlugin.MCAP)
     w.open()

@@ -1,4 +1,4 @@
-"""kuka_cell.cdr: the serialized per-step messages equal, field for field, the message objects
+"""kuka_cell.base.cdr: the serialized per-step messages equal, field for field, the message objects
 (decoded by rclpy's own C deserializer), for every world and several states."""
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Header
 
-from kuka_cell import cdr, convert
-from kuka_sim.sim_node import SimNode, StateValues
+from kuka_cell.base import cdr, convert
+from kuka_cell.sim.sim_node import SimNode, StateValues
 
 _TWINS: dict = {}
 
@@ -153,7 +153,7 @@ def _read_fields(m) -> dict:
 
 @pytest.mark.parametrize("n_blocks,joints,reason", [(0, 0, ""), (1, 2, "x"), (19, 7, "grasped the goal block é")])
 def test_readers_give_every_field_that_rclpy_gives(n_blocks, joints, reason):
-    """cdr.read_* (rl_agent.graph_env takes the step messages raw) against rclpy's serializer, every field."""
+    """cdr.read_* (kuka_cell.agent.graph_env takes the step messages raw) against rclpy's serializer, every field."""
     from geometry_msgs.msg import Point, Pose
     from kuka_cell_msgs.msg import LatentState, Reward
     from rclpy.serialization import serialize_message
@@ -220,7 +220,7 @@ def test_reader_refuses_what_is_not_little_endian_cdr():
 
 @pytest.mark.parametrize("size", [0, 1, 3, 256])
 def test_perception_messages_match_their_message_objects(size):
-    """perception_node publishes latent, goal_latent and reward serialized by kuka_cell.cdr."""
+    """perception_node publishes latent, goal_latent and reward serialized by kuka_cell.base.cdr."""
     from kuka_cell_msgs.msg import LatentState, Reward
 
     mean = np.random.default_rng(size).standard_normal(size).astype(np.float32)

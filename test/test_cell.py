@@ -8,17 +8,18 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import kuka_sim.envs  # noqa: F401  (registers the environments)
-from kuka_sim import CellConfig, InvalidCommand, make_cell
-from kuka_sim.kuka import BLOCK, WORKSPACE
+from kuka_cell.sim.cell import InvalidCommand
+from kuka_cell.sim.config import CellConfig
+from kuka_cell.sim.kuka import BLOCK, WORKSPACE
+from kuka_cell.sim.worlds import make_cell
 
 
 def drive_to(cell, target_fn, steps=30, approach_from_above=True, key="grasp", turn=None, history=None):
     """A hand-written controller: move the grasp point (or the held block) to target_fn(); from above, Pick also
-    turns the fingers to open across a diagonal first (rl_agent.scripted.approach, the scripted baseline's rule;
+    turns the fingers to open across a diagonal first (kuka_cell.agent.scripted.approach, the scripted baseline's rule;
     ``turn=False``: it keeps the yaw). ``history`` (a list, Kuka): each step appends (the tower's displacement
     before it, its StepResult)."""
-    from rl_agent.scripted import approach
+    from kuka_cell.agent.scripted import approach
 
     result = cell.last
     for _ in range(steps):
@@ -68,7 +69,7 @@ def _digest(env, seed, actions):
 
 def _episode_digest(cell, seed, scripted, **overrides):
     """Features of every block, rewards and both images of one Kuka episode: scripted (grasps) or random shifts."""
-    from rl_agent.scripted import ScriptedPolicy
+    from kuka_cell.agent.scripted import ScriptedPolicy
 
     cell.reset(seed=seed, **overrides)
     policy, rng, h = ScriptedPolicy(cell.config.task), np.random.default_rng(seed), hashlib.sha256()
@@ -132,7 +133,7 @@ def _tips_midpoint(cell):
 
 
 def test_the_link_grasp_point_is_off_the_fingers_and_the_fingers_one_is_between_them_at_any_yaw():
-    from kuka_sim.kuka import FINGER_CENTRE
+    from kuka_cell.sim.kuka import FINGER_CENTRE
 
     link = make_cell(CellConfig(task="pick", grasp_point="link"))
     fingers = make_cell(CellConfig(task="pick", grasp_point="fingers"))
@@ -157,7 +158,7 @@ def test_the_link_grasp_point_is_off_the_fingers_and_the_fingers_one_is_between_
 
 def test_pick_succeeds_from_above_with_the_fingers_grasp_point():
     """Centred fingers open across x at the reset yaw: a tower on the +-x side is in their way there; turned to open
-    across a diagonal (drive_to, rl_agent.scripted.DIAGONAL_YAW) they clear a tower on any side."""
+    across a diagonal (drive_to, kuka_cell.agent.scripted.DIAGONAL_YAW) they clear a tower on any side."""
     cell = make_cell(CellConfig(task="pick", tower_height=3, grasp_point="fingers"))
     try:
         sides, straight = set(), []
@@ -329,7 +330,7 @@ def test_goal_images_do_not_disturb_the_episode():
 
 
 def test_reacher_reaches_its_goal_and_rejects_bad_shifts():
-    from kuka_sim.reacher import wrap
+    from kuka_cell.sim.reacher import wrap
 
     with make_cell(CellConfig(world="reacher", task="reach", layout="free", observation_space="images")) as cell:
         cell.reset(seed=9)
@@ -350,8 +351,9 @@ def test_bad_config_is_refused_with_a_reason():
 
 def test_a_block_knocked_off_the_table_rests_on_the_floor():
     """No block falls forever: the step after it left the table settles before the substep cap."""
-    from kuka_sim import CellConfig, make_cell
-    from kuka_sim.kuka import FLOOR_Z
+    from kuka_cell.sim.config import CellConfig
+    from kuka_cell.sim.kuka import FLOOR_Z
+    from kuka_cell.sim.worlds import make_cell
 
     with make_cell(CellConfig(task="pick", tower_height=2)) as cell:
         cell.reset(seed=1)
@@ -381,7 +383,7 @@ def test_reset_options_may_not_change_the_observation_space():
 
 
 def test_reacher_hand_crafted_baseline_is_eq_4_1_and_truncation_gives_no_penalty():
-    from kuka_sim.reacher import state_distance, wrap
+    from kuka_cell.sim.reacher import state_distance, wrap
 
     with make_cell(CellConfig(world="reacher", task="reach", layout="free", observation_space="none",
                               reacher_reward="distance", max_steps=3)) as cell:
@@ -399,7 +401,7 @@ def test_reacher_hand_crafted_baseline_is_eq_4_1_and_truncation_gives_no_penalty
 
 
 def _finger_axis_angle(cell) -> float:
-    from kuka_sim.kuka import TIPS
+    from kuka_cell.sim.kuka import TIPS
 
     left, right = (np.array(cell.client.getLinkState(cell.arm, t, computeForwardKinematics=True)[4]) for t in TIPS)
     d = right - left
@@ -407,7 +409,7 @@ def _finger_axis_angle(cell) -> float:
 
 
 def test_positive_dyaw_turns_the_gripper_counter_clockwise_seen_from_above():
-    from kuka_sim.reacher import wrap
+    from kuka_cell.sim.reacher import wrap
 
     with make_cell(CellConfig(task="pick", tower_height=1)) as cell:
         cell.reset(seed=1)
@@ -440,7 +442,7 @@ def test_place_relative_starts_lie_on_the_half_sphere_where_the_arm_reaches_it()
 
 
 def test_low_polygon_visual_meshes_change_the_pictures_little_and_the_physics_not_at_all():
-    from kuka_sim.lowpoly import lowpoly_sdf, read_obj
+    from kuka_cell.sim.lowpoly import lowpoly_sdf, read_obj
 
     feats, imgs = {}, {}
     for mesh in ("full", "lowpoly"):
@@ -471,7 +473,7 @@ _HIDDEN_SPOTS = ((0.4, 0.3, -0.1), (0.4, 0.6, -0.05), (0.4, 0.55, -0.2), (1.1, 0
 
 @pytest.mark.parametrize("world,mesh", [("kuka", "lowpoly"), ("kuka", "full"), ("reacher", "lowpoly")])
 def test_static_bodies_drawn_from_a_backdrop_give_the_bytes_of_rasterising_them(world, mesh):
-    """kuka_sim.cameras.Backdrop: a cell that draws its static bodies (the Kuka table; the Reacher's floor, walls and
+    """kuka_cell.sim.cameras.Backdrop: a cell that draws its static bodies (the Kuka table; the Reacher's floor, walls and
     root) from a backdrop rendered once must give, byte for byte, the images of a cell that rasterises them on every
     frame: goal images, every step of episodes with random shifts, and (Kuka) blocks the table hides wholly or in
     part, where the depth test decides what shows."""
@@ -519,8 +521,8 @@ def test_a_collected_dataset_has_the_same_bytes_with_the_backdrop_and_without(tm
     """The case that showed a tie in depth must go to the backdrop: ``kuka-cell collect --world kuka --seed 0``,
     episode 12, its last step, where one pixel of a block's edge and the table had the same depth; with '<' for
     the depth test that pixel showed the block, where the renderer, which draws the table first, shows the table."""
-    from kuka_sim.cell import CellBase
-    from perception_vae.data import collect
+    from kuka_cell.perception.data import collect
+    from kuka_cell.sim.cell import CellBase
 
     shards = {}
     for backdrop in (True, False):
@@ -575,7 +577,7 @@ def test_kuka_reach_goal_images_show_the_goal_pose_and_random_goals_vary():
 
 @pytest.mark.parametrize("degrees", [30, 100, 160])
 def test_reacher_start_differs_from_the_fixed_goal_by_the_bottom_joint_angle(degrees):
-    from kuka_sim.reacher import FIXED_GOAL, state_distance
+    from kuka_cell.sim.reacher import FIXED_GOAL, state_distance
 
     cell = make_cell(CellConfig(world="reacher", task="reach", layout="free", observation_space="none",
                                 goal="fixed", reach_distance=degrees))

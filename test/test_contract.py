@@ -1,10 +1,10 @@
-"""docs/interfaces.md and kuka_cell/contract.py say the same thing: every topic, its type and its QoS."""
+"""docs/interfaces.md and kuka_cell/base/contract.py say the same thing: every topic, its type and its QoS."""
 from __future__ import annotations
 
 import re
 from pathlib import Path
 
-from kuka_cell import contract
+from kuka_cell.base import contract
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "interfaces.md"
 
@@ -27,7 +27,7 @@ def test_every_documented_topic_is_in_the_contract_module_with_its_type_and_qos(
     doc = _doc_topics()
     assert len(doc) >= 14
     for name, (typ, qos) in doc.items():
-        assert name in contract.TOPICS, f"{name} is documented but not in kuka_cell/contract.py"
+        assert name in contract.TOPICS, f"{name} is documented but not in kuka_cell/base/contract.py"
         assert contract.TOPICS[name] == (typ, qos), name
     missing = set(contract.TOPICS) - set(doc)
     assert not missing, f"in contract.py but not documented: {sorted(missing)}"
@@ -47,7 +47,7 @@ def test_sim_node_publishes_the_contract(ros):
     from conftest import spin_until
     from rclpy.parameter import Parameter
 
-    from kuka_sim.sim_node import SimNode
+    from kuka_cell.sim.sim_node import SimNode
 
     context, executor = ros
     sim = SimNode(context=context, namespace="/contract", parameter_overrides=[Parameter("publish_images", value="always")])

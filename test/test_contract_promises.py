@@ -8,7 +8,7 @@ from conftest import spin_until
 from rclpy.parameter import Parameter
 from test_sim_node import reset, send_shift, start
 
-from kuka_sim.sim_node import SimNode
+from kuka_cell.sim.sim_node import SimNode
 
 
 def test_names_are_relative_namespaces_and_remaps_work(ros):
@@ -43,13 +43,13 @@ def test_publish_images_auto_renders_only_for_subscribers(ros):
     from rclpy.node import Node
     from sensor_msgs.msg import Image
 
-    from kuka_cell.contract import SENSOR
+    from kuka_cell.base.contract import SENSOR
 
     client = Node("c", context=context, namespace="/auto")
     executor.add_node(client)
     from kuka_cell_msgs.msg import GripperShift
 
-    from kuka_cell.contract import RELIABLE
+    from kuka_cell.base.contract import RELIABLE
 
     cmd = client.create_publisher(GripperShift, "gripper_shift", RELIABLE)
     assert spin_until(executor, lambda: cmd.get_subscription_count() > 0, 10.0)
@@ -73,7 +73,7 @@ def test_a_late_subscriber_gets_the_latched_goal_images_and_observation(ros):
     from rclpy.node import Node
     from sensor_msgs.msg import Image
 
-    from kuka_cell.contract import LATCHED
+    from kuka_cell.base.contract import LATCHED
 
     late = Node("late", context=context, namespace="/late")
     executor.add_node(late)
@@ -83,7 +83,7 @@ def test_a_late_subscriber_gets_the_latched_goal_images_and_observation(ros):
     late.create_subscription(CellState, "cell_state", got["state"].append, LATCHED)
     assert spin_until(executor, lambda: all(got.values()), 10.0), {k: len(v) for k, v in got.items()}
     assert got["features"][0].step == 1 and got["state"][0].step == 1
-    from kuka_cell import convert
+    from kuka_cell.base import convert
 
     assert bytes(got["goal"][0].data) == sim.cell.goal_images()["camera_xz"].tobytes()
     assert convert.image_array(got["goal"][0]).shape == (128, 128, 3)
@@ -129,8 +129,8 @@ def test_features_carry_sens_under_the_images_space(ros):
 
 def test_episode_metrics_of_a_real_episode():
     """info['episode_metrics'] on the last step of a scripted Pick: success, its steps, and displacement."""
-    from kuka_sim.envs import CellEnv
-    from rl_agent.scripted import ScriptedPolicy
+    from kuka_cell.agent.scripted import ScriptedPolicy
+    from kuka_cell.sim.envs import CellEnv
 
     env, policy = CellEnv(task="pick", tower_height=2, observation_space="none"), ScriptedPolicy()
     obs, _ = env.reset(seed=3)

@@ -1,4 +1,4 @@
-"""kuka_cell.fast_spin: the lean loop gives a node what rclpy.spin gives it (subscriptions in order,
+"""kuka_cell.base.fast_spin: the lean loop gives a node what rclpy.spin gives it (subscriptions in order,
 message info, services, timers, QoS events, entities added later), and the lockstep graph uses it."""
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from rclpy.qos import QoSProfile
 from std_msgs.msg import Int32
 from std_srvs.srv import Trigger
 
-from kuka_cell.fast_spin import FastSpinner, can_fast_spin
+from kuka_cell.base.fast_spin import FastSpinner, can_fast_spin
 
 
 def _spin_both(spinner, executor, predicate, timeout=10.0):

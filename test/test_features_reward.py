@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from kuka_sim import features as F
-from kuka_sim.reward import canonical_quat, displacement, hand_crafted_reward, summarise
+from kuka_cell.sim import features as F
+from kuka_cell.sim.reward import canonical_quat, displacement, hand_crafted_reward, summarise
 
 
 def test_sensing_sphere_hand_placed_blocks():

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 
-from kuka_sim.envs import CellEnv
-from kuka_sim.sim_node import SimNode
-from rl_agent.graph_env import GraphCells, GraphEnv
+from kuka_cell.agent.graph_env import GraphCells, GraphEnv
+from kuka_cell.sim.envs import CellEnv
+from kuka_cell.sim.sim_node import SimNode
 
 KW = {"world": "kuka", "task": "pick", "layout": "tower", "tower_height": 2, "observation_space": "sens",
       "max_steps": 12}
@@ -52,14 +52,14 @@ def test_graph_episode_equals_in_process_episode(ros, grasp_point):
 
 @pytest.mark.parametrize("busy_us,grasp_point,affinity", [(0, "fingers", "auto"), (3000, "link", "none")])
 def test_a_sim_node_process_gives_the_in_process_episode_through_the_fast_path(busy_us, grasp_point, affinity):
-    """GraphEnv with its own executor (kuka_cell.fast_spin.SubscriptionWaiter, raw CellState/Features read by
-    kuka_cell.cdr) against a sim_node process (FastSpinner) that launch_cells started: bytes-identical
+    """GraphEnv with its own executor (kuka_cell.base.fast_spin.SubscriptionWaiter, raw CellState/Features read by
+    kuka_cell.base.cdr) against a sim_node process (FastSpinner) that launch_cells started: bytes-identical
     observations, same rewards, endings; also with both sides polling before they sleep (busy_wait_us). The
     cell gets every CellConfig field of the env (grasp_point too) and, with ``auto``, the learner's CPU."""
     import os
 
-    from rl_agent.graph_env import cell_logs, launch_cells, stop_cells
-    from rl_agent.placement import pinned
+    from kuka_cell.agent.graph_env import cell_logs, launch_cells, stop_cells
+    from kuka_cell.agent.placement import pinned
 
     kw = {**KW, "grasp_point": grasp_point}
     with pinned(1, affinity) as cpus:
@@ -98,8 +98,8 @@ def test_pinned_places_the_learner_and_the_cells_and_gives_the_cpus_back():
     perception, or none: nothing pinned; SubprocVecEnv workers round-robin; a bad mode is refused."""
     import os
 
-    from rl_agent.graph_env import cell_parameters
-    from rl_agent.placement import pinned, worker_factories
+    from kuka_cell.agent.graph_env import cell_parameters
+    from kuka_cell.agent.placement import pinned, worker_factories
 
     before = os.sched_getaffinity(0)
     cpus = sorted(before)
@@ -133,9 +133,9 @@ def test_ppo_trains_over_sim_node_processes(tmp_path, cells):
     the learner ran pinned (--cpu-affinity auto) and has all its CPUs back for what follows."""
     import os
 
-    from rl_agent.config import TrainConfig
-    from rl_agent.policy import Policy
-    from rl_agent.train import train
+    from kuka_cell.agent.config import TrainConfig
+    from kuka_cell.agent.policy import Policy
+    from kuka_cell.agent.train import train
 
     before = os.sched_getaffinity(0)
     c = TrainConfig(task="pick", tower_height=1, obs="sens", max_steps=8, n_steps=16, batch_size=16, n_epochs=1,
@@ -152,7 +152,7 @@ def test_launch_cells_pins_each_cell_to_its_cpu():
     """launch_cells(cpus=...) pins each cell's process itself, not only by inheriting this process's CPUs."""
     import os
 
-    from rl_agent.graph_env import launch_cells, stop_cells
+    from kuka_cell.agent.graph_env import launch_cells, stop_cells
 
     cpus = sorted(os.sched_getaffinity(0))
     if len(cpus) < 2:
@@ -167,7 +167,7 @@ def test_launch_cells_pins_each_cell_to_its_cpu():
 
 def test_launched_cells_log_to_files_and_errors_carry_their_tails(tmp_path):
     """launch_cells writes each node's stderr to its own file (no unread pipe); a GraphError gets the tails."""
-    from rl_agent.graph_env import GraphError, cell_logs, launch_cells, stop_cells, with_cell_logs
+    from kuka_cell.agent.graph_env import GraphError, cell_logs, launch_cells, stop_cells, with_cell_logs
 
     names, procs = launch_cells(1, {**KW, "max_steps": 0}, prefix=f"/badlog{np.random.randint(1e9)}_", log_dir=tmp_path)
     try:

@@ -5,7 +5,7 @@ import numpy as np
 from conftest import call, spin_until
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from kuka_cell import convert
+from kuka_cell.base import convert
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -63,7 +63,7 @@ def test_reset_service_round_trip(ros):
     from kuka_cell_msgs.srv import ResetCell
     from rclpy.node import Node
 
-    from kuka_sim.sim_node import SimNode
+    from kuka_cell.sim.sim_node import SimNode
 
     sim = SimNode(context=context, namespace="/rt_reset")
     client_node = Node("client", context=context, namespace="/rt_reset")

@@ -6,7 +6,7 @@ import pytest
 from conftest import spin_until
 from rclpy.parameter import Parameter
 
-from perception_vae.perception import Pairing, reward
+from kuka_cell.perception.core import Pairing, reward
 
 
 def _img(v, size=32):
@@ -34,7 +34,7 @@ def test_pairing_by_exact_stamp_bounded_and_never_stale():
 def tiny_vae(tmp_path_factory):
     import torch
 
-    from perception_vae.model import ActionVAE, StateVAE, VAEConfig, save_checkpoint
+    from kuka_cell.perception.model import ActionVAE, StateVAE, VAEConfig, save_checkpoint
 
     torch.manual_seed(0)
     c = VAEConfig(image_size=32, in_channels=6, latent_dim=8, channels=(8, 16), action_dim=4, action_hidden=8)
@@ -46,7 +46,7 @@ def tiny_vae(tmp_path_factory):
 def test_onnxruntime_engine_gives_the_torch_latents_and_caches_its_export(tiny_vae, tmp_path, monkeypatch):
     import torch
 
-    from perception_vae.perception import Encoder
+    from kuka_cell.perception.core import Encoder
 
     monkeypatch.setenv("KUKA_CELL_CACHE", str(tmp_path / "cache"))
     obs = np.random.default_rng(0).integers(0, 256, (5, 32, 32, 6), dtype=np.uint8)
@@ -75,7 +75,7 @@ def test_onnxruntime_engine_gives_the_torch_latents_and_caches_its_export(tiny_v
 def test_a_damaged_cached_export_is_exported_again_not_fatal(tiny_vae, tmp_path, monkeypatch):
     """A truncated (or foreign) file in the ONNX cache: the encoder warns, exports the checkpoint again, replaces the
     file and gives the latents it gave before."""
-    from perception_vae.perception import Encoder
+    from kuka_cell.perception.core import Encoder
 
     monkeypatch.setenv("KUKA_CELL_CACHE", str(tmp_path / "cache"))
     obs = np.random.default_rng(2).integers(0, 256, (2, 32, 32, 6), dtype=np.uint8)
@@ -93,7 +93,7 @@ def test_the_parts_of_each_camera_give_the_observations_latent_bitwise(tiny_vae,
     """perception_node encodes by camera parts (each made when its image arrives); in-process code encodes stacked
     observations. Both must give the same latent to the bit (graph and in-process runs stay identical), on both
     engines, and the split must match torch's unsplit model."""
-    from perception_vae.perception import Encoder
+    from kuka_cell.perception.core import Encoder
 
     monkeypatch.setenv("KUKA_CELL_CACHE", str(tmp_path / "cache"))
     obs = np.random.default_rng(1).integers(0, 256, (3, 32, 32, 6), dtype=np.uint8)
@@ -124,7 +124,7 @@ class Cameras:
         from rclpy.node import Node
         from sensor_msgs.msg import Image
 
-        from kuka_cell import contract
+        from kuka_cell.base import contract
 
         self.node = Node("cams", context=context, namespace=ns)
         self.pubs = {c: self.node.create_publisher(Image, f"{c}/image_raw", contract.SENSOR) for c in contract.KUKA_CAMERAS}
@@ -138,7 +138,7 @@ class Cameras:
     def send(self, sec, images, goal=False, size=32):
         from builtin_interfaces.msg import Time
 
-        from kuka_cell import convert
+        from kuka_cell.base import convert
 
         for cam, v in zip(self.pubs, images):
             msg = convert.image_msg(_img(v, size), Time(sec=sec), f"{cam}_optical")
@@ -146,7 +146,7 @@ class Cameras:
 
 
 def test_node_publishes_one_latent_and_reward_per_pair_with_its_stamp(ros, tiny_vae):
-    from perception_vae.perception_node import PerceptionNode
+    from kuka_cell.perception.perception_node import PerceptionNode
 
     context, executor = ros
     node = PerceptionNode(context=context, namespace="/perc",
@@ -180,8 +180,8 @@ def test_node_publishes_one_latent_and_reward_per_pair_with_its_stamp(ros, tiny_
 
 
 def test_bad_images_are_counted_and_never_published(ros, tiny_vae):
-    from kuka_cell import convert
-    from perception_vae.perception_node import PerceptionNode
+    from kuka_cell.base import convert
+    from kuka_cell.perception.perception_node import PerceptionNode
 
     context, executor = ros
     node = PerceptionNode(context=context, namespace="/bad",
@@ -210,8 +210,8 @@ def test_bad_images_are_counted_and_never_published(ros, tiny_vae):
 def test_a_checkpoint_for_another_camera_layout_is_refused_at_start_up(ros, tmp_path):
     import torch
 
-    from perception_vae.model import StateVAE, VAEConfig, save_checkpoint
-    from perception_vae.perception_node import PerceptionNode
+    from kuka_cell.perception.model import StateVAE, VAEConfig, save_checkpoint
+    from kuka_cell.perception.perception_node import PerceptionNode
 
     torch.manual_seed(0)
     path = tmp_path / "v12.pt"
@@ -226,8 +226,8 @@ def test_images_before_their_cell_state_wait_for_its_step(ros, tiny_vae):
     from builtin_interfaces.msg import Time
     from kuka_cell_msgs.msg import CellState
 
-    from kuka_cell import contract
-    from perception_vae.perception_node import PerceptionNode
+    from kuka_cell.base import contract
+    from kuka_cell.perception.perception_node import PerceptionNode
 
     context, executor = ros
     node = PerceptionNode(context=context, namespace="/order",
@@ -257,8 +257,8 @@ def test_an_episodes_first_reward_waits_for_its_own_goal_images(ros, tiny_vae):
     from builtin_interfaces.msg import Time
     from kuka_cell_msgs.msg import CellState
 
-    from kuka_cell import contract
-    from perception_vae.perception_node import PerceptionNode
+    from kuka_cell.base import contract
+    from kuka_cell.perception.perception_node import PerceptionNode
 
     context, executor = ros
     node = PerceptionNode(context=context, namespace="/ep",
@@ -297,7 +297,7 @@ def test_an_episodes_first_reward_waits_for_its_own_goal_images(ros, tiny_vae):
 
 
 def test_stack_channels_is_a_channel_concatenation_into_a_new_array():
-    from kuka_cell.images import stack_channels
+    from kuka_cell.base.images import stack_channels
 
     rng = np.random.default_rng(5)
     cases = [[rng.integers(0, 256, (128, 128, 3), dtype=np.uint8) for _ in range(2)],

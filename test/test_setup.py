@@ -60,7 +60,7 @@ def test_unusable_interpreter_stops_with_what_to_do(tmp_path):
 
 def test_cli_without_the_interface_package_says_what_to_do():
     code = ("import sys; sys.modules['kuka_cell_msgs'] = None; sys.modules['kuka_cell_msgs.msg'] = None\n"
-            "from kuka_cell.cli import main; sys.exit(main(['sim', '--help']))")
+            "from kuka_cell.apps.cli import main; sys.exit(main(['sim', '--help']))")
     out = run([sys.executable, "-c", code], cwd="/tmp")
     assert out.returncode == 2
     assert "run scripts/setup.sh" in out.stderr and "Traceback" not in out.stderr

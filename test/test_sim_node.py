@@ -10,8 +10,8 @@ from conftest import call, spin_until
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
 
-from kuka_cell import convert
-from kuka_sim.sim_node import EVENTS, LATCHED, RELIABLE, SimNode
+from kuka_cell.base import convert
+from kuka_cell.sim.sim_node import EVENTS, LATCHED, RELIABLE, SimNode
 
 
 class Recorder:
@@ -112,7 +112,7 @@ def test_reset_then_shifts_all_messages_of_a_step_share_stamp_and_index(ros):
     assert convert.image_array(img).shape == (128, 128, 3)
     assert spin_until(executor, lambda: rec.got["goal/camera_xz/image_raw"], 5.0)
     # the observation matches an in-process cell with the same seed and commands
-    from kuka_sim import make_cell
+    from kuka_cell.sim.worlds import make_cell
 
     with make_cell(sim.config) as cell:
         cell.reset(seed=3)

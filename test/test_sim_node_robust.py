@@ -60,10 +60,10 @@ def test_sigterm_while_stepping_exits_cleanly():
     from kuka_cell_msgs.msg import GripperShift
     from rclpy.node import Node
 
-    from kuka_cell.contract import RELIABLE
+    from kuka_cell.base.contract import RELIABLE
 
     ns = f"/term{os.getpid()}"
-    proc = subprocess.Popen([sys.executable, "-m", "kuka_sim.sim_node", "--ros-args", "-r", f"__ns:={ns}",
+    proc = subprocess.Popen([sys.executable, "-m", "kuka_cell.sim.sim_node", "--ros-args", "-r", f"__ns:={ns}",
                              "-p", "publish_images:=always"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     context = rclpy.Context()
     rclpy.init(context=context)
@@ -94,7 +94,7 @@ def test_sigterm_while_stepping_exits_cleanly():
 
 def test_run_node_reports_only_start_up_errors_as_one_line():
     """A ValueError in a callback is a bug: its traceback shows (it was disguised as 'error: ...', exit 2)."""
-    code = ("import sys; from rclpy.node import Node; from kuka_cell.ros_util import run_node\n"
+    code = ("import sys; from rclpy.node import Node; from kuka_cell.base.ros import run_node\n"
             "class N(Node):\n"
             "    def __init__(self):\n"
             "        super().__init__('n'); self.create_timer(0.01, self.boom)\n"

@@ -1,11 +1,11 @@
-"""perception_vae models: the losses are the formulas, training lowers them, checkpoints round-trip and refuse misfits."""
+"""kuka_cell.perception models: the losses are the formulas, training lowers them, checkpoints round-trip and refuse misfits."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import torch
 
-from perception_vae.model import (
+from kuka_cell.perception.model import (
     ActionVAE,
     CheckpointError,
     StateVAE,
@@ -134,7 +134,7 @@ def test_default_is_much_smaller_than_the_plain_architecture():
 def test_collect_is_deterministic_sharded_and_streams(tmp_path):
     import json
 
-    from perception_vae.data import TripleShards, collect, dataset_files, split_episodes
+    from kuka_cell.perception.data import TripleShards, collect, dataset_files, split_episodes
 
     a = collect(tmp_path / "a", "kuka", episodes=3, steps=3, seed=4, shard_size=4, image_size=32, progress=False)
     collect(tmp_path / "b", "kuka", episodes=3, steps=3, seed=4, shard_size=4, image_size=32, progress=False)
@@ -163,8 +163,8 @@ def test_collect_is_deterministic_sharded_and_streams(tmp_path):
 
 
 def test_train_vae_checkpoints_resumes_and_writes_its_card(tmp_path):
-    from perception_vae.data import collect
-    from perception_vae.train import train_vae
+    from kuka_cell.perception.data import collect
+    from kuka_cell.perception.train import train_vae
 
     collect(tmp_path / "d", "kuka", episodes=4, steps=3, seed=0, shard_size=6, image_size=32, progress=False)
     small = {"channels": (8, 16), "latent_dim": 8}
@@ -180,7 +180,7 @@ def test_train_vae_checkpoints_resumes_and_writes_its_card(tmp_path):
 
 
 def test_latent_structure_metrics_know_a_perfect_and_a_random_latent():
-    from perception_vae.metrics import action_alignment, all_metrics
+    from kuka_cell.perception.metrics import action_alignment, all_metrics
 
     rng = np.random.default_rng(0)
     s = rng.uniform(-1, 1, (400, 3))
@@ -198,7 +198,7 @@ def test_latent_structure_metrics_know_a_perfect_and_a_random_latent():
 def test_eval_vae_writes_metrics_and_both_figures(tmp_path):
     import json
 
-    from perception_vae.evaluate import main
+    from kuka_cell.perception.evaluate import main
 
     c = VAEConfig(**{**TINY, "in_channels": 3, "action_dim": 2})  # a Reacher model: one camera
     for kind in ("vanilla", "action"):
@@ -229,8 +229,8 @@ def test_calibrated_action_embedding_has_unit_mean_norm_and_survives_a_checkpoin
 
 
 def test_export_drops_the_optimiser_and_keeps_the_model_id(tmp_path):
-    from perception_vae.export import main as export
-    from perception_vae.model import digest
+    from kuka_cell.perception.export import main as export
+    from kuka_cell.perception.model import digest
 
     torch.manual_seed(0)
     config = VAEConfig(kind="action", **TINY)
@@ -256,7 +256,7 @@ def test_export_refuses_metrics_it_cannot_put_in_the_card(tmp_path, capsys):
     card silently without its metrics would read as a model never evaluated)."""
     import json
 
-    from perception_vae.export import main as export
+    from kuka_cell.perception.export import main as export
 
     torch.manual_seed(0)
     config = VAEConfig(kind="action", **TINY)
@@ -285,7 +285,7 @@ def _triples_file(path, n, episode0=0, size=8):
 
 
 def test_shards_smaller_than_a_batch_still_train_and_every_triple_keeps_its_own_action(tmp_path):
-    from perception_vae.data import TripleShards
+    from kuka_cell.perception.data import TripleShards
 
     files = [_triples_file(tmp_path / f"s{k}.npz", 3, episode0=10 * k) for k in range(4)]  # 12 triples, 3 per shard
     batches = list(TripleShards(files, batch_size=5, seed=0))
@@ -302,7 +302,7 @@ def test_shards_smaller_than_a_batch_still_train_and_every_triple_keeps_its_own_
 
 @pytest.mark.timeout(60)
 def test_train_vae_refuses_bad_numbers_a_split_smaller_than_a_batch_and_a_file_that_is_not_triples(tmp_path, capsys):
-    from perception_vae.train import main, train_vae
+    from kuka_cell.perception.train import main, train_vae
 
     _triples_file(tmp_path / "small.npz", 3, size=64)  # 64x64: the default model's smallest image
     with pytest.raises(ValueError, match="fewer than one batch"):  # it used to wait forever for a first batch
@@ -319,7 +319,7 @@ def test_train_vae_refuses_bad_numbers_a_split_smaller_than_a_batch_and_a_file_t
 
 
 def test_collect_into_a_folder_that_cannot_be_made_is_one_line(tmp_path, capsys):
-    from perception_vae.collect import main
+    from kuka_cell.perception.collect import main
 
     (tmp_path / "file").write_text("")
     assert main([str(tmp_path / "file" / "data"), "--episodes", "1", "--steps", "1", "--no-progress"]) == 2
@@ -335,7 +335,7 @@ def test_an_interrupted_collect_keeps_its_triples_as_a_dataset_that_trains(tmp_p
     import time
     from pathlib import Path
 
-    from perception_vae.data import TripleShards, dataset_files
+    from kuka_cell.perception.data import TripleShards, dataset_files
 
     out = tmp_path / "data"
     kuka_cell = str(Path(sys.executable).parent / "kuka-cell")
@@ -361,8 +361,8 @@ def test_the_collect_command_writes_a_dataset_for_each_world(tmp_path, world, ch
     """``kuka-cell collect --world reacher`` (a command of the README's Chapter 4) refused to start from session 13
     on: its --image-size check built a Kuka-task cell for the Reacher ("task for world 'reacher' must be one of
     ('reach',), got 'pick'")."""
-    from perception_vae import collect as collect_cli
-    from perception_vae.data import TripleShards, dataset_files
+    from kuka_cell.perception import collect as collect_cli
+    from kuka_cell.perception.data import TripleShards, dataset_files
 
     out = tmp_path / world
     assert collect_cli.main([str(out), "--world", world, "--episodes", "2", "--steps", "3", "--image-size", "32",
@@ -380,17 +380,17 @@ def test_a_signal_during_a_cells_construction_stops_collect_after_the_constructi
     import os
     import signal
 
-    import kuka_sim.envs
-    from perception_vae import collect as collect_cli
+    import kuka_cell.sim.envs
+    from kuka_cell.perception import collect as collect_cli
 
-    built, original = [], kuka_sim.envs.CellEnv.__init__
+    built, original = [], kuka_cell.sim.envs.CellEnv.__init__
 
     def init(self, *a, **k):
         if len(built) == 2:  # the third episode's cell: the signal arrives in the middle of its construction
             os.kill(os.getpid(), signal.SIGTERM)
         original(self, *a, **k)
         built.append(True)
-    monkeypatch.setattr(kuka_sim.envs.CellEnv, "__init__", init)
+    monkeypatch.setattr(kuka_cell.sim.envs.CellEnv, "__init__", init)
     out = tmp_path / "data"
     handlers = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
     rc = collect_cli.main([str(out), "--episodes", "10", "--steps", "2", "--shard-size", "4", "--image-size", "32",

@@ -7,8 +7,8 @@ import torch
 from conftest import TINY_REACHER_VAE as TINY_REACHER
 from conftest import save_tiny_reacher_vae
 
-from perception_vae.model import ActionVAE, StateVAE, VAEConfig, save_checkpoint
-from rl_agent.config import TrainConfig, validate
+from kuka_cell.agent.config import TrainConfig, validate
+from kuka_cell.perception.model import ActionVAE, StateVAE, VAEConfig, save_checkpoint
 
 
 @pytest.fixture(scope="module")
@@ -19,7 +19,7 @@ def reacher_vae(tmp_path_factory):
 def _latent_env(vae, n=2, max_steps=4, **kw):
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from rl_agent.visual import LatentVecEnv, vae_env_kwargs, visual_factory
+    from kuka_cell.agent.visual import LatentVecEnv, vae_env_kwargs, visual_factory
 
     c = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(vae), reward="state-similarity",
                     max_steps=max_steps, **kw)
@@ -29,7 +29,7 @@ def _latent_env(vae, n=2, max_steps=4, **kw):
 
 
 def test_latent_observations_and_the_state_similarity_reward_follow_the_encoder(reacher_vae):
-    from perception_vae.perception import Encoder
+    from kuka_cell.perception.core import Encoder
 
     env, inner = _latent_env(reacher_vae, goal_conditioned=True, goal="random")
     enc = Encoder(reacher_vae)
@@ -55,7 +55,7 @@ def test_latent_observations_and_the_state_similarity_reward_follow_the_encoder(
 
 
 def test_the_difference_goal_input_observes_the_way_to_the_goal(reacher_vae):
-    from perception_vae.perception import Encoder
+    from kuka_cell.perception.core import Encoder
 
     env, inner = _latent_env(reacher_vae, n=1, goal_conditioned=True, goal="random", goal_input="difference")
     enc = Encoder(reacher_vae)
@@ -86,7 +86,7 @@ def test_goal_equal_to_the_observation_gives_reward_zero(reacher_vae):
 
 
 def test_a_vae_for_the_other_world_is_refused(reacher_vae):
-    from rl_agent.visual import vae_env_kwargs
+    from kuka_cell.agent.visual import vae_env_kwargs
 
     with pytest.raises(ValueError, match="channels"):
         vae_env_kwargs(TrainConfig(task="reach", obs="latent", vae=str(reacher_vae)).env_kwargs(), reacher_vae)
@@ -102,7 +102,7 @@ def test_latent_settings_are_checked():
 
 
 def test_ppo_trains_on_latents_and_saves_a_card(reacher_vae, tmp_path):
-    from rl_agent.train import train
+    from kuka_cell.agent.train import train
 
     c = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(reacher_vae), reward="state-similarity",
                     max_steps=5, total_steps=64, n_envs=2, n_steps=32, batch_size=32, n_epochs=1, eval_episodes=0,
@@ -112,8 +112,8 @@ def test_ppo_trains_on_latents_and_saves_a_card(reacher_vae, tmp_path):
     assert (tmp_path / "run" / "model.zip").exists() and (tmp_path / "run" / "normalization.npz").exists()
     import json
 
-    from perception_vae.model import digest
-    from rl_agent.evaluate import main as evaluate
+    from kuka_cell.agent.evaluate import main as evaluate
+    from kuka_cell.perception.model import digest
 
     assert json.loads((tmp_path / "run" / "card.json").read_text())["vae_model_id"] == digest(reacher_vae)
     assert evaluate([str(tmp_path / "run"), "--episodes", "2", "--distances", "30", "160",
@@ -127,10 +127,10 @@ def test_her_sees_goal_dicts_relabels_with_the_latent_reward_and_its_policy_take
 
     from stable_baselines3.common.vec_env import VecMonitor
 
-    from rl_agent.evaluate import main as evaluate
-    from rl_agent.policy import Policy
-    from rl_agent.train import train
-    from rl_agent.visual import LatentVecEnv
+    from kuka_cell.agent.evaluate import main as evaluate
+    from kuka_cell.agent.policy import Policy
+    from kuka_cell.agent.train import train
+    from kuka_cell.agent.visual import LatentVecEnv
 
     env, inner = _latent_env(reacher_vae, goal_conditioned=True, goal="random")
     her_env = VecMonitor(LatentVecEnv(inner, reacher_vae, "state-similarity", True, her=True))
@@ -175,7 +175,7 @@ def test_her_sees_goal_dicts_relabels_with_the_latent_reward_and_its_policy_take
 
 
 def test_reproduce_table_4_2_runs_end_to_end_on_tiny_models(tmp_path):
-    from rl_agent.reproduce import main
+    from kuka_cell.agent.reproduce import main
 
     torch.manual_seed(1)
     for kind in ("vanilla", "action"):
@@ -198,7 +198,7 @@ def test_reproduce_table_4_2_runs_end_to_end_on_tiny_models(tmp_path):
 
 
 def test_reproduce_table_4_2_without_vaes_says_which_are_missing(tmp_path, capsys):
-    from rl_agent.reproduce import main
+    from kuka_cell.agent.reproduce import main
 
     assert main(["table-4.2", "--vaes", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
     assert "reacher-action" in capsys.readouterr().err
@@ -206,9 +206,9 @@ def test_reproduce_table_4_2_without_vaes_says_which_are_missing(tmp_path, capsy
 
 def test_a_graph_episode_through_perception_node_equals_the_in_process_one(reacher_vae):
     """The same seed and actions: the latents and state-similarity rewards that sim_node + perception_node publish
-    are the ones rl_agent.visual computes in-process (within float tolerance of two torch configurations)."""
-    from rl_agent.graph_env import GraphError, cell_logs, graph_vec_env, launch_cells, stop_cells
-    from rl_agent.visual import vae_env_kwargs
+    are the ones kuka_cell.agent.visual computes in-process (within float tolerance of two torch configurations)."""
+    from kuka_cell.agent.graph_env import GraphError, cell_logs, graph_vec_env, launch_cells, stop_cells
+    from kuka_cell.agent.visual import vae_env_kwargs
 
     c = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(reacher_vae), reward="state-similarity",
                     max_steps=4)

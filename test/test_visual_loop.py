@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-CLI = [sys.executable, "-m", "kuka_cell.cli"]
+CLI = [sys.executable, "-m", "kuka_cell.apps.cli"]
 
 
 @pytest.fixture(scope="module")
@@ -19,8 +19,8 @@ def tiny_models(tmp_path_factory):
     """A tiny Reacher VAE (32x32) and a PPO policy trained on its latents for a few steps, by the project's code."""
     from conftest import save_tiny_reacher_vae
 
-    from rl_agent.config import TrainConfig
-    from rl_agent.train import train
+    from kuka_cell.agent.config import TrainConfig
+    from kuka_cell.agent.train import train
 
     out = tmp_path_factory.mktemp("loop")
     save_tiny_reacher_vae(out / "vae.pt")
@@ -69,14 +69,14 @@ def test_three_processes_close_the_visual_loop_in_any_order(demo_run):
 
 
 def test_the_demo_gets_rewards_published_before_it_was_matched(ros):
-    """The demo's watcher (kuka_cell.visual_demo.watch) takes a latched reward and cell_state published before
+    """The demo's watcher (kuka_cell.apps.demo.watch) takes a latched reward and cell_state published before
     it subscribed: a volatile reader loses them, and lost a whole first episode of rewards in 1 demo of 40."""
     from conftest import spin_until
     from kuka_cell_msgs.msg import CellState, Reward
     from rclpy.node import Node
 
-    from kuka_cell import contract
-    from kuka_cell.visual_demo import watch
+    from kuka_cell.apps.demo import watch
+    from kuka_cell.base import contract
 
     context, executor = ros
     ns = f"/vw{os.getpid()}"
@@ -108,12 +108,12 @@ def test_a_process_that_dies_stops_the_others_and_is_named(tiny_models, tmp_path
 
 
 def test_launch_file_starts_the_graph_of_the_orchestrator():
-    from kuka_cell.cli import COMMANDS
-    from kuka_cell.graph import visual_loop
+    from kuka_cell.apps.cli import COMMANDS
+    from kuka_cell.apps.graph import visual_loop
 
     src = (ROOT / "launch" / "visual_loop.launch.py").read_text()
     ast.parse(src)
-    assert "from kuka_cell.graph import visual_loop" in src and "generate_launch_description" in src
+    assert "from kuka_cell.apps.graph import visual_loop" in src and "generate_launch_description" in src
     executables = {exe for _, exe, _ in COMMANDS.values() if exe}
     nodes = visual_loop("kuka")
     assert [n.executable for n in nodes] == ["sim_node", "perception_node", "agent_node"]
@@ -133,10 +133,10 @@ def test_replaying_the_demo_bag_into_perception_gives_the_live_latents_and_rewar
     from rclpy.parameter import Parameter
     from rosbags.rosbag2 import Reader
 
-    from kuka_cell import contract
-    from kuka_cell.bag.common import typestore
-    from kuka_cell.bag.play import Player
-    from perception_vae.perception_node import PerceptionNode
+    from kuka_cell.apps.bag.common import typestore
+    from kuka_cell.apps.bag.play import Player
+    from kuka_cell.base import contract
+    from kuka_cell.perception.perception_node import PerceptionNode
 
     r, out = demo_run
     assert r.returncode == 0, r.stderr
@@ -201,7 +201,7 @@ def test_replaying_the_demo_bag_into_perception_gives_the_live_latents_and_rewar
 @pytest.mark.parametrize("world", ["kuka", "reacher"])
 def test_the_readme_demo_runs_with_the_bundled_models(world, tmp_path):
     """README command 1 with the bundled VAE and policy: three processes, a short episode, a bag and a strip."""
-    from kuka_cell.graph import POLICY, VAE
+    from kuka_cell.apps.graph import POLICY, VAE
 
     assert VAE[world].exists() and (POLICY[world] / "model.zip").exists()  # committed with their cards
     assert (VAE[world].parent / "card.md").exists() and (POLICY[world] / "card.md").exists()

@@ -7,7 +7,6 @@ from pathlib import Path
 
 sys.path.insert(0, "/work/repro/test")
 from conftest import save_tiny_reacher_vae  # noqa: E402
-
 from rl_agent.config import TrainConfig  # noqa: E402
 from rl_agent.train import train  # noqa: E402
 

@@ -1,0 +1,1 @@
+"""kuka_cell.agent: PPO agents over the cell (stable-baselines3)."""

@@ -1,0 +1,307 @@
+"""agent_node: a trained policy drives the cell over topics (features or latent -> gripper_shift / joint_shift).
+
+Thin node: messages <-> numpy; the decisions and every safety rule live in
+``kuka_cell.agent.core`` (no rclpy). Subscribes ``features`` (or, for a policy trained on
+VAE latents, ``latent`` from perception_node, matched to ``cell_state`` by stamp; a latent
+of another VAE than the policy's, by ``model_id``, is never acted on) and ``cell_state``
+(latched, so it may start before or after the simulator), ``episode_events`` (one log line
+per finished episode: result, steps, displacement); publishes ``gripper_shift`` (Kuka) or
+``joint_shift`` (Reacher, a 2-action policy). In lockstep
+mode (default) it answers each new observation once, with that observation's step; in
+realtime mode it publishes at ``rate_hz`` for the latest observation while that is fresh.
+With an empty ``policy`` it loads the bundled policy for the task and feature space it
+sees (``kuka_cell/agent/models``, each with its card); with ``input:=latent``, the bundled
+visual-loop policy of the world it sees.
+Kuka: before its first command it asks the node that publishes ``cell_state`` for its
+``grasp_point`` parameter (``get_parameters``); a sim whose X_grip is not the one the policy was
+trained with (its card) stops the node with a message saying which to start. A driver with no
+such parameter (a real arm's, a bag) is not checked, after at most ``cell_check_timeout``.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from kuka_cell_msgs.msg import CellState, EpisodeEvent, Features, GripperShift, JointShift, LatentState
+from rclpy.node import Node
+
+from kuka_cell.agent.bundled import bundled_policy
+from kuka_cell.agent.core import AgentCore
+from kuka_cell.base.contract import (
+    CELL_STATE,
+    EPISODE_EVENTS,
+    EVENTS,
+    FEATURES,
+    GOAL_LATENT,
+    GRIPPER_SHIFT,
+    JOINT_SHIFT,
+    LATCHED,
+    LATENT,
+    RELIABLE,
+)
+from kuka_cell.base.params import ParamSpec, busy_wait_spec
+from kuka_cell.base.ros import NodeExit, declare, parse_cli, run_node
+
+SPECS = [
+    ParamSpec("policy", "", "policy run directory or model.zip; empty: the bundled policy for the task and "
+              "feature space seen on the topics"),
+    ParamSpec("input", "features", "with an empty policy: which observation drives the bundled policy, features "
+              "(Chapter 3) or latent (the visual loop; needs perception_node); a given policy decides by its card",
+              choices=("features", "latent"), read_only=True),
+    ParamSpec("mode", "lockstep", "lockstep: one command per new observation, answering its step; realtime: "
+              "commands at rate_hz for the latest observation", choices=("lockstep", "realtime"), read_only=True),
+    ParamSpec("rate_hz", 10.0, "realtime mode: commands per second", min=0.1, max=1000.0, read_only=True),
+    ParamSpec("obs_timeout", 2.0, "realtime mode: an observation older than this (s, since it arrived) is not "
+              "acted on", min=0.001, max=3600.0),
+    ParamSpec("max_shift_xyz", 0.1, "clamp of each of dx, dy, dz (m)", min=1e-6, max=10.0),
+    ParamSpec("max_shift_yaw", 0.5, "clamp of dyaw (rad)", min=1e-6, max=10.0),
+    ParamSpec("deterministic", True, "act with the policy's mean action (false: sample)"),
+    ParamSpec("world_frame", "world", "header.frame_id of the published commands"),
+    ParamSpec("device", "cpu", "torch device of the policy", choices=("cpu", "cuda", "auto")),
+    ParamSpec("cell_check_timeout", 3.0, "Kuka: how long (s) to wait for the cell_state publisher's get_parameters "
+              "service before acting without knowing its grasp_point", min=0.0, max=3600.0, read_only=True),
+    busy_wait_spec("the next observation"),
+]
+EVENT_NAMES = {EpisodeEvent.EVENT_STARTED: "started", EpisodeEvent.EVENT_SUCCEEDED: "success",
+               EpisodeEvent.EVENT_FAILED: "failure", EpisodeEvent.EVENT_TRUNCATED: "truncated"}
+
+
+class AgentNode(Node):
+    """See the module docstring."""
+
+    def __init__(self, **kwargs):
+        super().__init__("agent_node", **kwargs)
+        self.params = declare(self, SPECS)
+        self.fast_spin = True  # kuka_cell.base.fast_spin: observations straight from the wait set (timers as before)
+        self.busy_wait = self.params["busy_wait_us"] * 1e-6  # (read by kuka_cell.base.ros.spin)
+        import torch
+
+        torch.set_num_threads(1)  # a small MLP per step: more threads only contend with the sim and perception
+        from kuka_cell.base.devices import device_problem
+
+        if problem := device_problem(self.params["device"]):  # at start-up, also when the policy is chosen later
+            raise ValueError(problem)
+        self.core: AgentCore | None = None
+        self.input = self.params["input"]
+        if self.params["policy"]:
+            self.core = self._make_core(self.params["policy"])  # a missing/damaged policy fails start-up
+            self.input = "latent" if self.core.policy.card.get("config", {}).get("obs") == "latent" else "features"
+        self.task, self.world = "", ""
+        self.state: tuple | None = None  # (episode_id, step, status) of the latest cell_state
+        self.latest: tuple | None = None  # (data, episode_id, step, space, stamp, received_at)
+        self.episodes = {"success": 0, "failure": 0, "truncated": 0}
+        self._burst = 0
+        self._checked = False
+        self._cell_check: dict | None = None  # the grasp_point question to the sim: None (not asked), or its state
+        self.pub = self.create_publisher(GripperShift, GRIPPER_SHIFT, RELIABLE)
+        self.pub_joint = self.create_publisher(JointShift, JOINT_SHIFT, RELIABLE)
+        self.state_stamp: tuple | None = None
+        cfg = self.core.policy.card.get("config", {}) if self.core is not None else {}
+        self.goal_conditioned = bool(cfg.get("goal_conditioned", False))
+        self.goal_input = cfg.get("goal_input", "stack")
+        self.goal_latent: tuple | None = None  # (z_goal, model_id, stamp) from perception_node's goal_latent
+        self.episode_start: tuple | None = None  # stamp of the current episode's first cell_state
+        if self.input == "latent":
+            self.create_subscription(LatentState, LATENT, self._on_latent, LATCHED)
+            if self.goal_conditioned:  # the policy observes [z_t, z_goal]: the goal's latent, too
+                self.create_subscription(LatentState, GOAL_LATENT, self._on_goal_latent, LATCHED)
+        else:
+            self.create_subscription(Features, FEATURES, self._on_features, LATCHED)
+        self.create_subscription(CellState, CELL_STATE, self._on_state, LATCHED)
+        self.create_subscription(EpisodeEvent, EPISODE_EVENTS, self._on_event, EVENTS)
+        if self.params["mode"] == "realtime":
+            self.create_timer(1.0 / self.params["rate_hz"], self._act)
+        else:  # lockstep: an observation that came before the sim matched our publisher is answered once it has
+            self.create_timer(0.1, self._act)
+        self.get_logger().info("waiting for observations on " +
+                               self.resolve_topic_name(LATENT if self.input == "latent" else FEATURES))
+
+    def _make_core(self, path) -> AgentCore:
+        from kuka_cell.agent.policy import Policy, PolicyError
+
+        device = self.params["device"]
+        if device == "auto":
+            import torch
+
+            device = "cuda" if torch.cuda.is_available() else "cpu"
+        try:
+            policy = Policy(path, device=device)
+        except PolicyError as exc:
+            raise ValueError(str(exc)) from None
+        p = self.params
+        core = AgentCore(policy, p["max_shift_xyz"], p["max_shift_yaw"], p["obs_timeout"], p["deterministic"])
+        self.get_logger().info(f"policy {path}: {policy.obs_size} features -> {policy.action_size} actions "
+                               f"({policy.env_kwargs.get('task', '?')}, {policy.env_kwargs.get('observation_space', '?')})")
+        return core
+
+    # -- callbacks ---------------------------------------------------------------------------
+    def _on_state(self, msg: CellState) -> None:
+        self.task, self.world = msg.task, msg.world
+        self.state = (msg.episode_id, msg.step, msg.status)
+        self.state_stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if msg.step == 1:
+            self.episode_start = self.state_stamp
+        if self.params["mode"] == "lockstep":
+            self._act()
+
+    def _on_event(self, msg: EpisodeEvent) -> None:
+        name = EVENT_NAMES.get(msg.event, str(msg.event))
+        if name == "started":
+            return
+        self.episodes[name] = self.episodes.get(name, 0) + 1
+        done = sum(self.episodes.values())
+        self.get_logger().info(f"episode {msg.episode_id}: {name} in {msg.steps} steps, block displacement "
+                               f"{msg.block_displacement:.4f} m{' (' + msg.reason + ')' if msg.reason else ''}; "
+                               f"success {self.episodes['success']}/{done}")
+
+    def _on_features(self, msg: Features) -> None:
+        self.latest = (np.asarray(msg.data, dtype=np.float64), msg.episode_id, msg.step, msg.space, msg.header.stamp,
+                       time.monotonic())
+        if self.params["mode"] == "lockstep":
+            self._act()
+
+    def _on_latent(self, msg: LatentState) -> None:
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        self.latest = (np.asarray(msg.mean, dtype=np.float64), None, msg.step, "latent", msg.header.stamp,
+                       time.monotonic(), stamp, msg.model_id)
+        if self.params["mode"] == "lockstep":
+            self._act()
+
+    def _on_goal_latent(self, msg: LatentState) -> None:
+        self.goal_latent = (np.asarray(msg.mean, dtype=np.float64), msg.model_id,
+                            (msg.header.stamp.sec, msg.header.stamp.nanosec))
+        self.get_logger().info("new goal latent: the policy aims at it from the next observation on")
+
+    def _ensure_policy(self, space: str, size: int) -> bool:
+        if self.core is None:
+            if not self.task:
+                return False  # the task comes with cell_state; wait for it
+            path = bundled_policy(self.task, space, self.world)
+            if path is None:
+                raise NodeExit(f"no bundled policy for task '{self.task}' with '{space}' features; "
+                               "pass one with -p policy:=RUN_DIR")
+            self.core = self._make_core(path)
+        if not self._checked:
+            why = self.core.space_mismatch(space, size)
+            if why:
+                raise NodeExit(f"policy does not fit the observations: {why}")
+            self._checked = True
+        return True
+
+    def _cell_checked(self) -> bool:
+        """True once the sim's grasp_point is known to be the policy's, or cannot be known (see the module
+        docstring); False while the question is out. Raises NodeExit on a mismatch."""
+        check = self._cell_check
+        want = self.core.policy.env_kwargs.get("grasp_point")
+        if (check is not None and check["done"]) or self.world != "kuka" or not want:
+            return True
+        from rcl_interfaces.msg import ParameterType
+        from rcl_interfaces.srv import GetParameters
+
+        if check is None:
+            pubs = self.get_publishers_info_by_topic(self.resolve_topic_name(CELL_STATE))
+            if not pubs:
+                return True  # (a message from a publisher already gone: nothing to ask)
+            sim = f"{pubs[0].node_namespace.rstrip('/')}/{pubs[0].node_name}"
+            check = self._cell_check = {"done": False, "sim": sim, "future": None,
+                                        "client": self.create_client(GetParameters, f"{sim}/get_parameters"),
+                                        "deadline": time.monotonic() + self.params["cell_check_timeout"]}
+        client, sim = check["client"], check["sim"]
+        if check["future"] is None:
+            if client.service_is_ready():
+                check["future"] = client.call_async(GetParameters.Request(names=["grasp_point"]))
+            elif time.monotonic() > check["deadline"]:
+                self.get_logger().info(f"{sim} answers no get_parameters: its grasp_point is not checked")
+                check["done"] = True
+            return check["done"]
+        if not check["future"].done():
+            return False
+        values = check["future"].result().values
+        check["done"] = True
+        self.destroy_client(client)
+        got = values[0].string_value if values and values[0].type == ParameterType.PARAMETER_STRING else None
+        if got is None:
+            self.get_logger().info(f"{sim} has no grasp_point parameter: not checked")
+        elif got != want:
+            raise NodeExit(f"the policy was trained on cells with grasp_point={want} and {sim} runs "
+                           f"grasp_point={got} (X_grip elsewhere: other observations); start the sim with "
+                           f"-p grasp_point:={want}")
+        return True
+
+    def _act(self) -> None:
+        if self.latest is None:
+            return
+        data, episode_id, step, space, stamp, received = self.latest[:6]
+        if space == "latent":  # a latent carries no episode id: it belongs to the cell_state of its stamp
+            # matched by stamp: the latent's own step is 0 when perception encoded the images before that
+            # step's cell_state reached it (two topics, no order between them)
+            if self.state is None or self.state_stamp != self.latest[6]:
+                return
+            episode_id, step = self.state[0], self.state[1]
+        elif self.state is None or self.state[:2] != (episode_id, step):
+            return  # act once features and cell_state of the same step are both here
+        if self.state[2] != CellState.STATUS_RUNNING:
+            return  # the episode's last observation: nothing to answer
+        if space == "latent" and self.goal_conditioned:
+            # sim_node stamps a new episode's goal images with its first step's stamp: a goal latent older than
+            # the episode's first observation is the last episode's (this one's is on its way, on another topic)
+            stale = (self.goal_latent is not None and self.episode_start is not None
+                     and self.goal_latent[2] < self.episode_start)
+            if self.goal_latent is None or stale:
+                self._burst += 1
+                if self._burst == 1:
+                    self.get_logger().warning(f"holding (no command sent): a goal-conditioned policy and no "
+                                              f"{self.resolve_topic_name(GOAL_LATENT)} of this episode yet")
+                return
+            if self.goal_latent[1] != self.latest[7]:
+                raise NodeExit(f"the goal latent comes from VAE {self.goal_latent[1]!r} and the latent from "
+                               f"{self.latest[7]!r}: one perception_node must publish both")
+            from kuka_cell.agent.visual import policy_input
+
+            data = policy_input(data, self.goal_latent[0], True, self.goal_input)
+        if not self._ensure_policy(space, data.size) or not self._cell_checked():
+            return
+        out = self.pub_joint if self.core.policy.action_size == 2 else self.pub
+        if out.get_subscription_count() == 0:
+            return  # nobody listens yet (a command now would be lost): the timer tries again
+        if space == "latent":
+            want = self.core.policy.card.get("vae_model_id")
+            if want and self.latest[7] != want:
+                raise NodeExit(f"the latents come from VAE {self.latest[7]!r} but the policy was trained on VAE "
+                               f"{want!r}; run perception_node with the policy's checkpoint")
+        decision = self.core.decide(data, episode_id, step, received, time.monotonic(),
+                                    lockstep=self.params["mode"] == "lockstep")
+        if decision.hold:
+            if decision.reason.startswith("already answered"):
+                return
+            self._burst += 1
+            if self._burst == 1:
+                self.get_logger().warning(f"holding (no command sent): {decision.reason}; further holds are counted "
+                                          "until a command is sent")
+            return
+        if self._burst > 1:
+            self.get_logger().info(f"{self._burst} observations were held in that burst")
+        self._burst = 0
+        s = decision.shift
+        if s.size == 2:  # Reacher: joint shifts
+            jcmd = JointShift(step=int(step), shifts=[float(s[0]), float(s[1])])
+            jcmd.header.stamp, jcmd.header.frame_id = stamp, self.params["world_frame"]
+            self.pub_joint.publish(jcmd)
+            return
+        cmd = GripperShift()
+        cmd.header.stamp, cmd.header.frame_id = stamp, self.params["world_frame"]
+        cmd.step = int(step)
+        cmd.dx, cmd.dy, cmd.dz, cmd.dyaw = float(s[0]), float(s[1]), float(s[2]), float(s[3])
+        self.pub.publish(cmd)
+
+
+DESCRIPTION = __doc__.split("\n\n")[0]
+
+
+def main(args=None, prog="agent_node") -> int:
+    ros_args = parse_cli(args, prog, DESCRIPTION, SPECS)
+    return run_node(AgentNode, ros_args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,410 @@
+"""``kuka-cell evaluate``: run a policy over many episodes and print the section 3.5 indicators.
+
+Episodes run in parallel worker processes (one per core by default), each with its own
+cell; episode i of seed s uses the cell seed ``s * 1_000_000 + i``, so a table is
+reproducible. The policy acts deterministically (its mean action).
+
+Indicators (Tables 3.2-3.5): success rate, mean policy execution trace (steps), mean
+block displacement (metres, summed over the surrounding blocks) and the mean displacement
+in successful runs. Each comes with its relative standard error, RSE = SEM / mean, in
+percent (the thesis's "± x%"), where SEM is the standard error of the mean over episodes.
+Beneath the table, how each test's episodes ended: outcome counts, the failure reasons
+(the cell's own, numbers stripped) and, for Pick, success by the side of the goal block the
+tower stands on; ``--episodes-out`` writes every episode as a JSON line.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import re
+import sys
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from kuka_cell.agent.thesis import thesis_row
+from kuka_cell.sim.config import CellConfig, tower_gap_problem
+
+THESIS_GAP = CellConfig().tower_gap
+"""The thesis's Pick tower gap (adjacent: 4 mm), which its tables' rows mean."""
+
+_WORKER = {}
+
+
+@dataclass
+class Row:
+    """One table row: a policy on one test cell."""
+
+    name: str
+    episodes: int
+    success_rate: float
+    success_rse: float
+    trace: float
+    trace_rse: float
+    displacement: float
+    displacement_rse: float
+    displacement_success: float
+    displacement_success_rse: float
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def rse(values: np.ndarray) -> float:
+    """Relative standard error in percent (NaN for fewer than 2 values or a zero mean)."""
+    values = np.asarray(values, dtype=np.float64)
+    if values.size < 2 or values.mean() == 0:
+        return float("nan")
+    return float(values.std(ddof=1) / math.sqrt(values.size) / abs(values.mean()) * 100.0)
+
+
+def summarise_row(name: str, metrics: list[dict]) -> Row:
+    if not metrics:
+        raise ValueError("no episodes to summarise")
+    s = np.array([bool(m["success"]) for m in metrics], dtype=np.float64)
+    t = np.array([m["trace"] for m in metrics], dtype=np.float64)
+    d = np.array([m["displacement"] for m in metrics], dtype=np.float64)
+    ds = d[s > 0]
+    return Row(name, len(metrics), float(s.mean()), rse(s), float(t.mean()), rse(t), float(d.mean()), rse(d),
+               float(ds.mean()) if ds.size else float("nan"), rse(ds))
+
+
+def load_policy(policy_path):
+    """A trained policy (run directory or zip), or ``scripted`` for the scripted baseline."""
+    if str(policy_path) == "scripted":
+        from kuka_cell.agent.scripted import ScriptedPolicy
+
+        return ScriptedPolicy()
+    from kuka_cell.agent.policy import Policy
+
+    return Policy(policy_path)
+
+
+def _init_worker(policy_path: str) -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    _WORKER["policy"] = load_policy(policy_path)
+
+
+def _run_episodes(job) -> list[dict]:
+    """Worker: episodes ``seeds`` of one test cell; the policy is loaded once per worker."""
+    from kuka_cell.agent.envs import make_env
+
+    env_kwargs, seeds, all_max_blocks = job
+    policy = _WORKER["policy"]
+    env = make_env(env_kwargs, all_max_blocks)
+    out = []
+    try:
+        for seed in seeds:
+            obs, _ = env.reset(seed=int(seed))
+            while True:
+                obs, _, terminated, truncated, info = env.step(policy.act(obs))
+                if terminated or truncated:
+                    sides = getattr(env.unwrapped.cell, "tower_sides", ())
+                    out.append({**info["episode_metrics"], **({"tower_sides": " ".join(sides)} if sides else {})})
+                    break
+    finally:
+        env.close()
+    return out
+
+
+def run_episodes(policy_path, env_kwargs: dict, episodes: int, seeds=(0,), workers: int = 0) -> list[dict]:
+    """Per-episode metrics of the policy at ``policy_path`` on cells made with ``env_kwargs``."""
+    import multiprocessing as mp
+
+    probe = load_policy(policy_path)
+    max_blocks = int(probe.card.get("config", {}).get("all_max_blocks", 19))
+    all_seeds = [s * 1_000_000 + i for s in seeds for i in range(episodes)]
+    workers = workers or max(1, os.cpu_count() or 1)
+    chunks = [all_seeds[k::workers] for k in range(workers) if all_seeds[k::workers]]
+    jobs = [(env_kwargs, c, max_blocks) for c in chunks]
+    if len(jobs) == 1:
+        _WORKER["policy"] = probe
+        return _run_episodes(jobs[0])
+    ctx = mp.get_context("forkserver")
+    with ctx.Pool(len(jobs), initializer=_init_worker, initargs=(str(policy_path),)) as pool:
+        parts = pool.map(_run_episodes, jobs)
+    return [m for part in parts for m in part]
+
+
+def reason_kind(reason: str) -> str:
+    """A cell's end reason without its measured numbers, so that reasons can be counted
+    ("goal block pushed 0.062 m from its start" -> "goal block pushed # m from its start")."""
+    return re.sub(r"-?\d+(?:\.\d+)?", "#", reason).strip() or "(no reason given)"
+
+
+def breakdown(metrics: list[dict]) -> dict:
+    """What ended the episodes of one test: outcome counts, failure reasons (numbers stripped),
+    and, for Pick, the success rate by the side of the goal block the tower stands on."""
+    outcomes = Counter(m.get("outcome", "success" if m["success"] else "unknown") for m in metrics)
+    reasons = Counter(reason_kind(m.get("reason", "")) for m in metrics if not m["success"])
+    sides: dict[str, list[int]] = {}
+    for m in metrics:
+        if "tower_sides" in m:
+            s = sides.setdefault(m["tower_sides"], [0, 0])
+            s[0] += bool(m["success"])
+            s[1] += 1
+    return {"outcomes": dict(sorted(outcomes.items())), "failure_reasons": dict(reasons.most_common()),
+            "success_by_tower_side": {k: {"successes": v[0], "episodes": v[1]} for k, v in sorted(sides.items())}}
+
+
+def breakdown_lines(results: list[dict]) -> str:
+    """One markdown bullet per test: how its episodes ended (beneath the table)."""
+    lines = []
+    for r in results:
+        b = r.get("breakdown")
+        if not b:
+            continue
+        text = ", ".join(f"{n} {k}" for k, n in b["outcomes"].items())
+        if b["failure_reasons"]:
+            text += "; not successful: " + ", ".join(f"{n}x {k}" for k, n in b["failure_reasons"].items())
+        if b["success_by_tower_side"]:
+            text += "; success by tower side: " + ", ".join(
+                f"{k} {v['successes']}/{v['episodes']}" for k, v in b["success_by_tower_side"].items())
+        lines.append(f"- {r['row']['name']} ({r['label']}, λ={r['lam']:g}): {text}")
+    return "\n".join(lines)
+
+
+def gap_suffix(env_kwargs: dict) -> str:
+    """`` (gap 3 cm)`` for a Pick cell whose tower is not the thesis's adjacent one (CellConfig.tower_gap), else ``""``."""
+    gap = env_kwargs.get("tower_gap", THESIS_GAP)
+    return "" if env_kwargs.get("task") != "pick" or gap == THESIS_GAP else f" (gap {100 * gap:g} cm)"
+
+
+def test_cells(card: dict, heights: list[int] | None, layouts: list[str] | None,
+               tower_gap: float | None = None) -> list[tuple[str, dict]]:
+    """(row name, env kwargs) for each test: the training cell with other heights/layouts (and, for Pick, another
+    ``tower_gap``; a gap other than the thesis's is named in the row)."""
+    base = dict(card["env_kwargs"])
+    task, train_h = base["task"], base["tower_height"]
+    if tower_gap is not None and task == "pick":
+        base["tower_gap"] = float(tower_gap)
+    heights = heights or [train_h]
+    layouts = layouts or [base["layout"]]
+    cells = []
+    for layout in layouts:
+        for h in heights:
+            kw = {**base, "tower_height": h, "layout": layout}
+            if task == "pick" and layout == "row":
+                name = f"pick {train_h} on row" if h == train_h else f"pick {train_h} on row of {h}"
+            else:
+                name = f"{task} {train_h} on {h}"
+            cells.append((name + gap_suffix(kw), kw))
+    return cells
+
+
+def policy_label(card: dict) -> str:
+    """The thesis's experiment name of a policy: e.g. ``sens, relative, no gr``."""
+    kw = card["env_kwargs"]
+    if card.get("algo") == "scripted":
+        return "scripted baseline"
+    space = {"all": "all in obs", "none": "none in obs", "sens": "sens", "sens_no_gr": "sens"}[kw["observation_space"]]
+    parts = [space]
+    if kw["task"] == "place":
+        parts.append(kw["layout"])
+    if kw["observation_space"] == "sens_no_gr":
+        parts.append("no gr")
+    return ", ".join(parts)
+
+
+def fmt(value: float, rse_pct: float, digits: int = 4) -> str:
+    if value != value:
+        return "N/A"
+    e = "" if rse_pct != rse_pct else f" ± {rse_pct:.2f}%"
+    return f"{value:.{digits}f}{e}"
+
+
+def markdown_table(results: list[dict]) -> str:
+    """Rows of ours beside the thesis's (same columns)."""
+    lines = ["| test | experiment | source | episodes | success rate | execution trace | block displacement | "
+             "displ. in successful runs |", "|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        row = r["row"]
+        lines.append(f"| {row['name']} | {r['label']} | ours (λ={r['lam']:g}) | {row['episodes']} | "
+                     f"{fmt(row['success_rate'], row['success_rse'])} | {fmt(row['trace'], row['trace_rse'])} | "
+                     f"{fmt(row['displacement'], row['displacement_rse'])} | "
+                     f"{fmt(row['displacement_success'], row['displacement_success_rse'])} |")
+        thesis_test = row["name"].removesuffix(gap_suffix(r.get("env_kwargs", {})))  # its own (adjacent) tower
+        t = thesis_row(thesis_test, r["label"], r["lam"])
+        if t:
+            lines.append(f"| {thesis_test} | {r['label']} | thesis | 2000 | " + " | ".join(t) + " |")
+        else:
+            lines.append(f"| {thesis_test} | {r['label']} | thesis | - | not reported | | | |")
+    return "\n".join(lines)
+
+
+def evaluate(policy_path, episodes: int, seeds=(0,), heights=None, layouts=None, workers: int = 0,
+             keep_episodes: bool = False, tower_gap: float | None = None) -> list[dict]:
+    """One result per test cell: the table row, how its episodes ended (``breakdown``), and with
+    ``keep_episodes`` every episode's record (``episodes``: metrics, seed, outcome, reason). ``tower_gap``: test
+    Pick on cells with this gap instead of the trained one."""
+    card = load_policy(policy_path).card
+    if not card.get("env_kwargs"):
+        raise ValueError(f"{policy_path} has no card.json with env_kwargs; cannot tell which cell it was trained on")
+    results = []
+    for name, kw in test_cells(card, heights, layouts, tower_gap):
+        metrics = run_episodes(policy_path, kw, episodes, seeds, workers)
+        row = summarise_row(name, metrics)
+        results.append({"row": row.as_dict(), "label": policy_label(card), "lam": kw.get("lam", 0.0),
+                        "env_kwargs": kw, "policy": str(policy_path), "breakdown": breakdown(metrics)}
+                       | ({"episodes": metrics} if keep_episodes else {}))
+    return results
+
+
+def store_in_card(run: Path, results: list[dict], command: str) -> None:
+    """Write evaluation rows (and the command that made them) into the run's card."""
+    from kuka_cell.agent.train import write_card
+
+    card = json.loads((run / "card.json").read_text())
+    card["evaluation"] = {"command": command, "rows": [r["row"] for r in results]}
+    write_card(run, card)
+
+
+def evaluate_into_card(run: Path, episodes: int) -> None:
+    store_in_card(run, evaluate(run, episodes), f"kuka-cell evaluate {run} --episodes {episodes}")
+
+
+def write_csv(path: Path, results: list[dict]) -> None:
+    keys = ["name", "episodes", "success_rate", "success_rse", "trace", "trace_rse", "displacement",
+            "displacement_rse", "displacement_success", "displacement_success_rse"]
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["policy", "experiment", "lam"] + keys)
+        for r in results:
+            w.writerow([r["policy"], r["label"], r["lam"]] + [r["row"][k] for k in keys])
+
+
+def _run_config(path: Path) -> dict:
+    """The training settings of a policy path (a run dir, its model.zip or a checkpoint zip): the card's, or, for
+    a run still training, its config.json ({} when neither exists or cannot be read)."""
+    from kuka_cell.agent.policy import read_card, run_dir
+
+    try:
+        return read_card(run_dir(path)).get("config", {})
+    except (ValueError, TypeError):  # a damaged or foreign card: nothing known of its settings
+        return {}
+
+
+def _latent_policies(paths) -> bool:
+    configs = [_run_config(Path(p)) for p in paths if str(p) != "scripted"]
+    return bool(configs) and all(c.get("obs") == "latent" for c in configs)
+
+
+def _evaluate_visual(opts) -> int:
+    """Policies that see VAE latents: Table 4.2's columns (kuka_cell.agent.visual_eval) at each initial distance."""
+    from kuka_cell.agent.policy import Policy, PolicyError
+    from kuka_cell.agent.reproduce import VISUAL
+    from kuka_cell.agent.thesis import THESIS_TABLE_4_2
+    from kuka_cell.agent.visual_eval import markdown, run_episodes, summarise
+
+    rows = []
+    try:
+        for p in opts.policies:
+            policy = Policy(p)
+            world = policy.env_kwargs.get("world", "kuka")
+            for d in opts.distances or VISUAL["worlds"][world]:
+                for seed in opts.seeds:
+                    rows.append(summarise(f"{world} {p}", d, run_episodes(policy, d, opts.episodes, seed)))
+    except (PolicyError, ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(markdown(rows, THESIS_TABLE_4_2))
+    if opts.json:
+        opts.json.write_text(json.dumps(rows, indent=2) + "\n")
+    return 0
+
+
+def options_problem(opts) -> str | None:
+    """What is wrong with evaluate's seeds, workers or output paths, or None: checked before any episode runs,
+    so that the results are never computed and then lost to an output path that cannot be written."""
+    from kuka_cell.base.outputs import output_dir_problem, output_file_problem
+
+    if any(s < 0 for s in opts.seeds):
+        return f"--seeds must be >= 0, got {' '.join(map(str, opts.seeds))}"
+    if opts.workers < 0:
+        return f"--workers must be >= 0 (0: one per core), got {opts.workers}"
+    for path in (opts.csv, opts.json, opts.episodes_out, opts.curves):
+        if path is not None and (problem := output_file_problem(path)):
+            return problem
+    return output_dir_problem(opts.strips) if opts.strips is not None else None
+
+
+def main(args=None, prog="kuka-cell evaluate") -> int:
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
+    parser.add_argument("policies", nargs="+", type=Path,
+                        help="run directories (or model.zip) of trained policies; 'scripted' for the scripted baseline")
+    parser.add_argument("--episodes", type=int, default=200, help="episodes per seed and test cell")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0], help="evaluation seeds")
+    parser.add_argument("--heights", type=int, nargs="+", default=None, help="test tower heights (default: trained)")
+    parser.add_argument("--layouts", nargs="+", default=None, help="test layouts (default: trained), e.g. tower row")
+    parser.add_argument("--tower-gap", type=float, default=None,
+                        help="Pick: test on cells whose tower stands this far from the goal block, metres (default: "
+                             "the trained gap; the thesis's is 0.004)")
+    parser.add_argument("--workers", type=int, default=0, help="worker processes (0: one per core)")
+    parser.add_argument("--csv", type=Path, default=None, help="also write the rows as CSV")
+    parser.add_argument("--json", type=Path, default=None, help="also write the rows as JSON")
+    parser.add_argument("--episodes-out", type=Path, default=None,
+                        help="also write every episode as one JSON line (test, policy, seed, success, trace, "
+                             "displacement, outcome, reason, tower_sides)")
+    parser.add_argument("--write-card", action="store_true", help="store the rows in each policy's card")
+    parser.add_argument("--curves", type=Path, default=None, help="also plot the policies' training curves (PNG)")
+    parser.add_argument("--strips", type=Path, default=None,
+                        help="also write one policy-execution strip PNG per policy and test cell into this folder")
+    parser.add_argument("--distances", type=float, nargs="+", default=None,
+                        help="policies on VAE latents (reach): initial distances to test (Kuka blocks, Reacher "
+                             "degrees; default Table 4.2's)")
+    opts = parser.parse_args(args)
+    if opts.episodes < 1:
+        print("error: --episodes must be >= 1", file=sys.stderr)
+        return 2
+    if opts.tower_gap is not None and tower_gap_problem(opts.tower_gap):
+        print(f"error: --tower-gap {tower_gap_problem(opts.tower_gap)}", file=sys.stderr)
+        return 2
+    problem = options_problem(opts)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
+    if _latent_policies(opts.policies):
+        return _evaluate_visual(opts)
+    from kuka_cell.agent.policy import PolicyError
+
+    results = []
+    try:
+        for p in opts.policies:
+            res = evaluate(p, opts.episodes, opts.seeds, opts.heights, opts.layouts, opts.workers,
+                           keep_episodes=opts.episodes_out is not None, tower_gap=opts.tower_gap)
+            results += res
+            if opts.write_card:
+                store_in_card(p if p.is_dir() else p.parent, res,
+                              "kuka-cell evaluate " + " ".join(sys.argv[2:] if args is None else args))
+    except (PolicyError, ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(markdown_table(results))
+    print("\nHow the episodes ended:\n" + breakdown_lines(results))
+    if opts.episodes_out:
+        with open(opts.episodes_out, "w") as f:
+            for r in results:
+                for m in r.pop("episodes"):
+                    f.write(json.dumps({"test": r["row"]["name"], "policy": r["policy"], **m}) + "\n")
+    if opts.curves:
+        from kuka_cell.agent.curves import plot_curves
+
+        plot_curves([p if p.is_dir() else p.parent for p in opts.policies if str(p) != "scripted"], opts.curves)
+    if opts.strips:
+        from kuka_cell.agent.strip import execution_strip
+
+        for r in results:
+            name = f"{Path(r['policy']).name}-{r['row']['name'].replace(' ', '_')}.png"
+            execution_strip(r["policy"], opts.strips / name, seed=0, env_kwargs=r["env_kwargs"])
+    if opts.csv:
+        write_csv(opts.csv, results)
+    if opts.json:
+        opts.json.write_text(json.dumps(results, indent=2) + "\n")
+    return 0

@@ -1,0 +1,89 @@
+"""Shared by the bag tools: a rosbags typestore that knows our messages, type import, QoS mapping."""
+from __future__ import annotations
+
+import importlib
+import sys
+from functools import lru_cache
+from pathlib import Path
+
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+from kuka_cell.base.contract import TOPICS
+
+# The interface contract (relative names, see docs/interfaces.md): recorded by default.
+CONTRACT_TOPICS = tuple(TOPICS)
+
+
+class BagError(Exception):
+    """A bag tool cannot go on: the message says why and what to do."""
+
+
+def msg_dirs() -> list[Path]:
+    """Where the kuka_cell_msgs .msg files are: the ament index (a sourced ROS install), else this
+    environment's share folder (the pip install has no AMENT_PREFIX_PATH), else this repository."""
+    dirs = []
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
+        try:
+            dirs.append(Path(get_package_share_directory("kuka_cell_msgs")) / "msg")
+        except (PackageNotFoundError, OSError):  # OSError: AMENT_PREFIX_PATH not set
+            pass
+    except ImportError:
+        pass
+    dirs.append(Path(sys.prefix) / "share" / "kuka_cell_msgs" / "msg")
+    dirs.append(Path(__file__).resolve().parents[3] / "msg_defs" / "msg")
+    return [d for d in dirs if d.is_dir()]
+
+
+@lru_cache(maxsize=1)
+def typestore():
+    """ROS 2 Jazzy's standard types plus kuka_cell_msgs, for writing definitions and decoding."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    dirs = msg_dirs()
+    if not dirs:
+        raise BagError("kuka_cell_msgs .msg files not found; run scripts/setup.sh")
+    types = {}
+    for path in sorted(dirs[0].glob("*.msg")):
+        types.update(get_types_from_msg(path.read_text(), f"kuka_cell_msgs/msg/{path.stem}"))
+    store.register(types)
+    return store
+
+
+def import_type(name: str):
+    """'pkg/msg/Type' -> the rclpy message class."""
+    try:
+        pkg, kind, cls = name.split("/")
+        return getattr(importlib.import_module(f"{pkg}.{kind}"), cls)
+    except (ValueError, ImportError, AttributeError):
+        raise BagError(f"message type {name!r} is not available in this environment") from None
+
+
+def to_bag_qos(profile) -> Qos:
+    """rclpy QoSProfile -> rosbags Qos (stored as the connection's offered_qos_profiles)."""
+    def dur(d):
+        return QosTime(int(d.nanoseconds // 1_000_000_000), int(d.nanoseconds % 1_000_000_000))
+
+    return Qos(QosHistory(int(profile.history)), int(profile.depth), QosReliability(int(profile.reliability)),
+               QosDurability(int(profile.durability)), dur(profile.deadline), dur(profile.lifespan),
+               QosLiveliness(int(profile.liveliness)), dur(profile.liveliness_lease_duration), False)
+
+
+def to_rclpy_qos(qos: Qos | None, default_depth: int = 10):
+    """rosbags Qos -> rclpy QoSProfile (reliability, durability, history/depth)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    if qos is None:
+        return QoSProfile(depth=default_depth)
+    rel = ReliabilityPolicy.BEST_EFFORT if qos.reliability == QosReliability.BEST_EFFORT else ReliabilityPolicy.RELIABLE
+    dur = (DurabilityPolicy.TRANSIENT_LOCAL if qos.durability == QosDurability.TRANSIENT_LOCAL
+           else DurabilityPolicy.VOLATILE)
+    depth = qos.depth if qos.history == QosHistory.KEEP_LAST and qos.depth > 0 else default_depth
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=rel, durability=dur)
+
+
+def fail(prog: str, exc: Exception) -> int:
+    print(f"{prog}: error: {exc}", file=sys.stderr)
+    return 2

@@ -1,0 +1,79 @@
+"""``kuka-cell``: one command line for every node and tool of the cell.
+
+Each subcommand runs the same ``main`` as its ``ros2 run kuka_cell <executable>`` twin;
+arguments after the subcommand (including ``--ros-args ...``) are passed through.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """argparse's formatter that appends each option's default to its help, but not a default of None: such an
+    option says in its own help what it falls back to (``--out``: a run directory named after the run)."""
+
+    def _get_help_string(self, action):
+        if action.default is None:
+            return action.help
+        return super()._get_help_string(action)
+
+# subcommand -> (module with main(args, prog), ros2 run executable or "", summary)
+COMMANDS = {
+    "sim": ("kuka_cell.sim.sim_node", "sim_node", "the simulator node: Kuka/Reacher world, cameras, features, reset/step services"),
+    "perception": ("kuka_cell.perception.perception_node", "perception_node", "the perception node: images -> latent and reward"),
+    "agent": ("kuka_cell.agent.agent_node", "agent_node", "the agent node: observations -> gripper_shift commands"),
+    "bag-record": ("kuka_cell.apps.bag.record", "bag_record", "record topics to a rosbag2 bag (MCAP or sqlite3)"),
+    "bag-play": ("kuka_cell.apps.bag.play", "bag_play", "play a rosbag2 bag into the graph"),
+    "bag-repair": ("kuka_cell.apps.bag.repair", "", "rebuild metadata.yaml of a bag whose recorder was killed"),
+    "dataset": ("kuka_cell.apps.dataset", "", "datasets for the VAE: 'dataset from-bag BAG OUT'"),
+    "demo": ("kuka_cell.apps.demo", "", "the visual loop: sim_node + perception_node + agent_node (bundled VAE and "
+             "policy) as three processes"),
+    "demo-features": ("kuka_cell.apps.demo_features", "", "the Chapter 3 loop: sim_node + agent_node (bundled feature policy), two "
+                      "processes"),
+    "collect": ("kuka_cell.perception.collect", "", "collect (o_t, a_t, o_t+1) image triples from the simulator for the VAEs"),
+    "train-vae": ("kuka_cell.perception.train", "", "train the vanilla or the action-regularised VAE on triples"),
+    "export-vae": ("kuka_cell.perception.export", "", "a deployable copy of a VAE checkpoint (no optimiser state)"),
+    "eval-vae": ("kuka_cell.perception.evaluate", "", "held-out error, latent-structure metrics and Figures 4.4/4.5 of VAEs"),
+    "train-agent": ("kuka_cell.agent.train", "", "train a PPO/DDPG policy on the cell's features or VAE latents (in-process)"),
+    "evaluate": ("kuka_cell.agent.evaluate", "", "evaluate a policy over many episodes; the thesis's table rows beside ours"),
+    "select-policy": ("kuka_cell.agent.selection", "", "the best checkpoint of a run by a deterministic evaluation on its "
+                      "training cell, kept as RUN/best"),
+    "reproduce": ("kuka_cell.agent.reproduce", "", "train and evaluate what a thesis table needs (3.2, 3.4, 3.5, 4.2; "
+                  "--budget small|full)"),
+}
+
+
+def usage() -> str:
+    width = max(map(len, COMMANDS))
+    lines = ["usage: kuka-cell <command> [args...]   (kuka-cell <command> --help for its options)", "",
+             "commands:"]
+    for name, (_, exe, summary) in COMMANDS.items():
+        twin = f"  [ros2 run kuka_cell {exe}]" if exe else ""
+        lines.append(f"  {name:<{width}}  {summary}{twin}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(usage())
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f"kuka-cell: unknown command {name!r}\n\n{usage()}", file=sys.stderr)
+        return 2
+    try:
+        module = importlib.import_module(COMMANDS[name][0])
+    except ImportError as exc:
+        missing = getattr(exc, "name", None) or str(exc)
+        print(f"kuka-cell: cannot load {name!r}: module {missing!r} is missing from this environment.\n"
+              f"kuka-cell: what to do: run scripts/setup.sh (it builds kuka_cell_msgs and installs the dependencies)",
+              file=sys.stderr)
+        return 2
+    return int(module.main(rest, prog=f"kuka-cell {name}") or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

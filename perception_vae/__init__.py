@@ -1,1 +1,0 @@
-"""perception_vae: VAE encoder of the two camera images, state-similarity reward (Chapter 4)."""

@@ -1,1 +1,0 @@
-"""rl_agent: PPO agents over the cell (stable-baselines3)."""
