@@ -73,7 +73,8 @@ def one_run(cells: int, graph: bool, steps: int, n_steps: int, busy_wait_us: int
             rollout: str = "sb3") -> dict:
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-    from kuka_cell.agent.graph_env import graph_vec_env, launch_cells, stop_cells
+    from kuka_cell.agent.cells import launch_cells, stop_cells
+    from kuka_cell.agent.graph_vec_env import graph_vec_env
     from kuka_cell.agent.placement import pinned
     from kuka_cell.agent.train import build_vec_env
 
@@ -118,7 +119,8 @@ def paired_run(cells: int, steps: int, n_steps: int, affinity: str = "auto", rol
     DummyVecEnv, it has nothing to overlap and costs what SB3's loop does)."""
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-    from kuka_cell.agent.graph_env import graph_vec_env, launch_cells, stop_cells
+    from kuka_cell.agent.cells import launch_cells, stop_cells
+    from kuka_cell.agent.graph_vec_env import graph_vec_env
     from kuka_cell.agent.placement import pinned
     from kuka_cell.agent.train import build_vec_env
 

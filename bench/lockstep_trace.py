@@ -93,8 +93,7 @@ def child(which: str, trace: str, ros_args: list[str]) -> int:
 
 
 def start(which: str, ns: str, params: dict, trace: Path, cpu: int | None = None) -> subprocess.Popen:
-    from kuka_cell.agent.placement import on_cpu
-    from kuka_cell.apps.graph import param_args
+    from kuka_cell.base.processes import on_cpu, param_args
 
     args = [sys.executable, __file__, "--child", which, "--trace", str(trace), "--", "--ros-args",
             "-r", f"__ns:={ns}"] + param_args(params)
@@ -124,7 +123,7 @@ def drive(mode: str, steps: int, busy_wait_us: int, tmp: Path, pin: str = "none"
     from rclpy.node import Node
     from sensor_msgs.msg import Image
 
-    from kuka_cell.agent.graph_env import stop_cells
+    from kuka_cell.agent.cells import stop_cells
     from kuka_cell.base import cdr, contract
     from kuka_cell.base.fast_spin import SubscriptionWaiter
 

@@ -37,10 +37,10 @@ from kuka_cell.perception.bundled import BUNDLED_VAE
 
 ROOT = Path(__file__).resolve().parents[1]
 def start(module: str, ns: str, params: dict, cpu: int | None = None) -> subprocess.Popen:
-    from kuka_cell.apps.graph import param_args
+    from kuka_cell.base.processes import param_args
 
     args = [sys.executable, "-m", module, "--ros-args", "-r", f"__ns:={ns}"] + param_args(params)
-    from kuka_cell.agent.placement import on_cpu
+    from kuka_cell.base.processes import on_cpu
 
     return subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=None, cwd=ROOT,  # start-up errors show
                             preexec_fn=on_cpu(cpu))
@@ -163,7 +163,7 @@ def _round(kind, checkpoint, steps, world, tag, torch_threads, busy_wait_us, eng
         client.node.destroy_node()
         ex.shutdown()
         rclpy.try_shutdown(context=ctx)
-        from kuka_cell.agent.graph_env import stop_cells
+        from kuka_cell.agent.cells import stop_cells
 
         stop_cells(procs, timeout=15.0)
 
@@ -203,7 +203,7 @@ def paired_round(checkpoint, steps, world, tag, block, torch_threads=1, engine="
             c.node.destroy_node()
         ex.shutdown()
         rclpy.try_shutdown(context=ctx)
-        from kuka_cell.agent.graph_env import stop_cells
+        from kuka_cell.agent.cells import stop_cells
 
         stop_cells(procs, timeout=15.0)
 

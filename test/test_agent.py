@@ -26,13 +26,13 @@ def tiny_run(tiny_policy):
 
 
 def test_config_refuses_bad_values():
-    with pytest.raises(ValueError, match="obs must be one of"):
+    with pytest.raises(ValueError, match="obs: Input should be 'all'"):
         TrainConfig(obs="pixels")
     with pytest.raises(ValueError, match="layout for pick"):
         TrainConfig(task="pick", layout="relative")
     with pytest.raises(ValueError, match="tower_height"):
         TrainConfig(tower_height=10)
-    with pytest.raises(ValueError, match="cpu_affinity must be one of auto, none"):
+    with pytest.raises(ValueError, match="cpu_affinity: Input should be 'auto' or 'none'"):
         TrainConfig(cpu_affinity="spread")
     c = TrainConfig(task="place")
     assert c.resolved_layout == "relative" and TrainConfig.from_dict(c.as_dict()) == c
@@ -129,13 +129,13 @@ def test_the_training_commands_help_gives_each_default_once(capsys):
             command(["--help"])
         text = " ".join(capsys.readouterr().out.split())  # argparse wraps lines anywhere
         assert "(default: None)" not in text
-        options = re.split(r" (?=--[a-z])", text.split("options:", 1)[1])
+        options = re.split(r" (?=--[a-z])", text.split("options", 1)[1])  # argparse: "options:", tyro: "─ options ─"
         twice = [o.split()[0] for o in options if len(re.findall(r"\(default", o)) > 1]
         assert not twice, f"{command.__module__}: defaults given twice for {twice}"
     with pytest.raises(SystemExit):
         main(["--help"])
     text = " ".join(capsys.readouterr().out.split())
-    assert "(default: 'ppo')" in text and "(default: [128, 128])" in text and "(default: True)" in text
+    assert "(default: ppo)" in text and "(default: 128 128)" in text and "(default: true)" in text
 
 
 def test_resume_takes_a_total_steps_that_equals_the_default_and_refuses_other_settings(tiny_run, tmp_path, capsys,
@@ -199,11 +199,9 @@ def test_linear_learning_rate_falls_to_zero_at_total_steps_also_when_resumed(tmp
     # resumed with a total of 128: the schedule runs over the new total, from the steps done (update at 96)
     assert lr[1:] == [(128, pytest.approx(1e-3 * (1 - 96 / 128), rel=1e-4))], lr
     with pytest.raises(ValueError, match="lr_schedule"):
-        from kuka_cell.agent.config import validate
-
-        validate(c.replace(lr_schedule="cosine"))
+        c.replace(lr_schedule="cosine")
     with pytest.raises(ValueError, match="rollout_loop"):
-        validate(c.replace(rollout_loop="async"))
+        c.replace(rollout_loop="async")
 
 
 def test_a_lambda_schedule_holds_zero_then_rises_to_lam_in_the_environments(tmp_path):
@@ -230,7 +228,8 @@ def test_a_lambda_schedule_holds_zero_then_rises_to_lam_in_the_environments(tmp_
         assert env.cell.config.lam == 0.125
     finally:
         env.close()
-    for bad, why in (({"lam_warmup": 10}, "need lam > 0"), ({"lam": 0.1, "lam_delay": -1}, "must be >= 0")):
+    for bad, why in (({"lam_warmup": 10}, "need lam > 0"),
+                     ({"lam": 0.1, "lam_delay": -1}, "lam_delay: Input should be greater than or equal to 0")):
         with pytest.raises(ValueError, match=why):
             TrainConfig(**bad)
     with pytest.raises(ValueError, match="in-process environments only"):
@@ -241,7 +240,7 @@ def test_a_lambda_schedule_holds_zero_then_rises_to_lam_in_the_environments(tmp_
 def test_missing_policy_and_resume_give_clear_errors(tmp_path):
     with pytest.raises(PolicyError, match="no policy at"):
         Policy(tmp_path / "nothing")
-    from kuka_cell.agent.train import newest_checkpoint
+    from kuka_cell.agent.checkpoints import newest_checkpoint
 
     with pytest.raises(FileNotFoundError, match="nothing to resume"):
         newest_checkpoint(tmp_path)

@@ -58,7 +58,7 @@ def test_a_sim_node_process_gives_the_in_process_episode_through_the_fast_path(b
     cell gets every CellConfig field of the env (grasp_point too) and, with ``auto``, the learner's CPU."""
     import os
 
-    from kuka_cell.agent.graph_env import cell_logs, launch_cells, stop_cells
+    from kuka_cell.agent.cells import cell_logs, launch_cells, stop_cells
     from kuka_cell.agent.placement import pinned
 
     kw = {**KW, "grasp_point": grasp_point}
@@ -98,7 +98,7 @@ def test_pinned_places_the_learner_and_the_cells_and_gives_the_cpus_back():
     perception, or none: nothing pinned; SubprocVecEnv workers round-robin; a bad mode is refused."""
     import os
 
-    from kuka_cell.agent.graph_env import cell_parameters
+    from kuka_cell.agent.cells import cell_parameters
     from kuka_cell.agent.placement import pinned, worker_factories
 
     before = os.sched_getaffinity(0)
@@ -152,7 +152,7 @@ def test_launch_cells_pins_each_cell_to_its_cpu():
     """launch_cells(cpus=...) pins each cell's process itself, not only by inheriting this process's CPUs."""
     import os
 
-    from kuka_cell.agent.graph_env import launch_cells, stop_cells
+    from kuka_cell.agent.cells import launch_cells, stop_cells
 
     cpus = sorted(os.sched_getaffinity(0))
     if len(cpus) < 2:
@@ -167,7 +167,8 @@ def test_launch_cells_pins_each_cell_to_its_cpu():
 
 def test_launched_cells_log_to_files_and_errors_carry_their_tails(tmp_path):
     """launch_cells writes each node's stderr to its own file (no unread pipe); a GraphError gets the tails."""
-    from kuka_cell.agent.graph_env import GraphError, cell_logs, launch_cells, stop_cells, with_cell_logs
+    from kuka_cell.agent.cells import cell_logs, launch_cells, stop_cells, with_cell_logs
+    from kuka_cell.agent.graph_env import GraphError
 
     names, procs = launch_cells(1, {**KW, "max_steps": 0}, prefix=f"/badlog{np.random.randint(1e9)}_", log_dir=tmp_path)
     try:

@@ -164,16 +164,16 @@ def test_collect_is_deterministic_sharded_and_streams(tmp_path):
 
 def test_train_vae_checkpoints_resumes_and_writes_its_card(tmp_path):
     from kuka_cell.perception.data import collect
-    from kuka_cell.perception.train import train_vae
+    from kuka_cell.perception.train import VAETrainConfig, train_vae
 
     collect(tmp_path / "d", "kuka", episodes=4, steps=3, seed=0, shard_size=6, image_size=32, progress=False)
     small = {"channels": (8, 16), "latent_dim": 8}
-    card = train_vae([tmp_path / "d"], tmp_path / "run", "action", steps=6, action_steps=4, batch_size=2,
-                     checkpoint_every=3, progress=False, command="test", model_overrides=small)
+    card = train_vae([tmp_path / "d"], tmp_path / "run", VAETrainConfig(kind="action", steps=6, action_steps=4,
+                     batch_size=2, checkpoint_every=3, **small), progress=False, command="test")
     assert card["finished"] and card["steps"] == 6 and card["action_steps"] == 4 and card["heldout_episodes"] == 1
     assert (tmp_path / "run" / "checkpoints" / "step_3.pt").exists() and list((tmp_path / "run" / "tb").iterdir())
-    card2 = train_vae([tmp_path / "d"], tmp_path / "run", steps=9, batch_size=2, checkpoint_every=3, resume=True,
-                      progress=False, command="test resume")
+    card2 = train_vae([tmp_path / "d"], tmp_path / "run", VAETrainConfig(steps=9, batch_size=2, checkpoint_every=3),
+                      resume=True, progress=False, command="test resume")
     assert card2["steps"] == 9 and card2["action_steps"] == 4  # the action VAE is not retrained
     model, g, extra = load_checkpoint(tmp_path / "run" / "model.pt", kind="action", in_channels=6)
     assert extra["step"] == 9 and g is not None and np.isfinite(card2["heldout_mse_per_pixel"])
@@ -302,16 +302,16 @@ def test_shards_smaller_than_a_batch_still_train_and_every_triple_keeps_its_own_
 
 @pytest.mark.timeout(60)
 def test_train_vae_refuses_bad_numbers_a_split_smaller_than_a_batch_and_a_file_that_is_not_triples(tmp_path, capsys):
-    from kuka_cell.perception.train import main, train_vae
+    from kuka_cell.perception.train import VAETrainConfig, main, train_vae
 
     _triples_file(tmp_path / "small.npz", 3, size=64)  # 64x64: the default model's smallest image
     with pytest.raises(ValueError, match="fewer than one batch"):  # it used to wait forever for a first batch
-        train_vae([tmp_path / "small.npz"], tmp_path / "run", "vanilla", steps=2, batch_size=32, heldout=0.0,
-                  progress=False)
+        train_vae([tmp_path / "small.npz"], tmp_path / "run", VAETrainConfig(kind="vanilla", steps=2, batch_size=32,
+                                                                           heldout=0.0), progress=False)
     (tmp_path / "junk.npz").write_bytes(b"\x00\xffgarbage")
-    for args, says in ([str(tmp_path / "small.npz"), "--steps", "-5"], "--steps and --action-steps must be >= 1"), \
-                      ([str(tmp_path / "small.npz"), "--lr", "nan"], "--lr must be a finite number"), \
-                      ([str(tmp_path / "small.npz"), "--heldout", "1"], "--heldout must be a fraction"), \
+    for args, says in ([str(tmp_path / "small.npz"), "--steps", "-5"], "steps: Input should be greater than or equal to 1"), \
+                      ([str(tmp_path / "small.npz"), "--lr", "nan"], "lr: Input should be a finite number"), \
+                      ([str(tmp_path / "small.npz"), "--heldout", "1"], "heldout: Input should be less than 1"), \
                       ([str(tmp_path / "junk.npz")], "is not a triples npz file"):
         assert main(args + ["--out", str(tmp_path / "out"), "--no-progress"]) == 2
         err = capsys.readouterr().err

@@ -7,7 +7,7 @@ import torch
 from conftest import TINY_REACHER_VAE as TINY_REACHER
 from conftest import save_tiny_reacher_vae
 
-from kuka_cell.agent.config import TrainConfig, validate
+from kuka_cell.agent.config import TrainConfig
 from kuka_cell.perception.model import ActionVAE, StateVAE, VAEConfig, save_checkpoint
 
 
@@ -19,7 +19,8 @@ def reacher_vae(tmp_path_factory):
 def _latent_env(vae, n=2, max_steps=4, **kw):
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from kuka_cell.agent.visual import LatentVecEnv, vae_env_kwargs, visual_factory
+    from kuka_cell.agent.latent import vae_env_kwargs, visual_factory
+    from kuka_cell.agent.visual import LatentVecEnv
 
     c = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(vae), reward="state-similarity",
                     max_steps=max_steps, **kw)
@@ -67,8 +68,8 @@ def test_the_difference_goal_input_observes_the_way_to_the_goal(reacher_vae):
         assert np.allclose(obs[0, :8], z0, atol=1e-5) and np.allclose(obs[0, 8:], zg - z0, atol=1e-5)
     finally:
         env.close()
-    with pytest.raises(ValueError, match="goal_input must be one of"):
-        validate(TrainConfig(world="reacher", task="reach", obs="latent", vae=str(reacher_vae), goal_input="sum"))
+    with pytest.raises(ValueError, match="goal_input: Input should be 'stack' or 'difference'"):
+        TrainConfig(world="reacher", task="reach", obs="latent", vae=str(reacher_vae), goal_input="sum")
 
 
 def test_goal_equal_to_the_observation_gives_reward_zero(reacher_vae):
@@ -86,7 +87,7 @@ def test_goal_equal_to_the_observation_gives_reward_zero(reacher_vae):
 
 
 def test_a_vae_for_the_other_world_is_refused(reacher_vae):
-    from kuka_cell.agent.visual import vae_env_kwargs
+    from kuka_cell.agent.latent import vae_env_kwargs
 
     with pytest.raises(ValueError, match="channels"):
         vae_env_kwargs(TrainConfig(task="reach", obs="latent", vae=str(reacher_vae)).env_kwargs(), reacher_vae)
@@ -207,8 +208,10 @@ def test_reproduce_table_4_2_without_vaes_says_which_are_missing(tmp_path, capsy
 def test_a_graph_episode_through_perception_node_equals_the_in_process_one(reacher_vae):
     """The same seed and actions: the latents and state-similarity rewards that sim_node + perception_node publish
     are the ones kuka_cell.agent.visual computes in-process (within float tolerance of two torch configurations)."""
-    from kuka_cell.agent.graph_env import GraphError, cell_logs, graph_vec_env, launch_cells, stop_cells
-    from kuka_cell.agent.visual import vae_env_kwargs
+    from kuka_cell.agent.cells import cell_logs, launch_cells, stop_cells
+    from kuka_cell.agent.graph_env import GraphError
+    from kuka_cell.agent.graph_vec_env import graph_vec_env
+    from kuka_cell.agent.latent import vae_env_kwargs
 
     c = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(reacher_vae), reward="state-similarity",
                     max_steps=4)

@@ -23,10 +23,14 @@ import time
 
 import numpy as np
 from kuka_cell_msgs.msg import CellState, EpisodeEvent, Features, GripperShift, JointShift, LatentState
+from rcl_interfaces.msg import ParameterType
+from rcl_interfaces.srv import GetParameters
 from rclpy.node import Node
 
 from kuka_cell.agent.bundled import bundled_policy
 from kuka_cell.agent.core import AgentCore
+from kuka_cell.agent.latent import policy_input
+from kuka_cell.agent.policy import Policy, PolicyError
 from kuka_cell.base.contract import (
     CELL_STATE,
     EPISODE_EVENTS,
@@ -39,6 +43,7 @@ from kuka_cell.base.contract import (
     LATENT,
     RELIABLE,
 )
+from kuka_cell.base.devices import device_problem
 from kuka_cell.base.params import ParamSpec, busy_wait_spec
 from kuka_cell.base.ros import NodeExit, declare, parse_cli, run_node
 
@@ -77,7 +82,6 @@ class AgentNode(Node):
         import torch
 
         torch.set_num_threads(1)  # a small MLP per step: more threads only contend with the sim and perception
-        from kuka_cell.base.devices import device_problem
 
         if problem := device_problem(self.params["device"]):  # at start-up, also when the policy is chosen later
             raise ValueError(problem)
@@ -117,7 +121,6 @@ class AgentNode(Node):
                                self.resolve_topic_name(LATENT if self.input == "latent" else FEATURES))
 
     def _make_core(self, path) -> AgentCore:
-        from kuka_cell.agent.policy import Policy, PolicyError
 
         device = self.params["device"]
         if device == "auto":
@@ -195,8 +198,6 @@ class AgentNode(Node):
         want = self.core.policy.env_kwargs.get("grasp_point")
         if (check is not None and check["done"]) or self.world != "kuka" or not want:
             return True
-        from rcl_interfaces.msg import ParameterType
-        from rcl_interfaces.srv import GetParameters
 
         if check is None:
             pubs = self.get_publishers_info_by_topic(self.resolve_topic_name(CELL_STATE))
@@ -228,62 +229,85 @@ class AgentNode(Node):
                            f"-p grasp_point:={want}")
         return True
 
-    def _act(self) -> None:
+    def _matched_step(self):
+        """(observation, episode id, step) of the latest observation once the cell_state of its step is here and
+        the episode runs, else None (nothing to answer yet, or the episode's last observation)."""
         if self.latest is None:
-            return
-        data, episode_id, step, space, stamp, received = self.latest[:6]
+            return None
+        data, episode_id, step, space = self.latest[:4]
         if space == "latent":  # a latent carries no episode id: it belongs to the cell_state of its stamp
             # matched by stamp: the latent's own step is 0 when perception encoded the images before that
             # step's cell_state reached it (two topics, no order between them)
             if self.state is None or self.state_stamp != self.latest[6]:
-                return
+                return None
             episode_id, step = self.state[0], self.state[1]
         elif self.state is None or self.state[:2] != (episode_id, step):
-            return  # act once features and cell_state of the same step are both here
+            return None  # act once features and cell_state of the same step are both here
         if self.state[2] != CellState.STATUS_RUNNING:
-            return  # the episode's last observation: nothing to answer
-        if space == "latent" and self.goal_conditioned:
-            # sim_node stamps a new episode's goal images with its first step's stamp: a goal latent older than
-            # the episode's first observation is the last episode's (this one's is on its way, on another topic)
-            stale = (self.goal_latent is not None and self.episode_start is not None
-                     and self.goal_latent[2] < self.episode_start)
-            if self.goal_latent is None or stale:
-                self._burst += 1
-                if self._burst == 1:
-                    self.get_logger().warning(f"holding (no command sent): a goal-conditioned policy and no "
-                                              f"{self.resolve_topic_name(GOAL_LATENT)} of this episode yet")
-                return
-            if self.goal_latent[1] != self.latest[7]:
-                raise NodeExit(f"the goal latent comes from VAE {self.goal_latent[1]!r} and the latent from "
-                               f"{self.latest[7]!r}: one perception_node must publish both")
-            from kuka_cell.agent.visual import policy_input
+            return None  # the episode's last observation: nothing to answer
+        return data, episode_id, step
 
-            data = policy_input(data, self.goal_latent[0], True, self.goal_input)
+    def _with_goal(self, data):
+        """A goal-conditioned latent policy's input: the latent with this episode's goal latent; None (held) while
+        that has not come."""
+        # sim_node stamps a new episode's goal images with its first step's stamp: a goal latent older than
+        # the episode's first observation is the last episode's (this one's is on its way, on another topic)
+        stale = (self.goal_latent is not None and self.episode_start is not None
+                 and self.goal_latent[2] < self.episode_start)
+        if self.goal_latent is None or stale:
+            self._burst += 1
+            if self._burst == 1:
+                self.get_logger().warning(f"holding (no command sent): a goal-conditioned policy and no "
+                                          f"{self.resolve_topic_name(GOAL_LATENT)} of this episode yet")
+            return None
+        if self.goal_latent[1] != self.latest[7]:
+            raise NodeExit(f"the goal latent comes from VAE {self.goal_latent[1]!r} and the latent from "
+                           f"{self.latest[7]!r}: one perception_node must publish both")
+        return policy_input(data, self.goal_latent[0], True, self.goal_input)
+
+    def _check_latent_vae(self) -> None:
+        want = self.core.policy.card.get("vae_model_id")
+        if want and self.latest[7] != want:
+            raise NodeExit(f"the latents come from VAE {self.latest[7]!r} but the policy was trained on VAE "
+                           f"{want!r}; run perception_node with the policy's checkpoint")
+
+    def _act(self) -> None:
+        matched = self._matched_step()
+        if matched is None:
+            return
+        data, episode_id, step = matched
+        space, stamp, received = self.latest[3], self.latest[4], self.latest[5]
+        if space == "latent" and self.goal_conditioned and (data := self._with_goal(data)) is None:
+            return
         if not self._ensure_policy(space, data.size) or not self._cell_checked():
             return
         out = self.pub_joint if self.core.policy.action_size == 2 else self.pub
         if out.get_subscription_count() == 0:
             return  # nobody listens yet (a command now would be lost): the timer tries again
         if space == "latent":
-            want = self.core.policy.card.get("vae_model_id")
-            if want and self.latest[7] != want:
-                raise NodeExit(f"the latents come from VAE {self.latest[7]!r} but the policy was trained on VAE "
-                               f"{want!r}; run perception_node with the policy's checkpoint")
+            self._check_latent_vae()
         decision = self.core.decide(data, episode_id, step, received, time.monotonic(),
                                     lockstep=self.params["mode"] == "lockstep")
         if decision.hold:
-            if decision.reason.startswith("already answered"):
-                return
-            self._burst += 1
-            if self._burst == 1:
-                self.get_logger().warning(f"holding (no command sent): {decision.reason}; further holds are counted "
-                                          "until a command is sent")
+            self._hold(decision.reason)
             return
         if self._burst > 1:
             self.get_logger().info(f"{self._burst} observations were held in that burst")
         self._burst = 0
-        s = decision.shift
-        if s.size == 2:  # Reacher: joint shifts
+        self._publish(decision.shift, step, stamp)
+
+    def _hold(self, reason: str) -> None:
+        """Count a held observation; log the first of a burst (an observation already answered is no hold)."""
+        if reason.startswith("already answered"):
+            return
+        self._burst += 1
+        if self._burst == 1:
+            self.get_logger().warning(f"holding (no command sent): {reason}; further holds are counted until a "
+                                      "command is sent")
+
+    def _publish(self, s, step: int, stamp) -> None:
+        """The shift as the world's command: Reacher joint shifts, Kuka a gripper shift."""
+        if s.size == 2:
             jcmd = JointShift(step=int(step), shifts=[float(s[0]), float(s[1])])
             jcmd.header.stamp, jcmd.header.frame_id = stamp, self.params["world_frame"]
             self.pub_joint.publish(jcmd)
@@ -293,7 +317,6 @@ class AgentNode(Node):
         cmd.step = int(step)
         cmd.dx, cmd.dy, cmd.dz, cmd.dyaw = float(s[0]), float(s[1]), float(s[2]), float(s[3])
         self.pub.publish(cmd)
-
 
 DESCRIPTION = __doc__.split("\n\n")[0]
 

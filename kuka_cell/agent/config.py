@@ -5,131 +5,153 @@ Pure Python (no rclpy, no torch): the CLI, the model card and the checkpoints al
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, fields, replace
+from typing import Annotated, Literal
 
-ALGOS = ("ppo", "ddpg", "sac")
-FEATURE_SPACES = ("all", "none", "sens", "sens_no_gr")
-OBS = FEATURE_SPACES + ("latent",)
+from pydantic import Field, StrictBool
+from pydantic.dataclasses import dataclass
+
+from kuka_cell.base import params
+from kuka_cell.base.params import SETTINGS, one_line_errors
+from kuka_cell.sim.config import (
+    LAYOUTS,
+    REACH_DISTANCE_MAX,
+    Goal,
+    GraspPoint,
+    Lam,
+    Layout,
+    MaxSteps,
+    Task,
+    TowerGap,
+    TowerHeight,
+    World,
+)
+
+Algo = Literal["ppo", "ddpg", "sac"]
+Obs = Literal["all", "none", "sens", "sens_no_gr", "latent"]
+Reward = Literal["hand-crafted", "state-similarity"]
+ALGOS: tuple[str, ...] = Algo.__args__
+OBS: tuple[str, ...] = Obs.__args__
+FEATURE_SPACES = OBS[:-1]
 CPU_AFFINITIES = ("auto", "none")
 """Where training's processes run (``TrainConfig.cpu_affinity``; kuka_cell.agent.placement)."""
-LR_SCHEDULES = ("constant", "linear")
-ROLLOUTS = ("sb3", "overlapped")
-TASK_LAYOUTS = {"pick": ("tower", "row"), "place": ("absolute", "relative"), "reach": ("free",)}
-REWARDS = ("hand-crafted", "state-similarity")
-GOAL_INPUTS = ("stack", "difference")
+REWARDS: tuple[str, ...] = Reward.__args__
 
 
-@dataclass(frozen=True)
+@one_line_errors
+@dataclass(frozen=True, config=SETTINGS)
 class TrainConfig:
-    algo: str = "ppo"
+    """How a policy is trained: the cell (the types of kuka_cell.sim.config), the learner, the budget."""
+
+    algo: Algo = "ppo"
     """``ppo`` (the thesis's algorithm), ``ddpg`` (its comparison, section 3.5.1) or ``sac`` (off-policy, with
     ``her`` for goal-conditioned latent policies)."""
-    world: str = "kuka"
+    world: World = "kuka"
     """``kuka`` or ``reacher`` (reach only, section 4.4.2)."""
-    task: str = "pick"
+    task: Task = "pick"
     """``pick`` or ``place`` (section 3.4), or ``reach`` (a goal given as images, section 4.4)."""
-    layout: str = ""
+    layout: Literal["", Layout] = ""
     """Pick: ``tower``/``row``; Place: ``absolute``/``relative``; reach: ``free``; empty: the first of these."""
-    tower_height: int = 3
+    tower_height: TowerHeight = 3
     """Blocks in the training tower, 1..9 (the thesis trains Pick on 3 and Place on 4)."""
-    tower_gap: float = 0.004
+    tower_gap: TowerGap = 0.004
     """Pick: the gap between the goal block and its tower, metres (kuka_cell.sim's CellConfig; 0.004, the thesis's
     adjacent tower, unless an experiment asks otherwise: docs/results/gap)."""
-    obs: str = "sens"
+    obs: Obs = "sens"
     """Feature space: ``all`` (padded to ``all_max_blocks``), ``none``, ``sens`` or ``sens_no_gr``; or ``latent``
     (the encoder mean of the cameras' images under ``vae``, kuka_cell.agent.visual)."""
-    reward: str = "hand-crafted"
+    reward: Reward = "hand-crafted"
     """``hand-crafted`` (the cell's own: eq. 3.8, or eq. 4.1 for reach) or ``state-similarity``
     (-||z_t - z_goal||^2, eq. 4.2; needs ``obs=latent``)."""
     vae: str = ""
     """``obs=latent``: the VAE checkpoint (kuka_cell.perception) that encodes the images."""
-    goal_conditioned: bool = False
+    goal_conditioned: StrictBool = False
     """``obs=latent``: observe the goal's latent beside z_t (a policy for any goal image), see ``goal_input``."""
-    goal_input: str = "stack"
+    goal_input: Literal["stack", "difference"] = "stack"
     """``goal_conditioned``: ``stack`` observes [z_t, z_goal]; ``difference`` observes [z_t, z_goal - z_t], the
     way to the goal, which an action-regularised latent makes close to linear in the actions (eq. 4.6)."""
-    her: bool = False
+    her: StrictBool = False
     """``goal_conditioned``, ``sac``/``ddpg``: SB3's HerReplayBuffer relabels stored steps with goals reached later in
     their episode (hindsight experience replay, "future" strategy), with the same reward -||z - z_goal||^2 on
     the relabelled latent goal. The learner sees {observation: z_t, achieved_goal: z_t, desired_goal: z_goal}; the
     policy takes [z_t, z_goal] like ``goal_input=stack``. Trained on raw latents (no VecNormalize: the encoder
     mean is already near unit scale by its KL term, and relabelled goals must stay comparable)."""
-    buffer_size: int = 1_000_000
+    buffer_size: Annotated[int, Field(ge=1)] = 1_000_000
     """``sac``/``ddpg``: replay buffer transitions (SB3's default; memory grows as it fills: a latent step with
     HER's dict is about 6 KB)."""
-    learning_starts: int = 100
+    learning_starts: Annotated[int, Field(ge=0)] = 100
     """``sac``/``ddpg``: environment steps of random actions before the first gradient step (SB3's default)."""
-    goal: str = "fixed"
+    goal: Goal = "fixed"
     """Reach: ``fixed`` (one goal pose for every episode, as the thesis's z_t-only policies need) or ``random``."""
-    reach_distance: float = 0.0
+    reach_distance: Annotated[float, Field(ge=0.0, le=REACH_DISTANCE_MAX["reacher"])] = 0.0
     """Reach: the start's distance from the goal (Kuka blocks, Reacher degrees; 0: Kuka 1..5 blocks at random,
     Reacher a random start), see kuka_cell.sim's CellConfig."""
-    lam: float = 0.0
+    lam: Lam = 0.0
     """Lambda of eq. 3.8 (block-disturbance penalty); with ``lam_delay``/``lam_warmup``, the value it reaches."""
-    lam_delay: int = 0
+    lam_delay: Annotated[int, Field(ge=0)] = 0
     """Environment steps trained at lambda = 0 before ``lam_warmup`` begins (a curriculum: first learn to do the
     task, then to do it without disturbing the tower; docs/results/gap). 0: no delay."""
-    lam_warmup: int = 0
+    lam_warmup: Annotated[int, Field(ge=0)] = 0
     """Environment steps over which lambda rises linearly from 0 to ``lam``, after ``lam_delay`` (set in every
     environment at the start of each rollout, logged as ``train/lam``). 0: ``lam`` from the first step (after
     the delay)."""
-    grasp_point: str = "fingers"
+    grasp_point: GraspPoint = "fingers"
     """Kuka: where the cell puts X_grip, ``fingers`` (midway between the finger tips) or ``link`` (the first
     default; see kuka_cell.sim's CellConfig). A policy's card records it, and its evaluation and agent use the
     same; a card that predates this setting means ``link``."""
-    max_steps: int = 50
+    max_steps: MaxSteps = 50
     """Observations per episode before truncation."""
-    total_steps: int = 200_000
+    total_steps: Annotated[int, Field(ge=1)] = 200_000
     """Environment steps to train for (summed over the parallel environments)."""
-    n_envs: int = 0
+    n_envs: Annotated[int, Field(ge=0)] = 0
     """Parallel in-process environments (SubprocVecEnv); 0: one per core."""
-    seed: int = 0
+    seed: Annotated[int, Field(ge=0, lt=2**31)] = 0
     """Seed of the learner and of every environment (env k gets seed + k)."""
-    n_steps: int = 256
+    n_steps: Annotated[int, Field(ge=1)] = 256
     """PPO: steps per environment per update (the rollout is n_steps * n_envs)."""
-    batch_size: int = 128
+    batch_size: Annotated[int, Field(ge=1)] = 128
     """PPO/DDPG: minibatch size."""
-    n_epochs: int = 10
+    n_epochs: Annotated[int, Field(ge=1)] = 10
     """PPO: optimisation epochs per rollout."""
-    learning_rate: float = 3e-4
+    learning_rate: Annotated[float, Field(gt=0.0, lt=1.0)] = 3e-4
     """Adam learning rate."""
-    lr_schedule: str = "constant"
+    lr_schedule: Literal["constant", "linear"] = "constant"
     """``constant``, or ``linear``: the learning rate falls linearly from ``learning_rate`` to 0 at
     ``total_steps`` (SB3's LinearSchedule, the rl-zoo's usual PPO setting). A resumed run keeps the schedule
     over its new ``total_steps``."""
-    rollout_loop: str = "sb3"
+    rollout_loop: Literal["sb3", "overlapped"] = "sb3"
     """PPO's rollout loop: ``sb3`` (stable-baselines3's own) or ``overlapped`` (``kuka_cell.agent.overlap``: a step's
     bookkeeping runs after the next actions are sent, while the environments compute; same parameters). Measured
     slower on a 2-core machine, where the learner shares its CPUs with the environments (``bench/agent_speed.py``,
     session 13: 0.83x-0.93x of its rate, medians); it can pay where the environments run on CPUs of their own
     (``--attach`` cells on other machines)."""
-    gamma: float = 0.99
+    gamma: Annotated[float, Field(gt=0.0, le=1.0)] = 0.99
     """Discount factor."""
-    ent_coef: float = 0.0
+    ent_coef: Annotated[float, Field(allow_inf_nan=False)] = 0.0
     """PPO: entropy bonus."""
-    log_std_init: float = -1.5
+    log_std_init: Annotated[float, Field(allow_inf_nan=False)] = -1.5
     """PPO: initial log standard deviation of the Gaussian policy, in normalised action units. The
     default -1.5 (std 0.22, i.e. 2 cm of the 0.1 m action scale) explores finely enough to find the
     2 cm grasp; SB3's default 0.0 (10 cm) mostly pushes the goal block away and learns to fail early."""
-    net: tuple[int, ...] = (128, 128)
+    net: tuple[Annotated[int, Field(ge=1)], ...] = (128, 128)
     """Hidden layer sizes of the policy and value networks."""
-    normalize: bool = True
+    normalize: StrictBool = True
     """Running normalisation of observations and rewards (VecNormalize), saved beside the model (not with ``her``)."""
-    checkpoint_every: int = 20_000
+    checkpoint_every: Annotated[int, Field(ge=1)] = 20_000
     """Save a checkpoint (model + normalisation) every this many environment steps."""
-    eval_episodes: int = 100
+    eval_episodes: Annotated[int, Field(ge=0)] = 100
     """Episodes of the evaluation written into the model card at the end (0: none)."""
-    select_episodes: int = 0
+    select_episodes: Annotated[int, Field(ge=0)] = 0
     """Score each checkpoint by this many deterministic episodes on the training cell as it is saved, and keep
     the best as ``RUN/best`` (``kuka_cell.agent.selection``; ``kuka-cell select-policy RUN`` does it afterwards). 0: none.
     Feature policies only."""
-    all_max_blocks: int = 19
+    all_max_blocks: Annotated[int, Field(ge=1)] = 19
     """``all`` only: blocks in the padded observation (19 = a row of two 9-block towers + goal block)."""
-    busy_wait_us: int = 0
+    busy_wait_us: Annotated[int, Field(ge=0, le=100_000)] = 0
     """Through the graph: the learner polls for each step's messages this many microseconds before sleeping,
     and the sim_nodes (and perception_nodes) that ``--cells`` starts get it as their ``busy_wait_us``. Latency
     for CPU: worth it where each process has a core of its own (bench/agent_speed.py measures it)."""
-    cpu_affinity: str = "auto"
+    cpu_affinity: Literal["auto", "none"] = "auto"
     """``auto``: in-process, SubprocVecEnv worker i runs on CPU i mod n; through the graph, ``--cells 1`` runs
     its cell on the learner's CPU and ``--cells N`` cell i on CPU i-1 mod n (the learner unpinned); cells
     with a perception_node are not pinned. Lockstep hand-overs then stay on one CPU (kuka_cell.agent.placement,
@@ -138,7 +160,8 @@ class TrainConfig:
     """torch device of the learner: ``auto`` (GPU when torch sees one), ``cpu``, ``cuda``."""
 
     def __post_init__(self) -> None:
-        validate(self)
+        if problem := combination_problem(self):
+            raise ValueError(problem)
 
     def replace(self, **changes) -> TrainConfig:
         return replace(self, **changes)
@@ -203,9 +226,8 @@ class TrainConfig:
 
 
 LEGACY_GRASP_POINT = "link"
-"""What a Kuka card or config.json that does not name a grasp point was trained with: the link point, the
-default until session 10. (``as_dict`` has written ``grasp_point`` since the setting exists, session 8;
-``env_kwargs`` wrote it only for ``fingers`` until session 10 and always since.)"""
+"""What a Kuka card or config.json that does not name a grasp point was trained with: the link point, the first
+default (cards and configs written before the setting existed, or before ``env_kwargs`` always recorded it)."""
 
 
 def card_env_kwargs(env_kwargs: dict) -> dict:
@@ -219,78 +241,33 @@ def card_env_kwargs(env_kwargs: dict) -> dict:
 
 def field_docs() -> dict[str, str]:
     """Field name -> its docstring (for --help)."""
-    from kuka_cell.sim.config import dataclass_field_docs
-
-    return dataclass_field_docs(TrainConfig)
+    return params.field_docs(TrainConfig)
 
 
-def validate(c: TrainConfig) -> None:
-    """Raise ValueError naming the first bad field."""
-    if c.algo not in ALGOS:
-        raise ValueError(f"algo must be one of {ALGOS}, got {c.algo!r}")
-    if c.world not in ("kuka", "reacher"):
-        raise ValueError(f"world must be kuka or reacher, got {c.world!r}")
-    from kuka_cell.sim.config import GRASP_POINTS, tower_gap_problem
-
-    if c.grasp_point not in GRASP_POINTS:
-        raise ValueError(f"grasp_point must be one of {GRASP_POINTS}, got {c.grasp_point!r}")
-    if c.task not in TASK_LAYOUTS or (c.world == "reacher" and c.task != "reach"):
-        raise ValueError(f"task must be one of {tuple(TASK_LAYOUTS) if c.world == 'kuka' else ('reach',)} "
-                         f"for {c.world}, got {c.task!r}")
-    if c.layout and c.layout not in TASK_LAYOUTS[c.task]:
-        raise ValueError(f"layout for {c.task} must be one of {TASK_LAYOUTS[c.task]}, got {c.layout!r}")
-    if not 1 <= c.tower_height <= 9:
-        raise ValueError(f"tower_height must be in 1..9, got {c.tower_height}")
-    if tower_gap_problem(c.tower_gap):
-        raise ValueError(f"tower_gap {tower_gap_problem(c.tower_gap)}")
-    if c.obs not in OBS or (c.world == "reacher" and c.obs not in ("none", "latent")):
-        raise ValueError(f"obs must be one of {OBS if c.world == 'kuka' else ('none', 'latent')} for {c.world}, "
-                         f"got {c.obs!r}")
-    if c.reward not in REWARDS:
-        raise ValueError(f"reward must be one of {REWARDS}, got {c.reward!r}")
-    if c.obs == "latent" and not c.vae:
-        raise ValueError("obs=latent needs --vae CHECKPOINT (a kuka_cell.perception model)")
-    if c.obs != "latent" and (c.reward == "state-similarity" or c.goal_conditioned):
-        raise ValueError("reward=state-similarity and goal_conditioned need obs=latent")
-    if c.goal_input not in GOAL_INPUTS:
-        raise ValueError(f"goal_input must be one of {GOAL_INPUTS}, got {c.goal_input!r}")
-    if c.goal not in ("fixed", "random"):
-        raise ValueError(f"goal must be fixed or random, got {c.goal!r}")
-    if not (c.lam >= 0 and c.lam != float("inf")):
-        raise ValueError(f"lam must be finite and >= 0, got {c.lam!r}")
-    if c.lam_delay < 0 or c.lam_warmup < 0:
-        raise ValueError(f"lam_delay and lam_warmup must be >= 0, got {c.lam_delay} and {c.lam_warmup}")
-    if c.lam_scheduled and not (c.lam > 0 and c.world == "kuka" and c.task != "reach"):
-        raise ValueError("lam_delay and lam_warmup schedule eq. 3.8's lambda: they need lam > 0 on a Kuka pick or "
-                         "place task")
-    for name in ("max_steps", "total_steps", "n_steps", "batch_size", "n_epochs", "checkpoint_every"):
-        if getattr(c, name) < 1:
-            raise ValueError(f"{name} must be >= 1, got {getattr(c, name)}")
-    if c.n_envs < 0 or c.eval_episodes < 0 or c.select_episodes < 0:
-        raise ValueError("n_envs, eval_episodes and select_episodes must be >= 0")
-    if c.select_episodes and c.obs == "latent":
-        raise ValueError("select_episodes scores feature policies; a latent policy's evaluation needs its VAE")
-    if not (0 < c.learning_rate < 1 and 0 < c.gamma <= 1):
-        raise ValueError("learning_rate must be in (0, 1) and gamma in (0, 1]")
-    if c.her and not (c.goal_conditioned and c.algo in ("sac", "ddpg")):
-        raise ValueError("her needs goal_conditioned (obs=latent) and an off-policy algo (sac or ddpg)")
-    if c.her and c.goal_input != "stack":
-        raise ValueError("her observes the goal as desired_goal: goal_input must be stack")
-    if c.algo != "ppo" and (c.buffer_size < 1 or c.learning_starts < 0):
-        raise ValueError("buffer_size must be >= 1 and learning_starts >= 0")
-    if c.her and c.learning_starts <= c.max_steps:
-        raise ValueError("her samples from finished episodes: learning_starts must exceed max_steps")
-    if not 0 <= c.busy_wait_us <= 100_000:
-        raise ValueError(f"busy_wait_us must be in [0, 100000], got {c.busy_wait_us}")
-    if c.cpu_affinity not in CPU_AFFINITIES:
-        raise ValueError(f"cpu_affinity must be one of {', '.join(CPU_AFFINITIES)}, got {c.cpu_affinity!r}")
-    if c.rollout_loop not in ROLLOUTS:
-        raise ValueError(f"rollout_loop must be one of {ROLLOUTS}, got {c.rollout_loop!r}")
-    if c.lr_schedule not in LR_SCHEDULES:
-        raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {c.lr_schedule!r}")
-    if not c.net or any(int(n) < 1 for n in c.net):
-        raise ValueError(f"net must be positive layer sizes, got {c.net!r}")
-    if c.all_max_blocks < 1 + 2 * 9 and c.obs == "all":
-        raise ValueError("all_max_blocks must be at least 19 (the largest cell: a row of two 9-block towers)")
-    if not 0 <= c.seed < 2**31:
-        raise ValueError(f"seed must be in [0, 2**31), got {c.seed}")
+def combination_problem(c: TrainConfig) -> str | None:
+    """What is wrong with the settings of ``c`` together (each field alone is checked by its type), or None."""
+    rules = [
+        (c.world == "reacher" and c.task != "reach", f"task must be reach for reacher, got {c.task!r}"),
+        (bool(c.layout) and c.layout not in LAYOUTS[c.task],
+         f"layout for {c.task} must be one of {LAYOUTS[c.task]}, got {c.layout!r}"),
+        (c.world == "reacher" and c.obs not in ("none", "latent"),
+         f"obs must be one of ('none', 'latent') for reacher, got {c.obs!r}"),
+        (c.reach_distance > REACH_DISTANCE_MAX[c.world],
+         f"reach_distance for {c.world} must be at most {REACH_DISTANCE_MAX[c.world]:g}, got {c.reach_distance!r}"),
+        (c.obs == "latent" and not c.vae, "obs=latent needs --vae CHECKPOINT (a kuka_cell.perception model)"),
+        (c.obs != "latent" and (c.reward == "state-similarity" or c.goal_conditioned),
+         "reward=state-similarity and goal_conditioned need obs=latent"),
+        (c.lam_scheduled and not (c.lam > 0 and c.world == "kuka" and c.task != "reach"),
+         "lam_delay and lam_warmup schedule eq. 3.8's lambda: they need lam > 0 on a Kuka pick or place task"),
+        (bool(c.select_episodes) and c.obs == "latent",
+         "select_episodes scores feature policies; a latent policy's evaluation needs its VAE"),
+        (c.her and not (c.goal_conditioned and c.algo in ("sac", "ddpg")),
+         "her needs goal_conditioned (obs=latent) and an off-policy algo (sac or ddpg)"),
+        (c.her and c.goal_input != "stack", "her observes the goal as desired_goal: goal_input must be stack"),
+        (c.her and c.learning_starts <= c.max_steps,
+         "her samples from finished episodes: learning_starts must exceed max_steps"),
+        (not c.net, "net must be positive layer sizes, got ()"),
+        (c.obs == "all" and c.all_max_blocks < 1 + 2 * 9,
+         "all_max_blocks must be at least 19 (the largest cell: a row of two 9-block towers)"),
+    ]
+    return next((why for broken, why in rules if broken), None)

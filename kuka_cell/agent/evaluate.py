@@ -18,6 +18,7 @@ import argparse
 import csv
 import json
 import math
+import multiprocessing as mp
 import os
 import re
 import sys
@@ -27,8 +28,16 @@ from pathlib import Path
 
 import numpy as np
 
-from kuka_cell.agent.thesis import thesis_row
-from kuka_cell.sim.config import CellConfig, tower_gap_problem
+from kuka_cell.agent import visual_eval
+from kuka_cell.agent.cards import write_card
+from kuka_cell.agent.curves import plot_curves
+from kuka_cell.agent.envs import make_env
+from kuka_cell.agent.policy import Policy, PolicyError, load_policy, read_card, run_dir
+from kuka_cell.agent.strip import execution_strip
+from kuka_cell.agent.thesis import THESIS_TABLE_4_2, VISUAL, thesis_row
+from kuka_cell.base.outputs import output_dir_problem, output_file_problem
+from kuka_cell.base.params import field_problem
+from kuka_cell.sim.config import CellConfig
 
 THESIS_GAP = CellConfig().tower_gap
 """The thesis's Pick tower gap (adjacent: 4 mm), which its tables' rows mean."""
@@ -74,15 +83,6 @@ def summarise_row(name: str, metrics: list[dict]) -> Row:
                float(ds.mean()) if ds.size else float("nan"), rse(ds))
 
 
-def load_policy(policy_path):
-    """A trained policy (run directory or zip), or ``scripted`` for the scripted baseline."""
-    if str(policy_path) == "scripted":
-        from kuka_cell.agent.scripted import ScriptedPolicy
-
-        return ScriptedPolicy()
-    from kuka_cell.agent.policy import Policy
-
-    return Policy(policy_path)
 
 
 def _init_worker(policy_path: str) -> None:
@@ -94,7 +94,6 @@ def _init_worker(policy_path: str) -> None:
 
 def _run_episodes(job) -> list[dict]:
     """Worker: episodes ``seeds`` of one test cell; the policy is loaded once per worker."""
-    from kuka_cell.agent.envs import make_env
 
     env_kwargs, seeds, all_max_blocks = job
     policy = _WORKER["policy"]
@@ -116,7 +115,6 @@ def _run_episodes(job) -> list[dict]:
 
 def run_episodes(policy_path, env_kwargs: dict, episodes: int, seeds=(0,), workers: int = 0) -> list[dict]:
     """Per-episode metrics of the policy at ``policy_path`` on cells made with ``env_kwargs``."""
-    import multiprocessing as mp
 
     probe = load_policy(policy_path)
     max_blocks = int(probe.card.get("config", {}).get("all_max_blocks", 19))
@@ -259,7 +257,6 @@ def evaluate(policy_path, episodes: int, seeds=(0,), heights=None, layouts=None,
 
 def store_in_card(run: Path, results: list[dict], command: str) -> None:
     """Write evaluation rows (and the command that made them) into the run's card."""
-    from kuka_cell.agent.train import write_card
 
     card = json.loads((run / "card.json").read_text())
     card["evaluation"] = {"command": command, "rows": [r["row"] for r in results]}
@@ -283,7 +280,6 @@ def write_csv(path: Path, results: list[dict]) -> None:
 def _run_config(path: Path) -> dict:
     """The training settings of a policy path (a run dir, its model.zip or a checkpoint zip): the card's, or, for
     a run still training, its config.json ({} when neither exists or cannot be read)."""
-    from kuka_cell.agent.policy import read_card, run_dir
 
     try:
         return read_card(run_dir(path)).get("config", {})
@@ -298,10 +294,6 @@ def _latent_policies(paths) -> bool:
 
 def _evaluate_visual(opts) -> int:
     """Policies that see VAE latents: Table 4.2's columns (kuka_cell.agent.visual_eval) at each initial distance."""
-    from kuka_cell.agent.policy import Policy, PolicyError
-    from kuka_cell.agent.reproduce import VISUAL
-    from kuka_cell.agent.thesis import THESIS_TABLE_4_2
-    from kuka_cell.agent.visual_eval import markdown, run_episodes, summarise
 
     rows = []
     try:
@@ -310,21 +302,24 @@ def _evaluate_visual(opts) -> int:
             world = policy.env_kwargs.get("world", "kuka")
             for d in opts.distances or VISUAL["worlds"][world]:
                 for seed in opts.seeds:
-                    rows.append(summarise(f"{world} {p}", d, run_episodes(policy, d, opts.episodes, seed)))
+                    records = visual_eval.run_episodes(policy, d, opts.episodes, seed)
+                    rows.append(visual_eval.summarise(f"{world} {p}", d, records))
     except (PolicyError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(markdown(rows, THESIS_TABLE_4_2))
+    print(visual_eval.markdown(rows, THESIS_TABLE_4_2))
     if opts.json:
         opts.json.write_text(json.dumps(rows, indent=2) + "\n")
     return 0
 
 
 def options_problem(opts) -> str | None:
-    """What is wrong with evaluate's seeds, workers or output paths, or None: checked before any episode runs,
-    so that the results are never computed and then lost to an output path that cannot be written."""
-    from kuka_cell.base.outputs import output_dir_problem, output_file_problem
-
+    """What is wrong with evaluate's options, or None: checked before any episode runs, so that the results are
+    never computed and then lost to an output path that cannot be written."""
+    if opts.episodes < 1:
+        return "--episodes must be >= 1"
+    if opts.tower_gap is not None and (why := field_problem(CellConfig, "tower_gap", opts.tower_gap)):
+        return f"--tower-gap {why}"
     if any(s < 0 for s in opts.seeds):
         return f"--seeds must be >= 0, got {' '.join(map(str, opts.seeds))}"
     if opts.workers < 0:
@@ -335,7 +330,7 @@ def options_problem(opts) -> str | None:
     return output_dir_problem(opts.strips) if opts.strips is not None else None
 
 
-def main(args=None, prog="kuka-cell evaluate") -> int:
+def parse(args, prog: str) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
     parser.add_argument("policies", nargs="+", type=Path,
                         help="run directories (or model.zip) of trained policies; 'scripted' for the scripted baseline")
@@ -359,52 +354,52 @@ def main(args=None, prog="kuka-cell evaluate") -> int:
     parser.add_argument("--distances", type=float, nargs="+", default=None,
                         help="policies on VAE latents (reach): initial distances to test (Kuka blocks, Reacher "
                              "degrees; default Table 4.2's)")
-    opts = parser.parse_args(args)
-    if opts.episodes < 1:
-        print("error: --episodes must be >= 1", file=sys.stderr)
-        return 2
-    if opts.tower_gap is not None and tower_gap_problem(opts.tower_gap):
-        print(f"error: --tower-gap {tower_gap_problem(opts.tower_gap)}", file=sys.stderr)
-        return 2
-    problem = options_problem(opts)
-    if problem:
-        print(f"error: {problem}", file=sys.stderr)
-        return 2
-    if _latent_policies(opts.policies):
-        return _evaluate_visual(opts)
-    from kuka_cell.agent.policy import PolicyError
+    return parser.parse_args(args)
 
+
+def evaluate_all(opts, command: str) -> list[dict]:
+    """Every policy on its test cells (and, ``--write-card``, the rows into its card)."""
     results = []
-    try:
-        for p in opts.policies:
-            res = evaluate(p, opts.episodes, opts.seeds, opts.heights, opts.layouts, opts.workers,
-                           keep_episodes=opts.episodes_out is not None, tower_gap=opts.tower_gap)
-            results += res
-            if opts.write_card:
-                store_in_card(p if p.is_dir() else p.parent, res,
-                              "kuka-cell evaluate " + " ".join(sys.argv[2:] if args is None else args))
-    except (PolicyError, ValueError, OSError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    print(markdown_table(results))
-    print("\nHow the episodes ended:\n" + breakdown_lines(results))
+    for p in opts.policies:
+        res = evaluate(p, opts.episodes, opts.seeds, opts.heights, opts.layouts, opts.workers,
+                       keep_episodes=opts.episodes_out is not None, tower_gap=opts.tower_gap)
+        results += res
+        if opts.write_card:
+            store_in_card(p if p.is_dir() else p.parent, res, command)
+    return results
+
+
+def write_outputs(opts, results: list[dict]) -> None:
+    """The files the options ask for: every episode as JSON lines, curves, strips, CSV, JSON."""
     if opts.episodes_out:
         with open(opts.episodes_out, "w") as f:
             for r in results:
                 for m in r.pop("episodes"):
                     f.write(json.dumps({"test": r["row"]["name"], "policy": r["policy"], **m}) + "\n")
     if opts.curves:
-        from kuka_cell.agent.curves import plot_curves
-
         plot_curves([p if p.is_dir() else p.parent for p in opts.policies if str(p) != "scripted"], opts.curves)
-    if opts.strips:
-        from kuka_cell.agent.strip import execution_strip
-
-        for r in results:
-            name = f"{Path(r['policy']).name}-{r['row']['name'].replace(' ', '_')}.png"
-            execution_strip(r["policy"], opts.strips / name, seed=0, env_kwargs=r["env_kwargs"])
+    for r in results if opts.strips else ():
+        name = f"{Path(r['policy']).name}-{r['row']['name'].replace(' ', '_')}.png"
+        execution_strip(r["policy"], opts.strips / name, seed=0, env_kwargs=r["env_kwargs"])
     if opts.csv:
         write_csv(opts.csv, results)
     if opts.json:
         opts.json.write_text(json.dumps(results, indent=2) + "\n")
+
+
+def main(args=None, prog="kuka-cell evaluate") -> int:
+    opts = parse(args, prog)
+    if problem := options_problem(opts):
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
+    if _latent_policies(opts.policies):
+        return _evaluate_visual(opts)
+    try:
+        results = evaluate_all(opts, "kuka-cell evaluate " + " ".join(sys.argv[2:] if args is None else args))
+    except (PolicyError, ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(markdown_table(results))
+    print("\nHow the episodes ended:\n" + breakdown_lines(results))
+    write_outputs(opts, results)
     return 0

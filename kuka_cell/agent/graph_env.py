@@ -23,21 +23,24 @@ cell with the VAE checkpoint. The same policy trains in-process (kuka_cell.agent
 """
 from __future__ import annotations
 
-import subprocess
-import sys
-import tempfile
 import time
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+import rclpy
 from gymnasium import spaces
+from kuka_cell_msgs.msg import CellState, Features, GripperShift, JointShift, LatentState, Reward
+from kuka_cell_msgs.srv import ResetCell
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
 
-from kuka_cell.base import cdr
+from kuka_cell.agent.envs import observation_size
+from kuka_cell.base import cdr, contract
+from kuka_cell.base.fast_spin import SubscriptionWaiter
 from kuka_cell.sim.config import reach_success_tolerance
 from kuka_cell.sim.envs import DEFAULT_SCALE
 
-STATUS_RUNNING, STATUS_SUCCESS, STATUS_FAILURE, STATUS_TRUNCATED = 0, 1, 2, 3
+STATUS_SUCCESS, STATUS_FAILURE, STATUS_TRUNCATED = (contract.STATUS[k] for k in ("success", "failure", "truncated"))
 
 
 class GraphError(RuntimeError):
@@ -48,10 +51,7 @@ class CellClient:
     """Topics and the reset service of one cell (namespace), on a shared client node."""
 
     def __init__(self, node, namespace: str, latent: bool = False, world: str = "kuka"):
-        from kuka_cell_msgs.msg import CellState, Features, GripperShift, JointShift, LatentState, Reward
-        from kuka_cell_msgs.srv import ResetCell
 
-        from kuka_cell.base import contract
 
         ns = namespace.rstrip("/")
         self.namespace = ns or "/"
@@ -150,9 +150,6 @@ class GraphCells:
 
     def __init__(self, namespaces: list[str], timeout: float = 20.0, context=None, executor=None,
                  latent: bool = False, world: str = "kuka", busy_wait: float = 0.0):
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.node import Node
 
         self._own = context is None
         if self._own:
@@ -168,7 +165,6 @@ class GraphCells:
         # spin_once walks every entity and builds a wait set and a timer per call, ~0.3 ms, 2-3 times a step.
         # Resets and discovery stay with the executor. A caller's executor may spin other nodes too (a
         # sim_node in the same process): then it keeps spinning them.
-        from kuka_cell.base.fast_spin import SubscriptionWaiter
 
         self._waiter = None if executor else SubscriptionWaiter(context, [s for c in self.cells for s in c.subscriptions],
                                                                 busy_wait=busy_wait)
@@ -198,7 +194,6 @@ class GraphCells:
                             f"cell {c.namespace} (is a sim_node running there in lockstep?)")
 
     def reset(self, index: int, seed: int | None, env_kwargs: dict):
-        import rclpy
 
         c = self.cells[index]
         req = c.ResetCell.Request(task=env_kwargs.get("task", ""), layout=env_kwargs.get("layout", ""),
@@ -224,7 +219,6 @@ class GraphCells:
         return c.take(key), int(res.seed)
 
     def close(self) -> None:
-        import rclpy
 
         if self._waiter is not None:
             self._waiter.close()
@@ -240,7 +234,7 @@ def _outcome(state, features: np.ndarray, size: int, latent_reward: float | None
     status = int(state.status)
     terminated = status in (STATUS_SUCCESS, STATUS_FAILURE)
     truncated = status == STATUS_TRUNCATED
-    info = {"status": {0: "running", 1: "success", 2: "failure", 3: "truncated"}[status],
+    info = {"status": contract.STATUS_NAMES[status],
             "reason": state.status_reason, "step": int(state.step), "block_displacement": state.block_displacement,
             "seed": int(state.seed), "episode_id": int(state.episode_id)}
     if state.task == "reach":  # the state-space test of the in-process cell's info["at_goal"]
@@ -258,7 +252,6 @@ def _outcome(state, features: np.ndarray, size: int, latent_reward: float | None
 
 
 def _obs_size(env_kwargs: dict, all_max_blocks: int) -> int:
-    from kuka_cell.agent.envs import observation_size
 
     return observation_size(env_kwargs, all_max_blocks)
 
@@ -298,183 +291,3 @@ class GraphEnv(gym.Env):
     def close(self):
         if self._owns_graph:
             self.graph.close()
-
-
-def graph_vec_env(namespaces: list[str], env_kwargs: dict, all_max_blocks: int = 19, timeout: float = 20.0,
-                  latent: dict | None = None, busy_wait: float = 0.0):
-    """An SB3 VecEnv over the cells (imported lazily: SB3 is only needed for training).
-
-    ``latent`` = ``{"dim": latent_dim, "reward": "state-similarity"|"hand-crafted"}`` observes the cells'
-    perception_node latents instead of their features (see the module docstring)."""
-    from stable_baselines3.common.vec_env.base_vec_env import VecEnv
-
-    class GraphVecEnv(VecEnv):
-        """N cells stepped in parallel: every command goes out, then all answers are awaited."""
-
-        def __init__(self):
-            world = env_kwargs.get("world", "kuka")
-            self.graph = GraphCells(namespaces, timeout, latent=latent is not None, world=world, busy_wait=busy_wait)
-            self.env_kwargs = dict(env_kwargs)
-            self.size = int(latent["dim"]) if latent else _obs_size(self.env_kwargs, all_max_blocks)
-            self.latent_reward = bool(latent) and latent.get("reward") == "state-similarity"
-            n_act = len(DEFAULT_SCALE[world])
-            super().__init__(len(namespaces), spaces.Box(-np.inf, np.inf, (self.size,), dtype=np.float32),
-                             spaces.Box(-1.0, 1.0, (n_act,), dtype=np.float32))
-            self.graph.wait_for_cells()
-            self.action_scale = np.asarray(DEFAULT_SCALE[world], dtype=np.float64)
-            self._keys = None  # the step keys of the commands step_async sent
-            self._rng = np.random.default_rng()
-
-        def _seed_for(self, i):
-            s = self._seeds[i]
-            if s is not None:
-                self._seeds[i] = None
-                return s
-            return int(self._rng.integers(0, 2**63 - 1))
-
-        def reset(self):
-            if self._seeds and self._seeds[0] is not None:
-                self._rng = np.random.default_rng(self._seeds[0])
-            obs = np.zeros((self.num_envs, self.size), dtype=np.float32)
-            for i in range(self.num_envs):
-                (features, state, _), _ = self.graph.reset(i, self._seed_for(i), self.env_kwargs)
-                obs[i] = _outcome(state, features, self.size)[0]
-            self._reset_seeds()
-            return obs
-
-        def step_async(self, actions):
-            # sent at once: the cells step while the learner files the previous step (kuka_cell.agent.overlap)
-            actions = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0) * self.action_scale
-            self._keys = [c.send(a) for c, a in zip(self.graph.cells, actions)]
-
-        def step_wait(self):
-            keys, self._keys = self._keys, None
-            self.graph.spin_until(lambda: all(c.ready(k) for c, k in zip(self.graph.cells, keys)),
-                                  "answers of " + ", ".join(c.namespace for c, k in zip(self.graph.cells, keys)
-                                                            if not c.ready(k)))
-            obs = np.zeros((self.num_envs, self.size), dtype=np.float32)
-            rewards = np.zeros(self.num_envs, dtype=np.float32)
-            dones = np.zeros(self.num_envs, dtype=bool)
-            infos = []
-            for i, (c, k) in enumerate(zip(self.graph.cells, keys)):
-                features, state, lr = c.take(k)
-                o, r, term, trunc, info = _outcome(state, features, self.size, lr if self.latent_reward else None)
-                rewards[i], dones[i] = r, term or trunc
-                if dones[i]:
-                    info["terminal_observation"] = o
-                    info["TimeLimit.truncated"] = trunc and not term
-                    (features, state, _), _ = self.graph.reset(i, self._seed_for(i), self.env_kwargs)
-                    o = _outcome(state, features, self.size)[0]
-                obs[i] = o
-                infos.append(info)
-            return obs, rewards, dones, infos
-
-        def close(self):
-            self.graph.close()
-
-        def get_attr(self, attr_name, indices=None):
-            return [getattr(self, attr_name, None) for _ in self._indices(indices)]
-
-        def set_attr(self, attr_name, value, indices=None):
-            setattr(self, attr_name, value)
-
-        def env_method(self, method_name, *args, indices=None, **kwargs):
-            return [None for _ in self._indices(indices)]
-
-        def env_is_wrapped(self, wrapper_class, indices=None):
-            return [False for _ in self._indices(indices)]
-
-        def _indices(self, indices):
-            if indices is None:
-                return range(self.num_envs)
-            return [indices] if isinstance(indices, int) else indices
-
-    return GraphVecEnv()
-
-
-def cell_parameters(env_kwargs: dict, vae: str | None = None) -> dict:
-    """The sim_node parameters of a cell that serves ``env_kwargs`` (every CellConfig field in it)."""
-    from kuka_cell.sim.config import CONFIG_FIELDS
-
-    params = {k: v for k, v in env_kwargs.items() if k in CONFIG_FIELDS}
-    if vae:
-        params["observation_space"] = "none"  # the features topic is not used; the cameras are
-    return params
-
-
-def launch_cells(n: int, env_kwargs: dict, prefix: str = "/cell", vae: str | None = None,
-                 log_dir: str | Path | None = None, busy_wait_us: int = 0,
-                 cpus: list[int] | None = None) -> tuple[list[str], list[subprocess.Popen]]:
-    """Start n sim_node processes (lockstep, auto_reset off) in namespaces prefix1..prefixN: without images,
-    or, with ``vae``, with images and a perception_node beside each (the visual loop).
-
-    Each process logs to its own file in ``log_dir`` (a new temporary folder by default; the path is
-    ``proc.log_path``, :func:`cell_logs` gives their tails): a pipe that nobody reads would block a
-    node once it has logged 64 KiB, in the middle of a long training run. ``cpus`` (from
-    :func:`kuka_cell.agent.placement.pinned`): the CPU each cell's processes are pinned to."""
-    from kuka_cell.agent.placement import on_cpu
-    from kuka_cell.apps.graph import param_args
-
-    log_dir = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="kuka_cells_"))
-    log_dir.mkdir(parents=True, exist_ok=True)
-    names, procs = [], []
-    params = cell_parameters(env_kwargs, vae)
-    if cpus is not None and len(cpus) != n:
-        raise ValueError(f"{n} cells need {n} CPUs, got {cpus}")
-
-    def start(args, name, cpu=None):
-        path = log_dir / f"{name}.log"
-        with open(path, "w") as log:  # the child keeps its own descriptor
-            proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=log, preexec_fn=on_cpu(cpu))
-        proc.log_path = path
-        procs.append(proc)
-
-    for i in range(1, n + 1):
-        ns = f"{prefix}{i}"
-        args = [sys.executable, "-m", "kuka_cell.sim.sim_node", "--ros-args", "-r", f"__ns:={ns}",
-                "-p", "auto_reset:=false", "-p", f"publish_images:={'auto' if vae else 'never'}",
-                "-p", f"busy_wait_us:={int(busy_wait_us)}"]
-        cpu = None if cpus is None else cpus[i - 1]
-        start(args + param_args(params), f"{ns.strip('/').replace('/', '_')}_sim_node", cpu)
-        if vae:
-            start([sys.executable, "-m", "kuka_cell.perception.perception_node", "--ros-args", "-r", f"__ns:={ns}",
-                   "-p", f"checkpoint:={vae}", "-p", f"busy_wait_us:={int(busy_wait_us)}"],
-                  f"{ns.strip('/').replace('/', '_')}_perception_node", cpu)
-        names.append(ns)
-    return names, procs
-
-
-def cell_logs(procs: list[subprocess.Popen], lines: int = 15) -> str:
-    """The last ``lines`` lines of each launched process's log, with its exit status (for error messages)."""
-    out = []
-    for p in procs:
-        path = getattr(p, "log_path", None)
-        if path is None:
-            continue
-        try:
-            tail = Path(path).read_text(errors="replace").splitlines()[-lines:]
-        except OSError:
-            tail = []
-        state = "running" if p.poll() is None else f"exited {p.returncode}"
-        out.append(f"--- {path} ({state})\n" + "\n".join(tail))
-    return "\n".join(out)
-
-
-def with_cell_logs(exc: GraphError, procs: list[subprocess.Popen]) -> GraphError:
-    """``exc`` with the launched processes' log tails appended (read before they are stopped)."""
-    return GraphError(f"{exc}\nthe cells' logs:\n{cell_logs(procs)}")
-
-
-def stop_cells(procs: list[subprocess.Popen], timeout: float = 10.0) -> None:
-    """SIGINT to every process still running, then wait for each (killed after ``timeout`` s)."""
-    import signal
-
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    for p in procs:
-        try:
-            p.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()

@@ -32,9 +32,6 @@ def _placeable_cpus(mode: str) -> list[int]:
     return cpus if len(cpus) >= 2 else []
 
 
-def on_cpu(cpu: int | None):
-    """A ``subprocess.Popen`` ``preexec_fn`` that pins the child to ``cpu`` (None: no preexec_fn)."""
-    return None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu}))
 
 
 @contextlib.contextmanager

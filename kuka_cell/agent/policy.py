@@ -7,11 +7,15 @@ so evaluating or deploying a policy needs neither the training environments nor 
 from __future__ import annotations
 
 import json
+import pickle
 import re
 from pathlib import Path
 
 import numpy as np
+from gymnasium import spaces
 
+from kuka_cell.agent.config import TrainConfig, card_env_kwargs
+from kuka_cell.agent.scripted import ScriptedPolicy
 from kuka_cell.sim.envs import DEFAULT_SCALE
 
 
@@ -43,7 +47,6 @@ def read_card(run: Path) -> dict:
     """The card of a run directory; for a run still training, what its config.json says ({} when neither
     exists). A card older than a cell setting gets that setting as the cell had it then (``card_env_kwargs``:
     a Kuka card without ``grasp_point`` is a ``link`` cell)."""
-    from kuka_cell.agent.config import TrainConfig, card_env_kwargs
 
     card_path = run / "card.json"
     card = json.loads(card_path.read_text()) if card_path.exists() else {}
@@ -80,7 +83,6 @@ class Policy:
         self.run = run
         self.card = read_card(run)
         algo = self.card.get("algo", "ppo")
-        from gymnasium import spaces
 
         her = bool(self.card.get("config", {}).get("her", False))
         # acting needs no replay buffer: a HER model would otherwise insist on its training env at load time
@@ -104,7 +106,6 @@ class Policy:
         if ckpt:  # checkpoints keep SB3's own pickle of the statistics beside them
             pkl = model_path.with_name(f"ckpt_vecnormalize_{ckpt.group(1)}_steps.pkl")
             if pkl.exists():
-                import pickle
 
                 with open(pkl, "rb") as f:  # written by this project's training (never load a foreign pickle)
                     vn = pickle.load(f)
@@ -153,3 +154,12 @@ class Policy:
     def shift(self, obs, deterministic: bool = True) -> np.ndarray:
         """The cell command: action times the environment's action scale (metres, radians)."""
         return self.act(obs, deterministic) * self.action_scale
+
+
+def load_policy(policy_path):
+    """A trained policy (run directory or zip), or ``scripted`` for the scripted baseline."""
+    if str(policy_path) == "scripted":
+
+        return ScriptedPolicy()
+
+    return Policy(policy_path)

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from kuka_cell.agent.checkpoints import saved_beside
+
 FIELDS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
 FINAL = "replay_buffer.npz"
 
@@ -69,7 +71,6 @@ def load(model, path: Path) -> int:
 
 def beside(model_zip: Path) -> Path | None:
     """The buffer saved with ``model_zip`` (a checkpoint or the final model), or None."""
-    from kuka_cell.agent.train import saved_beside
 
     path = saved_beside(Path(model_zip), "replay_buffer", FINAL)
     return path if path.exists() else None

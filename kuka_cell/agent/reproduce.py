@@ -30,6 +30,14 @@ import time
 from pathlib import Path
 
 from kuka_cell.agent.config import TrainConfig
+from kuka_cell.agent.curves import plot_curves
+from kuka_cell.agent.evaluate import breakdown_lines, evaluate, markdown_table, write_csv
+from kuka_cell.agent.strip import execution_strip
+from kuka_cell.agent.thesis import THESIS_TABLE_4_2, VISUAL
+from kuka_cell.agent.train import learner_threads, train
+from kuka_cell.agent.visual_eval import evaluate_visual, markdown
+from kuka_cell.base.outputs import output_dir_problem
+from kuka_cell.sim.config import GRASP_POINTS
 
 BUDGETS = {
     "small": {"total_steps": {"pick": 60_000, "place": 50_000}, "episodes": 100},
@@ -63,20 +71,10 @@ def table_steps(table: str, budget: str, task: str) -> int:
     return own.get(task, BUDGETS[budget]["total_steps"][task])
 
 
-VISUAL = {
-    "budgets": {"small": {"total_steps": {"kuka": 12_000, "reacher": 24_000}, "episodes": 20},
-                "full": {"total_steps": {"kuka": 300_000, "reacher": 300_000}, "episodes": 200}},
-    "worlds": {"kuka": [1.0, 2.0, 4.0, 5.0], "reacher": [30.0, 80.0, 100.0, 120.0, 160.0]},
-    "policies": [("vanilla", "hand-crafted"), ("vanilla", "state-similarity"), ("action", "state-similarity")],
-    "max_steps": 20,
-}
 
 
 def reproduce_visual(opts) -> int:
     """Table 4.2 (see the module docstring)."""
-    from kuka_cell.agent.curves import plot_curves
-    from kuka_cell.agent.thesis import THESIS_TABLE_4_2
-    from kuka_cell.agent.visual_eval import evaluate_visual, markdown
 
     budget = VISUAL["budgets"][opts.budget]
     out = opts.out or Path("runs") / "reproduce" / f"table-4.2-{opts.budget}"
@@ -131,7 +129,6 @@ def reproduce_visual(opts) -> int:
 
 def _train_if_needed(name: str, run: Path, config: TrainConfig, opts, table: str) -> int | None:
     """Train (or resume) ``run`` unless it finished with ``config``; an exit code when reproduce must stop."""
-    from kuka_cell.agent.train import train
 
     try:
         state = _needs_training(run, config)
@@ -172,7 +169,6 @@ def _needs_training(run: Path, config: TrainConfig) -> str:
 def _options_problem(opts) -> str | None:
     """What is wrong with reproduce's numbers or output folder, or None (an explicit 0 is refused, not read as
     "the budget's")."""
-    from kuka_cell.base.outputs import output_dir_problem
 
     for name in ("steps", "episodes"):
         if getattr(opts, name) is not None and getattr(opts, name) < 1:
@@ -184,7 +180,6 @@ def _options_problem(opts) -> str | None:
 
 
 def main(args=None, prog="kuka-cell reproduce") -> int:
-    from kuka_cell.sim.config import GRASP_POINTS
 
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
     parser.add_argument("table", choices=sorted(TABLES) + ["table-4.2"])
@@ -210,14 +205,10 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
         return 2
     import torch
 
-    from kuka_cell.agent.train import learner_threads
 
     torch.set_num_threads(learner_threads())  # as kuka-cell train-agent (the evaluations set their own)
     if opts.table == "table-4.2":
         return reproduce_visual(opts)
-    from kuka_cell.agent.curves import plot_curves
-    from kuka_cell.agent.evaluate import breakdown_lines, evaluate, markdown_table, write_csv
-    from kuka_cell.agent.strip import execution_strip
 
     table, budget = TABLES[opts.table], BUDGETS[opts.budget]
     out = opts.out or Path("runs") / "reproduce" / f"{opts.table}-{opts.budget}"

@@ -31,6 +31,12 @@ import shutil
 import sys
 from pathlib import Path
 
+import numpy as np
+
+from kuka_cell.agent.cards import write_card
+from kuka_cell.agent.evaluate import run_episodes, summarise_row
+from kuka_cell.agent.policy import Policy, read_card
+
 SELECT_SEED = 7
 """Seed set of the selection's episodes: cells ``SELECT_SEED * 1_000_000 + i`` (evaluate's default is 0)."""
 SELECTION_FILE = "selection.json"
@@ -58,7 +64,6 @@ def rank(entry: dict) -> tuple:
 
 
 def score(model_zip: Path, env_kwargs: dict, episodes: int, workers: int = 0) -> dict:
-    from kuka_cell.agent.evaluate import run_episodes, summarise_row
 
     metrics = run_episodes(model_zip, env_kwargs, episodes, seeds=(SELECT_SEED,), workers=workers)
     row = summarise_row("selection", metrics)
@@ -73,7 +78,6 @@ def read_selection(run: Path) -> dict:
 def select(run: Path, episodes: int, workers: int = 0, log=print, write_best: bool = True) -> dict:
     """Score the checkpoints of ``run`` not scored before with this many episodes, write ``selection.json`` and
     (``write_best``, once the run has its card) ``RUN/best``. Returns the selection (``best``: the chosen entry)."""
-    from kuka_cell.agent.policy import read_card
 
     run = Path(run)
     card = read_card(run)
@@ -110,10 +114,7 @@ def select(run: Path, episodes: int, workers: int = 0, log=print, write_best: bo
 
 def _write_best(run: Path, best: dict, sel: dict) -> None:
     """RUN/best: the chosen checkpoint as a policy directory, written to a temporary folder and renamed."""
-    import numpy as np
 
-    from kuka_cell.agent.policy import Policy
-    from kuka_cell.agent.train import write_card
 
     src = run / best["checkpoint"]
     policy = Policy(src)  # its statistics: the checkpoint's own pickle, or the final normalization.npz

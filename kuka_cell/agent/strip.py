@@ -5,10 +5,12 @@ from pathlib import Path
 
 import numpy as np
 
+from kuka_cell.agent.envs import make_env
+from kuka_cell.agent.policy import load_policy
+
 
 def episode_frames(policy, env_kwargs: dict, seed: int = 0):
     """(frames, outcome): per step a dict camera -> RGB image, and the episode's status and metrics."""
-    from kuka_cell.agent.envs import make_env
 
     env = make_env({**env_kwargs, "image_size": 128})
     cell = env.unwrapped.cell
@@ -30,7 +32,6 @@ def execution_strip(policy_path, out: Path, seed: int = 0, max_frames: int = 12,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from kuka_cell.agent.evaluate import load_policy
 
     policy = load_policy(policy_path)
     kw = env_kwargs or policy.card["env_kwargs"]

@@ -85,3 +85,12 @@ THESIS_TABLE_4_2: dict[tuple[str, float], tuple[str, str]] = {
     ("reacher action, state-similarity", 160.0): ("3.4453 ± 0.0605", "2.3935 ± 0.1044"),
 }
 """The thesis did not report ``vanilla, state-similarity`` (it "did not converge") nor any success rate."""
+
+
+VISUAL = {
+    "budgets": {"small": {"total_steps": {"kuka": 12_000, "reacher": 24_000}, "episodes": 20},
+                "full": {"total_steps": {"kuka": 300_000, "reacher": 300_000}, "episodes": 200}},
+    "worlds": {"kuka": [1.0, 2.0, 4.0, 5.0], "reacher": [30.0, 80.0, 100.0, 120.0, 160.0]},
+    "policies": [("vanilla", "hand-crafted"), ("vanilla", "state-similarity"), ("action", "state-similarity")],
+    "max_steps": 20,
+}

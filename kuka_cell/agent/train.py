@@ -17,22 +17,27 @@ one per core by default); each worker ignores SIGINT so the learner can save fir
 """
 from __future__ import annotations
 
-import argparse
 import contextlib
+import dataclasses
 import json
 import os
-import re
-import signal
-import subprocess
 import sys
-import time
 from pathlib import Path
+from typing import Annotated
 
-from kuka_cell.agent.config import TrainConfig, field_docs
-from kuka_cell.agent.policy import save_normalization
-from kuka_cell.base.paths import PACKAGE_PARENT
+import tyro
+from rclpy.exceptions import InvalidNamespaceException  # the graph needs rclpy anyway; in-process does not
+from rclpy.validate_namespace import validate_namespace
 
-CARD_VERSION = 1
+from kuka_cell.agent.cards import CARD_VERSION, write_card
+from kuka_cell.agent.cells import launch_cells, stop_cells, with_cell_logs
+from kuka_cell.agent.config import TrainConfig
+from kuka_cell.agent.evaluate import evaluate_into_card
+from kuka_cell.agent.graph_env import GraphError
+from kuka_cell.agent.placement import pinned
+from kuka_cell.agent.selection import select
+from kuka_cell.base.cards import git_revision
+from kuka_cell.base.params import cli_bools, problem
 
 
 def default_run_dir(c: TrainConfig) -> Path:
@@ -41,16 +46,6 @@ def default_run_dir(c: TrainConfig) -> Path:
     return Path("runs") / f"{c.algo}-{c.task}-{c.resolved_layout}{c.tower_height}-{c.obs}-lam{c.lam:g}-s{c.seed}"
 
 
-def git_revision() -> str:
-    root = PACKAGE_PARENT
-    try:
-        rev = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=root, capture_output=True, text=True,
-                             timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                               capture_output=True, text=True, timeout=10).stdout.strip()
-        return (rev + ("+dirty" if dirty else "")) if rev else "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
 
 
 def learner_threads() -> int:
@@ -62,139 +57,56 @@ def learner_threads() -> int:
     return 1
 
 
-def build_vec_env(c: TrainConfig, n_envs: int, seed: int, subprocess_envs: bool = True):
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
+@dataclasses.dataclass
+class Environments:
+    """Where a run's environments are: the VecEnv, how many, and what the card says of them; the processes this
+    run started (graph cells) and the learner's CPU pinning, both ended by :meth:`close`."""
 
-    from kuka_cell.agent.envs import env_factory
+    venv: object
+    n_envs: int
+    source: dict
+    procs: list = dataclasses.field(default_factory=list)
+    placement: contextlib.ExitStack = dataclasses.field(default_factory=contextlib.ExitStack)
 
-    if c.obs == "latent":  # images in the workers, one batched encode in the learner (kuka_cell.agent.visual)
-        from kuka_cell.agent.visual import LatentVecEnv, vae_env_kwargs, visual_factory
+    def close(self, interrupted: bool = False) -> None:
+        from kuka_cell.agent.learner import close_vec_env
 
-        kwargs = vae_env_kwargs(c.env_kwargs(), c.vae)
-        fns = [visual_factory(kwargs) for _ in range(n_envs)]
-    else:
-        fns = [env_factory(c.env_kwargs(), c.all_max_blocks) for _ in range(n_envs)]
-    if subprocess_envs and n_envs > 1:
-        from kuka_cell.agent.placement import worker_factories
+        close_vec_env(self.venv, interrupted)
+        self.close_processes()
 
-        venv = SubprocVecEnv(worker_factories(fns, c.cpu_affinity))
-    else:
-        venv = DummyVecEnv(fns)
-    venv.seed(seed)
-    if c.obs == "latent":
-        venv = LatentVecEnv(venv, c.vae, c.reward, c.goal_conditioned, goal_input=c.goal_input, her=c.her)
-    return VecMonitor(venv)
-
-
-def close_vec_env(venv, interrupted: bool = False) -> None:
-    """``venv.close()``, also after a Ctrl-C in the middle of a step.
-
-    SubprocVecEnv.step_wait reads one reply per worker; a KeyboardInterrupt between two reads leaves
-    it ``waiting`` with some replies taken, and its close() then waits for those again, forever
-    (seen: a ``kuka-cell reproduce`` hung after "saving the policy"). Every worker answers each
-    command it got and then reads the next one, so the wait can be dropped: close() sends "close"
-    behind the unread replies and joins the workers."""
-    from stable_baselines3.common.vec_env import SubprocVecEnv
-
-    v = venv
-    while interrupted and v is not None:
-        if isinstance(v, SubprocVecEnv):
-            v.waiting = False
-            break
-        v = getattr(v, "venv", None)
-    venv.close()
+    def close_processes(self) -> None:
+        if self.procs:
+            stop_cells(self.procs)
+        self.placement.close()  # what runs after training (the card's evaluation) gets every CPU back
 
 
-def _make_callbacks(c: TrainConfig, run: Path, n_envs: int):
-    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+def environments(c: TrainConfig, cells: int, attach: list[str] | None, subprocess_envs: bool) -> Environments:
+    """In-process cells, or (``cells`` > 0 / ``attach``) cells of the ROS graph: ``cells`` sim_node processes
+    started here (namespaces /cell1..) and the ``attach`` namespaces, which already run anywhere in the domain."""
+    from kuka_cell.agent import learner
 
-    class EpisodeMetrics(BaseCallback):
-        """Logs the section 3.5 indicators of every finished episode to TensorBoard."""
-
-        def _on_step(self) -> bool:
-            for info in self.locals.get("infos", ()):
-                m = info.get("episode_metrics")
-                if m is not None:
-                    self.logger.record_mean("episode/success_rate", float(m["success"]))
-                    self.logger.record_mean("episode/trace", float(m["trace"]))
-                    self.logger.record_mean("episode/displacement", float(m["displacement"]))
-                    if "latent_distance" in info:
-                        self.logger.record_mean("episode/final_latent_distance", float(info["latent_distance"]))
-            return True
-
-    class LamSchedule(BaseCallback):
-        """Sets eq. 3.8's lambda of ``c.lam_at(num_timesteps)`` in every environment before each rollout."""
-
-        def __init__(self):
-            super().__init__()
-            self.lam = None
-
-        def _set(self) -> None:
-            lam = c.lam_at(self.num_timesteps)
-            if lam != self.lam:
-                self.training_env.env_method("set_lam", lam)
-                self.lam = lam
-            self.logger.record("train/lam", lam)
-
-        def _on_training_start(self) -> None:
-            self._set()
-
-        def _on_rollout_start(self) -> None:
-            self._set()
-
-        def _on_step(self) -> bool:
-            return True
-
-    freq = max(1, c.checkpoint_every // n_envs)
-    ckpt = CheckpointCallback(save_freq=freq, save_path=str(run / "checkpoints"), name_prefix="ckpt",
-                              save_vecnormalize=True)
-    class SelectCheckpoint(BaseCallback):
-        """After each checkpoint: score it (kuka_cell.agent.selection, deterministic episodes on the training cell) and
-        log the score; RUN/best is written at the end of training, when the run has its card."""
-
-        def _on_step(self) -> bool:
-            if self.n_calls % freq == 0 and (run / "checkpoints" / f"ckpt_{self.num_timesteps}_steps.zip").exists():
-                from kuka_cell.agent.selection import select
-
-                sel = select(run, c.select_episodes, write_best=False, log=lambda m: None)
-                new = next(e for e in sel["entries"] if e["env_steps"] == self.num_timesteps)
-                self.logger.record("select/success_rate", new["success_rate"])
-                self.logger.record("select/trace", new["trace"])
-                self.logger.record("select/best_success_rate", sel["best"]["success_rate"])
-            return True
-
-    callbacks = [ckpt, EpisodeMetrics()] + ([LamSchedule()] if c.lam_scheduled else [])
-    if c.select_episodes:  # after ckpt in the list: the checkpoint of this step is saved first
-        callbacks.append(SelectCheckpoint())
-    if c.algo != "ppo":  # the filled part of the replay buffer, beside each checkpoint (kuka_cell.agent.replay)
-        from kuka_cell.agent import replay
-
-        callbacks.append(replay.checkpoint_callback(freq, run / "checkpoints"))
-    return CallbackList(callbacks)
-
-
-def saved_beside(model_zip: Path, kind: str, final: str) -> Path:
-    """The file saved with the model ``model_zip``: ``ckpt_<kind>_<steps>_steps.<ext>`` beside a checkpoint
-    ``ckpt_<steps>_steps.zip`` (CheckpointCallback's names), else ``final`` beside a final ``model.zip``."""
-    m = re.search(r"_(\d+)_steps\.zip$", model_zip.name)
-    return model_zip.with_name(f"ckpt_{kind}_{m.group(1)}_steps{Path(final).suffix}" if m else final)
-
-
-def newest_checkpoint(path: Path) -> tuple[Path, Path | None]:
-    """(model zip, normalisation pkl or None) of the newest save in a run dir, or of a given zip."""
-    if path.is_file():
-        stats = saved_beside(path, "vecnormalize", "vecnormalize.pkl")
-        return path, stats if stats.exists() else None
-    if not path.is_dir():
-        raise FileNotFoundError(f"nothing to resume at {path}: no such run directory or checkpoint")
-    candidates = []
-    for z in list((path / "checkpoints").glob("ckpt_*_steps.zip")) + [path / "model.zip"]:
-        if z.exists():
-            candidates.append((z.stat().st_mtime, z))
-    if not candidates:
-        raise FileNotFoundError(f"nothing to resume in {path}: no model.zip and no checkpoints/ckpt_*_steps.zip")
-    newest = max(candidates)[1]
-    return newest_checkpoint(newest)
+    if not (cells or attach):
+        n = c.n_envs or max(1, os.cpu_count() or 1)
+        return Environments(learner.in_process_env(c, n, c.seed, subprocess_envs), n,
+                            {"through": "in-process", "cells": []})
+    kwargs, latent = learner.graph_cell_kwargs(c)
+    envs = Environments(None, 0, {})
+    names = list(attach or [])
+    try:
+        if cells:
+            cpus = envs.placement.enter_context(pinned(cells, c.cpu_affinity, perception=latent is not None))
+            launched, envs.procs = launch_cells(cells, kwargs, vae=c.vae if latent else None,
+                                                busy_wait_us=c.busy_wait_us, cpus=cpus)
+            names += launched
+        envs.venv = learner.graph_env(c, names, kwargs, latent)
+    except Exception as exc:
+        logged = with_cell_logs(exc, envs.procs) if isinstance(exc, GraphError) and envs.procs else None
+        envs.close_processes()
+        if logged is not None:
+            raise logged from None
+        raise
+    envs.n_envs, envs.source = len(names), {"through": "ros graph", "cells": names}
+    return envs
 
 
 def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool = True, command: str = "",
@@ -203,262 +115,66 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
 
     ``cells`` > 0 trains through the ROS graph over that many sim_node processes started here
     (namespaces /cell1..); ``attach`` names cells that already run anywhere in the ROS domain."""
-    import torch
-    from stable_baselines3 import DDPG, SAC
-    from stable_baselines3.common.noise import NormalActionNoise
-    from stable_baselines3.common.utils import FloatSchedule, LinearSchedule
-    from stable_baselines3.common.vec_env import VecNormalize
+    from kuka_cell.agent import learner
 
-    if problem := schedule_problem(c, cells, attach):
-        raise ValueError(problem)
+    if why := schedule_problem(c, cells, attach):
+        raise ValueError(why)
     run.mkdir(parents=True, exist_ok=True)
     (run / "config.json").write_text(json.dumps(c.as_dict(), indent=2) + "\n")
     revision = git_revision()  # of the code that trains, taken before training starts
-    procs = []
-    placement = contextlib.ExitStack()  # the learner's CPU pinning while it trains through launched cells
-    if cells or attach:
-        from stable_baselines3.common.vec_env import VecMonitor
-
-        from kuka_cell.agent.graph_env import graph_vec_env, launch_cells
-        from kuka_cell.agent.placement import pinned
-
-        names = list(attach or [])
-        kwargs, latent = c.env_kwargs(), None
-        if c.obs == "latent":  # each cell's perception_node encodes its images (kuka_cell.agent.graph_env)
-            if c.goal_conditioned:
-                raise ValueError("goal_conditioned policies train in-process only (perception_node publishes no "
-                                 "goal latent)")
-            from kuka_cell.agent.visual import vae_env_kwargs
-            from kuka_cell.perception.model import load_checkpoint
-
-            kwargs = vae_env_kwargs(kwargs, c.vae)
-            latent = {"dim": load_checkpoint(c.vae)[0].config.latent_dim, "reward": c.reward}
-        if cells:
-            cpus = placement.enter_context(pinned(cells, c.cpu_affinity, perception=latent is not None))
-            launched, procs = launch_cells(cells, kwargs, vae=c.vae if latent else None, busy_wait_us=c.busy_wait_us,
-                                           cpus=cpus)
-            names += launched
-        n_envs = len(names)
-        try:
-            venv = graph_vec_env(names, kwargs, c.all_max_blocks, latent=latent, busy_wait=c.busy_wait_us * 1e-6)
-        except Exception as exc:
-            from kuka_cell.agent.graph_env import GraphError, stop_cells, with_cell_logs
-
-            logged = with_cell_logs(exc, procs) if isinstance(exc, GraphError) and procs else None
-            stop_cells(procs)
-            placement.close()
-            if logged is not None:
-                raise logged from None
-            raise
-        venv.seed(c.seed)
-        venv = VecMonitor(venv)
-        source = {"through": "ros graph", "cells": names}
-    else:
-        n_envs = c.n_envs or max(1, os.cpu_count() or 1)
-        venv = build_vec_env(c, n_envs, c.seed, subprocess_envs)
-        source = {"through": "in-process", "cells": []}
-    from kuka_cell.agent.policy import algo_class
-
-    algo_cls = algo_class(c.algo)
-    if c.algo == "ppo" and c.rollout_loop == "overlapped":  # files a step while the environments compute the next
-        from kuka_cell.agent.overlap import OverlappedPPO as algo_cls
-    # SB3 computes progress as 1 - num_timesteps / total, and a resumed learn() counts the steps done
-    learning_rate = LinearSchedule(c.learning_rate, 0.0, 1.0) if c.lr_schedule == "linear" else c.learning_rate
-    device = "cuda" if c.device == "auto" and torch.cuda.is_available() else ("cpu" if c.device == "auto" else c.device)
-    if resume is not None:
-        model_path, stats_path = newest_checkpoint(resume)
-        if c.normalized:
-            if stats_path is None:
-                raise FileNotFoundError(f"{model_path} has no normalisation statistics beside it")
-            venv = VecNormalize.load(str(stats_path), venv)
-            venv.training = True
-        model = algo_cls.load(str(model_path), env=venv, device=device, tensorboard_log=str(run / "tb"))
-        if c.algo != "ppo":
-            from kuka_cell.agent import replay
-
-            saved = replay.beside(model_path)
-            if not replay.saveable(model) or saved is None:
-                why = "HER buffers are not saved" if not replay.saveable(model) else f"no saved buffer beside {model_path}"
-                print(f"train-agent: an off-policy run resumes with an empty replay buffer ({why})", flush=True)
-            else:
-                print(f"train-agent: {replay.load(model, saved)} replay transitions restored from {saved}", flush=True)
-        print(f"train-agent: resuming from {model_path} at {model.num_timesteps} env steps", flush=True)
-    else:
-        if c.normalized:
-            venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=c.gamma)
-        policy_kwargs = {"net_arch": list(c.net)}
-        off_policy = {"buffer_size": c.buffer_size, "learning_starts": c.learning_starts, "batch_size": c.batch_size,
-                      "learning_rate": learning_rate, "gamma": c.gamma, "seed": c.seed, "device": device,
-                      "policy_kwargs": policy_kwargs, "tensorboard_log": str(run / "tb"), "verbose": 0}
-        if c.her:
-            from stable_baselines3 import HerReplayBuffer
-
-            off_policy.update(replay_buffer_class=HerReplayBuffer,
-                              replay_buffer_kwargs={"n_sampled_goal": 4, "goal_selection_strategy": "future"})
-        mlp = "MultiInputPolicy" if c.her else "MlpPolicy"
-        if c.algo == "ppo":
-            policy_kwargs["log_std_init"] = c.log_std_init
-            model = algo_cls("MlpPolicy", venv, n_steps=c.n_steps, batch_size=c.batch_size, n_epochs=c.n_epochs,
-                             learning_rate=learning_rate, gamma=c.gamma, ent_coef=c.ent_coef, seed=c.seed,
-                             policy_kwargs=policy_kwargs, tensorboard_log=str(run / "tb"), device=device, verbose=0)
-        else:
-            import numpy as np
-
-            n = venv.action_space.shape[0]
-            if c.algo == "ddpg":
-                model = DDPG(mlp, venv, action_noise=NormalActionNoise(np.zeros(n), 0.2 * np.ones(n)), **off_policy)
-            else:
-                model = SAC(mlp, venv, **off_policy)
-    if resume is not None and c.lr_schedule == "linear":  # the loaded schedule, over the new total_steps
-        model.learning_rate = learning_rate
-        model.lr_schedule = FloatSchedule(learning_rate)
-    start_steps = model.num_timesteps
-    interrupted = False
-    t0 = time.monotonic()
-
-    def on_term(signum, frame):
-        raise KeyboardInterrupt
-
-    old_term = signal.signal(signal.SIGTERM, on_term)
-    # Ctrl-C raises KeyboardInterrupt even where the parent started us with SIGINT ignored (a
-    # background job of a non-interactive shell): the save below depends on it
-    old_int = signal.signal(signal.SIGINT, signal.default_int_handler)
+    envs = environments(c, cells, attach, subprocess_envs)
+    device, model, done = learner.device_of(c), None, None
     try:
-        remaining = c.total_steps - model.num_timesteps
-        if remaining > 0:
-            model.learn(total_timesteps=remaining, callback=_make_callbacks(c, run, n_envs), progress_bar=progress,
-                        reset_num_timesteps=resume is None, tb_log_name="run")
-    except KeyboardInterrupt:
-        interrupted = True
-        print("\ntrain-agent: interrupted; saving the policy ...", flush=True)
-    except RuntimeError as exc:  # a cell stopped answering mid-run: say what the launched cells logged
-        from kuka_cell.agent.graph_env import GraphError, with_cell_logs
-
-        if isinstance(exc, GraphError) and procs:
-            raise with_cell_logs(exc, procs) from None
+        if resume is None:
+            model, envs.venv = learner.new_model(c, envs.venv, run, device)
+        else:
+            model, envs.venv = learner.resumed_model(c, envs.venv, run, device, resume)
+        done = learner.fit(c, model, run, envs.n_envs, progress, fresh=resume is None)
+    except GraphError as exc:  # a cell stopped answering mid-run: say what the launched cells logged
+        if envs.procs:
+            raise with_cell_logs(exc, envs.procs) from None
         raise
     finally:
-        signal.signal(signal.SIGTERM, old_term)
-        signal.signal(signal.SIGINT, old_int)
-        train_s = time.monotonic() - t0
-        model.save(str(run / "model.zip"))
-        from kuka_cell.agent import replay
-
-        if replay.saveable(model):  # sac/ddpg without HER (PPO has no replay buffer)
-            replay.save(model, run / replay.FINAL)
-        if c.normalized:
-            venv.save(str(run / "vecnormalize.pkl"))
-            save_normalization(venv, run / "normalization.npz")
-        close_vec_env(venv, interrupted)
-        if procs:
-            from kuka_cell.agent.graph_env import stop_cells
-
-            stop_cells(procs)
-        placement.close()  # what runs after training (the card's evaluation in main) gets every CPU back
-    previous = {}
-    if (run / "card.json").exists():
-        try:
-            previous = json.loads((run / "card.json").read_text())
-        except (OSError, ValueError):
-            previous = {}
-    card = {
-        "card_version": CARD_VERSION,
-        "kind": "policy",
-        "algo": c.algo,
-        "command": (command or " ".join(sys.argv)) if resume is None or not previous.get("command")
-        else f"{previous['command']} ; resumed by: {command or ' '.join(sys.argv)}",
-        "seed": c.seed,
-        "revision": revision if resume is None else f"{previous.get('revision', 'unknown')}, resumed at {revision}",
-        "config": c.as_dict(),
-        "env_kwargs": c.env_kwargs(),
-        "n_envs": n_envs,
-        "environments": source,
-        "device": device,
-        "env_steps": int(model.num_timesteps),
-        "train_seconds": round(float(previous.get("train_seconds", 0.0)) + train_s, 1),
-        "interrupted": interrupted,
-        "finished": (not interrupted) and model.num_timesteps >= c.total_steps,
-        "steps_per_second": round((model.num_timesteps - start_steps) / max(train_s, 1e-9), 1),
-        "versions": _versions(),
-        "evaluation": previous.get("evaluation"),
-    }
-    if c.obs == "latent":  # the latent space the policy acts in: agent_node refuses latents of another VAE
-        from kuka_cell.perception.model import digest
-
-        card["vae_model_id"] = digest(c.vae)
+        if model is not None:  # also when learning failed: what it learned so far is kept
+            learner.save(c, model, envs.venv, run)
+        envs.close(interrupted=bool(done and done.interrupted))
+    card = policy_card(c, run, done, envs, revision, command, resumed=resume is not None, device=device)
     write_card(run, card)
     return card
 
 
-def _versions() -> dict:
-    import gymnasium
-    import stable_baselines3
-    import torch
+def policy_card(c: TrainConfig, run: Path, done, envs: Environments, revision: str, command: str, resumed: bool,
+                device: str) -> dict:
+    """The card of a run that has just trained (a resumed run's card goes on from the one it had)."""
+    from kuka_cell.agent.learner import library_versions
+    from kuka_cell.perception.model import digest
 
-    return {"stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__,
-            "gymnasium": gymnasium.__version__, "python": sys.version.split()[0]}
-
-
-def write_card(run: Path, card: dict) -> None:
-    (run / "card.json").write_text(json.dumps(card, indent=2) + "\n")
-    lines = [f"# Policy card: {run.name}", "",
-             f"- command: `{card['command']}`", f"- algorithm: {card['algo']}, seed {card['seed']}",
-             f"- revision: {card['revision']}",
-             f"- env: {json.dumps(card['env_kwargs'])}",
-             f"- env steps: {card['env_steps']} ({card['n_envs']} envs), training time {card['train_seconds']} s "
-             f"({card['steps_per_second']} steps/s), device {card['device']}",
-             f"- finished: {card['finished']}" + (" (interrupted)" if card["interrupted"] else ""),
-             f"- versions: {json.dumps(card['versions'])}"]
-    if card.get("note"):
-        lines += ["", f"> {card['note']}"]
-    ev = card.get("evaluation")
-    if ev:
-        lines += ["", "## Evaluation (deterministic policy)", "", ev.get("command", ""), "",
-                  "| test | episodes | success rate | trace | displacement | displ. in successful runs |",
-                  "|---|---|---|---|---|---|"]
-        for row in ev["rows"]:
-            lines.append(f"| {row['name']} | {row['episodes']} | {row['success_rate']:.4f} | {row['trace']:.2f} | "
-                         f"{row['displacement']:.4f} | {row['displacement_success']:.4f} |")
-    (run / "card.md").write_text("\n".join(lines) + "\n")
+    previous = _previous_card(run) if resumed else {}
+    command = command or " ".join(sys.argv)
+    model = done.model
+    card = {
+        "card_version": CARD_VERSION, "kind": "policy", "algo": c.algo,
+        "command": f"{previous['command']} ; resumed by: {command}" if previous.get("command") else command,
+        "seed": c.seed,
+        "revision": f"{previous.get('revision', 'unknown')}, resumed at {revision}" if resumed else revision,
+        "config": c.as_dict(), "env_kwargs": c.env_kwargs(), "n_envs": envs.n_envs, "environments": envs.source,
+        "device": device, "env_steps": int(model.num_timesteps),
+        "train_seconds": round(float(previous.get("train_seconds", 0.0)) + done.seconds, 1),
+        "interrupted": done.interrupted,
+        "finished": (not done.interrupted) and model.num_timesteps >= c.total_steps,
+        "steps_per_second": round((model.num_timesteps - done.start_steps) / max(done.seconds, 1e-9), 1),
+        "versions": library_versions(), "evaluation": previous.get("evaluation"),
+    }
+    if c.obs == "latent":  # the latent space the policy acts in: agent_node refuses latents of another VAE
+        card["vae_model_id"] = digest(c.vae)
+    return card
 
 
-def add_config_args(parser: argparse.ArgumentParser, skip: tuple[str, ...] = (), suppress: bool = False) -> None:
-    """One --flag per TrainConfig field, defaulting to the field's default (``suppress``: absent unless given).
-    Each help ends with the default as ``repr`` shows it (so an empty string reads ``''``); the ``%(default)``
-    in it also keeps ArgumentDefaultsHelpFormatter from appending the default a second time."""
-    docs = field_docs()
-    defaults = TrainConfig()
-    for name, doc in docs.items():
-        if name in skip:
-            continue
-        value = getattr(defaults, name)
-        flag = "--" + name.replace("_", "-")
-        default = argparse.SUPPRESS if suppress else value
-        help_ = f"{doc} (default: %(default)r)"
-        if isinstance(value, bool):
-            parser.add_argument(flag, type=lambda s: s.lower() in ("1", "true", "yes"), default=default, metavar="BOOL",
-                                help=help_)
-        elif isinstance(value, tuple):
-            parser.add_argument(flag, type=int, nargs="+", default=argparse.SUPPRESS if suppress else list(value),
-                                help=help_)
-        else:
-            parser.add_argument(flag, type=type(value), default=default, help=help_)
-
-
-def given_config_fields(argv: list[str]) -> set[str]:
-    """The TrainConfig fields named on the command line ``argv``, whatever their value (a value that happens to
-    equal the default counts as given)."""
-    probe = argparse.ArgumentParser(add_help=False)
-    add_config_args(probe, suppress=True)
-    known, _ = probe.parse_known_args(argv)
-    return set(vars(known))
-
-
-def config_from_args(opts, names) -> TrainConfig:
-    values = {n: getattr(opts, n) for n in names if hasattr(opts, n)}
-    if "net" in values:
-        values["net"] = tuple(values["net"])
-    return TrainConfig(**values)
+def _previous_card(run: Path) -> dict:
+    try:
+        return json.loads((run / "card.json").read_text())
+    except (OSError, ValueError):
+        return {}
 
 
 def graph_options_problem(cells: int, attach: list[str] | None) -> str | None:
@@ -467,8 +183,6 @@ def graph_options_problem(cells: int, attach: list[str] | None) -> str | None:
         return f"--cells must be >= 0 (0: in-process), got {cells}"
     if not attach:
         return None
-    from rclpy.exceptions import InvalidNamespaceException  # the graph needs rclpy anyway; in-process does not
-    from rclpy.validate_namespace import validate_namespace
 
     for ns in attach:
         try:
@@ -486,84 +200,99 @@ def schedule_problem(c: TrainConfig, cells: int, attach: list[str] | None) -> st
     return None
 
 
-def main(args=None, prog="kuka-cell train-agent") -> int:
-    from kuka_cell.apps.cli import DefaultsHelpFormatter
+@dataclasses.dataclass
+class TrainCommand:
+    """``kuka-cell train-agent``: train a policy (every TrainConfig field is a flag of its own)."""
 
-    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0],
-                                     formatter_class=DefaultsHelpFormatter)
-    add_config_args(parser)
-    parser.add_argument("--out", type=Path, default=None, help="run directory (default runs/<algo>-<task>-...)")
-    parser.add_argument("--resume", type=Path, default=None,
-                        help="continue a run directory (newest checkpoint) or a checkpoint zip, with its settings")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar (e.g. logs to a file)")
-    parser.add_argument("--cells", type=int, default=0,
-                        help="train through the ROS graph over N sim_node processes started here (/cell1 .. /cellN)")
-    parser.add_argument("--attach", nargs="+", default=None, metavar="NS",
-                        help="train through the ROS graph over cells already running in these namespaces "
-                             "(any process or machine of the ROS domain; lockstep, auto_reset:=false)")
-    opts = parser.parse_args(args)
-    if problem := graph_options_problem(opts.cells, opts.attach):
-        print(f"error: {problem}", file=sys.stderr)
-        return 2
-    command = " ".join(["kuka-cell train-agent"] + list(sys.argv[2:] if args is None else args))
+    config: Annotated[TrainConfig, tyro.conf.arg(name=""), tyro.conf.FlagConversionOff]
+    out: Annotated[Path | None, tyro.conf.arg(metavar="PATH", help_behavior_hint="(default: runs/<algo>-<task>-...)")] = None
+    """run directory"""
+    resume: Annotated[Path | None, tyro.conf.arg(metavar="PATH", help_behavior_hint="")] = None
+    """continue a run directory (newest checkpoint) or a checkpoint zip, with its settings"""
+    no_progress: Annotated[bool, tyro.conf.FlagCreatePairsOff] = False
+    """no progress bar (e.g. logs to a file)"""
+    cells: int = 0
+    """train through the ROS graph over N sim_node processes started here (/cell1 .. /cellN)"""
+    attach: Annotated[tuple[str, ...] | None, tyro.conf.arg(metavar="NS [NS ...]", help_behavior_hint="")] = None
+    """train through the ROS graph over cells already running in these namespaces (any process or machine of the
+    ROS domain; lockstep, auto_reset:=false)"""
+
+
+def given_config_fields(argv: list[str]) -> set[str]:
+    """The TrainConfig fields named on the command line ``argv``, whatever their value (a value that happens to
+    equal the default counts as given)."""
+    flags = {"--" + f.name.replace("_", "-"): f.name for f in dataclasses.fields(TrainConfig)}
+    return {flags[a.split("=", 1)[0]] for a in argv if a.split("=", 1)[0] in flags}
+
+
+def parse(argv: list[str], prog: str) -> TrainCommand:
+    """The command line as a TrainCommand (tyro; a bad setting exits 2 with the reason in one line)."""
     try:
-        if opts.resume is not None:
-            if not opts.resume.exists():
-                print(f"error: cannot resume: no run directory or checkpoint at {opts.resume}", file=sys.stderr)
-                return 2
-            cfg_path = (opts.resume if opts.resume.is_dir() else opts.resume.parent.parent) / "config.json"
-            if not cfg_path.exists():
-                print(f"error: cannot resume: {cfg_path} not found", file=sys.stderr)
-                return 2
-            c = TrainConfig.from_dict(json.loads(cfg_path.read_text()))
-            # only the budget may change on resume: --total-steps if given (even when it equals the default)
-            given = given_config_fields(sys.argv[1:] if args is None else list(args))
-            other = sorted(given - {"total_steps"})
-            if other:
-                print(f"error: a resumed run keeps its settings ({cfg_path}); only --total-steps may change, got "
-                      + ", ".join("--" + n.replace("_", "-") for n in other), file=sys.stderr)
-                return 2
-            if "total_steps" in given:
-                c = c.replace(total_steps=opts.total_steps)
-            run = opts.out or (opts.resume if opts.resume.is_dir() else opts.resume.parent.parent)
-        else:
-            c = config_from_args(opts, field_docs())
-            run = opts.out or default_run_dir(c)
-            if (run / "model.zip").exists():
-                print(f"error: {run} already holds a policy; use --resume {run} or another --out", file=sys.stderr)
-                return 2
+        with cli_bools():
+            return tyro.cli(TrainCommand, args=argv, prog=prog, description=__doc__.split("\n\n")[0],
+                            use_underscores=False)
+    except ValueError as exc:
+        print(f"error: {problem(exc)}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+def run_settings(cmd: TrainCommand, argv: list[str]) -> tuple[TrainConfig, Path]:
+    """(the settings, the run directory): a new run's from the command line; a resumed run's from its
+    ``config.json``, where only ``--total-steps`` may change. Raises ValueError with the reason."""
+    if cmd.resume is None:
+        run = cmd.out or default_run_dir(cmd.config)
+        if (run / "model.zip").exists():
+            raise ValueError(f"{run} already holds a policy; use --resume {run} or another --out")
+        return cmd.config, run
+    if not cmd.resume.exists():
+        raise ValueError(f"cannot resume: no run directory or checkpoint at {cmd.resume}")
+    home = cmd.resume if cmd.resume.is_dir() else cmd.resume.parent.parent
+    if not (home / "config.json").exists():
+        raise ValueError(f"cannot resume: {home / 'config.json'} not found")
+    c = TrainConfig.from_dict(json.loads((home / "config.json").read_text()))
+    given = given_config_fields(argv)
+    if other := sorted(given - {"total_steps"}):
+        raise ValueError(f"a resumed run keeps its settings ({home / 'config.json'}); only --total-steps may change, "
+                         "got " + ", ".join("--" + n.replace("_", "-") for n in other))
+    if "total_steps" in given:
+        c = c.replace(total_steps=cmd.config.total_steps)
+    return c, cmd.out or home
+
+
+def main(args=None, prog="kuka-cell train-agent") -> int:
+    argv = sys.argv[1:] if args is None else list(args)
+    cmd = parse(argv, prog)
+    attach = list(cmd.attach) if cmd.attach else None
+    try:
+        if why := graph_options_problem(cmd.cells, attach):
+            raise ValueError(why)
+        c, run = run_settings(cmd, argv)
+        if why := schedule_problem(c, cmd.cells, attach):
+            raise ValueError(why)
     except (ValueError, OSError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    if problem := schedule_problem(c, opts.cells, opts.attach):
-        print(f"error: {problem}", file=sys.stderr)
+        print(f"error: {problem(exc)}", file=sys.stderr)
         return 2
     import torch
 
     torch.set_num_threads(learner_threads())
+    command = " ".join(["kuka-cell train-agent"] + argv)
     try:
-        card = train(c, run, resume=opts.resume, progress=not opts.no_progress, command=command, cells=opts.cells,
-                     attach=opts.attach)
-    except FileNotFoundError as exc:
+        card = train(c, run, resume=cmd.resume, progress=not cmd.no_progress, command=command, cells=cmd.cells,
+                     attach=attach)
+    except (FileNotFoundError, GraphError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except RuntimeError as exc:
-        from kuka_cell.agent.graph_env import GraphError
+    after_training(c, run, card)
+    return 0
 
-        if not isinstance(exc, GraphError):
-            raise
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+
+def after_training(c: TrainConfig, run: Path, card: dict) -> None:
+    """The card's evaluation and the best checkpoint (when asked for), and the closing line."""
     if c.eval_episodes and not card["interrupted"]:
-        from kuka_cell.agent.evaluate import evaluate_into_card
-
         evaluate_into_card(run, c.eval_episodes)
     if c.select_episodes and not card["interrupted"]:  # the final model too, then RUN/best
-        from kuka_cell.agent.selection import select
-
         b = select(run, c.select_episodes)["best"]
         print(f"train-agent: best of {run.name}: {b['checkpoint']} ({b['env_steps']} env steps), success "
               f"{b['success_rate']:.3f} on the training cell; saved {run / 'best'}", flush=True)
     print(f"train-agent: {'interrupted at' if card['interrupted'] else 'done,'} {card['env_steps']} env steps in "
           f"{card['train_seconds']} s; saved {run / 'model.zip'}", flush=True)
-    return 0

@@ -22,37 +22,14 @@ state-space success (``info["at_goal"]`` on the last observation) is used for ev
 """
 from __future__ import annotations
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from kuka_cell.base.images import stack_channels
-from kuka_cell.base.paths import package_relative
+from kuka_cell.agent.latent import policy_input
+from kuka_cell.perception.core import Encoder
 
 REWARDS = ("state-similarity", "hand-crafted")
-
-
-class GoalStack(gym.ObservationWrapper):
-    """images -> [images | goal images] by channel (uint8)."""
-
-    def __init__(self, env: gym.Env):
-        super().__init__(env)
-        h, w, c = env.observation_space.shape
-        if env.observation_space.dtype != np.uint8:
-            raise ValueError("GoalStack needs the images observation space")
-        self.observation_space = spaces.Box(0, 255, (h, w, 2 * c), dtype=np.uint8)
-
-    def observation(self, observation):
-        return stack_channels([observation, self.env.unwrapped.goal_observation()])
-
-
-def policy_input(z: np.ndarray, zg: np.ndarray, goal_conditioned: bool, goal_input: str = "stack") -> np.ndarray:
-    """What a latent policy observes (the last axis): z_t; or, goal-conditioned, [z_t, z_goal] (``stack``) or
-    [z_t, z_goal - z_t] (``difference``). Training (LatentVecEnv) and evaluation (visual_eval) both use it."""
-    if not goal_conditioned:
-        return z
-    return np.concatenate([z, zg if goal_input == "stack" else zg - z], axis=-1)
 
 
 class LatentVecEnv(VecEnvWrapper):
@@ -60,7 +37,6 @@ class LatentVecEnv(VecEnvWrapper):
 
     def __init__(self, venv, checkpoint, reward: str = "state-similarity", goal_conditioned: bool = False,
                  device: str = "cpu", goal_input: str = "stack", her: bool = False):
-        from kuka_cell.perception.core import Encoder
 
         if reward not in REWARDS:
             raise ValueError(f"reward must be one of {REWARDS}, got {reward!r}")
@@ -150,35 +126,3 @@ class LatentVecEnv(VecEnvWrapper):
         if self._goal_img[i] is not None and np.array_equal(self._goal_img[i], goal_img):
             return self._goal_z[i]
         return self.encoder.encode_batch(goal_img[None])[0]  # a goal seen once (an ended episode's)
-
-
-def resolve_vae(path) -> str:
-    """A policy card's VAE path: as given when it exists, else relative to the package's folder (bundled models)."""
-    return str(package_relative(path))
-
-
-def vae_env_kwargs(env_kwargs: dict, checkpoint) -> dict:
-    """``env_kwargs`` with the images the VAE takes: the ``images`` space at the checkpoint's image size."""
-    from kuka_cell.perception.model import load_checkpoint
-
-    model, _, _ = load_checkpoint(checkpoint)
-    want = 6 if env_kwargs.get("world", "kuka") == "kuka" else 3
-    if model.config.in_channels != want:
-        raise ValueError(f"{checkpoint} takes {model.config.in_channels} channels; the {env_kwargs.get('world', 'kuka')} "
-                         f"cameras give {want}")
-    return {**env_kwargs, "observation_space": "images", "image_size": model.config.image_size}
-
-
-def visual_factory(env_kwargs: dict, ignore_sigint: bool = True):
-    """A picklable thunk: one cell with the images space, wrapped in :class:`GoalStack`."""
-
-    def thunk():
-        import signal
-
-        from kuka_cell.sim.envs import CellEnv
-
-        if ignore_sigint:
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-        return GoalStack(CellEnv(**env_kwargs))
-
-    return thunk

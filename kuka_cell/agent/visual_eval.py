@@ -22,6 +22,11 @@ import math
 
 import numpy as np
 
+from kuka_cell.agent.latent import policy_input, resolve_vae, vae_env_kwargs
+from kuka_cell.agent.policy import Policy
+from kuka_cell.perception.core import Encoder
+from kuka_cell.sim.envs import CellEnv
+
 
 def _sem(v) -> float:
     v = np.asarray(v, dtype=np.float64)
@@ -31,9 +36,6 @@ def _sem(v) -> float:
 def run_episodes(policy, distance: float, episodes: int, seed: int = 0, env_overrides: dict | None = None,
                  deterministic: bool = True) -> list[dict]:
     """Per-episode records of ``policy`` (a kuka_cell.agent.policy.Policy trained on latents) at one initial distance."""
-    from kuka_cell.agent.visual import policy_input, resolve_vae, vae_env_kwargs
-    from kuka_cell.perception.core import Encoder
-    from kuka_cell.sim.envs import CellEnv
 
     cfg = policy.card["config"]
     vae = resolve_vae(cfg["vae"])
@@ -81,7 +83,6 @@ def summarise(name: str, distance: float, records: list[dict]) -> dict:
 
 
 def evaluate_visual(run, distances, episodes: int = 50, seed: int = 0, name: str | None = None) -> list[dict]:
-    from kuka_cell.agent.policy import Policy
 
     policy = Policy(run)
     return [summarise(name or str(run), d, run_episodes(policy, d, episodes, seed)) for d in distances]

@@ -5,23 +5,13 @@ arguments after the subcommand (including ``--ros-args ...``) are passed through
 """
 from __future__ import annotations
 
-import argparse
 import importlib
 import sys
 
-
-class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
-    """argparse's formatter that appends each option's default to its help, but not a default of None: such an
-    option says in its own help what it falls back to (``--out``: a run directory named after the run)."""
-
-    def _get_help_string(self, action):
-        if action.default is None:
-            return action.help
-        return super()._get_help_string(action)
-
 # subcommand -> (module with main(args, prog), ros2 run executable or "", summary)
 COMMANDS = {
-    "sim": ("kuka_cell.sim.sim_node", "sim_node", "the simulator node: Kuka/Reacher world, cameras, features, reset/step services"),
+    "sim": ("kuka_cell.sim.sim_node", "sim_node",
+            "the simulator node: Kuka/Reacher world, cameras, features, reset/step services"),
     "perception": ("kuka_cell.perception.perception_node", "perception_node", "the perception node: images -> latent and reward"),
     "agent": ("kuka_cell.agent.agent_node", "agent_node", "the agent node: observations -> gripper_shift commands"),
     "bag-record": ("kuka_cell.apps.bag.record", "bag_record", "record topics to a rosbag2 bag (MCAP or sqlite3)"),
@@ -30,8 +20,8 @@ COMMANDS = {
     "dataset": ("kuka_cell.apps.dataset", "", "datasets for the VAE: 'dataset from-bag BAG OUT'"),
     "demo": ("kuka_cell.apps.demo", "", "the visual loop: sim_node + perception_node + agent_node (bundled VAE and "
              "policy) as three processes"),
-    "demo-features": ("kuka_cell.apps.demo_features", "", "the Chapter 3 loop: sim_node + agent_node (bundled feature policy), two "
-                      "processes"),
+    "demo-features": ("kuka_cell.apps.demo_features", "", "the Chapter 3 loop: sim_node + agent_node (bundled feature "
+                      "policy), two processes"),
     "collect": ("kuka_cell.perception.collect", "", "collect (o_t, a_t, o_t+1) image triples from the simulator for the VAEs"),
     "train-vae": ("kuka_cell.perception.train", "", "train the vanilla or the action-regularised VAE on triples"),
     "export-vae": ("kuka_cell.perception.export", "", "a deployable copy of a VAE checkpoint (no optimiser state)"),

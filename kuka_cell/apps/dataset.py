@@ -11,15 +11,14 @@ and counted.
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from rosbags.highlevel import AnyReader, AnyReaderError
 
 from kuka_cell.apps.bag.common import BagError, fail, typestore
-from kuka_cell.base import convert
-from kuka_cell.base.contract import CELL_STATE, GRIPPER_SHIFT, JOINT_SHIFT
-from kuka_cell.base.contract import KUKA_CAMERAS as KUKA_CAMS
-from kuka_cell.base.contract import REACHER_CAMERAS as REACHER_CAMS
+from kuka_cell.base import contract, convert
 from kuka_cell.base.images import stack_channels
 
 
@@ -30,57 +29,80 @@ def _image(msg) -> np.ndarray:
         raise BagError(f"malformed image in bag: {exc}") from None
 
 
-def triples_from_bag(bag: str) -> dict:
-    from rosbags.highlevel import AnyReader
-
-    path = Path(bag)
+def open_bag(path: Path) -> AnyReader:
+    """A complete, readable bag; BagError saying what to do otherwise."""
     if not (path / "metadata.yaml").exists():
         raise BagError(f"{path} is not a complete bag (no metadata.yaml); 'kuka-cell bag-repair {path}' first")
-    from rosbags.highlevel import AnyReaderError
-
     reader = AnyReader([path], default_typestore=typestore())
     try:
         reader.open()
     except (AnyReaderError, UnicodeDecodeError, ValueError, KeyError) as exc:
         raise BagError(f"{path} is not a readable rosbag2 bag ({type(exc).__name__}: {str(exc)[:200]})") from None
+    return reader
+
+
+def _is_camera(topic: str, cam: str) -> bool:
+    """A topic of this camera's live images (a namespaced name ends with the contract's; goal images are not)."""
+    return topic.endswith(contract.camera_topic(cam)) and not topic.endswith(contract.goal_image_topic(cam))
+
+
+@dataclass
+class BagSteps:
+    """What a bag holds per step: each camera's images by stamp, each (episode, step)'s stamp, the commands."""
+
+    cams: tuple[str, ...]
+    images: dict = field(default_factory=dict)
+    stamp_of: dict = field(default_factory=dict)
+    commands: list = field(default_factory=list)
+    unplaced: int = 0
+    current: tuple | None = None
+
+    def take(self, topic: str, msg) -> None:
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if topic.endswith(contract.CELL_STATE):
+            self.current = (msg.episode_id, msg.step)
+            self.stamp_of[self.current] = stamp
+        elif topic.endswith((contract.GRIPPER_SHIFT, contract.JOINT_SHIFT)):
+            if self.current is None:  # a command before any observation was recorded
+                self.unplaced += 1
+                return
+            action = [msg.dx, msg.dy, msg.dz, msg.dyaw] if topic.endswith(contract.GRIPPER_SHIFT) else list(msg.shifts)
+            self.commands.append((self.current[0], msg.step or self.current[1], np.asarray(action, np.float32)))
+        else:
+            cam = next(c for c in self.cams if _is_camera(topic, c))
+            self.images.setdefault(cam, {})[stamp] = _image(msg)
+
+
+def read_steps(path: Path) -> BagSteps:
+    reader = open_bag(path)
     try:
         names = {c.topic for c in reader.connections}
-        cams = KUKA_CAMS if any(t.endswith("camera_xz/image_raw") for t in names) else REACHER_CAMS
-        wanted = [c for c in reader.connections if c.topic.endswith((CELL_STATE, GRIPPER_SHIFT, JOINT_SHIFT))
-                  or any(c.topic.endswith(f"{cam}/image_raw") and "goal/" not in c.topic for cam in cams)]
-        if not any(c.topic.endswith(CELL_STATE) for c in wanted):
+        cams = contract.KUKA_CAMERAS if any(_is_camera(t, "camera_xz") for t in names) else contract.REACHER_CAMERAS
+        wanted = [c for c in reader.connections
+                  if c.topic.endswith((contract.CELL_STATE, contract.GRIPPER_SHIFT, contract.JOINT_SHIFT))
+                  or any(_is_camera(c.topic, cam) for cam in cams)]
+        if not any(c.topic.endswith(contract.CELL_STATE) for c in wanted):
             raise BagError(f"{path} has no cell_state topic; record it with the cameras and the commands")
-        images: dict[str, dict[tuple, np.ndarray]] = {cam: {} for cam in cams}
-        stamp_of: dict[tuple, tuple] = {}  # (episode, step) -> stamp
-        commands = []  # (episode, step, action)
-        current, unplaced = None, 0
+        steps = BagSteps(cams, images={cam: {} for cam in cams})
         for conn, _, raw in reader.messages(connections=wanted):
-            msg = reader.deserialize(raw, conn.msgtype)
-            stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-            if conn.topic.endswith(CELL_STATE):
-                current = (msg.episode_id, msg.step)
-                stamp_of[current] = stamp
-            elif conn.topic.endswith((GRIPPER_SHIFT, JOINT_SHIFT)):
-                if current is None:  # a command before any observation was recorded
-                    unplaced += 1
-                    continue
-                step = msg.step or current[1]
-                action = ([msg.dx, msg.dy, msg.dz, msg.dyaw] if conn.topic.endswith(GRIPPER_SHIFT)
-                          else list(msg.shifts))
-                commands.append((current[0], step, np.asarray(action, np.float32)))
-            else:
-                cam = next(c for c in cams if conn.topic.endswith(f"{c}/image_raw"))
-                images[cam][stamp] = _image(msg)
+            steps.take(conn.topic, reader.deserialize(raw, conn.msgtype))
     finally:
         reader.close()
-    obs, acts, nxt, eps, steps, skipped = [], [], [], [], [], unplaced
-    for ep, step, action in commands:
-        s0, s1 = stamp_of.get((ep, step)), stamp_of.get((ep, step + 1))
-        if s0 is None or s1 is None or any(s not in images[c] for c in cams for s in (s0, s1)):
+    return steps
+
+
+def triples_from_bag(bag: str) -> dict:
+    """(o_t, a_t, o_t+1) triples of a recorded bag: each command with the images of its step and the next."""
+    path = Path(bag)
+    b = read_steps(path)
+    obs, acts, nxt, eps, steps, skipped = [], [], [], [], [], b.unplaced
+    for ep, step, action in b.commands:
+        s0, s1 = b.stamp_of.get((ep, step)), b.stamp_of.get((ep, step + 1))
+        if s0 is None or s1 is None or any(s not in b.images[c] for c in b.cams for s in (s0, s1)):
             skipped += 1
             continue
-        obs.append(stack_channels([images[c][s0] for c in cams]))
-        nxt.append(stack_channels([images[c][s1] for c in cams]))
+        obs.append(stack_channels([b.images[c][s0] for c in b.cams]))
+        nxt.append(stack_channels([b.images[c][s1] for c in b.cams]))
         acts.append(action)
         eps.append(ep)
         steps.append(step)

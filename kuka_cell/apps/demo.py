@@ -21,32 +21,34 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import rclpy
+from kuka_cell_msgs.msg import CellState, Reward
+from kuka_cell_msgs.srv import ResetCell
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import Image
+
+from kuka_cell.apps.bag.record import Recorder
+from kuka_cell.apps.graph import POLICY, VAE, visual_loop
+from kuka_cell.base import contract, convert
+from kuka_cell.base.processes import log_tail, start_logged, stop_all
+from kuka_cell.sim.config import reach_success_tolerance
 
 DESCRIPTION = __doc__.split("\n\n")[0]
+DRAIN_S = 0.5
+"""Seconds the demo keeps taking messages for the bag after the last episode, before it stops the processes."""
+WARM_UP_S = 20.0
+"""Seconds of warm-up episodes the demo runs at most until its bag recorder has agent_node's first command."""
 
 
 class ProcessDied(RuntimeError):
     pass
-
-
-def _start(spec, logs: Path, ns: str) -> subprocess.Popen:
-    log = open(logs / f"{spec.name}.log", "w")
-    args = [sys.executable, "-m", spec.module] + spec.ros_args() + (["-r", f"__ns:={ns}"] if ns else [])
-    return subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, text=True)
-
-
-def _tail(path: Path, n: int = 8) -> str:
-    try:
-        lines = [ln for ln in path.read_text(errors="replace").splitlines() if ln.strip() and ln.strip() != "argv[0]="]
-    except OSError:
-        return ""
-    return "\n".join("    " + ln for ln in lines[-n:])
 
 
 def write_strip(frames: list[dict], goal: dict, cameras: tuple[str, ...], out: Path, max_cols: int = 8) -> Path:
@@ -84,23 +86,16 @@ def watch(node, states: list, rewards: dict) -> None:
     Both with transient-local readers and a queue (``contract.LATCHED_QUEUE``): a volatile reader loses what
     perception published before its writer had matched the reader, which was a whole first episode of rewards
     (1 demo in 40, before this)."""
-    from kuka_cell_msgs.msg import CellState, Reward
-
-    from kuka_cell.base import contract
-
     node.create_subscription(CellState, contract.CELL_STATE, states.append, contract.LATCHED_QUEUE)
     node.create_subscription(Reward, contract.REWARD,
-                             lambda m: rewards.__setitem__((m.header.stamp.sec, m.header.stamp.nanosec), m),
-                             contract.LATCHED_QUEUE)
+                             lambda m: rewards.__setitem__(stamp_of(m), m), contract.LATCHED_QUEUE)
 
 
-DRAIN_S = 0.5
-"""Seconds the demo keeps taking messages for the bag after the last episode, before it stops the processes."""
-WARM_UP_S = 20.0
-"""Seconds of warm-up episodes the demo runs at most until its bag recorder has agent_node's first command."""
+def stamp_of(msg) -> tuple[int, int]:
+    return (msg.header.stamp.sec, msg.header.stamp.nanosec)
 
 
-def main(args=None, prog="kuka-cell demo") -> int:
+def parse(args, prog: str) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog=prog, description=DESCRIPTION)
     parser.add_argument("--world", choices=("kuka", "reacher"), default="kuka")
     parser.add_argument("--episodes", type=int, default=3)
@@ -122,218 +117,339 @@ def main(args=None, prog="kuka-cell demo") -> int:
     if opts.episodes < 1 or opts.seed < 0 or opts.max_steps < 0 or not opts.timeout > 0:
         parser.error(f"--episodes must be >= 1, --seed and --max-steps >= 0 and --timeout > 0, got {opts.episodes}, "
                      f"{opts.seed}, {opts.max_steps} and {opts.timeout}")
+    return opts
 
-    from kuka_cell.apps.graph import POLICY, VAE, visual_loop
-    from kuka_cell.base import contract
-    from kuka_cell.sim.config import reach_success_tolerance
 
+@dataclass
+class Plan:
+    """What the demo runs: the models, the three nodes by short name, their start order, the output folder."""
+
+    world: str
+    vae: Path
+    policy: Path
+    specs: dict
+    order: list[str]
+    out: Path
+    namespace: str = ""
+
+    @property
+    def cameras(self) -> tuple[str, ...]:
+        return contract.KUKA_CAMERAS if self.world == "kuka" else contract.REACHER_CAMERAS
+
+    @property
+    def command_topic(self) -> str:
+        return contract.GRIPPER_SHIFT if self.world == "kuka" else contract.JOINT_SHIFT
+
+    @property
+    def logs(self) -> Path:
+        return self.out / "logs"
+
+
+def plan(opts) -> Plan:
+    """The demo's nodes for ``opts``; raises ValueError (missing model, bad ``--order``) before anything starts."""
     vae, policy = opts.vae or VAE[opts.world], opts.policy or POLICY[opts.world]
     missing = [str(p) for p in (vae, policy / "model.zip" if policy.is_dir() else policy) if not Path(p).exists()]
     if missing:
-        print(f"{prog}: missing model(s): {', '.join(missing)}", file=sys.stderr)
-        return 2
+        raise ValueError(f"missing model(s): {', '.join(missing)}")
     card = json.loads((policy / "card.json").read_text()) if (policy / "card.json").exists() else {}
     max_steps = opts.max_steps or int(card.get("config", {}).get("max_steps", 20))
     goal_mode = opts.goal or card.get("config", {}).get("goal", "fixed")
     specs = {s.name.split("_")[0]: s for s in visual_loop(opts.world, max_steps, opts.seed, vae, policy, goal_mode)}
     order = [x.strip() for x in opts.order.split(",")]
     if sorted(order) != sorted(specs):
-        print(f"{prog}: --order must name sim, perception and agent once each", file=sys.stderr)
-        return 2
+        raise ValueError("--order must name sim, perception and agent once each")
     out = opts.out or Path("runs") / "demo" / time.strftime("%Y%m%d-%H%M%S")
-    out.mkdir(parents=True, exist_ok=True)
-    logs = out / "logs"
-    logs.mkdir(exist_ok=True)
+    return Plan(opts.world, vae, policy, specs, order, out, opts.namespace)
 
-    import rclpy
-    from kuka_cell_msgs.msg import CellState
-    from kuka_cell_msgs.srv import ResetCell
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from sensor_msgs.msg import Image
 
-    from kuka_cell.base import convert
+@dataclass
+class Watcher:
+    """The demo's own node: it resets episodes and takes cell_state, reward and the camera images."""
 
-    cameras = contract.KUKA_CAMERAS if opts.world == "kuka" else contract.REACHER_CAMERAS
-    procs: dict[str, subprocess.Popen] = {}
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    ns = opts.namespace
-    node = Node("visual_demo", context=context, namespace=ns or None)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    recorder = rec_node = None
-    states: list = []
-    rewards: dict[tuple, object] = {}  # Reward messages by stamp
-    images: dict[tuple, dict] = {}
-    goal: dict = {}
-    watch(node, states, rewards)
-    record_images = {"on": True}
+    plan: Plan
+    deadline: float
+    context: object = None
+    node: object = None
+    executor: object = None
+    procs: dict = field(default_factory=dict)
+    states: list = field(default_factory=list)
+    rewards: dict = field(default_factory=dict)
+    images: dict = field(default_factory=dict)
+    goal: dict = field(default_factory=dict)
+    keep_images: bool = True
+    reset_client: object = None
 
-    def on_image(cam, msg, is_goal):
-        if is_goal:
-            goal[cam] = convert.image_array(msg)
-        elif record_images["on"]:
-            images.setdefault((msg.header.stamp.sec, msg.header.stamp.nanosec), {})[cam] = convert.image_array(msg)
+    def open(self) -> Watcher:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = Node("visual_demo", context=self.context, namespace=self.plan.namespace or None)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        watch(self.node, self.states, self.rewards)
+        for cam in self.plan.cameras:
+            self.node.create_subscription(Image, contract.camera_topic(cam), lambda m, c=cam: self._image(c, m),
+                                          contract.SENSOR)
+            self.node.create_subscription(Image, contract.goal_image_topic(cam),
+                                          lambda m, c=cam: self.goal.__setitem__(c, convert.image_array(m)),
+                                          contract.LATCHED)
+        self.reset_client = self.node.create_client(ResetCell, contract.RESET_SERVICE)
+        return self
 
-    for cam in cameras:
-        node.create_subscription(Image, f"{cam}/image_raw", lambda m, c=cam: on_image(c, m, False), contract.SENSOR)
-        node.create_subscription(Image, f"goal/{cam}/image_raw", lambda m, c=cam: on_image(c, m, True),
-                                 contract.LATCHED)
-    reset = node.create_client(ResetCell, contract.RESET_SERVICE)
-    deadline = time.monotonic() + opts.timeout
-    results, frames = [], []
-    interrupted = False
+    def _image(self, cam: str, msg) -> None:
+        if self.keep_images:
+            self.images.setdefault(stamp_of(msg), {})[cam] = convert.image_array(msg)
 
-    def check_alive():
-        for name, p in procs.items():
+    def check_alive(self) -> None:
+        for name, p in self.procs.items():
             if p.poll() is not None:
-                raise ProcessDied(f"{specs[name].name} (pid {p.pid}) exited with code {p.returncode}:\n"
-                                  + _tail(logs / f"{specs[name].name}.log"))
+                spec = self.plan.specs[name]
+                raise ProcessDied(f"{spec.name} (pid {p.pid}) exited with code {p.returncode}:\n"
+                                  + log_tail(self.plan.logs / f"{spec.name}.log"))
 
-    def spin(cond, timeout: float, what: str):
-        end = min(deadline, time.monotonic() + timeout)
+    def spin(self, cond, timeout: float, what: str) -> None:
+        """Spin until ``cond()``; TimeoutError after ``timeout`` s (or the demo's deadline), ProcessDied at once."""
+        end = min(self.deadline, time.monotonic() + timeout)
         while not cond():
             if time.monotonic() > end:
                 raise TimeoutError(f"timed out waiting for {what}")
-            executor.spin_once(timeout_sec=0.02)
-            check_alive()
+            self.executor.spin_once(timeout_sec=0.02)
+            self.check_alive()
 
-    command_topic = contract.GRIPPER_SHIFT if opts.world == "kuka" else contract.JOINT_SHIFT
-    try:
-        if not opts.no_bag:
-            from kuka_cell.apps.bag.record import Recorder
+    def reset(self, seed: int, timeout: float = 30.0):
+        future = self.reset_client.call_async(ResetCell.Request(use_seed=True, seed=seed))
+        self.spin(future.done, timeout, "the reset")
+        return future.result()
 
-            rec_node = Node("demo_bag_record", context=context, namespace=ns or None)
-            executor.add_node(rec_node)
-            topics = [contract.CELL_STATE, contract.LATENT, contract.GOAL_LATENT, contract.REWARD, contract.EPISODE_EVENTS,
-                      command_topic, contract.JOINT_STATES]
-            topics += [f"{c}/image_raw" for c in cameras] + [f"goal/{c}/image_raw" for c in cameras]
-            # the commands are volatile and not re-sent: their reader is made before agent_node exists, so the
-            # agent's writer matches it when it is created (a reader made on discovery missed an episode's first
-            # commands under load); the other topics are latched or re-sent on a match (below)
-            msgtype, profile = contract.TOPICS[command_topic]
-            pkg, type_name = msgtype.split("/")
-            recorder = Recorder(rec_node, str(out / "bag"), topics=topics, discovery_period=0.1,
-                                declared={command_topic: (f"{pkg}/msg/{type_name}", contract.PROFILES[profile])})
-        for name in order:
-            procs[name] = _start(specs[name], logs, ns)
-        print(f"demo: the visual loop, {opts.world}: " + ", ".join(f"{specs[n].name} pid {procs[n].pid}" for n in order)
-              + f" (started in this order)\n  VAE {vae}\n  policy {policy}\n  logs {logs}")
-        spin(lambda: reset.service_is_ready(), 120.0, "sim_node's reset service")
-        spin(lambda: node.count_publishers(contract.LATENT) > 0 and node.count_publishers(command_topic) > 0,
-             120.0, "perception_node and agent_node")
-        # A publisher counted here is matched on this reader's side; perception's writer may not know this reader
-        # yet. Its latched reward of the sim's first observation (encoded once the goal came) arriving proves it does.
+    def drain(self, seconds: float) -> None:
+        """Take what is in flight for ``seconds`` (the recorder shares this executor)."""
+        end = time.monotonic() + seconds
         try:
-            spin(lambda: len(rewards) > 0, 30.0, "perception_node's first reward")
+            while time.monotonic() < end:
+                self.executor.spin_once(timeout_sec=0.02)
+        except KeyboardInterrupt:
+            pass
+
+    def close(self, extra_nodes=()) -> None:
+        self.executor.shutdown()
+        for n in (self.node, *extra_nodes):
+            if n is not None:
+                n.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def start_processes(w: Watcher) -> None:
+    """The three nodes as processes, in the plan's order, each logging to its own file."""
+    for name in w.plan.order:
+        spec = w.plan.specs[name]
+        w.procs[name] = start_logged(spec.command(w.plan.namespace), w.plan.logs / f"{spec.name}.log")
+    p = w.plan
+    print(f"demo: the visual loop, {p.world}: " + ", ".join(f"{p.specs[n].name} pid {w.procs[n].pid}" for n in p.order)
+          + f" (started in this order)\n  VAE {p.vae}\n  policy {p.policy}\n  logs {p.logs}")
+
+
+def wait_for_graph(w: Watcher) -> None:
+    """Until the sim's reset service, perception's latents and the agent's commands are there, and perception's
+    writer knows this reader: its latched reward of the sim's first observation arriving proves that."""
+    w.spin(lambda: w.reset_client.service_is_ready(), 120.0, "sim_node's reset service")
+    w.spin(lambda: w.node.count_publishers(contract.LATENT) > 0 and w.node.count_publishers(w.plan.command_topic) > 0,
+           120.0, "perception_node and agent_node")
+    try:
+        w.spin(lambda: len(w.rewards) > 0, 30.0, "perception_node's first reward")
+    except TimeoutError:
+        warn("no reward from perception_node after 30 s; the first episode may lack rewards")
+
+
+def warn(text: str) -> None:
+    print(f"demo: warning: {text}", file=sys.stderr)
+
+
+
+class BagRecording:
+    """The demo's bag: a Recorder on its own node that shares the watcher's executor. Every topic is subscribed
+    and matched before the first episode, so the bag is complete."""
+
+    def __init__(self, w: Watcher):
+        p = w.plan
+        self.watcher = w
+        self.node = Node("demo_bag_record", context=w.context, namespace=p.namespace or None)
+        w.executor.add_node(self.node)
+        self.topics = [contract.CELL_STATE, contract.LATENT, contract.GOAL_LATENT, contract.REWARD,
+                       contract.EPISODE_EVENTS, p.command_topic, contract.JOINT_STATES]
+        self.topics += [contract.camera_topic(c) for c in p.cameras] + [contract.goal_image_topic(c) for c in p.cameras]
+        # the commands are volatile and not re-sent: their reader is made before agent_node exists, so the
+        # agent's writer matches it when it is created (a reader made on discovery missed an episode's first
+        # commands under load); the other topics are latched or re-sent on a match (below)
+        msgtype, profile = contract.TOPICS[p.command_topic]
+        pkg, type_name = msgtype.split("/")
+        self.recorder = Recorder(self.node, str(p.out / "bag"), topics=self.topics, discovery_period=0.1,
+                                 declared={p.command_topic: (f"{pkg}/msg/{type_name}", contract.PROFILES[profile])})
+
+    def count(self, topic: str) -> int:
+        return self.recorder.counts.get(self.node.resolve_topic_name(topic), 0)
+
+    def wait_until_complete(self, seed: int) -> None:
+        """Every topic connected; the camera writers matched (one image each); a command in (warm-up episodes)."""
+        w, rec = self.watcher, self.recorder
+        w.spin(lambda: len([c for c in rec.connections.values() if c is not None]) == len(self.topics)
+               and rec.all_matched(), 60.0, "the bag recorder")
+        # A subscription that counts its publisher is matched on the reader's side only; the camera streams are
+        # best effort, so a writer that has not matched the recorder yet sends it nothing (seen under load: a bag
+        # without the first episode's first images). sim_node answers a writer-side match by publishing the
+        # current step's images again, so the recorder holding one image per camera proves that the writer knows it.
+        try:
+            w.spin(lambda: all(self.count(contract.camera_topic(c)) > 0 for c in w.plan.cameras), 10.0,
+                   "the recorder's first images")
         except TimeoutError:
-            print("demo: warning: no reward from perception_node after 30 s; the first episode may lack rewards",
-                  file=sys.stderr)
-        if recorder is not None:  # every topic subscribed (and matched) before the first episode: a complete bag
-            spin(lambda: len([c for c in recorder.connections.values() if c is not None]) == len(topics)
-                 and all(sub.get_publisher_count() > 0 for sub in recorder._subs), 60.0, "the bag recorder")
-            # A subscription that counts its publisher is matched on the reader's side only; the camera
-            # streams are best effort, so a writer that has not matched the recorder yet sends it nothing
-            # (seen under load: a bag without the first episode's first images). sim_node answers a writer-side
-            # match by publishing the current step's images again, so the recorder holding one image per
-            # camera proves that the writer knows it.
-            live = [rec_node.resolve_topic_name(f"{c}/image_raw") for c in cameras]
-            try:
-                spin(lambda: all(recorder.counts.get(t, 0) > 0 for t in live), 10.0, "the recorder's first images")
-            except TimeoutError:
-                print("demo: warning: the recorder has no camera image yet after 10 s; the bag may lack the "
-                      "first images", file=sys.stderr)
-            # The commands are volatile and nothing re-sends them, and a reader counting its publisher proves only
-            # its own side of the match: agent_node's writer may learn of the recorder seconds later (seen: a bag
-            # without the first episode's commands, though the recorder's reader existed before the agent did).
-            # A command in the recorder proves the writer side, so warm-up episodes (seeds above the demo's, not
-            # counted) run until one is in.
-            cmd = rec_node.resolve_topic_name(command_topic)
-            end, warm = time.monotonic() + WARM_UP_S, 0
-            while recorder.counts.get(cmd, 0) == 0 and time.monotonic() < end:
-                warm += 1
-                future = reset.call_async(ResetCell.Request(use_seed=True, seed=opts.seed + 1000 + warm))
-                spin(future.done, 30.0, "a warm-up reset")
-                step_end = time.monotonic() + 1.0
-                spin(lambda t=step_end: recorder.counts.get(cmd, 0) > 0 or time.monotonic() > t, 2.0, "a warm-up command")
-            if recorder.counts.get(cmd, 0) == 0:
-                print(f"demo: warning: the recorder has no command after {WARM_UP_S:g} s; the bag may lack the first "
-                      "episode's commands", file=sys.stderr)
-            elif warm:
-                print(f"demo: {warm} warm-up episode(s) until the bag recorder had agent_node's commands (not counted)")
-        for ep in range(opts.episodes):
-            states.clear()
-            rewards.clear()
-            future = reset.call_async(ResetCell.Request(use_seed=True, seed=opts.seed + ep))
-            spin(future.done, 30.0, "the reset")
-            if not future.result().success:
-                print(f"demo: reset failed: {future.result().message}")
-                return 1
-            episode_id = future.result().episode_id
-            t0, shown, first = time.monotonic(), 0, None
-            print(f"episode {ep + 1} (seed {opts.seed + ep}):")
+            warn("the recorder has no camera image yet after 10 s; the bag may lack the first images")
+        self._warm_up(seed)
 
-            def ours(episode_id=episode_id):
-                return [s for s in states if s.episode_id == episode_id]
+    def _warm_up(self, seed: int) -> None:
+        """The commands are volatile and nothing re-sends them, and a reader counting its publisher proves only its
+        own side of the match: agent_node's writer may learn of the recorder seconds later (seen: a bag without the
+        first episode's commands). A command in the recorder proves the writer side, so warm-up episodes (seeds
+        above the demo's, not counted) run until one is in."""
+        w, cmd = self.watcher, self.watcher.plan.command_topic
+        end, warm = time.monotonic() + WARM_UP_S, 0
+        while self.count(cmd) == 0 and time.monotonic() < end:
+            warm += 1
+            w.reset(seed + 1000 + warm)
+            step_end = time.monotonic() + 1.0
+            w.spin(lambda t=step_end: self.count(cmd) > 0 or time.monotonic() > t, 2.0, "a warm-up command")
+        if self.count(cmd) == 0:
+            warn(f"the recorder has no command after {WARM_UP_S:g} s; the bag may lack the first episode's commands")
+        elif warm:
+            print(f"demo: {warm} warm-up episode(s) until the bag recorder had agent_node's commands (not counted)")
 
-            while True:
-                spin(lambda shown=shown: any(s.status != CellState.STATUS_RUNNING for s in ours())
-                     or any(s.step > shown and (s.header.stamp.sec, s.header.stamp.nanosec) in rewards for s in ours()),
-                     60.0, f"step {shown + 1} of episode {ep + 1}")
-                for s in ours():
-                    key = (s.header.stamp.sec, s.header.stamp.nanosec)
-                    if s.step > shown and key in rewards:
-                        r = rewards[key]
-                        first = first or r
-                        shown = s.step
-                        print(f"  step {s.step:3d}  latent distance {r.distance:8.4f}  reward {r.reward:+10.4f}",
-                              flush=True)
-                        if ep == 0:
-                            frames.append({"step": s.step, "distance": r.distance, "key": key})
-                last = ours()[-1]
-                if last.status != CellState.STATUS_RUNNING:
-                    break
-            key = (last.header.stamp.sec, last.header.stamp.nanosec)
-            try:  # the last observation's reward (perception encodes it after the sim has published it)
-                spin(lambda key=key: key in rewards, 10.0, "the last reward")
-            except TimeoutError:
-                pass
-            final = rewards.get(key)
-            if final is not None and last.step > shown:
-                print(f"  step {last.step:3d}  latent distance {final.distance:8.4f}  reward {final.reward:+10.4f}")
-                if ep == 0:
-                    frames.append({"step": last.step, "distance": final.distance, "key": key})
-            g, p = last.goal, last.gripper_pose.position
-            off = float(np.linalg.norm([p.x - g.x, p.y - g.y, p.z - g.z]))
-            ok = off <= reach_success_tolerance(opts.world)
-            results.append({"episode": ep + 1, "seed": opts.seed + ep, "success": ok, "steps": int(last.step - 1),
-                            "initial_latent_distance": first.distance if first else None,
-                            "final_latent_distance": final.distance if final else None,
-                            "final_state_distance_m": off, "wall_s": round(time.monotonic() - t0, 2)})
-            print(f"  -> {'at the goal' if ok else 'not at the goal'}: final state {off:.3f} m from it; latent distance "
-                  f"{results[-1]['initial_latent_distance'] or float('nan'):.3f} -> "
-                  f"{results[-1]['final_latent_distance'] or float('nan'):.3f}; {time.monotonic() - t0:.1f} s")
-            if ep == 0:
-                record_images["on"] = False
-                for f in frames:
-                    f["images"] = images.get(f.pop("key"), {})
-                if goal and frames:
-                    print(f"demo: strip of episode 1 -> {write_strip(frames, dict(goal), cameras, out / 'strip.png')}")
-        n = len(results)
-        ok = sum(r["success"] for r in results)
-        init = [r["initial_latent_distance"] for r in results if r["initial_latent_distance"] is not None]
-        fin = [r["final_latent_distance"] for r in results if r["final_latent_distance"] is not None]
-        print(f"demo: {ok}/{n} episodes ended at the goal (state space); mean latent distance "
-              f"{np.mean(init) if init else float('nan'):.3f} -> {np.mean(fin) if fin else float('nan'):.3f} "
-              f"(three processes: sim_node, perception_node, agent_node)")
-        (out / "results.json").write_text(json.dumps({"world": opts.world, "episodes": results, "vae": str(vae),
-                                                      "policy": str(policy)}, indent=2) + "\n")
-        return 0
+    def close(self, interrupted: bool) -> None:
+        rep = self.recorder.close()
+        print(f"demo: bag {rep['path']}: {rep['total']} messages" + (" (closed after Ctrl-C)" if interrupted else ""))
+
+
+@dataclass
+class Episode:
+    """One episode as the demo sees it: the steps shown so far, the first and last rewards, the strip's frames."""
+
+    index: int
+    seed: int
+    episode_id: int
+    shown: int = 0
+    first: object = None
+    frames: list = field(default_factory=list)
+
+    def line(self, step: int, r, key: tuple[int, int]) -> None:
+        """Print a step's latent distance and reward (the first episode keeps it for its strip)."""
+        self.first = self.first or r
+        self.shown = step
+        print(f"  step {step:3d}  latent distance {r.distance:8.4f}  reward {r.reward:+10.4f}", flush=True)
+        if self.index == 0:
+            self.frames.append({"step": step, "distance": r.distance, "key": key})
+
+
+def run_episode(w: Watcher, index: int, seed: int) -> tuple[dict, Episode]:
+    """Reset with ``seed``, print each step's latent distance and reward, judge the final state; (result, episode)."""
+    w.states.clear()
+    w.rewards.clear()
+    answer = w.reset(seed)
+    if not answer.success:
+        raise RuntimeError(f"reset failed: {answer.message}")
+    ep, t0 = Episode(index, seed, answer.episode_id), time.monotonic()
+    print(f"episode {index + 1} (seed {seed}):")
+    last = _follow(w, ep)
+    key = stamp_of(last)
+    try:  # the last observation's reward (perception encodes it after the sim has published it)
+        w.spin(lambda: key in w.rewards, 10.0, "the last reward")
+    except TimeoutError:
+        pass
+    final = w.rewards.get(key)
+    if final is not None and last.step > ep.shown:
+        ep.line(last.step, final, key)
+    return _judge(w.plan.world, ep, last, final, time.monotonic() - t0), ep
+
+
+def _follow(w: Watcher, ep: Episode):
+    """Print each new step that has its reward until the episode ends; return its last cell_state."""
+    def ours():
+        return [s for s in w.states if s.episode_id == ep.episode_id]
+
+    def news():
+        return [s for s in ours() if s.step > ep.shown and stamp_of(s) in w.rewards]
+
+    while True:
+        w.spin(lambda: any(s.status != CellState.STATUS_RUNNING for s in ours()) or bool(news()), 60.0,
+               f"step {ep.shown + 1} of episode {ep.index + 1}")
+        for s in news():
+            ep.line(s.step, w.rewards[stamp_of(s)], stamp_of(s))
+        last = ours()[-1]
+        if last.status != CellState.STATUS_RUNNING:
+            return last
+
+
+def _judge(world: str, ep: Episode, last, final, seconds: float) -> dict:
+    g, p = last.goal, last.gripper_pose.position
+    off = float(np.linalg.norm([p.x - g.x, p.y - g.y, p.z - g.z]))
+    ok = off <= reach_success_tolerance(world)
+    result = {"episode": ep.index + 1, "seed": ep.seed, "success": ok, "steps": int(last.step - 1),
+              "initial_latent_distance": ep.first.distance if ep.first else None,
+              "final_latent_distance": final.distance if final else None,
+              "final_state_distance_m": off, "wall_s": round(seconds, 2)}
+    print(f"  -> {'at the goal' if ok else 'not at the goal'}: final state {off:.3f} m from it; latent distance "
+          f"{result['initial_latent_distance'] or float('nan'):.3f} -> "
+          f"{result['final_latent_distance'] or float('nan'):.3f}; {seconds:.1f} s")
+    return result
+
+
+def write_first_strip(w: Watcher, ep: Episode) -> None:
+    w.keep_images = False
+    frames = [{**f, "images": w.images.get(f.pop("key"), {})} for f in ep.frames]
+    if w.goal and frames:
+        path = write_strip(frames, dict(w.goal), w.plan.cameras, w.plan.out / "strip.png")
+        print(f"demo: strip of episode 1 -> {path}")
+
+
+def report(p: Plan, results: list[dict]) -> None:
+    """The summary line and ``results.json``."""
+    ok = sum(r["success"] for r in results)
+    init = [r["initial_latent_distance"] for r in results if r["initial_latent_distance"] is not None]
+    fin = [r["final_latent_distance"] for r in results if r["final_latent_distance"] is not None]
+    print(f"demo: {ok}/{len(results)} episodes ended at the goal (state space); mean latent distance "
+          f"{np.mean(init) if init else float('nan'):.3f} -> {np.mean(fin) if fin else float('nan'):.3f} "
+          f"(three processes: sim_node, perception_node, agent_node)")
+    (p.out / "results.json").write_text(json.dumps({"world": p.world, "episodes": results, "vae": str(p.vae),
+                                                    "policy": str(p.policy)}, indent=2) + "\n")
+
+
+def run(w: Watcher, opts, bag: BagRecording | None) -> int:
+    start_processes(w)
+    wait_for_graph(w)
+    if bag is not None:
+        bag.wait_until_complete(opts.seed)
+    results = []
+    for index in range(opts.episodes):
+        result, ep = run_episode(w, index, opts.seed + index)
+        results.append(result)
+        if index == 0:
+            write_first_strip(w, ep)
+    report(w.plan, results)
+    return 0
+
+
+def main(args=None, prog="kuka-cell demo") -> int:
+    opts = parse(args, prog)
+    try:
+        p = plan(opts)
+    except ValueError as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        return 2
+    p.logs.mkdir(parents=True, exist_ok=True)
+    w = Watcher(p, time.monotonic() + opts.timeout).open()
+    bag, interrupted = None, False
+    try:
+        bag = None if opts.no_bag else BagRecording(w)
+        return run(w, opts, bag)
     except ProcessDied as exc:
         print(f"demo: {exc}\ndemo: stopping the other processes", file=sys.stderr)
         return 1
-    except TimeoutError as exc:
+    except (TimeoutError, RuntimeError) as exc:
         print(f"demo: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
@@ -341,27 +457,15 @@ def main(args=None, prog="kuka-cell demo") -> int:
         print("\ndemo: interrupted; stopping the three processes", file=sys.stderr)
         return 130
     finally:
-        from kuka_cell.agent.graph_env import stop_cells
-
-        if recorder is not None:
+        if bag is not None:
             # the recorder shares this executor, which runs one ready callback per spin_once: the waits above stop
             # spinning as soon as their own message is in, so the last command may still sit unread in the
             # recorder's queue (seen: a bag one joint_shift short). Take what is in flight before the cells stop
-            end = time.monotonic() + DRAIN_S
-            try:
-                while time.monotonic() < end:
-                    executor.spin_once(timeout_sec=0.02)
-            except KeyboardInterrupt:
-                pass
-        stop_cells(list(procs.values()), timeout=15.0)
-        if recorder is not None:
-            rep = recorder.close()
-            print(f"demo: bag {rep['path']}: {rep['total']} messages" + (" (closed after Ctrl-C)" if interrupted else ""))
-        executor.shutdown()
-        for n_ in (node, rec_node):
-            if n_ is not None:
-                n_.destroy_node()
-        rclpy.try_shutdown(context=context)
+            w.drain(DRAIN_S)
+        stop_all(list(w.procs.values()), timeout=15.0)
+        if bag is not None:
+            bag.close(interrupted)
+        w.close([bag.node] if bag is not None else [])
 
 
 if __name__ == "__main__":

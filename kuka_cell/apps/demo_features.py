@@ -10,19 +10,34 @@ summary per episode; the exit code is 0 when every episode ran to its end.
 from __future__ import annotations
 
 import argparse
-import subprocess
 import sys
+import tempfile
 import time
+from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
+import rclpy
+from kuka_cell_msgs.msg import CellState, GripperShift
+from kuka_cell_msgs.srv import ResetCell
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from kuka_cell.agent.scripted import PLACE_CLEAR, approach
+from kuka_cell.apps.graph import feature_loop, feature_policy
+from kuka_cell.base import contract
+from kuka_cell.base.processes import log_tail, start_logged, stop_all
 
 DESCRIPTION = __doc__.split("\n\n")[0]
+
+
+class Stop(RuntimeError):
+    """The demo cannot go on (the message says why); exit 1."""
 
 
 def scripted_shift(state, limit: float = 0.1, limit_yaw: float = 0.5) -> np.ndarray:
     """Move the grasp point (Pick, turning the fingers to a diagonal first) or the held block (Place) toward the
     goal, from above: kuka_cell.agent.scripted.approach on this step's cell_state. (dx, dy, dz, dyaw)."""
-    from kuka_cell.agent.scripted import PLACE_CLEAR, approach
 
     grip = np.array([state.gripper_pose.position.x, state.gripper_pose.position.y, state.gripper_pose.position.z])
     goal = np.array([state.goal.x, state.goal.y, state.goal.z])
@@ -34,7 +49,7 @@ def scripted_shift(state, limit: float = 0.1, limit_yaw: float = 0.5) -> np.ndar
     return np.clip(d, -np.array([limit] * 3 + [limit_yaw]), [limit] * 3 + [limit_yaw])
 
 
-def main(args=None, prog="kuka-cell demo") -> int:
+def parse(args, prog: str) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog=prog, description=DESCRIPTION)
     parser.add_argument("--task", default="pick", choices=("pick", "place"))
     parser.add_argument("--layout", default="", help="tower|row (pick), absolute|relative (place)")
@@ -50,133 +65,140 @@ def main(args=None, prog="kuka-cell demo") -> int:
     if opts.episodes < 1 or opts.seed < 0 or not opts.timeout > 0:
         parser.error(f"--episodes must be >= 1, --seed >= 0 and --timeout > 0, got {opts.episodes}, {opts.seed} and "
                      f"{opts.timeout}")
-    layout = opts.layout or ("tower" if opts.task == "pick" else "relative")
+    opts.layout = opts.layout or ("tower" if opts.task == "pick" else "relative")
+    return opts
 
-    import rclpy
-    from kuka_cell_msgs.msg import CellState, GripperShift
-    from kuka_cell_msgs.srv import ResetCell
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
 
-    from kuka_cell.base.contract import CELL_STATE, GRIPPER_SHIFT, LATCHED, RELIABLE, RESET_SERVICE
+@dataclass
+class Driver:
+    """The demo's node: it resets episodes, reads cell_state and (scripted) publishes gripper_shift; it watches the
+    node processes it started, each logging to its own file (read when it fails)."""
 
-    space, agent_args, cell = "sens", None, []
+    deadline: float
+    procs: dict = field(default_factory=dict)
+    states: list = field(default_factory=list)
+
+    def open(self) -> Driver:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = Node("demo_driver", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.node.create_subscription(CellState, contract.CELL_STATE, self.states.append, contract.LATCHED)
+        self.pub = self.node.create_publisher(GripperShift, contract.GRIPPER_SHIFT, contract.RELIABLE)
+        self.reset_client = self.node.create_client(ResetCell, contract.RESET_SERVICE)
+        return self
+
+    def start(self, specs, logs: Path) -> None:
+        for spec in specs:
+            self.procs[spec.name] = start_logged(spec.command(), logs / f"{spec.name}.log", stdout_to_log=False)
+
+    def check(self, name: str) -> None:
+        proc = self.procs.get(name)
+        if proc is not None and proc.poll() is not None:
+            raise Stop(f"{name} exited:\n" + log_tail(proc.log_path, 40))
+
+    def spin_once(self) -> None:
+        self.executor.spin_once(timeout_sec=0.05)
+
+    def reset(self, seed: int) -> int:
+        future = self.reset_client.call_async(ResetCell.Request(use_seed=True, seed=seed))
+        rclpy.spin_until_future_complete(self.node, future, executor=self.executor, timeout_sec=30.0)
+        if not future.done() or not future.result().success:
+            raise Stop(f"reset failed: {future.result().message if future.done() else 'no answer'}")
+        return future.result().episode_id
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        stop_all(list(self.procs.values()))
+
+
+def wait_for_graph(d: Driver, warmup: float) -> None:
+    """Until the sim serves ``reset`` and subscribes ``gripper_shift`` and (agent) the agent publishes it."""
+    if not d.reset_client.wait_for_service(timeout_sec=30.0):
+        d.check("sim_node")
+        raise Stop("sim_node did not come up")
+    agent = "agent_node" in d.procs
+    # the sim subscribes gripper_shift; an agent publishes it beside our own (idle) publisher
+    while not (d.pub.get_subscription_count() > 0 and (not agent or d.node.count_publishers(contract.GRIPPER_SHIFT) >= 2)) \
+            and time.monotonic() < d.deadline:
+        d.spin_once()
+        d.check("agent_node")
+    warm_end = time.monotonic() + warmup
+    while time.monotonic() < warm_end:
+        d.spin_once()
+
+
+def step_line(s) -> str:
+    p = s.gripper_pose.position
+    return f"  step {s.step:3d}  grip ({p.x:+.3f}, {p.y:+.3f}, {p.z:+.3f})  reward {s.reward:+8.3f}"
+
+
+def drive(d: Driver, s) -> None:
+    """Answer step ``s`` with the scripted controller's shift."""
+    dx, dy, dz, dyaw = scripted_shift(s)
+    cmd = GripperShift(step=s.step, dx=float(dx), dy=float(dy), dz=float(dz), dyaw=float(dyaw))
+    cmd.header.stamp, cmd.header.frame_id = s.header.stamp, s.header.frame_id
+    d.pub.publish(cmd)
+    print(step_line(s) + f"  -> shift ({dx:+.3f}, {dy:+.3f}, {dz:+.3f})")
+
+
+def run_episode(d: Driver, index: int, seed: int) -> bool:
+    """One episode, a line per step (the agent's, or the scripted driver's answer); True when it succeeded."""
+    d.states.clear()
+    episode_id = d.reset(seed)
+    t0, answered, agent = time.monotonic(), 0, "agent_node" in d.procs
+    while True:
+        if time.monotonic() >= d.deadline:
+            raise Stop("timed out")
+        d.spin_once()
+        if not d.states or d.states[-1].episode_id != episode_id:
+            continue
+        s = d.states[-1]
+        if s.status != CellState.STATUS_RUNNING:
+            break
+        if s.step == answered:
+            continue
+        answered = s.step
+        if agent:  # the agent answers; report what it did
+            print(step_line(s))
+            d.check("agent_node")
+        else:
+            drive(d, s)
+    status = contract.STATUS_NAMES.get(s.status, "running")
+    print(f"episode {index + 1}: {status} after {s.step - 1} steps ({s.status_reason}); reward {s.reward:+.2f}, "
+          f"block displacement {s.block_displacement:.4f} m, {time.monotonic() - t0:.2f} s wall")
+    return status == "success"
+
+
+def main(args=None, prog="kuka-cell demo") -> int:
+    opts = parse(args, prog)
+    space, policy = "sens", None
     if opts.driver == "agent":
-        from kuka_cell.agent.bundled import BUNDLED, bundled_policy
-
-        choices = [(sp, bundled_policy(t, sp)) for (t, sp), name in BUNDLED.items() if t == opts.task
-                   and (opts.task == "pick" or name.split("-")[1][:3] == layout[:3])]
-        choices = [(sp, path) for sp, path in choices if path is not None]
-        if not choices:
-            print(f"demo: no bundled policy for {opts.task}/{layout}; use --driver scripted", file=sys.stderr)
+        found = feature_policy(opts.task, opts.layout)
+        if found is None:
+            print(f"demo: no bundled policy for {opts.task}/{opts.layout}; use --driver scripted", file=sys.stderr)
             return 2
-        space, policy = choices[0]
-        agent_args = [sys.executable, "-m", "kuka_cell.agent.agent_node", "--ros-args", "-p", f"policy:={policy}"]
-        from kuka_cell.agent.policy import sim_parameters
-        from kuka_cell.apps.graph import param_args
-
-        cell = param_args(sim_parameters(policy))  # the sim runs the cell the policy was trained on
-    # each node logs to a file (read when it fails): an unread pipe blocks a node once it has logged 64 KiB
-    import tempfile
-
-    sim_log, agent_log = (tempfile.TemporaryFile(mode="w+") for _ in range(2))
-
-    def said(log) -> str:
-        log.flush()
-        log.seek(0)
-        return log.read()[-4000:]
-
-    sim = subprocess.Popen([sys.executable, "-m", "kuka_cell.sim.sim_node", "--ros-args", "-p", f"task:={opts.task}",
-                            "-p", f"layout:={layout}", "-p", f"tower_height:={opts.tower_height}",
-                            "-p", f"observation_space:={space}", "-p", "auto_reset:=false", *cell],
-                           stdout=subprocess.DEVNULL, stderr=sim_log)
-    agent = None
-    if agent_args:
-        agent = subprocess.Popen(agent_args, stdout=subprocess.DEVNULL, stderr=agent_log)
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = Node("demo_driver", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    states: list = []
-    node.create_subscription(CellState, CELL_STATE, states.append, LATCHED)
-    pub = node.create_publisher(GripperShift, GRIPPER_SHIFT, RELIABLE)
-    reset = node.create_client(ResetCell, RESET_SERVICE)
-    deadline = time.monotonic() + opts.timeout
-    results = []
+        space, policy = found
+    d = Driver(time.monotonic() + opts.timeout).open()
     try:
-        print(f"demo: sim_node pid {sim.pid}" + (f", agent_node pid {agent.pid} ({policy.name})" if agent else
-                                                 ", scripted driver") +
-              f"; task {opts.task}/{layout}, tower height {opts.tower_height}, features {space}")
-        if not reset.wait_for_service(timeout_sec=30.0):
-            print("demo: sim_node did not come up:\n" + (said(sim_log) if sim.poll() is not None else ""))
-            return 1
-        # the sim subscribes gripper_shift; an agent publishes it beside our own (idle) publisher
-        def graph_up() -> bool:
-            return pub.get_subscription_count() > 0 and (agent is None or node.count_publishers(GRIPPER_SHIFT) >= 2)
-
-        while not graph_up() and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
-            if agent is not None and agent.poll() is not None:
-                print("demo: agent_node exited:\n" + said(agent_log))
-                return 1
-        warm_end = time.monotonic() + opts.warmup
-        while time.monotonic() < warm_end:
-            executor.spin_once(timeout_sec=0.05)
-        for ep in range(opts.episodes):
-            states.clear()
-            future = reset.call_async(ResetCell.Request(use_seed=True, seed=opts.seed + ep))
-            rclpy.spin_until_future_complete(node, future, executor=executor, timeout_sec=30.0)
-            if not future.done() or not future.result().success:
-                print(f"demo: reset failed: {future.result().message if future.done() else 'no answer'}")
-                return 1
-            t0, answered = time.monotonic(), 0
-            while time.monotonic() < deadline:
-                executor.spin_once(timeout_sec=0.05)
-                if not states or states[-1].episode_id != future.result().episode_id:
-                    continue
-                s = states[-1]
-                if s.status != CellState.STATUS_RUNNING:
-                    break
-                if s.step == answered:
-                    continue
-                if agent is not None:  # the agent answers; report what it did
-                    answered = s.step
-                    print(f"  step {s.step:3d}  grip ({s.gripper_pose.position.x:+.3f}, {s.gripper_pose.position.y:+.3f},"
-                          f" {s.gripper_pose.position.z:+.3f})  reward {s.reward:+8.3f}")
-                    if agent.poll() is not None:
-                        print("demo: agent_node exited:\n" + said(agent_log))
-                        return 1
-                    continue
-                dx, dy, dz, dyaw = scripted_shift(s)
-                cmd = GripperShift(step=s.step, dx=float(dx), dy=float(dy), dz=float(dz), dyaw=float(dyaw))
-                cmd.header.stamp, cmd.header.frame_id = s.header.stamp, s.header.frame_id
-                answered = s.step
-                pub.publish(cmd)
-                print(f"  step {s.step:3d}  grip ({s.gripper_pose.position.x:+.3f}, {s.gripper_pose.position.y:+.3f},"
-                      f" {s.gripper_pose.position.z:+.3f})  reward {s.reward:+8.3f}  -> shift ({dx:+.3f}, {dy:+.3f}, {dz:+.3f})")
-            else:
-                print("demo: timed out")
-                return 1
-            status = {1: "success", 2: "failure", 3: "truncated"}.get(s.status, "running")
-            results.append(status == "success")
-            print(f"episode {ep + 1}: {status} after {s.step - 1} steps ({s.status_reason}); reward {s.reward:+.2f}, "
-                  f"block displacement {s.block_displacement:.4f} m, {time.monotonic() - t0:.2f} s wall")
+        d.start(feature_loop(opts.task, opts.layout, opts.tower_height, policy, space),
+                Path(tempfile.mkdtemp(prefix="kuka_demo_")))
+        print(f"demo: sim_node pid {d.procs['sim_node'].pid}"
+              + (f", agent_node pid {d.procs['agent_node'].pid} ({policy.name})" if policy else ", scripted driver")
+              + f"; task {opts.task}/{opts.layout}, tower height {opts.tower_height}, features {space}")
+        wait_for_graph(d, opts.warmup)
+        results = [run_episode(d, ep, opts.seed + ep) for ep in range(opts.episodes)]
         print(f"demo: {sum(results)}/{len(results)} episodes reached their goal through the ROS graph"
-              + (" (driven by agent_node)" if agent else " (scripted driver)"))
+              + (" (driven by agent_node)" if policy else " (scripted driver)"))
         return 0
+    except Stop as exc:
+        print(f"demo: {exc}")
+        return 1
     finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        for proc in (agent, sim):
-            if proc is None:
-                continue
-            proc.terminate()
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+        d.close()
 
 
 if __name__ == "__main__":

@@ -7,38 +7,19 @@ run); ``launch/visual_loop.launch.py`` turns the same entries into ``launch_ros`
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from pathlib import Path
 
-from kuka_cell.agent.bundled import BUNDLED_LATENT, MODELS
+from kuka_cell.agent.bundled import BUNDLED, BUNDLED_LATENT, MODELS, bundled_policy
+from kuka_cell.agent.policy import sim_parameters
+from kuka_cell.base.processes import NodeSpec
 from kuka_cell.perception.bundled import BUNDLED_VAE
 
 VAE = BUNDLED_VAE
 POLICY = {world: MODELS / name for world, name in BUNDLED_LATENT.items()}
 
 
-@dataclass
-class NodeSpec:
-    name: str
-    """What the demo calls it (and the ROS node's name)."""
-    module: str
-    """The Python module whose ``main`` runs the node (what ``kuka-cell <command>`` runs)."""
-    executable: str
-    """The ROS executable (``ros2 run kuka_cell <executable>``)."""
-    parameters: dict = field(default_factory=dict)
-    package: str = "kuka_cell"
-    """The ROS package."""
-
-    def ros_args(self) -> list[str]:
-        return ["--ros-args"] + param_args(self.parameters)
 
 
-def param_args(parameters: dict) -> list[str]:
-    """``-p name:=value`` arguments for ``--ros-args`` (booleans as ROS writes them: true/false)."""
-    out = []
-    for k, v in parameters.items():
-        out += ["-p", f"{k}:={str(v).lower() if isinstance(v, bool) else v}"]
-    return out
 
 
 def vae_image_size(path: Path, default: int = 128) -> int:
@@ -62,10 +43,31 @@ def visual_loop(world: str = "kuka", max_steps: int = 20, seed: int = 1, vae: Pa
     sim = {"world": world, "task": "reach", "layout": "free", "goal": goal, "reach_terminate": False,
            "observation_space": "none", "max_steps": max_steps, "auto_reset": False, "seed": seed,
            "image_size": vae_image_size(vae)}
-    from kuka_cell.agent.policy import sim_parameters
 
     sim.update(sim_parameters(policy))  # the cell the policy was trained on (its card's grasp point)
     return [NodeSpec("sim_node", "kuka_cell.sim.sim_node", "sim_node", sim),
             NodeSpec("perception_node", "kuka_cell.perception.perception_node", "perception_node",
                      {"checkpoint": str(vae)}),
+            NodeSpec("agent_node", "kuka_cell.agent.agent_node", "agent_node", {"policy": str(policy)})]
+
+
+def feature_policy(task: str, layout: str) -> tuple[str, Path] | None:
+    """(feature space, run dir) of the first bundled feature policy for ``task`` on ``layout`` (Place policies are
+    bundled per layout: absolute or relative), or None."""
+    for (t, space), name in BUNDLED.items():
+        path = bundled_policy(t, space)
+        if t == task and path is not None and (task == "pick" or name.split("-")[1][:3] == layout[:3]):
+            return space, path
+    return None
+
+
+def feature_loop(task: str, layout: str, tower_height: int, policy: Path | None, space: str = "sens") -> list[NodeSpec]:
+    """The Chapter 3 loop's nodes: a lockstep sim_node that the demo resets (``auto_reset`` off) and, with a
+    ``policy``, the agent_node that drives it; the sim runs the cell the policy was trained on."""
+    sim = {"task": task, "layout": layout, "tower_height": tower_height, "observation_space": space,
+           "auto_reset": False}
+    if policy is None:
+        return [NodeSpec("sim_node", "kuka_cell.sim.sim_node", "sim_node", sim)]
+    sim.update(sim_parameters(policy))
+    return [NodeSpec("sim_node", "kuka_cell.sim.sim_node", "sim_node", sim),
             NodeSpec("agent_node", "kuka_cell.agent.agent_node", "agent_node", {"policy": str(policy)})]

@@ -19,6 +19,7 @@ camera step and 10-20% of the lockstep graph's whole overhead (~1.4 ms, ``bench/
 """
 from __future__ import annotations
 
+import functools
 import struct
 
 import numpy as np
@@ -313,7 +314,6 @@ class _Fields:
 
 def _checked(read):
     """A reader that raises ValueError (naming the message) for bytes that end too early."""
-    import functools
 
     @functools.wraps(read)
     def checked(data):

@@ -1,10 +1,12 @@
 """The interface contract's names and QoS profiles, in one place (docs/interfaces.md).
 
-Every node, tool and test imports its topic names and profiles from here.
-Names are relative, so namespaces (``-r __ns:=/cell1``) and remaps work.
+Every node, tool and test imports its topic names and QoS profiles from here (``test/base/test_contract.py`` fails
+on a topic literal or a profile built anywhere else). Names are relative, so namespaces (``-r __ns:=/cell1``) and
+remaps work.
 """
 from __future__ import annotations
 
+from kuka_cell_msgs.msg import CellState
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -39,16 +41,55 @@ REWARD = "reward"
 RESET_SERVICE = "reset"
 STEP_SERVICE = "step"
 
-# Every topic of the contract: relative name -> (message type, QoS profile name as docs/interfaces.md names it).
 # Kuka has the cameras camera_xz and camera_yz, Reacher one camera named camera.
 KUKA_CAMERAS = ("camera_xz", "camera_yz")
 REACHER_CAMERAS = ("camera",)
+CAMERAS = {"kuka": KUKA_CAMERAS, "reacher": REACHER_CAMERAS}
+"""The cameras of each world, in the order their images stack into an observation."""
+COMMAND = {"kuka": GRIPPER_SHIFT, "reacher": JOINT_SHIFT}
+"""The command topic of each world."""
+
+STATUS = {"running": CellState.STATUS_RUNNING, "success": CellState.STATUS_SUCCESS,
+          "failure": CellState.STATUS_FAILURE, "truncated": CellState.STATUS_TRUNCATED}
+"""``cell_state.status`` by name (kuka_cell_msgs/CellState's constants)."""
+STATUS_NAMES = {v: k for k, v in STATUS.items()}
+
+
+def camera_topic(camera: str) -> str:
+    """A camera's image topic (``sensor_msgs/Image``, sensor QoS)."""
+    return f"{camera}/image_raw"
+
+
+def camera_info_topic(camera: str) -> str:
+    """A camera's intrinsics topic (``sensor_msgs/CameraInfo``, sensor QoS)."""
+    return f"{camera}/camera_info"
+
+
+def goal_image_topic(camera: str) -> str:
+    """A camera's view of the goal (``sensor_msgs/Image``, latched): the goal image of the reach tasks."""
+    return f"goal/{camera}/image_raw"
+
+
+def sensor(depth: int) -> QoSProfile:
+    """The sensor profile (best effort, volatile) with a queue of ``depth``: a reader that must not lose images
+    while it is busy (perception_node's ``image_depth``)."""
+    return QoSProfile(depth=depth, reliability=SENSOR.reliability, durability=SENSOR.durability, history=SENSOR.history)
+
+
+def profile(reliable: bool, latched: bool, depth: int = 10, keep_all: bool = False) -> QoSProfile:
+    """A profile by its parts, for the bag tools, which record and replay whatever QoS a topic was offered with."""
+    return QoSProfile(history=HistoryPolicy.KEEP_ALL if keep_all else HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+# Every topic of the contract: relative name -> (message type, QoS profile name as docs/interfaces.md names it).
 PROFILES = {"reliable": RELIABLE, "latched": LATCHED, "events": EVENTS, "sensor": SENSOR}
 TOPICS: dict[str, tuple[str, str]] = {
     JOINT_STATES: ("sensor_msgs/JointState", "reliable"),
-    **{f"{c}/image_raw": ("sensor_msgs/Image", "sensor") for c in KUKA_CAMERAS + REACHER_CAMERAS},
-    **{f"{c}/camera_info": ("sensor_msgs/CameraInfo", "sensor") for c in KUKA_CAMERAS + REACHER_CAMERAS},
-    **{f"goal/{c}/image_raw": ("sensor_msgs/Image", "latched") for c in KUKA_CAMERAS + REACHER_CAMERAS},
+    **{camera_topic(c): ("sensor_msgs/Image", "sensor") for c in KUKA_CAMERAS + REACHER_CAMERAS},
+    **{camera_info_topic(c): ("sensor_msgs/CameraInfo", "sensor") for c in KUKA_CAMERAS + REACHER_CAMERAS},
+    **{goal_image_topic(c): ("sensor_msgs/Image", "latched") for c in KUKA_CAMERAS + REACHER_CAMERAS},
     CLOCK: ("rosgraph_msgs/Clock", "reliable"),
     CELL_STATE: ("kuka_cell_msgs/CellState", "latched"),
     FEATURES: ("kuka_cell_msgs/Features", "latched"),

@@ -19,6 +19,12 @@ from __future__ import annotations
 
 import time
 
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.signals import SignalHandlerGuardCondition
+from rclpy.waitable import NumberOfEntities
+
 
 def take_ready(subs, ready) -> None:
     """Take every queued message of each subscription in ``subs`` whose handle is in ``ready`` (a wait
@@ -58,8 +64,6 @@ class SubscriptionWaiter:
 
     def __init__(self, context, subscriptions, busy_wait: float = 0.0):
         """``busy_wait``: as :class:`FastSpinner`'s, poll that many seconds before sleeping."""
-        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-        from rclpy.signals import SignalHandlerGuardCondition
 
         if not busy_wait >= 0:
             raise ValueError(f"busy_wait must be >= 0 seconds, got {busy_wait!r}")
@@ -93,9 +97,6 @@ class FastSpinner:
         """``busy_wait`` > 0: poll the wait set (timeout 0) for up to that many seconds before sleeping in it.
         A lockstep node's next message comes within a millisecond or two of its last publish; polling keeps
         its core awake for it, where a VM's idle vCPU wakes slowly. It costs that much CPU per wait."""
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-        from rclpy.signals import SignalHandlerGuardCondition
 
         self.node = node
         self.executor = executor or SingleThreadedExecutor(context=node.context)
@@ -114,7 +115,6 @@ class FastSpinner:
         n = self.node
         shape = (tuple(n.subscriptions), tuple(n.timers), tuple(n.clients), tuple(n.services), tuple(n.waitables))
         if shape != self._shape:
-            from rclpy.waitable import NumberOfEntities
 
             subs, timers, clients, services, waitables = shape
             count = NumberOfEntities(len(subs), 1, len(timers), len(clients), len(services))
@@ -171,7 +171,6 @@ class FastSpinner:
 def can_fast_spin(node) -> bool:
     """True when every entity is in a mutually exclusive callback group and the node has no guard
     condition of its own (the fast path calls subscriptions directly, one at a time)."""
-    from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 
     groups = {e.callback_group for e in (*node.subscriptions, *node.timers, *node.clients, *node.services,
                                          *node.waitables)}

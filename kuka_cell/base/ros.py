@@ -5,8 +5,13 @@ import argparse
 import sys
 from collections.abc import Callable
 
+import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException
+from rclpy.utilities import remove_ros_args
 
+from kuka_cell.base.fast_spin import FastSpinner, can_fast_spin
 from kuka_cell.base.params import ParamSpec, help_text
 
 
@@ -69,7 +74,6 @@ def declare(node, specs: list[ParamSpec], extra_check: Callable[[dict], str | No
 def split_ros_args(argv: list[str]) -> tuple[list[str], list[str]]:
     """(our own arguments, the ROS ones) as rclpy splits them: every ``--ros-args ... [--]`` section is
     ROS's, whatever follows a closing ``--`` is ours again (rclpy.utilities.remove_ros_args)."""
-    from rclpy.utilities import remove_ros_args
 
     own = remove_ros_args(["_"] + list(argv))[1:]
     ros, inside = [], False
@@ -107,9 +111,7 @@ class NodeExit(Exception):
 def spin(node) -> None:
     """``rclpy.spin(node)``, or kuka_cell.base.fast_spin's lean loop for a node that asks for it
     (``fast_spin = True``: the lockstep nodes) and whose callback groups allow it."""
-    import rclpy
 
-    from kuka_cell.base.fast_spin import FastSpinner, can_fast_spin
 
     if getattr(node, "fast_spin", False) and can_fast_spin(node):
         spinner = FastSpinner(node, busy_wait=getattr(node, "busy_wait", 0.0))
@@ -129,9 +131,6 @@ def run_node(factory: Callable[[], object], ros_args: list[str]) -> int:
     SIGINT and SIGTERM end the node cleanly with exit 0, also in the middle of a callback
     (a publish on the context that the signal has just shut down is not an error then).
     """
-    import rclpy
-    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-    from rclpy.executors import ExternalShutdownException
 
     rclpy.init(args=ros_args)
     node = None

@@ -6,9 +6,14 @@ import signal
 import sys
 from pathlib import Path
 
+import numpy as np
+
+from kuka_cell.base.params import DefaultsHelpFormatter
+from kuka_cell.perception.data import CollectionInterrupted, collect, episode_kwargs
+from kuka_cell.sim.config import GRASP_POINTS, CellConfig
+
 
 def main(args=None, prog="kuka-cell collect") -> int:
-    from kuka_cell.apps.cli import DefaultsHelpFormatter
 
     p = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0],
                                 formatter_class=DefaultsHelpFormatter)
@@ -22,7 +27,6 @@ def main(args=None, prog="kuka-cell collect") -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--shard-size", type=int, default=500, help="triples per shard file")
     p.add_argument("--image-size", type=int, default=128)
-    from kuka_cell.sim.config import GRASP_POINTS, CellConfig
 
     p.add_argument("--grasp-point", choices=GRASP_POINTS, default=CellConfig.grasp_point,
                    help="Kuka: the cells' X_grip (kuka_cell.sim's CellConfig; the bundled Kuka VAE's data: fingers)")
@@ -31,9 +35,7 @@ def main(args=None, prog="kuka-cell collect") -> int:
     if o.episodes < 1 or o.steps < 1 or o.shard_size < 1 or not 0 < o.unit_scale <= 1:
         print("error: --episodes, --steps and --shard-size must be >= 1 and --unit-scale in (0, 1]", file=sys.stderr)
         return 2
-    import numpy as np
 
-    from kuka_cell.perception.data import CollectionInterrupted, collect, episode_kwargs
 
     signals = []
 

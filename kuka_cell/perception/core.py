@@ -29,13 +29,16 @@ same parts in camera order, so a latent is bitwise the same from the node and in
 """
 from __future__ import annotations
 
+import io
 import os
 import warnings
 from collections import Counter, OrderedDict
 
 import numpy as np
 
+from kuka_cell.base.devices import device_problem
 from kuka_cell.base.images import stack_channels
+from kuka_cell.base.paths import cache_root
 
 ENGINES = ("auto", "torch", "onnxruntime")
 ONNX_CACHE_KEEP = 16  # checkpoints whose exported encoder graphs are kept in the cache folder (the newest)
@@ -180,11 +183,9 @@ def _graph_modules(model) -> dict:
 def _onnx_graphs(model, model_id: str, use_cache: bool = True) -> dict[str, bytes]:
     """The encoder mean of ``model`` as ONNX graphs by name (:func:`onnx_graph_names`), from the cache when this
     checkpoint was exported before by this torch version (``use_cache=False``: export again and replace it)."""
-    import io
 
     import torch
 
-    from kuka_cell.base.paths import cache_root
 
     c = model.config
     folder = cache_root() / "onnx"
@@ -229,7 +230,6 @@ class Encoder:
             raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
         if engine == "onnxruntime" and device != "cpu":
             raise ValueError(f"the onnxruntime engine runs on the cpu here, not on {device!r}; use engine torch")
-        from kuka_cell.base.devices import device_problem
 
         if problem := device_problem(device):
             raise ValueError(problem)

@@ -22,9 +22,14 @@ episode cut short included, with an ``index.json`` marked ``interrupted``: a dat
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
+
+from kuka_cell.sim.config import CellConfig
+from kuka_cell.sim.envs import CellEnv
 
 KEYS = ("obs", "actions", "next_obs", "episode", "step")
 
@@ -66,6 +71,53 @@ class CollectionInterrupted(KeyboardInterrupt):
         self.index = index
 
 
+class ShardWriter:
+    """Triples into ``shard_00000.npz``, ``shard_00001.npz``, ... of ``shard_size`` each (written whole, then renamed:
+    a shard on disk is always complete)."""
+
+    def __init__(self, out: Path, shard_size: int):
+        self.out, self.shard_size = out, shard_size
+        self.buf = {k: [] for k in KEYS}
+        self.shards: list[dict] = []
+        self.total = 0
+
+    def add(self, obs, action, nxt, episode: int, step: int) -> None:
+        for key, v in zip(KEYS, (obs, action, nxt, episode, step)):
+            self.buf[key].append(v)
+        self.total += 1
+        if len(self.buf["obs"]) >= self.shard_size:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self.buf["obs"]:
+            return
+        name = f"shard_{len(self.shards):05d}.npz"
+        b = self.buf
+        arrays = {"obs": np.stack(b["obs"]), "actions": np.stack(b["actions"]), "next_obs": np.stack(b["next_obs"]),
+                  "episode": np.asarray(b["episode"], np.int64), "step": np.asarray(b["step"], np.int64)}
+        tmp = self.out / (name + ".partial.npz")
+        np.savez(tmp, **arrays)  # uncompressed: fast to load, and zip entries carry fixed dates (same bytes)
+        tmp.rename(self.out / name)
+        self.shards.append({"file": name, "triples": int(len(arrays["obs"]))})
+        self.buf = {k: [] for k in KEYS}
+
+
+def collect_episode(env, rng: np.random.Generator, writer: ShardWriter, ep: int, steps: int, policy: str,
+                    unit_scale: float, should_stop=None) -> None:
+    """One episode of exploration actions into ``writer`` (the action as the cell applies it: scaled)."""
+    obs, _ = env.reset(seed=int(rng.integers(0, 2**62)))
+    n = env.action_space.shape[0]
+    for k in range(steps):
+        if should_stop is not None and should_stop():
+            raise KeyboardInterrupt
+        a = exploration_action(rng, n, policy, unit_scale)
+        nxt, _, term, trunc, _ = env.step(a)
+        writer.add(obs, a * env.action_scale.astype(np.float32), nxt, ep, k + 1)
+        obs = nxt
+        if term or trunc:
+            return
+
+
 def collect(out: Path, world: str = "kuka", episodes: int = 100, steps: int = 20, policy: str = "mix",
             seed: int = 0, shard_size: int = 500, image_size: int = 128, unit_scale: float = 0.5,
             progress: bool = True, grasp_point: str | None = None, should_stop=None) -> dict:
@@ -76,76 +128,36 @@ def collect(out: Path, world: str = "kuka", episodes: int = 100, steps: int = 20
     collection the same way, but only there, between steps: a signal handler that sets a flag for it cannot
     cut a cell's construction in half (``kuka-cell collect`` does this; an interrupt raised inside
     pybullet_utils' BulletClient.__init__ left a client whose ``__del__`` printed a traceback)."""
-    from kuka_cell.sim.config import CellConfig
-
     # the cell's own check (before anything is written) and its default
     grasp_point = CellConfig(**({} if grasp_point is None else {"grasp_point": grasp_point})).grasp_point
-    from kuka_cell.sim.envs import CellEnv
-
     out = Path(out)
     if out.exists() and any(out.iterdir()):
         raise FileExistsError(f"{out} exists and is not empty; not overwriting")
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
-    buf = {k: [] for k in KEYS}
-    shards, total = [], 0
-
-    def flush():
-        nonlocal buf
-        if not buf["obs"]:
-            return
-        name = f"shard_{len(shards):05d}.npz"
-        arrays = {"obs": np.stack(buf["obs"]), "actions": np.stack(buf["actions"]),
-                  "next_obs": np.stack(buf["next_obs"]), "episode": np.asarray(buf["episode"], np.int64),
-                  "step": np.asarray(buf["step"], np.int64)}
-        tmp = out / (name + ".partial.npz")
-        np.savez(tmp, **arrays)  # uncompressed: fast to load, and zip entries carry fixed dates (same bytes)
-        tmp.rename(out / name)
-        shards.append({"file": name, "triples": int(len(arrays["obs"]))})
-        buf = {k: [] for k in KEYS}
-
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=episodes, unit="ep", desc=f"collect {world}")
-    env = None
-    done, interrupted = 0, False
+    writer = ShardWriter(out, shard_size)
+    env, done, interrupted = None, 0, False
+    bar = tqdm(total=episodes, unit="ep", desc=f"collect {world}", disable=not progress)
     try:
         for ep in range(episodes):
             kw = episode_kwargs(world, rng, image_size, grasp_point)
             if env is not None:
                 env.close()
             env = CellEnv(**kw, max_steps=steps + 1)
-            obs, _ = env.reset(seed=int(rng.integers(0, 2**62)))
-            n = env.action_space.shape[0]
-            for k in range(steps):
-                if should_stop is not None and should_stop():
-                    raise KeyboardInterrupt
-                a = exploration_action(rng, n, policy, unit_scale)
-                nxt, _, term, trunc, _ = env.step(a)
-                for key, v in zip(KEYS, (obs, a * env.action_scale.astype(np.float32), nxt, ep, k + 1)):
-                    buf[key].append(v)
-                total += 1
-                if len(buf["obs"]) >= shard_size:
-                    flush()
-                obs = nxt
-                if term or trunc:
-                    break
+            collect_episode(env, rng, writer, ep, steps, policy, unit_scale, should_stop)
             done += 1
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix(triples=total)
+            bar.update(1)
+            bar.set_postfix(triples=writer.total)
     except KeyboardInterrupt:  # Ctrl-C (or SIGTERM, see collect.py): keep what was collected, as a usable dataset
         interrupted = True
     finally:
         if env is not None:
             env.close()
-        if bar is not None:
-            bar.close()
-    flush()
+        bar.close()
+    writer.flush()
     index = {"format": "kuka_cell triples v1", "world": world, "episodes": episodes, "steps": steps, "policy": policy,
-             "seed": seed, "image_size": image_size, "unit_scale": unit_scale, "triples": total, "shards": shards}
+             "seed": seed, "image_size": image_size, "unit_scale": unit_scale, "triples": writer.total,
+             "shards": writer.shards}
     if world == "kuka":
         index["grasp_point"] = grasp_point
     if interrupted:  # the triples of the episode cut short are kept too: each is a whole (o_t, a_t, o_t+1)
@@ -169,7 +181,6 @@ def dataset_files(path: Path) -> list[Path]:
 
 def open_triples(f: Path):
     """``np.load`` of a triples file (no pickles), or a ValueError that says what is wrong with it."""
-    import zipfile
 
     try:
         z = np.load(f, allow_pickle=False)

@@ -26,11 +26,15 @@ from pathlib import Path
 
 import numpy as np
 
+from kuka_cell.base.outputs import output_dir_problem
+from kuka_cell.perception.data import episode_kwargs, exploration_action, unit_actions
+from kuka_cell.perception.metrics import all_metrics
+from kuka_cell.sim.config import GRASP_POINTS, CellConfig
+from kuka_cell.sim.envs import CellEnv
+
 
 def trajectories(world: str, episodes: int, steps: int, seed: int, image_size: int, grasp_point: str | None = None):
     """obs (N,H,W,C) uint8, states (N,k), and per transition: index pairs (M,2) and actions (M,A)."""
-    from kuka_cell.perception.data import episode_kwargs, exploration_action
-    from kuka_cell.sim.envs import CellEnv
 
     rng = np.random.default_rng(seed)
     obs, states, pairs, actions = [], [], [], []
@@ -70,8 +74,6 @@ def state_of(env) -> np.ndarray:
 def unit_sequences(world: str, seed: int, image_size: int, repeats: int = 5, scale: float = 0.5,
                    grasp_point: str | None = None):
     """Observations: the start state, then for each signed unit action its ``repeats`` successive steps."""
-    from kuka_cell.perception.data import episode_kwargs, unit_actions
-    from kuka_cell.sim.envs import CellEnv
 
     kw = episode_kwargs(world, np.random.default_rng(seed), image_size, grasp_point)
     env = CellEnv(**kw, max_steps=repeats + 2)
@@ -117,7 +119,6 @@ def main(args=None, prog="kuka-cell eval-vae") -> int:
     p.add_argument("--episodes", type=int, default=20, help="held-out episodes")
     p.add_argument("--steps", type=int, default=20)
     p.add_argument("--seed", type=int, default=12345, help="held-out seed (use one collect never used)")
-    from kuka_cell.sim.config import GRASP_POINTS, CellConfig
 
     p.add_argument("--grasp-point", choices=GRASP_POINTS, default=CellConfig.grasp_point,
                    help="Kuka: the held-out cells' X_grip (as the VAE's data was collected; the bundled one: fingers)")
@@ -126,7 +127,6 @@ def main(args=None, prog="kuka-cell eval-vae") -> int:
         print(f"error: --episodes and --steps must be >= 1 and --seed >= 0, got {o.episodes}, {o.steps} and {o.seed}",
               file=sys.stderr)
         return 2
-    from kuka_cell.base.outputs import output_dir_problem
     from kuka_cell.perception.model import CheckpointError, load_checkpoint
 
     try:
@@ -147,7 +147,6 @@ def main(args=None, prog="kuka-cell eval-vae") -> int:
             data_cache[key] = (trajectories(world, o.episodes, o.steps, o.seed, c.image_size, o.grasp_point),
                                unit_sequences(world, o.seed, c.image_size, grasp_point=o.grasp_point))
         (obs, states, pairs, actions), (seq_obs, seq_labels) = data_cache[key]
-        from kuka_cell.perception.metrics import all_metrics
 
         z = encode_all(model, obs)
         m = all_metrics(z, states, z[pairs[:, 1]] - z[pairs[:, 0]], actions, seed=o.seed)

@@ -2,8 +2,11 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
+
+from kuka_cell.base.outputs import output_file_problem
 
 
 def main(args=None, prog="kuka-cell export-vae") -> int:
@@ -21,7 +24,6 @@ def main(args=None, prog="kuka-cell export-vae") -> int:
     if o.metrics is not None and (problem := metrics_problem(o.metrics, o.checkpoint)):
         print(f"error: {problem}", file=sys.stderr)  # before anything is written: a card without its metrics
         return 2
-    from kuka_cell.base.outputs import output_file_problem
 
     try:
         o.out.parent.mkdir(parents=True, exist_ok=True)
@@ -38,7 +40,6 @@ def main(args=None, prog="kuka-cell export-vae") -> int:
 
 def metrics_rows(metrics: Path, src: Path) -> list[dict]:
     """The rows of an eval-vae metrics.json for the checkpoint ``src``."""
-    import json
 
     return [r for r in json.loads(metrics.read_text()) if Path(r["checkpoint"]).resolve() == Path(src).resolve()]
 
@@ -59,7 +60,6 @@ def metrics_problem(metrics: Path, src: Path) -> str | None:
 def write_card(src: Path, out: Path, info: dict, metrics: Path | None) -> None:
     """card.json / card.md beside ``out``: the training run's card (command, seed, revision, data, ...), the
     model_id, and the eval-vae row of this checkpoint when ``metrics`` is given."""
-    import json
 
     run_card = src.parent / "card.json"
     card = json.loads(run_card.read_text()) if run_card.exists() else {}

@@ -46,7 +46,10 @@ parameters) replaces the plain 4-conv 32..256 architecture (~14M parameters): se
 """
 from __future__ import annotations
 
+import hashlib
+import json
 from dataclasses import asdict, dataclass, fields
+from pathlib import Path
 
 import torch
 from torch import nn
@@ -248,7 +251,6 @@ class CheckpointError(ValueError):
 
 def save_checkpoint(path, model: StateVAE, action: ActionVAE | None = None, extra: dict | None = None) -> None:
     """``{model_state, config, version}`` (+ ``action_state`` for the action kind, + ``extra``), atomically."""
-    from pathlib import Path
 
     path = Path(path)
     blob = {"model_state": model.state_dict(), "config": model.config.as_dict(), "version": CHECKPOINT_VERSION,
@@ -260,14 +262,9 @@ def save_checkpoint(path, model: StateVAE, action: ActionVAE | None = None, extr
     tmp.replace(path)
 
 
-def load_checkpoint(path, kind: str | None = None, in_channels: int | None = None, image_size: int | None = None,
-                    device: str = "cpu") -> tuple[StateVAE, ActionVAE | None, dict]:
-    """Rebuild the model(s) from a checkpoint, with no flags (``weights_only=True``).
-
-    ``kind``/``in_channels``/``image_size``, when given, must match (e.g. a perception node for the
-    two Kuka cameras refuses a 3-channel Reacher model)."""
-    from pathlib import Path
-
+def read_checkpoint(path, device: str = "cpu") -> tuple[dict, VAEConfig]:
+    """The checkpoint's contents and config, read safely (``weights_only=True``); CheckpointError says what is
+    wrong with a file that is none."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"no checkpoint at {path}")
@@ -284,17 +281,34 @@ def load_checkpoint(path, kind: str | None = None, in_channels: int | None = Non
         raise CheckpointError(f"{path} has checkpoint version {blob.get('version')!r}; this code reads "
                               f"version {CHECKPOINT_VERSION}")
     try:
-        config = VAEConfig.from_dict(blob["config"])
+        return blob, VAEConfig.from_dict(blob["config"])
     except (TypeError, ValueError) as exc:
         raise CheckpointError(f"{path} has an unusable config: {exc}") from None
+
+
+def fit_problem(config: VAEConfig, kind: str | None, in_channels: int | None, image_size: int | None) -> str | None:
+    """Why a model of ``config`` is not the one asked for (each of ``kind``, ``in_channels``, ``image_size`` that is
+    given must match), or None."""
     if kind is not None and config.kind != kind:
-        raise CheckpointError(f"{path} is a {config.kind!r} VAE; a {kind!r} one is needed")
+        return f"is a {config.kind!r} VAE; a {kind!r} one is needed"
     if in_channels is not None and config.in_channels != in_channels:
-        raise CheckpointError(f"{path} takes {config.in_channels} channels ({config.in_channels // 3} camera(s)); "
-                              f"these observations have {in_channels}")
+        return (f"takes {config.in_channels} channels ({config.in_channels // 3} camera(s)); these observations have "
+                f"{in_channels}")
     if image_size is not None and config.image_size != image_size:
-        raise CheckpointError(f"{path} takes {config.image_size}x{config.image_size} images; these are "
-                              f"{image_size}x{image_size}")
+        return f"takes {config.image_size}x{config.image_size} images; these are {image_size}x{image_size}"
+    return None
+
+
+def load_checkpoint(path, kind: str | None = None, in_channels: int | None = None, image_size: int | None = None,
+                    device: str = "cpu") -> tuple[StateVAE, ActionVAE | None, dict]:
+    """Rebuild the model(s) from a checkpoint, with no flags (``weights_only=True``).
+
+    ``kind``/``in_channels``/``image_size``, when given, must match (e.g. a perception node for the
+    two Kuka cameras refuses a 3-channel Reacher model)."""
+    path = Path(path)
+    blob, config = read_checkpoint(path, device)
+    if why := fit_problem(config, kind, in_channels, image_size):
+        raise CheckpointError(f"{path} {why}")
     model = StateVAE(config).to(device)
     try:
         model.load_state_dict(blob["model_state"])
@@ -318,8 +332,6 @@ def digest(path) -> str:
     """The ``model_id`` of the latent topic: sha256 (first 16 hex) of the model itself, i.e. its config and
     the weights of the state VAE and the action VAE, not of the file: a checkpoint exported without its
     optimiser state (``export_checkpoint``) keeps the id its policies were trained with."""
-    import hashlib
-    import json
 
     blob = torch.load(path, map_location="cpu", weights_only=True)
     h = hashlib.sha256(json.dumps(blob.get("config", {}), sort_keys=True).encode())
@@ -334,7 +346,6 @@ def digest(path) -> str:
 def export_checkpoint(src, dst) -> dict:
     """A copy of ``src`` for deployment: the model(s), config, version and a few facts; no optimiser state
     (a training checkpoint is ~3x larger with Adam's moments). Loads with ``load_checkpoint`` as before."""
-    from pathlib import Path
 
     model, action, extra = load_checkpoint(src)
     keep = {k: extra[k] for k in ("step", "action_step", "images", "train_seconds", "seed") if k in extra}

@@ -25,6 +25,7 @@ from collections import Counter, OrderedDict
 from pathlib import Path
 
 from kuka_cell_msgs.msg import CellState, LatentState, Reward
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 
@@ -102,7 +103,6 @@ class PerceptionNode(Node):
         # latched (reliable, transient local, depth 1): an agent that starts later gets the current step's latent
         # no QoS-event handlers on the publishers (rclpy's defaults are waitables every executor iteration walks,
         # as in sim_node); subscribers keep theirs, so incompatible QoS is still reported
-        from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 
         quiet = PublisherEventCallbacks(use_default_callbacks=False)
         quiet_sub = SubscriptionEventCallbacks(use_default_callbacks=False)  # (the camera subscriptions keep theirs)
@@ -113,14 +113,12 @@ class PerceptionNode(Node):
         # cell_state first: where a step's cell_state and images wait together, the step is known before its images
         self.create_subscription(CellState, contract.CELL_STATE, self._on_state, contract.LATCHED,
                                  event_callbacks=quiet_sub, raw=True)
-        from rclpy.qos import QoSProfile
 
-        image_qos = QoSProfile(depth=p["image_depth"], reliability=contract.SENSOR.reliability,
-                               durability=contract.SENSOR.durability, history=contract.SENSOR.history)
+        image_qos = contract.sensor(p["image_depth"])
         for cam in self.cameras:
-            self.create_subscription(Image, f"{cam}/image_raw", lambda m, c=cam: self._on_image(c, m, False),
+            self.create_subscription(Image, contract.camera_topic(cam), lambda m, c=cam: self._on_image(c, m, False),
                                      image_qos, raw=True)
-            self.create_subscription(Image, f"goal/{cam}/image_raw", lambda m, c=cam: self._on_image(c, m, True),
+            self.create_subscription(Image, contract.goal_image_topic(cam), lambda m, c=cam: self._on_image(c, m, True),
                                      contract.LATCHED, event_callbacks=quiet_sub, raw=True)
         self.get_logger().info(f"VAE {path} ({self.encoder.config.kind}, model_id {self.encoder.model_id}, encoder "
                                f"on {self.encoder.engine}) on {', '.join(self.cameras)}")
@@ -153,6 +151,21 @@ class PerceptionNode(Node):
             return self._problem("malformed", f"malformed image on {cam}: {exc}")
         stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
         head = (stamp[0], stamp[1], msg.header.frame_id)  # what the latent and the reward carry of the images
+        parts = self._pair(cam, stamp, img, goal)
+        if parts is None:
+            return
+        misfits = [x.why for x in parts if isinstance(x, _Misfit)]
+        if misfits:
+            return self._problem("mismatch", f"{'goal ' if goal else ''}{misfits[0]}")
+        z = self.encoder.combine(parts)
+        if goal:
+            self._on_goal(z, head, stamp)
+        else:
+            self._on_latent(z, head, stamp)
+
+    def _pair(self, cam: str, stamp: tuple[int, int], img, goal: bool):
+        """This camera's encoder part (run as soon as its image is here) into the pairing; every camera's parts
+        once the stamp is complete, else None."""
         pairing = self.goal_pairing if goal else self.pairing
         try:
             part = self.encoder.part(self.cameras.index(cam), img)
@@ -163,24 +176,21 @@ class PerceptionNode(Node):
         parts = pairing.add(cam, stamp, part)
         if pairing.dropped["unpaired"] + pairing.dropped["stale"] > before:  # a duplicate (a re-send) is no problem
             self._problem("unpaired", "images without a partner of the same stamp, or stale ones, were dropped")
-        if parts is None:
-            return
-        misfits = [x.why for x in parts if isinstance(x, _Misfit)]
-        if misfits:
-            return self._problem("mismatch", f"{'goal ' if goal else ''}{misfits[0]}")
-        z = self.encoder.combine(parts)
-        if goal:
-            self.z_goal, self.goal_stamp = z, stamp
-            # what a goal-conditioned agent observes beside latent
-            self.pub_goal_latent.publish(cdr.latent_state(*head, 0, z, self.encoder.model_id))
-            self.get_logger().info("new goal images: the reward changes from the next observation on")
-            if self._unrewarded is not None:  # the latest observation came before any goal: its reward now
-                self._publish_reward(*self._unrewarded)
-                self._unrewarded = None
-            if self._awaiting_goal is not None and stamp >= self._awaiting_goal[1][:2]:
-                self._publish_reward(*self._awaiting_goal)  # the episode's first observation, with its own goal
-                self._awaiting_goal = None
-            return
+        return parts
+
+    def _on_goal(self, z, head: tuple[int, int, str], stamp: tuple[int, int]) -> None:
+        self.z_goal, self.goal_stamp = z, stamp
+        # what a goal-conditioned agent observes beside latent
+        self.pub_goal_latent.publish(cdr.latent_state(*head, 0, z, self.encoder.model_id))
+        self.get_logger().info("new goal images: the reward changes from the next observation on")
+        if self._unrewarded is not None:  # the latest observation came before any goal: its reward now
+            self._publish_reward(*self._unrewarded)
+            self._unrewarded = None
+        if self._awaiting_goal is not None and stamp >= self._awaiting_goal[1][:2]:
+            self._publish_reward(*self._awaiting_goal)  # the episode's first observation, with its own goal
+            self._awaiting_goal = None
+
+    def _on_latent(self, z, head: tuple[int, int, str], stamp: tuple[int, int]) -> None:
         for kind in list(self._burst):
             if self._burst[kind] > 1:
                 self.get_logger().info(f"{self._burst[kind]} '{kind}' problems in that burst")

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pybullet as pb
+from pybullet_utils import bullet_client
 
 
 @dataclass(frozen=True)
@@ -79,7 +80,6 @@ class Backdrop:
         """(RGBA pixels as uint32 (size, size), depth float32 (size, size)) of the static bodies alone."""
         key = (camera, size)
         if key not in self._layers:
-            from pybullet_utils import bullet_client
 
             client = bullet_client.BulletClient(connection_mode=pb.DIRECT)
             try:

@@ -99,6 +99,7 @@ import pybullet_data
 from kuka_cell.sim import features as feat
 from kuka_cell.sim.cameras import KUKA_CAMERAS, Backdrop, hide
 from kuka_cell.sim.cell import CellBase, StepResult
+from kuka_cell.sim.lowpoly import lowpoly_sdf
 from kuka_cell.sim.reward import block_configs, displacement, hand_crafted_reward
 
 BLOCK = 0.05
@@ -213,7 +214,6 @@ class KukaCell(CellBase):
         floor = c.loadURDF(os.path.join(self._data, "plane.urdf"), (0.0, 0.0, FLOOR_Z), useFixedBase=True)
         c.changeVisualShape(floor, -1, rgbaColor=(1.0, 1.0, 1.0, 0.0))
         if self.config.render_mesh == "lowpoly":
-            from kuka_cell.sim.lowpoly import lowpoly_sdf
 
             sdf = str(lowpoly_sdf(self._data))
         else:
@@ -228,48 +228,10 @@ class KukaCell(CellBase):
         self.blocks, self.tower, self.goal_block, self.grasp_cid = [], [], -1, -1
         self.tower_sides = ()
         self.toppled = False
-        cfg, rng = self.config, self.rng
-        centre = rng.uniform(GOAL_REGION[0], GOAL_REGION[1])
-        if cfg.task == "pick":
-            self.goal_block = self._add_block((centre[0], centre[1], BLOCK / 2), BLUE)
-            if cfg.layout == "tower":
-                picked = [int(rng.integers(4))]
-            else:  # row: two opposite sides
-                picked = list((0, 1) if rng.integers(2) == 0 else (2, 3))
-            sides = SIDES[picked]
-            self.tower_sides = tuple(SIDE_NAMES[k] for k in picked)
-            for side in sides:
-                xy = centre + side * (BLOCK + cfg.tower_gap)
-                for level in range(cfg.tower_height):
-                    self.tower.append(self._add_block((xy[0], xy[1], BLOCK / 2 + level * BLOCK), GREY))
-            start, yaw, finger = PICK_START, 0.0, FINGER_OPEN
-        elif cfg.task == "reach":
-            self.reach_goal = (REACH_FIXED_GOAL.copy() if cfg.goal == "fixed"
-                               else rng.uniform(REACH_REGION[0], REACH_REGION[1]))
-            for _ in range(1000):  # the tower stands clear of the goal
-                if np.linalg.norm(centre - self.reach_goal[:2]) >= REACH_TOWER_CLEARANCE:
-                    break
-                centre = rng.uniform(GOAL_REGION[0], GOAL_REGION[1])
-            for level in range(cfg.tower_height):
-                self.tower.append(self._add_block((centre[0], centre[1], BLOCK / 2 + level * BLOCK), GREY))
-            r = cfg.reach_distance if cfg.reach_distance > 0 else rng.uniform(1.0, 5.0)
-            direction = rng.normal(size=3)
-            direction /= np.linalg.norm(direction)
-            start = np.clip(self.reach_goal + r * BLOCK * direction, WORKSPACE[0], WORKSPACE[1])
-            yaw, finger = 0.0, FINGER_OPEN
-        else:
-            for level in range(cfg.tower_height):
-                self.tower.append(self._add_block((centre[0], centre[1], BLOCK / 2 + level * BLOCK), GREY))
-            goal = np.array([centre[0], centre[1], BLOCK / 2 + cfg.tower_height * BLOCK])
-            if cfg.layout == "absolute":
-                start = PLACE_ABSOLUTE_START
-            else:
-                azimuth = rng.uniform(0.0, 2.0 * np.pi)
-                elevation = rng.uniform(np.radians(30.0), np.radians(90.0))
-                direction = np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth),
-                                      np.sin(elevation)])
-                start = np.clip(goal + cfg.relative_radius * direction, WORKSPACE[0], WORKSPACE[1])
-            yaw, finger = 0.0, 0.0
+        cfg = self.config
+        centre = self.rng.uniform(GOAL_REGION[0], GOAL_REGION[1])
+        layout = {"pick": self._lay_out_pick, "reach": self._lay_out_reach, "place": self._lay_out_place}[cfg.task]
+        start, yaw, finger = layout(centre)
         self._set_arm_joints(start, yaw, finger)
         if cfg.task == "place":
             self.goal_block = self._add_block(tuple(self.grasp_point()), RED)
@@ -283,6 +245,48 @@ class KukaCell(CellBase):
         pos, quat = self.block_poses()
         self._pos0, self._cfg0 = pos.copy(), block_configs(pos, quat)
         self._grip_z0 = float(self.grasp_point()[2])
+
+    def _stack_tower(self, xy) -> None:
+        for level in range(self.config.tower_height):
+            self.tower.append(self._add_block((xy[0], xy[1], BLOCK / 2 + level * BLOCK), GREY))
+
+    def _lay_out_pick(self, centre):
+        """The goal block at ``centre``, a tower beside it on one random side (``row``: two opposite sides);
+        (arm start, yaw, finger opening)."""
+        cfg, rng = self.config, self.rng
+        self.goal_block = self._add_block((centre[0], centre[1], BLOCK / 2), BLUE)
+        picked = [int(rng.integers(4))] if cfg.layout == "tower" else list((0, 1) if rng.integers(2) == 0 else (2, 3))
+        self.tower_sides = tuple(SIDE_NAMES[k] for k in picked)
+        for side in SIDES[picked]:
+            self._stack_tower(centre + side * (BLOCK + cfg.tower_gap))
+        return PICK_START, 0.0, FINGER_OPEN
+
+    def _lay_out_reach(self, centre):
+        """A goal pose (fixed, or drawn in the reach region), a tower clear of it, the start r blocks away."""
+        cfg, rng = self.config, self.rng
+        self.reach_goal = REACH_FIXED_GOAL.copy() if cfg.goal == "fixed" else rng.uniform(REACH_REGION[0], REACH_REGION[1])
+        for _ in range(1000):  # the tower stands clear of the goal
+            if np.linalg.norm(centre - self.reach_goal[:2]) >= REACH_TOWER_CLEARANCE:
+                break
+            centre = rng.uniform(GOAL_REGION[0], GOAL_REGION[1])
+        self._stack_tower(centre)
+        r = cfg.reach_distance if cfg.reach_distance > 0 else rng.uniform(1.0, 5.0)
+        direction = rng.normal(size=3)
+        direction /= np.linalg.norm(direction)
+        return np.clip(self.reach_goal + r * BLOCK * direction, WORKSPACE[0], WORKSPACE[1]), 0.0, FINGER_OPEN
+
+    def _lay_out_place(self, centre):
+        """A tower at ``centre``; the start fixed (``absolute``) or on the half-sphere above the goal (``relative``)."""
+        cfg, rng = self.config, self.rng
+        self._stack_tower(centre)
+        goal = np.array([centre[0], centre[1], BLOCK / 2 + cfg.tower_height * BLOCK])
+        if cfg.layout == "absolute":
+            return PLACE_ABSOLUTE_START, 0.0, 0.0
+        azimuth = rng.uniform(0.0, 2.0 * np.pi)
+        elevation = rng.uniform(np.radians(30.0), np.radians(90.0))
+        direction = np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth),
+                              np.sin(elevation)])
+        return np.clip(goal + cfg.relative_radius * direction, WORKSPACE[0], WORKSPACE[1]), 0.0, 0.0
 
     def _add_block(self, pos, rgba) -> int:
         uid = self.client.loadURDF(os.path.join(self._data, "cube_small.urdf"), pos)

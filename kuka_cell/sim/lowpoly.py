@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import re
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -109,7 +110,5 @@ def lowpoly_sdf(data_dir: str | Path, ratio: float = RATIO) -> Path:
     try:
         tmp.rename(out_dir)
     except OSError:  # another process built it first: use theirs
-        import shutil
-
         shutil.rmtree(tmp, ignore_errors=True)
     return target

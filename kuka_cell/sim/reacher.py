@@ -19,13 +19,16 @@ Hand-crafted reward, ``reacher_reward``:
 """
 from __future__ import annotations
 
+import hashlib
 import os
 
 import numpy as np
 import pybullet_data
 
+from kuka_cell.base.paths import cache_root
 from kuka_cell.sim.cameras import REACHER_CAMERAS, Backdrop, hide
 from kuka_cell.sim.cell import CellBase, StepResult
+from kuka_cell.sim.config import CellConfig
 from kuka_cell.sim.reward import SUCCESS_BONUS
 
 ELBOW_LIMIT = 3.0
@@ -43,9 +46,7 @@ COLOURS = {"link0": (0.85, 0.1, 0.1, 1.0), "link1": (0.1, 0.1, 0.1, 1.0), "finge
 
 def visible_mjcf() -> str:
     """pybullet_data's reacher.xml with the thicker links (written once to the cache folder)."""
-    import hashlib
 
-    from kuka_cell.base.paths import cache_root
 
     text = open(os.path.join(pybullet_data.getDataPath(), "mjcf/reacher.xml")).read()
     for name in ("link0", "link1"):
@@ -104,7 +105,6 @@ class ReacherCell(CellBase):
     action_size = 2
 
     def __init__(self, config=None):
-        from kuka_cell.sim.config import CellConfig
 
         super().__init__(config or CellConfig(world="reacher", task="reach", layout="free", observation_space="images"))
         self.q = np.zeros(2)

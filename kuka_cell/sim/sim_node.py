@@ -14,44 +14,24 @@ from kuka_cell_msgs.msg import CellState, EpisodeEvent, Features, GripperShift, 
 from kuka_cell_msgs.srv import ResetCell, StepCell
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 
 from kuka_cell.base import cdr, contract, convert
 from kuka_cell.base.contract import COMMANDS, EVENTS, LATCHED, RELIABLE
-from kuka_cell.base.params import ParamSpec, busy_wait_spec
+from kuka_cell.base.params import ParamSpec, busy_wait_spec, config_specs, problem
 from kuka_cell.base.ros import declare, parse_cli, run_node
 from kuka_cell.sim.cell import InvalidCommand
-from kuka_cell.sim.config import CONFIG_FIELDS, LAYOUTS, OBS_SPACES, TASKS, TOWER_GAP_MAX, WORLDS, CellConfig, field_docs
+from kuka_cell.sim.config import CONFIG_FIELDS, CellConfig
+from kuka_cell.sim.reacher import fingertip
 from kuka_cell.sim.worlds import make_cell
 
-STATUS = {"running": CellState.STATUS_RUNNING, "success": CellState.STATUS_SUCCESS,
-          "failure": CellState.STATUS_FAILURE, "truncated": CellState.STATUS_TRUNCATED}
 _NO_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
 EVENT = {"success": EpisodeEvent.EVENT_SUCCEEDED, "failure": EpisodeEvent.EVENT_FAILED,
          "truncated": EpisodeEvent.EVENT_TRUNCATED}
 
 
-def _cell_specs() -> list[ParamSpec]:
-    docs, d = field_docs(), CellConfig()
-    limits = {"world": {"choices": WORLDS}, "task": {"choices": tuple(dict.fromkeys(t for ts in TASKS.values() for t in ts))},
-              "layout": {"choices": tuple(dict.fromkeys(x for xs in LAYOUTS.values() for x in xs))},
-              "goal": {"choices": ("random", "fixed")}, "reach_distance": {"min": 0.0, "max": 180.0},
-              "observation_space": {"choices": OBS_SPACES}, "tower_height": {"min": 1, "max": 9},
-              "tower_gap": {"min": 0.0, "max": TOWER_GAP_MAX},
-              "reacher_reward": {"choices": ("shaped", "distance")}, "render_mesh": {"choices": ("lowpoly", "full")},
-              "image_size": {"min": 16, "max": 1024}, "sens_meridians": {"min": 1, "max": 256},
-              "sens_parallels": {"min": 1, "max": 256}, "max_steps": {"min": 1, "max": 100000},
-              "substeps_max": {"min": 10, "max": 10000}, "lam": {"min": 0.0, "max": 1e6}}
-    specs = []
-    for name in CONFIG_FIELDS:
-        default = getattr(d, name)
-        lim = limits.get(name, {"min": 1e-9, "max": 1e6} if isinstance(default, float) else {})
-        specs.append(ParamSpec(name, default, docs.get(name, name) + " (takes effect at the next reset)", **lim))
-    return specs
-
-
-SPECS = _cell_specs() + [
+SPECS = config_specs(CellConfig, " (takes effect at the next reset)") + [
     ParamSpec("mode", "lockstep", "lockstep: one step per command; realtime: steps at rate_hz applying the latest "
               "command", choices=("lockstep", "realtime"), read_only=True),
     ParamSpec("rate_hz", 10.0, "realtime mode: steps per second", min=0.1, max=1000.0, read_only=True),
@@ -71,8 +51,8 @@ SPECS = _cell_specs() + [
 def _check_config(values: dict) -> str | None:
     try:
         CellConfig(**{k: values[k] for k in CONFIG_FIELDS})
-    except (TypeError, ValueError) as exc:
-        return str(exc)
+    except ValueError as exc:
+        return problem(exc)
     return None
 
 
@@ -152,10 +132,10 @@ class SimNode(Node):
             # "matched" event handler per camera; measured: a 0.2 s polling timer cost 8% of lockstep speed)
             events = (PublisherEventCallbacks(matched=self._on_camera_matched, use_default_callbacks=False)
                       if self.mode == "lockstep" else _NO_EVENTS)
-            self.pub_images[cam.name] = self.create_publisher(convert.Image, f"{cam.name}/image_raw",
-                                                              qos_profile_sensor_data, event_callbacks=events)
-            self.pub_info[cam.name] = pub(convert.CameraInfo, f"{cam.name}/camera_info", qos_profile_sensor_data)
-            self.pub_goal[cam.name] = pub(convert.Image, f"goal/{cam.name}/image_raw", LATCHED)
+            self.pub_images[cam.name] = self.create_publisher(convert.Image, contract.camera_topic(cam.name),
+                                                              contract.SENSOR, event_callbacks=events)
+            self.pub_info[cam.name] = pub(convert.CameraInfo, contract.camera_info_topic(cam.name), contract.SENSOR)
+            self.pub_goal[cam.name] = pub(convert.Image, contract.goal_image_topic(cam.name), LATCHED)
         # KEEP_ALL: a burst of commands is queued, not overwritten, so every command is either applied
         # or rejected and counted (a depth-10 reader dropped ~94% of 200-command bursts without a trace)
         self.create_subscription(GripperShift, contract.GRIPPER_SHIFT, self._on_gripper_shift, COMMANDS)
@@ -178,8 +158,8 @@ class SimNode(Node):
                 seed = int(request.seed)
         try:
             config = CellConfig(**changes)
-        except (TypeError, ValueError) as exc:
-            return False, str(exc)
+        except ValueError as exc:
+            return False, problem(exc)
         if config.world != self.config.world:
             return False, (f"this node simulates world {self.config.world!r}; start another sim_node with "
                            f"-p world:={config.world} for {config.world!r}")
@@ -249,7 +229,7 @@ class SimNode(Node):
         v = StateValues(frame_id=self.params["world_frame"], step=c.step_index, episode_id=self.episode_id, seed=c.seed,
                         world=c.config.world, task=c.config.task, layout=c.config.layout,
                         tower_height=c.config.tower_height, goal=np.asarray(c.goal_position(), dtype=float),
-                        joint_positions=c.joint_state()[1], status=STATUS[last.status], status_reason=last.reason,
+                        joint_positions=c.joint_state()[1], status=contract.STATUS[last.status], status_reason=last.reason,
                         reward=float(last.reward), rejected_commands=self.rejected)
         if c.world == "kuka":
             grip, quat, yaw = c.gripper_pose()
@@ -493,7 +473,6 @@ def clip_text(text: str, limit: int = 64) -> str:
 
 
 def convert_tip(cell) -> np.ndarray:
-    from kuka_cell.sim.reacher import fingertip
 
     return fingertip(cell.q)
 

@@ -6,8 +6,11 @@ import sys
 from functools import lru_cache
 from pathlib import Path
 
+from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from kuka_cell.base import contract
 from kuka_cell.base.contract import TOPICS
 
 # The interface contract (relative names, see docs/interfaces.md): recorded by default.
@@ -23,13 +26,8 @@ def msg_dirs() -> list[Path]:
     environment's share folder (the pip install has no AMENT_PREFIX_PATH), else this repository."""
     dirs = []
     try:
-        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-
-        try:
-            dirs.append(Path(get_package_share_directory("kuka_cell_msgs")) / "msg")
-        except (PackageNotFoundError, OSError):  # OSError: AMENT_PREFIX_PATH not set
-            pass
-    except ImportError:
+        dirs.append(Path(get_package_share_directory("kuka_cell_msgs")) / "msg")
+    except (PackageNotFoundError, OSError):  # OSError: AMENT_PREFIX_PATH not set
         pass
     dirs.append(Path(sys.prefix) / "share" / "kuka_cell_msgs" / "msg")
     dirs.append(Path(__file__).resolve().parents[3] / "msg_defs" / "msg")
@@ -39,7 +37,6 @@ def msg_dirs() -> list[Path]:
 @lru_cache(maxsize=1)
 def typestore():
     """ROS 2 Jazzy's standard types plus kuka_cell_msgs, for writing definitions and decoding."""
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     store = get_typestore(Stores.ROS2_JAZZY)
     dirs = msg_dirs()
@@ -73,15 +70,12 @@ def to_bag_qos(profile) -> Qos:
 
 def to_rclpy_qos(qos: Qos | None, default_depth: int = 10):
     """rosbags Qos -> rclpy QoSProfile (reliability, durability, history/depth)."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     if qos is None:
-        return QoSProfile(depth=default_depth)
-    rel = ReliabilityPolicy.BEST_EFFORT if qos.reliability == QosReliability.BEST_EFFORT else ReliabilityPolicy.RELIABLE
-    dur = (DurabilityPolicy.TRANSIENT_LOCAL if qos.durability == QosDurability.TRANSIENT_LOCAL
-           else DurabilityPolicy.VOLATILE)
+        return contract.profile(reliable=True, latched=False, depth=default_depth)
     depth = qos.depth if qos.history == QosHistory.KEEP_LAST and qos.depth > 0 else default_depth
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=rel, durability=dur)
+    return contract.profile(reliable=qos.reliability != QosReliability.BEST_EFFORT,
+                            latched=qos.durability == QosDurability.TRANSIENT_LOCAL, depth=depth)
 
 
 def fail(prog: str, exc: Exception) -> int:

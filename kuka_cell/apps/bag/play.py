@@ -16,9 +16,24 @@ import sys
 import time
 from pathlib import Path
 
+import rclpy
+from rclpy.duration import Duration
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rosbags.rosbag2 import Reader
+from rosbags.rosbag2.errors import ReaderError
+from rosgraph_msgs.msg import Clock
+
 from kuka_cell.apps.bag.common import BagError, fail, import_type, to_rclpy_qos
 from kuka_cell.apps.bag.split import unfinished_files
+from kuka_cell.base import contract
+from kuka_cell.base.convert import to_time
 from kuka_cell.base.params import ParamSpec, help_text
+from kuka_cell.base.ros import declare, split_ros_args
 
 SPECS = [
     ParamSpec("bag", "", "bag folder to play (required)"),
@@ -38,8 +53,6 @@ SPECS = [
 
 def open_bag(path: str):
     """An opened rosbags Reader over ``path``, or BagError saying what is wrong."""
-    from rosbags.rosbag2 import Reader
-    from rosbags.rosbag2.errors import ReaderError
 
     p = Path(path)
     if not path:
@@ -100,11 +113,7 @@ class Player:
 
     def play(self, executor, timing="recorded", rate=1.0, clock_pub=None, stop=lambda: False,
              lockstep_timeout=5.0) -> int:
-        from rclpy.duration import Duration
-        from rclpy.qos import ReliabilityPolicy
-        from rosgraph_msgs.msg import Clock
 
-        from kuka_cell.base.convert import to_time
 
         t_bag0 = t_wall0 = None
         previous = None
@@ -153,56 +162,46 @@ def parse(args, prog):
     p.add_argument("--remap", nargs="+", default=[], metavar="OLD:=NEW")
     p.add_argument("--wait-for-subscribers", type=float)
     argv = sys.argv[1:] if args is None else list(args)
-    from kuka_cell.base.ros import split_ros_args
 
     own, ros = split_ros_args(argv)
     return p.parse_args(own), ros
 
 
-def main(args=None, prog="bag_play") -> int:
-    opts, ros_args = parse(args, prog)
-    import rclpy
-    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from rclpy.parameter import Parameter
-    from rclpy.signals import SignalHandlerOptions
-    from rosgraph_msgs.msg import Clock
-
-    from kuka_cell.base.ros import declare
-
+def overrides_from(opts) -> list[Parameter]:
+    """The command line's options as parameter overrides of the node (its parameters say the same things)."""
     overrides = [Parameter(k, value=v) for k, v in (
         ("bag", opts.bag), ("rate", opts.rate), ("wait_for_subscribers", opts.wait_for_subscribers)) if v is not None]
     if opts.fast or opts.lockstep:
         overrides.append(Parameter("timing", value="fast" if opts.fast else "lockstep"))
-    for flag in ("clock", "loop"):
-        if getattr(opts, flag):
-            overrides.append(Parameter(flag, value=True))
+    overrides += [Parameter(flag, value=True) for flag in ("clock", "loop") if getattr(opts, flag)]
     if opts.topics:
         overrides.append(Parameter("topics", value=",".join(opts.topics)))
     if opts.remap:
         overrides.append(Parameter("remap", value=",".join(opts.remap)))
-    stop = []
-    rclpy.init(args=[prog] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.append(True))
-    executor = SingleThreadedExecutor()
-    node = player = None
+    return overrides
+
+
+def parse_remap(text: str) -> dict[str, str]:
+    """``OLD:=NEW,OLD2:=NEW2`` -> {old: new}; BagError naming a malformed item."""
+    remap = {}
+    for item in filter(None, (s.strip() for s in text.split(","))):
+        if ":=" not in item:
+            raise BagError(f"remap {item!r} is not OLD:=NEW")
+        old, new = (x.strip() for x in item.split(":=", 1))
+        if not old or not new:
+            raise BagError(f"remap {item!r} has an empty side; write OLD:=NEW with both topic names")
+        remap[old] = new
+    return remap
+
+
+def play(node, executor, stop: list) -> Player:
+    """Play the bag the node's parameters name (again and again with ``loop``) until it ends or ``stop``."""
+    p = declare(node, SPECS)
+    topics = [t.strip() for t in p["topics"].split(",") if t.strip()]
+    player = Player(node, p["bag"], topics or None, parse_remap(p["remap"]), own_clock=p["clock"])
+    executor.add_node(node)
+    clock_pub = node.create_publisher(Clock, contract.CLOCK, contract.RELIABLE) if p["clock"] else None
     try:
-        node = Node("bag_play", parameter_overrides=overrides)
-        p = declare(node, SPECS)
-        remap = {}
-        for item in filter(None, (s.strip() for s in p["remap"].split(","))):
-            if ":=" not in item:
-                raise BagError(f"remap {item!r} is not OLD:=NEW")
-            old, new = (x.strip() for x in item.split(":=", 1))
-            if not old or not new:
-                raise BagError(f"remap {item!r} has an empty side; write OLD:=NEW with both topic names")
-            remap[old] = new
-        topics = [t.strip() for t in p["topics"].split(",") if t.strip()]
-        player = Player(node, p["bag"], topics or None, remap, own_clock=p["clock"])
-        executor.add_node(node)
-        clock_pub = node.create_publisher(Clock, "clock", 10) if p["clock"] else None
         if p["wait_for_subscribers"] and not player.wait_for_subscribers(executor, p["wait_for_subscribers"]):
             node.get_logger().warning("not every topic has a subscriber; playing anyway")
         while True:
@@ -210,17 +209,30 @@ def main(args=None, prog="bag_play") -> int:
             if not p["loop"] or stop:
                 break  # with --loop: again from the start (each play() reads the bag anew)
         print(f"bag_play: published {player.published} messages from {p['bag']}")
+    finally:
+        player.close()
+    return player
+
+
+def main(args=None, prog="bag_play") -> int:
+    opts, ros_args = parse(args, prog)
+    stop = []
+    rclpy.init(args=[prog] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.append(True))
+    executor = SingleThreadedExecutor()
+    node = None
+    try:
+        node = Node("bag_play", parameter_overrides=overrides_from(opts))
+        play(node, executor, stop)
         return 0
     except (BagError, ValueError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
         return fail(prog, exc)
     finally:
-        if player is not None:
-            player.close()
         executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-
 
 if __name__ == "__main__":
     raise SystemExit(main())

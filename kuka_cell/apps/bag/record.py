@@ -25,9 +25,20 @@ import sys
 import time
 from pathlib import Path
 
+import rclpy
+from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
 from kuka_cell.apps.bag.common import CONTRACT_TOPICS, BagError, fail, import_type, to_bag_qos, typestore
 from kuka_cell.apps.bag.split import SplitError, SplitWriter
+from kuka_cell.base import contract
 from kuka_cell.base.params import ParamSpec, help_text
+from kuka_cell.base.ros import declare, split_ros_args
 
 SPECS = [
     ParamSpec("output", "", "bag folder to create (required; must not exist)"),
@@ -101,10 +112,12 @@ class Recorder:
             if infos:
                 self._subscribe(topic, types[0], [i.qos_profile for i in infos])
 
+    def all_matched(self) -> bool:
+        """Whether every subscription counts a publisher (matched on the reader's side)."""
+        return all(sub.get_publisher_count() > 0 for sub in self._subs)
+
     def _subscribe(self, topic: str, msgtype: str, offered: list) -> None:
         """Record ``topic`` with a subscription that takes what every one of the ``offered`` QoS profiles sends."""
-        from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
-        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
         try:
             cls = import_type(msgtype)
@@ -116,10 +129,7 @@ class Recorder:
         latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
         # reliable: KEEP_ALL, so a burst back-pressures the writer instead of being overwritten in our
         # history (a KEEP_LAST reader acknowledges and then drops, and no event reports it)
-        qos = QoSProfile(history=HistoryPolicy.KEEP_ALL if reliable else HistoryPolicy.KEEP_LAST,
-                         depth=max(1000, max(q.depth for q in offered)),
-                         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+        qos = contract.profile(reliable, latched, depth=max(1000, max(q.depth for q in offered)), keep_all=reliable)
         conn = self.writer.add_connection(topic, msgtype, offered_qos_profiles=[to_bag_qos(offered[0])])
         self.connections[topic] = conn
         self.counts[topic] = 0
@@ -186,7 +196,6 @@ def parse(args, prog):
     p.add_argument("-d", "--max-bag-duration", type=float, help="split: seconds per file")
     p.add_argument("topics", nargs="*", help="topics to record (default: the interface contract)")
     argv = sys.argv[1:] if args is None else list(args)
-    from kuka_cell.base.ros import split_ros_args
 
     own, ros = split_ros_args(argv)
     return p.parse_args(own), ros
@@ -207,25 +216,49 @@ def drain(executor, recorder, stop: list, idle: float = 0.05, limit: float = 5.0
             quiet_since, seen = time.monotonic(), recorder.total
 
 
-def main(args=None, prog="bag_record") -> int:
-    opts, ros_args = parse(args, prog)
-    import rclpy
-    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from rclpy.parameter import Parameter
-    from rclpy.signals import SignalHandlerOptions
-
-    overrides = []
-    for name, value in (("output", opts.output), ("storage", opts.storage), ("duration", opts.duration),
-                        ("max_messages", opts.max_messages), ("flush_interval", opts.flush_interval),
-                        ("max_bag_size", opts.max_bag_size), ("max_bag_duration", opts.max_bag_duration)):
-        if value is not None:
-            overrides.append(Parameter(name, value=value))
+def overrides_from(opts) -> list[Parameter]:
+    """The command line's options as parameter overrides of the node (its parameters say the same things)."""
+    names = ("output", "storage", "duration", "max_messages", "flush_interval", "max_bag_size", "max_bag_duration")
+    overrides = [Parameter(n, value=getattr(opts, n)) for n in names if getattr(opts, n) is not None]
     if opts.topics:
         overrides.append(Parameter("topics", value=",".join(opts.topics)))
     if opts.all:
         overrides.append(Parameter("all_topics", value=True))
+    return overrides
+
+
+def checked_topics(node, text: str) -> list[str]:
+    """The ``topics`` parameter as names; BagError naming one that is no valid topic name."""
+    topics = [t.strip() for t in text.split(",") if t.strip()]
+    for t in topics:
+        try:
+            node.resolve_topic_name(t)
+        except Exception as exc:  # rclpy raises its C-level error type for an invalid name
+            raise BagError(f"{t!r} is not a valid topic name: {str(exc).splitlines()[0][:200]}") from None
+    return topics
+
+
+def record(node, executor, stop: list) -> Recorder:
+    """Record what the node's parameters ask for until a signal, ``duration`` or ``max_messages``."""
+    p = declare(node, SPECS)
+    topics = checked_topics(node, p["topics"])
+    recorder = Recorder(node, p["output"], p["storage"], topics or None, p["all_topics"], p["flush_interval"],
+                        p["discovery_period"], p["max_bag_size"], p["max_bag_duration"])
+    executor.add_node(node)
+    t_end = time.monotonic() + p["duration"] if p["duration"] > 0 else float("inf")
+
+    def full() -> bool:
+        return bool(p["max_messages"]) and recorder.total >= p["max_messages"]
+
+    while not stop and time.monotonic() < t_end and not full():
+        executor.spin_once(timeout_sec=0.05)
+    if not full():
+        drain(executor, recorder, stop)
+    return recorder
+
+
+def main(args=None, prog="bag_record") -> int:
+    opts, ros_args = parse(args, prog)
     stop = []
     rclpy.init(args=[prog] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -233,25 +266,8 @@ def main(args=None, prog="bag_record") -> int:
     node = recorder = None
     executor = SingleThreadedExecutor()
     try:
-        node = Node("bag_record", parameter_overrides=overrides)
-        from kuka_cell.base.ros import declare
-
-        p = declare(node, SPECS)
-        topics = [t.strip() for t in p["topics"].split(",") if t.strip()]
-        for t in topics:
-            try:
-                node.resolve_topic_name(t)
-            except Exception as exc:  # rclpy raises its C-level error type for an invalid name
-                raise BagError(f"{t!r} is not a valid topic name: {str(exc).splitlines()[0][:200]}") from None
-        recorder = Recorder(node, p["output"], p["storage"], topics or None, p["all_topics"], p["flush_interval"],
-                            p["discovery_period"], p["max_bag_size"], p["max_bag_duration"])
-        executor.add_node(node)
-        t_end = time.monotonic() + p["duration"] if p["duration"] > 0 else float("inf")
-        while not stop and time.monotonic() < t_end and not (p["max_messages"] and recorder.total >= p["max_messages"]):
-            executor.spin_once(timeout_sec=0.05)
-        if not (p["max_messages"] and recorder.total >= p["max_messages"]):
-            drain(executor, recorder, stop)
-        print_report(recorder.close())
+        node = Node("bag_record", parameter_overrides=overrides_from(opts))
+        recorder = record(node, executor, stop)
         return 0
     except (BagError, ValueError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
         return fail(prog, exc)
@@ -262,7 +278,6 @@ def main(args=None, prog="bag_record") -> int:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-
 
 if __name__ == "__main__":
     raise SystemExit(main())

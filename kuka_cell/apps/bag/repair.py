@@ -16,7 +16,12 @@ import argparse
 import shutil
 from pathlib import Path
 
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
 from rosbags.interfaces import Qos
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2.metadata import parse_qos
+from rosbags.typesys import get_types_from_msg
 
 from kuka_cell.apps.bag.common import BagError, fail, typestore
 from kuka_cell.apps.bag.split import SplitError, finish_file, read_metadata, unfinished_files, write_metadata
@@ -24,7 +29,6 @@ from kuka_cell.apps.bag.split import SplitError, finish_file, read_metadata, unf
 
 def qos_from_yaml(text: str) -> list[Qos]:
     """The offered_qos_profiles string of a rosbag2 MCAP channel -> rosbags Qos list (rosbags' own parser)."""
-    from rosbags.rosbag2.metadata import parse_qos
 
     try:
         return parse_qos(text or "")
@@ -34,8 +38,6 @@ def qos_from_yaml(text: str) -> list[Qos]:
 
 def recover(mcap_path: Path):
     """(schemas, channels, messages) read from the start of an MCAP file up to its last complete record."""
-    from mcap.records import Channel, Message, Schema
-    from mcap.stream_reader import StreamReader
 
     schemas, channels, messages, error = {}, {}, [], None
     with mcap_path.open("rb") as f:
@@ -62,8 +64,6 @@ def _order(p: Path) -> tuple:
 def rebuild(src: Path, name: str, work: Path) -> tuple[Path, dict, str]:
     """Rewrite the readable prefix of ``src`` as a complete bag in ``work/<stem of name>``;
     returns (its folder, messages per topic, where reading stopped)."""
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import get_types_from_msg
 
     schemas, channels, messages, error = recover(src)
     if not channels:
@@ -99,51 +99,62 @@ def repair(bag: str) -> dict:
     meta_path = path / "metadata.yaml"
     parts = [read_metadata(meta_path)] if meta_path.exists() else []
     moved, cleaned = finish_splits(path, parts)
+    todo = files_to_rebuild(path, parts, bool(moved or cleaned))
+    work = path.parent / f".{path.name}.repairing"
+    if work.exists():
+        shutil.rmtree(work)
+    try:
+        done = [rebuild_one(path, src, work, parts, last=src == todo[-1]) for src in todo]
+    finally:
+        if work.exists():
+            shutil.rmtree(work)
+    counts: dict[str, int] = {}
+    for _, got, _ in done:
+        for topic, n in got.items():
+            counts[topic] = counts.get(topic, 0) + n
+    parts.sort(key=lambda p: _order(Path(p["relative_file_paths"][0])))
+    write_metadata(path, parts)
+    return {"bag": str(path), "messages": counts, "total": sum(counts.values()),
+            "original": ", ".join(o for o, _, _ in done), "stopped_at": "; ".join(stop for _, _, stop in done),
+            "files": [f for p in parts for f in p["relative_file_paths"]], "moved": moved, "cleaned": cleaned}
+
+
+def files_to_rebuild(path: Path, parts: list[dict], finished_splits: bool) -> list[Path]:
+    """The storage files of the bag that no metadata describes, in split order; BagError when there are none
+    (and no split was finished either) or when the bag is not MCAP."""
     described = {f for p in parts for f in p["relative_file_paths"]}
     unfinished = unfinished_files(path)
     orphans = [f for f in path.glob("*.mcap") if f.name not in described]
     if any(f.suffix == ".db3" for f in unfinished) or (not parts and not orphans and list(path.glob("*.db3"))):
         raise BagError(f"{path}: only MCAP bags can be repaired (sqlite3 storage is not)")
     todo = sorted(orphans + unfinished, key=_order)
-    if not todo and not (moved or cleaned):
+    if not todo and not finished_splits:
         if parts:
             raise BagError(f"{path} has metadata.yaml for all its files already; nothing to repair")
         raise BagError(f"{path} has no .mcap file (only MCAP bags can be repaired)")
-    work = path.parent / f".{path.name}.repairing"
-    if work.exists():
-        shutil.rmtree(work)
-    counts: dict[str, int] = {}
-    stops, originals = [], []
+    return todo
+
+
+def rebuild_one(path: Path, src: Path, work: Path, parts: list[dict], last: bool) -> tuple[str, dict, str]:
+    """Rebuild ``src`` in the bag folder (its original kept as ``<name>.orig``), its metadata appended to ``parts``;
+    returns (the original's path, messages per topic, where the file stopped)."""
+    name = src.name  # NAME_k.mcap, in the bag folder whether it was finished or not
+    original = path / f"{name}.orig"
+    if original.exists():
+        raise BagError(f"{original} exists already; not overwriting")
     try:
-        for src in todo:
-            name = src.name  # NAME_k.mcap, in the bag folder whether it was finished or not
-            original = path / f"{name}.orig"
-            if original.exists():
-                raise BagError(f"{original} exists already; not overwriting")
-            try:
-                folder, got, stop = rebuild(src, name, work)
-            except BagError:
-                if src.parent == path or (not parts and src == todo[-1]):
-                    raise
-                # a split killed before its first flush holds nothing: keep it for inspection, describe the rest
-                folder, got, stop = None, {}, "nothing flushed yet, dropped"
-            src.rename(original)
-            if src.parent != path:
-                shutil.rmtree(src.parent)  # the unfinished file's writing folder
-            if folder is not None:
-                parts.append(finish_file(path, folder))
-            originals.append(str(original))
-            stops.append(f"{name}: {stop}")
-            for topic, n in got.items():
-                counts[topic] = counts.get(topic, 0) + n
-    finally:
-        if work.exists():
-            shutil.rmtree(work)
-    parts.sort(key=lambda p: _order(Path(p["relative_file_paths"][0])))
-    write_metadata(path, parts)
-    return {"bag": str(path), "messages": counts, "total": sum(counts.values()), "original": ", ".join(originals),
-            "stopped_at": "; ".join(stops), "files": [f for p in parts for f in p["relative_file_paths"]],
-            "moved": moved, "cleaned": cleaned}
+        folder, got, stop = rebuild(src, name, work)
+    except BagError:
+        if src.parent == path or (not parts and last):
+            raise
+        # a split killed before its first flush holds nothing: keep it for inspection, describe the rest
+        folder, got, stop = None, {}, "nothing flushed yet, dropped"
+    src.rename(original)
+    if src.parent != path:
+        shutil.rmtree(src.parent)  # the unfinished file's writing folder
+    if folder is not None:
+        parts.append(finish_file(path, folder))
+    return str(original), got, f"{name}: {stop}"
 
 
 def finish_splits(path: Path, parts: list[dict]) -> tuple[list[str], list[str]]:

@@ -16,11 +16,14 @@ from __future__ import annotations
 
 import shutil
 from dataclasses import dataclass
+from importlib.metadata import version
 from pathlib import Path
 
 import yaml
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2.errors import WriterError
 
-from kuka_cell.apps.bag.common import typestore
+from kuka_cell.apps.bag.common import BagError, typestore
 
 
 class SplitError(Exception):
@@ -87,7 +90,6 @@ def merge_metadata(parts: list[dict]) -> dict:
 
 def read_metadata(path: Path) -> dict:
     """The bag's rosbag2_bagfile_information, or BagError for a file that is not such YAML."""
-    from kuka_cell.apps.bag.common import BagError
 
     try:
         return yaml.safe_load(path.read_text())["rosbag2_bagfile_information"]
@@ -118,7 +120,6 @@ ROSBAGS_FLUSH_TESTED = "0.11.9"
 
 
 def rosbags_version() -> str:
-    from importlib.metadata import version
 
     return version("rosbags")
 
@@ -134,7 +135,6 @@ class SplitWriter:
     message data or spans ``max_duration_ns`` of receive time (0: no limit)."""
 
     def __init__(self, path: str | Path, storage: str = "mcap", max_bytes: int = 0, max_duration_ns: int = 0):
-        from rosbags.rosbag2 import StoragePlugin
 
         self.path = Path(path)
         if storage not in ("mcap", "sqlite3"):
@@ -159,8 +159,6 @@ class SplitWriter:
 
     # -- files ----------------------------------------------------------------------------------
     def _open_next(self) -> None:
-        from rosbags.rosbag2 import Writer
-        from rosbags.rosbag2.errors import WriterError
 
         self.index += 1
         self._folder = self.path / Path(file_name(self.path, self.index, self.storage)).stem
