@@ -14,7 +14,7 @@ so its step can run beside the learner's bookkeeping).
 
 The **paired** rows (``--paired 1``, the default; :func:`paired_run`) measure the same ratio with one learner
 in one process that alternates rollouts between the in-process environments and the graph's cells, so the two
-sides are compared a few seconds apart instead of a minute (the unpaired rounds spread by a quarter on this VM).
+sides are compared a few seconds apart instead of a minute (the unpaired rounds spread by a quarter on a 2-vCPU machine).
 
     .venv/bin/python bench/agent_speed.py [--steps 2048] [--rounds 3] [--cells 1 2] [--paired 1]
 """
@@ -108,7 +108,7 @@ def one_run(cells: int, graph: bool, steps: int, n_steps: int, busy_wait_us: int
 def paired_run(cells: int, steps: int, n_steps: int, affinity: str = "auto", rollout: str = "sb3") -> dict:
     """One PPO learner alternating rollouts between an in-process VecEnv and the graph at equal cell count.
 
-    The unpaired rows compare runs in separate processes tens of seconds apart, and this VM's speed drifts
+    The unpaired rows compare runs in separate processes tens of seconds apart, and a virtual machine's speed drifts
     over such times (their rounds spread from 0.76 to 1.04). Here one model learns in blocks of one rollout
     (``n_steps`` per env) and its update, on the in-process environments and on the graph's cells in turn:
     A B B A A B ..., ``steps`` environment steps on each. Each side keeps its own VecNormalize and continues
@@ -198,7 +198,8 @@ def main() -> int:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--cells", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--torch-threads", type=int, default=0,
-                        help="torch threads of the learner (0: what kuka-cell train-agent uses, kuka_cell.agent.train.learner_threads)")
+                        help="torch threads of the learner (0: what kuka-cell train-agent uses, "
+                             "kuka_cell.agent.train.learner_threads)")
     parser.add_argument("--busy-wait-us", type=int, default=0,
                         help="also measure the graph with the learner and the sim_nodes polling this long before "
                              "they sleep (TrainConfig.busy_wait_us)")

@@ -149,14 +149,14 @@ def drive(mode: str, steps: int, busy_wait_us: int, tmp: Path, pin: str = "none"
 
     subs = [node.create_subscription(CellState, contract.CELL_STATE, on_state, contract.LATCHED, raw=True)]
     if mode == "features":
-        subs.append(node.create_subscription(Features, contract.FEATURES, lambda d: got["features"].add(cdr.read_stamp(d)),
+        subs.append(node.create_subscription(Features, contract.FEATURES, lambda d: got[contract.FEATURES].add(cdr.read_stamp(d)),
                                              contract.LATCHED, raw=True))
     elif mode == "images":
         for cam in contract.KUKA_CAMERAS:
-            subs.append(node.create_subscription(Image, f"{cam}/image_raw", lambda d, c=cam: got[c].add(cdr.read_stamp(d)),
-                                                 contract.SENSOR, raw=True))
+            subs.append(node.create_subscription(Image, contract.camera_topic(cam),
+                                                 lambda d, c=cam: got[c].add(cdr.read_stamp(d)), contract.SENSOR, raw=True))
     else:
-        subs.append(node.create_subscription(Reward, contract.REWARD, lambda m: got["reward"].add(m.step),
+        subs.append(node.create_subscription(Reward, contract.REWARD, lambda m: got[contract.REWARD].add(m.step),
                                              contract.RELIABLE))
     pub = node.create_publisher(GripperShift, contract.GRIPPER_SHIFT, contract.RELIABLE)
     waiter = SubscriptionWaiter(ctx, subs, busy_wait=busy_wait_us * 1e-6)

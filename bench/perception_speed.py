@@ -90,17 +90,17 @@ class Client:
         ex.add_node(self.node)
         self.cams = contract.KUKA_CAMERAS if world == "kuka" else contract.REACHER_CAMERAS
         self.got = got = {"step": 0, "images": {}, "reward": 0}
-        self.node.create_subscription(CellState, contract.CELL_STATE, lambda m: got.__setitem__("step", m.step),
+        self.node.create_subscription(CellState, contract.CELL_STATE, lambda m: got.__setitem__(contract.STEP_SERVICE, m.step),
                                       contract.LATCHED)
         if kind == "images":
             for c in self.cams:
-                self.node.create_subscription(Image, f"{c}/image_raw",
+                self.node.create_subscription(Image, contract.camera_topic(c),
                                               lambda m, c=c: got["images"].__setitem__(c, m.header.stamp.sec * 10**9
                                                                                        + m.header.stamp.nanosec),
                                               contract.SENSOR)
         else:
             # latched like its writer: a reward published before this reader matched still arrives
-            self.node.create_subscription(Reward, contract.REWARD, lambda m: got.__setitem__("reward", m.step),
+            self.node.create_subscription(Reward, contract.REWARD, lambda m: got.__setitem__(contract.REWARD, m.step),
                                           contract.LATCHED)
         self.msg = GripperShift if world == "kuka" else JointShift
         self.pub = self.node.create_publisher(self.msg, contract.GRIPPER_SHIFT if world == "kuka" else

@@ -22,13 +22,13 @@ from pathlib import Path
 
 import numpy as np
 
-TOPICS = ("camera_xz/image_raw", "camera_yz/image_raw")
+from kuka_cell.base import contract
+
+TOPICS = (contract.camera_topic("camera_xz"), contract.camera_topic("camera_yz"))
 
 
 def _qos():
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-    return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
+    return contract.profile(reliable=True, latched=False, keep_all=True)
 
 
 def publisher(n: int, subscribers: int) -> None:

@@ -19,6 +19,8 @@ import time
 
 import numpy as np
 
+from kuka_cell.base import contract
+
 ACTIONS_SEED = 0
 
 
@@ -29,7 +31,7 @@ def actions(n):
 
 def in_process(n, cameras, mesh="lowpoly", backdrop=True):
     """Steps/s of a cell of this process; ``backdrop`` False rasterises the table on every frame (with ``mesh``
-    "full": the render path before this project made it faster, the baseline of issue 8's render target)."""
+    "full": the render path before this project made it faster, the baseline of the render speed-up)."""
     from kuka_cell.sim.config import CellConfig
     from kuka_cell.sim.worlds import make_cell
 
@@ -62,7 +64,6 @@ def client(n, images="decoded", sim_pid=0, busy_wait_us=0, paired_block=0, mesh=
     from kuka_cell_msgs.srv import ResetCell
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
-    from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import Image
 
     from kuka_cell.base import cdr
@@ -84,7 +85,7 @@ def client(n, images="decoded", sim_pid=0, busy_wait_us=0, paired_block=0, mesh=
         last["state"] = step
         stamps[step] = (sec, nsec)
 
-    subs = [node.create_subscription(CellState, "cell_state", on_raw_state if images == "fast" else on_state, RELIABLE,
+    subs = [node.create_subscription(CellState, contract.CELL_STATE, on_raw_state if images == "fast" else on_state, RELIABLE,
                                      raw=images == "fast")]
 
     def on_raw_image(data, cam):
@@ -92,14 +93,14 @@ def client(n, images="decoded", sim_pid=0, busy_wait_us=0, paired_block=0, mesh=
 
     for cam in ("camera_xz", "camera_yz"):
         if images == "decoded":
-            node.create_subscription(Image, f"{cam}/image_raw",
+            node.create_subscription(Image, contract.camera_topic(cam),
                                      lambda m, c=cam: last.__setitem__(c, (m.header.stamp.sec, m.header.stamp.nanosec)),
-                                     qos_profile_sensor_data)
+                                     contract.SENSOR)
         elif images in ("raw", "fast"):
-            subs.append(node.create_subscription(Image, f"{cam}/image_raw", lambda d, c=cam: on_raw_image(d, c),
-                                                 qos_profile_sensor_data, raw=True))
-    pub = node.create_publisher(GripperShift, "gripper_shift", RELIABLE)
-    reset = node.create_client(ResetCell, "reset")
+            subs.append(node.create_subscription(Image, contract.camera_topic(cam), lambda d, c=cam: on_raw_image(d, c),
+                                                 contract.SENSOR, raw=True))
+    pub = node.create_publisher(GripperShift, contract.GRIPPER_SHIFT, RELIABLE)
+    reset = node.create_client(ResetCell, contract.RESET_SERVICE)
     if not reset.wait_for_service(timeout_sec=30):
         raise SystemExit("sim_node did not come up")
     if PIN_MODE == "main" and sim_pid:
@@ -258,7 +259,8 @@ def main():
     baselines, full_mesh, rasterised = [], [], []
     for _ in range(opts.rounds):
         # each round brackets its graph runs with in-process runs, so drift on the machine cancels
-        full_mesh.append(in_process(n, True, "full", backdrop=False))  # the render path before issue 8
+        # the render path before the low-poly meshes and the backdrop
+        full_mesh.append(in_process(n, True, "full", backdrop=False))
         rasterised.append(in_process(n, True, backdrop=False))  # low-poly meshes, the table rasterised
         before = in_process(n, True)
         graph = {mode: through_node(n, mode) for mode in ("decoded", "raw", "fast", "none")}

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import os
-import time
 
 import pytest
 
@@ -54,27 +53,6 @@ def ros():
         context.destroy()
 
 
-def spin_until(executor, predicate, timeout: float = 10.0) -> bool:
-    """Spin ``executor`` until ``predicate()`` is true or the deadline passes; returns predicate()."""
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            return bool(predicate())
-        executor.spin_once(timeout_sec=0.02)
-    return True
-
-
-def call(executor, node, client, request, timeout: float = 10.0):
-    """Call a service asynchronously and spin until its future is done (asserted)."""
-    import rclpy
-
-    assert client.wait_for_service(timeout_sec=timeout), f"service {client.srv_name} not available"
-    future = client.call_async(request)
-    rclpy.spin_until_future_complete(node, future, executor=executor, timeout_sec=timeout)
-    assert future.done(), f"service {client.srv_name} did not answer within {timeout} s"
-    return future.result()
-
-
 @pytest.fixture(scope="session")
 def tiny_policy(tmp_path_factory):
     """(run dir, card) of a tiny PPO policy on Pick/sens trained for 64 steps by kuka_cell.agent.train (seconds)."""
@@ -88,18 +66,3 @@ def tiny_policy(tmp_path_factory):
     return run, card
 
 
-TINY_REACHER_VAE = dict(image_size=32, in_channels=3, latent_dim=8, channels=(8, 16, 16), action_dim=2,
-                        action_hidden=16)
-"""An untrained action-regularised Reacher VAE small enough for tests (32x32 images, 8-d latent)."""
-
-
-def save_tiny_reacher_vae(path):
-    """Write the tiny Reacher VAE checkpoint (seeded: the same weights every time) to ``path``; return it."""
-    import torch
-
-    from kuka_cell.perception.model import ActionVAE, StateVAE, VAEConfig, save_checkpoint
-
-    torch.manual_seed(0)
-    c = VAEConfig(kind="action", **TINY_REACHER_VAE)
-    save_checkpoint(path, StateVAE(c), ActionVAE(c))
-    return path

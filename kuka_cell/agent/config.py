@@ -56,7 +56,7 @@ class TrainConfig:
     """Blocks in the training tower, 1..9 (the thesis trains Pick on 3 and Place on 4)."""
     tower_gap: TowerGap = 0.004
     """Pick: the gap between the goal block and its tower, metres (kuka_cell.sim's CellConfig; 0.004, the thesis's
-    adjacent tower, unless an experiment asks otherwise: docs/results/gap)."""
+    adjacent tower, unless an experiment asks otherwise)."""
     obs: Obs = "sens"
     """Feature space: ``all`` (padded to ``all_max_blocks``), ``none``, ``sens`` or ``sens_no_gr``; or ``latent``
     (the encoder mean of the cameras' images under ``vae``, kuka_cell.agent.visual)."""
@@ -90,7 +90,7 @@ class TrainConfig:
     """Lambda of eq. 3.8 (block-disturbance penalty); with ``lam_delay``/``lam_warmup``, the value it reaches."""
     lam_delay: Annotated[int, Field(ge=0)] = 0
     """Environment steps trained at lambda = 0 before ``lam_warmup`` begins (a curriculum: first learn to do the
-    task, then to do it without disturbing the tower; docs/results/gap). 0: no delay."""
+    task, then to do it without disturbing the tower). 0: no delay."""
     lam_warmup: Annotated[int, Field(ge=0)] = 0
     """Environment steps over which lambda rises linearly from 0 to ``lam``, after ``lam_delay`` (set in every
     environment at the start of each rollout, logged as ``train/lam``). 0: ``lam`` from the first step (after
@@ -123,7 +123,7 @@ class TrainConfig:
     """PPO's rollout loop: ``sb3`` (stable-baselines3's own) or ``overlapped`` (``kuka_cell.agent.overlap``: a step's
     bookkeeping runs after the next actions are sent, while the environments compute; same parameters). Measured
     slower on a 2-core machine, where the learner shares its CPUs with the environments (``bench/agent_speed.py``,
-    session 13: 0.83x-0.93x of its rate, medians); it can pay where the environments run on CPUs of their own
+    0.83x-0.93x of its rate, medians); it can pay where the environments run on CPUs of their own
     (``--attach`` cells on other machines)."""
     gamma: Annotated[float, Field(gt=0.0, le=1.0)] = 0.99
     """Discount factor."""

@@ -2,7 +2,7 @@
 
 stable-baselines3's ``collect_rollouts`` does, for every step: the policy's forward pass, ``env.step``
 (send the actions, wait for the answers), then the step's bookkeeping (callbacks, the episode-info buffer,
-the timeout bootstrap of issue #633, the rollout-buffer add). While it files a step, the environments wait
+the timeout bootstrap of SB3's issue #633 (https://github.com/DLR-RM/stable-baselines3/issues/633), the rollout-buffer add). While it files a step, the environments wait
 for their next action; while they step, the learner waits for them. Where the environments run elsewhere
 (SubprocVecEnv workers, or ``sim_node`` cells through the ROS graph: ``kuka_cell.agent.graph_env``), the
 bookkeeping of step t can run while they compute step t+1, because nothing in the next action depends on
@@ -22,7 +22,7 @@ parameters as SB3's PPO (``test_agent.py`` trains both and compares every parame
 
 With a DummyVecEnv (the environments in the learner's own process) ``step_async`` does no work, so there
 is nothing to overlap and the loop costs what SB3's does. ``bench/agent_speed.py`` measures it: on this
-2-core machine it is *slower* than SB3's loop (session 13, medians of 3 rounds: 0.93x with 1 graph cell,
+2-core machine it is *slower* than SB3's loop (medians of 3 rounds: 0.93x with 1 graph cell,
 0.83x with 2 SubprocVecEnv workers, 0.86x with 2 graph cells), because there is no idle CPU for the overlap:
 the bookkeeping then competes with the environments it was meant to hide behind. So it is opt-in
 (``train-agent --rollout-loop overlapped``), for environments on CPUs of their own.
@@ -63,7 +63,7 @@ class OverlappedPPO(PPO):
         self._update_info_buffer(infos, dones)
         if isinstance(self.action_space, spaces.Discrete):
             actions = actions.reshape(-1, 1)
-        for idx, done in enumerate(dones):  # timeout bootstrap, SB3 issue #633
+        for idx, done in enumerate(dones):  # timeout bootstrap, SB3 issue #633 (https://github.com/DLR-RM/stable-baselines3/issues/633)
             if done and infos[idx].get("terminal_observation") is not None \
                     and infos[idx].get("TimeLimit.truncated", False):
                 terminal_obs = self.policy.obs_to_tensor(infos[idx]["terminal_observation"])[0]

@@ -4,7 +4,7 @@ Lockstep work hands over between processes every step: the learner waits while t
 step, and the cells wait while the learner picks actions. On this project's 2-vCPU VM such
 hand-overs ran faster when the two sides shared a CPU, or when each worker kept one CPU, than
 when the OS moved them between CPUs. The likely cause is the cost of waking an idle vCPU; that
-is not established. Measured, each in the same run (``bench/agent_speed.py``, ``docs/results/bench_session9.log``):
+is not established. Measured, each in the same run (``bench/agent_speed.py``):
 
 - in-process PPO, 2 SubprocVecEnv workers pinned: 1.22x the steps/s of unpinned workers
   (207.5 against 170.4); through the graph, 2 cells pinned: 1.10x (186.7 against 170.4);

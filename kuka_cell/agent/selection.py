@@ -1,8 +1,8 @@
 """``kuka-cell select-policy``: the best checkpoint of a run by a deterministic evaluation on its training cell.
 
 PPO's deterministic policy can swing from checkpoint to checkpoint while its stochastic
-training success rises (session 17: place 4 on 4 at 1.000 after 240k env steps, 0.571 at the
-end, 300k). The last save of a run need not be its best. This scores every checkpoint of a run
+training success rises (measured: place 4 on 4 at 1.000 after 240k env steps of a run, 0.571 at
+its end, 300k). The last save of a run need not be its best. This scores every checkpoint of a run
 (``RUN/checkpoints/ckpt_<steps>_steps.zip``, and the final ``model.zip``) by the success rate of
 ``episodes`` deterministic episodes on the cell the run trained on, then by the shorter mean
 trace, then by the earlier checkpoint, and keeps the best as a policy directory::

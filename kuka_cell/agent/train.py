@@ -37,7 +37,7 @@ from kuka_cell.agent.graph_env import GraphError
 from kuka_cell.agent.placement import pinned
 from kuka_cell.agent.selection import select
 from kuka_cell.base.cards import git_revision
-from kuka_cell.base.params import cli_bools, problem
+from kuka_cell.base.params import parse_command, problem
 
 
 def default_run_dir(c: TrainConfig) -> Path:
@@ -227,13 +227,7 @@ def given_config_fields(argv: list[str]) -> set[str]:
 
 def parse(argv: list[str], prog: str) -> TrainCommand:
     """The command line as a TrainCommand (tyro; a bad setting exits 2 with the reason in one line)."""
-    try:
-        with cli_bools():
-            return tyro.cli(TrainCommand, args=argv, prog=prog, description=__doc__.split("\n\n")[0],
-                            use_underscores=False)
-    except ValueError as exc:
-        print(f"error: {problem(exc)}", file=sys.stderr)
-        raise SystemExit(2) from None
+    return parse_command(TrainCommand, argv, prog, __doc__.split("\n\n")[0])
 
 
 def run_settings(cmd: TrainCommand, argv: list[str]) -> tuple[TrainConfig, Path]:

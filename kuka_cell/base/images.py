@@ -9,9 +9,8 @@ def stack_channels(images) -> np.ndarray:
 
     numpy copies a last-axis concatenation of 3-channel uint8 images byte by byte in short strided runs; viewed
     as one C-byte item per pixel (a void dtype) each pixel is copied whole. Two 128x128 RGB images: 59 against
-    127 us on this 2-vCPU machine (``bench/stack_speed.py``, session 14), on the perception node's path of every
-    lockstep step then (``kuka_cell.perception.core.Pairing``; since session 18 the node pairs per-camera encoder
-    parts instead). Other dtypes or unequal shapes: ``np.concatenate``."""
+    127 us on a 2-vCPU machine (``bench/stack_speed.py``). The in-process latent environments stack each
+    observation with it (``kuka_cell.perception.core``). Other dtypes or unequal shapes: ``np.concatenate``."""
     images = [np.ascontiguousarray(x) for x in images]
     first = images[0] if images else None
     if first is None or first.ndim != 3 or any(x.dtype != np.uint8 or x.shape != first.shape for x in images):

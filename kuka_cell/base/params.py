@@ -6,6 +6,9 @@ from __future__ import annotations
 import argparse
 import contextlib
 import functools
+import io
+import re
+import sys
 from dataclasses import dataclass, fields
 from typing import Literal, get_args, get_origin
 
@@ -172,3 +175,28 @@ def cli_bools():
     """While active, tyro reads a bool setting as ROS and YAML write it: ``--normalize false`` (also 1/0, yes/no)."""
     with _BOOLS:
         yield
+
+
+def parse_command(cls, argv: list[str], prog: str, description: str):
+    """``tyro.cli(cls)`` for a command line built from settings dataclasses: bools read as ``true``/``false``,
+    ``--help`` as tyro prints it, and any refusal (a bad value, an unknown flag, a setting its dataclass rejects)
+    as one line, ``error: ...``, with exit status 2."""
+    helping = any(a in ("-h", "--help") for a in argv)
+    err = io.StringIO()
+    try:
+        with cli_bools(), contextlib.redirect_stderr(sys.stderr if helping else err):
+            return tyro.cli(cls, args=argv, prog=prog, description=description, use_underscores=False)
+    except ValueError as exc:
+        print(f"error: {problem(exc)}", file=sys.stderr)
+        raise SystemExit(2) from None
+    except SystemExit as exc:
+        if exc.code:
+            print(f"error: {one_line(err.getvalue())}", file=sys.stderr)
+        raise
+
+
+def one_line(text: str) -> str:
+    """tyro's boxed error message as one line (the box drawing and its title removed)."""
+    text = re.sub(r"[\u2500-\u257f]+", " ", text)  # box drawing characters
+    text = re.sub(r"\s+", " ", text).strip()
+    return re.sub(r"^(Invalid choice|Parsing error|Unrecognized options|Required options)\s*", "", text)

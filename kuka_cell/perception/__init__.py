@@ -1,1 +1,2 @@
-"""kuka_cell.perception: VAE encoder of the two camera images, state-similarity reward (Chapter 4)."""
+"""The perception layer: the VAEs of Chapter 4, their data, training and metrics, the encoder core (no rclpy)
+and perception_node (images -> latent and reward)."""

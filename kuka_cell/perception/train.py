@@ -26,7 +26,7 @@ from tqdm import tqdm
 
 from kuka_cell.base.cards import git_revision
 from kuka_cell.base.outputs import output_dir_problem
-from kuka_cell.base.params import SETTINGS, cli_bools, one_line_errors, problem
+from kuka_cell.base.params import SETTINGS, one_line_errors, parse_command, problem
 from kuka_cell.perception.data import TripleShards, dataset_files, split_episodes
 
 HELDOUT_LIMIT = 256
@@ -335,9 +335,7 @@ def main(args=None, prog="kuka-cell train-vae") -> int:
 
     argv = sys.argv[1:] if args is None else list(args)
     try:
-        with cli_bools():
-            o = tyro.cli(TrainVAECommand, args=argv, prog=prog, description=__doc__.split("\n\n")[0],
-                         use_underscores=False)
+        o = parse_command(TrainVAECommand, argv, prog, __doc__.split("\n\n")[0])
         if not o.data:
             raise ValueError("no datasets: give one or more DATA (collect folders or from-bag npz files)")
         if not o.resume and (o.out / "model.pt").exists():

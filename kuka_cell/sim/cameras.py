@@ -66,7 +66,7 @@ class Backdrop:
     over episodes, with blocks the table hides wholly or in part and the goal images), but for a rare
     pixel where a moving surface and a static one lie within a float32 step of each other in depth: the
     renderer decides those by values its depth buffer does not return exactly. In a 100-episode
-    collection one pixel of one image in 3962 differed (``docs/results/session16/collect_ab.sh``). Only
+    collection one pixel of one image in 3962 differed (the same ``kuka-cell collect`` with and without it). Only
     the cost changes otherwise (``bench/render_views.py`` and ``bench/sim_speed.py`` measure it).
 
     ``build(client)`` loads the static bodies, and nothing else, into an empty client.

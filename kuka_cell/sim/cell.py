@@ -173,7 +173,7 @@ class CellBase:
     the same image bytes (but for a rare pixel at a tie in depth, see there) without rasterising them on every
     frame. False (read when the world loads its bodies)
     rasterises everything on every frame, as the render did before the backdrop (``bench/sim_speed.py``'s
-    baseline for issue 8's render target: ``render_mesh="full"`` and False)."""
+    baseline the render speed is measured against: ``render_mesh="full"`` and False)."""
 
     _backdrop_on = False  # set by the world once it has hidden its static bodies from its own cameras
 

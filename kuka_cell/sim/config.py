@@ -63,7 +63,7 @@ class CellConfig:
     "adjacent" tower (Figure 3.3). The open hand is far wider than that: coming down with the fingers across a
     diagonal, a finger base lands on the tower and topples it before the fingers close, so with 4 mm the
     displacement measures the yaw of the descent as much as the path; at 3 cm the diagonal hand mostly passes
-    beside the tower (test_cell, docs/results/gap)."""
+    beside the tower (test/sim/test_cell.py)."""
     observation_space: ObservationSpace = "sens"
     """``all``, ``none``, ``sens``, ``sens_no_gr`` (feature vectors) or ``images`` (cameras)."""
     image_size: Annotated[int, Field(ge=16, le=1024)] = 128

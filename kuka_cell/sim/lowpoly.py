@@ -28,8 +28,8 @@ SDF = "kuka_iiwa/kuka_with_gripper2.sdf"
 RATIO = 0.05
 """The fraction of each link mesh's triangles kept: 740 of 14,758. At 0.05 the pictures still show every link's
 shape and colours (``bench/render_views.py`` writes both views beside the originals); at 0.03 gaps open between
-links. 0.1 was the default until session 15: both cameras took 4.10 ms there against 3.72 ms at 0.05 and 9.63 ms
-with the originals (``docs/results/session15/render_views.log``)."""
+links. At 0.1 both cameras took 4.10 ms, against 3.72 ms at 0.05 and 9.63 ms with the originals
+(``bench/render_views.py``)."""
 
 
 def read_obj(path: Path) -> tuple[np.ndarray, np.ndarray]:

@@ -37,7 +37,7 @@ TIP = 0.11
 FIXED_GOAL = (0.0, 1.0)
 # What the camera sees (the arm is kinematic: geometry and colour are for the pictures only). pybullet_data's
 # reacher.xml draws 1 cm capsules that the TinyRenderer shows grey on a white-and-blue floor: in 128x128 images
-# the arm covered about 2% of the pixels and the VAEs of session 4 learned to draw the floor without it. The
+# the arm covered about 2% of the pixels and VAEs trained on them learned to draw the floor without it. The
 # links are drawn 2.2 cm thick in two strong colours (the VAE can tell the base link from the elbow link), and
 # the fingertip as a 2.5 cm sphere.
 LINK_RADIUS, TIP_RADIUS = 0.022, 0.025

@@ -92,7 +92,7 @@ class Player:
         self.connections = [c for c in self.reader.connections if not topics or c.topic in topics]
         remap = remap or {}
         if own_clock:  # --clock: one clock only; the recorded one would run beside ours
-            clock_name = node.resolve_topic_name("clock")
+            clock_name = node.resolve_topic_name(contract.CLOCK)
             dropped = [c.topic for c in self.connections if remap.get(c.topic, c.topic) == clock_name]
             self.connections = [c for c in self.connections if remap.get(c.topic, c.topic) != clock_name]
             if dropped:
@@ -200,7 +200,7 @@ def play(node, executor, stop: list) -> Player:
     topics = [t.strip() for t in p["topics"].split(",") if t.strip()]
     player = Player(node, p["bag"], topics or None, parse_remap(p["remap"]), own_clock=p["clock"])
     executor.add_node(node)
-    clock_pub = node.create_publisher(Clock, contract.CLOCK, contract.RELIABLE) if p["clock"] else None
+    clock_pub = node.create_publisher(Clock, contract.CLOCK, contract.RELIABLE) if p[contract.CLOCK] else None
     try:
         if p["wait_for_subscribers"] and not player.wait_for_subscribers(executor, p["wait_for_subscribers"]):
             node.get_logger().warning("not every topic has a subscriber; playing anyway")

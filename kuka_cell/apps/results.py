@@ -1,0 +1,159 @@
+"""``kuka-cell results``: the results pages, one per thesis chapter, written from what the project's commands made.
+
+Each page puts our rows beside the thesis's numbers and says which command produced each: the bundled models'
+cards (``kuka_cell/agent/models``, ``kuka_cell/perception/models``: their evaluation rows, budgets and commands) and
+the outputs of ``kuka-cell reproduce`` and ``kuka-cell eval-vae`` kept under ``docs/results/chapter3/`` and
+``docs/results/chapter4/`` (their ``table.md``, ``metrics.md`` and figures, as those commands wrote them). A page is
+regenerated, never edited: run this again after a model or an output changes.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from kuka_cell.agent.bundled import BUNDLED_LATENT, MODELS
+from kuka_cell.agent.evaluate import markdown_table, policy_label
+from kuka_cell.agent.thesis import THESIS_TABLE_4_2
+from kuka_cell.agent.visual_eval import markdown as latent_markdown
+from kuka_cell.base.paths import PACKAGE_PARENT
+from kuka_cell.perception.bundled import BUNDLED_VAE
+
+DOCS = PACKAGE_PARENT / "docs" / "results"
+HEADER = "<!-- written by `kuka-cell results`; edit the models or the outputs it reads, then run it again -->\n\n"
+PICK, PLACE = ("pick3-sens", "pick3-none"), ("place4-rel-sens_no_gr", "place4-abs-none")
+
+
+def card(path: Path) -> dict:
+    return json.loads((path / "card.json").read_text())
+
+
+def budget_line(c: dict) -> str:
+    """How a policy was trained: its env steps of the planned budget, the cells, the command."""
+    cfg = c.get("config", {})
+    planned = cfg.get("total_steps", c["env_steps"])
+    cut = "" if c.get("finished", True) else f" of the planned {planned:,}"
+    kw = c["env_kwargs"]
+    point = f", grasp point {kw.get('grasp_point', 'link')}" if kw.get("world", "kuka") == "kuka" else ""
+    return (f"{c['env_steps']:,} env steps{cut} (reduced budget), seed {c['seed']}{point}, revision {c['revision']}; "
+            f"trained by `{c['command']}`")
+
+
+def policy_section(name: str) -> list[str]:
+    """A bundled feature policy: how it was made and its evaluation rows beside the thesis's."""
+    c = card(MODELS / name)
+    ev = c.get("evaluation") or {}
+    results = [{"row": row, "label": policy_label(c), "lam": float(c["env_kwargs"].get("lam", 0.0)),
+                "env_kwargs": c["env_kwargs"]} for row in ev.get("rows", [])]
+    lines = [f"### {name}", "", f"- {budget_line(c)}", f"- evaluated by `{ev.get('command', '')}`"]
+    if c.get("note"):
+        lines.append(f"- {c['note']}")
+    return lines + ["", markdown_table(results), ""]
+
+
+def reproduced(docs: Path, folder: Path, figures: tuple[str, ...] = ("curves.png",)) -> list[str]:
+    """A ``kuka-cell reproduce`` output kept in ``folder``: its table (with the command it states) and figures."""
+    table = folder / "table.md"
+    if not table.exists():
+        return [f"Not kept here: `kuka-cell reproduce` writes `table.md`; copy its output to `{folder.name}/`.", ""]
+    body = [ln for ln in table.read_text().strip().splitlines() if not ln.startswith("# ")]
+    pics = [f"![{f}]({folder.relative_to(docs)}/{f})" for f in figures if (folder / f).exists()]
+    return body + [""] + pics + [""]
+
+
+def chapter3(docs: Path) -> str:
+    lines = ["# Chapter 3: fixed-size observations", "", HEADER.strip(), "",
+             "Our rows come from the bundled policies (each at a reduced budget: far fewer environment steps than the "
+             "thesis's hours of training) evaluated over 2000 deterministic episodes per test cell; the thesis's "
+             "rows are its Tables 3.2, 3.4 and 3.5 (2000 trials each). Every figure is mean ± relative standard "
+             "error. Displacement is in metres, summed over the other blocks (the thesis does not state its unit).",
+             "", "## Table 3.4: Pick, trained on a tower of 3", ""]
+    for name in PICK:
+        lines += policy_section(name)
+    lines += ["## Table 3.2: Place, trained on a tower of 4", ""]
+    for name in PLACE:
+        lines += policy_section(name)
+    lines += ["## Table 3.5: the λ of eq. 3.8 (reduced budget)", ""] + reproduced(docs, docs / "chapter3" / "table-3.5")
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def vae_section(world: str) -> list[str]:
+    c = json.loads(BUNDLED_VAE[world].with_name("card.json").read_text())
+    m = c.get("eval_vae", {})
+    lines = [f"### {BUNDLED_VAE[world].parent.name}", "", f"- trained by `{c['command']}` (seed {c['seed']}, revision "
+             f"{c['revision']}; {c['steps']} steps + {c['action_steps']} action-VAE steps, {c['train_seconds']} s, "
+             "reduced budget)", f"- data: {'; '.join(c.get('data_made_by', c['data']))}",
+             f"- held-out reconstruction MSE per pixel: {c['heldout_mse_per_pixel']:.5f}"]
+    if m:
+        lines.append(f"- `kuka-cell eval-vae` on {m['observations']} held-out observations: triplet order "
+                     f"{m['triplet_order']:.3f}, triangle-inequality violations {m['triangle_violation_rate']:.3f}, "
+                     f"Spearman {m['spearman']:.3f}, action alignment {m['action_alignment']:.3f}")
+    return lines + [""]
+
+
+def latent_section(world: str) -> list[str]:
+    name = BUNDLED_LATENT[world]
+    c = card(MODELS / name)
+    ev = c.get("evaluation") or {}
+    rows = [{**r, "policy": f"{world} {name}"} for r in ev.get("rows", [])]
+    lines = [f"### {name}", "", f"- {budget_line(c)}"]
+    source = ev.get("source", "")
+    if source.startswith("kuka-cell"):
+        lines.append(f"- evaluated by `{source}`")
+    elif source:
+        lines.append(f"- evaluated by the command that trained it (its rows, from `{source}`)")
+    if not rows:
+        return lines + ["- no evaluation rows in its card", ""]
+    return lines + ["", latent_markdown(rows, THESIS_TABLE_4_2), ""]
+
+
+def chapter4(docs: Path) -> str:
+    lines = ["# Chapter 4: a reward learned from pictures", "", HEADER.strip(), "",
+             "The bundled action-regularised VAEs and the PPO policies trained on their latents, as their cards "
+             "record them; then Table 4.2 at the small budget, all six policies of the thesis's comparison. Latent "
+             "distances are each in its own VAE's latent space; success is the last state within the state-space "
+             "tolerance.", "", "## The VAEs", ""]
+    for world in ("kuka", "reacher"):
+        lines += vae_section(world)
+    lines += ["## Table 4.2: the bundled latent policies", ""]
+    for world in ("kuka", "reacher"):
+        lines += latent_section(world)
+    lines += ["## Table 4.2 (reduced budget)", ""] + reproduced(docs, docs / "chapter4" / "table-4.2")
+    return "\n".join(lines + eval_vae_section(docs)).rstrip() + "\n"
+
+
+def eval_vae_section(docs: Path) -> list[str]:
+    """The latent-structure metrics and Figures 4.4 and 4.5 of each world's vanilla and action VAE, as
+    ``kuka-cell eval-vae`` wrote them (kept in ``chapter4/eval-vae``)."""
+    folder = docs / "chapter4" / "eval-vae"
+    lines = []
+    for world in ("kuka", "reacher"):
+        metrics = folder / f"metrics-{world}.md"
+        if not metrics.exists():
+            continue
+        lines += [f"## The latent spaces, {world} (Figures 4.4 and 4.5)", "",
+                  f"`kuka-cell eval-vae runs/vae/{world}-vanilla/model.pt runs/vae/{world}-action/model.pt --out "
+                  f"runs/vae/eval-{world} --episodes 40 --steps 20 --seed 12345` (the VAEs of the commands in "
+                  "docs/training.md; `kuka-action` and `reacher-action` are the bundled ones):", "",
+                  metrics.read_text().strip(), ""]
+        lines += [f"![{f.name}]({f.relative_to(docs)})" for f in sorted(folder.glob(f"fig4.*-{world}.png"))] + [""]
+    return lines
+
+
+PAGES = {"chapter3.md": chapter3, "chapter4.md": chapter4}
+
+
+def main(args=None, prog="kuka-cell results") -> int:
+    p = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", type=Path, default=DOCS, help="the results folder (its chapter3/ and chapter4/ hold "
+                   "the kept command outputs)")
+    o = p.parse_args(args)
+    o.out.mkdir(parents=True, exist_ok=True)
+    for name, page in PAGES.items():
+        (o.out / name).write_text(page(o.out))
+        print(f"results: wrote {o.out / name}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

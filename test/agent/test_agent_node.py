@@ -1,0 +1,258 @@
+"""agent_node in-process against sim_node over real Fast DDS: the lockstep loop, late start, bad input held."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from helpers import spin_until
+from rclpy.parameter import Parameter
+
+from kuka_cell.agent.agent_node import AgentNode
+from kuka_cell.base import contract
+from kuka_cell.base.contract import LATCHED, RELIABLE
+from kuka_cell.base.ros import NodeExit
+from kuka_cell.sim.sim_node import SimNode
+
+
+def _agent(context, run, namespace="", **params):
+    return AgentNode(context=context, namespace=namespace, parameter_overrides=[Parameter("policy", value=str(run))] +
+                     [Parameter(k, value=v) for k, v in params.items()])
+
+
+def test_agent_started_after_the_sim_closes_the_lockstep_loop(ros, tiny_policy):
+    """The sim publishes step 1 before the agent exists; the latched observation still starts the loop."""
+    context, executor = ros
+    run, _ = tiny_policy
+    sim = SimNode(context=context, parameter_overrides=[Parameter("tower_height", value=1),
+                                                        Parameter("max_steps", value=6), Parameter("seed", value=5),
+                                                        Parameter("publish_images", value="never")])
+    executor.add_node(sim)
+    for _ in range(20):
+        executor.spin_once(timeout_sec=0.01)
+    assert sim.cell.step_index == 1 and sim.episode_id == 1
+    agent = _agent(context, run)
+    executor.add_node(agent)
+    # 6-step episodes with auto_reset: three whole episodes driven by the agent alone
+    assert spin_until(executor, lambda: sim.episode_id >= 4 and sum(agent.episodes.values()) >= 3, 60.0), \
+        (sim.episode_id, sim.cell.step_index, agent.episodes)
+    assert sim.rejected == 0
+    assert agent.core.sent >= 3 * 5
+
+
+class Probe:
+    """A plain client: publishes features/cell_state as a sim would, records gripper_shift."""
+
+    def __init__(self, context, namespace):
+        from kuka_cell_msgs.msg import CellState, Features, GripperShift
+        from rclpy.node import Node
+
+        self.node = Node("probe", context=context, namespace=namespace)
+        self.features = self.node.create_publisher(Features, contract.FEATURES, LATCHED)
+        self.state = self.node.create_publisher(CellState, contract.CELL_STATE, LATCHED)
+        self.got = []
+        self.node.create_subscription(GripperShift, contract.GRIPPER_SHIFT, self.got.append, RELIABLE)
+        self.Features, self.CellState = Features, CellState
+
+    def send(self, step, data, space="sens", world=""):
+        self.features.publish(self.Features(step=step, episode_id=1, space=space, data=list(map(float, data))))
+        self.state.publish(self.CellState(step=step, episode_id=1, task="pick", world=world, status=0))
+
+
+def _agent_and_probe(ros, run, namespace):
+    """An agent_node and a Probe in a namespace of their own (relative names resolve under it, nothing of other
+    tests leaks in), connected both ways."""
+    context, executor = ros
+    agent, probe = _agent(context, run, namespace=namespace), Probe(context, namespace)
+    executor.add_node(agent)
+    executor.add_node(probe.node)
+    assert spin_until(executor, lambda: probe.features.get_subscription_count() > 0 and
+                      probe.node.count_subscribers(contract.GRIPPER_SHIFT) >= 1 and
+                      agent.pub.get_subscription_count() > 0, 10.0)
+    return agent, probe
+
+
+def test_bad_observations_are_held_counted_and_never_published(ros, tiny_policy):
+    _, executor = ros
+    agent, probe = _agent_and_probe(ros, tiny_policy[0], "/held")
+    probe.send(1, np.zeros(138))
+    assert spin_until(executor, lambda: len(probe.got) == 1, 10.0)
+    assert probe.got[0].step == 1 and abs(probe.got[0].dx) <= 0.1
+    bad = np.zeros(138)
+    bad[5] = np.nan
+    probe.send(2, bad)
+    assert spin_until(executor, lambda: sum(agent.core.held.values()) >= 1, 10.0)
+    probe.send(3, np.zeros(138))
+    assert spin_until(executor, lambda: len(probe.got) == 2, 10.0)
+    for _ in range(20):
+        executor.spin_once(timeout_sec=0.01)
+    assert [m.step for m in probe.got] == [1, 3]
+    assert agent.core.held["bad observation or action"] == 1
+
+
+def test_a_policy_that_does_not_fit_the_topic_stops_the_node(ros, tiny_policy):
+    _, executor = ros
+    agent, probe = _agent_and_probe(ros, tiny_policy[0], "/misfit")
+    probe.send(1, np.zeros(10), space="none")
+    with pytest.raises(NodeExit, match="trained on 'sens' features but the topic carries 'none'"):
+        spin_until(executor, lambda: False, 5.0)
+    assert probe.got == []
+
+
+def test_a_sim_with_another_grasp_point_than_the_policy_stops_the_node_before_any_command(ros, tiny_policy):
+    """The policy (card: fingers) asks the cell_state publisher for its grasp_point; a link sim is refused."""
+    context, executor = ros
+    run, card = tiny_policy
+    assert card["env_kwargs"]["grasp_point"] == "fingers"
+    sim = SimNode(context=context, namespace="/otherpoint", parameter_overrides=[
+        Parameter("tower_height", value=1), Parameter("grasp_point", value="link"),
+        Parameter("publish_images", value="never")])
+    agent = _agent(context, run, namespace="/otherpoint")
+    executor.add_node(sim)
+    executor.add_node(agent)
+    with pytest.raises(NodeExit, match="trained on cells with grasp_point=fingers and /otherpoint/sim_node runs "
+                                       "grasp_point=link"):
+        spin_until(executor, lambda: False, 10.0)
+    assert sim.cell.step_index == 1 and agent.core.sent == 0  # no command went out
+
+
+def test_a_kuka_driver_without_a_grasp_point_parameter_is_driven_unchecked(ros, tiny_policy):
+    """A publisher of cell_state that is not sim_node (a real arm's driver): nothing to compare, the loop runs."""
+    _, executor = ros
+    agent, probe = _agent_and_probe(ros, tiny_policy[0], "/driver")
+    probe.send(1, np.zeros(138), world="kuka")
+    assert spin_until(executor, lambda: len(probe.got) == 1, 10.0)
+    assert agent._cell_check["done"] and agent._cell_check["sim"] == "/driver/probe"
+
+
+def test_missing_policy_fails_at_start_up(ros, tmp_path):
+    context, _ = ros
+    with pytest.raises(ValueError, match="no policy at"):
+        _agent(context, tmp_path / "missing")
+
+
+def test_agent_started_before_the_sim_closes_the_loop_in_realtime_mode(ros, tiny_policy):
+    """Agent first, sim second, both realtime: the agent publishes at its rate for the fresh observation."""
+    context, executor = ros
+    run, _ = tiny_policy
+    agent = _agent(context, run, namespace="/rt", mode="realtime", rate_hz=50.0)
+    executor.add_node(agent)
+    for _ in range(10):
+        executor.spin_once(timeout_sec=0.01)
+    sim = SimNode(context=context, namespace="/rt", parameter_overrides=[
+        Parameter("mode", value="realtime"), Parameter("rate_hz", value=20.0), Parameter("tower_height", value=1),
+        Parameter("publish_images", value="never"), Parameter("seed", value=2)])
+    executor.add_node(sim)
+    assert spin_until(executor, lambda: agent.core is not None and agent.core.sent >= 10 and sim.cell.step_index >= 5,
+                      30.0), (agent.core and agent.core.sent, sim.cell.step_index)
+    assert sim.rejected == 0
+
+
+def test_sim_and_agent_processes_close_the_loop_and_stop_cleanly_on_signals(tiny_policy):
+    """kuka-cell sim and kuka-cell agent as two processes: the loop runs; SIGINT (agent) and SIGTERM (sim) exit 0."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    run, _ = tiny_policy
+    ns = f"/procs{os.getpid()}"
+    cli = [sys.executable, "-m", "kuka_cell.apps.cli"]
+    import tempfile
+
+    sim_log = tempfile.TemporaryFile(mode="w+")  # a file, not a pipe nobody reads while the sim runs
+    sim = subprocess.Popen(cli + ["sim", "--ros-args", "-r", f"__ns:={ns}", "-p", "tower_height:=1", "-p", "max_steps:=6",
+                                  "-p", "publish_images:=never"], stdout=sim_log, stderr=subprocess.STDOUT, text=True)
+    agent = subprocess.Popen(cli + ["agent", "--ros-args", "-r", f"__ns:={ns}", "-p", f"policy:={run}"],
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = []
+    deadline = time.monotonic() + 90
+    while sum("episode" in line and "steps" in line for line in lines) < 2:  # two episodes driven to their end
+        assert time.monotonic() < deadline and agent.poll() is None and sim.poll() is None, "".join(lines)
+        lines.append(agent.stdout.readline())
+    agent.send_signal(signal.SIGINT)
+    agent_out = "".join(lines) + agent.communicate(timeout=60)[0]
+    sim.send_signal(signal.SIGTERM)
+    sim.wait(timeout=60)
+    sim_log.seek(0)
+    sim_out = sim_log.read()
+    assert agent.returncode == 0 and "Traceback" not in agent_out, agent_out
+    assert sim.returncode == 0 and "Traceback" not in sim_out, sim_out
+
+
+def test_with_no_policy_parameter_the_bundled_policy_drives_the_default_episode(ros):
+    """kuka-cell sim + kuka-cell agent out of the box: the bundled Pick/sens policy loads and picks."""
+    from kuka_cell.agent.bundled import bundled_policy
+
+    assert bundled_policy("pick", "sens") is not None, "the bundled policy is missing from kuka_cell/agent/models"
+    context, executor = ros
+    sim = SimNode(context=context, namespace="/bundled", parameter_overrides=[Parameter("seed", value=3),
+                                                                              Parameter("publish_images", value="never")])
+    agent = AgentNode(context=context, namespace="/bundled")
+    executor.add_node(sim)
+    executor.add_node(agent)
+    assert spin_until(executor, lambda: agent.episodes["success"] >= 2, 60.0), (agent.episodes, sim.cell.step_index)
+    assert agent.core.policy.run.name == "pick3-sens" and sim.rejected == 0
+
+
+@pytest.fixture(scope="module")
+def her_policy(tmp_path_factory):
+    """(run dir, VAE path) of a tiny goal-conditioned SAC + HER Reacher policy on a tiny VAE's latents (seconds)."""
+    from helpers import save_tiny_reacher_vae
+
+    from kuka_cell.agent.config import TrainConfig
+    from kuka_cell.agent.train import train
+
+    out = tmp_path_factory.mktemp("her")
+    save_tiny_reacher_vae(out / "vae.pt")
+    tc = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(out / "vae.pt"), reward="state-similarity",
+                     algo="sac", her=True, goal_conditioned=True, goal="random", max_steps=5, total_steps=40, n_envs=1,
+                     batch_size=8, learning_starts=10, buffer_size=100, eval_episodes=0, net=(8,))
+    train(tc, out / "policy", progress=False, subprocess_envs=False)
+    return out / "policy", out / "vae.pt"
+
+
+def test_a_goal_conditioned_policy_acts_on_latent_and_goal_latent_and_holds_without_a_goal(ros, her_policy):
+    from kuka_cell_msgs.msg import CellState, JointShift, LatentState
+    from rclpy.node import Node
+
+    from kuka_cell.agent.policy import Policy
+    from kuka_cell.perception.model import digest
+
+    context, executor = ros
+    run, vae = her_policy
+    agent = _agent(context, run, namespace="/gc")
+    assert agent.goal_conditioned
+    probe = Node("probe", context=context, namespace="/gc")
+    latent = probe.create_publisher(LatentState, contract.LATENT, LATCHED)
+    goal = probe.create_publisher(LatentState, contract.GOAL_LATENT, LATCHED)
+    state = probe.create_publisher(CellState, contract.CELL_STATE, LATCHED)
+    got = []
+    probe.create_subscription(JointShift, contract.JOINT_SHIFT, got.append, RELIABLE)
+    executor.add_node(agent)
+    executor.add_node(probe)
+    assert spin_until(executor, lambda: goal.get_subscription_count() > 0 and latent.get_subscription_count() > 0
+                      and agent.pub_joint.get_subscription_count() > 0, 10.0)
+    rng = np.random.default_rng(1)
+    z, zg = rng.normal(size=8), rng.normal(size=8)
+    model_id = digest(vae)
+
+    def msg(values, step, sec):
+        m = LatentState(step=step, model_id=model_id, mean=[float(v) for v in values])
+        m.header.stamp.sec = sec
+        return m
+
+    s = CellState(step=1, episode_id=1, task="reach", world="reacher", status=CellState.STATUS_RUNNING)
+    s.header.stamp.sec = 7
+    state.publish(s)
+    latent.publish(msg(z, 1, 7))
+    for _ in range(40):  # no goal latent yet: held, nothing is sent
+        executor.spin_once(timeout_sec=0.01)
+    assert got == []
+    goal.publish(msg(-zg, 0, 6))  # a goal older than the episode's first cell_state (stamp 7): the last episode's
+    for _ in range(40):
+        executor.spin_once(timeout_sec=0.01)
+    assert got == [] and agent.goal_latent is not None
+    goal.publish(msg(zg, 0, 7))  # this episode's goal (sim_node stamps it with the first step's stamp)
+    assert spin_until(executor, lambda: len(got) == 1, 10.0)  # the 0.1 s timer answers the waiting observation
+    want = np.clip(Policy(run).shift(np.concatenate([z, zg])), -0.5, 0.5)
+    assert got[0].step == 1 and np.allclose(got[0].shifts, want, atol=1e-5), (list(got[0].shifts), want)

@@ -1,0 +1,246 @@
+"""The visual loop's core: latents as observations, the state-similarity reward, batched encoding, and PPO on it."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from helpers import TINY_REACHER_VAE as TINY_REACHER
+from helpers import save_tiny_reacher_vae
+
+from kuka_cell.agent.config import TrainConfig
+from kuka_cell.perception.model import ActionVAE, StateVAE, VAEConfig, save_checkpoint
+
+
+@pytest.fixture(scope="module")
+def reacher_vae(tmp_path_factory):
+    return save_tiny_reacher_vae(tmp_path_factory.mktemp("vae") / "model.pt")
+
+
+def _latent_env(vae, n=2, max_steps=4, **kw):
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from kuka_cell.agent.latent import vae_env_kwargs, visual_factory
+    from kuka_cell.agent.visual import LatentVecEnv
+
+    c = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(vae), reward="state-similarity",
+                    max_steps=max_steps, **kw)
+    venv = DummyVecEnv([visual_factory(vae_env_kwargs(c.env_kwargs(), vae), ignore_sigint=False) for _ in range(n)])
+    venv.seed(3)
+    return LatentVecEnv(venv, vae, c.reward, c.goal_conditioned, goal_input=c.goal_input), venv
+
+
+def test_latent_observations_and_the_state_similarity_reward_follow_the_encoder(reacher_vae):
+    from kuka_cell.perception.core import Encoder
+
+    env, inner = _latent_env(reacher_vae, goal_conditioned=True, goal="random")
+    enc = Encoder(reacher_vae)
+    try:
+        obs = env.reset()
+        assert obs.shape == (2, 16) and obs.dtype == np.float32
+        cell = inner.envs[0].unwrapped
+        z0 = enc.encode(cell.cell.stacked_images())
+        zg = enc.encode(cell.goal_observation())
+        assert np.allclose(obs[0, :8], z0, atol=1e-5) and np.allclose(obs[0, 8:], zg, atol=1e-5)
+        for _ in range(3):  # max_steps=4 observations: the third step ends both episodes
+            obs, rew, done, infos = env.step(np.array([[0.3, -0.2], [-0.1, 0.4]], np.float32))
+            for i in range(2):
+                z = infos[i]["terminal_observation"][:8] if done[i] else obs[i, :8]
+                g = infos[i]["terminal_observation"][8:] if done[i] else obs[i, 8:]
+                d = np.linalg.norm(z.astype(np.float64) - g)
+                assert infos[i]["latent_distance"] == pytest.approx(d, rel=1e-5, abs=1e-6)
+                assert rew[i] == pytest.approx(-d * d, rel=1e-4, abs=1e-6)  # eq. 4.2 on the produced observation
+        assert done.all()  # truncated at max_steps: reach_terminate is off, only images tell the agent
+        assert not np.allclose(obs[0, 8:], infos[0]["terminal_observation"][8:])  # a new episode, a new goal
+    finally:
+        env.close()
+
+
+def test_the_difference_goal_input_observes_the_way_to_the_goal(reacher_vae):
+    from kuka_cell.perception.core import Encoder
+
+    env, inner = _latent_env(reacher_vae, n=1, goal_conditioned=True, goal="random", goal_input="difference")
+    enc = Encoder(reacher_vae)
+    try:
+        obs = env.reset()
+        cell = inner.envs[0].unwrapped
+        z0, zg = enc.encode(cell.cell.stacked_images()), enc.encode(cell.goal_observation())
+        assert obs.shape == (1, 16)
+        assert np.allclose(obs[0, :8], z0, atol=1e-5) and np.allclose(obs[0, 8:], zg - z0, atol=1e-5)
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="goal_input: Input should be 'stack' or 'difference'"):
+        TrainConfig(world="reacher", task="reach", obs="latent", vae=str(reacher_vae), goal_input="sum")
+
+
+def test_goal_equal_to_the_observation_gives_reward_zero(reacher_vae):
+    env, inner = _latent_env(reacher_vae, n=1)
+    try:
+        env.reset()
+        cell = inner.envs[0].unwrapped.cell
+        cell.q = cell.q_goal.copy()  # put the arm on its goal: the images are the goal images
+        cell._apply(cell.q)
+        cell.touch()
+        _, rew, _, infos = env.step(np.zeros((1, 2), np.float32))
+        assert infos[0]["latent_distance"] == pytest.approx(0.0, abs=1e-5) and rew[0] == pytest.approx(0.0, abs=1e-8)
+    finally:
+        env.close()
+
+
+def test_a_vae_for_the_other_world_is_refused(reacher_vae):
+    from kuka_cell.agent.latent import vae_env_kwargs
+
+    with pytest.raises(ValueError, match="channels"):
+        vae_env_kwargs(TrainConfig(task="reach", obs="latent", vae=str(reacher_vae)).env_kwargs(), reacher_vae)
+
+
+def test_latent_settings_are_checked():
+    with pytest.raises(ValueError, match="vae"):
+        TrainConfig(world="reacher", task="reach", obs="latent")
+    with pytest.raises(ValueError, match="state-similarity"):
+        TrainConfig(task="reach", obs="none", reward="state-similarity")
+    with pytest.raises(ValueError, match="reacher"):
+        TrainConfig(world="reacher", task="pick", obs="none")
+
+
+def test_ppo_trains_on_latents_and_saves_a_card(reacher_vae, tmp_path):
+    from kuka_cell.agent.train import train
+
+    c = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(reacher_vae), reward="state-similarity",
+                    max_steps=5, total_steps=64, n_envs=2, n_steps=32, batch_size=32, n_epochs=1, eval_episodes=0,
+                    checkpoint_every=32)
+    card = train(c, tmp_path / "run", progress=False, subprocess_envs=False)
+    assert card["env_steps"] >= 64 and card["finished"]
+    assert (tmp_path / "run" / "model.zip").exists() and (tmp_path / "run" / "normalization.npz").exists()
+    import json
+
+    from kuka_cell.agent.evaluate import main as evaluate
+    from kuka_cell.perception.model import digest
+
+    assert json.loads((tmp_path / "run" / "card.json").read_text())["vae_model_id"] == digest(reacher_vae)
+    assert evaluate([str(tmp_path / "run"), "--episodes", "2", "--distances", "30", "160",
+                     "--json", str(tmp_path / "rows.json")]) == 0
+    rows = json.loads((tmp_path / "rows.json").read_text())
+    assert [r["distance"] for r in rows] == [30.0, 160.0] and all(r["episodes"] == 2 for r in rows)
+
+
+def test_her_sees_goal_dicts_relabels_with_the_latent_reward_and_its_policy_takes_z_and_z_goal(reacher_vae, tmp_path):
+    import json
+
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from kuka_cell.agent.evaluate import main as evaluate
+    from kuka_cell.agent.policy import Policy
+    from kuka_cell.agent.train import train
+    from kuka_cell.agent.visual import LatentVecEnv
+
+    env, inner = _latent_env(reacher_vae, goal_conditioned=True, goal="random")
+    her_env = VecMonitor(LatentVecEnv(inner, reacher_vae, "state-similarity", True, her=True))
+    try:
+        obs = her_env.reset()
+        assert set(obs) == {"observation", "achieved_goal", "desired_goal"} and obs["desired_goal"].shape == (2, 8)
+        assert np.array_equal(obs["observation"], obs["achieved_goal"])
+        for _ in range(3):
+            obs, rew, done, infos = her_env.step(np.array([[0.3, -0.2], [-0.1, 0.4]], np.float32))
+        term = infos[0]["terminal_observation"]  # a dict too, as HER's buffer stores it
+        assert done.all() and set(term) == {"observation", "achieved_goal", "desired_goal"}
+        assert rew[0] == pytest.approx(-infos[0]["latent_distance"] ** 2, rel=1e-4)
+        # relabelling goes through env_method("compute_reward") of the outermost VecEnv, as HerReplayBuffer calls it
+        a, g = np.random.default_rng(0).normal(size=(2, 5, 8)).astype(np.float32)
+        got = her_env.env_method("compute_reward", a, g, [{}] * 5, indices=[0])
+        assert len(got) == 1 and np.allclose(got[0], -np.sum((a.astype(np.float64) - g) ** 2, axis=1), rtol=1e-5)
+    finally:
+        her_env.close()
+        env.close()
+    with pytest.raises(ValueError, match="her needs goal_conditioned"):
+        TrainConfig(world="reacher", task="reach", obs="latent", vae=str(reacher_vae), algo="ppo", her=True,
+                    goal_conditioned=True)
+    c = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(reacher_vae), reward="state-similarity",
+                    algo="sac", her=True, goal_conditioned=True, goal="random", max_steps=5, total_steps=80,
+                    n_envs=2, batch_size=16, learning_starts=20, buffer_size=500, eval_episodes=0, net=(16, 16),
+                    checkpoint_every=40)
+    card = train(c, tmp_path / "run", progress=False, subprocess_envs=False)
+    assert card["finished"] and card["env_steps"] >= 80 and card["algo"] == "sac"
+    assert not (tmp_path / "run" / "normalization.npz").exists()  # raw latents
+    policy = Policy(tmp_path / "run")
+    assert policy.goal_dict and policy.obs_size == 16
+    action = policy.act(np.zeros(16, np.float32))
+    assert action.shape == (2,) and np.all(np.abs(action) <= 1)
+    assert evaluate([str(tmp_path / "run"), "--episodes", "1", "--distances", "30",
+                     "--json", str(tmp_path / "rows.json")]) == 0
+    assert json.loads((tmp_path / "rows.json").read_text())[0]["episodes"] == 1
+    # a checkpoint of a run still training (no card yet, only config.json) is evaluated as a latent policy too
+    (tmp_path / "run" / "card.json").unlink()
+    assert evaluate([str(tmp_path / "run" / "checkpoints" / "ckpt_80_steps.zip"), "--episodes", "1", "--distances",
+                     "30", "--json", str(tmp_path / "rows2.json")]) == 0
+    assert json.loads((tmp_path / "rows2.json").read_text())[0]["distance"] == 30.0
+
+
+def test_reproduce_table_4_2_runs_end_to_end_on_tiny_models(tmp_path):
+    from kuka_cell.agent.reproduce import main
+
+    torch.manual_seed(1)
+    for kind in ("vanilla", "action"):
+        config = VAEConfig(kind=kind, **TINY_REACHER)
+        (tmp_path / "vaes" / f"reacher-{kind}").mkdir(parents=True)
+        save_checkpoint(tmp_path / "vaes" / f"reacher-{kind}" / "model.pt", StateVAE(config),
+                        ActionVAE(config) if kind == "action" else None)
+    rc = main(["table-4.2", "--worlds", "reacher", "--vaes", str(tmp_path / "vaes"), "--out", str(tmp_path / "out"),
+               "--steps", "64", "--episodes", "2", "--rollout", "32", "--n-envs", "1", "--no-progress"])
+    assert rc == 0
+    table = (tmp_path / "out" / "table.md").read_text()
+    assert "(reduced)" in table and "reacher action, state-similarity | 160" in table
+    assert "2.3935 ± 0.1044" in table  # the thesis's number beside ours
+    import json
+
+    rows = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert len(rows) == 3 * 5 and all(r["episodes"] == 2 and 0 <= r["success_rate"] <= 1 for r in rows)
+    # the state-space initial distance is the row's angle
+    assert [round(float(np.degrees(r["state_initial"]))) for r in rows[:5]] == [30, 80, 100, 120, 160]
+
+
+def test_reproduce_table_4_2_without_vaes_says_which_are_missing(tmp_path, capsys):
+    from kuka_cell.agent.reproduce import main
+
+    assert main(["table-4.2", "--vaes", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
+    assert "reacher-action" in capsys.readouterr().err
+
+
+def test_a_graph_episode_through_perception_node_equals_the_in_process_one(reacher_vae):
+    """The same seed and actions: the latents and state-similarity rewards that sim_node + perception_node publish
+    are the ones kuka_cell.agent.visual computes in-process (within float tolerance of two torch configurations)."""
+    from kuka_cell.agent.cells import cell_logs, launch_cells, stop_cells
+    from kuka_cell.agent.graph_env import GraphError
+    from kuka_cell.agent.graph_vec_env import graph_vec_env
+    from kuka_cell.agent.latent import vae_env_kwargs
+
+    c = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(reacher_vae), reward="state-similarity",
+                    max_steps=4)
+    kwargs = vae_env_kwargs(c.env_kwargs(), reacher_vae)
+    names, procs = launch_cells(1, kwargs, prefix=f"/gl{np.random.randint(1e9)}_", vae=str(reacher_vae))
+    venv = None
+    try:
+        venv = graph_vec_env(names, kwargs, latent={"dim": 8, "reward": "state-similarity"}, timeout=60.0)
+        venv.seed(5)
+        local, _ = _latent_env(reacher_vae, n=1, max_steps=4)
+        local.seed(5)
+        actions = np.random.default_rng(0).uniform(-1, 1, (3, 1, 2)).astype(np.float32)
+        g_obs, l_obs = venv.reset(), local.reset()
+        np.testing.assert_allclose(g_obs, l_obs, atol=1e-5)
+        for a in actions:
+            g_obs, g_r, g_d, g_i = venv.step(a)
+            l_obs, l_r, l_d, l_i = local.step(a)
+            np.testing.assert_allclose(g_r, l_r, rtol=1e-4, atol=1e-6)
+            assert g_d.tolist() == l_d.tolist()
+            if g_d[0]:
+                np.testing.assert_allclose(g_i[0]["terminal_observation"], l_i[0]["terminal_observation"], atol=1e-5)
+                assert g_i[0]["episode_metrics"]["success"] == l_i[0]["episode_metrics"]["success"]
+            else:
+                np.testing.assert_allclose(g_obs, l_obs, atol=1e-5)
+        assert g_d[0]  # max_steps=4: the third step ended it
+        local.close()
+    except GraphError as exc:  # what the cells said (their logs) when they did not answer
+        raise AssertionError(f"{exc}\n{cell_logs(procs)}") from None
+    finally:
+        if venv is not None:
+            venv.close()
+        stop_cells(procs)

@@ -1,0 +1,216 @@
+"""The visual loop end to end: sim_node, perception_node and agent_node as three processes (kuka-cell demo)."""
+from __future__ import annotations
+
+import ast
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+from helpers import REPO
+
+from kuka_cell.base import contract
+
+ROOT = REPO
+CLI = [sys.executable, "-m", "kuka_cell.apps.cli"]
+
+
+@pytest.fixture(scope="module")
+def tiny_models(tmp_path_factory):
+    """A tiny Reacher VAE (32x32) and a PPO policy trained on its latents for a few steps, by the project's code."""
+    from helpers import save_tiny_reacher_vae
+
+    from kuka_cell.agent.config import TrainConfig
+    from kuka_cell.agent.train import train
+
+    out = tmp_path_factory.mktemp("loop")
+    save_tiny_reacher_vae(out / "vae.pt")
+    tc = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(out / "vae.pt"), reward="state-similarity",
+                     max_steps=5, total_steps=64, n_envs=1, n_steps=32, batch_size=32, n_epochs=1, eval_episodes=0)
+    train(tc, out / "policy", progress=False, subprocess_envs=False)
+    return out
+
+
+def _demo(args, timeout=240):
+    return subprocess.run(CLI + ["demo", *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+
+
+@pytest.fixture(scope="module")
+def demo_run(tiny_models):
+    out = tiny_models / "demo"
+    r = _demo(["--world", "reacher", "--vae", str(tiny_models / "vae.pt"), "--policy", str(tiny_models / "policy"),
+               "--episodes", "2", "--out", str(out), "--order", "agent,perception,sim",
+               "--namespace", f"/vl{os.getpid()}"])
+    return r, out
+
+
+def test_three_processes_close_the_visual_loop_in_any_order(demo_run):
+    r, out = demo_run
+    assert r.returncode == 0, r.stdout + r.stderr
+    said = r.stdout + r.stderr
+    assert "episodes ended at the goal (state space)" in r.stdout, said
+    assert "latent distance" in r.stdout and "reward" in r.stdout, said  # the live lines
+    results = json.loads((out / "results.json").read_text())
+    # on failure, the episodes and the demo's own lines (pytest cuts a long message from its start)
+    logs = {p.name: p.read_text(errors="replace")[-1500:] for p in sorted((out / "logs").glob("*.log"))}
+    shown = (json.dumps(results["episodes"]), "\n".join(line for line in said.splitlines() if "[INFO]" not in line),
+             logs)
+    assert len(results["episodes"]) == 2 and all(e["steps"] == 4 for e in results["episodes"]), shown
+    assert all(e["final_latent_distance"] is not None for e in results["episodes"]), shown
+    assert (out / "strip.png").stat().st_size > 1000
+    from rosbags.rosbag2 import Reader
+
+    with Reader(out / "bag") as reader:  # a complete bag other tools read
+        topics = {c.topic.rsplit("/", 1)[-1] for c in reader.connections}
+        counts = {}
+        for conn, _, _ in reader.messages():
+            counts[conn.topic.rsplit("/", 1)[-1]] = counts.get(conn.topic.rsplit("/", 1)[-1], 0) + 1
+    assert {contract.LATENT, contract.REWARD, contract.CELL_STATE, contract.JOINT_SHIFT,
+            contract.camera_topic("camera").rsplit("/", 1)[-1]} <= topics, topics
+    assert counts["joint_shift"] >= 8 and counts["reward"] >= 8, (counts, said)  # 2 episodes x 4 commands
+
+
+def test_the_demo_gets_rewards_published_before_it_was_matched(ros):
+    """The demo's watcher (kuka_cell.apps.demo.watch) takes a latched reward and cell_state published before
+    it subscribed: a volatile reader loses them, and lost a whole first episode of rewards in 1 demo of 40."""
+    from helpers import spin_until
+    from kuka_cell_msgs.msg import CellState, Reward
+    from rclpy.node import Node
+
+    from kuka_cell.apps.demo import watch
+    from kuka_cell.base import contract
+
+    context, executor = ros
+    ns = f"/vw{os.getpid()}"
+    perception = Node("perception_like", context=context, namespace=ns)
+    pub_reward = perception.create_publisher(Reward, contract.REWARD, contract.LATCHED)
+    pub_state = perception.create_publisher(CellState, contract.CELL_STATE, contract.LATCHED)
+    reward, state = Reward(distance=0.5), CellState(step=5)
+    reward.header.stamp.sec = state.header.stamp.sec = 7
+    pub_reward.publish(reward)
+    pub_state.publish(state)
+    demo = Node("demo_like", context=context, namespace=ns)
+    for n in (perception, demo):
+        executor.add_node(n)
+    states, rewards = [], {}
+    watch(demo, states, rewards)
+    assert spin_until(executor, lambda: (7, 0) in rewards and states, timeout=10.0), (rewards, states)
+    assert rewards[(7, 0)].distance == 0.5 and states[0].step == 5
+
+
+def test_a_process_that_dies_stops_the_others_and_is_named(tiny_models, tmp_path):
+    bad = tmp_path / "bad_policy"
+    bad.mkdir()
+    (bad / "model.zip").write_bytes(b"not a zip")
+    r = _demo(["--world", "reacher", "--vae", str(tiny_models / "vae.pt"), "--policy", str(bad), "--episodes", "1",
+               "--out", str(tmp_path / "demo"), "--namespace", f"/vd{os.getpid()}", "--no-bag"], timeout=120)
+    assert r.returncode == 1
+    assert "agent_node" in r.stderr and "exited with code 2" in r.stderr and "stopping the other processes" in r.stderr
+    assert "cannot load the policy" in r.stderr  # the dead process's own last words
+
+
+def test_launch_file_starts_the_graph_of_the_orchestrator():
+    from kuka_cell.apps.cli import COMMANDS
+    from kuka_cell.apps.graph import visual_loop
+
+    src = (ROOT / "launch" / "visual_loop.launch.py").read_text()
+    ast.parse(src)
+    assert "from kuka_cell.apps.graph import visual_loop" in src and "generate_launch_description" in src
+    executables = {exe for _, exe, _ in COMMANDS.values() if exe}
+    nodes = visual_loop("kuka")
+    assert [n.executable for n in nodes] == ["sim_node", "perception_node", "agent_node"]
+    assert all(n.executable in executables and n.package == "kuka_cell" for n in nodes)
+    assert {k: v for k, v in nodes[0].parameters.items() if k in ("task", "goal", "reach_terminate")} == \
+        {"task": "reach", "goal": "fixed", "reach_terminate": False}
+    setup = (ROOT / "setup.py").read_text()
+    assert "launch/visual_loop.launch.py" in setup  # installed to share/kuka_cell/launch
+
+
+def test_replaying_the_demo_bag_into_perception_gives_the_live_latents_and_rewards(demo_run, tiny_models, ros):
+    """kuka-cell bag-play of a recorded run into perception_node: the same latents and rewards (1e-5) as live."""
+    import numpy as np
+    from helpers import spin_until
+    from kuka_cell_msgs.msg import LatentState, Reward
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rosbags.rosbag2 import Reader
+
+    from kuka_cell.apps.bag.common import typestore
+    from kuka_cell.apps.bag.play import Player
+    from kuka_cell.base import contract
+    from kuka_cell.perception.perception_node import PerceptionNode
+
+    r, out = demo_run
+    assert r.returncode == 0, r.stderr
+    store = typestore()
+    live, image_stamps, episode_of = {}, {}, {}
+    with Reader(out / "bag") as reader:
+        ns = next(c.topic for c in reader.connections if c.topic.endswith("/latent")).rsplit("/", 1)[0]
+        for conn, _, raw in reader.messages():
+            if conn.topic.endswith(("/latent", "/reward", "/cell_state")) or (
+                    conn.topic.endswith(contract.camera_topic("camera")) and "/goal/" not in conn.topic):
+                m = store.deserialize_cdr(bytes(raw), conn.msgtype)
+                key = (m.header.stamp.sec, m.header.stamp.nanosec)
+                if conn.topic.endswith(contract.camera_topic("camera")):
+                    image_stamps.setdefault(conn.topic, set()).add(key)
+                elif conn.topic.endswith("/cell_state"):
+                    episode_of[key] = m.episode_id
+                else:
+                    live.setdefault(conn.topic.rsplit("/", 1)[-1], {})[key] = m
+    # the demo's own two episodes: sim_node's start-up episode (stepped by an agent that came up first, while the
+    # recorder was still joining the camera streams) is not one of them
+    ours = set(sorted(set(episode_of.values()))[-2:])
+    live = {k: {s: m for s, m in v.items() if episode_of.get(s) in ours} for k, v in live.items()}
+    # what the replay can reproduce: the live observations whose images (every camera) are in the bag. Camera
+    # images are best effort, so under load the recorder may miss one that the live perception_node got
+    recorded = set.intersection(*image_stamps.values())
+    assert len(recorded & set(live["latent"])) >= 0.75 * len(live["latent"]), (len(recorded), len(live["latent"]))
+    live = {k: {s: m for s, m in v.items() if s in recorded} for k, v in live.items()}
+    context, executor = ros
+    # one executor spins the player and perception here: a deep image queue so that images the player
+    # publishes while perception still encodes are not dropped (best effort, oldest first)
+    node = PerceptionNode(context=context, namespace="/replay",
+                          parameter_overrides=[Parameter("checkpoint", value=str(tiny_models / "vae.pt")),
+                                               Parameter("image_depth", value=100)])
+    got = {"latent": {}, "reward": {}}
+    watch = Node("watch", context=context, namespace="/replay")
+    watch.create_subscription(LatentState, contract.LATENT, lambda m: got[contract.LATENT].__setitem__(
+        (m.header.stamp.sec, m.header.stamp.nanosec), m), contract.RELIABLE)
+    watch.create_subscription(Reward, contract.REWARD, lambda m: got[contract.REWARD].__setitem__(
+        (m.header.stamp.sec, m.header.stamp.nanosec), m), contract.RELIABLE)
+    topics = [f"{ns}/{contract.camera_topic('camera')}", f"{ns}/{contract.goal_image_topic('camera')}",
+              f"{ns}/{contract.CELL_STATE}"]
+    player = Player(Node("bag_play", context=context), str(out / "bag"), topics=topics,
+                    remap={t: t.replace(ns, "/replay") for t in topics})
+    for n in (node, watch, player.node):
+        executor.add_node(n)
+    assert player.wait_for_subscribers(executor, 10.0)
+    assert spin_until(executor, lambda: node.pub_latent.get_subscription_count() > 0
+                      and node.pub_reward.get_subscription_count() > 0)
+    player.play(executor, timing="lockstep")
+    player.close()
+    assert spin_until(executor, lambda: set(live["latent"]) <= set(got["latent"]), 15.0), \
+        (len(live["latent"]), len(got["latent"]), sorted(set(live["latent"]) - set(got["latent"])), dict(node.counts))
+    for key, m in live["latent"].items():
+        assert np.max(np.abs(np.asarray(got["latent"][key].mean) - np.asarray(m.mean))) <= 1e-5
+        assert got["latent"][key].model_id == m.model_id
+    common = set(live["reward"]) & set(got["reward"])
+    assert len(common) >= len(live["reward"]) - 1  # (a goal that arrives after the first images: no reward yet)
+    for key in common:
+        assert abs(got["reward"][key].reward - live["reward"][key].reward) <= 1e-5
+        assert abs(got["reward"][key].distance - live["reward"][key].distance) <= 1e-5
+
+
+@pytest.mark.parametrize("world", ["kuka", "reacher"])
+def test_the_readme_demo_runs_with_the_bundled_models(world, tmp_path):
+    """README command 1 with the bundled VAE and policy: three processes, a short episode, a bag and a strip."""
+    from kuka_cell.apps.graph import POLICY, VAE
+
+    assert VAE[world].exists() and (POLICY[world] / "model.zip").exists()  # committed with their cards
+    assert (VAE[world].parent / "card.md").exists() and (POLICY[world] / "card.md").exists()
+    r = _demo(["--world", world, "--episodes", "1", "--max-steps", "4", "--out", str(tmp_path / "d"),
+               "--namespace", f"/vb{world}{os.getpid()}"])
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "episodes ended at the goal (state space)" in r.stdout
+    assert (tmp_path / "d" / "strip.png").exists() and (tmp_path / "d" / "bag" / "metadata.yaml").exists()
