@@ -255,9 +255,9 @@ def run_settings(cmd: TrainCommand, argv: list[str]) -> tuple[TrainConfig, Path]
 
 def main(args=None, prog="kuka-cell train-agent") -> int:
     argv = sys.argv[1:] if args is None else list(args)
-    cmd = parse(argv, prog)
-    attach = list(cmd.attach) if cmd.attach else None
     try:
+        cmd = parse(argv, prog)
+        attach = list(cmd.attach) if cmd.attach else None
         if why := graph_options_problem(cmd.cells, attach):
             raise ValueError(why)
         c, run = run_settings(cmd, argv)

@@ -177,21 +177,24 @@ def cli_bools():
         yield
 
 
+class CommandLineError(ValueError):
+    """A command line that tyro or a settings dataclass refused; the message is one line."""
+
+
 def parse_command(cls, argv: list[str], prog: str, description: str):
     """``tyro.cli(cls)`` for a command line built from settings dataclasses: bools read as ``true``/``false``,
-    ``--help`` as tyro prints it, and any refusal (a bad value, an unknown flag, a setting its dataclass rejects)
-    as one line, ``error: ...``, with exit status 2."""
+    ``--help`` as tyro prints it (SystemExit 0), and any refusal (a bad value, an unknown flag, a setting its
+    dataclass rejects) as a CommandLineError with one line, for the command to print and exit 2."""
     helping = any(a in ("-h", "--help") for a in argv)
     err = io.StringIO()
     try:
         with cli_bools(), contextlib.redirect_stderr(sys.stderr if helping else err):
             return tyro.cli(cls, args=argv, prog=prog, description=description, use_underscores=False)
     except ValueError as exc:
-        print(f"error: {problem(exc)}", file=sys.stderr)
-        raise SystemExit(2) from None
+        raise CommandLineError(problem(exc)) from None
     except SystemExit as exc:
         if exc.code:
-            print(f"error: {one_line(err.getvalue())}", file=sys.stderr)
+            raise CommandLineError(one_line(err.getvalue())) from None
         raise
 
 

@@ -616,8 +616,8 @@ def test_the_overlapped_rollout_sends_the_next_actions_before_it_files_a_step():
     from stable_baselines3.common.vec_env import VecEnvWrapper
 
     from kuka_cell.agent.config import TrainConfig
-    from kuka_cell.agent.overlap import OverlappedPPO
     from kuka_cell.agent.learner import in_process_env as build_vec_env
+    from kuka_cell.agent.overlap import OverlappedPPO
 
     events = []
 

@@ -367,19 +367,19 @@ def test_unknown_topic_on_play_and_dataset_from_a_recorded_demo(ros, tmp_path):
     demo = subprocess.Popen([str(VENV_BIN / "kuka-cell"), "demo-features", "--driver", "scripted", "--episodes", "2",
                              "--warmup", "8.0"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    needed = {"/" + t for t in (contract.GRIPPER_SHIFT, contract.CELL_STATE, *map(contract.camera_topic, contract.KUKA_CAMERAS))}
-    found, log = set(), []
+    needed = {"/" + t for t in (contract.GRIPPER_SHIFT, contract.CELL_STATE,
+                                *map(contract.camera_topic, contract.KUKA_CAMERAS))}
+    found, log, recording = set(), [], threading.Event()
 
     def watch():  # the recorder logs "recording <topic>" once subscribed
         for line in rec.stderr:
             log.append(line)
             found.update(t for t in needed if f"recording {t} " in line)
+            if found == needed:
+                recording.set()
 
     threading.Thread(target=watch, daemon=True).start()
-    deadline = time.monotonic() + 30
-    while found != needed and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert found == needed, "".join(log)  # subscribed during the demo's warm-up, before its first episode
+    assert recording.wait(30.0), "".join(log)  # subscribed during the demo's warm-up, before its first episode
     demo_out, _ = demo.communicate(timeout=120)
     assert demo.returncode == 0, demo_out
     rec.send_signal(signal.SIGINT)  # what it had not received yet is counted below as skipped commands
@@ -474,8 +474,13 @@ def test_a_declared_topic_records_what_a_new_publisher_sends_at_once(ros, tmp_pa
         pub2 = agent.create_publisher(GripperShift, "gripper_shift2", RELIABLE)
         for k in range(1, 6):
             pub2.publish(GripperShift(step=k))
-        spin_until(executor, lambda: False, 1.0)
-        assert late.total == 0 and late._subs, late.counts  # subscribed on discovery, after the messages went
+        topic = rec_node.resolve_topic_name("gripper_shift2")
+        # subscribed on discovery, after the five went: a sixth, published once the reader is matched, is all it gets
+        assert spin_until(executor, lambda: late.connections.get(topic) is not None and late.all_matched(), 10.0)
+        assert spin_until(agent_ex, lambda: pub2.get_subscription_count() > 0, 10.0)
+        pub2.publish(GripperShift(step=6))
+        assert spin_until(executor, lambda: late.total >= 1, 10.0), late.counts
+        assert late.total == 1, late.counts
         agent.destroy_node()
     finally:
         rclpy.try_shutdown(context=other)

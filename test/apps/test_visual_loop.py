@@ -1,7 +1,6 @@
 """The visual loop end to end: sim_node, perception_node and agent_node as three processes (kuka-cell demo)."""
 from __future__ import annotations
 
-import ast
 import json
 import os
 import subprocess
@@ -110,21 +109,63 @@ def test_a_process_that_dies_stops_the_others_and_is_named(tiny_models, tmp_path
     assert "cannot load the policy" in r.stderr  # the dead process's own last words
 
 
-def test_launch_file_starts_the_graph_of_the_orchestrator():
+def _load_launch_file(world: str) -> list:
+    """Run launch/visual_loop.launch.py's generate_launch_description() and its OpaqueFunction for ``world``, with
+    stand-ins for the ``launch`` and ``launch_ros`` classes it uses (those libraries are not on PyPI): the
+    ``launch_ros.actions.Node`` objects it would start, as the keyword arguments it gave them."""
+    import importlib.util
+    import types
+
+    class Recorded:
+        def __init__(self, *args, **kwargs):
+            self.args, self.kwargs = args, kwargs
+
+    class LaunchConfiguration(Recorded):
+        def perform(self, context):
+            return context.launch_configurations[self.args[0]]
+
+    fake = {"launch": types.ModuleType("launch"), "launch.actions": types.ModuleType("launch.actions"),
+            "launch.substitutions": types.ModuleType("launch.substitutions"),
+            "launch_ros": types.ModuleType("launch_ros"), "launch_ros.actions": types.ModuleType("launch_ros.actions")}
+    fake["launch"].LaunchDescription = lambda entities: list(entities)
+    fake["launch.actions"].DeclareLaunchArgument = Recorded
+    fake["launch.actions"].OpaqueFunction = Recorded
+    fake["launch.substitutions"].LaunchConfiguration = LaunchConfiguration
+    fake["launch_ros.actions"].Node = Recorded
+    saved = {k: sys.modules.get(k) for k in fake}
+    sys.modules.update(fake)
+    try:
+        spec = importlib.util.spec_from_file_location("visual_loop_launch", ROOT / "launch" / "visual_loop.launch.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        entities = module.generate_launch_description()
+        opaque = next(e for e in entities if "function" in e.kwargs)
+        context = types.SimpleNamespace(launch_configurations={"world": world})
+        return [n.kwargs for n in opaque.kwargs["function"](context)]
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                sys.modules.pop(k, None)
+            else:
+                sys.modules[k] = v
+
+
+@pytest.mark.parametrize("world", ["kuka", "reacher"])
+def test_the_launch_file_starts_the_nodes_of_the_orchestrators_graph(world):
+    """The launch file's nodes are the demo's (kuka_cell.apps.graph.visual_loop): same executables, names and
+    parameters, each a `ros2 run kuka_cell` executable that setup.py installs."""
     from kuka_cell.apps.cli import COMMANDS
     from kuka_cell.apps.graph import visual_loop
 
-    src = (ROOT / "launch" / "visual_loop.launch.py").read_text()
-    ast.parse(src)
-    assert "from kuka_cell.apps.graph import visual_loop" in src and "generate_launch_description" in src
+    launched = _load_launch_file(world)
+    nodes = visual_loop(world)
+    assert [(n["package"], n["executable"], n["name"]) for n in launched] == \
+        [(s.package, s.executable, s.name) for s in nodes]
+    assert [n["parameters"] for n in launched] == [[s.parameters] for s in nodes]
     executables = {exe for _, exe, _ in COMMANDS.values() if exe}
-    nodes = visual_loop("kuka")
-    assert [n.executable for n in nodes] == ["sim_node", "perception_node", "agent_node"]
-    assert all(n.executable in executables and n.package == "kuka_cell" for n in nodes)
+    assert all(s.executable in executables for s in nodes)
     assert {k: v for k, v in nodes[0].parameters.items() if k in ("task", "goal", "reach_terminate")} == \
         {"task": "reach", "goal": "fixed", "reach_terminate": False}
-    setup = (ROOT / "setup.py").read_text()
-    assert "launch/visual_loop.launch.py" in setup  # installed to share/kuka_cell/launch
 
 
 def test_replaying_the_demo_bag_into_perception_gives_the_live_latents_and_rewards(demo_run, tiny_models, ros):

@@ -34,13 +34,29 @@ def test_every_documented_topic_is_in_the_contract_module_with_its_type_and_qos(
     assert not missing, f"in contract.py but not documented: {sorted(missing)}"
 
 
-def test_profiles_are_what_their_names_say():
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
+def _doc_profiles() -> dict[str, dict]:
+    """docs/interfaces.md's list of QoS names: name -> {reliability, durability, depth} as the text says them."""
+    text = DOC.read_text()
+    out = {}
+    for name, words in re.findall(r"^- \*\*(\w+)\*\*: (.*)$", text[:text.index("## Topics")], re.MULTILINE):
+        out[name] = {"reliability": "best effort" if "best effort" in words else "reliable",
+                     "durability": "transient-local" if "transient-local" in words else "volatile",
+                     "depth": int(re.search(r"depth (\d+)", words).group(1))}
+    return out
 
-    assert contract.LATCHED.durability == DurabilityPolicy.TRANSIENT_LOCAL and contract.LATCHED.depth == 1
-    assert contract.RELIABLE.reliability == ReliabilityPolicy.RELIABLE and contract.RELIABLE.depth == 10
-    assert contract.COMMANDS.history == HistoryPolicy.KEEP_ALL
-    assert contract.SENSOR.reliability == ReliabilityPolicy.BEST_EFFORT
+
+def test_every_profile_is_what_docs_interfaces_md_says_it_is():
+    """The profiles of contract.PROFILES, read from rclpy's QoSProfile objects, against the documentation's words:
+    a profile changed in code or in the docs alone fails here."""
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
+    doc = _doc_profiles()
+    assert set(doc) == set(contract.PROFILES), (sorted(doc), sorted(contract.PROFILES))
+    for name, profile in contract.PROFILES.items():
+        actual = {"reliability": "best effort" if profile.reliability == ReliabilityPolicy.BEST_EFFORT else "reliable",
+                  "durability": "transient-local" if profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                  else "volatile", "depth": profile.depth}
+        assert actual == doc[name], name
 
 
 def test_sim_node_publishes_the_contract(ros):
@@ -53,7 +69,11 @@ def test_sim_node_publishes_the_contract(ros):
     context, executor = ros
     sim = SimNode(context=context, namespace="/contract", parameter_overrides=[Parameter("publish_images", value="always")])
     executor.add_node(sim)
-    spin_until(executor, lambda: False, 0.2)
+    published = [n for n in contract.TOPICS if n not in (contract.GRIPPER_SHIFT, contract.JOINT_SHIFT, contract.LATENT,
+                                                         contract.GOAL_LATENT, contract.REWARD)
+                 and n not in (contract.camera_topic("camera"), contract.camera_info_topic("camera"),
+                               contract.goal_image_topic("camera"))]
+    assert spin_until(executor, lambda: all(sim.get_publishers_info_by_topic(f"/contract/{n}") for n in published))
     offered = {}
     for name, types in sim.get_topic_names_and_types():
         if name.startswith("/contract/"):

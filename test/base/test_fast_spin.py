@@ -92,7 +92,8 @@ def test_spin_returns_when_the_context_shuts_down():
     spinner = FastSpinner(node)
     t = threading.Thread(target=spinner.spin)
     t.start()
-    time.sleep(0.2)
+    t.join(timeout=0.2)
+    assert t.is_alive()  # spinning, in its wait set (nothing to take)
     rclpy.shutdown(context=context)  # wakes the wait set (rclpy's shutdown guard) or the 1 s timeout
     t.join(timeout=5)
     assert not t.is_alive()

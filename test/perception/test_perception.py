@@ -204,8 +204,8 @@ def test_bad_images_are_counted_and_never_published(ros, tiny_vae):
     assert spin_until(executor, lambda: len(cams.latents) == 1, 10.0)
     assert cams.latents[0].header.stamp.sec == 3  # only the good pair
     cams.pubs["camera_yz"].publish(convert.image_msg(_img(1), Time(sec=2), "camera_yz_optical"))  # older than 3
-    spin_until(executor, lambda: False, 0.2)
-    assert len(cams.latents) == 1 and node.pairing.dropped["stale"] >= 1
+    assert spin_until(executor, lambda: node.pairing.dropped["stale"] >= 1, 10.0)
+    assert len(cams.latents) == 1
 
 
 def test_a_checkpoint_for_another_camera_layout_is_refused_at_start_up(ros, tmp_path):
@@ -223,7 +223,15 @@ def test_a_checkpoint_for_another_camera_layout_is_refused_at_start_up(ros, tmp_
         PerceptionNode(context=ros[0], parameter_overrides=[Parameter("checkpoint", value=str(tmp_path / "none.pt"))])
 
 
-def test_images_before_their_cell_state_wait_for_its_step(ros, tiny_vae):
+def _spy(monkeypatch, publisher) -> list:
+    """Every message ``publisher`` publishes from now on (the node's own publisher: no delivery, no wait)."""
+    sent = []
+    real = publisher.publish
+    monkeypatch.setattr(publisher, "publish", lambda msg: (sent.append(msg), real(msg))[1])
+    return sent
+
+
+def test_images_before_their_cell_state_wait_for_its_step(ros, tiny_vae, monkeypatch):
     from builtin_interfaces.msg import Time
     from kuka_cell_msgs.msg import CellState
 
@@ -239,9 +247,10 @@ def test_images_before_their_cell_state_wait_for_its_step(ros, tiny_vae):
     executor.add_node(cams.node)
     assert spin_until(executor, lambda: all(p.get_subscription_count() > 0 for p in cams.pubs.values())
                       and state_pub.get_subscription_count() > 0 and node.pub_latent.get_subscription_count() > 0)
+    latents = _spy(monkeypatch, node.pub_latent)
     cams.send(5, (10, 20))  # the images first ...
-    spin_until(executor, lambda: False, 0.3)
-    assert cams.latents == []  # ... wait for their step
+    assert spin_until(executor, lambda: node.pairing.last == (5, 0), 10.0)  # paired and encoded
+    assert latents == [] and cams.latents == []  # ... wait for their step
     state_pub.publish(CellState(step=7, header=type(CellState().header)(stamp=Time(sec=5))))
     assert spin_until(executor, lambda: len(cams.latents) == 1, 10.0)
     assert cams.latents[0].step == 7 and cams.latents[0].header.stamp.sec == 5
@@ -251,7 +260,7 @@ def test_images_before_their_cell_state_wait_for_its_step(ros, tiny_vae):
     assert cams.latents[1].header.stamp.sec == 6 and cams.latents[1].step == 0
 
 
-def test_an_episodes_first_reward_waits_for_its_own_goal_images(ros, tiny_vae):
+def test_an_episodes_first_reward_waits_for_its_own_goal_images(ros, tiny_vae, monkeypatch):
     """sim_node stamps a new episode's goal images with its step 1: images of step 1 that arrive before them
     get their reward against that goal (not the last episode's) once it comes; a newer observation releases
     a reward still waiting, with the goal there is."""
@@ -281,10 +290,10 @@ def test_an_episodes_first_reward_waits_for_its_own_goal_images(ros, tiny_vae):
     cams.send(1, (10, 20))
     assert spin_until(executor, lambda: len(cams.rewards) == 1, 10.0) and cams.rewards[0].reward == 0.0
     step(5, 1)  # episode 2: its step 1's images come before its goal images (the same images as that goal)
+    rewards = _spy(monkeypatch, node.pub_reward)
     cams.send(5, (200, 30))
     assert spin_until(executor, lambda: len(cams.latents) == 2, 10.0)  # the latent goes out at once ...
-    spin_until(executor, lambda: False, 0.3)
-    assert len(cams.rewards) == 1  # ... the reward waits for the episode's goal
+    assert rewards == [] and len(cams.rewards) == 1  # ... the reward waits for the episode's goal
     cams.send(5, (200, 30), goal=True)
     assert spin_until(executor, lambda: len(cams.rewards) == 2, 10.0)
     assert cams.rewards[1].header.stamp.sec == 5 and cams.rewards[1].reward == 0.0  # against its own goal

@@ -16,9 +16,10 @@ def test_names_are_relative_namespaces_and_remaps_work(ros):
     sim = SimNode(context=context, namespace="/cellX", parameter_overrides=[Parameter("publish_images", value="never")],
                   cli_args=["--ros-args", "-r", "gripper_shift:=/arm/cmd"])
     executor.add_node(sim)
-    spin_until(executor, lambda: False, 0.2)
+    wanted = {f"/cellX/{contract.FEATURES}", f"/cellX/{contract.CELL_STATE}", f"/cellX/{contract.JOINT_STATES}",
+              "/arm/cmd"}
+    assert spin_until(executor, lambda: wanted <= {name for name, _ in sim.get_topic_names_and_types()}, 10.0)
     topics = {name for name, _ in sim.get_topic_names_and_types()}
-    assert {"/cellX/features", "/cellX/cell_state", "/cellX/joint_states", "/arm/cmd"} <= topics
     assert "/cellX/gripper_shift" not in topics
     services = {name for name, _ in sim.get_service_names_and_types()}
     assert {"/cellX/reset", "/cellX/step"} <= services
@@ -68,7 +69,8 @@ def test_a_late_subscriber_gets_the_latched_goal_images_and_observation(ros):
     context, executor = ros
     sim = SimNode(context=context, namespace="/late", parameter_overrides=[Parameter("seed", value=3)])
     executor.add_node(sim)
-    spin_until(executor, lambda: False, 0.2)  # the sim has published step 1 and the goal images long ago
+    # the sim has published step 1 and the goal images before any reader exists
+    assert spin_until(executor, lambda: sim.cell.step_index == 1 and sim.episode_id == 1, 10.0)
     from kuka_cell_msgs.msg import CellState, Features
     from rclpy.node import Node
     from sensor_msgs.msg import Image
@@ -98,7 +100,7 @@ def test_no_end_event_for_an_episode_cut_short_by_a_reset(ros):
     assert spin_until(executor, lambda: sim.cell.step_index == 2, 10.0)
     reset(ros, rec, use_seed=True, seed=2)  # cuts episode `cut` short
     assert spin_until(executor, lambda: any(e.episode_id == cut + 1 for e in rec.got["episode_events"]), 10.0)
-    spin_until(executor, lambda: False, 0.2)
+    # one publisher, in order: the next episode's STARTED came after anything the cut episode could have sent;
     # events of earlier episodes may arrive late (transient-local): look at the cut episode's only
     assert [e.event for e in rec.got["episode_events"] if e.episode_id == cut and e.event != 0] == []
     assert [e.event for e in rec.got["episode_events"] if e.episode_id == cut + 1] == [0]  # STARTED
