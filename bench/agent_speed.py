@@ -75,8 +75,8 @@ def one_run(cells: int, graph: bool, steps: int, n_steps: int, busy_wait_us: int
 
     from kuka_cell.agent.cells import launch_cells, stop_cells
     from kuka_cell.agent.graph_vec_env import graph_vec_env
+    from kuka_cell.agent.learner import in_process_env as build_vec_env
     from kuka_cell.agent.placement import pinned
-    from kuka_cell.agent.train import build_vec_env
 
     c = bench_config(cells, n_steps, affinity)
     procs = []
@@ -121,8 +121,8 @@ def paired_run(cells: int, steps: int, n_steps: int, affinity: str = "auto", rol
 
     from kuka_cell.agent.cells import launch_cells, stop_cells
     from kuka_cell.agent.graph_vec_env import graph_vec_env
+    from kuka_cell.agent.learner import in_process_env as build_vec_env
     from kuka_cell.agent.placement import pinned
-    from kuka_cell.agent.train import build_vec_env
 
     c = bench_config(cells, n_steps, affinity)
     with pinned(cells, affinity) as cpus:  # the cells' CPUs; the learner is pinned per graph block below

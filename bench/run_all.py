@@ -42,10 +42,11 @@ BENCHES = (
           (("in-process, two cameras (steps/s)", rf"in-process core, two 128x128 cameras\s+{NUM}", "higher"),
            ("through sim_node / in-process, paired", rf"paired blocks of \d+: client in another process\s+[\d.]+\s+{NUM}",
             "higher")), r"^configuration"),
-    Bench("agent_speed", ("--steps", "1024", "--rounds", "2", "--cells", "1"), "PPO env steps/s, graph against "
+    Bench("agent_speed", ("--steps", "512", "--rounds", "1", "--cells", "1"), "PPO env steps/s, graph against "
           "in-process", (("PPO through 1 graph cell / in-process, paired",
                           rf"\| 1 \| paired rollouts, graph \(auto\) \| [\d.]+ \| {NUM}", "higher"),
-                         ("PPO in-process (steps/s)", rf"\| 1 \| in-process[^|]*\| {NUM} \|", "higher")), r"^\| cells"),
+                         ("PPO in-process, paired blocks (steps/s)",
+                          rf"\| 1 \| paired rollouts, in-process \(auto\) \| {NUM} \|", "higher")), r"^\| cells"),
     Bench("perception_speed", ("--steps", "60", "--rounds", "2"), "a lockstep step through perception_node against "
           "waiting for the images", (("reward / images, steps/s", rf"ratio reward / images {NUM}", "higher"),),
           r"^sim_node alone"),
@@ -53,21 +54,23 @@ BENCHES = (
           (("graph step / in-process step", rf"the graph takes {NUM}x the in-process time", "lower"),),
           r"^\| phase|^\| \*\*one step"),
     Bench("cdr_speed", ("--rounds", "3", "--n", "1000"), "hand-written CDR against message objects",
-          (("per-step messages, kuka_cell.base.cdr (us)", rf"kuka_cell.base.cdr {NUM} us/step", "lower"),
+          (("per-step messages, kuka_cell.base.cdr (us)", rf"kuka_cell(?:\.base)?\.cdr {NUM} us/step", "lower"),
            ("the same with message objects (us)", rf"message objects \+ rclpy serialize {NUM} us/step", "lower")), r"."),
     Bench("encode_speed", ("--repeats", "100"), "the encoder in-process",
-          (("encode one observation (ms)", rf"encode_batch of\s+1: {NUM} ms", "lower"),), r"^encode_batch|^perception"),
+          (("encode one observation (ms)", rf"encode_batch of\s+1:\s+{NUM} ms", "lower"),), r"^encode_batch|^perception"),
     Bench("record_speed", ("--pairs", "400", "--rounds", "2"), "bag_record against a raw subscriber",
           (("bag_record / raw subscriber, pairs/s", rf"bag_record \(\w+\)\s+[\d.]+\s+[\d.]+\s+\d+\s+{NUM}", "higher"),),
           r"^\s+pairs/s"),
     Bench("reset_speed", ("--resets", "40", "--episodes", "10", "--rounds", "2"), "resets that keep the world loaded",
-          (("scripted Pick episodes, kept / rebuilt world", rf"episodes.*kept/rebuilt {NUM}", "higher"),), r"."),
+          (("a reset, kept / rebuilt world (time)", rf"reset ms.*kept/rebuilt {NUM}", "lower"),
+           ("scripted Pick steps/s, kept / rebuilt world", rf"episode steps/s.*kept/rebuilt {NUM}", "higher")), r"."),
     Bench("stack_speed", ("--rounds", "3"), "stacking two camera images",
           (("stack_channels / np.concatenate (time)", rf"stack_channels\s+[\d.]+ us per stack\s+{NUM}", "lower"),),
           r"."),
     Bench("render_views", ("--rounds", "2", "--renders", "20", "--png", str(ROOT / "bench" / "out" / "views.png")),
-          "the two cameras' render time", (("both cameras, default render (ms)", rf"\| lowpoly 0\.05 \| backdrop[^|]*\|"
-                                            rf"[^|]*\| {NUM} \|", "lower"),), r"^\|"),
+          "the two cameras' render time", (("both cameras, default render (ms)",
+                                            rf"\| lowpoly 0\.05 \(default\) \| backdrop \(default\) \|[^|]*\| {NUM} \|",
+                                            "lower"),), r"^\|"),
 )
 
 
@@ -146,7 +149,13 @@ def main() -> int:
         for k in range(o.pairs if o.against else 1):
             order = [("this", ROOT), ("against", o.against.resolve())] if o.against else [("this", ROOT)]
             for side, tree in order if k % 2 == 0 else order[::-1]:
-                text, secs = run(bench, tree)
+                try:
+                    text, secs = run(bench, tree)
+                except (RuntimeError, subprocess.TimeoutExpired) as exc:
+                    print(f"{bench.name} ({side}) failed: {exc}", flush=True)
+                    res["report"] = res.get("report", f"failed: {str(exc)[-1500:]}")
+                    res[side].append([None] * len(bench.figures))
+                    continue
                 res[side].append(figures(bench, text))
                 if side == "this":
                     res["report"] = report(bench, text)

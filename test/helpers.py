@@ -6,6 +6,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import numpy as np
 import rclpy
 import torch
 from kuka_cell_msgs.msg import CellState, EpisodeEvent, Features, GripperShift, JointShift
@@ -15,6 +16,7 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 
+from kuka_cell.agent.policy import PolicyError
 from kuka_cell.base import contract
 from kuka_cell.perception.model import ActionVAE, StateVAE, VAEConfig, save_checkpoint
 from kuka_cell.sim.sim_node import SimNode
@@ -112,3 +114,41 @@ def save_tiny_reacher_vae(path):
     c = VAEConfig(kind="action", **TINY_REACHER_VAE)
     save_checkpoint(path, StateVAE(c), ActionVAE(c))
     return path
+
+
+def scalars(run: Path, tag: str) -> list[tuple[int, float]]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    out = []
+    for d in sorted((run / "tb").iterdir()):
+        acc = EventAccumulator(str(d))
+        acc.Reload()
+        if tag in acc.Tags()["scalars"]:
+            out += [(e.step, e.value) for e in acc.Scalars(tag)]
+    return sorted(out)
+
+
+class Still:
+    """A policy that never moves (its success rate and trace are known exactly)."""
+
+    obs_size, action_size = 138, 4
+    env_kwargs = {"world": "kuka", "task": "pick", "observation_space": "sens"}
+    card = {"config": {"all_max_blocks": 19}}
+    action_scale = np.array([0.1, 0.1, 0.1, 0.5])
+
+    def act(self, obs, deterministic=True):
+        return np.zeros(4)
+
+    def shift(self, obs, deterministic=True):
+        return np.zeros(4)
+
+
+class Fixed(Still):
+    def __init__(self, shift):
+        self._shift = np.asarray(shift, dtype=np.float64)
+
+    def shift(self, obs, deterministic=True):
+        obs = np.asarray(obs, dtype=np.float64).reshape(-1)
+        if obs.shape != (self.obs_size,) or not np.all(np.isfinite(obs)):
+            raise PolicyError("bad observation")
+        return self._shift

@@ -2,8 +2,9 @@
 
 stable-baselines3's ``collect_rollouts`` does, for every step: the policy's forward pass, ``env.step``
 (send the actions, wait for the answers), then the step's bookkeeping (callbacks, the episode-info buffer,
-the timeout bootstrap of SB3's issue #633 (https://github.com/DLR-RM/stable-baselines3/issues/633), the rollout-buffer add). While it files a step, the environments wait
-for their next action; while they step, the learner waits for them. Where the environments run elsewhere
+the timeout bootstrap of SB3's issue #633 (https://github.com/DLR-RM/stable-baselines3/issues/633), the
+rollout-buffer add). While it files a step, the environments wait for their next action; while they step, the
+learner waits for them. Where the environments run elsewhere
 (SubprocVecEnv workers, or ``sim_node`` cells through the ROS graph: ``kuka_cell.agent.graph_env``), the
 bookkeeping of step t can run while they compute step t+1, because nothing in the next action depends on
 it: the forward pass needs only the new observation.

@@ -1,4 +1,4 @@
-"""``kuka-cell train-agent``: PPO (or DDPG) on the cell's feature spaces, in-process (no rclpy).
+"""``kuka-cell train-agent``: train a PPO, DDPG or SAC policy on the cell's features or VAE latents.
 
 A run directory holds everything a policy needs and everything that says how it was made::
 
@@ -12,8 +12,10 @@ A run directory holds everything a policy needs and everything that says how it 
 
 Ctrl-C (or SIGTERM) stops learning, saves ``model.zip`` and a card marked ``interrupted``,
 and exits 0; ``--resume RUN`` (or a checkpoint zip) continues from the newest save with
-the same settings until ``total_steps``. Environments run in parallel (SubprocVecEnv,
-one per core by default); each worker ignores SIGINT so the learner can save first.
+the same settings until ``total_steps``. Environments run in parallel in-process (SubprocVecEnv,
+one per core by default; each worker ignores SIGINT so the learner can save first) or, with ``--cells N`` /
+``--attach``, as cells of the ROS graph. This module is the command and its bookkeeping (settings, environments,
+card); the stable-baselines3 side is :mod:`kuka_cell.agent.learner`.
 """
 from __future__ import annotations
 

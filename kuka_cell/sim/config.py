@@ -26,7 +26,7 @@ TowerHeight = Annotated[int, Field(ge=1, le=9)]
 TowerGap = Annotated[float, Field(ge=0.0, le=TOWER_GAP_MAX, allow_inf_nan=False)]
 Lam = Annotated[float, Field(ge=0.0, le=1e6, allow_inf_nan=False)]
 """Lambda of eq. 3.8: finite, >= 0."""
-MaxSteps = Annotated[int, Field(ge=1, le=100_000)]
+MaxSteps = Annotated[int, Field(ge=1, le=10_000_000)]
 Positive = Annotated[float, Field(gt=0.0, le=1e6, allow_inf_nan=False)]
 """A tolerance, radius or speed: finite and > 0."""
 

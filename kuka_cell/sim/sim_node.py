@@ -97,6 +97,7 @@ class SimNode(Node):
         self.episode_id = 0
         self.time_offset = 0.0  # sim time of earlier episodes, so the clock never runs backwards
         self.rejected = 0
+        self.last_rejection = ""  # why the latest rejected command was refused
         self._burst = 0
         self._latest = None  # realtime: (shift vector, arrival time, step it answers or 0)
         self._holding = False
@@ -109,6 +110,11 @@ class SimNode(Node):
         self._start_episode(None)
         if self.mode == "realtime":
             self.create_timer(1.0 / p["rate_hz"], self._tick)
+
+    @property
+    def holding(self) -> bool:
+        """Realtime mode: whether the arm holds still because the latest command is older than the timeout."""
+        return self._holding
 
     # -- interfaces -----------------------------------------------------------------------
     def _publisher(self, msg_type, topic: str, qos: QoSProfile):
@@ -333,6 +339,7 @@ class SimNode(Node):
     # -- commands -------------------------------------------------------------------------------
     def _reject(self, why: str) -> None:
         self.rejected += 1
+        self.last_rejection = why
         self._burst += 1
         if self._burst == 1:
             self.get_logger().warning(f"rejected command: {why} (further rejections are counted until a command "

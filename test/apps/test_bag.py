@@ -153,7 +153,7 @@ def test_lockstep_episode_recorded_and_replayed_is_identical(ros, tmp_path):
     assert spin_until(executor, lambda: len(rec.connections) == 3 and cmd.get_subscription_count() > 0
                       and rec.counts.get("/cell_state", 0) == 1 and len(live["cell_state"]) == 1, 10.0), rec.counts
     # every recorder subscription matched (reader side), and every image publisher sees both readers
-    assert spin_until(executor, lambda: len(rec._subs) == 3 and all(sub.get_publisher_count() > 0 for sub in rec._subs)
+    assert spin_until(executor, lambda: rec.subscriptions == 3 and rec.all_matched()
                       and all(p.get_subscription_count() >= 2 for p in sim.pub_images.values()), 10.0)
     # readers that joined after step 1 was published get its images once the sim sees them (late subscribers)
     assert spin_until(executor, lambda: sim._image_subscribers == sim._camera_subscribers()
@@ -424,8 +424,7 @@ def _keep_all_burst(ros, bag):
     pub = pub_node.create_publisher(GripperShift, contract.GRIPPER_SHIFT,
                                     contract.profile(reliable=True, latched=False, keep_all=True))
     rec = Recorder(rec_node, str(bag), topics=["gripper_shift"], discovery_period=0.05)
-    assert spin_until(executor, lambda: pub.get_subscription_count() > 0 and rec._subs
-                      and rec._subs[0].get_publisher_count() > 0, 15.0)
+    assert spin_until(executor, lambda: pub.get_subscription_count() > 0 and rec.all_matched(), 15.0)
     return pub_node, rec_node, pub, rec
 
 

@@ -358,8 +358,9 @@ def test_an_interrupted_collect_keeps_its_triples_as_a_dataset_that_trains(tmp_p
 
 @pytest.mark.parametrize("world,channels", [("kuka", 6), ("reacher", 3)])
 def test_the_collect_command_writes_a_dataset_for_each_world(tmp_path, world, channels):
-    """``kuka-cell collect --world reacher`` (a command of the README's Chapter 4) once refused to start: its --image-size check built a Kuka-task cell for the Reacher ("task for world 'reacher' must be one of
-    ('reach',), got 'pick'")."""
+    """``kuka-cell collect --world reacher`` (a command of the README's Chapter 4) once refused to start: its
+    --image-size check built a Kuka-task cell for the Reacher ("task for world 'reacher' must be one of ('reach',),
+    got 'pick'")."""
     from kuka_cell.perception import collect as collect_cli
     from kuka_cell.perception.data import TripleShards, dataset_files
 

@@ -147,22 +147,26 @@ def test_realtime_mode_applies_commands_and_watchdog_holds(ros):
         send_shift(rec, sim.cell.step_index, [0.0, 0.0, 0.01, 0.0])
         executor.spin_once(timeout_sec=0.02)
     assert sim.cell.grasp_point()[2] > z0 + 0.02
-    assert spin_until(executor, lambda: sim._holding, 20.0), "watchdog did not trigger"
+    assert spin_until(executor, lambda: sim.holding, 20.0), "watchdog did not trigger"
     z_hold, steps, rejected = sim.cell.grasp_point()[2], sim.cell.step_index, sim.rejected
     spin_until(executor, lambda: sim.cell.step_index >= steps + 10, 20.0)
     assert sim.cell.step_index >= steps + 10  # still stepping (physics runs) ...
     assert abs(sim.cell.grasp_point()[2] - z_hold) < 0.005  # ... but holding still
-    assert sim._holding
-    # a command answering a step 11 steps back (0.22 s at 50 Hz) arrives: stale, counted, the arm stays
-    send_shift(rec, sim.cell.step_index - 11, [0.0, 0.0, 0.01, 0.0])
-    assert spin_until(executor, lambda: sim.rejected == rejected + 1, 20.0)
+    assert sim.holding
+    # a command answering a step 11 steps back (0.22 s at 50 Hz) arrives: stale, counted, the arm stays (the stream
+    # above may still be arriving, late and stale too: this command is known by the step it answers)
+    stale = sim.cell.step_index - 11
+    send_shift(rec, stale, [0.0, 0.0, 0.01, 0.0])
+    assert spin_until(executor, lambda: f"it answers step {stale}," in sim.last_rejection, 20.0), sim.last_rejection
+    assert sim.rejected > rejected
     steps = sim.cell.step_index
     spin_until(executor, lambda: sim.cell.step_index >= steps + 5, 20.0)
-    assert sim._holding and abs(sim.cell.grasp_point()[2] - z_hold) < 0.005
+    assert sim.holding and abs(sim.cell.grasp_point()[2] - z_hold) < 0.005
     # one answering the current step resumes
+    rejected = sim.rejected
     send_shift(rec, sim.cell.step_index, [0.0, 0.0, 0.01, 0.0])
-    assert spin_until(executor, lambda: not sim._holding, 20.0)
-    assert sim.rejected == rejected + 1
+    assert spin_until(executor, lambda: not sim.holding, 20.0)
+    assert sim.rejected == rejected  # accepted
 
 
 def test_reacher_world_through_the_node(ros):

@@ -2,11 +2,17 @@
 from __future__ import annotations
 
 import importlib
+import signal
 import sys
 from functools import lru_cache
 from pathlib import Path
 
+import rclpy
 from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
@@ -81,3 +87,26 @@ def to_rclpy_qos(qos: Qos | None, default_depth: int = 10):
 def fail(prog: str, exc: Exception) -> int:
     print(f"{prog}: error: {exc}", file=sys.stderr)
     return 2
+
+
+def run_tool(prog: str, ros_args: list[str], node_name: str, overrides: list, work) -> int:
+    """The bag tools' main: rclpy with the tool's own signal handling (SIGINT and SIGTERM append to ``stop``, which
+    ``work(node, executor, stop)`` polls, so a bag is always closed), one node with the command line's parameter
+    ``overrides``, and any refusal as one line with exit 2."""
+    stop = []
+    rclpy.init(args=[prog] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.append(True))
+    executor = SingleThreadedExecutor()
+    node = None
+    try:
+        node = Node(node_name, parameter_overrides=overrides)
+        work(node, executor, stop)
+        return 0
+    except (BagError, ValueError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
+        return fail(prog, exc)
+    finally:
+        executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -11,24 +11,18 @@ selected, remapped (``--remap old:=new``) and looped.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import time
 from pathlib import Path
 
-import rclpy
 from rclpy.duration import Duration
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rosbags.rosbag2 import Reader
 from rosbags.rosbag2.errors import ReaderError
 from rosgraph_msgs.msg import Clock
 
-from kuka_cell.apps.bag.common import BagError, fail, import_type, to_rclpy_qos
+from kuka_cell.apps.bag.common import BagError, import_type, run_tool, to_rclpy_qos
 from kuka_cell.apps.bag.split import unfinished_files
 from kuka_cell.base import contract
 from kuka_cell.base.convert import to_time
@@ -194,7 +188,7 @@ def parse_remap(text: str) -> dict[str, str]:
     return remap
 
 
-def play(node, executor, stop: list) -> Player:
+def play(node, executor, stop: list) -> None:
     """Play the bag the node's parameters name (again and again with ``loop``) until it ends or ``stop``."""
     p = declare(node, SPECS)
     topics = [t.strip() for t in p["topics"].split(",") if t.strip()]
@@ -211,28 +205,11 @@ def play(node, executor, stop: list) -> Player:
         print(f"bag_play: published {player.published} messages from {p['bag']}")
     finally:
         player.close()
-    return player
 
 
 def main(args=None, prog="bag_play") -> int:
     opts, ros_args = parse(args, prog)
-    stop = []
-    rclpy.init(args=[prog] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.append(True))
-    executor = SingleThreadedExecutor()
-    node = None
-    try:
-        node = Node("bag_play", parameter_overrides=overrides_from(opts))
-        play(node, executor, stop)
-        return 0
-    except (BagError, ValueError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
-        return fail(prog, exc)
-    finally:
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    return run_tool(prog, ros_args, "bag_play", overrides_from(opts), play)
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -20,21 +20,15 @@ arrived, as with ros2 bag.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import time
 from pathlib import Path
 
-import rclpy
 from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 
-from kuka_cell.apps.bag.common import CONTRACT_TOPICS, BagError, fail, import_type, to_bag_qos, typestore
+from kuka_cell.apps.bag.common import CONTRACT_TOPICS, BagError, import_type, run_tool, to_bag_qos, typestore
 from kuka_cell.apps.bag.split import SplitError, SplitWriter
 from kuka_cell.base import contract
 from kuka_cell.base.params import ParamSpec, help_text
@@ -113,8 +107,13 @@ class Recorder:
                 self._subscribe(topic, types[0], [i.qos_profile for i in infos])
 
     def all_matched(self) -> bool:
-        """Whether every subscription counts a publisher (matched on the reader's side)."""
-        return all(sub.get_publisher_count() > 0 for sub in self._subs)
+        """Whether there is a subscription and every one counts a publisher (matched on the reader's side)."""
+        return bool(self._subs) and all(sub.get_publisher_count() > 0 for sub in self._subs)
+
+    @property
+    def subscriptions(self) -> int:
+        """How many topics are subscribed (declared ones at once, the others on discovery)."""
+        return len(self._subs)
 
     def _subscribe(self, topic: str, msgtype: str, offered: list) -> None:
         """Record ``topic`` with a subscription that takes what every one of the ``offered`` QoS profiles sends."""
@@ -238,8 +237,9 @@ def checked_topics(node, text: str) -> list[str]:
     return topics
 
 
-def record(node, executor, stop: list) -> Recorder:
-    """Record what the node's parameters ask for until a signal, ``duration`` or ``max_messages``."""
+def record(node, executor, stop: list) -> None:
+    """Record what the node's parameters ask for until a signal, ``duration`` or ``max_messages``; the bag is
+    closed (and its report printed) whatever happens."""
     p = declare(node, SPECS)
     topics = checked_topics(node, p["topics"])
     recorder = Recorder(node, p["output"], p["storage"], topics or None, p["all_topics"], p["flush_interval"],
@@ -250,34 +250,18 @@ def record(node, executor, stop: list) -> Recorder:
     def full() -> bool:
         return bool(p["max_messages"]) and recorder.total >= p["max_messages"]
 
-    while not stop and time.monotonic() < t_end and not full():
-        executor.spin_once(timeout_sec=0.05)
-    if not full():
-        drain(executor, recorder, stop)
-    return recorder
+    try:
+        while not stop and time.monotonic() < t_end and not full():
+            executor.spin_once(timeout_sec=0.05)
+        if not full():
+            drain(executor, recorder, stop)
+    finally:
+        print_report(recorder.close())
 
 
 def main(args=None, prog="bag_record") -> int:
     opts, ros_args = parse(args, prog)
-    stop = []
-    rclpy.init(args=[prog] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.append(True))
-    node = recorder = None
-    executor = SingleThreadedExecutor()
-    try:
-        node = Node("bag_record", parameter_overrides=overrides_from(opts))
-        recorder = record(node, executor, stop)
-        return 0
-    except (BagError, ValueError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
-        return fail(prog, exc)
-    finally:
-        if recorder is not None and not recorder.closed:
-            print_report(recorder.close())
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    return run_tool(prog, ros_args, "bag_record", overrides_from(opts), record)
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -1,0 +1,46 @@
+"""kuka_cell.agent.policy and core: a saved policy as a plain function, the core's safety."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from helpers import Fixed
+
+from kuka_cell.agent.core import AgentCore
+from kuka_cell.agent.policy import Policy, PolicyError
+
+
+def test_policy_matches_sb3_with_vecnormalize(tiny_run):
+    """Our numpy normalisation + predict equals SB3's own VecNormalize.normalize_obs + predict."""
+    import pickle
+
+    run, _ = tiny_run
+    policy = Policy(run)
+    with open(run / "vecnormalize.pkl", "rb") as f:
+        vn = pickle.load(f)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        obs = rng.normal(size=policy.obs_size).astype(np.float32)
+        ours = policy.act(obs)
+        ref, _ = policy.model.predict(vn.normalize_obs(obs[None, :]), deterministic=True)
+        np.testing.assert_allclose(ours, np.clip(ref[0], -1, 1), rtol=0, atol=1e-6)
+    with pytest.raises(PolicyError, match="takes 138"):
+        policy.act(np.zeros(10))
+    with pytest.raises(PolicyError, match="non-finite"):
+        policy.act(np.full(138, np.nan))
+
+
+def test_core_clamps_and_holds_bad_input():
+    core = AgentCore(Fixed([5.0, -5.0, 0.01, 3.0]), max_shift_xyz=0.05, max_shift_yaw=0.2, obs_timeout=1.0)
+    obs = np.zeros(138)
+    d = core.decide(obs, 1, 1, received_at=10.0, now=10.1)
+    np.testing.assert_allclose(d.shift, [0.05, -0.05, 0.01, 0.2])
+    assert core.decide(obs, 1, 1, 10.0, 10.1).hold  # the same observation is answered once
+    assert core.decide(obs, 1, 2, received_at=10.0, now=12.0, lockstep=False).reason.startswith("stale observation")
+    assert not core.decide(obs, 1, 5, received_at=10.0, now=12.0).hold  # lockstep: the cell waits for this answer
+    assert core.decide(np.zeros(12), 1, 3, 10.0, 10.0).hold
+    assert core.decide(np.full(138, np.nan), 1, 4, 10.0, 10.0).hold
+    nan_core = AgentCore(Fixed([np.nan, 0, 0, 0]))
+    assert nan_core.decide(obs, 1, 1, 0.0, 0.0).reason.startswith("bad action")
+    assert core.sent == 2 and sum(core.held.values()) == 4 and nan_core.sent == 0
+    assert core.space_mismatch("none", 10).startswith("the policy was trained on 'sens'")
+    assert core.space_mismatch("sens", 138) is None

@@ -1,0 +1,50 @@
+"""kuka_cell.agent.reproduce: a thesis table trained and evaluated at a reduced budget."""
+from __future__ import annotations
+
+import json
+
+
+def test_reproduce_writes_the_table_beside_the_thesis_and_says_it_is_reduced(tmp_path, capsys):
+    """A tiny reproduce of table-3.4: trains both policies, evaluates 4 tests each, writes table, CSV, PNGs."""
+    from kuka_cell.agent.reproduce import main
+
+    out = tmp_path / "t34"
+    assert main(["table-3.4", "--out", str(out), "--steps", "32", "--rollout", "32", "--episodes", "2", "--n-envs", "1",
+                 "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert "REDUCED" in printed
+    table = (out / "table.md").read_text()
+    assert "(reduced)" in table and "How the episodes ended:\n\n- pick 3 on 3 (sens, λ=0): " in table
+    for test in ("pick 3 on 3", "pick 3 on 4", "pick 3 on 2", "pick 3 on row"):
+        assert f"| {test} | sens | ours" in table and f"| {test} | none in obs | thesis | 2000 |" in table
+    assert len((out / "table.csv").read_text().splitlines()) == 1 + 8
+    for png in ("curves.png", "strip-pick3-sens.png", "strip-pick3-none.png"):
+        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # a second call reuses the finished runs (no training), also one whose card predates a setting (cpu_affinity:
+    # its default), and refuses runs made with other settings, such as a card with no grasp_point (a link run)
+    card_path = out / "pick3-sens" / "card.json"
+    card = json.loads(card_path.read_text())
+    assert card["config"]["grasp_point"] == "fingers" and card["env_kwargs"]["grasp_point"] == "fingers"
+    del card["config"]["cpu_affinity"]
+    card_path.write_text(json.dumps(card))
+    assert main(["table-3.4", "--out", str(out), "--steps", "32", "--rollout", "32", "--episodes", "1", "--n-envs", "1",
+                 "--no-progress"]) == 0
+    assert "training for" not in capsys.readouterr().out
+    assert main(["table-3.4", "--out", str(out), "--steps", "64", "--rollout", "32", "--episodes", "1", "--n-envs", "1",
+                 "--no-progress"]) == 2
+    del card["config"]["grasp_point"]
+    card_path.write_text(json.dumps(card))
+    assert main(["table-3.4", "--out", str(out), "--steps", "32", "--rollout", "32", "--episodes", "1", "--n-envs", "1",
+                 "--no-progress"]) == 2
+    assert "trained with other settings" in capsys.readouterr().err
+
+
+def test_table_3_5_small_gives_each_of_its_six_policies_half_the_steps():
+    """Its small budget fits about 30 minutes: 30k steps per policy; the other tables and full keep the budget's."""
+    from kuka_cell.agent.reproduce import BUDGETS, TABLES, table_steps
+
+    assert len(TABLES["table-3.5"]["policies"]) == 6
+    assert table_steps("table-3.5", "small", "pick") == 30_000 == BUDGETS["small"]["total_steps"]["pick"] // 2
+    assert table_steps("table-3.4", "small", "pick") == 60_000
+    assert table_steps("table-3.2", "small", "place") == 50_000
+    assert table_steps("table-3.5", "full", "pick") == 1_000_000
