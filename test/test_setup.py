@@ -86,3 +86,9 @@ def test_messages_import_with_no_environment_variables():
     out = subprocess.run([sys.executable, "-c", "import kuka_cell_msgs.msg, kuka_cell_msgs.srv; print('ok')"],
                          capture_output=True, text=True, env={}, cwd="/tmp", timeout=60)
     assert out.returncode == 0 and "ok" in out.stdout, out.stderr
+
+
+def test_kuka_cell_without_a_command_is_a_usage_error_and_help_is_not():
+    from kuka_cell.apps.cli import main
+
+    assert main([]) == 2 and main(["--help"]) == 0 and main(["no-such-command"]) == 2

@@ -264,7 +264,16 @@ def store_in_card(run: Path, results: list[dict], command: str) -> None:
 
 
 def evaluate_into_card(run: Path, episodes: int) -> None:
-    store_in_card(run, evaluate(run, episodes), f"kuka-cell evaluate {run} --episodes {episodes}")
+    """The card's evaluation at the end of training: a feature policy on its test cells; a latent policy at Table
+    4.2's initial distances of its world (what ``kuka-cell evaluate`` does with each)."""
+    command = f"kuka-cell evaluate {run} --episodes {episodes}"
+    card = json.loads((run / "card.json").read_text())
+    if card.get("config", {}).get("obs") != "latent":
+        return store_in_card(run, evaluate(run, episodes), command)
+    world = card["env_kwargs"].get("world", "kuka")
+    card["evaluation"] = {"table": "4.2", "command": command,
+                          "rows": visual_eval.evaluate_visual(run, VISUAL["worlds"][world], episodes, name=str(run))}
+    write_card(run, card)
 
 
 def write_csv(path: Path, results: list[dict]) -> None:

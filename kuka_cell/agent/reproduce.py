@@ -1,6 +1,6 @@
-"""``kuka-cell reproduce TABLE --budget small|full``: train what a Chapter 3 table needs, then evaluate it.
+"""``kuka-cell reproduce TABLE --budget small|full``: train what a thesis table needs (3.2, 3.4, 3.5, 4.2), then evaluate it.
 
-Tables (``../shared/thesis.md``, section 3.5):
+Tables (the thesis, sections 3.5 and 4.5):
 
 - ``table-3.4``: Pick, trained on a 3-block tower, tested on 3, 4, 2 and row: ``sens`` and ``none``.
 - ``table-3.2``: Place, trained on 4, tested on 3, 4 and 8: ``sens, relative, no gr`` and ``none, absolute``.

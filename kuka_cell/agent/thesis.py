@@ -1,4 +1,4 @@
-"""The thesis's own numbers (Tables 3.2, 3.4, 3.5 of ../shared/thesis.md), copied verbatim.
+"""The thesis's own numbers (Tables 3.2, 3.4, 3.5 and 4.2 of *Learning to Generalise through Features*), copied verbatim.
 
 Keys are ``"<test>|<experiment>|<lambda>"``; values are the four indicator cells (success
 rate, execution trace, block displacement, displacement in successful runs), each

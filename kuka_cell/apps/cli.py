@@ -32,8 +32,8 @@ COMMANDS = {
                       "training cell, kept as RUN/best"),
     "results": ("kuka_cell.apps.results", "", "write the results pages docs/results/chapter3.md and chapter4.md from "
                 "the bundled models' cards and the kept command outputs"),
-    "reproduce": ("kuka_cell.agent.reproduce", "", "train and evaluate what a thesis table needs (3.2, 3.4, 3.5, 4.2; "
-                  "--budget small|full)"),
+    "reproduce": ("kuka_cell.agent.reproduce", "", "train and evaluate what a thesis table needs (Tables 3.2, 3.4, 3.5 "
+                  "and 4.2; --budget small|full)"),
 }
 
 
@@ -49,7 +49,10 @@ def usage() -> str:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    if not argv or argv[0] in ("-h", "--help", "help"):
+    if not argv:  # a command is missing: the usage, as an error
+        print(f"kuka-cell: no command given\n\n{usage()}", file=sys.stderr)
+        return 2
+    if argv[0] in ("-h", "--help", "help"):
         print(usage())
         return 0
     name, rest = argv[0], argv[1:]

@@ -23,6 +23,7 @@ from kuka_cell_msgs.srv import ResetCell
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
+from kuka_cell.agent.policy import trained_cell
 from kuka_cell.agent.scripted import PLACE_CLEAR, approach
 from kuka_cell.apps.graph import feature_loop, feature_policy
 from kuka_cell.base import contract
@@ -53,7 +54,8 @@ def parse(args, prog: str) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog=prog, description=DESCRIPTION)
     parser.add_argument("--task", default="pick", choices=("pick", "place"))
     parser.add_argument("--layout", default="", help="tower|row (pick), absolute|relative (place)")
-    parser.add_argument("--tower-height", type=int, default=3)
+    parser.add_argument("--tower-height", type=int, default=None,
+                        help="blocks in the tower (default: the bundled policy's training tower; 3 when scripted)")
     parser.add_argument("--episodes", type=int, default=3)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--timeout", type=float, default=120.0, help="give up after this many seconds")
@@ -182,6 +184,8 @@ def main(args=None, prog="kuka-cell demo") -> int:
             print(f"demo: no bundled policy for {opts.task}/{opts.layout}; use --driver scripted", file=sys.stderr)
             return 2
         space, policy = found
+    if opts.tower_height is None:
+        opts.tower_height = int(trained_cell(policy).get("tower_height", 3)) if policy else 3
     d = Driver(time.monotonic() + opts.timeout).open()
     try:
         d.start(feature_loop(opts.task, opts.layout, opts.tower_height, policy, space),

@@ -244,3 +244,23 @@ def test_a_graph_episode_through_perception_node_equals_the_in_process_one(reach
         if venv is not None:
             venv.close()
         stop_cells(procs)
+
+
+def test_the_latent_training_command_evaluates_its_card_on_latents(reacher_vae, tmp_path):
+    """`kuka-cell train-agent --obs latent` trained, saved, then fed raw images to its latent policy in the card's
+    evaluation ("observation has 98304 values; this policy takes 256") and exited 1. Its card evaluation is now
+    Table 4.2's, on latents, at the world's initial distances."""
+    import json
+
+    from kuka_cell.agent.thesis import VISUAL
+    from kuka_cell.agent.train import main
+
+    run = tmp_path / "latent"
+    assert main(["--world", "reacher", "--task", "reach", "--obs", "latent", "--reward", "state-similarity", "--vae",
+                 str(reacher_vae), "--goal", "fixed", "--max-steps", "3", "--total-steps", "16", "--n-envs", "1",
+                 "--n-steps", "8", "--batch-size", "8", "--n-epochs", "1", "--net", "8", "--eval-episodes", "2",
+                 "--no-progress", "--out", str(run)]) == 0
+    ev = json.loads((run / "card.json").read_text())["evaluation"]
+    assert ev["table"] == "4.2" and [r["distance"] for r in ev["rows"]] == VISUAL["worlds"]["reacher"]
+    assert all(r["episodes"] == 2 for r in ev["rows"])
+    assert "| initial distance |" in (run / "card.md").read_text()

@@ -747,3 +747,16 @@ def test_play_remaps_topics_and_fast_timing_publishes_everything(ros, tmp_path):
     assert spin_until(executor, lambda: len(got) == 3, 10.0)
     assert [m.step for m in got] == [1, 2, 3] and old == []
     player.close()
+
+
+def test_bag_play_takes_remaps_in_the_documented_form():
+    """``bag-play run1 --remap /cell_state:=/old/cell_state`` (docs/running.md's form) failed with "--remap: expected
+    at least one argument": rclpy removes a bare ``a:=b`` word as a ROS remap of the player itself."""
+    from kuka_cell.apps.bag.play import parse
+
+    opts, ros = parse(["run1", "--remap", "/cell_state:=/old/cell_state", "/features:=/f", "--fast",
+                       "--ros-args", "-r", "__ns:=/x"], "bag_play")
+    assert opts.remap == ["/cell_state:=/old/cell_state", "/features:=/f"] and opts.fast and opts.bag == "run1"
+    assert ros == ["--ros-args", "-r", "__ns:=/x"]
+    opts, _ = parse(["run1", "--remap=/a:=/b", "--remap", "/c:=/d"], "bag_play")
+    assert opts.remap == ["/a:=/b", "/c:=/d"]

@@ -153,12 +153,32 @@ def parse(args, prog):
     p.add_argument("--clock", action="store_true", help="publish clock from bag time")
     p.add_argument("-l", "--loop", action="store_true")
     p.add_argument("--topics", nargs="+")
-    p.add_argument("--remap", nargs="+", default=[], metavar="OLD:=NEW")
+    p.add_argument("--remap", action="extend", nargs="+", default=[], metavar="OLD:=NEW",
+                   help="publish topic OLD as NEW (several allowed)")
     p.add_argument("--wait-for-subscribers", type=float)
     argv = sys.argv[1:] if args is None else list(args)
-
-    own, ros = split_ros_args(argv)
+    own, ros = split_ros_args(own_remaps(argv))
     return p.parse_args(own), ros
+
+
+def own_remaps(argv: list[str]) -> list[str]:
+    """``--remap OLD:=NEW ...`` as ``--remap=OLD:=NEW ...``: rclpy takes a bare ``a:=b`` word outside ``--ros-args``
+    for a (deprecated) ROS remap of the node itself and removes it, which left ``--remap`` without its value."""
+    out, i = [], 0
+    while i < len(argv):
+        if argv[i] == "--ros-args":
+            return out + argv[i:]
+        if argv[i] == "--remap":
+            j = i + 1
+            while j < len(argv) and ":=" in argv[j] and not argv[j].startswith("-"):
+                out.append(f"--remap={argv[j]}")
+                j += 1
+            if j > i + 1:
+                i = j
+                continue
+        out.append(argv[i])
+        i += 1
+    return out
 
 
 def overrides_from(opts) -> list[Parameter]:
