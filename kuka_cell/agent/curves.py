@@ -1,6 +1,7 @@
 """Training curves from a run's TensorBoard logs (read with tensorboard's own reader) as PNG."""
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 
@@ -25,6 +26,8 @@ def plot_curves(runs: list[Path], out: Path, tags=("episode/success_rate", "roll
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    if missing := [str(run) for run in runs if not (Path(run) / "tb").is_dir()]:
+        print(f"curves: no TensorBoard logs (tb/) in {', '.join(missing)}: not plotted", file=sys.stderr)
     fig, axes = plt.subplots(1, len(tags), figsize=(5 * len(tags), 3.5), squeeze=False)
     for ax, tag in zip(axes[0], tags):
         for run in runs:

@@ -131,17 +131,38 @@ def run_episodes(policy_path, env_kwargs: dict, episodes: int, seeds=(0,), worke
     return [m for part in parts for m in part]
 
 
+NUMBER = re.compile(r"-?\d+(?:\.\d+)?")
+
+
 def reason_kind(reason: str) -> str:
     """A cell's end reason without its measured numbers, so that reasons can be counted
     ("goal block pushed 0.062 m from its start" -> "goal block pushed # m from its start")."""
-    return re.sub(r"-?\d+(?:\.\d+)?", "#", reason).strip() or "(no reason given)"
+    return NUMBER.sub("#", reason).strip() or "(no reason given)"
+
+
+def reason_summary(reasons: list[str]) -> str:
+    """Reasons of one kind as one text with their numbers: a number that differs between them becomes its range
+    ("goal block pushed 0.031..0.112 m from its start"), one they share stays ("max_steps=50 reached")."""
+    numbers = [[float(x) for x in NUMBER.findall(r)] for r in reasons]
+    parts = NUMBER.split(reasons[0])
+    out = [parts[0]]
+    for k, rest in enumerate(parts[1:]):
+        col = [n[k] for n in numbers]
+        lo, hi = min(col), max(col)
+        out.append(f"{lo:g}" if lo == hi else f"{lo:g}..{hi:g}")
+        out.append(rest)
+    return "".join(out).strip() or "(no reason given)"
 
 
 def breakdown(metrics: list[dict]) -> dict:
     """What ended the episodes of one test: outcome counts, failure reasons (numbers stripped),
     and, for Pick, the success rate by the side of the goal block the tower stands on."""
     outcomes = Counter(m.get("outcome", "success" if m["success"] else "unknown") for m in metrics)
-    reasons = Counter(reason_kind(m.get("reason", "")) for m in metrics if not m["success"])
+    by_kind: dict[str, list[str]] = {}
+    for m in metrics:
+        if not m["success"]:
+            by_kind.setdefault(reason_kind(m.get("reason", "")), []).append(m.get("reason", ""))
+    reasons = Counter({reason_summary(rs) if rs[0] else "(no reason given)": len(rs) for rs in by_kind.values()})
     sides: dict[str, list[int]] = {}
     for m in metrics:
         if "tower_sides" in m:

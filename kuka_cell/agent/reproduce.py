@@ -147,8 +147,16 @@ def _train_if_needed(name: str, run: Path, config: TrainConfig, opts, table: str
 
 
 def _command(table: str, opts, grasp_point: str) -> str:
-    """The reproduce command line that made a table (and its policies' cards)."""
-    return f"kuka-cell reproduce {table} --budget {opts.budget} --seed {opts.seed} --grasp-point {grasp_point}"
+    """The reproduce command line that made a table (and its policies' cards): every setting that changes the result
+    (not the output folder or the progress bar)."""
+    words = [f"kuka-cell reproduce {table} --budget {opts.budget} --seed {opts.seed} --grasp-point {grasp_point}"]
+    for flag, value, default in (("--n-envs", opts.n_envs, 0), ("--episodes", opts.episodes, None),
+                                 ("--steps", opts.steps, None), ("--rollout", opts.rollout, 512)):
+        if value != default:
+            words.append(f"{flag} {value}")
+    if table == "table-4.2":
+        words.append(f"--vaes {opts.vaes}" + (f" --worlds {' '.join(opts.worlds)}" if opts.worlds else ""))
+    return " ".join(words)
 
 
 def _needs_training(run: Path, config: TrainConfig) -> str:

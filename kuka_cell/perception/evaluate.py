@@ -220,8 +220,9 @@ def _figure_tsne(panels, out: Path, seed: int) -> None:
         for k in sorted(set(labels.tolist())):
             sel = labels == k
             ax.plot(emb[sel, 0], emb[sel, 1], "o-" if k >= 0 else "*", ms=5 if k >= 0 else 14,
-                    label="start" if k < 0 else f"unit {k // 2}{'+' if k % 2 == 0 else '-'}")
-        ax.set_title(f"{kind}: {Path(path).parent.name}", fontsize=9)
+                    label="start" if k < 0 else f"{'+' if k % 2 == 0 else '-'}a{k // 2}")
+        ax.set_title(f"{kind}: {Path(path).parent.name}\n(+a_k / -a_k: the unit action along action component k, "
+                     "repeated from the start; Kuka dx, dy, dz, dyaw; Reacher the two joints)", fontsize=8)
         ax.legend(fontsize=6)
     fig.tight_layout()
     fig.savefig(out, dpi=90)

@@ -89,7 +89,7 @@ def write_card(src: Path, out: Path, info: dict, metrics: Path | None) -> None:
         lines.append(f"- eval-vae ({e['observations']} held-out observations): triplet order {e['triplet_order']:.3f}, "
                      f"triangle violations {e['triangle_violation_rate']:.3f}, Spearman {e['spearman']:.3f}, "
                      f"action alignment {e.get('action_alignment', float('nan')):.3f}"
-                     + (f"; arm only: triplet order {e['gripper_triplet_order']:.3f}, triangle violations "
+                     + (f"; gripper only: triplet order {e['gripper_triplet_order']:.3f}, triangle violations "
                         f"{e['gripper_triangle_violation_rate']:.3f}, Spearman {e['gripper_spearman']:.3f}"
                         if "gripper_spearman" in e else ""))
     (out.parent / "card.md").write_text("\n".join(lines) + "\n")

@@ -25,9 +25,11 @@ def test_evaluation_of_known_policies():
     assert [m["seed"] for m in still_metrics] == [0, 1, 2]
     assert {m["outcome"] for m in still_metrics} == {"truncated"} and all(m["tower_sides"] for m in still_metrics)
     b = ev.breakdown(still_metrics)
-    assert b["outcomes"] == {"truncated": 3} and b["failure_reasons"] == {"max_steps=# reached": 3}
+    assert b["outcomes"] == {"truncated": 3} and b["failure_reasons"] == {"max_steps=15 reached": 3}
     assert sum(v["episodes"] for v in b["success_by_tower_side"].values()) == 3
     assert ev.reason_kind("goal block pushed 0.062 m from its start") == "goal block pushed # m from its start"
+    assert ev.reason_summary(["goal block pushed 0.112 m from its start", "goal block pushed 0.031 m from its start"]) \
+        == "goal block pushed 0.031..0.112 m from its start"
     assert rse(np.array([1.0, 1.0])) == 0.0 and np.isnan(rse(np.array([1.0])))
 
 

@@ -15,6 +15,9 @@ def test_reproduce_writes_the_table_beside_the_thesis_and_says_it_is_reduced(tmp
     assert "REDUCED" in printed
     table = (out / "table.md").read_text()
     assert "(reduced)" in table and "How the episodes ended:\n\n- pick 3 on 3 (sens, λ=0): " in table
+    # the command line it states is the one that ran, flags included
+    assert ("Command: `kuka-cell reproduce table-3.4 --budget small --seed 1 --grasp-point fingers --n-envs 1 "
+            "--episodes 2 --steps 32 --rollout 32`") in table
     for test in ("pick 3 on 3", "pick 3 on 4", "pick 3 on 2", "pick 3 on row"):
         assert f"| {test} | sens | ours" in table and f"| {test} | none in obs | thesis | 2000 |" in table
     assert len((out / "table.csv").read_text().splitlines()) == 1 + 8

@@ -760,3 +760,12 @@ def test_bag_play_takes_remaps_in_the_documented_form():
     assert ros == ["--ros-args", "-r", "__ns:=/x"]
     opts, _ = parse(["run1", "--remap=/a:=/b", "--remap", "/c:=/d"], "bag_play")
     assert opts.remap == ["/a:=/b", "/c:=/d"]
+
+
+def test_every_option_of_the_bag_tools_says_what_it_does():
+    from kuka_cell.apps.bag import play, record
+
+    for module in (play, record):
+        p = module.parser("x")
+        silent = [a.option_strings or a.dest for a in p._actions if not a.help]
+        assert silent == [], f"{module.__name__}: options without help: {silent}"

@@ -143,19 +143,25 @@ class Player:
         self.reader.close()
 
 
-def parse(args, prog):
+def parser(prog: str) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0], epilog=help_text(SPECS),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("bag", nargs="?", help="bag folder")
-    p.add_argument("-r", "--rate", type=float)
+    p.add_argument("-r", "--rate", type=float, help="play this many times as fast as recorded (default 1)")
     p.add_argument("--fast", action="store_true", help="publish as fast as possible")
     p.add_argument("--lockstep", action="store_true", help="wait until each message is acknowledged")
     p.add_argument("--clock", action="store_true", help="publish clock from bag time")
-    p.add_argument("-l", "--loop", action="store_true")
-    p.add_argument("--topics", nargs="+")
+    p.add_argument("-l", "--loop", action="store_true", help="play again from the start until Ctrl-C")
+    p.add_argument("--topics", nargs="+", help="play only these topics (default: all)")
     p.add_argument("--remap", action="extend", nargs="+", default=[], metavar="OLD:=NEW",
                    help="publish topic OLD as NEW (several allowed)")
-    p.add_argument("--wait-for-subscribers", type=float)
+    p.add_argument("--wait-for-subscribers", type=float, metavar="SECONDS",
+                   help="wait up to this long for a subscriber of every topic before playing")
+    return p
+
+
+def parse(args, prog):
+    p = parser(prog)
     argv = sys.argv[1:] if args is None else list(args)
     own, ros = split_ros_args(own_remaps(argv))
     return p.parse_args(own), ros

@@ -182,18 +182,23 @@ def print_report(rep: dict, out=sys.stdout) -> None:
         print("  no subscription reported lost messages", file=out)
 
 
-def parse(args, prog):
+def parser(prog: str) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0], epilog=help_text(SPECS),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("-o", "--output", help="bag folder to create")
-    p.add_argument("-s", "--storage", choices=("mcap", "sqlite3"))
+    p.add_argument("-s", "--storage", choices=("mcap", "sqlite3"), help="storage format (default mcap)")
     p.add_argument("-a", "--all", action="store_true", help="record every topic")
-    p.add_argument("--duration", type=float)
-    p.add_argument("--max-messages", type=int)
-    p.add_argument("--flush-interval", type=float)
+    p.add_argument("--duration", type=float, help="stop after this many seconds (default: until Ctrl-C)")
+    p.add_argument("--max-messages", type=int, help="stop after this many messages")
+    p.add_argument("--flush-interval", type=float, help="seconds between flushes to disk (MCAP; what a crash keeps)")
     p.add_argument("-b", "--max-bag-size", type=int, help="split: bytes of message data per file")
     p.add_argument("-d", "--max-bag-duration", type=float, help="split: seconds per file")
     p.add_argument("topics", nargs="*", help="topics to record (default: the interface contract)")
+    return p
+
+
+def parse(args, prog):
+    p = parser(prog)
     argv = sys.argv[1:] if args is None else list(args)
 
     own, ros = split_ros_args(argv)
