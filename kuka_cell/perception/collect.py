@@ -71,5 +71,7 @@ def main(args=None, prog="kuka-cell collect") -> int:
     finally:
         signal.signal(signal.SIGTERM, old_term)
         signal.signal(signal.SIGINT, old_int)
-    print(f"collect: {index['triples']} triples in {len(index['shards'])} shard(s) -> {o.out}")
+    size = sum(s["bytes"] for s in index["shards"])
+    print(f"collect: {index['triples']} triples in {len(index['shards'])} shard(s), {size / 1e6:.1f} MB "
+          f"({size / 1e6 / max(o.episodes, 1):.2f} MB an episode) -> {o.out}")
     return 0

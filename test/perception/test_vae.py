@@ -401,3 +401,20 @@ def test_a_signal_during_a_cells_construction_stops_collect_after_the_constructi
     index = json.loads((out / "index.json").read_text())
     assert index["interrupted"] and index["episodes_finished"] == 2 and index["triples"] == 4
     assert (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)) == handlers  # restored
+
+
+def test_collected_shards_are_compressed_and_their_size_is_known(tmp_path, capsys):
+    """A 1000-episode Kuka collection wrote 3.8 GB of uncompressed shards, and nothing said so."""
+    import json
+    import zipfile
+
+    from kuka_cell.perception import collect as collect_cli
+
+    assert collect_cli.main([str(tmp_path / "d"), "--world", "kuka", "--episodes", "2", "--steps", "3",
+                             "--image-size", "32", "--no-progress"]) == 0
+    index = json.loads((tmp_path / "d" / "index.json").read_text())
+    shard = tmp_path / "d" / index["shards"][0]["file"]
+    with zipfile.ZipFile(shard) as z:
+        assert {i.compress_type for i in z.infolist()} == {zipfile.ZIP_DEFLATED}
+    assert index["shards"][0]["bytes"] == shard.stat().st_size
+    assert "MB an episode" in capsys.readouterr().out
