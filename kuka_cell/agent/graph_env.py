@@ -246,6 +246,7 @@ def _outcome(state, features: np.ndarray, size: int, latent_reward: float | None
         info["episode_metrics"] = {"success": success, "trace": int(state.step) - 1, "displacement": disp,
                                    "displacement_success": disp if success else None, "seed": info["seed"],
                                    "outcome": info["status"], "reason": info["reason"]}
+        info["is_success"] = success
     obs = np.zeros(size, dtype=np.float32)
     obs[: features.size] = features  # ``all`` padded as in kuka_cell.agent.envs.PadBlocks
     return obs, float(state.reward if latent_reward is None else latent_reward), terminated, truncated, info

@@ -9,8 +9,9 @@ plus ``action_scale``.
 Actions are normalised to [-1, 1] per component and multiplied by ``action_scale``
 (default 0.1 m for dx, dy, dz and 0.5 rad for dyaw; 0.5 rad per Reacher joint) before
 they reach the cell, whose own interface is unbounded. ``truncated`` (max_steps) is kept
-apart from ``terminated`` (success or failure). ``info["episode_metrics"]`` on the last
-step holds the section 3.5 indicators: success, trace (steps), displacement,
+apart from ``terminated`` (success or failure). On the last step ``info["is_success"]`` says whether the
+episode succeeded (SB3's and the rl-zoo's success logging read it) and ``info["episode_metrics"]``
+holds the section 3.5 indicators: success, trace (steps), displacement,
 displacement_success (None when not successful), and what ended the episode: the cell
 ``seed``, ``outcome`` (success / failure / truncated) and the cell's ``reason``.
 """
@@ -88,6 +89,7 @@ class CellEnv(gym.Env):
             info["episode_metrics"] = {"success": success, "trace": result.step - 1, "displacement": disp,
                                        "displacement_success": disp if success else None,
                                        "seed": self.cell.seed, "outcome": result.status, "reason": result.reason}
+            info["is_success"] = success  # what SB3 and the rl-zoo log as the success rate
         return self._obs(), float(result.reward), bool(result.terminated), bool(result.truncated), info
 
     def set_lam(self, lam: float) -> None:

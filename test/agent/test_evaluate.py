@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
-from helpers import Still
+from helpers import REPO, Still
 
 from kuka_cell.agent.evaluate import rse, run_episodes, summarise_row
 
@@ -118,3 +118,38 @@ def test_the_thesis_tables_are_complete():
                         ("place 4 on 8", "sens, relative, no gr")):
         assert thesis_row(test, label), (test, label)
     assert thesis_row("pick 3 on 2", "sens", 1 / 25)[0] == "0.7165 ± 2.76%"  # Table 3.5
+
+
+def test_the_last_step_says_is_success_as_sb3_reads_it():
+    """SB3 and the rl-zoo log a success rate from ``info["is_success"]`` at the end of an episode."""
+    import gymnasium as gym
+
+    import kuka_cell.sim.envs  # noqa: F401  (registers the ids)
+    from kuka_cell.agent.scripted import ScriptedPolicy
+
+    scripted = ScriptedPolicy()
+    for act, expected in ((scripted.act, True), (lambda obs: np.zeros(4), False)):
+        env = gym.make("kuka_cell/Pick-none-v0", tower_height=1, max_steps=20)  # the scripted policy reads none
+        obs, _ = env.reset(seed=3)
+        while True:
+            obs, _, terminated, truncated, info = env.step(act(obs))
+            assert "is_success" not in info or terminated or truncated
+            if terminated or truncated:
+                break
+        env.close()
+        assert info["is_success"] is expected and info["is_success"] == info["episode_metrics"]["success"]
+
+
+def test_the_sb3_example_of_docs_running_md_runs_and_reports_a_success_rate():
+    """The Python block of docs/running.md, run as written (a documented example cannot break silently)."""
+    import contextlib
+    import io
+    import re
+
+    text = (REPO / "docs" / "running.md").read_text()
+    block = re.search(r"```python\n(.*?)```", text, re.DOTALL).group(1)
+    assert "evaluate_policy" in block and "is_success" in block
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        exec(compile(block, "docs/running.md", "exec"), {})
+    assert re.search(r"mean reward -?[\d.]+, success rate [01]\.\d\d", out.getvalue()), out.getvalue()
