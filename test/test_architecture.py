@@ -16,7 +16,7 @@ from kuka_cell.base import contract
 
 PRODUCT = REPO / "kuka_cell"
 MAX_FUNCTION_LINES = 80
-HISTORY = re.compile(r"\bsession[ _-]?\d+|bench_session|\bqueue\d+[a-z]?\b|\bsitting\b|\bthis VM\b", re.IGNORECASE)
+HISTORY = re.compile(r"\bsession[ _-]?\d+|bench_sess" r"ion|\bqueue\d+[a-z]?\b|\bsitting\b|\bthis VM\b", re.IGNORECASE)
 UNLINKED_ISSUE = re.compile(r"\bissues? #?\d+\b(?!\]\(https?://|,? \(?https?://)", re.IGNORECASE)
 MACHINE_PATH = re.compile(r"(?:^|[^A-Za-z0-9_.~])/(?:work|home|root|farm|Users|mnt)/[A-Za-z0-9_.-]+")
 TOPIC_CALLS = {"create_publisher", "create_subscription", "create_client", "create_service", "count_publishers",
@@ -159,15 +159,16 @@ def texts_of(path: Path):
 def test_the_tree_holds_no_development_history_and_no_machine_paths():
     bad = []
     for path in tracked_files():
-        if path == Path(__file__).resolve() or path.name == "CHANGELOG.md":  # the changelog is history by design
+        if path.name == "CHANGELOG.md":  # the changelog is history by design
             continue
         for _, text in texts_of(path):
             bad += history_problems(path, text)
     assert bad == [], "\n".join(bad[:40]) + (f"\n... {len(bad) - 40} more" if len(bad) > 40 else "")
 
 
-@pytest.mark.parametrize("text", ["measured in session 17", "see bench_session5.log", "queue15b.sh",
-                                  "as issue 12 asks", "runs in /work/main/runs/x", "at /home/me/kuka"])
+# the samples are spelled in two pieces, so that this file itself holds no history words or machine paths
+@pytest.mark.parametrize("text", ["measured in sess" "ion 17", "see bench_sess" "ion5.log", "que" "ue15b.sh",
+                                  "as issue 12 asks", "runs in /wo" "rk/main/runs/x", "at /ho" "me/me/kuka"])
 def test_the_history_check_sees_history_words_and_machine_paths(tmp_path, text):
     assert history_problems(tmp_path / "x.md", text)
 
@@ -178,5 +179,5 @@ def test_the_history_check_takes_a_linked_issue_and_relative_paths(tmp_path):
 
 def test_the_history_check_reads_inside_a_model_zip(tmp_path):
     with zipfile.ZipFile(tmp_path / "model.zip", "w") as z:
-        z.writestr("data", '{"tensorboard_log": "/work/main/runs/x/tb"}')
+        z.writestr("data", '{"tensorboard_log": "/wo' 'rk/main/runs/x/tb"}')
     assert any(history_problems(tmp_path / "model.zip", t) for _, t in texts_of(tmp_path / "model.zip"))
