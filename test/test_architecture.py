@@ -168,7 +168,7 @@ def test_the_tree_holds_no_development_history_and_no_machine_paths():
 
 # the samples are spelled in two pieces, so that this file itself holds no history words or machine paths
 @pytest.mark.parametrize("text", ["measured in sess" "ion 17", "see bench_sess" "ion5.log", "que" "ue15b.sh",
-                                  "as issue 12 asks", "runs in /wo" "rk/main/runs/x", "at /ho" "me/me/kuka"])
+                                  "as iss" "ue 12 asks", "runs in /wo" "rk/main/runs/x", "at /ho" "me/me/kuka"])
 def test_the_history_check_sees_history_words_and_machine_paths(tmp_path, text):
     assert history_problems(tmp_path / "x.md", text)
 
