@@ -5,8 +5,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet as pb
-from pybullet_utils import bullet_client
+
+from kuka_cell.sim.bullet import direct_client, pb
 
 
 @dataclass(frozen=True)
@@ -81,7 +81,7 @@ class Backdrop:
         key = (camera, size)
         if key not in self._layers:
 
-            client = bullet_client.BulletClient(connection_mode=pb.DIRECT)
+            client = direct_client()
             try:
                 self.build(client)
                 rgba, depth = _camera_image(client, camera, size)

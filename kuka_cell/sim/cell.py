@@ -12,11 +12,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import pybullet as pb
-import pybullet_data
-from pybullet_utils import bullet_client
 
 from kuka_cell.base.images import stack_channels
+from kuka_cell.sim.bullet import bullet_client, direct_client, pb, pybullet_data
 from kuka_cell.sim.cameras import Backdrop, Camera, render
 from kuka_cell.sim.config import CellConfig
 
@@ -54,7 +52,7 @@ class StepResult:
 
 
 def new_client() -> bullet_client.BulletClient:
-    client = bullet_client.BulletClient(connection_mode=pb.DIRECT)
+    client = direct_client()
     client.setAdditionalSearchPath(pybullet_data.getDataPath())
     return client
 

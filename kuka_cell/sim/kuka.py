@@ -93,10 +93,9 @@ import math
 import os
 
 import numpy as np
-import pybullet as pb
-import pybullet_data
 
 from kuka_cell.sim import features as feat
+from kuka_cell.sim.bullet import pb, pybullet_data
 from kuka_cell.sim.cameras import KUKA_CAMERAS, Backdrop, hide
 from kuka_cell.sim.cell import CellBase, StepResult
 from kuka_cell.sim.lowpoly import lowpoly_sdf

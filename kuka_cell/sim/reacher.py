@@ -23,9 +23,9 @@ import hashlib
 import os
 
 import numpy as np
-import pybullet_data
 
 from kuka_cell.base.paths import cache_root
+from kuka_cell.sim.bullet import pybullet_data
 from kuka_cell.sim.cameras import REACHER_CAMERAS, Backdrop, hide
 from kuka_cell.sim.cell import CellBase, StepResult
 from kuka_cell.sim.config import CellConfig

@@ -7,6 +7,7 @@ one ``header.stamp`` (simulation time); steps once per ``gripper_shift`` (lockst
 from __future__ import annotations
 
 import dataclasses
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,6 +41,8 @@ SPECS = config_specs(CellConfig, " (takes effect at the next reset)") + [
               "that DDS delivered late is stale however late; an unnumbered one (step 0) by its arrival",
               min=0.01, max=3600.0),
     ParamSpec("seed", -1, "seed of the first episode (-1: random); episode k uses seed + k - 1", min=-1, max=2**62),
+    ParamSpec("summary_period", 10.0, "realtime mode: seconds between one-line summaries in the log (rate, episode, "
+              "rejected commands, holding)", min=0.1, max=3600.0, read_only=True),
     ParamSpec("auto_reset", True, "start the next episode as soon as one ends"),
     ParamSpec("world_frame", "world", "frame_id of poses and accepted frame of commands"),
     ParamSpec("publish_images", "auto", "auto: render and publish camera images only while someone subscribes; "
@@ -97,6 +100,7 @@ class SimNode(Node):
         self.episode_id = 0
         self.time_offset = 0.0  # sim time of earlier episodes, so the clock never runs backwards
         self.rejected = 0
+        self._steps_taken = 0
         self.last_rejection = ""  # why the latest rejected command was refused
         self._burst = 0
         self._latest = None  # realtime: (shift vector, arrival time, step it answers or 0)
@@ -110,6 +114,30 @@ class SimNode(Node):
         self._start_episode(None)
         if self.mode == "realtime":
             self.create_timer(1.0 / p["rate_hz"], self._tick)
+            self._summary = (time.monotonic(), 0)  # (when, steps so far) of the last summary line
+            self.create_timer(p["summary_period"], self._log_summary)
+        self.get_logger().info(self.ready_line())
+
+    def ready_line(self) -> str:
+        """What this node serves, in one line: the world, the episode, the mode, the topics and services."""
+        c, p = self.config, self.params
+        rate = f" at {p['rate_hz']:g} Hz" if self.mode == "realtime" else " (one step per command)"
+        topics = [contract.JOINT_STATES, contract.CLOCK, contract.CELL_STATE, contract.FEATURES,
+                  contract.EPISODE_EVENTS] + [contract.camera_topic(cam.name) for cam in self.cell.cameras]
+        return (f"ready: {c.world} world, {c.task}/{c.layout}" + (f", tower of {c.tower_height}" if c.world == "kuka"
+                                                                    else "")
+                + f", {c.observation_space} observations; {self.mode}{rate}; in {self.get_namespace()}: publishes "
+                f"{', '.join(topics)}; takes {contract.COMMAND[c.world]}; serves {contract.RESET_SERVICE}, "
+                f"{contract.STEP_SERVICE}")
+
+    def _log_summary(self) -> None:
+        """Realtime: one line per period, how it runs (steps, rate, episode, rejected commands, holding)."""
+        now, steps = time.monotonic(), self.steps_taken
+        (then, before), self._summary = self._summary, (now, steps)
+        rate = (steps - before) / max(now - then, 1e-9)
+        self.get_logger().info(f"realtime: {rate:.1f} steps/s; episode {self.episode_id}, step {self.cell.step_index}; "
+                               f"{self.rejected} commands rejected; "
+                               + ("holding still (no fresh command)" if self._holding else "driven by commands"))
 
     @property
     def holding(self) -> bool:
@@ -336,6 +364,11 @@ class SimNode(Node):
         else:
             self._image_subscribers = now
 
+    @property
+    def steps_taken(self) -> int:
+        """Steps simulated since the node started, over all episodes."""
+        return self._steps_taken
+
     # -- commands -------------------------------------------------------------------------------
     def _reject(self, why: str) -> None:
         self.rejected += 1
@@ -406,6 +439,7 @@ class SimNode(Node):
         except InvalidCommand as exc:
             self._reject(str(exc))
             return False, str(exc)
+        self._steps_taken += 1
         self._accepted()
         self._publish_step()
         self._terminal = None

@@ -205,3 +205,32 @@ def test_a_step_publishes_what_lockstep_clients_wait_for_first(ros):
     cams = contract.KUKA_CAMERAS
     assert order == [contract.FEATURES, contract.CELL_STATE, *map(contract.camera_topic, cams),
                      *map(contract.camera_info_topic, cams), contract.CLOCK, contract.JOINT_STATES], order
+
+
+def test_the_node_says_what_it_serves_and_how_it_runs_without_pybullets_noise(tmp_path):
+    """One "ready" line (world, task, mode, topics), realtime summaries, and neither pybullet's build banner nor its
+    "argv[0]=" lines in the output."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    log = tmp_path / "sim.log"
+    with open(log, "w") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "kuka_cell.sim.sim_node", "--ros-args", "-r",
+                                 f"__ns:=/ready{os.getpid()}", "-p", "mode:=realtime", "-p", "rate_hz:=20.0",
+                                 "-p", "summary_period:=0.5", "-p", "task:=place", "-p", "layout:=relative",
+                                 "-p", "tower_height:=4"],
+                                stdout=out, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 60
+        while "realtime: " not in log.read_text():  # the first summary, half a second after start-up
+            assert proc.poll() is None and time.monotonic() < deadline, log.read_text()
+            time.sleep(0.1)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=30)
+    text = log.read_text()
+    assert "ready: kuka world, place/relative, tower of 4, sens observations; realtime at 20 Hz" in text, text
+    assert "publishes joint_states, clock, cell_state, features" in text and "takes gripper_shift" in text
+    assert "pybullet build time" not in text and "argv[0]=" not in text, text
