@@ -91,6 +91,9 @@ if ! stamp_ok pip "$DIG_PIP"; then
   say "installing pinned dependencies (requirements.lock; about a minute on a fresh machine) ..."
   "${PIP[@]}" install -r "$ROOT/requirements.lock" >"$LOGS/pip.log" 2>&1 || fail "pip could not install requirements.lock" \
     "check the network access to PyPI and the log; torch must resolve to the 2.13.0 CPU build" "$LOGS/pip.log"
+  # Fast DDS's wheel installs bin/ros-discovery, a wrapper of a discovery-server binary that the PyPI wheels do not
+  # ship ("fast-discovery-server tool not found"): a command that cannot work is not installed
+  rm -f "$VENV/bin/ros-discovery"
   echo "$DIG_PIP" >"$STAMPS/pip"
   rm -f "$STAMPS/msgs" "$STAMPS/package"
 fi

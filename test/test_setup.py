@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from kuka_cell.apps.cli import COMMANDS
+
 ROOT = Path(__file__).resolve().parents[1]
 SETUP = ROOT / "scripts" / "setup.sh"
 VENV_BIN = Path(sys.executable).parent
@@ -66,8 +68,7 @@ def test_cli_without_the_interface_package_says_what_to_do():
     assert "run scripts/setup.sh" in out.stderr and "Traceback" not in out.stderr
 
 
-@pytest.mark.parametrize("cmd", [[], ["sim"], ["perception"], ["agent"], ["bag-record"], ["bag-play"], ["bag-repair"],
-                                 ["dataset"], ["demo"], ["demo-features"]])
+@pytest.mark.parametrize("cmd", [[], *([name] for name in COMMANDS)])
 def test_every_subcommand_has_help(cmd):
     out = run([str(VENV_BIN / "kuka-cell"), *cmd, "--help"], cwd="/tmp")
     assert out.returncode == 0, out.stderr
@@ -86,6 +87,12 @@ def test_messages_import_with_no_environment_variables():
     out = subprocess.run([sys.executable, "-c", "import kuka_cell_msgs.msg, kuka_cell_msgs.srv; print('ok')"],
                          capture_output=True, text=True, env={}, cwd="/tmp", timeout=60)
     assert out.returncode == 0 and "ok" in out.stdout, out.stderr
+
+
+def test_no_broken_ros_command_is_installed():
+    """Fast DDS's bin/ros-discovery wraps a binary the PyPI wheels lack: setup removes it rather than leave a
+    command that always fails."""
+    assert not (VENV_BIN / "ros-discovery").exists()
 
 
 def test_kuka_cell_without_a_command_is_a_usage_error_and_help_is_not():

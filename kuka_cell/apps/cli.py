@@ -17,6 +17,8 @@ COMMANDS = {
     "bag-record": ("kuka_cell.apps.bag.record", "bag_record", "record topics to a rosbag2 bag (MCAP or sqlite3)"),
     "bag-play": ("kuka_cell.apps.bag.play", "bag_play", "play a rosbag2 bag into the graph"),
     "bag-repair": ("kuka_cell.apps.bag.repair", "", "rebuild metadata.yaml of a bag whose recorder was killed"),
+    "topic": ("kuka_cell.apps.topic", "", "the topics of the graph: list, info, echo, hz (the everyday ros2 topic)"),
+    "node": ("kuka_cell.apps.node", "", "the nodes of the graph: list (ros2 node list)"),
     "dataset": ("kuka_cell.apps.dataset", "", "datasets for the VAE: 'dataset from-bag BAG OUT'"),
     "demo": ("kuka_cell.apps.demo", "", "the visual loop: sim_node + perception_node + agent_node (bundled VAE and "
              "policy) as three processes"),
