@@ -55,6 +55,7 @@ fi
 # ---- fast path -------------------------------------------------------------------------------
 if [ "$MODE" != "--force" ] && venv_ok && stamp_ok pip "$DIG_PIP" && stamp_ok msgs "$DIG_MSG" && stamp_ok package "$DIG_PKG"; then
   mkdir -p "$LOGS"
+  rm -f "$VENV/bin/ros-discovery"  # see step 2
   if smoke "$LOGS/check.log"; then say "environment at $VENV is up to date"; exit 0; fi
   say "environment at $VENV fails its import check; repairing"; rm -rf "$STAMPS"
 fi
