@@ -50,13 +50,18 @@ class Pairing:
     observation of images; ``list`` for items that are not images (perception_node pairs :meth:`Encoder.part`
     results)."""
 
-    def __init__(self, cameras: tuple[str, ...], capacity: int = 8, join=stack_channels):
+    def __init__(self, cameras: tuple[str, ...], capacity: int = 8, join=stack_channels, new_timeline_s: float = 1.0):
         if capacity < 1:
             raise ValueError("capacity must be >= 1")
         self.cameras, self.capacity, self.join = tuple(cameras), capacity, join
+        self.new_timeline_s = new_timeline_s
         self.pending: OrderedDict[tuple[int, int], dict] = OrderedDict()
         self.last: tuple[int, int] | None = None
         self.dropped = Counter()
+        self.timelines = 1
+        """How many timelines the stamps have had: a stamp more than ``new_timeline_s`` older than the last one
+        completed starts a new one (a restarted simulator's clock starts at 0; a bag played from the start; the
+        pair after one stamped far in the future), and the pairing starts afresh instead of refusing it as stale."""
 
     def add(self, camera: str, stamp: tuple[int, int], image):
         """The stacked observation (H, W, 3 * cameras) (or ``join`` of the items) when ``stamp`` is complete, else
@@ -64,10 +69,15 @@ class Pairing:
         if camera not in self.cameras:
             raise KeyError(camera)
         if self.last is not None and stamp <= self.last:
-            # the last completed stamp again is a re-send (sim_node repeats the current step's images for a
-            # subscriber that joins late): not a problem, nothing to do; anything older is stale
-            self.dropped["duplicate" if stamp == self.last else "stale"] += 1
-            return None
+            if stamp_seconds(self.last) - stamp_seconds(stamp) > self.new_timeline_s:
+                self.pending.clear()
+                self.last = None
+                self.timelines += 1
+            else:
+                # the last completed stamp again is a re-send (sim_node repeats the current step's images for a
+                # subscriber that joins late): not a problem, nothing to do; anything older is stale
+                self.dropped["duplicate" if stamp == self.last else "stale"] += 1
+                return None
         entry = self.pending.setdefault(stamp, {})
         entry[camera] = image
         if len(entry) < len(self.cameras):
@@ -81,6 +91,11 @@ class Pairing:
             self.dropped["unpaired"] += 1
         self.last = stamp
         return self.join([entry[c] for c in self.cameras])
+
+
+def stamp_seconds(stamp: tuple[int, int]) -> float:
+    """A (sec, nanosec) stamp in seconds."""
+    return stamp[0] + stamp[1] * 1e-9
 
 
 def reward(z: np.ndarray, z_goal: np.ndarray) -> tuple[float, float]:

@@ -33,7 +33,7 @@ from kuka_cell.base import cdr, contract, convert
 from kuka_cell.base.params import ParamSpec, busy_wait_spec
 from kuka_cell.base.ros import declare, parse_cli, run_node
 from kuka_cell.perception.bundled import BUNDLED_VAE
-from kuka_cell.perception.core import ENGINES, Encoder, Pairing, reward
+from kuka_cell.perception.core import ENGINES, Encoder, Pairing, reward, stamp_seconds
 
 SPECS = [
     ParamSpec("checkpoint", "", "VAE checkpoint (kuka-cell train-vae); empty: the bundled one for world"),
@@ -172,11 +172,28 @@ class PerceptionNode(Node):
         except ValueError as exc:  # the image does not fit the model (Encoder.check_image says why)
             # a misfit still pairs, so that its observation counts once as a mismatch (not its partner as unpaired)
             part = _Misfit(str(exc))
-        before = pairing.dropped["unpaired"] + pairing.dropped["stale"]
+        before, timeline = pairing.dropped["unpaired"] + pairing.dropped["stale"], pairing.timelines
         parts = pairing.add(cam, stamp, part)
         if pairing.dropped["unpaired"] + pairing.dropped["stale"] > before:  # a duplicate (a re-send) is no problem
             self._problem("unpaired", "images without a partner of the same stamp, or stale ones, were dropped")
+        if pairing.timelines != timeline:
+            self._new_timeline(stamp, goal)
         return parts
+
+    def _new_timeline(self, stamp: tuple[int, int], goal: bool) -> None:
+        """The stamps jumped back (a restarted simulator, a bag played again, the pair after a future stamp): what
+        belongs to the old timeline goes, and the encoding goes on (docs/interfaces.md, "Restarts")."""
+        which = "goal images" if goal else "images"
+        self.get_logger().warning(f"a new timeline: {which} stamped {stamp[0]}.{stamp[1]:09d} s, older than the last "
+                                  "pair by more than a second (a restarted simulator or a replayed bag); starting afresh")
+        self.counts["new_timeline"] += 1
+        if goal:
+            return
+        self.steps.clear()
+        self._pending = self._unrewarded = self._awaiting_goal = None
+        if self.goal_stamp is not None and \
+                stamp_seconds(self.goal_stamp) - stamp_seconds(stamp) > self.pairing.new_timeline_s:
+            self.z_goal = self.goal_stamp = None  # the old timeline's goal: the rewards wait for the new one
 
     def _on_goal(self, z, head: tuple[int, int, str], stamp: tuple[int, int]) -> None:
         self.z_goal, self.goal_stamp = z, stamp

@@ -30,6 +30,24 @@ def test_pairing_by_exact_stamp_bounded_and_never_stale():
     assert d == pytest.approx(5.0) and r == pytest.approx(-25.0)
 
 
+def test_stamps_that_jump_back_start_a_new_timeline_not_a_stale_flood():
+    p = Pairing(("a", "b"))
+    for sec in (10, 11):
+        p.add("a", (sec, 0), _img(1))
+        assert p.add("b", (sec, 0), _img(2)) is not None
+    assert p.add("a", (10, 600_000_000), _img(1)) is None and p.dropped["stale"] == 1  # within a second: stale
+    assert p.timelines == 1
+    p.add("a", (1, 0), _img(1))  # a restarted simulator's clock: ten seconds back
+    assert p.timelines == 2 and p.add("b", (1, 0), _img(2)) is not None and p.dropped["stale"] == 1
+    p.add("a", (2**31 - 10, 0), _img(1))  # a stamp far in the future does not lock out the real ones
+    assert p.add("b", (2**31 - 10, 0), _img(2)) is not None
+    p.add("a", (2, 0), _img(1))
+    assert p.timelines == 3 and p.add("b", (2, 0), _img(2)) is not None
+    never = Pairing(("a",), new_timeline_s=float("inf"))  # a pairing that never starts afresh
+    never.add("a", (10, 0), _img(1))
+    assert never.add("a", (1, 0), _img(1)) is None and never.dropped["stale"] == 1 and never.timelines == 1
+
+
 @pytest.fixture(scope="module")
 def tiny_vae(tmp_path_factory):
     import torch
@@ -304,6 +322,35 @@ def test_an_episodes_first_reward_waits_for_its_own_goal_images(ros, tiny_vae, m
     cams.send(10, (10, 20))
     assert spin_until(executor, lambda: len(cams.rewards) == 4, 10.0)
     assert [r.header.stamp.sec for r in cams.rewards] == [1, 5, 9, 10] and cams.rewards[2].reward < 0
+
+
+def test_a_restarted_simulators_clock_starts_a_new_timeline(ros, tiny_vae):
+    """A simulator restarted under a running perception_node stamps from 0 again: its images are encoded (not
+    dropped as stale), and its rewards use its own goal images, not the old run's goal."""
+    from kuka_cell.perception.perception_node import PerceptionNode
+
+    context, executor = ros
+    node = PerceptionNode(context=context, namespace="/restart",
+                          parameter_overrides=[Parameter("checkpoint", value=str(tiny_vae))])
+    cams = Cameras(context, "/restart")
+    executor.add_node(node)
+    executor.add_node(cams.node)
+    assert spin_until(executor, lambda: all(p.get_subscription_count() > 0 for p in cams.pubs.values())
+                      and node.pub_reward.get_subscription_count() > 0)
+    cams.send(20, (10, 20), goal=True)
+    assert spin_until(executor, lambda: node.goal_stamp == (20, 0), 10.0)
+    cams.send(20, (10, 20))
+    assert spin_until(executor, lambda: len(cams.rewards) == 1, 10.0)
+    cams.send(1, (200, 30))  # the restarted run's first images, before its goal images
+    assert spin_until(executor, lambda: len(cams.latents) == 2, 10.0)
+    assert cams.latents[1].header.stamp.sec == 1 and node.counts["new_timeline"] == 1
+    assert node.counts["unpaired"] == 0 and node.z_goal is None  # not stale; the old run's goal is gone
+    assert len(cams.rewards) == 1
+    cams.send(1, (200, 30), goal=True)  # its goal: the waiting observation is rewarded against it
+    assert spin_until(executor, lambda: len(cams.rewards) == 2, 10.0)
+    assert cams.rewards[1].header.stamp.sec == 1 and cams.rewards[1].reward == 0.0
+    cams.send(2, (10, 20))
+    assert spin_until(executor, lambda: len(cams.rewards) == 3, 10.0) and cams.rewards[2].reward < 0
 
 
 def test_stack_channels_is_a_channel_concatenation_into_a_new_array():
