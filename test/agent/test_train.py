@@ -43,6 +43,28 @@ def test_training_saves_model_normalisation_checkpoints_card_and_tensorboard(tin
     assert card["seed"] == 0 and card["revision"] and card["command"] == "test"
 
 
+def test_the_docs_start_each_bundled_policys_simulator_on_its_own_grasp_point():
+    """A command block in the README or docs that runs a bundled policy with a ``grasp_point:=`` for sim_node
+    must give the point that policy's card records (agent_node refuses any other and exits 2)."""
+    import re
+    from pathlib import Path
+
+    from kuka_cell.agent.bundled import MODELS
+
+    points = {d.name: Policy(d / "model.zip").env_kwargs.get("grasp_point") for d in MODELS.iterdir()
+              if (d / "card.json").is_file() and json.loads((d / "card.json").read_text())["env_kwargs"].get("world",
+                                                                                                          "kuka") == "kuka"}
+    assert points["kuka-reach-latent"] == "fingers" and points["place4-abs-none"] == "link"  # as docs/running.md says
+    root = Path(__file__).resolve().parents[2]
+    wrong = []
+    for page in [root / "README.md", *sorted((root / "docs").glob("**/*.md"))]:
+        for block in re.findall(r"```.*?```", page.read_text(), re.S):
+            named = [n for n in points if n in block]
+            for point in re.findall(r"grasp_point:=(\w+)", block):
+                wrong += [f"{page.name}: {n} with grasp_point:={point}" for n in named if point != points[n]]
+    assert not wrong, wrong
+
+
 def test_a_card_names_its_grasp_point_and_one_without_it_is_a_link_policy(tiny_run, tmp_path):
     """Since fingers became the default, a card that predates the grasp_point setting must still run on the link
     cell it was trained on: in evaluation (Policy.env_kwargs), the demos' sim (trained_cell, visual_loop) and resume

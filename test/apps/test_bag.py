@@ -1,6 +1,7 @@
 """Record and replay: rosbag2 bags through real DDS, read back by rosbags and mcap without our types."""
 from __future__ import annotations
 
+import re
 import signal
 import subprocess
 import sys
@@ -760,6 +761,22 @@ def test_bag_play_takes_remaps_in_the_documented_form():
     assert ros == ["--ros-args", "-r", "__ns:=/x"]
     opts, _ = parse(["run1", "--remap=/a:=/b", "--remap", "/c:=/d"], "bag_play")
     assert opts.remap == ["/a:=/b", "/c:=/d"]
+
+
+def test_a_remap_to_an_invalid_topic_name_is_one_line_and_exit_2(tmp_path):
+    """``--remap /cell_state:=1abc`` (or ``/x y``, ``bad//name``) ended in an InvalidTopicNameException traceback."""
+    from kuka_cell.apps.bag.common import BagError
+    from kuka_cell.apps.bag.play import parse_remap
+
+    for bad, why in (("1abc", "must not start with a number"), ("/x y", "must not contain characters"),
+                     ("bad//name", "repeated '/'")):
+        with pytest.raises(BagError, match=f"{re.escape(repr(bad))} is not a valid topic name .*{re.escape(why)}"):
+            parse_remap(f"/cell_state:={bad}")
+    assert parse_remap("/cell_state:=old/cell_state, /a:=~/b") == {"/cell_state": "old/cell_state", "/a": "~/b"}
+    out = subprocess.run([str(VENV_BIN / "kuka-cell"), "bag-play", str(tmp_path / "bag"), "--remap", "/cell_state:=1abc"],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
+    assert "'1abc' is not a valid topic name" in out.stderr.strip().splitlines()[-1]
 
 
 def test_every_option_of_the_bag_tools_says_what_it_does():

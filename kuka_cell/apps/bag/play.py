@@ -16,8 +16,11 @@ import time
 from pathlib import Path
 
 from rclpy.duration import Duration
+from rclpy.exceptions import InvalidTopicNameException
+from rclpy.expand_topic_name import expand_topic_name
 from rclpy.parameter import Parameter
 from rclpy.qos import ReliabilityPolicy
+from rclpy.validate_full_topic_name import validate_full_topic_name
 from rosbags.rosbag2 import Reader
 from rosbags.rosbag2.errors import ReaderError
 from rosgraph_msgs.msg import Clock
@@ -210,8 +213,23 @@ def parse_remap(text: str) -> dict[str, str]:
         old, new = (x.strip() for x in item.split(":=", 1))
         if not old or not new:
             raise BagError(f"remap {item!r} has an empty side; write OLD:=NEW with both topic names")
+        for name in (old, new):
+            why = topic_name_problem(name)
+            if why:
+                raise BagError(f"remap {item!r}: {name!r} is not a valid topic name ({why})")
         remap[old] = new
     return remap
+
+
+def topic_name_problem(name: str) -> str | None:
+    """Why ``name`` is not a valid ROS 2 topic name once expanded (rcl's rules), or None."""
+    try:
+        validate_full_topic_name(expand_topic_name(name, "bag_play", "/"))
+    except (ValueError, InvalidTopicNameException) as exc:
+        text = str(exc).splitlines()[0]
+        text = text.split(" is invalid: ", 1)[-1].split(", at ", 1)[0]  # rcl's reason, without its source line
+        return text.removeprefix("Invalid topic name: ").rstrip(":")
+    return None
 
 
 def play(node, executor, stop: list) -> None:
