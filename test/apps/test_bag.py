@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -16,6 +17,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from kuka_cell.apps.bag.common import BagError, to_bag_qos
 from kuka_cell.apps.bag.play import Player
 from kuka_cell.apps.bag.record import Recorder
+from kuka_cell.apps.bag.repair import repair
 from kuka_cell.base import contract, convert
 
 RELIABLE = contract.profile(reliable=True, latched=False, depth=50)
@@ -319,6 +321,9 @@ def test_kill_9_mid_record_loses_at_most_one_flush_interval(ros, tmp_path):
 
     with pytest.raises(BagError, match="bag-repair"):
         open_bag(str(bag))
+    copied = tmp_path / "copied"  # a copy (or a renamed bag) keeps its writing folder's old name: killed_0/
+    shutil.copytree(bag, copied)
+    assert repair(str(copied))["total"] > 0 and not (copied / "killed_0").exists()
     out = subprocess.run([str(VENV_BIN / "kuka-cell"), "bag-repair", str(bag)], capture_output=True, text=True,
                          timeout=60)
     assert out.returncode == 0, out.stderr
@@ -328,6 +333,7 @@ def test_kill_9_mid_record_loses_at_most_one_flush_interval(ros, tmp_path):
     print(f"kill -9: published {last}, recovered {len(steps)}, lost {lost} (flush interval {flush} s at {rate} Hz)")
     assert 0 <= lost <= rate * (flush + 0.5)  # one flush interval plus scheduling slack
     assert (bag / "killed_0.mcap.orig").exists() and not (bag / "killed_0").exists()
+    assert _steps_in(copied) == steps  # the same recovery under another folder name
 
 
 def test_clear_errors_for_existing_path_corrupt_bag_unknown_topic(ros, tmp_path):

@@ -24,7 +24,7 @@ from rosbags.rosbag2.metadata import parse_qos
 from rosbags.typesys import get_types_from_msg
 
 from kuka_cell.apps.bag.common import BagError, fail, typestore
-from kuka_cell.apps.bag.split import SplitError, finish_file, read_metadata, unfinished_files, write_metadata
+from kuka_cell.apps.bag.split import SplitError, finish_file, read_metadata, unfinished_files, write_metadata, writing_folders
 
 
 def qos_from_yaml(text: str) -> list[Qos]:
@@ -166,9 +166,7 @@ def finish_splits(path: Path, parts: list[dict]) -> tuple[list[str], list[str]]:
     whose metadata.yaml is unreadable (killed while rosbags wrote it) loses that metadata.yaml, and its file
     is then rebuilt as an unfinished one. Returns (files moved up, folders removed)."""
     moved, cleaned = [], []
-    for sub in sorted(path.glob(f"{path.name}_*"), key=_order):
-        if not sub.is_dir():
-            continue
+    for sub in sorted(writing_folders(path), key=_order):
         files = sorted(sub.glob("*.mcap"))
         if not files and (not any(sub.iterdir()) or (sub / "metadata.yaml").exists()):
             shutil.rmtree(sub)

@@ -46,11 +46,17 @@ def file_name(bag: Path, index: int, storage: str) -> str:
     return f"{bag.name}_{index}{storage_suffix(storage)}"
 
 
+def writing_folders(bag: Path) -> list[Path]:
+    """The ``NAME_k/`` writing folders in ``bag``. NAME is the bag's name when it was recorded, which is not its
+    folder's name any more once the bag is copied or renamed, so any ``*_<digits>`` folder counts."""
+    return sorted(sub for sub in bag.glob("*_*") if sub.is_dir() and sub.name.rsplit("_", 1)[-1].isdigit())
+
+
 def unfinished_files(bag: Path) -> list[Path]:
     """Storage files still inside their ``BAG_k/`` writing folder (the recorder did not close them)."""
     out = []
-    for sub in sorted(bag.glob(f"{bag.name}_*")):
-        if sub.is_dir() and not (sub / "metadata.yaml").exists():
+    for sub in writing_folders(bag):
+        if not (sub / "metadata.yaml").exists():
             out.extend(sorted(p for p in sub.iterdir() if p.suffix in (".mcap", ".db3")))
     return out
 
