@@ -6,9 +6,10 @@ VAE latents, ``latent`` from perception_node, matched to ``cell_state`` by stamp
 of another VAE than the policy's, by ``model_id``, is never acted on) and ``cell_state``
 (latched, so it may start before or after the simulator), ``episode_events`` (one log line
 per finished episode: result, steps, displacement); publishes ``gripper_shift`` (Kuka) or
-``joint_shift`` (Reacher, a 2-action policy). In lockstep
-mode (default) it answers each new observation once, with that observation's step; in
-realtime mode it publishes at ``rate_hz`` for the latest observation while that is fresh.
+``joint_shift`` (Reacher, a 2-action policy). It answers each running step once, with that
+step, as soon as the step's observation and ``cell_state`` are both here, in whichever order
+they came, and never a step older than one it answered; in realtime mode (the cell does not
+wait) not an observation older than ``obs_timeout`` either.
 With an empty ``policy`` it loads the bundled policy for the task and feature space it
 sees (``kuka_cell/agent/models``, each with its card); with ``input:=latent``, the bundled
 visual-loop policy of the world it sees.
@@ -20,6 +21,8 @@ such parameter (a real arm's, a bag) is not checked, after at most ``cell_check_
 from __future__ import annotations
 
 import time
+from collections import OrderedDict, deque
+from dataclasses import dataclass
 
 import numpy as np
 from kuka_cell_msgs.msg import CellState, EpisodeEvent, Features, GripperShift, JointShift, LatentState
@@ -40,6 +43,7 @@ from kuka_cell.base.contract import (
     GRIPPER_SHIFT,
     JOINT_SHIFT,
     LATCHED,
+    LATCHED_QUEUE,
     LATENT,
     RELIABLE,
 )
@@ -53,9 +57,12 @@ SPECS = [
     ParamSpec("input", "features", "with an empty policy: which observation drives the bundled policy, features "
               "(Chapter 3) or latent (the visual loop; needs perception_node); a given policy decides by its card",
               choices=("features", "latent"), read_only=True),
-    ParamSpec("mode", "lockstep", "lockstep: one command per new observation, answering its step; realtime: "
-              "commands at rate_hz for the latest observation", choices=("lockstep", "realtime"), read_only=True),
-    ParamSpec("rate_hz", 10.0, "realtime mode: commands per second", min=0.1, max=1000.0, read_only=True),
+    ParamSpec("mode", "lockstep", "lockstep (the cell waits for each answer) or realtime (it does not: an "
+              "observation older than obs_timeout is not answered); both answer each step once",
+              choices=("lockstep", "realtime"), read_only=True),
+    ParamSpec("rate_hz", 10.0, "realtime mode: how often per second an observation that could not be answered on "
+              "arrival (no command subscriber yet, the cell check under way) is tried again", min=0.1, max=1000.0,
+              read_only=True),
     ParamSpec("obs_timeout", 2.0, "realtime mode: an observation older than this (s, since it arrived) is not "
               "acted on", min=0.001, max=3600.0),
     ParamSpec("max_shift_xyz", 0.1, "clamp of each of dx, dy, dz (m)", min=1e-6, max=10.0),
@@ -67,6 +74,26 @@ SPECS = [
               "service before acting without knowing its grasp_point", min=0.0, max=3600.0, read_only=True),
     busy_wait_spec("the next observation"),
 ]
+KEEP_STATES = 64
+"""How many recent cell_states are kept to match observations that arrive after the next step's cell_state."""
+KEEP_OBSERVATIONS = 8
+"""How many observations wait for their cell_state at most (the oldest goes first)."""
+
+
+@dataclass
+class Observation:
+    """One features or latent message, as the node keeps it until its step is answered."""
+
+    data: np.ndarray
+    episode_id: int | None  # None for a latent: it belongs to the cell_state of its stamp
+    step: int
+    space: str
+    header_stamp: object  # the message's builtin_interfaces/Time, for the command's header
+    stamp: tuple[int, int]
+    received: float
+    model_id: str = ""
+
+
 EVENT_NAMES = {EpisodeEvent.EVENT_STARTED: "started", EpisodeEvent.EVENT_SUCCEEDED: "success",
                EpisodeEvent.EVENT_FAILED: "failure", EpisodeEvent.EVENT_TRUNCATED: "truncated"}
 
@@ -91,32 +118,33 @@ class AgentNode(Node):
             self.core = self._make_core(self.params["policy"])  # a missing/damaged policy fails start-up
             self.input = "latent" if self.core.policy.card.get("config", {}).get("obs") == "latent" else "features"
         self.task, self.world = "", ""
-        self.state: tuple | None = None  # (episode_id, step, status) of the latest cell_state
-        self.latest: tuple | None = None  # (data, episode_id, step, space, stamp, received_at)
+        self.states: deque = deque(maxlen=KEEP_STATES)  # (stamp, episode_id, step, status) of recent cell_states
+        self.pending: OrderedDict[tuple, Observation] = OrderedDict()  # observations not decided yet, by arrival
         self.episodes = {"success": 0, "failure": 0, "truncated": 0}
         self._burst = 0
-        self._checked = False
+        self._goal_wait_logged = False
+        self._checked: tuple | None = None  # the (space, size) the policy was checked against
         self._cell_check: dict | None = None  # the grasp_point question to the sim: None (not asked), or its state
         self.pub = self.create_publisher(GripperShift, GRIPPER_SHIFT, RELIABLE)
         self.pub_joint = self.create_publisher(JointShift, JOINT_SHIFT, RELIABLE)
-        self.state_stamp: tuple | None = None
         cfg = self.core.policy.card.get("config", {}) if self.core is not None else {}
         self.goal_conditioned = bool(cfg.get("goal_conditioned", False))
         self.goal_input = cfg.get("goal_input", "stack")
         self.goal_latent: tuple | None = None  # (z_goal, model_id, stamp) from perception_node's goal_latent
         self.episode_start: tuple | None = None  # stamp of the current episode's first cell_state
+        # queued (LATCHED_QUEUE): two steps published while this node is busy must both arrive, or the first
+        # could never be answered
         if self.input == "latent":
-            self.create_subscription(LatentState, LATENT, self._on_latent, LATCHED)
+            self.create_subscription(LatentState, LATENT, self._on_latent, LATCHED_QUEUE)
             if self.goal_conditioned:  # the policy observes [z_t, z_goal]: the goal's latent, too
                 self.create_subscription(LatentState, GOAL_LATENT, self._on_goal_latent, LATCHED)
         else:
-            self.create_subscription(Features, FEATURES, self._on_features, LATCHED)
-        self.create_subscription(CellState, CELL_STATE, self._on_state, LATCHED)
+            self.create_subscription(Features, FEATURES, self._on_features, LATCHED_QUEUE)
+        self.create_subscription(CellState, CELL_STATE, self._on_state, LATCHED_QUEUE)
         self.create_subscription(EpisodeEvent, EPISODE_EVENTS, self._on_event, EVENTS)
-        if self.params["mode"] == "realtime":
-            self.create_timer(1.0 / self.params["rate_hz"], self._act)
-        else:  # lockstep: an observation that came before the sim matched our publisher is answered once it has
-            self.create_timer(0.1, self._act)
+        # every message that may complete a step answers it at once; the timer tries again what could not be
+        # answered then (no command subscriber yet: the sim has not matched our publisher; the cell check)
+        self.create_timer(1.0 / self.params["rate_hz"] if self.params["mode"] == "realtime" else 0.1, self._act)
         self.get_logger().info("waiting for observations on " +
                                self.resolve_topic_name(LATENT if self.input == "latent" else FEATURES))
 
@@ -140,12 +168,11 @@ class AgentNode(Node):
     # -- callbacks ---------------------------------------------------------------------------
     def _on_state(self, msg: CellState) -> None:
         self.task, self.world = msg.task, msg.world
-        self.state = (msg.episode_id, msg.step, msg.status)
-        self.state_stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        self.states.append((stamp, msg.episode_id, msg.step, msg.status))
         if msg.step == 1:
-            self.episode_start = self.state_stamp
-        if self.params["mode"] == "lockstep":
-            self._act()
+            self.episode_start = stamp
+        self._act()
 
     def _on_event(self, msg: EpisodeEvent) -> None:
         name = EVENT_NAMES.get(msg.event, str(msg.event))
@@ -158,17 +185,20 @@ class AgentNode(Node):
                                f"success {self.episodes['success']}/{done}")
 
     def _on_features(self, msg: Features) -> None:
-        self.latest = (np.asarray(msg.data, dtype=np.float64), msg.episode_id, msg.step, msg.space, msg.header.stamp,
-                       time.monotonic())
-        if self.params["mode"] == "lockstep":
-            self._act()
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        self._observe(Observation(np.asarray(msg.data, dtype=np.float64), msg.episode_id, msg.step, msg.space,
+                                  msg.header.stamp, stamp, time.monotonic()), (msg.episode_id, msg.step))
 
     def _on_latent(self, msg: LatentState) -> None:
         stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-        self.latest = (np.asarray(msg.mean, dtype=np.float64), None, msg.step, "latent", msg.header.stamp,
-                       time.monotonic(), stamp, msg.model_id)
-        if self.params["mode"] == "lockstep":
-            self._act()
+        self._observe(Observation(np.asarray(msg.mean, dtype=np.float64), None, msg.step, "latent", msg.header.stamp,
+                                  stamp, time.monotonic(), msg.model_id), stamp)
+
+    def _observe(self, obs: Observation, key: tuple) -> None:
+        self.pending[key] = obs  # a re-send of the same step replaces it
+        while len(self.pending) > KEEP_OBSERVATIONS:
+            self.pending.popitem(last=False)
+        self._act()
 
     def _on_goal_latent(self, msg: LatentState) -> None:
         self.goal_latent = (np.asarray(msg.mean, dtype=np.float64), msg.model_id,
@@ -184,11 +214,11 @@ class AgentNode(Node):
                 raise NodeExit(f"no bundled policy for task '{self.task}' with '{space}' features; "
                                "pass one with -p policy:=RUN_DIR")
             self.core = self._make_core(path)
-        if not self._checked:
+        if self._checked != (space, size):  # the first observation, or a topic that changed its space mid-run
             why = self.core.space_mismatch(space, size)
             if why:
                 raise NodeExit(f"policy does not fit the observations: {why}")
-            self._checked = True
+            self._checked = (space, size)
         return True
 
     def _cell_checked(self) -> bool:
@@ -229,25 +259,16 @@ class AgentNode(Node):
                            f"-p grasp_point:={want}")
         return True
 
-    def _matched_step(self):
-        """(observation, episode id, step) of the latest observation once the cell_state of its step is here and
-        the episode runs, else None (nothing to answer yet, or the episode's last observation)."""
-        if self.latest is None:
-            return None
-        data, episode_id, step, space = self.latest[:4]
-        if space == "latent":  # a latent carries no episode id: it belongs to the cell_state of its stamp
-            # matched by stamp: the latent's own step is 0 when perception encoded the images before that
-            # step's cell_state reached it (two topics, no order between them)
-            if self.state is None or self.state_stamp != self.latest[6]:
-                return None
-            episode_id, step = self.state[0], self.state[1]
-        elif self.state is None or self.state[:2] != (episode_id, step):
-            return None  # act once features and cell_state of the same step are both here
-        if self.state[2] != CellState.STATUS_RUNNING:
-            return None  # the episode's last observation: nothing to answer
-        return data, episode_id, step
+    def _state_of(self, obs: Observation) -> tuple | None:
+        """(episode id, step, status) of the observation's cell_state, once that is here, else None. Features carry
+        their episode and step; a latent is matched by stamp (its own step is 0 when perception encoded the images
+        before that step's cell_state reached it: two topics, no order between them)."""
+        for stamp, episode_id, step, status in reversed(self.states):
+            if (stamp == obs.stamp) if obs.episode_id is None else ((episode_id, step) == (obs.episode_id, obs.step)):
+                return episode_id, step, status
+        return None
 
-    def _with_goal(self, data):
+    def _with_goal(self, data: Observation):
         """A goal-conditioned latent policy's input: the latent with this episode's goal latent; None (held) while
         that has not come."""
         # sim_node stamps a new episode's goal images with its first step's stamp: a goal latent older than
@@ -255,46 +276,59 @@ class AgentNode(Node):
         stale = (self.goal_latent is not None and self.episode_start is not None
                  and self.goal_latent[2] < self.episode_start)
         if self.goal_latent is None or stale:
-            self._burst += 1
-            if self._burst == 1:
-                self.get_logger().warning(f"holding (no command sent): a goal-conditioned policy and no "
+            if not self._goal_wait_logged:
+                self._goal_wait_logged = True
+                self.get_logger().warning(f"waiting (no command sent): a goal-conditioned policy and no "
                                           f"{self.resolve_topic_name(GOAL_LATENT)} of this episode yet")
             return None
-        if self.goal_latent[1] != self.latest[7]:
+        self._goal_wait_logged = False
+        if self.goal_latent[1] != data.model_id:
             raise NodeExit(f"the goal latent comes from VAE {self.goal_latent[1]!r} and the latent from "
-                           f"{self.latest[7]!r}: one perception_node must publish both")
-        return policy_input(data, self.goal_latent[0], True, self.goal_input)
+                           f"{data.model_id!r}: one perception_node must publish both")
+        return policy_input(data.data, self.goal_latent[0], True, self.goal_input)
 
-    def _check_latent_vae(self) -> None:
+    def _check_latent_vae(self, model_id: str) -> None:
         want = self.core.policy.card.get("vae_model_id")
-        if want and self.latest[7] != want:
-            raise NodeExit(f"the latents come from VAE {self.latest[7]!r} but the policy was trained on VAE "
+        if want and model_id != want:
+            raise NodeExit(f"the latents come from VAE {model_id!r} but the policy was trained on VAE "
                            f"{want!r}; run perception_node with the policy's checkpoint")
 
     def _act(self) -> None:
-        matched = self._matched_step()
-        if matched is None:
-            return
-        data, episode_id, step = matched
-        space, stamp, received = self.latest[3], self.latest[4], self.latest[5]
-        if space == "latent" and self.goal_conditioned and (data := self._with_goal(data)) is None:
-            return
-        if not self._ensure_policy(space, data.size) or not self._cell_checked():
-            return
+        """Answer the waiting observations whose cell_state is here, oldest first; one that must wait (see
+        :meth:`_answer`) keeps its place and those behind it, for the next try."""
+        for key, obs in list(self.pending.items()):
+            state = self._state_of(obs)
+            if state is None:
+                continue  # its cell_state is not here yet
+            if not self._answer(obs, *state):
+                return
+            del self.pending[key]
+
+    def _answer(self, obs: Observation, episode_id: int, step: int, status: int) -> bool:
+        """Decide on one observation of a known step: True when it is done with (answered, held, or the episode's
+        last observation, which has nothing to answer), False when it must wait and be tried again."""
+        if status != CellState.STATUS_RUNNING:
+            return True
+        data = obs.data
+        if obs.space == "latent" and self.goal_conditioned and (data := self._with_goal(obs)) is None:
+            return False
+        if not self._ensure_policy(obs.space, data.size) or not self._cell_checked():
+            return False
         out = self.pub_joint if self.core.policy.action_size == 2 else self.pub
         if out.get_subscription_count() == 0:
-            return  # nobody listens yet (a command now would be lost): the timer tries again
-        if space == "latent":
-            self._check_latent_vae()
-        decision = self.core.decide(data, episode_id, step, received, time.monotonic(),
-                                    lockstep=self.params["mode"] == "lockstep")
+            return False  # nobody listens yet (a command now would be lost): the timer tries again
+        if obs.space == "latent":
+            self._check_latent_vae(obs.model_id)
+        decision = self.core.decide(data, episode_id, step, obs.received, time.monotonic(),
+                                    lockstep=self.params["mode"] == "lockstep", stamp=obs.stamp)
         if decision.hold:
             self._hold(decision.reason)
-            return
+            return True
         if self._burst > 1:
             self.get_logger().info(f"{self._burst} observations were held in that burst")
         self._burst = 0
-        self._publish(decision.shift, step, stamp)
+        self._publish(decision.shift, step, obs.header_stamp)
+        return True
 
     def _hold(self, reason: str) -> None:
         """Count a held observation; log the first of a burst (an observation already answered is no hold)."""

@@ -3,6 +3,7 @@ names) and what is saved beside each, and the newest of them for ``--resume``.""
 from __future__ import annotations
 
 import re
+import zipfile
 from pathlib import Path
 
 
@@ -26,5 +27,10 @@ def newest_checkpoint(path: Path) -> tuple[Path, Path | None]:
             candidates.append((z.stat().st_mtime, z))
     if not candidates:
         raise FileNotFoundError(f"nothing to resume in {path}: no model.zip and no checkpoints/ckpt_*_steps.zip")
-    newest = max(candidates)[1]
-    return newest_checkpoint(newest)
+    whole = [(t, z) for t, z in candidates if zipfile.is_zipfile(z)]
+    for _, z in sorted(set(candidates) - set(whole)):
+        print(f"resume: skipping {z}, a torn save (not a whole zip file; the process was killed writing it?)",
+              flush=True)
+    if not whole:
+        raise FileNotFoundError(f"nothing to resume in {path}: every saved model is torn")
+    return newest_checkpoint(max(whole)[1])

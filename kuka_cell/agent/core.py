@@ -8,7 +8,10 @@ Safety rules, because the same code is meant to drive a real arm:
 - in realtime mode, an observation older than ``obs_timeout`` seconds (measured from its arrival) is
   not acted on (in lockstep the cell waits, frozen, for the answer to its current observation, so
   that observation cannot go stale; a new one replaces it);
-- in lockstep, each observation (episode, step) is answered at most once.
+- each observation (episode, step) is answered at most once, and never one older than an observation
+  already answered (a late message, a previous episode's step), unless it starts a new timeline: its
+  stamp jumped back (``kuka_cell.base.timeline``), or it is a fresh simulator's first step (episode 1,
+  step 1), since a restarted simulator counts its episodes from 1 again.
 
 Every refusal is counted by reason (``held``), so the node can log once per burst and report.
 """
@@ -20,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from kuka_cell.agent.policy import Policy, PolicyError
+from kuka_cell.base.timeline import jumped_back
 
 
 @dataclass
@@ -46,6 +50,8 @@ class AgentCore:
         self.obs_timeout = float(obs_timeout)
         self.deterministic = deterministic
         self.answered: tuple[int, int] | None = None  # (episode_id, step) last answered
+        self.answered_stamp: tuple[int, int] | None = None  # its stamp
+        self.timelines = 1  # how many timelines the answered stamps have had
         self.held: Counter = Counter()
         self.sent = 0
 
@@ -65,9 +71,18 @@ class AgentCore:
         return Decision(None, step, reason)
 
     def decide(self, data, episode_id: int, step: int, received_at: float, now: float,
-               lockstep: bool = True) -> Decision:
-        if lockstep and self.answered == (episode_id, step):
+               lockstep: bool = True, stamp: tuple[int, int] = (0, 0)) -> Decision:
+        first = (episode_id, step) == (1, 1) and self.answered != (1, 1)
+        if self.answered is not None and (jumped_back(self.answered_stamp, stamp) or first):
+            # a new timeline (its episodes count from 1 again), or a fresh simulator's first step however soon
+            # after the last one it came (a late (1, 1) of the same simulator is refused by the simulator)
+            self.answered, self.answered_stamp = None, None
+            self.timelines += 1
+        if self.answered == (episode_id, step):
             return self._hold(step, "already answered: this observation was acted on")
+        if self.answered is not None and (episode_id, step) < self.answered:
+            return self._hold(step, f"out of order: step {step} of episode {episode_id} is older than the step "
+                                    f"answered already ({self.answered[1]} of episode {self.answered[0]})")
         if not lockstep and now - received_at > self.obs_timeout:
             return self._hold(step, f"stale observation: {now - received_at:.2f} s old (obs_timeout {self.obs_timeout} s)")
         obs = np.asarray(data, dtype=np.float64).reshape(-1)
@@ -80,6 +95,6 @@ class AgentCore:
         if shift.shape != self.limits.shape or not np.all(np.isfinite(shift)):
             return self._hold(step, f"bad action: {shift.tolist()}")
         shift = np.clip(shift, -self.limits, self.limits)
-        self.answered = (episode_id, step)
+        self.answered, self.answered_stamp = (episode_id, step), tuple(stamp)
         self.sent += 1
         return Decision(shift, step)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import signal
 import sys
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -156,9 +157,60 @@ class SelectCheckpoint(BaseCallback):
         return True
 
 
-def callbacks(c: TrainConfig, run: Path, n_envs: int) -> CallbackList:
+class Interrupts:
+    """Ctrl-C and SIGTERM as a KeyboardInterrupt, held back while a callback writes files: an interrupt in the
+    middle of a checkpoint's zip would tear it (and raise from torch's writer instead), so it is raised once the
+    callbacks of that step are done."""
+
+    def __init__(self):
+        self.holding = False
+        self.pending = False
+
+    def handle(self, signum, frame):
+        if self.holding:
+            self.pending = True
+            return
+        raise KeyboardInterrupt
+
+    @contextmanager
+    def held(self):
+        self.holding = True
+        try:
+            yield
+        finally:
+            self.holding = False
+        if self.pending:
+            self.pending = False
+            raise KeyboardInterrupt
+
+    @contextmanager
+    def installed(self):
+        """The handler on SIGINT and SIGTERM (SIGINT even where the parent started us with it ignored, as a
+        background job of a non-interactive shell: the save depends on it), the old ones back after."""
+        old = {sig: signal.signal(sig, self.handle) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield self
+        finally:
+            for sig, handler in old.items():
+                signal.signal(sig, handler)
+
+
+class HeldCallbackList(CallbackList):
+    """A CallbackList whose step (checkpoints, replay buffer, scoring) runs with interrupts held back."""
+
+    def __init__(self, callbacks: list, interrupts: Interrupts):
+        super().__init__(callbacks)
+        self.interrupts = interrupts
+
+    def _on_step(self) -> bool:
+        with self.interrupts.held():
+            return super()._on_step()
+
+
+def callbacks(c: TrainConfig, run: Path, n_envs: int, interrupts: Interrupts | None = None) -> CallbackList:
     """Checkpoints (with the normalisation, and for sac/ddpg the replay buffer), the episode indicators, the
-    lambda schedule and the checkpoint scoring that ``c`` asks for."""
+    lambda schedule and the checkpoint scoring that ``c`` asks for; with ``interrupts``, an interrupt waits
+    for the files of a step to be written."""
     freq = max(1, c.checkpoint_every // n_envs)
     out = [CheckpointCallback(save_freq=freq, save_path=str(run / "checkpoints"), name_prefix="ckpt",
                               save_vecnormalize=True), EpisodeMetrics()]
@@ -168,7 +220,7 @@ def callbacks(c: TrainConfig, run: Path, n_envs: int) -> CallbackList:
         out.append(SelectCheckpoint(run, freq, c.select_episodes))
     if c.algo != "ppo":  # the filled part of the replay buffer, beside each checkpoint (kuka_cell.agent.replay)
         out.append(replay.checkpoint_callback(freq, run / "checkpoints"))
-    return CallbackList(out)
+    return HeldCallbackList(out, interrupts) if interrupts else CallbackList(out)
 
 
 # -- the model ------------------------------------------------------------------------------------------
@@ -247,27 +299,17 @@ class Fit:
 def fit(c: TrainConfig, model, run: Path, n_envs: int, progress: bool, fresh: bool) -> Fit:
     """Learn until ``c.total_steps``. Ctrl-C and SIGTERM stop learning (not the process): the caller saves."""
     done = Fit(model, model.num_timesteps)
-
-    def on_term(signum, frame):
-        raise KeyboardInterrupt
-
-    old_term = signal.signal(signal.SIGTERM, on_term)
-    # Ctrl-C raises KeyboardInterrupt even where the parent started us with SIGINT ignored (a
-    # background job of a non-interactive shell): the save depends on it
-    old_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     t0 = time.monotonic()
-    try:
-        remaining = c.total_steps - model.num_timesteps
-        if remaining > 0:
-            model.learn(total_timesteps=remaining, callback=callbacks(c, run, n_envs), progress_bar=progress,
-                        reset_num_timesteps=fresh, tb_log_name="run")
-    except KeyboardInterrupt:
-        done.interrupted = True
-        print("\ntrain-agent: interrupted; saving the policy ...", flush=True)
-    finally:
-        signal.signal(signal.SIGTERM, old_term)
-        signal.signal(signal.SIGINT, old_int)
-        done.seconds = time.monotonic() - t0
+    with Interrupts().installed() as interrupts:
+        try:
+            remaining = c.total_steps - model.num_timesteps
+            if remaining > 0:
+                model.learn(total_timesteps=remaining, callback=callbacks(c, run, n_envs, interrupts),
+                            progress_bar=progress, reset_num_timesteps=fresh, tb_log_name="run")
+        except KeyboardInterrupt:
+            done.interrupted = True
+            print("\ntrain-agent: interrupted; saving the policy ...", flush=True)
+    done.seconds = time.monotonic() - t0
     return done
 
 

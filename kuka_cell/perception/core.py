@@ -39,6 +39,7 @@ import numpy as np
 from kuka_cell.base.devices import device_problem
 from kuka_cell.base.images import stack_channels
 from kuka_cell.base.paths import cache_root
+from kuka_cell.base.timeline import NEW_TIMELINE_S, jumped_back
 
 ENGINES = ("auto", "torch", "onnxruntime")
 ONNX_CACHE_KEEP = 16  # checkpoints whose exported encoder graphs are kept in the cache folder (the newest)
@@ -50,7 +51,8 @@ class Pairing:
     observation of images; ``list`` for items that are not images (perception_node pairs :meth:`Encoder.part`
     results)."""
 
-    def __init__(self, cameras: tuple[str, ...], capacity: int = 8, join=stack_channels, new_timeline_s: float = 1.0):
+    def __init__(self, cameras: tuple[str, ...], capacity: int = 8, join=stack_channels,
+                 new_timeline_s: float = NEW_TIMELINE_S):
         if capacity < 1:
             raise ValueError("capacity must be >= 1")
         self.cameras, self.capacity, self.join = tuple(cameras), capacity, join
@@ -69,7 +71,7 @@ class Pairing:
         if camera not in self.cameras:
             raise KeyError(camera)
         if self.last is not None and stamp <= self.last:
-            if stamp_seconds(self.last) - stamp_seconds(stamp) > self.new_timeline_s:
+            if jumped_back(self.last, stamp, self.new_timeline_s):
                 self.pending.clear()
                 self.last = None
                 self.timelines += 1
@@ -91,11 +93,6 @@ class Pairing:
             self.dropped["unpaired"] += 1
         self.last = stamp
         return self.join([entry[c] for c in self.cameras])
-
-
-def stamp_seconds(stamp: tuple[int, int]) -> float:
-    """A (sec, nanosec) stamp in seconds."""
-    return stamp[0] + stamp[1] * 1e-9
 
 
 def reward(z: np.ndarray, z_goal: np.ndarray) -> tuple[float, float]:

@@ -32,8 +32,9 @@ from sensor_msgs.msg import Image
 from kuka_cell.base import cdr, contract, convert
 from kuka_cell.base.params import ParamSpec, busy_wait_spec
 from kuka_cell.base.ros import declare, parse_cli, run_node
+from kuka_cell.base.timeline import jumped_back
 from kuka_cell.perception.bundled import BUNDLED_VAE
-from kuka_cell.perception.core import ENGINES, Encoder, Pairing, reward, stamp_seconds
+from kuka_cell.perception.core import ENGINES, Encoder, Pairing, reward
 
 SPECS = [
     ParamSpec("checkpoint", "", "VAE checkpoint (kuka-cell train-vae); empty: the bundled one for world"),
@@ -184,15 +185,15 @@ class PerceptionNode(Node):
         """The stamps jumped back (a restarted simulator, a bag played again, the pair after a future stamp): what
         belongs to the old timeline goes, and the encoding goes on (docs/interfaces.md, "Restarts")."""
         which = "goal images" if goal else "images"
-        self.get_logger().warning(f"a new timeline: {which} stamped {stamp[0]}.{stamp[1]:09d} s, older than the last "
-                                  "pair by more than a second (a restarted simulator or a replayed bag); starting afresh")
+        self.get_logger().warning(f"a new timeline: {which} stamped {stamp[0]}.{stamp[1]:09d} s, older than the "
+                                  f"last pair by more than {self.pairing.new_timeline_s:g} s (a restarted simulator "
+                                  "or a replayed bag); starting afresh")
         self.counts["new_timeline"] += 1
         if goal:
             return
         self.steps.clear()
         self._pending = self._unrewarded = self._awaiting_goal = None
-        if self.goal_stamp is not None and \
-                stamp_seconds(self.goal_stamp) - stamp_seconds(stamp) > self.pairing.new_timeline_s:
+        if jumped_back(self.goal_stamp, stamp, self.pairing.new_timeline_s):
             self.z_goal = self.goal_stamp = None  # the old timeline's goal: the rewards wait for the new one
 
     def _on_goal(self, z, head: tuple[int, int, str], stamp: tuple[int, int]) -> None:

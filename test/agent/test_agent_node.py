@@ -1,6 +1,8 @@
 """agent_node in-process against sim_node over real Fast DDS: the lockstep loop, late start, bad input held."""
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 from helpers import spin_until
@@ -52,16 +54,22 @@ class Probe:
         self.node.create_subscription(GripperShift, contract.GRIPPER_SHIFT, self.got.append, RELIABLE)
         self.Features, self.CellState = Features, CellState
 
-    def send(self, step, data, space="sens", world=""):
-        self.features.publish(self.Features(step=step, episode_id=1, space=space, data=list(map(float, data))))
-        self.state.publish(self.CellState(step=step, episode_id=1, task="pick", world=world, status=0))
+    def send(self, step, data, space="sens", world="", episode=1):
+        self.send_features(step, data, space, episode)
+        self.send_state(step, world, episode)
+
+    def send_features(self, step, data, space="sens", episode=1):
+        self.features.publish(self.Features(step=step, episode_id=episode, space=space, data=list(map(float, data))))
+
+    def send_state(self, step, world="", episode=1):
+        self.state.publish(self.CellState(step=step, episode_id=episode, task="pick", world=world, status=0))
 
 
-def _agent_and_probe(ros, run, namespace):
+def _agent_and_probe(ros, run, namespace, **params):
     """An agent_node and a Probe in a namespace of their own (relative names resolve under it, nothing of other
     tests leaks in), connected both ways."""
     context, executor = ros
-    agent, probe = _agent(context, run, namespace=namespace), Probe(context, namespace)
+    agent, probe = _agent(context, run, namespace=namespace, **params), Probe(context, namespace)
     executor.add_node(agent)
     executor.add_node(probe.node)
     assert spin_until(executor, lambda: probe.features.get_subscription_count() > 0 and
@@ -86,6 +94,65 @@ def test_bad_observations_are_held_counted_and_never_published(ros, tiny_policy)
         executor.spin_once(timeout_sec=0.01)
     assert [m.step for m in probe.got] == [1, 3]
     assert agent.core.held["bad observation or action"] == 1
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_each_step_is_answered_once_in_any_arrival_order_and_never_an_older_one(ros, tiny_policy, mode):
+    """A step's cell_state may come before or after its features, and the next step's cell_state before this
+    step's features: each running step is answered exactly once; a late older step, or a step of an episode
+    that has ended, is not answered."""
+    _, executor = ros
+    agent, probe = _agent_and_probe(ros, tiny_policy[0], f"/order_{mode}", mode=mode, rate_hz=100.0)
+    obs = np.zeros(138)
+
+    def settle():
+        for _ in range(30):
+            executor.spin_once(timeout_sec=0.01)
+
+    probe.send_state(1)
+    probe.send_features(1, obs)  # the state first, then the features
+    assert spin_until(executor, lambda: len(probe.got) == 1, 10.0)
+    probe.send_state(2)
+    probe.send_state(3)  # the next step's cell_state before this step's features
+    probe.send_features(2, obs)
+    probe.send_features(3, obs)
+    assert spin_until(executor, lambda: len(probe.got) == 3, 10.0)
+    probe.send_features(2, obs)  # step 2 again, late
+    probe.send_features(4, obs)  # features before their cell_state
+    probe.send_state(4)
+    assert spin_until(executor, lambda: len(probe.got) == 4, 10.0)
+    probe.send(1, obs, episode=2)  # episode 2 ...
+    assert spin_until(executor, lambda: len(probe.got) == 5, 10.0)
+    probe.send(5, obs, episode=1)  # ... and a step of episode 1 after it
+    settle()
+    assert [(m.step) for m in probe.got] == [1, 2, 3, 4, 1]
+    assert agent.core.held["out of order"] == 2 and agent.core.sent == 5
+
+
+def test_a_realtime_hold_counts_each_observation_once(ros, tiny_policy):
+    """Observations too old to act on are held once each, however often the realtime timer fires."""
+    _, executor = ros
+    agent, probe = _agent_and_probe(ros, tiny_policy[0], "/heldonce", mode="realtime", rate_hz=200.0,
+                                    obs_timeout=0.001)
+    probe.send_features(1, np.zeros(138))
+    assert spin_until(executor, lambda: len(agent.pending) == 1, 10.0)
+    time.sleep(0.01)  # the observation ages past obs_timeout before its cell_state comes
+    probe.send_state(1)
+    assert spin_until(executor, lambda: agent.core.held["stale observation"] == 1, 10.0)
+    for _ in range(50):  # a quarter of a second of timer ticks
+        executor.spin_once(timeout_sec=0.005)
+    assert agent.core.held["stale observation"] == 1 and probe.got == []
+
+
+def test_a_feature_space_that_changes_mid_run_stops_the_node(ros, tiny_policy):
+    _, executor = ros
+    agent, probe = _agent_and_probe(ros, tiny_policy[0], "/changed")
+    probe.send(1, np.zeros(138))
+    assert spin_until(executor, lambda: len(probe.got) == 1, 10.0)
+    probe.send(2, np.zeros(138), space="all")  # the same size, another space
+    with pytest.raises(NodeExit, match="trained on 'sens' features but the topic carries 'all'"):
+        spin_until(executor, lambda: False, 5.0)
+    assert len(probe.got) == 1
 
 
 def test_a_policy_that_does_not_fit_the_topic_stops_the_node(ros, tiny_policy):

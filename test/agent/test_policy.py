@@ -29,6 +29,22 @@ def test_policy_matches_sb3_with_vecnormalize(tiny_run):
         policy.act(np.full(138, np.nan))
 
 
+def test_core_never_answers_an_older_step_except_on_a_new_timeline():
+    core = AgentCore(Fixed([0.0, 0.0, 0.0, 0.0]))
+    obs = np.zeros(138)
+
+    def sent(episode, step, sec):
+        return not core.decide(obs, episode, step, 0.0, 0.0, stamp=(sec, 0)).hold
+
+    assert sent(3, 4, 100) and sent(3, 6, 101)
+    assert not sent(3, 5, 100) and core.held["out of order"] == 1  # late: older than step 6
+    assert not sent(2, 9, 100) and core.held["out of order"] == 2  # an ended episode's step
+    assert sent(4, 1, 102)
+    assert sent(1, 2, 5) and core.timelines == 2  # stamps 97 s back: a restarted simulator's clock
+    assert sent(1, 1, 103) and core.timelines == 3  # a fresh simulator's first step, whatever its stamp
+    assert not sent(1, 1, 103) and core.held["already answered"] == 1 and core.timelines == 3
+
+
 def test_core_clamps_and_holds_bad_input():
     core = AgentCore(Fixed([5.0, -5.0, 0.01, 3.0]), max_shift_xyz=0.05, max_shift_yaw=0.2, obs_timeout=1.0)
     obs = np.zeros(138)

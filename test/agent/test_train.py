@@ -107,6 +107,57 @@ def test_resume_continues_from_the_newest_checkpoint(tiny_run, tmp_path):
     assert (copy / "checkpoints" / "ckpt_96_steps.zip").exists()
 
 
+def test_resume_skips_a_checkpoint_torn_by_a_kill(tiny_run, tmp_path):
+    """A process killed while writing ckpt_<n>_steps.zip leaves a torn zip; resume takes the newest whole one."""
+    import shutil
+
+    from kuka_cell.agent.checkpoints import newest_checkpoint
+
+    run, _ = tiny_run
+    copy = tmp_path / "killed"
+    shutil.copytree(run, copy)
+    (copy / "model.zip").unlink()
+    whole = copy / "checkpoints" / "ckpt_64_steps.zip"
+    torn = copy / "checkpoints" / "ckpt_96_steps.zip"
+    torn.write_bytes(whole.read_bytes()[:1000])
+    os.utime(torn, (time.time() + 5, time.time() + 5))
+    assert newest_checkpoint(copy)[0] == whole
+    for z in (copy / "checkpoints").glob("ckpt_*_steps.zip"):
+        z.write_bytes(b"PK torn")
+    with pytest.raises(FileNotFoundError, match="every saved model is torn"):
+        newest_checkpoint(copy)
+
+
+def test_an_interrupt_during_a_checkpoint_waits_for_its_files():
+    """SIGINT arriving while a callback writes (a checkpoint zip) is raised after the step's callbacks are done."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from kuka_cell.agent.learner import HeldCallbackList, Interrupts
+
+    written = []
+
+    class Writer(BaseCallback):
+        def _on_step(self):
+            written.append("first half")
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)  # a Python handler runs between bytecodes: it would have run by now
+            written.append("second half")
+            return True
+
+    before = signal.getsignal(signal.SIGINT)
+    with Interrupts().installed() as interrupts:
+        held = HeldCallbackList([Writer()], interrupts)
+        held.init_callback(PPO("MlpPolicy", "Pendulum-v1", n_steps=16, batch_size=16))
+        with pytest.raises(KeyboardInterrupt):
+            held.on_step()
+        assert written == ["first half", "second half"]
+        with pytest.raises(KeyboardInterrupt):  # outside a callback an interrupt is raised at once
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1)
+    assert signal.getsignal(signal.SIGINT) == before
+
+
 def test_the_training_commands_help_gives_each_default_once(capsys):
     """train-agent's help said every setting's default twice ("(default 'ppo') (default: ppo)"), and options
     with no default "(default: None)" after their own words for the fallback."""
