@@ -65,6 +65,13 @@ class Pairing:
         completed starts a new one (a restarted simulator's clock starts at 0; a bag played from the start; the
         pair after one stamped far in the future), and the pairing starts afresh instead of refusing it as stale."""
 
+    def restart(self) -> None:
+        """A new timeline (the stamps jumped back, or the caller knows it from elsewhere): forget what is pending
+        and the last completed stamp."""
+        self.pending.clear()
+        self.last = None
+        self.timelines += 1
+
     def add(self, camera: str, stamp: tuple[int, int], image):
         """The stacked observation (H, W, 3 * cameras) (or ``join`` of the items) when ``stamp`` is complete, else
         None."""
@@ -72,9 +79,7 @@ class Pairing:
             raise KeyError(camera)
         if self.last is not None and stamp <= self.last:
             if jumped_back(self.last, stamp, self.new_timeline_s):
-                self.pending.clear()
-                self.last = None
-                self.timelines += 1
+                self.restart()
             else:
                 # the last completed stamp again is a re-send (sim_node repeats the current step's images for a
                 # subscriber that joins late): not a problem, nothing to do; anything older is stale

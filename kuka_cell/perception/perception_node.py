@@ -32,7 +32,6 @@ from sensor_msgs.msg import Image
 from kuka_cell.base import cdr, contract, convert
 from kuka_cell.base.params import ParamSpec, busy_wait_spec
 from kuka_cell.base.ros import declare, parse_cli, run_node
-from kuka_cell.base.timeline import jumped_back
 from kuka_cell.perception.bundled import BUNDLED_VAE
 from kuka_cell.perception.core import ENGINES, Encoder, Pairing, reward
 
@@ -91,7 +90,9 @@ class PerceptionNode(Node):
         # the pairings hold each image's Encoder.part, made as it arrives (a camera's share of the first layer,
         # while sim_node still renders the other camera): only the last camera's part is on the lockstep path
         self.pairing = Pairing(self.cameras, p["queue_size"], join=list)
-        self.goal_pairing = Pairing(self.cameras, 4, join=list)
+        # goal images come once per episode from one latched writer: older ones than the last are a new simulator's
+        self.goal_pairing = Pairing(self.cameras, 4, join=list, new_timeline_s=0.0)
+        self.state_stamp = None  # the newest cell_state's stamp; one from one writer never goes back in a run
         self.z_goal = None
         self._pending = None  # (z, header, stamp) of an encoded pair whose cell_state has not arrived yet
         self._unrewarded = None  # (z, header, step) of the latest observation, published before any goal
@@ -136,6 +137,11 @@ class PerceptionNode(Node):
         except ValueError as exc:
             return self._problem("malformed", f"malformed cell_state: {exc}")
         stamp = (sec, nanosec)
+        if self.state_stamp is not None and stamp < self.state_stamp:  # a restarted simulator, a bag played again
+            self.pairing.restart()
+            self.steps.clear()
+            self._new_timeline(stamp, False, "cell_state stamped before the last one")
+        self.state_stamp = stamp
         self.steps[stamp] = step
         while len(self.steps) > 256:
             self.steps.popitem(last=False)
@@ -178,22 +184,27 @@ class PerceptionNode(Node):
         if pairing.dropped["unpaired"] + pairing.dropped["stale"] > before:  # a duplicate (a re-send) is no problem
             self._problem("unpaired", "images without a partner of the same stamp, or stale ones, were dropped")
         if pairing.timelines != timeline:
-            self._new_timeline(stamp, goal)
+            why = ("goal images stamped before the last goal's" if goal else
+                   f"images older than the last pair by more than {pairing.new_timeline_s:g} s")
+            self._new_timeline(stamp, goal, why)
         return parts
 
-    def _new_timeline(self, stamp: tuple[int, int], goal: bool) -> None:
-        """The stamps jumped back (a restarted simulator, a bag played again, the pair after a future stamp): what
+    def _new_timeline(self, stamp: tuple[int, int], goal: bool, why: str) -> None:
+        """The stamps went back (a restarted simulator, a bag played again, the pair after a future stamp): what
         belongs to the old timeline goes, and the encoding goes on (docs/interfaces.md, "Restarts")."""
-        which = "goal images" if goal else "images"
-        self.get_logger().warning(f"a new timeline: {which} stamped {stamp[0]}.{stamp[1]:09d} s, older than the "
-                                  f"last pair by more than {self.pairing.new_timeline_s:g} s (a restarted simulator "
+        self.get_logger().warning(f"a new timeline: {why}, at {stamp[0]}.{stamp[1]:09d} s (a restarted simulator "
                                   "or a replayed bag); starting afresh")
         self.counts["new_timeline"] += 1
         if goal:
             return
-        self.steps.clear()
+        # what is stamped after ``stamp`` belongs to the old timeline (after a future stamp, the steps of the run
+        # before it are still this timeline's)
+        for later in [s for s in self.steps if s > stamp]:
+            del self.steps[later]
+        if self.state_stamp is not None and self.state_stamp > stamp:
+            self.state_stamp = None
         self._pending = self._unrewarded = self._awaiting_goal = None
-        if jumped_back(self.goal_stamp, stamp, self.pairing.new_timeline_s):
+        if self.goal_stamp is not None and self.goal_stamp > stamp:
             self.z_goal = self.goal_stamp = None  # the old timeline's goal: the rewards wait for the new one
 
     def _on_goal(self, z, head: tuple[int, int, str], stamp: tuple[int, int]) -> None:

@@ -28,6 +28,9 @@ from kuka_cell.sim.reacher import fingertip
 from kuka_cell.sim.worlds import make_cell
 
 _NO_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
+# lockstep: after a new camera subscriber, the current step's images go out again this long (s) after the first
+# time, while the step lasts (the subscriber's side may match this writer later than this side matched it)
+RESEND_AFTER_S = (0.1, 0.3, 1.0, 3.0)
 EVENT = {"success": EpisodeEvent.EVENT_SUCCEEDED, "failure": EpisodeEvent.EVENT_FAILED,
          "truncated": EpisodeEvent.EVENT_TRUNCATED}
 
@@ -109,7 +112,8 @@ class SimNode(Node):
         self._image_prefixes = {}  # (camera, height, width) -> cdr.image_prefix
         self._stamp = (None, None)  # (simulation time, its builtin_interfaces/Time)
         self._terminal = None  # (CellState, Features, status) of an episode's last step, when auto_reset moved on
-        self._image_subscribers = 0  # camera subscribers when the current step's images went out (0: they did not)
+        self._resend = (None, [])  # ((episode, step) whose images go out again, when: monotonic times)
+        self._resend_timer = None
         self._make_interfaces()
         self._start_episode(None)
         if self.mode == "realtime":
@@ -326,8 +330,6 @@ class SimNode(Node):
             self._publish_images(sec, nsec)
             for cam in c.cameras:
                 self.pub_info[cam.name].publish(cdr.with_stamp(self._camera_info(cam), sec, nsec))
-        else:
-            self._image_subscribers = 0
         self.pub_clock.publish(cdr.clock(sec, nsec))
         names, pos, vel = c.joint_state()
         self.pub_joints.publish(cdr.joint_state(sec, nsec, "", names, pos, vel))
@@ -337,10 +339,6 @@ class SimNode(Node):
         for cam in c.cameras:
             img = c.image(cam.name)
             self.pub_images[cam.name].publish(cdr.image(sec, nsec, self._image_prefix(cam, img), memoryview(img).cast("B")))
-        self._image_subscribers = self._camera_subscribers()
-
-    def _camera_subscribers(self) -> int:
-        return sum(pub.get_subscription_count() for pub in self.pub_images.values())
 
     def _on_camera_matched(self, status) -> None:
         if status.current_count_change > 0:
@@ -349,20 +347,39 @@ class SimNode(Node):
     def _images_for_late_subscribers(self) -> None:
         """Camera streams are volatile (sensor QoS) and a lockstep cell waits, frozen, for its command:
         a perception node that subscribes after a step was published would wait forever for images
-        that only the next step brings. When a camera has gained a subscriber since the step's
-        images went out (or none went out), publish the current step's images again, same stamp
+        that only the next step brings. So when a camera gains a subscriber, publish the current step's
+        images again, same stamp, at once and at ``RESEND_AFTER_S`` while the step lasts: this side
+        matches first, and a best-effort image sent before the reader has matched this writer is lost
         (a receiver that already has them sees a duplicate stamp and ignores it)."""
         if self.params["publish_images"] == "never" or self.cell.step_index == 0 or not hasattr(self, "pub_info"):
             return
-        now = self._camera_subscribers()
-        if now > self._image_subscribers:
-            for cam in self.cell.cameras:
-                stamp = self.stamp()
-                self.pub_info[cam.name].publish(cdr.with_stamp(self._camera_info(cam), stamp.sec, stamp.nanosec))
-            stamp = self.stamp()
-            self._publish_images(stamp.sec, stamp.nanosec)
-        else:
-            self._image_subscribers = now
+        now = time.monotonic()
+        self._resend = ((self.episode_id, self.cell.step_index), [now + d for d in RESEND_AFTER_S])
+        self._resend_images()
+        if self._resend_timer is None:
+            self._resend_timer = self.create_timer(RESEND_AFTER_S[0], self._resend_tick)
+
+    def _resend_tick(self) -> None:
+        step, due = self._resend
+        if step != (self.episode_id, self.cell.step_index) or not due:
+            self._resend = (None, [])
+            self.destroy_timer(self._resend_timer)
+            self._resend_timer = None
+            return
+        if time.monotonic() >= due[0]:
+            due.pop(0)
+            self._resend_images()
+
+    def _resend_images(self) -> None:
+        stamp = self.stamp()
+        for cam in self.cell.cameras:
+            self.pub_info[cam.name].publish(cdr.with_stamp(self._camera_info(cam), stamp.sec, stamp.nanosec))
+        self._publish_images(stamp.sec, stamp.nanosec)
+
+    @property
+    def resending(self) -> bool:
+        """Whether the current step's images are still being sent again to a new camera subscriber."""
+        return self._resend_timer is not None
 
     @property
     def steps_taken(self) -> int:

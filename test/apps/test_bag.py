@@ -159,7 +159,7 @@ def test_lockstep_episode_recorded_and_replayed_is_identical(ros, tmp_path):
     assert spin_until(executor, lambda: rec.subscriptions == 3 and rec.all_matched()
                       and all(p.get_subscription_count() >= 2 for p in sim.pub_images.values()), 10.0)
     # readers that joined after step 1 was published get its images once the sim sees them (late subscribers)
-    assert spin_until(executor, lambda: sim._image_subscribers == sim._camera_subscribers()
+    assert spin_until(executor, lambda: not sim.resending
                       and all(rec.counts.get(f"/{t}", 0) >= 1 and live[t] for t in topics if t != "cell_state"), 10.0)
     base = {t: rec.counts.get(f"/{t}", 0) for t in topics}
     for k in range(5):

@@ -154,13 +154,13 @@ class Cameras:
         self.node.create_subscription(LatentState, contract.GOAL_LATENT, self.goal_latents.append, contract.LATCHED)
         self.node.create_subscription(Reward, contract.REWARD, self.rewards.append, contract.RELIABLE)
 
-    def send(self, sec, images, goal=False, size=32):
+    def send(self, sec, images, goal=False, size=32, nanosec=0):
         from builtin_interfaces.msg import Time
 
         from kuka_cell.base import convert
 
         for cam, v in zip(self.pubs, images):
-            msg = convert.image_msg(_img(v, size), Time(sec=sec), f"{cam}_optical")
+            msg = convert.image_msg(_img(v, size), Time(sec=sec, nanosec=nanosec), f"{cam}_optical")
             (self.goal if goal else self.pubs)[cam].publish(msg)
 
 
@@ -351,6 +351,55 @@ def test_a_restarted_simulators_clock_starts_a_new_timeline(ros, tiny_vae):
     assert cams.rewards[1].header.stamp.sec == 1 and cams.rewards[1].reward == 0.0
     cams.send(2, (10, 20))
     assert spin_until(executor, lambda: len(cams.rewards) == 3, 10.0) and cams.rewards[2].reward < 0
+
+
+def test_a_restart_within_a_second_shows_in_cell_state_and_a_future_stamp_keeps_the_steps(ros, tiny_vae):
+    """A simulator restarted 0.5 s into its run stamps from 0 again: its cell_state going back starts the new
+    timeline (its images and goal are not stale). Then one pair stamped far in the future: the next real pair
+    still gets the step its cell_state gave it."""
+    from builtin_interfaces.msg import Time
+    from kuka_cell_msgs.msg import CellState
+
+    from kuka_cell.base import contract
+    from kuka_cell.perception.perception_node import PerceptionNode
+
+    context, executor = ros
+    node = PerceptionNode(context=context, namespace="/soon",
+                          parameter_overrides=[Parameter("checkpoint", value=str(tiny_vae))])
+    cams = Cameras(context, "/soon")
+    state_pub = cams.node.create_publisher(CellState, contract.CELL_STATE, contract.LATCHED)
+    for n in (node, cams.node):
+        executor.add_node(n)
+    assert spin_until(executor, lambda: all(p.get_subscription_count() > 0 for p in cams.pubs.values())
+                      and state_pub.get_subscription_count() > 0 and node.pub_reward.get_subscription_count() > 0)
+    ms = 1_000_000
+
+    def step(nanosec, k):
+        state_pub.publish(CellState(step=k, header=type(CellState().header)(stamp=Time(sec=0, nanosec=nanosec))))
+        assert spin_until(executor, lambda: (0, nanosec) in node.steps, 10.0)
+
+    def observe(nanosec, images, k):
+        cams.send(0, images, nanosec=nanosec)
+        assert spin_until(executor, lambda: len(cams.latents) == k, 10.0), node.counts
+        assert cams.latents[-1].header.stamp.nanosec == nanosec
+
+    cams.send(0, (10, 20), goal=True, nanosec=100 * ms)
+    step(100 * ms, 1)
+    observe(100 * ms, (10, 20), 1)
+    step(500 * ms, 5)
+    observe(500 * ms, (30, 40), 2)
+    cams.send(0, (200, 30), goal=True)  # the restarted simulator: its goal, its step 1, its images, at 0 s
+    assert spin_until(executor, lambda: node.goal_stamp == (0, 0), 10.0)
+    step(0, 1)
+    observe(0, (200, 30), 3)
+    assert cams.latents[-1].step == 1 and node.counts["new_timeline"] == 2  # the goal's and cell_state's
+    assert spin_until(executor, lambda: len(cams.rewards) == 3, 10.0) and cams.rewards[-1].reward == 0.0
+    step(10 * ms, 2)
+    cams.send(2**31 - 10, (50, 60))  # far in the future: encoded, and waiting for a cell_state that never comes
+    assert spin_until(executor, lambda: node.pairing.last == (2**31 - 10, 0), 10.0)
+    observe(10 * ms, (70, 80), 4)
+    assert cams.latents[-1].step == 2 and node.counts["new_timeline"] == 3
+    assert spin_until(executor, lambda: len(cams.rewards) == 4, 10.0) and cams.rewards[-1].reward < 0
 
 
 def test_stack_channels_is_a_channel_concatenation_into_a_new_array():
