@@ -307,7 +307,10 @@ class AgentNode(Node):
     def _answer(self, obs: Observation, episode_id: int, step: int, status: int) -> bool:
         """Decide on one observation of a known step: True when it is done with (answered, held, or the episode's
         last observation, which has nothing to answer), False when it must wait and be tried again."""
-        if status != CellState.STATUS_RUNNING:
+        if status != CellState.STATUS_RUNNING or episode_id != self.states[-1][1]:
+            # the episode's last observation has nothing to answer; an observation of an episode that is over
+            # (a newer one started, or a restarted simulator counts from 1) must not be answered: realtime, its
+            # step number would land on the new episode's steps
             return True
         data = obs.data
         if obs.space == "latent" and self.goal_conditioned and (data := self._with_goal(obs)) is None:

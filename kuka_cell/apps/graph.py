@@ -18,10 +18,6 @@ VAE = BUNDLED_VAE
 POLICY = {world: MODELS / name for world, name in BUNDLED_LATENT.items()}
 
 
-
-
-
-
 def vae_image_size(path: Path, default: int = 128) -> int:
     """The image size a VAE checkpoint takes (the cameras must render it); ``default`` if it cannot be read."""
     try:

@@ -211,6 +211,9 @@ class SimNode(Node):
         self.cell.reset(seed=seed, **config.as_dict())
         self.episode_id += 1
         self._latest = None  # realtime: the last episode's command does not drive this one
+        self._episode_t0 = self.get_clock().now().nanoseconds * 1e-9  # its first command has until timeout after
+        t = self.stamp()
+        self._episode_stamp = (t.sec, t.nanosec)  # what an answer to an earlier episode's step is stamped before
         self._publish_goal()
         self._publish_event(EpisodeEvent.EVENT_STARTED, "")
         self._publish_step()
@@ -408,7 +411,18 @@ class SimNode(Node):
             return f"frame_id {clip_text(frame)!r} is not {self.params['world_frame']!r}"
         if self.mode == "lockstep" and msg.step not in (0, self.cell.step_index):
             return f"stale or future step index {msg.step} (current observation is {self.cell.step_index})"
-        if self.mode == "realtime" and msg.step > self.cell.step_index:
+        if self.mode == "realtime":
+            return self._realtime_step_problem(msg)
+        return None
+
+    def _realtime_step_problem(self, msg) -> str | None:
+        """An answer to a step of an earlier episode (stamped with that observation, before this episode began:
+        its step number means another step here), or to a future step."""
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if msg.step and stamp != (0, 0) and stamp < self._episode_stamp:
+            return (f"it answers step {msg.step} of an earlier episode (stamped {stamp[0]}.{stamp[1]:09d} s, before "
+                    f"episode {self.episode_id} began)")
+        if msg.step > self.cell.step_index:
             return f"future step index {msg.step} (current observation is {self.cell.step_index})"
         return None
 
@@ -477,7 +491,9 @@ class SimNode(Node):
             if self._holding:
                 self.get_logger().info("commands resumed")
                 self._holding = False
-        elif not self._holding:
+        elif not self._holding and (self._latest is not None
+                                    or now - self._episode_t0 > self.params["command_timeout"]):
+            # (an episode's first steps before its first command hold still too, but are no watchdog timeout)
             self.get_logger().warning(f"watchdog: no command for {self.params['command_timeout']} s; holding still")
             self._holding = True
         if self.cell.done:

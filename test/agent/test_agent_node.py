@@ -144,6 +144,23 @@ def test_a_realtime_hold_counts_each_observation_once(ros, tiny_policy):
     assert agent.core.held["stale observation"] == 1 and probe.got == []
 
 
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_an_observation_of_an_episode_that_is_over_is_not_answered(ros, tiny_policy, mode):
+    """Realtime, an agent that lags answers steps late; once the next episode's cell_state is here, the last
+    episode's steps get no answer (sim_node would take step 48 of it for a future step of the new one)."""
+    _, executor = ros
+    agent, probe = _agent_and_probe(ros, tiny_policy[0], f"/over{mode}", mode=mode)
+    probe.send_state(48, episode=1)
+    probe.send_state(1, episode=2)
+    assert spin_until(executor, lambda: len(agent.states) == 2, 10.0)
+    probe.send_features(48, np.zeros(138), episode=1)  # its cell_state is here, but its episode is over
+    probe.send_features(1, np.zeros(138), episode=2)
+    assert spin_until(executor, lambda: len(probe.got) == 1, 10.0)
+    for _ in range(20):
+        executor.spin_once(timeout_sec=0.01)
+    assert [c.step for c in probe.got] == [1]
+
+
 def test_a_feature_space_that_changes_mid_run_stops_the_node(ros, tiny_policy):
     _, executor = ros
     agent, probe = _agent_and_probe(ros, tiny_policy[0], "/changed")

@@ -169,6 +169,29 @@ def test_realtime_mode_applies_commands_and_watchdog_holds(ros):
     assert sim.rejected == rejected  # accepted
 
 
+def test_realtime_refuses_an_answer_to_an_earlier_episode_and_gives_an_episode_its_timeout(ros):
+    """A command stamped with the last episode's observation (a lagging agent's answer that crossed the reset)
+    is rejected whatever its step number; a new episode's first steps hold still without a watchdog line until
+    command_timeout has passed."""
+    from kuka_cell_msgs.msg import GripperShift
+
+    sim, rec = start(ros, mode="realtime", rate_hz=20.0, command_timeout=1.0, publish_images="never",
+                     max_steps=100000)
+    executor = ros[1]
+    reset(ros, rec, use_seed=True, seed=6)
+    assert spin_until(executor, lambda: rec.latest() is not None and rec.latest().step >= 3, 10.0)
+    old = rec.latest()
+    reset(ros, rec, use_seed=True, seed=7)
+    assert spin_until(executor, lambda: rec.latest() is not None and rec.latest().episode_id == old.episode_id + 1
+                      and rec.latest().step >= old.step, 10.0)
+    assert not sim.holding
+    msg = GripperShift(step=old.step, dz=0.01)
+    msg.header.stamp = old.header.stamp
+    rec.shift.publish(msg)
+    assert spin_until(executor, lambda: "of an earlier episode" in sim.last_rejection, 10.0), sim.last_rejection
+    assert spin_until(executor, lambda: sim.holding, 10.0)  # no command of this episode within the timeout
+
+
 def test_reacher_world_through_the_node(ros):
     sim, rec = start(ros, world="reacher")
     executor = ros[1]
