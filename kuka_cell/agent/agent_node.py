@@ -28,6 +28,7 @@ import numpy as np
 from kuka_cell_msgs.msg import CellState, EpisodeEvent, Features, GripperShift, JointShift, LatentState
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import GetParameters
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 
 from kuka_cell.agent.bundled import bundled_policy
@@ -125,8 +126,12 @@ class AgentNode(Node):
         self._goal_wait_logged = False
         self._checked: tuple | None = None  # the (space, size) the policy was checked against
         self._cell_check: dict | None = None  # the grasp_point question to the sim: None (not asked), or its state
-        self.pub = self.create_publisher(GripperShift, GRIPPER_SHIFT, RELIABLE)
-        self.pub_joint = self.create_publisher(JointShift, JOINT_SHIFT, RELIABLE)
+        # lockstep: a simulator whose command subscription matches after the answer to its step went out (a restarted
+        # one, whose first cell_state beat the match) gets that answer again (see _on_command_matched)
+        events = PublisherEventCallbacks(matched=self._on_command_matched, use_default_callbacks=False)
+        self.pub = self.create_publisher(GripperShift, GRIPPER_SHIFT, RELIABLE, event_callbacks=events)
+        self.pub_joint = self.create_publisher(JointShift, JOINT_SHIFT, RELIABLE, event_callbacks=events)
+        self._last_command = None  # ((episode, step, stamp) it answered, the message): what a late match gets
         cfg = self.core.policy.card.get("config", {}) if self.core is not None else {}
         self.goal_conditioned = bool(cfg.get("goal_conditioned", False))
         self.goal_input = cfg.get("goal_input", "stack")
@@ -169,6 +174,10 @@ class AgentNode(Node):
     def _on_state(self, msg: CellState) -> None:
         self.task, self.world = msg.task, msg.world
         stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if self.states and stamp < self.states[-1][0]:
+            # one simulator's clock never runs back: a restarted one (or a bag played again); the old run's states
+            # would match this run's observations of the same stamps (docs/interfaces.md, "Restarts")
+            self.states.clear()
         self.states.append((stamp, msg.episode_id, msg.step, msg.status))
         if msg.step == 1:
             self.episode_start = stamp
@@ -300,6 +309,11 @@ class AgentNode(Node):
             state = self._state_of(obs)
             if state is None:
                 continue  # its cell_state is not here yet
+            if state[0] != self.states[-1][1]:
+                # of an episode that is over (a newer one started): not answered (realtime, its step number would
+                # land on the new episode's steps), but kept while it is among the newest: matched by stamp, a
+                # latent can meet a restarted simulator's observation before that simulator's first cell_state
+                continue
             if not self._answer(obs, *state):
                 return
             del self.pending[key]
@@ -307,11 +321,8 @@ class AgentNode(Node):
     def _answer(self, obs: Observation, episode_id: int, step: int, status: int) -> bool:
         """Decide on one observation of a known step: True when it is done with (answered, held, or the episode's
         last observation, which has nothing to answer), False when it must wait and be tried again."""
-        if status != CellState.STATUS_RUNNING or episode_id != self.states[-1][1]:
-            # the episode's last observation has nothing to answer; an observation of an episode that is over
-            # (a newer one started, or a restarted simulator counts from 1) must not be answered: realtime, its
-            # step number would land on the new episode's steps
-            return True
+        if status != CellState.STATUS_RUNNING:
+            return True  # the episode's last observation has nothing to answer
         data = obs.data
         if obs.space == "latent" and self.goal_conditioned and (data := self._with_goal(obs)) is None:
             return False
@@ -345,15 +356,26 @@ class AgentNode(Node):
     def _publish(self, s, step: int, stamp) -> None:
         """The shift as the world's command: Reacher joint shifts, Kuka a gripper shift."""
         if s.size == 2:
-            jcmd = JointShift(step=int(step), shifts=[float(s[0]), float(s[1])])
-            jcmd.header.stamp, jcmd.header.frame_id = stamp, self.params["world_frame"]
-            self.pub_joint.publish(jcmd)
-            return
-        cmd = GripperShift()
+            cmd, pub = JointShift(step=int(step), shifts=[float(s[0]), float(s[1])]), self.pub_joint
+        else:
+            cmd, pub = GripperShift(step=int(step), dx=float(s[0]), dy=float(s[1]), dz=float(s[2]),
+                                    dyaw=float(s[3])), self.pub
         cmd.header.stamp, cmd.header.frame_id = stamp, self.params["world_frame"]
-        cmd.step = int(step)
-        cmd.dx, cmd.dy, cmd.dz, cmd.dyaw = float(s[0]), float(s[1]), float(s[2]), float(s[3])
-        self.pub.publish(cmd)
+        pub.publish(cmd)
+        self._last_command = (self._newest_state(), cmd, pub)
+
+    def _newest_state(self) -> tuple | None:
+        return tuple(self.states[-1][:3]) if self.states else None
+
+    def _on_command_matched(self, status) -> None:
+        """Lockstep: a new command subscriber while the newest cell_state is still the step last answered (the
+        simulator has not moved on) gets that answer again: a reliable command sent before a subscriber matched
+        this writer never reaches it, and a restarted simulator would wait for it forever. A simulator that already
+        had it has moved on by then, or rejects the repeat as a stale step."""
+        last = self._last_command
+        if (status.current_count_change > 0 and last is not None and self.params["mode"] == "lockstep"
+                and last[0] == self._newest_state()):
+            last[2].publish(last[1])
 
 DESCRIPTION = __doc__.split("\n\n")[0]
 

@@ -250,6 +250,8 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
               + ", ".join(f"{r.name} {json.loads((r / 'card.json').read_text())['env_steps']}" for r in runs) + ".",
               "Displacement is in metres (summed over the surrounding blocks); the thesis does not state its unit.", ""]
     (out / "table.md").write_text("\n".join(header) + md + "\n")
+    for r in results:  # the run's name in OUT, not this machine's path: the outputs are kept in docs/results
+        r["policy"] = Path(r["policy"]).name
     write_csv(out / "table.csv", results)
     (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
     plot_curves(runs, out / "curves.png")

@@ -278,6 +278,50 @@ def test_with_no_policy_parameter_the_bundled_policy_drives_the_default_episode(
     assert agent.core.policy.run.name == "pick3-sens" and sim.rejected == 0
 
 
+def test_a_latent_that_meets_a_restarted_simulator_before_its_cell_state_is_answered(ros, tiny_models):
+    """Latents are matched to cell_state by stamp, and a restarted simulator stamps from 0 again: its first latent
+    can arrive before its first cell_state and match the old run's state of that stamp. It is not answered then
+    (that episode is over), nor dropped: the new run's cell_state clears the old run's states and it is answered."""
+    from kuka_cell_msgs.msg import CellState, JointShift, LatentState
+    from rclpy.node import Node
+
+    from kuka_cell.perception.model import digest
+
+    context, executor = ros
+    agent = _agent(context, tiny_models / "policy", namespace="/resim")
+    probe = Node("probe", context=context, namespace="/resim")
+    latent = probe.create_publisher(LatentState, contract.LATENT, contract.LATCHED_QUEUE)
+    state = probe.create_publisher(CellState, contract.CELL_STATE, contract.LATCHED_QUEUE)
+    got = []
+    probe.create_subscription(JointShift, contract.JOINT_SHIFT, got.append, RELIABLE)
+    executor.add_node(agent)
+    executor.add_node(probe)
+    assert spin_until(executor, lambda: latent.get_subscription_count() > 0 and state.get_subscription_count() > 0
+                      and agent.pub_joint.get_subscription_count() > 0, 10.0)
+    z, model_id = np.zeros(8), digest(tiny_models / "vae.pt")
+
+    def send(what, episode, step, nanosec):
+        if what == "state":
+            m = CellState(step=step, episode_id=episode, task="reach", world="reacher", status=0)
+        else:
+            m = LatentState(step=step, model_id=model_id, mean=[float(v) for v in z])
+        m.header.stamp.nanosec = nanosec
+        (state if what == "state" else latent).publish(m)
+
+    for n, (episode, step, ns) in enumerate([(1, 1, 0), (1, 2, 10_000_000), (2, 1, 300_000_000)]):
+        send("state", episode, step, ns)
+        assert spin_until(executor, lambda: len(agent.states) == n + 1, 10.0)
+        send("latent", episode, step, ns)
+        assert spin_until(executor, lambda n=n: len(got) == n + 1, 10.0)
+    send("latent", 1, 1, 0)  # the restarted simulator's step 1, before its cell_state
+    for _ in range(20):
+        executor.spin_once(timeout_sec=0.01)
+    assert len(got) == 3
+    send("state", 1, 1, 0)
+    assert spin_until(executor, lambda: len(got) == 4, 10.0)
+    assert [c.step for c in got] == [1, 2, 1, 1]
+
+
 @pytest.fixture(scope="module")
 def her_policy(tmp_path_factory):
     """(run dir, VAE path) of a tiny goal-conditioned SAC + HER Reacher policy on a tiny VAE's latents (seconds)."""
