@@ -146,6 +146,14 @@ def _train_if_needed(name: str, run: Path, config: TrainConfig, opts, table: str
     return None
 
 
+def write_results(out: Path, results: list[dict]) -> None:
+    """``table.csv`` and ``results.json``, each row naming its run by its name in OUT (not this machine's path:
+    the outputs are kept in docs/results)."""
+    results = [{**r, "policy": Path(r["policy"]).name} for r in results]
+    write_csv(out / "table.csv", results)
+    (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+
+
 def _command(table: str, opts, grasp_point: str) -> str:
     """The reproduce command line that made a table (and its policies' cards): every setting that changes the result
     (not the output folder or the progress bar)."""
@@ -250,10 +258,7 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
               + ", ".join(f"{r.name} {json.loads((r / 'card.json').read_text())['env_steps']}" for r in runs) + ".",
               "Displacement is in metres (summed over the surrounding blocks); the thesis does not state its unit.", ""]
     (out / "table.md").write_text("\n".join(header) + md + "\n")
-    for r in results:  # the run's name in OUT, not this machine's path: the outputs are kept in docs/results
-        r["policy"] = Path(r["policy"]).name
-    write_csv(out / "table.csv", results)
-    (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    write_results(out, results)
     plot_curves(runs, out / "curves.png")
     print(banner)
     print(md)

@@ -310,7 +310,7 @@ def test_a_latent_that_meets_a_restarted_simulator_before_its_cell_state_is_answ
 
     for n, (episode, step, ns) in enumerate([(1, 1, 0), (1, 2, 10_000_000), (2, 1, 300_000_000)]):
         send("state", episode, step, ns)
-        assert spin_until(executor, lambda: len(agent.states) == n + 1, 10.0)
+        assert spin_until(executor, lambda n=n: len(agent.states) == n + 1, 10.0)
         send("latent", episode, step, ns)
         assert spin_until(executor, lambda n=n: len(got) == n + 1, 10.0)
     send("latent", 1, 1, 0)  # the restarted simulator's step 1, before its cell_state

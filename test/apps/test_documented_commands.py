@@ -9,7 +9,7 @@ import shlex
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
-from functools import lru_cache
+from functools import cache
 
 from helpers import REPO
 
@@ -60,7 +60,7 @@ def options_of(command: str) -> tuple[str, list[str], list[str]]:
     return " ".join(sub), flags, params
 
 
-@lru_cache(maxsize=None)
+@cache
 def help_text(sub: str) -> str:
     r = subprocess.run(CLI + sub.split() + ["--help"], capture_output=True, text=True, timeout=120, cwd=REPO)
     assert r.returncode == 0, f"kuka-cell {sub} --help exited {r.returncode}: {r.stderr[-800:]}"

@@ -249,22 +249,32 @@ def _spy(monkeypatch, publisher) -> list:
     return sent
 
 
-def test_images_before_their_cell_state_wait_for_its_step(ros, tiny_vae, monkeypatch):
-    from builtin_interfaces.msg import Time
+def _perception_with_states(ros, tiny_vae, ns):
+    """(perception_node, Cameras, a cell_state publisher) in ``ns``, every pair of them connected."""
     from kuka_cell_msgs.msg import CellState
 
     from kuka_cell.base import contract
     from kuka_cell.perception.perception_node import PerceptionNode
 
     context, executor = ros
-    node = PerceptionNode(context=context, namespace="/order",
+    node = PerceptionNode(context=context, namespace=ns,
                           parameter_overrides=[Parameter("checkpoint", value=str(tiny_vae))])
-    cams = Cameras(context, "/order")
+    cams = Cameras(context, ns)
     state_pub = cams.node.create_publisher(CellState, contract.CELL_STATE, contract.LATCHED)
-    executor.add_node(node)
-    executor.add_node(cams.node)
+    for n in (node, cams.node):
+        executor.add_node(n)
     assert spin_until(executor, lambda: all(p.get_subscription_count() > 0 for p in cams.pubs.values())
-                      and state_pub.get_subscription_count() > 0 and node.pub_latent.get_subscription_count() > 0)
+                      and state_pub.get_subscription_count() > 0 and node.pub_reward.get_subscription_count() > 0
+                      and node.pub_latent.get_subscription_count() > 0)
+    return node, cams, state_pub
+
+
+def test_images_before_their_cell_state_wait_for_its_step(ros, tiny_vae, monkeypatch):
+    from builtin_interfaces.msg import Time
+    from kuka_cell_msgs.msg import CellState
+
+    executor = ros[1]
+    node, cams, state_pub = _perception_with_states(ros, tiny_vae, "/order")
     latents = _spy(monkeypatch, node.pub_latent)
     cams.send(5, (10, 20))  # the images first ...
     assert spin_until(executor, lambda: node.pairing.last == (5, 0), 10.0)  # paired and encoded
@@ -285,18 +295,8 @@ def test_an_episodes_first_reward_waits_for_its_own_goal_images(ros, tiny_vae, m
     from builtin_interfaces.msg import Time
     from kuka_cell_msgs.msg import CellState
 
-    from kuka_cell.base import contract
-    from kuka_cell.perception.perception_node import PerceptionNode
-
-    context, executor = ros
-    node = PerceptionNode(context=context, namespace="/ep",
-                          parameter_overrides=[Parameter("checkpoint", value=str(tiny_vae))])
-    cams = Cameras(context, "/ep")
-    state_pub = cams.node.create_publisher(CellState, contract.CELL_STATE, contract.LATCHED)
-    for n in (node, cams.node):
-        executor.add_node(n)
-    assert spin_until(executor, lambda: all(p.get_subscription_count() > 0 for p in cams.pubs.values())
-                      and state_pub.get_subscription_count() > 0 and node.pub_reward.get_subscription_count() > 0)
+    executor = ros[1]
+    node, cams, state_pub = _perception_with_states(ros, tiny_vae, "/ep")
 
     def step(sec, k):
         state_pub.publish(CellState(step=k, header=type(CellState().header)(stamp=Time(sec=sec))))
@@ -360,18 +360,8 @@ def test_a_restart_within_a_second_shows_in_cell_state_and_a_future_stamp_keeps_
     from builtin_interfaces.msg import Time
     from kuka_cell_msgs.msg import CellState
 
-    from kuka_cell.base import contract
-    from kuka_cell.perception.perception_node import PerceptionNode
-
-    context, executor = ros
-    node = PerceptionNode(context=context, namespace="/soon",
-                          parameter_overrides=[Parameter("checkpoint", value=str(tiny_vae))])
-    cams = Cameras(context, "/soon")
-    state_pub = cams.node.create_publisher(CellState, contract.CELL_STATE, contract.LATCHED)
-    for n in (node, cams.node):
-        executor.add_node(n)
-    assert spin_until(executor, lambda: all(p.get_subscription_count() > 0 for p in cams.pubs.values())
-                      and state_pub.get_subscription_count() > 0 and node.pub_reward.get_subscription_count() > 0)
+    executor = ros[1]
+    node, cams, state_pub = _perception_with_states(ros, tiny_vae, "/soon")
     ms = 1_000_000
 
     def step(nanosec, k):
