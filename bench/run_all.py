@@ -77,6 +77,11 @@ BENCHES = (
 )
 
 
+def in_repo(text: str) -> str:
+    """``text`` with this checkout's paths as the repository's own (the page is kept in the tree)."""
+    return text.replace(f"{ROOT}{os.sep}", "")
+
+
 def run(bench: Bench, tree: Path) -> tuple[str, float]:
     """(stdout, seconds) of one bench run from ``tree`` (its bench script, its package first on the path)."""
     env = dict(os.environ, PYTHONPATH=str(tree) + os.pathsep + os.environ.get("PYTHONPATH", ""))
@@ -133,8 +138,9 @@ def page(results: dict, against: Path | None, took: float) -> str:
     lines += ["", "What each bench measures and the end of its report (this checkout, last run):", ""]
     for bench in BENCHES:
         if bench.name in results:
-            lines += [f"## `bench/{bench.name}.py {' '.join(bench.args)}`", "", bench.measures + ".", "", "```",
-                      results[bench.name]["report"], "```", ""]
+            args = " ".join(in_repo(a) for a in bench.args)
+            lines += [f"## `bench/{bench.name}.py {args}`", "", bench.measures + ".", "", "```",
+                      in_repo(results[bench.name]["report"]), "```", ""]
     return "\n".join(lines).rstrip() + "\n"
 
 

@@ -131,7 +131,7 @@ class AgentNode(Node):
         events = PublisherEventCallbacks(matched=self._on_command_matched, use_default_callbacks=False)
         self.pub = self.create_publisher(GripperShift, GRIPPER_SHIFT, RELIABLE, event_callbacks=events)
         self.pub_joint = self.create_publisher(JointShift, JOINT_SHIFT, RELIABLE, event_callbacks=events)
-        self._last_command = None  # ((episode, step, stamp) it answered, the message): what a late match gets
+        self._last_command = None  # (newest (stamp, episode, step) when it went out, message, publisher)
         cfg = self.core.policy.card.get("config", {}) if self.core is not None else {}
         self.goal_conditioned = bool(cfg.get("goal_conditioned", False))
         self.goal_input = cfg.get("goal_input", "stack")
