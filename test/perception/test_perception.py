@@ -165,16 +165,8 @@ class Cameras:
 
 
 def test_node_publishes_one_latent_and_reward_per_pair_with_its_stamp(ros, tiny_vae):
-    from kuka_cell.perception.perception_node import PerceptionNode
-
-    context, executor = ros
-    node = PerceptionNode(context=context, namespace="/perc",
-                          parameter_overrides=[Parameter("checkpoint", value=str(tiny_vae))])
-    cams = Cameras(context, "/perc")
-    executor.add_node(node)
-    executor.add_node(cams.node)
-    assert spin_until(executor, lambda: all(p.get_subscription_count() > 0 for p in cams.pubs.values())
-                      and node.pub_latent.get_subscription_count() > 0 and node.pub_reward.get_subscription_count() > 0)
+    executor = ros[1]
+    node, cams = _perception(ros, tiny_vae, "/perc")
     cams.send(1, (10, 20))
     assert spin_until(executor, lambda: len(cams.latents) == 1, 10.0)
     lat = cams.latents[0]
@@ -200,16 +192,8 @@ def test_node_publishes_one_latent_and_reward_per_pair_with_its_stamp(ros, tiny_
 
 def test_bad_images_are_counted_and_never_published(ros, tiny_vae):
     from kuka_cell.base import convert
-    from kuka_cell.perception.perception_node import PerceptionNode
-
-    context, executor = ros
-    node = PerceptionNode(context=context, namespace="/bad",
-                          parameter_overrides=[Parameter("checkpoint", value=str(tiny_vae))])
-    cams = Cameras(context, "/bad")
-    executor.add_node(node)
-    executor.add_node(cams.node)
-    assert spin_until(executor, lambda: all(p.get_subscription_count() > 0 for p in cams.pubs.values())
-                      and node.pub_latent.get_subscription_count() > 0)
+    executor = ros[1]
+    node, cams = _perception(ros, tiny_vae, "/bad")
     cams.send(1, (10, 20), size=64)  # does not fit the 32x32 checkpoint
     assert spin_until(executor, lambda: node.counts["mismatch"] == 1, 10.0)
     from builtin_interfaces.msg import Time
@@ -249,23 +233,30 @@ def _spy(monkeypatch, publisher) -> list:
     return sent
 
 
-def _perception_with_states(ros, tiny_vae, ns):
-    """(perception_node, Cameras, a cell_state publisher) in ``ns``, every pair of them connected."""
-    from kuka_cell_msgs.msg import CellState
-
-    from kuka_cell.base import contract
+def _perception(ros, tiny_vae, ns):
+    """(perception_node, Cameras) in ``ns``, the cameras and the latent and reward topics connected."""
     from kuka_cell.perception.perception_node import PerceptionNode
 
     context, executor = ros
     node = PerceptionNode(context=context, namespace=ns,
                           parameter_overrides=[Parameter("checkpoint", value=str(tiny_vae))])
     cams = Cameras(context, ns)
-    state_pub = cams.node.create_publisher(CellState, contract.CELL_STATE, contract.LATCHED)
     for n in (node, cams.node):
         executor.add_node(n)
     assert spin_until(executor, lambda: all(p.get_subscription_count() > 0 for p in cams.pubs.values())
-                      and state_pub.get_subscription_count() > 0 and node.pub_reward.get_subscription_count() > 0
-                      and node.pub_latent.get_subscription_count() > 0)
+                      and node.pub_reward.get_subscription_count() > 0 and node.pub_latent.get_subscription_count() > 0)
+    return node, cams
+
+
+def _perception_with_states(ros, tiny_vae, ns):
+    """:func:`_perception` and a cell_state publisher, connected too."""
+    from kuka_cell_msgs.msg import CellState
+
+    from kuka_cell.base import contract
+
+    node, cams = _perception(ros, tiny_vae, ns)
+    state_pub = cams.node.create_publisher(CellState, contract.CELL_STATE, contract.LATCHED)
+    assert spin_until(ros[1], lambda: state_pub.get_subscription_count() > 0)
     return node, cams, state_pub
 
 
@@ -327,16 +318,8 @@ def test_an_episodes_first_reward_waits_for_its_own_goal_images(ros, tiny_vae, m
 def test_a_restarted_simulators_clock_starts_a_new_timeline(ros, tiny_vae):
     """A simulator restarted under a running perception_node stamps from 0 again: its images are encoded (not
     dropped as stale), and its rewards use its own goal images, not the old run's goal."""
-    from kuka_cell.perception.perception_node import PerceptionNode
-
-    context, executor = ros
-    node = PerceptionNode(context=context, namespace="/restart",
-                          parameter_overrides=[Parameter("checkpoint", value=str(tiny_vae))])
-    cams = Cameras(context, "/restart")
-    executor.add_node(node)
-    executor.add_node(cams.node)
-    assert spin_until(executor, lambda: all(p.get_subscription_count() > 0 for p in cams.pubs.values())
-                      and node.pub_reward.get_subscription_count() > 0)
+    executor = ros[1]
+    node, cams = _perception(ros, tiny_vae, "/restart")
     cams.send(20, (10, 20), goal=True)
     assert spin_until(executor, lambda: node.goal_stamp == (20, 0), 10.0)
     cams.send(20, (10, 20))
