@@ -20,6 +20,7 @@ def main(args=None, prog="kuka-cell node") -> int:
     g = Graph("kuka_cell_node_list")
     try:
         g.spin(o.spin_time)
+        g.await_node_names(g.topics())
         for name, ns in sorted(g.node.get_node_names_and_namespaces(), key=lambda x: (x[1], x[0])):
             full = f"{ns.rstrip('/')}/{name}"
             if full != g.node.get_fully_qualified_name():

@@ -25,6 +25,10 @@ from kuka_cell.base.ros import split_ros_args
 
 DISCOVERY_S = 2.0
 """How long list, info and node list listen for the graph before they answer (DDS discovery takes a moment)."""
+NAMES_S = 5.0
+"""How much longer info and node list wait, at most, for the names of the nodes whose endpoints they found."""
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
+"""rclpy's node name of an endpoint whose node's name has not reached this participant yet."""
 
 
 def parser(prog: str) -> argparse.ArgumentParser:
@@ -84,6 +88,17 @@ class Graph:
             raise BagError(f"no publisher of {name} in the graph (kuka-cell topic list shows what there is)")
         return self.node.create_subscription(import_type(types[name]), name, callback, self.reader_qos(name), raw=raw)
 
+    def endpoints(self, topic: str) -> tuple[list, list]:
+        """(publishers, subscriptions) of ``topic``, each an rclpy TopicEndpointInfo."""
+        return self.node.get_publishers_info_by_topic(topic), self.node.get_subscriptions_info_by_topic(topic)
+
+    def await_node_names(self, topics, seconds: float = NAMES_S) -> None:
+        """A node's name reaches the graph a little after its endpoints (later still on a loaded machine): spin,
+        at most ``seconds``, until every endpoint of ``topics`` has its node's name."""
+        def named() -> bool:
+            return all(i.node_name != UNKNOWN_NODE for t in topics for e in self.endpoints(t) for i in e)
+        self.spin(seconds, until=named)
+
     def close(self) -> None:
         self.executor.shutdown()
         self.node.destroy_node()
@@ -125,12 +140,8 @@ def do_info(g: Graph, o) -> int:
     typ = g.topics().get(name)
     if typ is None:
         raise BagError(f"unknown topic {name}")
-    def endpoints():
-        return g.node.get_publishers_info_by_topic(name), g.node.get_subscriptions_info_by_topic(name)
-
-    # a node's name reaches the graph a little after its endpoints: wait for it (bounded)
-    g.spin(2.0, until=lambda: all(i.node_name != "_NODE_NAME_UNKNOWN_" for e in endpoints() for i in e))
-    pubs, subs = endpoints()
+    g.await_node_names([name])
+    pubs, subs = g.endpoints(name)
     print(f"Type: {typ}\n\nPublisher count: {len(pubs)}")
     for i in pubs if o.verbose else ():
         print(f"  {i.node_namespace.rstrip('/')}/{i.node_name}: {qos_text(i.qos_profile)}")

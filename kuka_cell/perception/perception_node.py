@@ -100,6 +100,9 @@ class PerceptionNode(Node):
         # (z, header, step) of an episode's first observation whose goal images (same stamp) are still on their way
         self._awaiting_goal = None
         self.steps: OrderedDict[tuple[int, int], int] = OrderedDict()
+        # camera -> (stamp, message) of its newest image dropped as stale since the last encoded one: a restarted
+        # simulator's first images can come before the cell_state that shows its clock went back
+        self._stale: dict[str, tuple[tuple[int, int], bytes]] = {}
         self.counts = Counter()
         self._burst: Counter = Counter()
         # latched (reliable, transient local, depth 1): an agent that starts later gets the current step's latent
@@ -137,7 +140,8 @@ class PerceptionNode(Node):
         except ValueError as exc:
             return self._problem("malformed", f"malformed cell_state: {exc}")
         stamp = (sec, nanosec)
-        if self.state_stamp is not None and stamp < self.state_stamp:  # a restarted simulator, a bag played again
+        went_back = self.state_stamp is not None and stamp < self.state_stamp
+        if went_back:  # a restarted simulator, a bag played again
             self.pairing.restart()
             self.steps.clear()
             self._new_timeline(stamp, False, "cell_state stamped before the last one")
@@ -149,6 +153,16 @@ class PerceptionNode(Node):
             z, header, _ = self._pending
             self._pending = None
             self._emit(z, header, step)
+        if went_back:
+            self._replay_stale(stamp)
+
+    def _replay_stale(self, since: tuple[int, int]) -> None:
+        """After a new timeline began at ``since``, the images dropped as stale that are stamped from it on were
+        the new timeline's all along: pair them again (a lockstep simulator sends a step's images only so often)."""
+        held, self._stale = self._stale, {}
+        for cam, (stamp, data) in held.items():
+            if stamp >= since:
+                self._on_image(cam, data, False)
 
     def _on_image(self, cam: str, data: bytes, goal: bool) -> None:
         try:  # raw: read straight from the serialized bytes (kuka_cell.base.cdr), no rclpy message object
@@ -158,9 +172,14 @@ class PerceptionNode(Node):
             return self._problem("malformed", f"malformed image on {cam}: {exc}")
         stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
         head = (stamp[0], stamp[1], msg.header.frame_id)  # what the latent and the reward carry of the images
+        stale = self.pairing.dropped["stale"]
         parts = self._pair(cam, stamp, img, goal)
         if parts is None:
+            if not goal and self.pairing.dropped["stale"] > stale:
+                self._stale[cam] = (stamp, data)
             return
+        if not goal:
+            self._stale.clear()
         misfits = [x.why for x in parts if isinstance(x, _Misfit)]
         if misfits:
             return self._problem("mismatch", f"{'goal ' if goal else ''}{misfits[0]}")

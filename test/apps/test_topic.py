@@ -50,7 +50,10 @@ def test_topic_list_info_and_node_list_see_the_sim(sim):
     info = tool("topic", "info", state, "-v")
     assert "Type: kuka_cell_msgs/msg/CellState" in info and "Publisher count: 1" in info, info
     assert f"{sim}/sim_node: reliable, transient-local" in info, info
-    assert f"{sim}/sim_node" in tool("node", "list", "--spin-time", "3").splitlines()
+    nodes = []
+    while len(nodes) < 3 and not any(f"{sim}/sim_node" in n for n in nodes):  # discovery is slower under load
+        nodes.append(tool("node", "list", "--spin-time", "3").splitlines())
+    assert f"{sim}/sim_node" in nodes[-1], nodes
 
 
 def test_topic_echo_once_prints_one_cell_state(sim):

@@ -375,6 +375,33 @@ def test_a_restart_within_a_second_shows_in_cell_state_and_a_future_stamp_keeps_
     assert spin_until(executor, lambda: len(cams.rewards) == 4, 10.0) and cams.rewards[-1].reward < 0
 
 
+def test_a_restarted_simulators_images_before_its_cell_state_are_encoded_once_it_comes(ros, tiny_vae):
+    """A simulator restarted 0.5 s into its run: its first images reach perception before its first cell_state
+    (discovery of its latched writer can take seconds on a loaded machine), so they look stale and are dropped;
+    once the cell_state shows the new timeline, those images are paired again, not waited for forever."""
+    from builtin_interfaces.msg import Time
+    from kuka_cell_msgs.msg import CellState
+
+    executor = ros[1]
+    node, cams, state_pub = _perception_with_states(ros, tiny_vae, "/late_state")
+    ms = 1_000_000
+
+    def step(nanosec, k):
+        state_pub.publish(CellState(step=k, header=type(CellState().header)(stamp=Time(sec=0, nanosec=nanosec))))
+        assert spin_until(executor, lambda: (0, nanosec) in node.steps, 10.0)
+
+    for n, (k, nanosec) in enumerate(((1, 100 * ms), (5, 500 * ms)), 1):
+        step(nanosec, k)
+        cams.send(0, (10 * k, 20), nanosec=nanosec)
+        assert spin_until(executor, lambda n=n: len(cams.latents) == n, 10.0), node.counts
+    cams.send(0, (200, 30), nanosec=40 * ms)  # the restarted simulator's step 1, before its cell_state
+    assert spin_until(executor, lambda: node.counts["unpaired"] == 2, 10.0)  # both images, as stale
+    assert len(cams.latents) == 2
+    step(40 * ms, 1)
+    assert spin_until(executor, lambda: len(cams.latents) == 3, 10.0), node.counts
+    assert cams.latents[-1].header.stamp.nanosec == 40 * ms and cams.latents[-1].step == 1
+
+
 def test_stack_channels_is_a_channel_concatenation_into_a_new_array():
     from kuka_cell.base.images import stack_channels
 
