@@ -2,7 +2,8 @@
 # Set up (or check) the project environment: a venv at .venv with every pinned dependency
 # (requirements.lock), the kuka_cell_msgs interface package built into it, and kuka_cell
 # installed in editable mode. Idempotent: a second run checks digests and takes seconds.
-# Needs no root and writes only inside the project folder (.venv and build/).
+# Needs no root and writes only inside the project folder (.venv and build/); as root on Debian it also
+# installs Debian's chromium when missing (the browser the live view's test drives).
 #
 #   scripts/setup.sh            set up, or bring up to date
 #   scripts/setup.sh --check    only check; exit 2 with the reason when not ready
@@ -32,13 +33,24 @@ digest() {  # digest of the files a step depends on
   (cd "$ROOT" && cat "$@" 2>/dev/null | sha256sum | cut -c1-16)
 }
 DIG_PIP=$(digest requirements.lock)
-DIG_MSG=$(cd "$ROOT" && find msg_defs scripts/cmake -type f | sort | xargs cat | sha256sum | cut -c1-16)
+DIG_MSG=$(cd "$ROOT" && find msg_defs msg_defs_std scripts/cmake -type f | sort | xargs cat | sha256sum | cut -c1-16)
 DIG_PKG=$(digest setup.py setup.cfg package.xml)
 STAMPS=$VENV/.kuka_cell
 venv_ok() { [ -x "$VENV/bin/python" ] && "$VENV/bin/python" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' >/dev/null 2>&1; }
 stamp_ok() { [ -f "$STAMPS/$1" ] && [ "$(cat "$STAMPS/$1")" = "$2" ]; }
 smoke() { (cd /tmp && env -u PYTHONPATH -u AMENT_PREFIX_PATH "$VENV/bin/python" -c \
-  'import rclpy, kuka_cell_msgs.msg, kuka_cell_msgs.srv, pybullet, torch, stable_baselines3, rosbags, kuka_cell.sim, kuka_cell, fast_simplification, tensorboard, matplotlib, onnx, onnxruntime, pydantic, tyro, importlinter' ) >"$1" 2>&1; }
+  'import rclpy, kuka_cell_msgs.msg, kuka_cell_msgs.srv, tf2_msgs.msg, pybullet, torch, stable_baselines3, rosbags, kuka_cell.sim, kuka_cell, fast_simplification, tensorboard, matplotlib, onnx, onnxruntime, pydantic, tyro, importlinter' ) >"$1" 2>&1; }
+
+ensure_browser() {  # Debian's Chromium: kuka-cell view's test loads the live view in it
+  command -v chromium >/dev/null 2>&1 && return 0
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+    say "installing Debian's chromium (the live view's browser test) ..."
+    { apt-get install -y --no-install-recommends chromium || { apt-get update && apt-get install -y --no-install-recommends chromium; }; } \
+      >"$LOGS/chromium.log" 2>&1 || fail "apt-get could not install chromium" "read $LOGS/chromium.log" "$LOGS/chromium.log"
+  else
+    say "no chromium on PATH: the live view's browser test needs it (Debian: sudo apt-get install chromium)"
+  fi
+}
 
 # ---- check mode: report, change nothing --------------------------------------------------
 if [ "$MODE" = "--check" ]; then
@@ -56,7 +68,7 @@ fi
 if [ "$MODE" != "--force" ] && venv_ok && stamp_ok pip "$DIG_PIP" && stamp_ok msgs "$DIG_MSG" && stamp_ok package "$DIG_PKG"; then
   mkdir -p "$LOGS"
   rm -f "$VENV/bin/ros-discovery"  # see step 2
-  if smoke "$LOGS/check.log"; then say "environment at $VENV is up to date"; exit 0; fi
+  if smoke "$LOGS/check.log"; then ensure_browser; say "environment at $VENV is up to date"; exit 0; fi
   say "environment at $VENV fails its import check; repairing"; rm -rf "$STAMPS"
 fi
 [ "$MODE" = "--force" ] && rm -rf "$STAMPS"
@@ -105,17 +117,21 @@ if ! stamp_ok msgs "$DIG_MSG"; then
     "install one (Debian: apt-get install build-essential); cmake and ninja come from PyPI"
   command -v c++ >/dev/null 2>&1 || command -v g++ >/dev/null 2>&1 || fail "no C++ compiler (c++/g++) on PATH" \
     "install one (Debian: apt-get install build-essential)"
-  say "building kuka_cell_msgs into $VENV ..."
-  rm -rf "$BUILD/msg_defs"; mkdir -p "$BUILD/msg_defs"
-  (
-    cd "$BUILD/msg_defs"
-    export AMENT_PREFIX_PATH=$VENV PATH=$VENV/bin:$PATH
-    cmake "$ROOT/msg_defs" -G Ninja -DCMAKE_BUILD_TYPE=Release -DBUILD_TESTING=OFF \
-      -DCMAKE_PREFIX_PATH="$VENV" -DCMAKE_INSTALL_PREFIX="$VENV" -DPython3_EXECUTABLE="$VENV/bin/python" \
-      -DCMAKE_PROJECT_INCLUDE="$ROOT/scripts/cmake/pip_ros_fixups.cmake"
-    cmake --build . -j "$(nproc 2>/dev/null || echo 2)"
-    cmake --install .
-  ) >"$LOGS/msgs.log" 2>&1 || fail "building msg_defs (kuka_cell_msgs) failed" "read $LOGS/msgs.log" "$LOGS/msgs.log"
+  say "building kuka_cell_msgs and tf2_msgs into $VENV ..."
+  build_interfaces() {  # $1: the package's folder, $2: its build folder name
+    rm -rf "$BUILD/$2"; mkdir -p "$BUILD/$2"
+    (
+      cd "$BUILD/$2"
+      export AMENT_PREFIX_PATH=$VENV PATH=$VENV/bin:$PATH
+      cmake "$ROOT/$1" -G Ninja -DCMAKE_BUILD_TYPE=Release -DBUILD_TESTING=OFF \
+        -DCMAKE_PREFIX_PATH="$VENV" -DCMAKE_INSTALL_PREFIX="$VENV" -DPython3_EXECUTABLE="$VENV/bin/python" \
+        -DCMAKE_PROJECT_INCLUDE="$ROOT/scripts/cmake/pip_ros_fixups.cmake"
+      cmake --build . -j "$(nproc 2>/dev/null || echo 2)"
+      cmake --install .
+    ) >"$LOGS/$2.log" 2>&1 || fail "building $1 failed" "read $LOGS/$2.log" "$LOGS/$2.log"
+  }
+  build_interfaces msg_defs msg_defs
+  build_interfaces msg_defs_std/tf2_msgs tf2_msgs
   echo "$DIG_MSG" >"$STAMPS/msgs"
 fi
 
@@ -128,4 +144,5 @@ if ! stamp_ok package "$DIG_PKG"; then
 fi
 
 smoke "$LOGS/check.log" || fail "the environment was built but its imports fail" "read $LOGS/check.log; run scripts/setup.sh --force" "$LOGS/check.log"
+ensure_browser
 say "environment at $VENV is ready ($(( $(date +%s) - T0 )) s)"

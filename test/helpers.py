@@ -3,11 +3,16 @@ topic of the contract, sim_node started in-process, and a tiny seeded VAE. Test 
 ``helpers`` (pytest.ini puts test/ on the path); fixtures stay in conftest.py."""
 from __future__ import annotations
 
+import re
+import socket
 import time
+import warnings
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import rclpy
+import rerun.chunk as chunk
 import torch
 from kuka_cell_msgs.msg import CellState, EpisodeEvent, Features, GripperShift, JointShift
 from kuka_cell_msgs.srv import ResetCell, StepCell
@@ -152,3 +157,21 @@ class Fixed(Still):
         if obs.shape != (self.obs_size,) or not np.all(np.isfinite(obs)):
             raise PolicyError("bad observation")
         return self._shift
+
+
+def free_port() -> int:
+    """A TCP port of this machine that is free now (for a server a test starts)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def rrd_rows(rrd) -> Counter:
+    """Entity path -> rows logged, from a .rrd file (whole or still being written)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # a file still being written has no footer yet: read it whole
+        summary = chunk.RrdReader(str(rrd)).stream().collect().summary()
+    out = Counter()
+    for entity, n in re.findall(r"^(\S+) rows=(\d+)", summary, re.M):
+        out[entity.lstrip("/")] += int(n)
+    return out

@@ -121,7 +121,8 @@ class AgentNode(Node):
         self.task, self.world = "", ""
         self.states: deque = deque(maxlen=KEEP_STATES)  # (stamp, episode_id, step, status) of recent cell_states
         self.pending: OrderedDict[tuple, Observation] = OrderedDict()  # observations not decided yet, by arrival
-        self.episodes = {"success": 0, "failure": 0, "truncated": 0}
+        self.episodes = {"success": 0, "failure": 0, "truncated": 0}  # ended episodes by their sim_node event
+        self.succeeded = 0  # ended episodes the task judged successful (EpisodeEvent.success)
         self._burst = 0
         self._goal_wait_logged = False
         self._checked: tuple | None = None  # the (space, size) the policy was checked against
@@ -188,10 +189,12 @@ class AgentNode(Node):
         if name == "started":
             return
         self.episodes[name] = self.episodes.get(name, 0) + 1
+        self.succeeded += bool(msg.success)
         done = sum(self.episodes.values())
-        self.get_logger().info(f"episode {msg.episode_id}: {name} in {msg.steps} steps, block displacement "
+        judged = " (at the goal)" if msg.success and name == "truncated" else ""
+        self.get_logger().info(f"episode {msg.episode_id}: {name}{judged} in {msg.steps} steps, block displacement "
                                f"{msg.block_displacement:.4f} m{' (' + msg.reason + ')' if msg.reason else ''}; "
-                               f"success {self.episodes['success']}/{done}")
+                               f"success {self.succeeded}/{done}")
 
     def _on_features(self, msg: Features) -> None:
         stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)

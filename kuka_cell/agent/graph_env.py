@@ -37,7 +37,7 @@ from rclpy.node import Node
 from kuka_cell.agent.envs import observation_size
 from kuka_cell.base import cdr, contract
 from kuka_cell.base.fast_spin import SubscriptionWaiter
-from kuka_cell.sim.config import reach_success_tolerance
+from kuka_cell.sim.config import at_goal, episode_success
 from kuka_cell.sim.envs import DEFAULT_SCALE
 
 STATUS_SUCCESS, STATUS_FAILURE, STATUS_TRUNCATED = (contract.STATUS[k] for k in ("success", "failure", "truncated"))
@@ -239,9 +239,9 @@ def _outcome(state, features: np.ndarray, size: int, latent_reward: float | None
             "seed": int(state.seed), "episode_id": int(state.episode_id)}
     if state.task == "reach":  # the state-space test of the in-process cell's info["at_goal"]
         g, p = state.goal, state.gripper_pose.position
-        info["at_goal"] = bool(np.linalg.norm([p.x - g.x, p.y - g.y, p.z - g.z]) <= reach_success_tolerance(state.world))
+        info["at_goal"] = at_goal(state.world, (p.x, p.y, p.z), (g.x, g.y, g.z))
     if terminated or truncated:
-        success = status == STATUS_SUCCESS or bool(truncated and info.get("at_goal", False))
+        success = episode_success(info["status"], info.get("at_goal"))
         disp = float(state.block_displacement)
         info["episode_metrics"] = {"success": success, "trace": int(state.step) - 1, "displacement": disp,
                                    "displacement_success": disp if success else None, "seed": info["seed"],

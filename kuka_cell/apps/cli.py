@@ -19,6 +19,8 @@ COMMANDS = {
     "bag-repair": ("kuka_cell.apps.bag.repair", "", "rebuild metadata.yaml of a bag whose recorder was killed"),
     "topic": ("kuka_cell.apps.topic", "", "the topics of the graph: list, info, echo, hz (the everyday ros2 topic)"),
     "node": ("kuka_cell.apps.node", "", "the nodes of the graph: list (ros2 node list)"),
+    "view": ("kuka_cell.apps.view", "", "the running cell or a recorded bag in a browser: cameras, reconstructions, "
+             "latent distance and reward plots, events and a 3D scene (rerun's web viewer)"),
     "dataset": ("kuka_cell.apps.dataset", "", "datasets for the VAE: 'dataset from-bag BAG OUT'"),
     "demo": ("kuka_cell.apps.demo", "", "the visual loop: sim_node + perception_node + agent_node (bundled VAE and "
              "policy) as three processes"),

@@ -35,10 +35,10 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image
 
 from kuka_cell.apps.bag.record import Recorder
-from kuka_cell.apps.graph import POLICY, VAE, visual_loop
+from kuka_cell.apps.graph import DATA_PORT, POLICY, VAE, VIEW_PORT, data_uri, viewer_url, visual_loop
 from kuka_cell.base import contract, convert
 from kuka_cell.base.processes import log_tail, start_logged, stop_all
-from kuka_cell.sim.config import reach_success_tolerance
+from kuka_cell.sim.config import at_goal, episode_success
 
 DESCRIPTION = __doc__.split("\n\n")[0]
 DRAIN_S = 0.5
@@ -106,6 +106,8 @@ def parse(args, prog: str) -> argparse.Namespace:
     parser.add_argument("--out", type=Path, default=None, help="folder for the bag, strip and logs "
                         "(default runs/demo/<time>)")
     parser.add_argument("--no-bag", action="store_true", help="do not record a bag")
+    parser.add_argument("--view", action="store_true", help="also start kuka-cell view (the live view in a browser, "
+                        "at http://127.0.0.1:9090) and keep it open after the episodes until Ctrl-C")
     parser.add_argument("--timeout", type=float, default=300.0, help="give up after this many seconds")
     parser.add_argument("--vae", type=Path, default=None, help="VAE checkpoint (default: the bundled one)")
     parser.add_argument("--policy", type=Path, default=None, help="policy run dir (default: the bundled one)")
@@ -131,6 +133,7 @@ class Plan:
     order: list[str]
     out: Path
     namespace: str = ""
+    view: bool = False
 
     @property
     def cameras(self) -> tuple[str, ...]:
@@ -159,7 +162,7 @@ def plan(opts) -> Plan:
     if sorted(order) != sorted(specs):
         raise ValueError("--order must name sim, perception and agent once each")
     out = opts.out or Path("runs") / "demo" / time.strftime("%Y%m%d-%H%M%S")
-    return Plan(opts.world, vae, policy, specs, order, out, opts.namespace)
+    return Plan(opts.world, vae, policy, specs, order, out, opts.namespace, opts.view)
 
 
 @dataclass
@@ -176,7 +179,6 @@ class Watcher:
     rewards: dict = field(default_factory=dict)
     images: dict = field(default_factory=dict)
     goal: dict = field(default_factory=dict)
-    keep_images: bool = True
     reset_client: object = None
 
     def open(self) -> Watcher:
@@ -196,15 +198,14 @@ class Watcher:
         return self
 
     def _image(self, cam: str, msg) -> None:
-        if self.keep_images:
-            self.images.setdefault(stamp_of(msg), {})[cam] = convert.image_array(msg)
+        self.images.setdefault(stamp_of(msg), {})[cam] = convert.image_array(msg)
 
     def check_alive(self) -> None:
         for name, p in self.procs.items():
             if p.poll() is not None:
-                spec = self.plan.specs[name]
-                raise ProcessDied(f"{spec.name} (pid {p.pid}) exited with code {p.returncode}:\n"
-                                  + log_tail(self.plan.logs / f"{spec.name}.log"))
+                full = self.plan.specs[name].name if name in self.plan.specs else name
+                raise ProcessDied(f"{full} (pid {p.pid}) exited with code {p.returncode}:\n"
+                                  + log_tail(self.plan.logs / f"{full}.log"))
 
     def spin(self, cond, timeout: float, what: str) -> None:
         """Spin until ``cond()``; TimeoutError after ``timeout`` s (or the demo's deadline), ProcessDied at once."""
@@ -245,6 +246,12 @@ def start_processes(w: Watcher) -> None:
     p = w.plan
     print(f"demo: the visual loop, {p.world}: " + ", ".join(f"{p.specs[n].name} pid {w.procs[n].pid}" for n in p.order)
           + f" (started in this order)\n  VAE {p.vae}\n  policy {p.policy}\n  logs {p.logs}")
+    if p.view:
+        ros = ["--ros-args", "-r", f"__ns:={p.namespace}"] if p.namespace else []
+        w.procs["view"] = start_logged([sys.executable, "-m", "kuka_cell.apps.view", "--world", p.world, "--vae",
+                                        str(p.vae)] + ros, p.logs / "view.log")
+        print(f"demo: the live view (kuka-cell view, pid {w.procs['view'].pid}) is at "
+              f"{viewer_url(VIEW_PORT, data_uri(DATA_PORT))}")
 
 
 def wait_for_graph(w: Watcher) -> None:
@@ -274,7 +281,8 @@ class BagRecording:
         self.node = Node("demo_bag_record", context=w.context, namespace=p.namespace or None)
         w.executor.add_node(self.node)
         self.topics = [contract.CELL_STATE, contract.LATENT, contract.GOAL_LATENT, contract.REWARD,
-                       contract.EPISODE_EVENTS, p.command_topic, contract.JOINT_STATES]
+                       contract.EPISODE_EVENTS, p.command_topic, contract.JOINT_STATES, contract.TF, contract.TF_STATIC,
+                       contract.ROBOT_DESCRIPTION]
         self.topics += [contract.camera_topic(c) for c in p.cameras] + [contract.goal_image_topic(c) for c in p.cameras]
         # the commands are volatile and not re-sent: their reader is made before agent_node exists, so the
         # agent's writer matches it when it is created (a reader made on discovery missed an episode's first
@@ -309,16 +317,17 @@ class BagRecording:
         first episode's commands). A command in the recorder proves the writer side, so warm-up episodes (seeds
         above the demo's, not counted) run until one is in."""
         w, cmd = self.watcher, self.watcher.plan.command_topic
-        end, warm = time.monotonic() + WARM_UP_S, 0
+        end, warm = time.monotonic() + WARM_UP_S, []
         while self.count(cmd) == 0 and time.monotonic() < end:
-            warm += 1
-            w.reset(seed + 1000 + warm)
+            warm.append(w.reset(seed + 1000 + len(warm) + 1).episode_id)
             step_end = time.monotonic() + 1.0
             w.spin(lambda t=step_end: self.count(cmd) > 0 or time.monotonic() > t, 2.0, "a warm-up command")
         if self.count(cmd) == 0:
             warn(f"the recorder has no command after {WARM_UP_S:g} s; the bag may lack the first episode's commands")
         elif warm:
-            print(f"demo: {warm} warm-up episode(s) until the bag recorder had agent_node's commands (not counted)")
+            print(f"demo: warm-up: sim_node's episode{'s' if len(warm) > 1 else ''} {', '.join(map(str, warm))} ran "
+                  "until the bag recorder had agent_node's commands (in the bag and agent_node's log, not counted "
+                  "here; sim_node's episode 1 is the one it starts with)")
 
     def close(self, interrupted: bool) -> None:
         rep = self.recorder.close()
@@ -335,60 +344,81 @@ class Episode:
     shown: int = 0
     first: object = None
     frames: list = field(default_factory=list)
+    goal: dict = field(default_factory=dict)
 
     def line(self, step: int, r, key: tuple[int, int]) -> None:
-        """Print a step's latent distance and reward (the first episode keeps it for its strip)."""
+        """Print a step's latent distance and reward (and keep it for a strip)."""
         self.first = self.first or r
         self.shown = step
         print(f"  step {step:3d}  latent distance {r.distance:8.4f}  reward {r.reward:+10.4f}", flush=True)
-        if self.index == 0:
-            self.frames.append({"step": step, "distance": r.distance, "key": key})
+        self.frames.append({"step": step, "distance": r.distance, "key": key})
+
+    @property
+    def progress(self) -> float:
+        """How far the latent distance fell over the episode (what a strip of it can show)."""
+        return self.frames[0]["distance"] - self.frames[-1]["distance"] if self.frames else float("-inf")
 
 
 def run_episode(w: Watcher, index: int, seed: int) -> tuple[dict, Episode]:
     """Reset with ``seed``, print each step's latent distance and reward, judge the final state; (result, episode)."""
     w.states.clear()
     w.rewards.clear()
+    w.images.clear()
     answer = w.reset(seed)
     if not answer.success:
         raise RuntimeError(f"reset failed: {answer.message}")
     ep, t0 = Episode(index, seed, answer.episode_id), time.monotonic()
-    print(f"episode {index + 1} (seed {seed}):")
+    print(f"episode {index + 1} (seed {seed}; sim_node's episode {answer.episode_id}):")
     last = _follow(w, ep)
-    key = stamp_of(last)
-    try:  # the last observation's reward (perception encodes it after the sim has published it)
-        w.spin(lambda: key in w.rewards, 10.0, "the last reward")
+    try:  # the rewards still on their way (perception encodes a step after the sim has published it)
+        w.spin(lambda: all(stamp_of(s) in w.rewards for s in _ours(w, ep)), 10.0, "the episode's last rewards")
     except TimeoutError:
         pass
-    final = w.rewards.get(key)
-    if final is not None and last.step > ep.shown:
-        ep.line(last.step, final, key)
-    return _judge(w.plan.world, ep, last, final, time.monotonic() - t0), ep
+    for s in _news(w, ep, every=True):
+        ep.line(s.step, w.rewards[stamp_of(s)], stamp_of(s))
+    ep.goal = dict(w.goal)
+    return _judge(w.plan.world, ep, last, w.rewards.get(stamp_of(last)), time.monotonic() - t0), ep
+
+
+def _ours(w: Watcher, ep: Episode) -> list:
+    return [s for s in w.states if s.episode_id == ep.episode_id]
+
+
+def _news(w: Watcher, ep: Episode, every: bool = False) -> list:
+    """The episode's steps after the last one shown that have their rewards, in order: up to the first that has
+    none yet (so that no step is skipped while its reward is on its way), or ``every`` one that has."""
+    out = []
+    for s in _ours(w, ep):
+        if s.step <= ep.shown:
+            continue
+        if stamp_of(s) not in w.rewards:
+            if every:
+                continue
+            break
+        out.append(s)
+    return out
 
 
 def _follow(w: Watcher, ep: Episode):
     """Print each new step that has its reward until the episode ends; return its last cell_state."""
-    def ours():
-        return [s for s in w.states if s.episode_id == ep.episode_id]
-
-    def news():
-        return [s for s in ours() if s.step > ep.shown and stamp_of(s) in w.rewards]
-
     while True:
-        w.spin(lambda: any(s.status != CellState.STATUS_RUNNING for s in ours()) or bool(news()), 60.0,
+        w.spin(lambda: any(s.status != CellState.STATUS_RUNNING for s in _ours(w, ep)) or bool(_news(w, ep)), 60.0,
                f"step {ep.shown + 1} of episode {ep.index + 1}")
-        for s in news():
+        for s in _news(w, ep):
             ep.line(s.step, w.rewards[stamp_of(s)], stamp_of(s))
-        last = ours()[-1]
+        last = _ours(w, ep)[-1]
         if last.status != CellState.STATUS_RUNNING:
             return last
 
 
 def _judge(world: str, ep: Episode, last, final, seconds: float) -> dict:
+    """The episode's result by the cell's own rule (kuka_cell.sim.config.episode_success, as sim_node's
+    episode event and agent_node's log judge it); ``steps`` counts observations, as they do."""
     g, p = last.goal, last.gripper_pose.position
     off = float(np.linalg.norm([p.x - g.x, p.y - g.y, p.z - g.z]))
-    ok = off <= reach_success_tolerance(world)
-    result = {"episode": ep.index + 1, "seed": ep.seed, "success": ok, "steps": int(last.step - 1),
+    ok = episode_success(contract.STATUS_NAMES[last.status], at_goal(world, (p.x, p.y, p.z), (g.x, g.y, g.z)))
+    result = {"episode": ep.index + 1, "seed": ep.seed, "sim_episode": ep.episode_id, "success": ok,
+              "steps": int(last.step),
               "initial_latent_distance": ep.first.distance if ep.first else None,
               "final_latent_distance": final.distance if final else None,
               "final_state_distance_m": off, "wall_s": round(seconds, 2)}
@@ -398,12 +428,30 @@ def _judge(world: str, ep: Episode, last, final, seconds: float) -> dict:
     return result
 
 
-def write_first_strip(w: Watcher, ep: Episode) -> None:
-    w.keep_images = False
-    frames = [{**f, "images": w.images.get(f.pop("key"), {})} for f in ep.frames]
-    if w.goal and frames:
-        path = write_strip(frames, dict(w.goal), w.plan.cameras, w.plan.out / "strip.png")
-        print(f"demo: strip of episode 1 -> {path}")
+def keep_frames(w: Watcher, ep: Episode, best: Episode | None) -> Episode | None:
+    """Of ``ep`` and ``best``, the episode the strip shows: the one whose latent distance fell most (an episode
+    that starts at the goal shows nothing moving). Its frames take their images; the others' images go."""
+    for f in ep.frames:
+        f["images"] = w.images.get(f["key"], {})
+    w.images.clear()
+    return ep if ep.frames and ep.goal and (best is None or ep.progress > best.progress) else best
+
+
+def write_best_strip(w: Watcher, ep: Episode | None) -> None:
+    if ep is None:
+        return
+    path = write_strip(moving_part(ep.frames), ep.goal, w.plan.cameras, w.plan.out / "strip.png")
+    print(f"demo: strip of episode {ep.index + 1}, the one whose latent distance fell most "
+          f"({ep.frames[0]['distance']:.3f} -> {ep.frames[-1]['distance']:.3f}) -> {path}")
+
+
+def moving_part(frames: list[dict], keep: float = 0.05) -> list[dict]:
+    """The frames up to the first one within ``keep`` of the latent distance's whole fall from its end, one more,
+    and the last: where the arm moves (a policy that reaches the goal by step 5 of 20 holds still after it)."""
+    fall = frames[0]["distance"] - frames[-1]["distance"]
+    near = next((i for i, f in enumerate(frames) if f["distance"] - frames[-1]["distance"] <= keep * fall),
+                len(frames) - 1)
+    return frames[: near + 2] + ([frames[-1]] if near + 2 < len(frames) else [])
 
 
 def report(p: Plan, results: list[dict]) -> None:
@@ -423,14 +471,26 @@ def run(w: Watcher, opts, bag: BagRecording | None) -> int:
     wait_for_graph(w)
     if bag is not None:
         bag.wait_until_complete(opts.seed)
-    results = []
+    results, best = [], None
     for index in range(opts.episodes):
         result, ep = run_episode(w, index, opts.seed + index)
         results.append(result)
-        if index == 0:
-            write_first_strip(w, ep)
+        best = keep_frames(w, ep, best)
+    write_best_strip(w, best)
     report(w.plan, results)
+    if w.plan.view:
+        hold_view(w)
     return 0
+
+
+def hold_view(w: Watcher) -> None:
+    """Keep the live view (and the nodes, idle) until Ctrl-C, so that the episodes can still be looked at."""
+    print(f"demo: the view stays at {viewer_url(VIEW_PORT, data_uri(DATA_PORT))}; Ctrl-C ends it", flush=True)
+    try:
+        while w.procs["view"].poll() is None:
+            w.executor.spin_once(timeout_sec=0.2)
+    except KeyboardInterrupt:
+        pass
 
 
 def main(args=None, prog="kuka-cell demo") -> int:

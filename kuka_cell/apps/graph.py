@@ -7,6 +7,7 @@ run); ``launch/visual_loop.launch.py`` turns the same entries into ``launch_ros`
 """
 from __future__ import annotations
 
+import urllib.parse
 from pathlib import Path
 
 from kuka_cell.agent.bundled import BUNDLED, BUNDLED_LATENT, MODELS, bundled_policy
@@ -15,6 +16,8 @@ from kuka_cell.base.processes import NodeSpec
 from kuka_cell.perception.bundled import BUNDLED_VAE
 
 VAE = BUNDLED_VAE
+VIEW_PORT, DATA_PORT = 9090, 9876
+"""``kuka-cell view``'s ports (rerun's own defaults): its web viewer, and the data server the viewer reads."""
 POLICY = {world: MODELS / name for world, name in BUNDLED_LATENT.items()}
 
 
@@ -67,3 +70,13 @@ def feature_loop(task: str, layout: str, tower_height: int, policy: Path | None,
     sim.update(sim_parameters(policy))
     return [NodeSpec("sim_node", "kuka_cell.sim.sim_node", "sim_node", sim),
             NodeSpec("agent_node", "kuka_cell.agent.agent_node", "agent_node", {"policy": str(policy)})]
+
+
+def viewer_url(web_port: int, data_uri: str) -> str:
+    """The address of the web viewer on ``web_port``, reading the data server at ``data_uri``."""
+    return f"http://127.0.0.1:{web_port}/?url={urllib.parse.quote(data_uri, safe='')}"
+
+
+def data_uri(grpc_port: int) -> str:
+    """The address of the data server (rerun's relay) on ``grpc_port`` of this machine."""
+    return f"rerun+http://127.0.0.1:{grpc_port}/relay"

@@ -25,6 +25,8 @@ matched on the writer's side still comes (a volatile reader loses it, and with i
 rewards: seen in ``kuka-cell demo``), and a queue of 10 (a terminal step and the next reset's step 1)."""
 EVENTS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 """``episode_events``: reliable, transient-local, depth 10."""
+TF_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+"""``tf``: reliable, volatile, depth 100 (tf2_ros's broadcaster profile)."""
 SENSOR = qos_profile_sensor_data
 """Camera images and camera info: best effort, volatile, depth 5."""
 
@@ -38,6 +40,9 @@ CLOCK = "clock"
 LATENT = "latent"
 GOAL_LATENT = "goal_latent"
 REWARD = "reward"
+TF = "tf"
+TF_STATIC = "tf_static"
+ROBOT_DESCRIPTION = "robot_description"
 RESET_SERVICE = "reset"
 STEP_SERVICE = "step"
 
@@ -84,7 +89,7 @@ def profile(reliable: bool, latched: bool, depth: int = 10, keep_all: bool = Fal
 
 
 # Every topic of the contract: relative name -> (message type, QoS profile name as docs/interfaces.md names it).
-PROFILES = {"reliable": RELIABLE, "latched": LATCHED, "events": EVENTS, "sensor": SENSOR}
+PROFILES = {"reliable": RELIABLE, "latched": LATCHED, "events": EVENTS, "sensor": SENSOR, "tf": TF_QOS}
 TOPICS: dict[str, tuple[str, str]] = {
     JOINT_STATES: ("sensor_msgs/JointState", "reliable"),
     **{camera_topic(c): ("sensor_msgs/Image", "sensor") for c in KUKA_CAMERAS + REACHER_CAMERAS},
@@ -99,5 +104,8 @@ TOPICS: dict[str, tuple[str, str]] = {
     LATENT: ("kuka_cell_msgs/LatentState", "latched"),
     GOAL_LATENT: ("kuka_cell_msgs/LatentState", "latched"),
     REWARD: ("kuka_cell_msgs/Reward", "latched"),
+    TF: ("tf2_msgs/TFMessage", "tf"),
+    TF_STATIC: ("tf2_msgs/TFMessage", "latched"),
+    ROBOT_DESCRIPTION: ("std_msgs/String", "latched"),
 }
 SERVICES = {RESET_SERVICE: "kuka_cell_msgs/srv/ResetCell", STEP_SERVICE: "kuka_cell_msgs/srv/StepCell"}

@@ -5,8 +5,9 @@ from array import array
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, Pose
+from geometry_msgs.msg import Point, Pose, Quaternion, Transform, TransformStamped, Vector3
 from sensor_msgs.msg import CameraInfo, Image, JointState
+from tf2_msgs.msg import TFMessage
 
 ENCODINGS = {"rgb8": 3, "bgr8": 3, "mono8": 1}
 
@@ -83,3 +84,16 @@ def pose(position, quat=(0.0, 0.0, 0.0, 1.0)) -> Pose:
 
 def point(xyz) -> Point:
     return Point(x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2]))
+
+
+def tf_message(frames, stamp: Time, parent: str) -> TFMessage:
+    """A ``tf2_msgs/TFMessage`` of ``frames`` (each with ``name``, ``position`` and ``orientation`` x, y, z, w, as
+    :class:`kuka_cell.sim.frames.Frame`), every one a child of ``parent`` at ``stamp``."""
+    out = TFMessage()
+    for f in frames:
+        t = TransformStamped(child_frame_id=f.name)
+        t.header.stamp, t.header.frame_id = stamp, parent
+        (x, y, z), (qx, qy, qz, qw) = f.position, f.orientation
+        t.transform = Transform(translation=Vector3(x=x, y=y, z=z), rotation=Quaternion(x=qx, y=qy, z=qz, w=qw))
+        out.transforms.append(t)
+    return out

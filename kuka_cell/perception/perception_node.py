@@ -63,6 +63,10 @@ class _Misfit:
         self.why = why
 
 
+EXPECTED_AT_START = ("no_goal",)
+"""Problem kinds that a normal start shows (the first images can beat the latched goal images): logged as info."""
+
+
 class PerceptionNode(Node):
     """See the module docstring."""
 
@@ -129,10 +133,13 @@ class PerceptionNode(Node):
                                f"on {self.encoder.engine}) on {', '.join(self.cameras)}")
 
     def _problem(self, kind: str, why: str) -> None:
+        """Count a problem of ``kind``; log it once per burst (a warning, but for what a start-up is: no goal
+        images before the simulator's first ones arrive)."""
         self.counts[kind] += 1
         self._burst[kind] += 1
         if self._burst[kind] == 1:
-            self.get_logger().warning(f"{why} (further '{kind}' problems are counted until an observation is encoded)")
+            log = self.get_logger().info if kind in EXPECTED_AT_START else self.get_logger().warning
+            log(f"{why} (further '{kind}' problems are counted until an observation is encoded)")
 
     def _on_state(self, data: bytes) -> None:
         try:

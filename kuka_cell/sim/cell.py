@@ -17,6 +17,7 @@ from kuka_cell.base.images import stack_channels
 from kuka_cell.sim.bullet import bullet_client, direct_client, pb, pybullet_data
 from kuka_cell.sim.cameras import Backdrop, Camera, render
 from kuka_cell.sim.config import CellConfig
+from kuka_cell.sim.frames import Frame, body_urdf, link_frames
 
 PHYSICS_DT = 1.0 / 240.0
 
@@ -88,6 +89,24 @@ class CellBase:
         except KeyError:
             value = self._cache[key] = compute()
             return value
+
+    # -- frames for ROS tools (kuka_cell.sim.frames) ------------------------------------
+    def robot_body(self) -> int:
+        """The PyBullet body of the robot (the arm)."""
+        raise NotImplementedError
+
+    def frames(self) -> list[Frame]:
+        """Every moving frame of the cell in the world frame: the robot's links, then the world's own
+        (:meth:`world_frames`)."""
+        return self.cached("frames", lambda: link_frames(self.client, self.robot_body()) + self.world_frames())
+
+    def world_frames(self) -> list[Frame]:
+        """The frames besides the robot's links: ``goal`` (and the subclass's own)."""
+        return [Frame("goal", tuple(map(float, self.goal_position())))]
+
+    def robot_urdf(self) -> str:
+        """The URDF of the robot as loaded (its link frames are those of :meth:`frames`)."""
+        return body_urdf(self.client, self.robot_body())
 
     # -- lifecycle -----------------------------------------------------------------
     def close(self) -> None:

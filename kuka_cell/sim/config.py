@@ -7,6 +7,7 @@ from __future__ import annotations
 from dataclasses import asdict, replace
 from typing import Annotated, Literal
 
+import numpy as np
 from pydantic import Field, StrictBool
 from pydantic.dataclasses import dataclass
 
@@ -152,6 +153,19 @@ def reach_success_tolerance(world: str) -> float:
     that judge success from ``cell_state``: the grasp point for Kuka, the fingertip for Reacher)."""
     d = CellConfig()
     return d.reach_tolerance if world == "kuka" else d.reacher_success_tolerance
+
+
+def at_goal(world: str, position, goal) -> bool:
+    """Whether a reach task's grasp point (Kuka) or fingertip (Reacher) at ``position`` is within
+    :func:`reach_success_tolerance` of ``goal`` (both in metres, world frame)."""
+    return float(np.linalg.norm(np.subtract(position, goal))) <= reach_success_tolerance(world)
+
+
+def episode_success(status: str, at_goal_now: bool | None) -> bool:
+    """The task's judgement of an ended episode, the one rule every client reports: it ended in "success", or,
+    for a reach task that does not stop at the goal (``reach_terminate`` false), it was truncated at the goal
+    (``at_goal_now``: ``info["at_goal"]`` of the last observation, None where the task has no goal to reach)."""
+    return status == "success" or (status == "truncated" and bool(at_goal_now))
 
 
 CONFIG_FIELDS = settings(CellConfig)

@@ -21,7 +21,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from kuka_cell.sim.config import CellConfig
+from kuka_cell.sim.config import CellConfig, episode_success
 from kuka_cell.sim.features import observation_size
 from kuka_cell.sim.worlds import make_cell
 
@@ -83,8 +83,7 @@ class CellEnv(gym.Env):
         info = dict(result.info)
         info["status"], info["reason"] = result.status, result.reason
         if result.terminated or result.truncated:
-            # reach_terminate=false: success is judged on the last observation (info["at_goal"])
-            success = result.status == "success" or bool(result.truncated and info.get("at_goal", False))
+            success = episode_success(result.status, info.get("at_goal"))
             disp = float(info.get("block_displacement", 0.0))
             info["episode_metrics"] = {"success": success, "trace": result.step - 1, "displacement": disp,
                                        "displacement_success": disp if success else None,

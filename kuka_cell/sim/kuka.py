@@ -98,6 +98,7 @@ from kuka_cell.sim import features as feat
 from kuka_cell.sim.bullet import pb, pybullet_data
 from kuka_cell.sim.cameras import KUKA_CAMERAS, Backdrop, hide
 from kuka_cell.sim.cell import CellBase, StepResult
+from kuka_cell.sim.frames import Frame
 from kuka_cell.sim.lowpoly import lowpoly_sdf
 from kuka_cell.sim.reward import block_configs, displacement, hand_crafted_reward
 
@@ -407,6 +408,17 @@ class KukaCell(CellBase):
         pos = np.array([p for p, _ in poses], dtype=np.float64).reshape(-1, 3)
         quat = np.array([q for _, q in poses], dtype=np.float64).reshape(-1, 4)
         return pos, quat
+
+    def robot_body(self) -> int:
+        return self.arm
+
+    def world_frames(self) -> list[Frame]:
+        """``gripper`` (the grasp point, in the gripper's orientation), ``block_<i>`` and ``goal``."""
+        grasp, quat, _ = self.gripper_pose()
+        pos, quats = self.block_poses()
+        return ([Frame("gripper", tuple(map(float, grasp)), tuple(map(float, quat)))]
+                + [Frame(f"block_{i}", tuple(map(float, p)), tuple(map(float, q))) for i, (p, q) in enumerate(zip(pos, quats))]
+                + super().world_frames())
 
     def goal_position(self) -> np.ndarray:
         if self.config.task == "reach":

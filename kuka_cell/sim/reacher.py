@@ -158,6 +158,9 @@ class ReacherCell(CellBase):
     def _pose_goal(self) -> None:
         self._apply(self.q_goal)
 
+    def robot_body(self) -> int:
+        return self.body
+
     def goal_position(self) -> np.ndarray:
         return np.array([*fingertip(self.q_goal), 0.01])
 

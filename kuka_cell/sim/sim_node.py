@@ -17,13 +17,16 @@ from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
+from std_msgs.msg import String
+from tf2_msgs.msg import TFMessage
 
 from kuka_cell.base import cdr, contract, convert
 from kuka_cell.base.contract import COMMANDS, EVENTS, LATCHED, RELIABLE
 from kuka_cell.base.params import ParamSpec, busy_wait_spec, config_specs, problem
 from kuka_cell.base.ros import declare, parse_cli, run_node
 from kuka_cell.sim.cell import InvalidCommand
-from kuka_cell.sim.config import CONFIG_FIELDS, CellConfig
+from kuka_cell.sim.config import CONFIG_FIELDS, CellConfig, episode_success
+from kuka_cell.sim.frames import optical_frame
 from kuka_cell.sim.reacher import fingertip
 from kuka_cell.sim.worlds import make_cell
 
@@ -50,6 +53,9 @@ SPECS = config_specs(CellConfig, " (takes effect at the next reset)") + [
     ParamSpec("world_frame", "world", "frame_id of poses and accepted frame of commands"),
     ParamSpec("publish_images", "auto", "auto: render and publish camera images only while someone subscribes; "
               "always; never", choices=("auto", "always", "never")),
+    ParamSpec("publish_tf", True, "publish the robot's links, the gripper, the blocks and the goal on tf at every "
+              "step, the cameras' optical frames on tf_static and the robot's URDF on robot_description",
+              read_only=True),
     busy_wait_spec("the next command (lockstep)"),
 ]
 
@@ -86,6 +92,12 @@ class StateValues:
     goal_block: int = -1
     grasped: bool = False
     block_displacement: float = 0.0
+
+
+class EndedEpisode(str):
+    """Why a command was rejected, where that is a normal event: it answers a step of an episode that a reset
+    ended while the answer was on its way. Counted in ``rejected_commands`` like any rejection, logged at debug
+    level only."""
 
 
 class SimNode(Node):
@@ -176,6 +188,11 @@ class SimNode(Node):
             self.pub_goal[cam.name] = pub(convert.Image, contract.goal_image_topic(cam.name), LATCHED)
         # KEEP_ALL: a burst of commands is queued, not overwritten, so every command is either applied
         # or rejected and counted (a depth-10 reader dropped ~94% of 200-command bursts without a trace)
+        if self.params["publish_tf"]:
+            self.pub_tf = pub(TFMessage, contract.TF, contract.TF_QOS)
+            self.pub_tf_static = pub(TFMessage, contract.TF_STATIC, LATCHED)
+            self.pub_description = pub(String, contract.ROBOT_DESCRIPTION, LATCHED)
+            self._description = None
         self.create_subscription(GripperShift, contract.GRIPPER_SHIFT, self._on_gripper_shift, COMMANDS)
         self.create_subscription(JointShift, contract.JOINT_SHIFT, self._on_joint_shift, COMMANDS)
         self.create_service(ResetCell, contract.RESET_SERVICE, self._on_reset)
@@ -215,6 +232,7 @@ class SimNode(Node):
         t = self.stamp()
         self._episode_stamp = (t.sec, t.nanosec)  # what an answer to an earlier episode's step is stamped before
         self._publish_goal()
+        self._publish_model()
         self._publish_event(EpisodeEvent.EVENT_STARTED, "")
         self._publish_step()
         return True, ""
@@ -255,14 +273,33 @@ class SimNode(Node):
         for name, img in self.cell.goal_images().items():
             self.pub_goal[name].publish(convert.image_msg(img, stamp, f"{name}_optical"))
 
+    def _publish_model(self) -> None:
+        """The robot's URDF on robot_description and the cameras on tf_static, when the robot changed (its meshes
+        follow ``render_mesh``)."""
+        if not self.params["publish_tf"]:
+            return
+        urdf = self.cell.robot_urdf()
+        if urdf == self._description:
+            return
+        self._description = urdf
+        self.pub_description.publish(String(data=urdf))
+        cams = [optical_frame(cam) for cam in self.cell.cameras]
+        self.pub_tf_static.publish(convert.tf_message(cams, self.stamp(), self.params["world_frame"]))
+
     def _publish_event(self, event: int, reason: str) -> None:
         c = self.cell
         msg = EpisodeEvent(event=event, episode_id=self.episode_id, seed=c.seed, world=c.config.world,
                            task=c.config.task, layout=c.config.layout, tower_height=c.config.tower_height,
-                           steps=c.step_index, reason=reason,
+                           steps=c.step_index, reason=reason, success=self._succeeded(event),
                            block_displacement=float(c.last.info.get("block_displacement", 0.0)) if c.last else 0.0)
         msg.header.stamp, msg.header.frame_id = self.stamp(), self.params["world_frame"]
         self.pub_events.publish(msg)
+
+    def _succeeded(self, event: int) -> bool:
+        last = self.cell.last
+        if event == EpisodeEvent.EVENT_STARTED or last is None:
+            return False
+        return episode_success(last.status, last.info.get("at_goal"))
 
     def state_values(self) -> StateValues:
         """This step's CellState fields as plain values and arrays (one source for both encodings)."""
@@ -336,6 +373,8 @@ class SimNode(Node):
         self.pub_clock.publish(cdr.clock(sec, nsec))
         names, pos, vel = c.joint_state()
         self.pub_joints.publish(cdr.joint_state(sec, nsec, "", names, pos, vel))
+        if self.params["publish_tf"] and self.pub_tf.get_subscription_count() > 0:  # (message objects: only if read)
+            self.pub_tf.publish(convert.tf_message(c.frames(), stamp, frame))
 
     def _publish_images(self, sec: int, nsec: int) -> None:
         c = self.cell
@@ -393,6 +432,8 @@ class SimNode(Node):
     def _reject(self, why: str) -> None:
         self.rejected += 1
         self.last_rejection = why
+        if isinstance(why, EndedEpisode):  # normal: a client reset the cell while an answer was on its way
+            return self.get_logger().debug(f"rejected command: {why}")
         self._burst += 1
         if self._burst == 1:
             self.get_logger().warning(f"rejected command: {why} (further rejections are counted until a command "
@@ -409,20 +450,14 @@ class SimNode(Node):
         frame = msg.header.frame_id
         if frame and frame != self.params["world_frame"]:
             return f"frame_id {clip_text(frame)!r} is not {self.params['world_frame']!r}"
-        if self.mode == "lockstep" and msg.step not in (0, self.cell.step_index):
-            return f"stale or future step index {msg.step} (current observation is {self.cell.step_index})"
-        if self.mode == "realtime":
-            return self._realtime_step_problem(msg)
-        return None
-
-    def _realtime_step_problem(self, msg) -> str | None:
-        """An answer to a step of an earlier episode (stamped with that observation, before this episode began:
-        its step number means another step here), or to a future step."""
         stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
         if msg.step and stamp != (0, 0) and stamp < self._episode_stamp:
-            return (f"it answers step {msg.step} of an earlier episode (stamped {stamp[0]}.{stamp[1]:09d} s, before "
-                    f"episode {self.episode_id} began)")
-        if msg.step > self.cell.step_index:
+            # stamped with an observation from before this episode began: its step number means another step here
+            return EndedEpisode(f"it answers step {msg.step} of an earlier episode (stamped {stamp[0]}."
+                                f"{stamp[1]:09d} s, before episode {self.episode_id} began)")
+        if self.mode == "lockstep" and msg.step not in (0, self.cell.step_index):
+            return f"stale or future step index {msg.step} (current observation is {self.cell.step_index})"
+        if self.mode == "realtime" and msg.step > self.cell.step_index:
             return f"future step index {msg.step} (current observation is {self.cell.step_index})"
         return None
 

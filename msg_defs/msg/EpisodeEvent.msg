@@ -15,3 +15,4 @@ uint32 tower_height
 uint64 steps                 # observations in the episode so far
 float64 block_displacement   # metres, at the time of the event
 string reason
+bool success                 # on an end event: the task's judgement (a reach task truncated at the goal succeeds)

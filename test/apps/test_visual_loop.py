@@ -39,7 +39,7 @@ def test_three_processes_close_the_visual_loop_in_any_order(demo_run):
     logs = {p.name: p.read_text(errors="replace")[-1500:] for p in sorted((out / "logs").glob("*.log"))}
     shown = (json.dumps(results["episodes"]), "\n".join(line for line in said.splitlines() if "[INFO]" not in line),
              logs)
-    assert len(results["episodes"]) == 2 and all(e["steps"] == 4 for e in results["episodes"]), shown
+    assert len(results["episodes"]) == 2 and all(e["steps"] == 5 for e in results["episodes"]), shown
     assert all(e["final_latent_distance"] is not None for e in results["episodes"]), shown
     assert (out / "strip.png").stat().st_size > 1000
     from rosbags.rosbag2 import Reader
@@ -52,6 +52,59 @@ def test_three_processes_close_the_visual_loop_in_any_order(demo_run):
     assert {contract.LATENT, contract.REWARD, contract.CELL_STATE, contract.JOINT_SHIFT,
             contract.camera_topic("camera").rsplit("/", 1)[-1]} <= topics, topics
     assert counts["joint_shift"] >= 8 and counts["reward"] >= 8, (counts, said)  # 2 episodes x 4 commands
+
+
+def _bag_story(bag) -> dict:
+    """sim episode -> {"steps": its cell_state steps, "rewards": rewards of those stamps, "commands": commands
+    stamped with them}, from the bag."""
+    from rosbags.rosbag2 import Reader
+
+    from kuka_cell.apps.bag.common import typestore
+
+    store, msgs = typestore(), []
+    with Reader(bag) as reader:
+        for conn, _, raw in reader.messages():
+            name = conn.topic.rsplit("/", 1)[-1]
+            if name in ("cell_state", "reward", "joint_shift", "gripper_shift"):
+                msgs.append((name, store.deserialize_cdr(bytes(raw), conn.msgtype)))
+    episode_of, story = {}, {}
+    for name, m in msgs:
+        if name == "cell_state":
+            episode_of[(m.header.stamp.sec, m.header.stamp.nanosec)] = m.episode_id
+            story.setdefault(m.episode_id, {"steps": [], "rewards": 0, "commands": 0})["steps"].append(m.step)
+    for name, m in msgs:
+        ep = episode_of.get((m.header.stamp.sec, m.header.stamp.nanosec))
+        if name != "cell_state" and ep is not None:
+            story[ep]["rewards" if name == "reward" else "commands"] += 1
+    return story
+
+
+def test_the_demo_its_logs_results_and_bag_tell_one_story(demo_run):
+    """The demo's lines, results.json, agent_node's log and the bag count the same episodes (by sim_node's
+    episode id), the same steps, the same commands and the same success; sim_node and agent_node log no warning."""
+    import re
+
+    r, out = demo_run
+    assert r.returncode == 0, r.stdout + r.stderr
+    results = json.loads((out / "results.json").read_text())["episodes"]
+    printed = re.findall(r"^episode (\d+) \(seed (\d+); sim_node's episode (\d+)\):\n((?:  step .*\n)+)", r.stdout, re.M)
+    assert [(int(a), int(b), int(c)) for a, b, c, _ in printed] == \
+        [(e["episode"], e["seed"], e["sim_episode"]) for e in results], r.stdout
+    for (_, _, _, lines), e in zip(printed, results):
+        assert [int(x) for x in re.findall(r"step +(\d+)", lines)] == list(range(1, e["steps"] + 1)), lines
+    logs = {p.stem: p.read_text() for p in (out / "logs").glob("*.log")}
+    for e in results:
+        line = re.search(rf"episode {e['sim_episode']}: (\w+)( \(at the goal\))? in (\d+) steps", logs["agent_node"])
+        assert line and int(line.group(3)) == e["steps"], logs["agent_node"]
+        assert (line.group(1) == "success" or bool(line.group(2))) == e["success"], (line.group(0), e)
+    story = _bag_story(out / "bag")
+    for e in results:
+        ep = story[e["sim_episode"]]
+        assert ep["steps"] == list(range(1, e["steps"] + 1)) and ep["rewards"] == e["steps"], (e, ep)
+        assert ep["commands"] == e["steps"] - 1, (e, ep)  # every observation but the last is answered
+    for name in ("sim_node", "agent_node"):
+        assert not re.search(r"^\[(WARN|ERROR)\]", logs[name], re.M), logs[name]
+    assert re.search(r"^demo: strip of episode [12], ", r.stdout, re.M), r.stdout
 
 
 def test_the_demo_gets_rewards_published_before_it_was_matched(ros):
@@ -239,3 +292,34 @@ def test_the_readme_demo_runs_with_the_bundled_models(world, tmp_path):
     assert r.returncode == 0, r.stdout + r.stderr
     assert "episodes ended at the goal (state space)" in r.stdout
     assert (tmp_path / "d" / "strip.png").exists() and (tmp_path / "d" / "bag" / "metadata.yaml").exists()
+
+
+def test_the_view_shows_a_recorded_demo_bag(demo_run, tiny_models, tmp_path):
+    """kuka-cell view --bag: every reward of the bag on the plots, every tf message in the 3D scene, the camera
+    images at most --image-rate per second of sim time, the events."""
+    import time
+
+    from helpers import free_port, rrd_rows
+
+    from kuka_cell.base.processes import log_tail, start_logged, stop_all
+
+    r, out = demo_run
+    assert r.returncode == 0, r.stderr
+    story = _bag_story(out / "bag")
+    rrd, log = tmp_path / "bag.rrd", tmp_path / "view.log"
+    proc = start_logged(CLI + ["view", "--bag", str(out / "bag"), "--world", "reacher", "--vae",
+                               str(tiny_models / "vae.pt"), "--no-browser", "--save", str(rrd), "--web-port",
+                               str(free_port()), "--grpc-port", str(free_port())], log)
+    try:
+        end = time.monotonic() + 120.0
+        while "messages of" not in log.read_text():
+            assert proc.poll() is None and time.monotonic() < end, log_tail(log, 20)
+            time.sleep(0.5)
+    finally:
+        stop_all([proc])
+    got = rrd_rows(rrd)
+    rewards = sum(ep["rewards"] for ep in story.values())
+    assert got["plots/latent_distance"] == got["plots/reward"] == rewards, (dict(got), rewards)
+    assert got["scene/arm"] >= sum(len(ep["steps"]) for ep in story.values()), dict(got)
+    assert 1 <= got["cameras/camera"] <= got["plots/reward"] and got["reconstruction/camera"] >= 1, dict(got)
+    assert got["events"] >= 4 and got["goal/camera"] >= 1, dict(got)

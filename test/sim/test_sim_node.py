@@ -192,6 +192,36 @@ def test_realtime_refuses_an_answer_to_an_earlier_episode_and_gives_an_episode_i
     assert spin_until(executor, lambda: sim.holding, 10.0)  # no command of this episode within the timeout
 
 
+def test_lockstep_refuses_an_answer_to_an_ended_episode_and_judges_a_reach_at_the_goal_a_success(ros):
+    """A lockstep answer that crossed a reset (stamped with the last episode's observation) is refused whatever
+    its step number, and the episode goes on with the right answer; a reach episode truncated at the goal ends
+    with an event whose ``success`` is true (the rule sim_node, the environments and the demo share)."""
+    from kuka_cell_msgs.msg import EpisodeEvent, GripperShift
+
+    sim, rec = start(ros, task="reach", layout="free", max_steps=12, reach_terminate=False, publish_images="never")
+    executor = ros[1]
+    reset(ros, rec, use_seed=True, seed=4)
+    send_shift(rec, 1, [0.0, 0.0, 0.0, 0.0])
+    assert spin_until(executor, lambda: rec.latest().step == 2, 10.0)
+    old = rec.latest()
+    reset(ros, rec, use_seed=True, seed=5)
+    assert spin_until(executor, lambda: rec.latest().episode_id == old.episode_id + 1, 10.0)
+    late = GripperShift(step=2)
+    late.header.stamp = old.header.stamp
+    rejected = sim.rejected
+    rec.shift.publish(late)
+    assert spin_until(executor, lambda: sim.rejected == rejected + 1, 10.0)
+    assert "of an earlier episode" in sim.last_rejection and sim.cell.step_index == 1
+    for k in range(1, 12):  # straight to the goal, at most 0.05 m a step
+        to_goal = np.clip(sim.cell.goal_position() - sim.cell.grasp_point(), -0.05, 0.05)
+        send_shift(rec, k, [*to_goal, 0.0])
+        assert spin_until(executor, lambda k=k: rec.latest().step == k + 1, 10.0)
+    events = rec.got[contract.EPISODE_EVENTS]
+    assert spin_until(executor, lambda: any(e.event == EpisodeEvent.EVENT_TRUNCATED for e in events), 10.0)
+    end = next(e for e in events if e.event == EpisodeEvent.EVENT_TRUNCATED)
+    assert end.episode_id == old.episode_id + 1 and end.steps == 12 and end.success, end
+
+
 def test_reacher_world_through_the_node(ros):
     sim, rec = start(ros, world="reacher")
     executor = ros[1]

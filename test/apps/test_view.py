@@ -1,0 +1,104 @@
+"""kuka-cell view end to end: sim_node, perception_node and agent_node as processes with the bundled Kuka models,
+the view as a fourth, its page loaded in headless Chromium (Debian's) while it runs; then the data it served,
+read back from the recording it saved, must hold both cameras, both reconstructions, the plots, the episode
+events and the 3D scene."""
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from helpers import free_port, rrd_rows
+from PIL import Image
+from playwright.sync_api import sync_playwright
+
+from kuka_cell.apps.graph import data_uri, viewer_url, visual_loop
+from kuka_cell.base.processes import log_tail, start_logged, stop_all
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+ENOUGH = 10  # rows of each camera, reconstruction, plot and scene entity before the page is loaded
+
+
+def screenshot(url: str, path: Path, seconds: float) -> None:
+    """Load ``url`` in headless Chromium, let the viewer take its data for ``seconds``, save a screenshot."""
+    assert Path(CHROMIUM).exists(), "Debian's chromium is missing: scripts/setup.sh installs it (as root)"
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox", "--use-angle=swiftshader",
+                                                                     "--enable-unsafe-swiftshader"])
+        page = browser.new_page(viewport={"width": 1400, "height": 900})
+        page.goto(url)
+        time.sleep(seconds)
+        page.screenshot(path=str(path), timeout=120_000)
+        browser.close()
+
+
+def colours(path: Path) -> int:
+    return len(Image.open(path).convert("RGB").getcolors(1 << 24) or [])
+
+
+WANTED = {"cameras/camera_xz", "cameras/camera_yz", "reconstruction/camera_xz", "reconstruction/camera_yz",
+          "plots/latent_distance", "plots/reward", "scene/arm", "scene/blocks", "scene/goal", "scene/gripper"}
+
+
+@pytest.fixture
+def live_view(tmp_path):
+    ns, web, grpc = f"/view{os.getpid()}", free_port(), free_port()
+    specs = visual_loop("kuka", max_steps=20)
+    # episode after episode while the page loads, at 10 steps/s: a lockstep loop takes both cores from the browser
+    specs[0].parameters.update(auto_reset=True, mode="realtime", rate_hz=10.0)
+    specs[2].parameters["mode"] = "realtime"
+    procs = [start_logged(s.command(ns), tmp_path / f"{s.name}.log") for s in specs]
+    rrd = tmp_path / "view.rrd"
+    procs.append(start_logged([sys.executable, "-m", "kuka_cell.apps.view", "--world", "kuka", "--no-browser",
+                               "--save", str(rrd), "--web-port", str(web), "--grpc-port", str(grpc),
+                               "--ros-args", "-r", f"__ns:={ns}"], tmp_path / "view.log"))
+    try:
+        yield procs, rrd, viewer_url(web, data_uri(grpc))
+    finally:
+        stop_all(procs, timeout=15.0)
+
+
+def test_the_view_shows_cameras_reconstructions_plots_events_and_the_scene(live_view, tmp_path):
+    procs, rrd, url = live_view
+    logs = lambda: "\n".join(f"--- {p.log_path.name}\n{log_tail(p.log_path, 6)}" for p in procs)  # noqa: E731
+    end = time.monotonic() + 180.0
+    while not (rrd.exists() and all(rrd_rows(rrd)[e] >= ENOUGH for e in WANTED)):
+        assert time.monotonic() < end, (dict(rrd_rows(rrd)) if rrd.exists() else "no recording", logs())
+        assert all(p.poll() is None for p in procs), logs()
+        time.sleep(2.0)
+    shot = tmp_path / "view.png"
+    screenshot(url, shot, 30.0)
+    if os.environ.get("KUKA_CELL_VIEW_SCREENSHOT"):  # where a person wants to look at it
+        shutil.copy(shot, os.environ["KUKA_CELL_VIEW_SCREENSHOT"])
+    # the viewer's start page and its loading screen have a few hundred colours; camera images, reconstructions
+    # and a 3D scene on screen have thousands
+    assert colours(shot) > 2000, (colours(shot), shot)
+    stop_all(procs, timeout=15.0)
+    got = rrd_rows(rrd)
+    assert all(got[e] >= ENOUGH for e in WANTED) and got["events"] >= 1, dict(got)
+
+
+def test_the_foxglove_layout_names_only_the_contracts_topics():
+    """docs/foxglove/kuka_cell.json: valid JSON, every panel of its layout configured (and every configured one
+    placed), and every topic it reads one the cell publishes (in the root namespace)."""
+    import json
+
+    from helpers import REPO
+
+    from kuka_cell.base import contract
+
+    layout = json.loads((REPO / "docs" / "foxglove" / "kuka_cell.json").read_text())
+
+    def leaves(node):
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+
+    assert sorted(leaves(layout["layout"])) == sorted(layout["configById"])
+    topics = []
+    for config in layout["configById"].values():
+        topics += [config["imageMode"]["imageTopic"]] if "imageMode" in config else []
+        topics += list(config.get("topics", {})) + [p["value"].split(".")[0] for p in config.get("paths", [])]
+        topics += [config["topicPath"]] if "topicPath" in config else []
+    assert topics and {t.lstrip("/") for t in topics} <= set(contract.TOPICS), topics
