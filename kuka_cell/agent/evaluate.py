@@ -33,7 +33,7 @@ from kuka_cell.agent.cards import write_card
 from kuka_cell.agent.curves import plot_curves
 from kuka_cell.agent.envs import make_env
 from kuka_cell.agent.policy import Policy, PolicyError, load_policy, read_card, run_dir
-from kuka_cell.agent.strip import execution_strip
+from kuka_cell.agent.strip import episode_gif, execution_strip
 from kuka_cell.agent.thesis import THESIS_TABLE_4_2, VISUAL, thesis_row
 from kuka_cell.base.outputs import output_dir_problem, output_file_problem
 from kuka_cell.base.params import field_problem
@@ -381,6 +381,9 @@ def parse(args, prog: str) -> argparse.Namespace:
     parser.add_argument("--curves", type=Path, default=None, help="also plot the policies' training curves (PNG)")
     parser.add_argument("--strips", type=Path, default=None,
                         help="also write one policy-execution strip PNG per policy and test cell into this folder")
+    parser.add_argument("--video", type=Path, default=None,
+                        help="also write one episode (seed 0) per policy and test cell as an animated GIF into this "
+                             "folder: the cameras side by side, step by step")
     parser.add_argument("--distances", type=float, nargs="+", default=None,
                         help="policies on VAE latents (reach): initial distances to test (Kuka blocks, Reacher "
                              "degrees; default Table 4.2's)")
@@ -411,6 +414,10 @@ def write_outputs(opts, results: list[dict]) -> None:
     for r in results if opts.strips else ():
         name = f"{Path(r['policy']).name}-{r['row']['name'].replace(' ', '_')}.png"
         execution_strip(r["policy"], opts.strips / name, seed=0, env_kwargs=r["env_kwargs"])
+    for r in results if opts.video else ():
+        name = f"{Path(r['policy']).name}-{r['row']['name'].replace(' ', '_')}.gif"
+        path, outcome = episode_gif(r["policy"], opts.video / name, seed=0, env_kwargs=r["env_kwargs"])
+        print(f"video: {path} ({outcome['status']} in {outcome['trace']} steps)")
     if opts.csv:
         write_csv(opts.csv, results)
     if opts.json:

@@ -1,9 +1,11 @@
-"""Policy-execution strips: one episode of a policy as the two cameras see it, step by step (PNG)."""
+"""Policy-execution strips and videos: one episode of a policy as its cameras see it, step by step (PNG strip,
+animated GIF)."""
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
 
 from kuka_cell.agent.envs import make_env
 from kuka_cell.agent.policy import load_policy
@@ -61,3 +63,15 @@ def execution_strip(policy_path, out: Path, seed: int = 0, max_frames: int = 12,
     fig.savefig(out, dpi=90)
     plt.close(fig)
     return out
+
+
+def episode_gif(policy_path, out: Path, seed: int = 0, env_kwargs: dict | None = None, fps: float = 5.0) -> tuple:
+    """One episode of the policy as an animated GIF: per step the cameras side by side, ``fps`` steps a second
+    (the last frame held a second). (path, the episode's outcome)."""
+    policy = load_policy(policy_path)
+    frames, outcome = episode_frames(policy, env_kwargs or policy.card["env_kwargs"], seed)
+    images = [Image.fromarray(np.concatenate(list(f.values()), axis=1)) for f in frames]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    gap = int(round(1000 / fps))
+    images[0].save(out, save_all=True, append_images=images[1:], duration=[gap] * (len(images) - 1) + [1000], loop=0)
+    return out, outcome

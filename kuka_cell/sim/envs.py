@@ -8,7 +8,10 @@ plus ``action_scale``.
 
 Actions are normalised to [-1, 1] per component and multiplied by ``action_scale``
 (default 0.1 m for dx, dy, dz and 0.5 rad for dyaw; 0.5 rad per Reacher joint) before
-they reach the cell, whose own interface is unbounded. ``truncated`` (max_steps) is kept
+they reach the cell, whose own interface is unbounded. ``spec.max_episode_steps`` is the cell's own limit at the
+default ``max_steps`` (50 observations, so 49 actions), so gymnasium's TimeLimit and the cell truncate on the same
+step; with ``max_steps=N`` above the default pass ``max_episode_steps=N - 1`` to ``gymnasium.make`` too (the
+environment cannot see its wrapper's limit). ``truncated`` (max_steps) is kept
 apart from ``terminated`` (success or failure). On the last step ``info["is_success"]`` says whether the
 episode succeeded (SB3's and the rl-zoo's success logging read it) and ``info["episode_metrics"]``
 holds the section 3.5 indicators: success, trace (steps), displacement,
@@ -34,6 +37,10 @@ class CellEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, render_mode: str | None = None, action_scale=None, **config):
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode {render_mode!r} is not offered: use 'rgb_array' (the camera images side by "
+                             "side; kuka-cell evaluate --video writes them as a GIF), or watch a running graph with "
+                             "kuka-cell view")
         self.config = CellConfig(**config)
         self.cell = make_cell(self.config)
         self.render_mode = render_mode
@@ -127,7 +134,9 @@ def register_all() -> None:
         else:
             layout = {"Pick": "tower", "Place": "relative", "Reach": "free"}[task]
             kwargs = {"world": "kuka", "task": task.lower(), "layout": layout, "observation_space": space}
-        gym.register(id=env_id, entry_point="kuka_cell.sim.envs:CellEnv", kwargs=kwargs)
+        # the cell truncates after max_steps - 1 actions; gymnasium's TimeLimit says so too (spec.max_episode_steps)
+        gym.register(id=env_id, entry_point="kuka_cell.sim.envs:CellEnv", kwargs=kwargs,
+                     max_episode_steps=CellConfig().max_steps - 1)
 
 
 register_all()

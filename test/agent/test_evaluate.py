@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 from helpers import REPO, Still
@@ -60,14 +61,21 @@ def test_a_pick_test_on_another_tower_gap_says_so_in_its_row():
     assert "| pick 3 on 3 | sens | thesis | 2000 | 0.9940 ± 0.34% |" in table
 
 
-def test_evaluate_cli_writes_tables_curves_and_strips(tiny_run, tmp_path, capsys):
+def test_evaluate_cli_writes_tables_curves_strips_and_videos(tiny_run, tmp_path, capsys):
+    from PIL import Image
+
     from kuka_cell.agent.evaluate import main
 
     run, _ = tiny_run
     assert main([str(run), "--episodes", "2", "--workers", "1", "--heights", "1", "2", "--csv", str(tmp_path / "t.csv"),
                  "--json", str(tmp_path / "t.json"), "--curves", str(tmp_path / "c.png"),
-                 "--strips", str(tmp_path / "strips")]) == 0
+                 "--strips", str(tmp_path / "strips"), "--video", str(tmp_path / "video")]) == 0
     out = capsys.readouterr().out
+    gifs = sorted((tmp_path / "video").glob("*.gif"))
+    assert len(gifs) == 2 and out.count("video: ") == 2
+    with Image.open(gifs[0]) as gif:  # an episode: its observations, both cameras side by side
+        trace = int(re.search(r"in (\d+) steps", out.split("video: ")[1]).group(1))
+        assert 2 <= gif.n_frames <= trace + 1 and gif.size == (2 * 128, 128)  # (a repeated frame is merged)
     assert "| pick 1 on 1 | sens | ours (λ=0) | 2 |" in out and "| pick 1 on 2 | sens | ours" in out
     assert len(list((tmp_path / "strips").glob("*.png"))) == 2 and (tmp_path / "c.png").exists()
     assert "How the episodes ended:\n- pick 1 on 1 (sens, λ=0): " in out and "success by tower side: " in out
@@ -153,3 +161,32 @@ def test_the_sb3_example_of_docs_running_md_runs_and_reports_a_success_rate():
     with contextlib.redirect_stdout(out):
         exec(compile(block, "docs/running.md", "exec"), {})
     assert re.search(r"mean reward -?[\d.]+, success rate [01]\.\d\d", out.getvalue()), out.getvalue()
+
+
+def test_sb3_monitor_and_evaluate_policy_report_the_bundled_policys_success_rate():
+    """The bundled pick policy, loaded by SB3 itself (PPO.load) on the registered Gymnasium id inside SB3's Monitor:
+    evaluate_policy's episodes carry ``is_success`` (what SB3's EvalCallback and the rl-zoo count), and the rate
+    is the policy's (its card: 0.99 over 500 episodes on this cell)."""
+    import gymnasium as gym
+    import numpy as np
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.monitor import Monitor
+
+    import kuka_cell.sim.envs  # noqa: F401 (registers the ids)
+    from kuka_cell.agent.bundled import bundled_policy
+
+    run = bundled_policy("pick", "sens")
+    card = json.loads((run / "card.json").read_text())
+    norm = np.load(run / "normalization.npz")
+    kwargs = {k: v for k, v in card["env_kwargs"].items() if k not in ("world", "observation_space")}
+    env = gym.make("kuka_cell/Pick-sens-v0", **kwargs)
+    env = Monitor(gym.wrappers.TransformObservation(env, lambda o: np.clip(
+        (o - norm["mean"]) / np.sqrt(norm["var"] + norm["epsilon"]), -norm["clip_obs"], norm["clip_obs"]).astype(
+        np.float32), env.observation_space))
+    env.reset(seed=1000)
+    successes = []
+    evaluate_policy(PPO.load(run / "model.zip", device="cpu"), env, n_eval_episodes=10, callback=lambda local, _: (
+        successes.append(local["info"]["is_success"]) if local["done"] else None))
+    env.close()
+    assert len(successes) == 10 and np.mean(successes) >= 0.7, successes

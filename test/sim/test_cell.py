@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from kuka_cell.sim import envs
 from kuka_cell.sim.cell import InvalidCommand
 from kuka_cell.sim.config import CellConfig
 from kuka_cell.sim.kuka import BLOCK, WORKSPACE
@@ -55,6 +56,30 @@ def test_check_env(env_id):
             sb3_check_env(env, warn=False)
     finally:
         env.close()
+
+
+def test_the_registered_time_limit_and_the_cell_end_an_episode_on_the_same_step():
+    """spec.max_episode_steps is the cell's own limit (max_steps - 1 actions): gymnasium's TimeLimit and the cell
+    truncate together, with is_success (and with max_steps=N, max_episode_steps=N - 1); a render mode the cell
+    does not offer is refused with what to do instead."""
+    env = gym.make("kuka_cell/Reacher-none-v0", reach_terminate=False)  # (it would stop at the goal)
+    assert env.spec.max_episode_steps == env.unwrapped.config.max_steps - 1
+    env.reset(seed=3)
+    steps, truncated = 0, False
+    while not truncated:
+        _, _, terminated, truncated, info = env.step(env.action_space.sample())
+        steps += 1
+        assert not terminated
+    assert steps == env.spec.max_episode_steps and info["status"] == "truncated" and "is_success" in info
+    env.close()
+    longer = gym.make("kuka_cell/Reacher-none-v0", reach_terminate=False, max_steps=60, max_episode_steps=59)
+    longer.reset(seed=3)
+    for k in range(1, 60):
+        _, _, _, truncated, info = longer.step(longer.action_space.sample())
+        assert truncated == (k == 59) and (info.get("status") == "truncated") == (k == 59), k
+    longer.close()
+    with pytest.raises(ValueError, match="rgb_array"):  # (gymnasium.make wraps rgb_array in HumanRendering)
+        envs.CellEnv(render_mode="human", world="reacher", task="reach", layout="free", observation_space="none")
 
 
 def _digest(env, seed, actions):
