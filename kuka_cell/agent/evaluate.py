@@ -33,6 +33,8 @@ from kuka_cell.agent.cards import write_card
 from kuka_cell.agent.curves import plot_curves
 from kuka_cell.agent.envs import make_env
 from kuka_cell.agent.policy import Policy, PolicyError, load_policy, read_card, run_dir
+from kuka_cell.agent.seeds import across_seeds, load_cards
+from kuka_cell.agent.seeds import markdown as seeds_markdown
 from kuka_cell.agent.strip import episode_gif, execution_strip
 from kuka_cell.agent.thesis import THESIS_TABLE_4_2, VISUAL, thesis_row
 from kuka_cell.base.outputs import output_dir_problem, output_file_problem
@@ -381,6 +383,10 @@ def parse(args, prog: str) -> argparse.Namespace:
     parser.add_argument("--curves", type=Path, default=None, help="also plot the policies' training curves (PNG)")
     parser.add_argument("--strips", type=Path, default=None,
                         help="also write one policy-execution strip PNG per policy and test cell into this folder")
+    parser.add_argument("--across-seeds", action="store_true",
+                        help="also report the runs that differ only in their training seed as one experiment: per "
+                             "test cell the IQM and the mean over the seeds with 95%% stratified-bootstrap intervals "
+                             "(rliable) and each seed's value; with --json the file holds {runs, across_seeds}")
     parser.add_argument("--video", type=Path, default=None,
                         help="also write one episode (seed 0) per policy and test cell as an animated GIF into this "
                              "folder: the cameras side by side, step by step")
@@ -402,7 +408,7 @@ def evaluate_all(opts, command: str) -> list[dict]:
     return results
 
 
-def write_outputs(opts, results: list[dict]) -> None:
+def write_outputs(opts, results: list[dict], seeds: list[dict] | None = None) -> None:
     """The files the options ask for: every episode as JSON lines, curves, strips, CSV, JSON."""
     if opts.episodes_out:
         with open(opts.episodes_out, "w") as f:
@@ -421,7 +427,8 @@ def write_outputs(opts, results: list[dict]) -> None:
     if opts.csv:
         write_csv(opts.csv, results)
     if opts.json:
-        opts.json.write_text(json.dumps(results, indent=2) + "\n")
+        data = results if seeds is None else {"runs": results, "across_seeds": seeds}
+        opts.json.write_text(json.dumps(data, indent=2) + "\n")
 
 
 def main(args=None, prog="kuka-cell evaluate") -> int:
@@ -438,5 +445,9 @@ def main(args=None, prog="kuka-cell evaluate") -> int:
         return 2
     print(markdown_table(results))
     print("\nHow the episodes ended:\n" + breakdown_lines(results))
-    write_outputs(opts, results)
+    seeds = across_seeds(results, load_cards(opts.policies)) if opts.across_seeds else None
+    if seeds is not None:
+        print("\nAcross training seeds (IQM and mean over the seeds, 95% stratified-bootstrap intervals):\n"
+              + (seeds_markdown(seeds) if seeds else "no experiment has two seeds among these runs"))
+    write_outputs(opts, results, seeds)
     return 0

@@ -137,9 +137,13 @@ class PerceptionNode(Node):
         images before the simulator's first ones arrive)."""
         self.counts[kind] += 1
         self._burst[kind] += 1
-        if self._burst[kind] == 1:
-            log = self.get_logger().info if kind in EXPECTED_AT_START else self.get_logger().warning
-            log(f"{why} (further '{kind}' problems are counted until an observation is encoded)")
+        if self._burst[kind] != 1:
+            return
+        text = f"{why} (further '{kind}' problems are counted until an observation is encoded)"
+        if kind in EXPECTED_AT_START:  # (one call site per severity: rclpy refuses to change a site's severity)
+            self.get_logger().info(text)
+        else:
+            self.get_logger().warning(text)
 
     def _on_state(self, data: bytes) -> None:
         try:

@@ -1,0 +1,98 @@
+"""Results across training seeds (no rclpy): runs that differ only in their training seed form one experiment, and
+each of its test rows is reported as the interquartile mean and the mean over the seeds, each with a 95%
+stratified-bootstrap interval (rliable, Agarwal et al. 2021, the field's library for this), beside every seed's own
+number. One seed is an anecdote; these rows are what a claim rests on.
+
+The bootstrap resamples the seeds (one success rate per seed and row: a run's episodes are its measurement, the
+seed is the unit of replication), with a fixed random state, so the same runs give the same intervals.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+REPS = 5000
+"""Bootstrap resamples per interval."""
+SEEDLESS = ("seed", "out", "resume")
+"""Config fields that do not make two runs different experiments."""
+METRICS = ("success_rate", "trace", "displacement")
+
+
+def experiment_key(card: dict) -> str:
+    """What a run is, but for its training seed: its config and the cell it was trained on."""
+    config = {k: v for k, v in card.get("config", {}).items() if k not in SEEDLESS}
+    return json.dumps({"algo": card.get("algo"), "config": config, "env_kwargs": card.get("env_kwargs")}, sort_keys=True)
+
+
+def group_by_experiment(results: list[dict], cards: dict[str, dict]) -> dict[str, list[dict]]:
+    """Evaluation results (``kuka_cell.agent.evaluate.evaluate``'s, from several runs) by experiment, in order."""
+    groups: dict[str, list[dict]] = {}
+    for r in results:
+        groups.setdefault(experiment_key(cards[r["policy"]]), []).append(r)
+    return groups
+
+
+def interval(values, seed: int = 0) -> dict:
+    """IQM and mean of ``values`` (one per training seed) with their 95% stratified-bootstrap intervals."""
+    from rliable import library as rly
+    from rliable import metrics
+
+    scores = np.asarray(values, dtype=np.float64).reshape(-1, 1)  # (seeds, one task)
+
+    def both(x):
+        return np.array([metrics.aggregate_iqm(x), metrics.aggregate_mean(x)])
+
+    point, ci = rly.get_interval_estimates({"x": scores}, both, reps=REPS,
+                                           random_state=np.random.RandomState(seed))
+    (iqm, mean), ((iqm_lo, mean_lo), (iqm_hi, mean_hi)) = point["x"], ci["x"]
+    return {"iqm": float(iqm), "iqm_ci": [float(iqm_lo), float(iqm_hi)], "mean": float(mean),
+            "mean_ci": [float(mean_lo), float(mean_hi)]}
+
+
+def across_seeds(results: list[dict], cards: dict[str, dict]) -> list[dict]:
+    """One row per experiment and test cell with at least two seeds: each metric's IQM and mean with intervals,
+    and the seeds with their own values."""
+    out = []
+    for runs in group_by_experiment(results, cards).values():
+        by_test: dict[str, list[dict]] = {}
+        for r in runs:
+            by_test.setdefault(r["row"]["name"], []).append(r)
+        for test, rows in by_test.items():
+            seeds = [cards[r["policy"]].get("seed") for r in rows]
+            if len(rows) < 2:
+                continue
+            entry = {"test": test, "label": rows[0]["label"], "lam": rows[0]["lam"], "seeds": seeds,
+                     "episodes": [r["row"]["episodes"] for r in rows], "policies": [r["policy"] for r in rows]}
+            for m in METRICS:
+                values = [r["row"][m] for r in rows]
+                entry[m] = {"per_seed": values, **interval(values)}
+            out.append(entry)
+    return out
+
+
+def markdown(rows: list[dict]) -> str:
+    """The across-seeds rows as a table: IQM [95% CI], mean [95% CI], and each seed's value."""
+    lines = ["| test | experiment | seeds | success rate: IQM [95% CI] | mean [95% CI] | per seed | execution trace: "
+             "IQM [95% CI] | block displacement: IQM [95% CI] |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        s, t, d = r["success_rate"], r["trace"], r["displacement"]
+        per = ", ".join(f"{v:.3f} (s{k})" for v, k in zip(s["per_seed"], r["seeds"]))
+        lines.append(f"| {r['test']} | {r['label']} | {len(r['seeds'])} | {_ci(s, 'iqm')} | {_ci(s, 'mean')} | {per} | "
+                     f"{_ci(t, 'iqm', 2)} | {_ci(d, 'iqm')} |")
+    return "\n".join(lines)
+
+
+def _ci(m: dict, which: str, digits: int = 3) -> str:
+    lo, hi = m[f"{which}_ci"]
+    return f"{m[which]:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+
+
+def load_cards(paths) -> dict[str, dict]:
+    """Each policy's card, by the path string evaluate's results name it with."""
+    cards = {}
+    for p in paths:
+        run = Path(p) if Path(p).is_dir() else Path(p).parent
+        cards[str(p)] = json.loads((run / "card.json").read_text())
+    return cards

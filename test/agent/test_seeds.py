@@ -1,0 +1,57 @@
+"""Results across training seeds: intervals from rliable, grouping by experiment, the evaluate command's table."""
+from __future__ import annotations
+
+import json
+import shutil
+
+import pytest
+
+from kuka_cell.agent.seeds import across_seeds, experiment_key, interval
+
+
+def _result(policy, test, success, trace=5.0, disp=0.1):
+    return {"policy": policy, "label": "sens", "lam": 0.0,
+            "row": {"name": test, "episodes": 100, "success_rate": success, "trace": trace, "displacement": disp}}
+
+
+def _card(seed, obs="sens"):
+    return {"algo": "ppo", "seed": seed, "config": {"obs": obs, "seed": seed, "out": f"runs/s{seed}", "total_steps": 1},
+            "env_kwargs": {"task": "pick", "tower_height": 3}}
+
+
+def test_the_interval_holds_its_point_is_reproducible_and_narrows_with_agreeing_seeds():
+    spread = interval([0.55, 0.80, 0.95, 1.00, 0.60])
+    assert spread["mean"] == pytest.approx(0.78) and spread["iqm"] == pytest.approx((0.6 + 0.8 + 0.95) / 3)
+    for which in ("iqm", "mean"):
+        lo, hi = spread[f"{which}_ci"]
+        assert lo <= spread[which] <= hi and hi - lo > 0.1
+    assert interval([0.55, 0.80, 0.95, 1.00, 0.60]) == spread  # a fixed random state
+    tight = interval([0.97, 0.98, 0.99, 0.98, 0.97])
+    assert tight["mean_ci"][1] - tight["mean_ci"][0] < 0.03
+
+
+def test_runs_that_differ_only_in_seed_are_one_experiment_and_a_lone_seed_is_no_row():
+    cards = {"a1": _card(1), "a2": _card(2), "a3": _card(3), "b1": _card(1, obs="none")}
+    assert experiment_key(cards["a1"]) == experiment_key(cards["a3"]) != experiment_key(cards["b1"])
+    results = [_result(p, t, s) for p, s in (("a1", 0.9), ("a2", 1.0), ("a3", 0.8), ("b1", 0.5))
+               for t in ("pick 3 on 3", "pick 3 on 4")]
+    rows = across_seeds(results, cards)
+    assert [(r["test"], r["seeds"]) for r in rows] == [("pick 3 on 3", [1, 2, 3]), ("pick 3 on 4", [1, 2, 3])]
+    assert rows[0]["success_rate"]["per_seed"] == [0.9, 1.0, 0.8] and rows[0]["success_rate"]["mean"] == pytest.approx(0.9)
+
+
+def test_evaluate_across_seeds_reports_the_experiment_of_two_seeded_runs(tiny_run, tmp_path, capsys):
+    from kuka_cell.agent.evaluate import main
+
+    run, _ = tiny_run
+    other = tmp_path / "seed2"
+    shutil.copytree(run, other)
+    card = json.loads((other / "card.json").read_text())
+    card["seed"] = card["config"]["seed"] = 2
+    (other / "card.json").write_text(json.dumps(card))
+    assert main([str(run), str(other), "--episodes", "2", "--workers", "1", "--across-seeds",
+                 "--json", str(tmp_path / "t.json")]) == 0
+    out = capsys.readouterr().out
+    assert "Across training seeds" in out and "| 2 |" in out and "(s2)" in out, out
+    data = json.loads((tmp_path / "t.json").read_text())
+    assert len(data["runs"]) == 2 and data["across_seeds"][0]["seeds"][1] == 2
