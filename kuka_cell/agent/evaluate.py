@@ -427,7 +427,7 @@ def write_outputs(opts, results: list[dict], seeds: list[dict] | None = None) ->
     if opts.csv:
         write_csv(opts.csv, results)
     if opts.json:
-        data = results if seeds is None else {"runs": results, "across_seeds": seeds}
+        data = results if seeds is None else {"command": opts.command, "runs": results, "across_seeds": seeds}
         opts.json.write_text(json.dumps(data, indent=2) + "\n")
 
 
@@ -438,8 +438,9 @@ def main(args=None, prog="kuka-cell evaluate") -> int:
         return 2
     if _latent_policies(opts.policies):
         return _evaluate_visual(opts)
+    opts.command = "kuka-cell evaluate " + " ".join(sys.argv[2:] if args is None else args)
     try:
-        results = evaluate_all(opts, "kuka-cell evaluate " + " ".join(sys.argv[2:] if args is None else args))
+        results = evaluate_all(opts, opts.command)
     except (PolicyError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -44,8 +44,14 @@ def interval(values, seed: int = 0) -> dict:
     def both(x):
         return np.array([metrics.aggregate_iqm(x), metrics.aggregate_mean(x)])
 
-    point, ci = rly.get_interval_estimates({"x": scores}, both, reps=REPS,
-                                           random_state=np.random.RandomState(seed))
+    # rliable's StratifiedBootstrap draws its resamples from numpy's global generator (its random_state does not
+    # reach them): seed that one for the call, and give the caller's state back
+    saved = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        point, ci = rly.get_interval_estimates({"x": scores}, both, reps=REPS)
+    finally:
+        np.random.set_state(saved)
     (iqm, mean), ((iqm_lo, mean_lo), (iqm_hi, mean_hi)) = point["x"], ci["x"]
     return {"iqm": float(iqm), "iqm_ci": [float(iqm_lo), float(iqm_hi)], "mean": float(mean),
             "mean_ci": [float(mean_lo), float(mean_hi)]}

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from kuka_cell.agent.bundled import BUNDLED_LATENT, MODELS
 from kuka_cell.agent.evaluate import markdown_table, policy_label
+from kuka_cell.agent.seeds import markdown as seeds_markdown
 from kuka_cell.agent.thesis import THESIS_TABLE_4_2
 from kuka_cell.agent.visual_eval import markdown as latent_markdown
 from kuka_cell.base.paths import PACKAGE_PARENT
@@ -74,7 +75,25 @@ def chapter3(docs: Path) -> str:
     for name in PLACE:
         lines += policy_section(name)
     lines += ["## Table 3.5: the λ of eq. 3.8 (reduced budget)", ""] + reproduced(docs, docs / "chapter3" / "table-3.5")
+    lines += ["## Across training seeds", ""] + seeds_section(docs / "chapter3" / "seeds")
     return "\n".join(lines).rstrip() + "\n"
+
+
+def seeds_section(folder: Path) -> list[str]:
+    """The ``kuka-cell evaluate --across-seeds --json`` outputs kept in ``folder``: per experiment its command, how
+    each seed's run was trained, and the IQM and mean over the seeds with their 95% intervals."""
+    kept = sorted(folder.glob("*.json"))
+    if not kept:
+        return [f"Not kept here: `kuka-cell evaluate RUN_s1 RUN_s2 ... --across-seeds --json {folder.name}/NAME.json` "
+                "writes one.", ""]
+    lines = []
+    for path in kept:
+        data = json.loads(path.read_text())
+        lines += [f"### {path.stem}", "", f"- evaluated by `{data.get('command', '')}`"]
+        for run in dict.fromkeys(r["policy"] for r in data["runs"]):
+            lines.append(f"- `{run}`: {budget_line(card(PACKAGE_PARENT / run))}")
+        lines += ["", seeds_markdown(data["across_seeds"]), ""]
+    return lines
 
 
 def vae_section(world: str) -> list[str]:

@@ -55,6 +55,11 @@ def parser(prog: str) -> argparse.ArgumentParser:
     return p
 
 
+def entity(kind: str, camera: str) -> str:
+    """The view's entity path of a camera's image: ``kind`` is cameras, reconstruction or goal."""
+    return f"{kind}/{camera}"
+
+
 class Scene:
     """What the view draws, from plain values (no rclpy): one method per kind of message."""
 
@@ -83,10 +88,10 @@ class Scene:
         return True
 
     def image(self, cam: str, t: float, img: np.ndarray, goal: bool = False) -> None:
-        entity = f"{'goal' if goal else 'cameras'}/{cam}"
-        if goal or self.due(entity, t):
+        path = entity("goal" if goal else "cameras", cam)
+        if goal or self.due(path, t):
             self._at(t)
-            self._log(entity, rr.Image(img))
+            self._log(path, rr.Image(img))
 
     def latent(self, t: float, z: np.ndarray) -> None:
         if self.decoder is None or not self.due("reconstruction", t):
@@ -94,7 +99,7 @@ class Scene:
         self._at(t)
         stacked = self.decoder(z)
         for i, cam in enumerate(self.cameras):
-            self._log(f"reconstruction/{cam}", rr.Image(np.ascontiguousarray(stacked[:, :, 3 * i:3 * i + 3])))
+            self._log(entity("reconstruction", cam), rr.Image(np.ascontiguousarray(stacked[:, :, 3 * i:3 * i + 3])))
 
     def reward(self, t: float, distance: float, reward: float) -> None:
         self._at(t)

@@ -94,10 +94,12 @@ class StateValues:
     block_displacement: float = 0.0
 
 
-class EndedEpisode(str):
+class Expected(str):
     """Why a command was rejected, where that is a normal event: it answers a step of an episode that a reset
-    ended while the answer was on its way. Counted in ``rejected_commands`` like any rejection, logged at debug
-    level only."""
+    ended while the answer was on its way, or (lockstep) it repeats the answer to a step already taken (a lockstep
+    agent sends its last answer again when its command topic gains a subscriber, which a restarted simulator needs
+    and any other new subscriber, a recorder say, makes a duplicate of). Counted in ``rejected_commands`` like any
+    rejection, logged at debug level only."""
 
 
 class SimNode(Node):
@@ -432,7 +434,7 @@ class SimNode(Node):
     def _reject(self, why: str) -> None:
         self.rejected += 1
         self.last_rejection = why
-        if isinstance(why, EndedEpisode):  # normal: a client reset the cell while an answer was on its way
+        if isinstance(why, Expected):  # normal: see Expected
             return self.get_logger().debug(f"rejected command: {why}")
         self._burst += 1
         if self._burst == 1:
@@ -453,10 +455,12 @@ class SimNode(Node):
         stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
         if msg.step and stamp != (0, 0) and stamp < self._episode_stamp:
             # stamped with an observation from before this episode began: its step number means another step here
-            return EndedEpisode(f"it answers step {msg.step} of an earlier episode (stamped {stamp[0]}."
-                                f"{stamp[1]:09d} s, before episode {self.episode_id} began)")
+            return Expected(f"it answers step {msg.step} of an earlier episode (stamped {stamp[0]}."
+                            f"{stamp[1]:09d} s, before episode {self.episode_id} began)")
+        if self.mode == "lockstep" and 0 < msg.step < self.cell.step_index:
+            return Expected(f"step {msg.step} was answered already (current observation is {self.cell.step_index})")
         if self.mode == "lockstep" and msg.step not in (0, self.cell.step_index):
-            return f"stale or future step index {msg.step} (current observation is {self.cell.step_index})"
+            return f"future step index {msg.step} (current observation is {self.cell.step_index})"
         if self.mode == "realtime" and msg.step > self.cell.step_index:
             return f"future step index {msg.step} (current observation is {self.cell.step_index})"
         return None

@@ -301,6 +301,7 @@ def test_the_view_shows_a_recorded_demo_bag(demo_run, tiny_models, tmp_path):
 
     from helpers import free_port, rrd_rows
 
+    from kuka_cell.apps.view import entity
     from kuka_cell.base.processes import log_tail, start_logged, stop_all
 
     r, out = demo_run
@@ -320,6 +321,10 @@ def test_the_view_shows_a_recorded_demo_bag(demo_run, tiny_models, tmp_path):
     got = rrd_rows(rrd)
     rewards = sum(ep["rewards"] for ep in story.values())
     assert got["plots/latent_distance"] == got["plots/reward"] == rewards, (dict(got), rewards)
-    assert got["scene/arm"] >= sum(len(ep["steps"]) for ep in story.values()), dict(got)
+    from rosbags.rosbag2 import Reader
+
+    with Reader(out / "bag") as reader:  # tf is volatile: the bag has it from the recorder's start on
+        tf = sum(1 for c, _, _ in reader.messages() if c.topic.endswith(f"/{contract.TF}"))
+    assert got["scene/arm"] == tf >= sum(len(ep["steps"]) for ep in list(story.values())[-2:]), (dict(got), tf)
     assert 1 <= got["cameras/camera"] <= got["plots/reward"] and got["reconstruction/camera"] >= 1, dict(got)
-    assert got["events"] >= 4 and got["goal/camera"] >= 1, dict(got)
+    assert got["events"] >= 4 and got[entity("goal", "camera")] >= 1, dict(got)

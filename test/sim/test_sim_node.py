@@ -193,8 +193,9 @@ def test_realtime_refuses_an_answer_to_an_earlier_episode_and_gives_an_episode_i
 
 
 def test_lockstep_refuses_an_answer_to_an_ended_episode_and_judges_a_reach_at_the_goal_a_success(ros):
-    """A lockstep answer that crossed a reset (stamped with the last episode's observation) is refused whatever
-    its step number, and the episode goes on with the right answer; a reach episode truncated at the goal ends
+    """A lockstep answer repeated after its step was taken, and one that crossed a reset (stamped with the last
+    episode's observation), are refused whatever their step number (quietly: both are normal), and the episode goes
+    on with the right answer; a reach episode truncated at the goal ends
     with an event whose ``success`` is true (the rule sim_node, the environments and the demo share)."""
     from kuka_cell_msgs.msg import EpisodeEvent, GripperShift
 
@@ -203,6 +204,8 @@ def test_lockstep_refuses_an_answer_to_an_ended_episode_and_judges_a_reach_at_th
     reset(ros, rec, use_seed=True, seed=4)
     send_shift(rec, 1, [0.0, 0.0, 0.0, 0.0])
     assert spin_until(executor, lambda: rec.latest().step == 2, 10.0)
+    send_shift(rec, 1, [0.0, 0.0, 0.0, 0.0])  # the same answer again (an agent re-sends it to a new subscriber)
+    assert spin_until(executor, lambda: "step 1 was answered already" in sim.last_rejection, 10.0)
     old = rec.latest()
     reset(ros, rec, use_seed=True, seed=5)
     assert spin_until(executor, lambda: rec.latest().episode_id == old.episode_id + 1, 10.0)
