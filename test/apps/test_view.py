@@ -51,6 +51,11 @@ def live_view(tmp_path):
     specs[0].parameters.update(auto_reset=True, mode="realtime", rate_hz=10.0)
     specs[2].parameters["mode"] = "realtime"
     procs = [start_logged(s.command(ns), tmp_path / f"{s.name}.log") for s in specs]
+    end = time.monotonic() + 180.0  # the view joins a loop that reaches goals (the agent's start takes a while)
+    while "(at the goal)" not in (tmp_path / "agent_node.log").read_text():
+        assert time.monotonic() < end and all(p.poll() is None for p in procs), \
+            "\n".join(log_tail(p.log_path, 6) for p in procs)
+        time.sleep(1.0)
     rrd = tmp_path / "view.rrd"
     procs.append(start_logged([sys.executable, "-m", "kuka_cell.apps.view", "--world", "kuka", "--no-browser",
                                "--save", str(rrd), "--web-port", str(web), "--grpc-port", str(grpc),
