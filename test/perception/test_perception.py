@@ -248,6 +248,15 @@ def _perception(ros, tiny_vae, ns):
     return node, cams
 
 
+def _state_at(executor, node, state_pub, nanosec: int, step: int) -> None:
+    """Publish the cell_state of ``step`` stamped 0.``nanosec`` s; wait until perception_node has its step."""
+    from builtin_interfaces.msg import Time
+    from kuka_cell_msgs.msg import CellState
+
+    state_pub.publish(CellState(step=step, header=type(CellState().header)(stamp=Time(sec=0, nanosec=nanosec))))
+    assert spin_until(executor, lambda: (0, nanosec) in node.steps, 10.0)
+
+
 def _perception_with_states(ros, tiny_vae, ns):
     """:func:`_perception` and a cell_state publisher, connected too."""
     from kuka_cell_msgs.msg import CellState
@@ -340,16 +349,13 @@ def test_a_restart_within_a_second_shows_in_cell_state_and_a_future_stamp_keeps_
     """A simulator restarted 0.5 s into its run stamps from 0 again: its cell_state going back starts the new
     timeline (its images and goal are not stale). Then one pair stamped far in the future: the next real pair
     still gets the step its cell_state gave it."""
-    from builtin_interfaces.msg import Time
-    from kuka_cell_msgs.msg import CellState
 
     executor = ros[1]
     node, cams, state_pub = _perception_with_states(ros, tiny_vae, "/soon")
     ms = 1_000_000
 
     def step(nanosec, k):
-        state_pub.publish(CellState(step=k, header=type(CellState().header)(stamp=Time(sec=0, nanosec=nanosec))))
-        assert spin_until(executor, lambda: (0, nanosec) in node.steps, 10.0)
+        _state_at(executor, node, state_pub, nanosec, k)
 
     def observe(nanosec, images, k):
         cams.send(0, images, nanosec=nanosec)
@@ -379,16 +385,13 @@ def test_a_restarted_simulators_images_before_its_cell_state_are_encoded_once_it
     """A simulator restarted 0.5 s into its run: its first images reach perception before its first cell_state
     (discovery of its latched writer can take seconds on a loaded machine), so they look stale and are dropped;
     once the cell_state shows the new timeline, those images are paired again, not waited for forever."""
-    from builtin_interfaces.msg import Time
-    from kuka_cell_msgs.msg import CellState
 
     executor = ros[1]
     node, cams, state_pub = _perception_with_states(ros, tiny_vae, "/late_state")
     ms = 1_000_000
 
     def step(nanosec, k):
-        state_pub.publish(CellState(step=k, header=type(CellState().header)(stamp=Time(sec=0, nanosec=nanosec))))
-        assert spin_until(executor, lambda: (0, nanosec) in node.steps, 10.0)
+        _state_at(executor, node, state_pub, nanosec, k)
 
     for n, (k, nanosec) in enumerate(((1, 100 * ms), (5, 500 * ms)), 1):
         step(nanosec, k)
