@@ -128,8 +128,8 @@ def run_node(factory: Callable[[], object], ros_args: list[str]) -> int:
 
     Only errors of start-up (building the node: bad parameters, a missing file) are reported
     as one line with exit 2; an error later in the run is a bug and keeps its traceback.
-    SIGINT and SIGTERM end the node cleanly with exit 0, also in the middle of a callback
-    (a publish on the context that the signal has just shut down is not an error then).
+    SIGINT and SIGTERM end the node cleanly with exit 0, also in the middle of a callback or of building the
+    node (a publish on the context that the signal has just shut down is not an error then).
     """
 
     rclpy.init(args=ros_args)
@@ -140,6 +140,10 @@ def run_node(factory: Callable[[], object], ros_args: list[str]) -> int:
         except (ValueError, OSError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
+        except Exception:
+            if rclpy.ok():
+                raise
+            return 0  # a signal shut the context down while the node was being built (its first publish): a clean stop
         try:
             spin(node)
         except (KeyboardInterrupt, ExternalShutdownException):

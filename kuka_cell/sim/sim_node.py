@@ -188,13 +188,13 @@ class SimNode(Node):
                                                               contract.SENSOR, event_callbacks=events)
             self.pub_info[cam.name] = pub(convert.CameraInfo, contract.camera_info_topic(cam.name), contract.SENSOR)
             self.pub_goal[cam.name] = pub(convert.Image, contract.goal_image_topic(cam.name), LATCHED)
-        # KEEP_ALL: a burst of commands is queued, not overwritten, so every command is either applied
-        # or rejected and counted (a depth-10 reader dropped ~94% of 200-command bursts without a trace)
         if self.params["publish_tf"]:
             self.pub_tf = pub(TFMessage, contract.TF, contract.TF_QOS)
             self.pub_tf_static = pub(TFMessage, contract.TF_STATIC, LATCHED)
             self.pub_description = pub(String, contract.ROBOT_DESCRIPTION, LATCHED)
-            self._description = None
+            self._model_of = None  # the render_mesh whose URDF robot_description holds
+        # KEEP_ALL: a burst of commands is queued, not overwritten, so every command is either applied
+        # or rejected and counted (a depth-10 reader dropped ~94% of 200-command bursts without a trace)
         self.create_subscription(GripperShift, contract.GRIPPER_SHIFT, self._on_gripper_shift, COMMANDS)
         self.create_subscription(JointShift, contract.JOINT_SHIFT, self._on_joint_shift, COMMANDS)
         self.create_service(ResetCell, contract.RESET_SERVICE, self._on_reset)
@@ -276,15 +276,12 @@ class SimNode(Node):
             self.pub_goal[name].publish(convert.image_msg(img, stamp, f"{name}_optical"))
 
     def _publish_model(self) -> None:
-        """The robot's URDF on robot_description and the cameras on tf_static, when the robot changed (its meshes
-        follow ``render_mesh``)."""
-        if not self.params["publish_tf"]:
+        """The robot's URDF on robot_description and the cameras on tf_static, at the first reset and when
+        ``render_mesh`` (which alone changes the robot's meshes) changed."""
+        if not self.params["publish_tf"] or self._model_of == self.cell.config.render_mesh:
             return
-        urdf = self.cell.robot_urdf()
-        if urdf == self._description:
-            return
-        self._description = urdf
-        self.pub_description.publish(String(data=urdf))
+        self._model_of = self.cell.config.render_mesh
+        self.pub_description.publish(String(data=self.cell.robot_urdf()))
         cams = [optical_frame(cam) for cam in self.cell.cameras]
         self.pub_tf_static.publish(convert.tf_message(cams, self.stamp(), self.params["world_frame"]))
 
@@ -458,10 +455,9 @@ class SimNode(Node):
             return Expected(f"it answers step {msg.step} of an earlier episode (stamped {stamp[0]}."
                             f"{stamp[1]:09d} s, before episode {self.episode_id} began)")
         if self.mode == "lockstep" and 0 < msg.step < self.cell.step_index:
-            return Expected(f"step {msg.step} was answered already (current observation is {self.cell.step_index})")
-        if self.mode == "lockstep" and msg.step not in (0, self.cell.step_index):
-            return f"future step index {msg.step} (current observation is {self.cell.step_index})"
-        if self.mode == "realtime" and msg.step > self.cell.step_index:
+            return Expected(f"step index {msg.step} was answered already (current observation is "
+                            f"{self.cell.step_index})")
+        if msg.step > self.cell.step_index:
             return f"future step index {msg.step} (current observation is {self.cell.step_index})"
         return None
 

@@ -205,7 +205,7 @@ def test_lockstep_refuses_an_answer_to_an_ended_episode_and_judges_a_reach_at_th
     send_shift(rec, 1, [0.0, 0.0, 0.0, 0.0])
     assert spin_until(executor, lambda: rec.latest().step == 2, 10.0)
     send_shift(rec, 1, [0.0, 0.0, 0.0, 0.0])  # the same answer again (an agent re-sends it to a new subscriber)
-    assert spin_until(executor, lambda: "step 1 was answered already" in sim.last_rejection, 10.0)
+    assert spin_until(executor, lambda: "step index 1 was answered already" in sim.last_rejection, 10.0)
     old = rec.latest()
     reset(ros, rec, use_seed=True, seed=5)
     assert spin_until(executor, lambda: rec.latest().episode_id == old.episode_id + 1, 10.0)

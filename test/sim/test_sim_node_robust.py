@@ -125,3 +125,24 @@ def test_huge_strings_are_not_echoed_whole_and_a_bad_reset_changes_nothing(ros):
     rec.shift.publish(msg)
     assert spin_until(ros[1], lambda: sim.rejected == 1, 10.0)
     assert sim.cell.step_index == 1
+
+
+def test_a_signal_while_the_node_is_built_is_a_clean_stop_and_a_bug_while_building_is_not():
+    """SIGTERM that lands while a node is still being built (its first publish finds the context shut down): exit
+    0 and no traceback. The same RCLError with the context alive is a bug: its traceback shows."""
+    code = ("import os, signal, sys, time, rclpy; from std_msgs.msg import String; from rclpy.node import Node\n"
+            "from kuka_cell.base.ros import run_node\n"
+            "class N(Node):\n"
+            "    def __init__(self):\n"
+            "        super().__init__('n'); pub = self.create_publisher(String, 'x', 1)\n"
+            "        if sys.argv[1] == 'signal':\n"
+            "            os.kill(os.getpid(), signal.SIGTERM)\n"
+            "            while rclpy.ok(): time.sleep(0.01)\n"
+            "            pub.publish(String(data='first'))\n"
+            "        else:\n"
+            "            pub.publish('not a message')\n"
+            "sys.exit(run_node(N, ['n']))\n")
+    stopped = subprocess.run([sys.executable, "-c", code, "signal"], capture_output=True, text=True, timeout=60)
+    assert stopped.returncode == 0 and "Traceback" not in stopped.stderr, stopped.stderr
+    bug = subprocess.run([sys.executable, "-c", code, "bug"], capture_output=True, text=True, timeout=60)
+    assert bug.returncode not in (0, 2) and "Traceback" in bug.stderr, bug.stderr
