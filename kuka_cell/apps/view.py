@@ -40,7 +40,7 @@ EVENT_NAMES = {EpisodeEvent.EVENT_STARTED: "started", EpisodeEvent.EVENT_SUCCEED
 
 
 def parser(prog: str) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0].split(": ", 1)[1])
     p.add_argument("--world", choices=("kuka", "reacher"), default="kuka", help="which cameras to show")
     p.add_argument("--vae", type=Path, default=None, help="VAE checkpoint whose decoder draws the reconstructions "
                    "(default: the bundled one of --world; 'none': no reconstructions)")
