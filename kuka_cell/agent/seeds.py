@@ -8,10 +8,14 @@ seed is the unit of replication), with a fixed random state, so the same runs gi
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
 import numpy as np
+
+from kuka_cell.agent.config import TrainConfig
+from kuka_cell.sim.config import CellConfig
 
 REPS = 5000
 """Bootstrap resamples per interval."""
@@ -20,10 +24,21 @@ SEEDLESS = ("seed", "out", "resume")
 METRICS = ("success_rate", "trace", "displacement")
 
 
+def _defaults(cls) -> dict:
+    return {f.name: f.default for f in dataclasses.fields(cls) if f.default is not dataclasses.MISSING}
+
+
 def experiment_key(card: dict) -> str:
-    """What a run is, but for its training seed: its config and the cell it was trained on."""
-    config = {k: v for k, v in card.get("config", {}).items() if k not in SEEDLESS}
-    return json.dumps({"algo": card.get("algo"), "config": config, "env_kwargs": card.get("env_kwargs")}, sort_keys=True)
+    """What a run is, but for its training seed: its config and the cell it was trained on.
+
+    A setting that a card lacks was added after that run was trained: the run had its declared default (a new
+    setting defaults to what the cell did before it), so the default stands in for it and the run is still the
+    same experiment as a newer one with that default."""
+    config = {**_defaults(TrainConfig), **card.get("config", {})}
+    config = {k: v for k, v in config.items() if k not in SEEDLESS}
+    env = card.get("env_kwargs")
+    env = {**_defaults(CellConfig), **env} if env is not None else None
+    return json.dumps({"algo": card.get("algo"), "config": config, "env_kwargs": env}, sort_keys=True, default=repr)
 
 
 def group_by_experiment(results: list[dict], cards: dict[str, dict]) -> dict[str, list[dict]]:

@@ -55,3 +55,12 @@ def test_evaluate_across_seeds_reports_the_experiment_of_two_seeded_runs(tiny_ru
     assert "Across training seeds" in out and "| 2 |" in out and "(s2)" in out, out
     data = json.loads((tmp_path / "t.json").read_text())
     assert len(data["runs"]) == 2 and data["across_seeds"][0]["seeds"][1] == 2
+
+
+def test_a_card_written_before_a_setting_existed_is_the_same_experiment_as_one_with_its_default():
+    old, new = _card(1), _card(2)
+    new["config"] |= {"tower_gap": 0.004, "lam_delay": 0}
+    new["env_kwargs"] |= {"tower_gap": 0.004}
+    assert experiment_key(old) == experiment_key(new)
+    new["env_kwargs"]["tower_gap"] = 0.03
+    assert experiment_key(old) != experiment_key(new)
