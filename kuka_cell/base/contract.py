@@ -46,6 +46,27 @@ ROBOT_DESCRIPTION = "robot_description"
 RESET_SERVICE = "reset"
 STEP_SERVICE = "step"
 
+# A real arm's standard command interfaces (the arm bridge publishes them, sim_node also takes them): MoveIt
+# Servo's Cartesian velocity input and a ros2_control joint trajectory controller's command topic, each under its
+# controller's default node name (remap them to the arm's: ``-r servo_node/delta_twist_cmds:=...``).
+TWIST_COMMAND = "servo_node/delta_twist_cmds"
+JOINT_TRAJECTORY = "joint_trajectory_controller/joint_trajectory"
+EMERGENCY_STOP = "emergency_stop"
+"""``std_msgs/Bool``, latched: true stops the arm bridge (zero motion) until a false releases it."""
+START_EPISODE = "start_episode"
+"""``std_srvs/Trigger`` of agent_node in the real-cell profile: start an episode now (also: a new goal)."""
+EVALUATION = "evaluation"
+"""The namespace of the ground truth in the real-cell profile (``evaluation/cell_state``, ...): what a real cell
+lacks, published for an evaluator only."""
+GROUND_TRUTH = (CELL_STATE, FEATURES, EPISODE_EVENTS)
+"""The simulator's ground truth: in the real-cell profile it moves under ``evaluation/``."""
+
+
+def evaluation_topic(topic: str) -> str:
+    """Where a ground-truth topic goes in the real-cell profile."""
+    return f"{EVALUATION}/{topic}"
+
+
 # Kuka has the cameras camera_xz and camera_yz, Reacher one camera named camera.
 KUKA_CAMERAS = ("camera_xz", "camera_yz")
 REACHER_CAMERAS = ("camera",)
@@ -107,5 +128,10 @@ TOPICS: dict[str, tuple[str, str]] = {
     TF: ("tf2_msgs/TFMessage", "tf"),
     TF_STATIC: ("tf2_msgs/TFMessage", "latched"),
     ROBOT_DESCRIPTION: ("std_msgs/String", "latched"),
+    TWIST_COMMAND: ("geometry_msgs/TwistStamped", "reliable"),
+    JOINT_TRAJECTORY: ("trajectory_msgs/JointTrajectory", "reliable"),
+    EMERGENCY_STOP: ("std_msgs/Bool", "latched"),
 }
-SERVICES = {RESET_SERVICE: "kuka_cell_msgs/srv/ResetCell", STEP_SERVICE: "kuka_cell_msgs/srv/StepCell"}
+TOPICS |= {evaluation_topic(t): TOPICS[t] for t in GROUND_TRUTH}
+SERVICES = {RESET_SERVICE: "kuka_cell_msgs/srv/ResetCell", STEP_SERVICE: "kuka_cell_msgs/srv/StepCell",
+            START_EPISODE: "std_srvs/srv/Trigger"}

@@ -148,15 +148,36 @@ class CellBase:
 
     def step(self, shift) -> StepResult:
         """Apply one shift, simulate until settled, return the result of the new observation."""
+        self._check_running()
+        action = check_shift(shift, self.action_size)
+        return self._advance(lambda: self._step(action))
+
+    def step_joints(self, names, positions) -> StepResult:
+        """One step toward joint positions instead of a shift (what a joint trajectory controller is given): the
+        named joints' motors take ``positions``, the others keep their targets; then as :meth:`step`. Raises
+        InvalidCommand (nothing changed) on an unknown joint, a non-finite position or one past a joint's limit."""
+        self._check_running()
+        targets = self.joint_targets(list(names), positions)
+        return self._advance(lambda: self._step_joints(targets))
+
+    def joint_targets(self, names: list[str], positions) -> dict[str, float]:
+        """``{name: position}`` of a joint command, checked; InvalidCommand names what is wrong."""
+        raise InvalidCommand(f"the {self.world} world takes no joint positions")
+
+    def _step_joints(self, targets: dict[str, float]) -> StepResult:
+        raise NotImplementedError
+
+    def _check_running(self) -> None:
         if self.client is None:
             raise RuntimeError("cell is closed")
         if self.step_index == 0:
             raise RuntimeError("call reset() before step()")
-        action = check_shift(shift, self.action_size)
+
+    def _advance(self, simulate) -> StepResult:
         if self.done:
             raise RuntimeError("episode is over; call reset()")
         self.touch()
-        result = self._step(action)
+        result = simulate()
         self.step_index += 1
         result.step = self.step_index
         if not (result.terminated or result.truncated) and self.step_index >= self.config.max_steps:

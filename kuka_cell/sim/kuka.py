@@ -89,7 +89,6 @@ Tasks (section 3.4) and their end conditions:
 """
 from __future__ import annotations
 
-import math
 import os
 
 import numpy as np
@@ -97,15 +96,28 @@ import numpy as np
 from kuka_cell.sim import features as feat
 from kuka_cell.sim.bullet import pb, pybullet_data
 from kuka_cell.sim.cameras import KUKA_CAMERAS, Backdrop, hide
-from kuka_cell.sim.cell import CellBase, StepResult
+from kuka_cell.sim.cell import CellBase, InvalidCommand, StepResult
 from kuka_cell.sim.frames import Frame
+from kuka_cell.sim.kinematics import (
+    ARM_JOINTS,
+    BASE_POS,
+    COMMANDED_JOINTS,
+    FINGERS,
+    HOME,
+    JOINT_INDICES,
+    JOINT_LIMIT,
+    JOINT_NAMES,
+    TIPS,
+    YAW_JOINT,
+    grasp_point_of,
+    inverse_kinematics,
+)
 from kuka_cell.sim.lowpoly import lowpoly_sdf
 from kuka_cell.sim.reward import block_configs, displacement, hand_crafted_reward
 
 BLOCK = 0.05
 TABLE_POS = (0.5, 0.0, -0.626)
 FLOOR_Z = -0.626  # the floor the table stands on
-BASE_POS = (-0.1, 0.0, 0.0)
 WORKSPACE = np.array([[0.3, -0.35, 0.02], [0.75, 0.35, 0.55]])
 GOAL_REGION = np.array([[0.45, -0.15], [0.65, 0.15]])
 PICK_START = np.array([0.45, 0.0, 0.35])
@@ -113,26 +125,8 @@ REACH_FIXED_GOAL = np.array([0.55, 0.0, 0.3])
 REACH_REGION = np.array([[0.45, -0.15, 0.2], [0.65, 0.15, 0.4]])
 REACH_TOWER_CLEARANCE = 0.1  # x-y distance between the reach goal and the tower, metres
 PLACE_ABSOLUTE_START = np.array([0.45, 0.0, 0.55])
-GRASP_OFFSET = 0.25  # grasp point below the last arm link's frame, metres
-# where the finger tips' midpoint lies from the last arm link's axis, in the gripper base's frame (x-y): measured
-# from the model (tips' link origins at yaw joint 0, test_cell); in the world it turns by minus the yaw joint angle
-FINGER_CENTRE = np.array([0.0, 0.024])
 LIFT = 0.1
-ARM_JOINTS = tuple(range(7))
-YAW_JOINT = 7
-FINGERS = (8, 11)
-TIPS = (10, 13)
-JOINT_NAMES = ("J0", "J1", "J2", "J3", "J4", "J5", "J6", "gripper_to_arm", "base_left_finger_joint",
-               "left_base_tip_joint", "base_right_finger_joint", "right_base_tip_joint")
-JOINT_INDICES = (0, 1, 2, 3, 4, 5, 6, 7, 8, 10, 11, 13)
 FINGER_OPEN = 0.3
-IK_LOWER = [-0.967, -2.0, -2.96, 0.19, -2.96, -2.09, -3.05]
-IK_UPPER = [0.967, 2.0, 2.96, 2.29, 2.96, 2.09, 3.05]
-IK_RANGE = [5.8, 4.0, 5.8, 4.0, 5.8, 4.0, 6.0]
-IK_REST = [0.0, 0.0, 0.0, 0.5 * math.pi, 0.0, -math.pi * 0.5 * 0.66, 0.0]
-JOINT_LIMIT = np.array([2.96706, 2.0944, 2.96706, 2.0944, 2.96706, 2.0944, 3.05433])
-HOME = [0.006418, 0.413184, -0.011401, -1.589317, 0.005379, 1.137684, -0.006539]
-DOWN = (0.0, -math.pi, 0.0)
 BLUE = (0.1, 0.3, 0.9, 1.0)
 RED = (0.9, 0.1, 0.1, 1.0)
 GREY = (0.75, 0.7, 0.6, 1.0)
@@ -295,20 +289,8 @@ class KukaCell(CellBase):
         self.touch()
         return len(self.blocks) - 1
 
-    def _finger_offset(self, yaw_joint: float) -> np.ndarray:
-        """World x-y vector from the last arm link's axis to the grasp point at this yaw joint angle."""
-        if self.config.grasp_point == "link":
-            return np.zeros(2)
-        c, s = math.cos(-yaw_joint), math.sin(-yaw_joint)
-        return np.array([[c, -s], [s, c]]) @ FINGER_CENTRE
-
     def _ik(self, grasp_target: np.ndarray, yaw_joint: float) -> list[float]:
-        link_target = np.asarray(grasp_target, dtype=np.float64) + (0.0, 0.0, GRASP_OFFSET)
-        link_target[:2] -= self._finger_offset(yaw_joint)
-        q = self.client.calculateInverseKinematics(
-            self.arm, 6, link_target.tolist(), self.client.getQuaternionFromEuler(DOWN),
-            IK_LOWER, IK_UPPER, IK_RANGE, IK_REST, maxNumIterations=100, residualThreshold=1e-5)
-        return np.clip(q[:7], -JOINT_LIMIT, JOINT_LIMIT).tolist()
+        return inverse_kinematics(self.client, self.arm, self.config.grasp_point, grasp_target, yaw_joint)
 
     def _set_arm_joints(self, grasp_target, yaw, finger) -> None:
         """Place the arm at a pose instantly: only at reset (and for goal images), never mid-episode."""
@@ -326,10 +308,11 @@ class KukaCell(CellBase):
             c.resetJointState(self.arm, tip, 0.0)
         self.touch()
 
-    def _drive(self) -> None:
-        """Send motor targets for self.target / target_yaw / finger."""
+    def _drive(self, q: list[float] | None = None) -> None:
+        """Send motor targets for self.target / target_yaw / finger (the arm's joints: ``q``, or by inverse
+        kinematics of the target)."""
         c, arm = self.client, self.arm
-        q = self._ik(self.target, self.target_yaw)
+        q = self._ik(self.target, self.target_yaw) if q is None else q
         c.setJointMotorControlArray(arm, ARM_JOINTS, pb.POSITION_CONTROL, targetPositions=q,
                                     targetVelocities=[0.0] * 7, forces=[200.0] * 7,
                                     positionGains=[0.3] * 7, velocityGains=[1.0] * 7)
@@ -381,12 +364,7 @@ class KukaCell(CellBase):
         return self.cached("grasp", self._grasp_point).copy()
 
     def _grasp_point(self) -> np.ndarray:
-        c = self.client
-        point = np.array(c.getLinkState(self.arm, 6, computeForwardKinematics=True)[4]) - (0.0, 0.0, GRASP_OFFSET)
-        if self.config.grasp_point == "fingers":  # midway between the finger tips (x-y), at the same height
-            tips = [c.getLinkState(self.arm, t, computeForwardKinematics=True)[4] for t in TIPS]
-            point[:2] = np.mean(np.array(tips)[:, :2], axis=0)
-        return point
+        return grasp_point_of(self.client, self.arm, self.config.grasp_point)
 
     def gripper_pose(self) -> tuple[np.ndarray, np.ndarray, float]:
         """Grasp point, gripper orientation quaternion (xyzw) and yaw."""
@@ -492,7 +470,40 @@ class KukaCell(CellBase):
             target = grip + action[:3]
             dyaw = float(np.mod(action[3] + np.pi, 2.0 * np.pi) - np.pi)
             yaw = joint_yaw - dyaw  # the joint axis points down: +dyaw about world z is -dyaw about it
-        substeps = self._move(target, yaw)
+        return self._end_step(self._move(target, yaw))
+
+    def joint_targets(self, names: list[str], positions) -> dict[str, float]:
+        """The arm's joints (``J0``..``J6``, within their limits) and the gripper's yaw joint (continuous) may be
+        commanded; the fingers belong to the task's scripts."""
+        try:
+            values = np.asarray(positions, dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError) as exc:
+            raise InvalidCommand(f"joint positions are not numbers: {exc}") from None
+        if len(names) != values.size or not names:
+            raise InvalidCommand(f"{len(names)} joint names for {values.size} positions")
+        unknown = [n for n in names if n not in COMMANDED_JOINTS]
+        if unknown or len(set(names)) != len(names):
+            raise InvalidCommand(f"joints {unknown or names} are not the arm's {', '.join(COMMANDED_JOINTS)} (each "
+                                 "once)")
+        if not np.all(np.isfinite(values)):
+            raise InvalidCommand(f"non-finite joint positions {values.tolist()}; nothing was changed")
+        for name, v in zip(names, values):
+            i = COMMANDED_JOINTS.index(name)
+            if i < len(ARM_JOINTS) and abs(v) > JOINT_LIMIT[i] + 1e-9:
+                raise InvalidCommand(f"joint {name} position {v:.4f} is past its limit +-{JOINT_LIMIT[i]:.4f} rad")
+        return dict(zip(names, map(float, values)))
+
+    def _step_joints(self, targets: dict[str, float]) -> StepResult:
+        c = self.client
+        now = [s[0] for s in c.getJointStates(self.arm, ARM_JOINTS)]
+        q = [targets.get(JOINT_NAMES[i], now[i]) for i in ARM_JOINTS]
+        self.target_yaw = targets.get(JOINT_NAMES[YAW_JOINT], self.target_yaw)
+        self._drive(q)
+        substeps = self._settle()
+        self.target = self.grasp_point()  # what a later shift or the task's script starts from
+        return self._end_step(substeps)
+
+    def _end_step(self, substeps: int) -> StepResult:
         outcome, reason = self._check_end()
         reward = self._reward(outcome)
         status = {"running": "running", "success": "success", "failure": "failure"}[outcome]

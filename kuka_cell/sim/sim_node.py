@@ -11,6 +11,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from geometry_msgs.msg import TwistStamped
 from kuka_cell_msgs.msg import CellState, EpisodeEvent, Features, GripperShift, JointShift
 from kuka_cell_msgs.srv import ResetCell, StepCell
 from rclpy.event_handler import PublisherEventCallbacks
@@ -19,6 +20,7 @@ from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
+from trajectory_msgs.msg import JointTrajectory
 
 from kuka_cell.base import cdr, contract, convert
 from kuka_cell.base.contract import COMMANDS, EVENTS, LATCHED, RELIABLE
@@ -39,6 +41,9 @@ EVENT = {"success": EpisodeEvent.EVENT_SUCCEEDED, "failure": EpisodeEvent.EVENT_
 
 
 SPECS = config_specs(CellConfig, " (takes effect at the next reset)") + [
+    ParamSpec("profile", "sim", "sim: the whole contract; real: what a real cell publishes (cameras, joint_states, "
+              "clock, tf), with the ground truth (cell_state, features, episode_events) under evaluation/ only, for "
+              "an evaluator (docs/interfaces.md, \"The real-cell profile\")", choices=("sim", "real"), read_only=True),
     ParamSpec("mode", "lockstep", "lockstep: one step per command; realtime: steps at rate_hz applying the latest "
               "command", choices=("lockstep", "realtime"), read_only=True),
     ParamSpec("rate_hz", 10.0, "realtime mode: steps per second", min=0.1, max=1000.0, read_only=True),
@@ -94,6 +99,14 @@ class StateValues:
     block_displacement: float = 0.0
 
 
+@dataclass(frozen=True)
+class JointTarget:
+    """A joint command: the joints' names and their target positions."""
+
+    names: tuple[str, ...]
+    positions: tuple[float, ...]
+
+
 class Expected(str):
     """Why a command was rejected, where that is a normal event: it answers a step of an episode that a reset
     ended while the answer was on its way, or (lockstep) it repeats the answer to a step already taken (a lockstep
@@ -140,13 +153,15 @@ class SimNode(Node):
         """What this node serves, in one line: the world, the episode, the mode, the topics and services."""
         c, p = self.config, self.params
         rate = f" at {p['rate_hz']:g} Hz" if self.mode == "realtime" else " (one step per command)"
-        topics = [contract.JOINT_STATES, contract.CLOCK, contract.CELL_STATE, contract.FEATURES,
-                  contract.EPISODE_EVENTS] + [contract.camera_topic(cam.name) for cam in self.cell.cameras]
+        truth = [self.pub_state.topic_name, self.pub_features.topic_name, self.pub_events.topic_name]
+        topics = [contract.JOINT_STATES, contract.CLOCK] + [contract.camera_topic(cam.name) for cam in self.cell.cameras]
+        commands = contract.COMMAND[c.world] + (f", {contract.TWIST_COMMAND}, {contract.JOINT_TRAJECTORY}"
+                                                if c.world == "kuka" else "")
         return (f"ready: {c.world} world, {c.task}/{c.layout}" + (f", tower of {c.tower_height}" if c.world == "kuka"
                                                                     else "")
                 + f", {c.observation_space} observations; {self.mode}{rate}; in {self.get_namespace()}: publishes "
-                f"{', '.join(topics)}; takes {contract.COMMAND[c.world]}; serves {contract.RESET_SERVICE}, "
-                f"{contract.STEP_SERVICE}")
+                f"{', '.join(topics)}; the ground truth on {', '.join(truth)} ({p['profile']} profile); takes "
+                f"{commands}; serves {contract.RESET_SERVICE}, {contract.STEP_SERVICE}")
 
     def _log_summary(self) -> None:
         """Realtime: one line per period, how it runs (steps, rate, episode, rejected commands, holding)."""
@@ -175,9 +190,10 @@ class SimNode(Node):
         self.pub_joints = pub(convert.JointState, contract.JOINT_STATES, RELIABLE)
         self.pub_clock = pub(Clock, contract.CLOCK, RELIABLE)
         # latched: an agent that subscribes after the simulator still gets the current step
-        self.pub_state = pub(CellState, contract.CELL_STATE, LATCHED)
-        self.pub_features = pub(Features, contract.FEATURES, LATCHED)
-        self.pub_events = pub(EpisodeEvent, contract.EPISODE_EVENTS, EVENTS)
+        truth = contract.evaluation_topic if self.params["profile"] == "real" else str
+        self.pub_state = pub(CellState, truth(contract.CELL_STATE), LATCHED)
+        self.pub_features = pub(Features, truth(contract.FEATURES), LATCHED)
+        self.pub_events = pub(EpisodeEvent, truth(contract.EPISODE_EVENTS), EVENTS)
         self.pub_images, self.pub_info, self.pub_goal = {}, {}, {}
         for cam in self.cell.cameras:
             # lockstep: a camera subscriber that joins between steps gets the current step's images (one
@@ -197,6 +213,9 @@ class SimNode(Node):
         # or rejected and counted (a depth-10 reader dropped ~94% of 200-command bursts without a trace)
         self.create_subscription(GripperShift, contract.GRIPPER_SHIFT, self._on_gripper_shift, COMMANDS)
         self.create_subscription(JointShift, contract.JOINT_SHIFT, self._on_joint_shift, COMMANDS)
+        if self.cell.world == "kuka":  # a real arm's standard commands (the arm bridge's output)
+            self.create_subscription(TwistStamped, contract.TWIST_COMMAND, self._on_twist, COMMANDS)
+            self.create_subscription(JointTrajectory, contract.JOINT_TRAJECTORY, self._on_trajectory, COMMANDS)
         self.create_service(ResetCell, contract.RESET_SERVICE, self._on_reset)
         self.create_service(StepCell, contract.STEP_SERVICE, self._on_step)
 
@@ -477,9 +496,38 @@ class SimNode(Node):
             return self._reject(why)
         self._command(np.asarray(msg.shifts, dtype=np.float64), msg.step)
 
-    def _command(self, shift: np.ndarray, step: int = 0) -> None:
+    def _on_twist(self, msg: TwistStamped) -> None:
+        """A Cartesian velocity (MoveIt Servo's input): velocity x the step period (1 / rate_hz) is one step's
+        shift; unnumbered, so in realtime it ages by its arrival."""
+        if why := self._check_frame(msg.header.frame_id):
+            return self._reject(why)
+        v, w = msg.twist.linear, msg.twist.angular
+        if abs(w.x) > 0 or abs(w.y) > 0:
+            return self._reject(f"angular velocity about x or y ({w.x:g}, {w.y:g}): the gripper only turns about z")
+        self._command(np.array([v.x, v.y, v.z, w.z]) / self.params["rate_hz"])
+
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        """A joint trajectory controller's command: the named joints go to the last point's positions in one
+        step (the cell checks the names, the values and the limits)."""
+        if why := self._check_frame(msg.header.frame_id):
+            return self._reject(why)
+        if not msg.points:
+            return self._reject("a joint trajectory without points")
+        self._command(JointTarget(tuple(msg.joint_names), tuple(msg.points[-1].positions)))
+
+    def _check_frame(self, frame: str) -> str | None:
+        if frame and frame != self.params["world_frame"]:
+            return f"frame_id {clip_text(frame)!r} is not {self.params['world_frame']!r}"
+        return None
+
+    def _command(self, shift, step: int = 0) -> None:
         if self.mode == "realtime":
-            if not np.all(np.isfinite(shift)):
+            if isinstance(shift, JointTarget):
+                try:
+                    self.cell.joint_targets(list(shift.names), shift.positions)
+                except InvalidCommand as exc:
+                    return self._reject(str(exc))
+            elif not np.all(np.isfinite(shift)):
                 return self._reject(f"non-finite shift {shift.tolist()}")
             if step and self._stale(step):
                 return self._reject(f"stale command: it answers step {step}, {self.cell.step_index - step} steps ago "
@@ -495,13 +543,17 @@ class SimNode(Node):
         ``command_timeout``, counted in steps at ``rate_hz`` (so a late delivery does not make it new)."""
         return (self.cell.step_index - step) / self.params["rate_hz"] > self.params["command_timeout"]
 
-    def _apply(self, shift: np.ndarray) -> tuple[bool, str]:
+    def _apply(self, shift) -> tuple[bool, str]:
+        """One step: a shift (np.ndarray) or joint positions (JointTarget)."""
         if self.cell.done:
             why = "the episode is over (auto_reset is false); call the reset service first"
             self._reject(why)
             return False, why
         try:
-            result = self.cell.step(shift)
+            if isinstance(shift, JointTarget):
+                result = self.cell.step_joints(shift.names, shift.positions)
+            else:
+                result = self.cell.step(shift)
         except InvalidCommand as exc:
             self._reject(str(exc))
             return False, str(exc)

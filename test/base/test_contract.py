@@ -69,8 +69,10 @@ def test_sim_node_publishes_the_contract(ros):
     context, executor = ros
     sim = SimNode(context=context, namespace="/contract", parameter_overrides=[Parameter("publish_images", value="always")])
     executor.add_node(sim)
-    published = [n for n in contract.TOPICS if n not in (contract.GRIPPER_SHIFT, contract.JOINT_SHIFT, contract.LATENT,
-                                                         contract.GOAL_LATENT, contract.REWARD)
+    others = (contract.GRIPPER_SHIFT, contract.JOINT_SHIFT, contract.LATENT, contract.GOAL_LATENT, contract.REWARD,
+              contract.TWIST_COMMAND, contract.JOINT_TRAJECTORY, contract.EMERGENCY_STOP,
+              *(contract.evaluation_topic(t) for t in contract.GROUND_TRUTH))  # others', or the real-cell profile's
+    published = [n for n in contract.TOPICS if n not in others
                  and n not in (contract.camera_topic("camera"), contract.camera_info_topic("camera"),
                                contract.goal_image_topic("camera"))]
     assert spin_until(executor, lambda: all(sim.get_publishers_info_by_topic(f"/contract/{n}") for n in published))
@@ -82,10 +84,10 @@ def test_sim_node_publishes_the_contract(ros):
             if infos:
                 offered[rel] = (types[0].replace("/msg/", "/"), infos[0].qos_profile.durability)
     for name, (typ, qos) in contract.TOPICS.items():
-        if name in (contract.GRIPPER_SHIFT, contract.JOINT_SHIFT, contract.LATENT, contract.GOAL_LATENT, contract.REWARD) or \
+        if name in others or \
                 name in (contract.camera_topic("camera"), contract.camera_info_topic("camera"),
                          contract.goal_image_topic("camera")):
-            continue  # published by agents / perception, or by the Reacher world
+            continue  # published by agents, perception or the bridge, in the real profile, or by the Reacher world
         assert name in offered, f"sim_node does not publish {name}"
         assert offered[name][0] == typ, name
         assert offered[name][1] == contract.PROFILES[qos].durability, name

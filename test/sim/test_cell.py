@@ -158,7 +158,7 @@ def _tips_midpoint(cell):
 
 
 def test_the_link_grasp_point_is_off_the_fingers_and_the_fingers_one_is_between_them_at_any_yaw():
-    from kuka_cell.sim.kuka import FINGER_CENTRE
+    from kuka_cell.sim.kinematics import FINGER_CENTRE
 
     link = make_cell(CellConfig(task="pick", grasp_point="link"))
     fingers = make_cell(CellConfig(task="pick", grasp_point="fingers"))
@@ -426,7 +426,7 @@ def test_reacher_hand_crafted_baseline_is_eq_4_1_and_truncation_gives_no_penalty
 
 
 def _finger_axis_angle(cell) -> float:
-    from kuka_cell.sim.kuka import TIPS
+    from kuka_cell.sim.kinematics import TIPS
 
     left, right = (np.array(cell.client.getLinkState(cell.arm, t, computeForwardKinematics=True)[4]) for t in TIPS)
     d = right - left
