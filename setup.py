@@ -7,6 +7,7 @@ NODES = {
     "sim_node": "kuka_cell.sim.sim_node:main",
     "perception_node": "kuka_cell.perception.perception_node:main",
     "agent_node": "kuka_cell.agent.agent_node:main",
+    "arm_bridge_node": "kuka_cell.arm.arm_bridge_node:main",
     "bag_record": "kuka_cell.apps.bag.record:main",
     "bag_play": "kuka_cell.apps.bag.play:main",
 }

@@ -14,6 +14,9 @@ COMMANDS = {
             "the simulator node: Kuka/Reacher world, cameras, features, reset/step services"),
     "perception": ("kuka_cell.perception.perception_node", "perception_node", "the perception node: images -> latent and reward"),
     "agent": ("kuka_cell.agent.agent_node", "agent_node", "the agent node: observations -> gripper_shift commands"),
+    "arm-bridge": ("kuka_cell.arm.arm_bridge_node", "arm_bridge_node", "the arm bridge: gripper_shift -> a real arm's "
+                   "TwistStamped (MoveIt Servo) or JointTrajectory (ros2_control), with workspace, speed, timeout and "
+                   "emergency-stop limits"),
     "bag-record": ("kuka_cell.apps.bag.record", "bag_record", "record topics to a rosbag2 bag (MCAP or sqlite3)"),
     "bag-play": ("kuka_cell.apps.bag.play", "bag_play", "play a rosbag2 bag into the graph"),
     "bag-repair": ("kuka_cell.apps.bag.repair", "", "rebuild metadata.yaml of a bag whose recorder was killed"),
