@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from kuka_cell.agent.config import TrainConfig
+from kuka_cell.agent.thesis import thesis_row
 from kuka_cell.sim.config import CellConfig
 
 REPS = 5000
@@ -94,14 +95,16 @@ def across_seeds(results: list[dict], cards: dict[str, dict]) -> list[dict]:
 
 
 def markdown(rows: list[dict]) -> str:
-    """The across-seeds rows as a table: IQM [95% CI], mean [95% CI], and each seed's value."""
-    lines = ["| test | experiment | seeds | success rate: IQM [95% CI] | mean [95% CI] | per seed | execution trace: "
-             "IQM [95% CI] | block displacement: IQM [95% CI] |", "|---|---|---|---|---|---|---|---|"]
+    """The across-seeds rows as a table: IQM [95% CI], mean [95% CI], each seed's value, and the thesis's success
+    rate for the row (one training run, 2000 trials; "-" where it has none)."""
+    lines = ["| test | experiment | seeds | success rate: IQM [95% CI] | mean [95% CI] | per seed | thesis | execution "
+             "trace: IQM [95% CI] | block displacement: IQM [95% CI] |", "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         s, t, d = r["success_rate"], r["trace"], r["displacement"]
         per = ", ".join(f"{v:.3f} (s{k})" for v, k in zip(s["per_seed"], r["seeds"]))
+        thesis = (thesis_row(r["test"], r["label"], r["lam"]) or ["-"])[0]
         lines.append(f"| {r['test']} | {r['label']} | {len(r['seeds'])} | {_ci(s, 'iqm')} | {_ci(s, 'mean')} | {per} | "
-                     f"{_ci(t, 'iqm', 2)} | {_ci(d, 'iqm')} |")
+                     f"{thesis} | {_ci(t, 'iqm', 2)} | {_ci(d, 'iqm')} |")
     return "\n".join(lines)
 
 
