@@ -30,11 +30,14 @@ from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import GetParameters
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 
 from kuka_cell.agent.bundled import bundled_policy
 from kuka_cell.agent.core import AgentCore
 from kuka_cell.agent.latent import policy_input
 from kuka_cell.agent.policy import Policy, PolicyError
+from kuka_cell.agent.real_cell import RealEpisodes, Step
 from kuka_cell.base.contract import (
     CELL_STATE,
     EPISODE_EVENTS,
@@ -43,10 +46,12 @@ from kuka_cell.base.contract import (
     GOAL_LATENT,
     GRIPPER_SHIFT,
     JOINT_SHIFT,
+    JOINT_STATES,
     LATCHED,
     LATCHED_QUEUE,
     LATENT,
     RELIABLE,
+    START_EPISODE,
 )
 from kuka_cell.base.devices import device_problem
 from kuka_cell.base.params import ParamSpec, busy_wait_spec
@@ -58,6 +63,16 @@ SPECS = [
     ParamSpec("input", "features", "with an empty policy: which observation drives the bundled policy, features "
               "(Chapter 3) or latent (the visual loop; needs perception_node); a given policy decides by its card",
               choices=("features", "latent"), read_only=True),
+    ParamSpec("cell", "sim", "sim: the simulator's whole contract (episodes from cell_state); real: only what a "
+              "real cell has (latent, goal_latent, joint_states): the agent keeps its own episodes (a new goal or "
+              "start_episode starts one; goal_distance or max_steps ends it) and acts in realtime "
+              "(docs/interfaces.md, \"The real-cell profile\")", choices=("sim", "real"), read_only=True),
+    ParamSpec("world", "kuka", "cell:=real with an empty policy: whose bundled visual-loop policy to run",
+              choices=("kuka", "reacher"), read_only=True),
+    ParamSpec("max_steps", 0, "cell:=real: observations per episode, of which all but the last are answered (0: "
+              "the policy's own, from its card)", min=0, max=10_000_000),
+    ParamSpec("goal_distance", 0.0, "cell:=real: an episode ends once the latent distance ||z - z_goal|| is under "
+              "this (0: only the step limit ends it)", min=0.0, max=1e6),
     ParamSpec("mode", "lockstep", "lockstep (the cell waits for each answer) or realtime (it does not: an "
               "observation older than obs_timeout is not answered); both answer each step once",
               choices=("lockstep", "realtime"), read_only=True),
@@ -138,6 +153,22 @@ class AgentNode(Node):
         self.goal_input = cfg.get("goal_input", "stack")
         self.goal_latent: tuple | None = None  # (z_goal, model_id, stamp) from perception_node's goal_latent
         self.episode_start: tuple | None = None  # stamp of the current episode's first cell_state
+        self.real = self.params["cell"] == "real"
+        self.episodes_own: RealEpisodes | None = None
+        self.joints_at: float | None = None  # when the arm's joint_states last came (cell:=real)
+        if self.real:
+            self._start_real_cell()
+        else:
+            self._start_sim_cell()
+        # every message that may complete a step answers it at once; the timer tries again what could not be
+        # answered then (no command subscriber yet: the sim has not matched our publisher; the cell check)
+        realtime = self.params["mode"] == "realtime" or self.real
+        self.create_timer(1.0 / self.params["rate_hz"] if realtime else 0.1, self._act)
+        self.get_logger().info("waiting for observations on " +
+                               self.resolve_topic_name(LATENT if self.input == "latent" else FEATURES))
+
+    def _start_sim_cell(self) -> None:
+        """cell:=sim: observations matched to the simulator's cell_state, episodes from its events."""
         # queued (LATCHED_QUEUE): two steps published while this node is busy must both arrive, or the first
         # could never be answered
         if self.input == "latent":
@@ -146,13 +177,68 @@ class AgentNode(Node):
                 self.create_subscription(LatentState, GOAL_LATENT, self._on_goal_latent, LATCHED)
         else:
             self.create_subscription(Features, FEATURES, self._on_features, LATCHED_QUEUE)
+        # the simulator's ground truth: episodes and steps
         self.create_subscription(CellState, CELL_STATE, self._on_state, LATCHED_QUEUE)
         self.create_subscription(EpisodeEvent, EPISODE_EVENTS, self._on_event, EVENTS)
-        # every message that may complete a step answers it at once; the timer tries again what could not be
-        # answered then (no command subscriber yet: the sim has not matched our publisher; the cell check)
-        self.create_timer(1.0 / self.params["rate_hz"] if self.params["mode"] == "realtime" else 0.1, self._act)
-        self.get_logger().info("waiting for observations on " +
-                               self.resolve_topic_name(LATENT if self.input == "latent" else FEATURES))
+
+    # -- the real-cell profile ----------------------------------------------------------------
+    def _start_real_cell(self) -> None:
+        """cell:=real: the policy (a latent one), its episodes kept here, and only a real cell's topics."""
+        if self.core is None:
+            self.core = self._make_core(bundled_policy("reach", "latent", self.params["world"]))
+        card = self.core.policy.card.get("config", {})
+        if card.get("obs") != "latent":
+            raise ValueError("cell:=real needs a policy trained on VAE latents: a real cell has no features")
+        self.input, self.world, self.task = "latent", card.get("world", self.params["world"]), card.get("task", "")
+        self.goal_conditioned, self.goal_input = bool(card.get("goal_conditioned")), card.get("goal_input", "stack")
+        self.episodes_own = RealEpisodes(self.params["max_steps"] or int(card.get("max_steps", 20)),
+                                         self.params["goal_distance"])
+        self.create_subscription(LatentState, LATENT, self._on_latent, LATCHED_QUEUE)
+        self.create_subscription(LatentState, GOAL_LATENT, self._on_goal_latent, LATCHED)
+        self.create_subscription(JointState, JOINT_STATES, self._on_joints, RELIABLE)
+        self.create_service(Trigger, START_EPISODE, self._on_start)
+
+    def _on_joints(self, msg: JointState) -> None:
+        self.joints_at = time.monotonic()
+
+    def _on_start(self, request, response):
+        self.episodes_own.trigger()
+        response.success, response.message = True, f"episode {self.episodes_own.episode + 1} starts with the next latent"
+        self.get_logger().info(response.message)
+        return response
+
+    def _act_real(self) -> None:
+        """Answer the waiting latents in order, each by this node's own episode (kuka_cell.agent.real_cell)."""
+        out = self.pub_joint if self.core.policy.action_size == 2 else self.pub
+        for key, obs in list(self.pending.items()):
+            if out.get_subscription_count() == 0:
+                return  # nobody listens yet: the timer tries again
+            if self.joints_at is None or time.monotonic() - self.joints_at > self.params["obs_timeout"]:
+                self._hold(f"no {self.resolve_topic_name(JOINT_STATES)} for {self.params['obs_timeout']:g} s: the "
+                           "arm's driver is not running")
+                return
+            data = obs.data
+            if self.goal_conditioned and (data := self._with_goal(obs)) is None:
+                return
+            del self.pending[key]
+            self._answer_real(obs, data)
+
+    def _answer_real(self, obs: Observation, data) -> None:
+        ep = self.episodes_own
+        before = (ep.episode, ep.ended)
+        step = ep.judge(obs.stamp, obs.data, self.goal_latent[0] if self.goal_latent is not None else None)
+        if (ep.episode, ep.ended) != before and ep.ended and before[0] == ep.episode:
+            self.get_logger().info(f"episode {ep.episode} (this agent's): {ep.ended}; waiting for a new goal or "
+                                   f"{self.resolve_topic_name(START_EPISODE)}")
+        if not isinstance(step, Step):
+            return
+        self._check_latent_vae(obs.model_id)
+        decision = self.core.decide(data, step.episode, step.step, obs.received, time.monotonic(), lockstep=False,
+                                    stamp=obs.stamp)
+        if decision.hold:
+            return self._hold(decision.reason)
+        self._burst = 0
+        self._publish(decision.shift, 0, obs.header_stamp)
 
     def _make_core(self, path) -> AgentCore:
 
@@ -213,8 +299,12 @@ class AgentNode(Node):
         self._act()
 
     def _on_goal_latent(self, msg: LatentState) -> None:
-        self.goal_latent = (np.asarray(msg.mean, dtype=np.float64), msg.model_id,
-                            (msg.header.stamp.sec, msg.header.stamp.nanosec))
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        self.goal_latent = (np.asarray(msg.mean, dtype=np.float64), msg.model_id, stamp)
+        if self.real:
+            if self.episodes_own.new_goal(stamp):
+                self.get_logger().info(f"new goal: episode {self.episodes_own.episode} (this agent's) starts")
+            return
         self.get_logger().info("new goal latent: the policy aims at it from the next observation on")
 
     def _ensure_policy(self, space: str, size: int) -> bool:
@@ -308,6 +398,8 @@ class AgentNode(Node):
     def _act(self) -> None:
         """Answer the waiting observations whose cell_state is here, oldest first; one that must wait (see
         :meth:`_answer`) keeps its place and those behind it, for the next try."""
+        if self.real:
+            return self._act_real()
         for key, obs in list(self.pending.items()):
             state = self._state_of(obs)
             if state is None:

@@ -35,7 +35,17 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image
 
 from kuka_cell.apps.bag.record import Recorder
-from kuka_cell.apps.graph import DATA_PORT, POLICY, VAE, VIEW_PORT, data_uri, viewer_url, visual_loop
+from kuka_cell.apps.graph import (
+    DATA_PORT,
+    POLICY,
+    REAL_CELL_COMMANDS,
+    VAE,
+    VIEW_PORT,
+    data_uri,
+    real_cell_loop,
+    viewer_url,
+    visual_loop,
+)
 from kuka_cell.base import contract, convert
 from kuka_cell.base.processes import log_tail, start_logged, stop_all
 from kuka_cell.sim.config import at_goal, episode_success
@@ -80,13 +90,14 @@ def write_strip(frames: list[dict], goal: dict, cameras: tuple[str, ...], out: P
     return out
 
 
-def watch(node, states: list, rewards: dict) -> None:
-    """Subscribe ``node`` to ``cell_state`` (appended to ``states``) and ``reward`` (into ``rewards`` by stamp).
+def watch(node, states: list, rewards: dict, state_topic: str = contract.CELL_STATE) -> None:
+    """Subscribe ``node`` to ``cell_state`` (appended to ``states``; ``state_topic``: where it is, e.g. the real-cell
+    profile's ``evaluation/cell_state``) and ``reward`` (into ``rewards`` by stamp).
 
     Both with transient-local readers and a queue (``contract.LATCHED_QUEUE``): a volatile reader loses what
     perception published before its writer had matched the reader, which was a whole first episode of rewards
     (1 demo in 40, before this)."""
-    node.create_subscription(CellState, contract.CELL_STATE, states.append, contract.LATCHED_QUEUE)
+    node.create_subscription(CellState, state_topic, states.append, contract.LATCHED_QUEUE)
     node.create_subscription(Reward, contract.REWARD,
                              lambda m: rewards.__setitem__(stamp_of(m), m), contract.LATCHED_QUEUE)
 
@@ -101,8 +112,14 @@ def parse(args, prog: str) -> argparse.Namespace:
     parser.add_argument("--episodes", type=int, default=3)
     parser.add_argument("--max-steps", type=int, default=0, help="observations per episode (0: the policy's own)")
     parser.add_argument("--seed", type=int, default=1, help="episode k uses seed + k")
-    parser.add_argument("--order", default="sim,perception,agent",
-                        help="start order of the three processes, e.g. agent,perception,sim")
+    parser.add_argument("--order", default=None,
+                        help="start order of the processes, e.g. agent,perception,sim (default: sim, perception, agent, "
+                             "then the arm bridge)")
+    parser.add_argument("--real-cell", choices=REAL_CELL_COMMANDS, default=None,
+                        help="rehearse a real cell: sim_node in the real-cell profile (realtime, its ground truth "
+                             "under evaluation/, read by this demo alone), agent_node on latents, goal latents and "
+                             "joint states only, driving the arm through the arm bridge's TwistStamped or "
+                             "JointTrajectory, or with gripper_shift straight into the simulator")
     parser.add_argument("--out", type=Path, default=None, help="folder for the bag, strip and logs "
                         "(default runs/demo/<time>)")
     parser.add_argument("--no-bag", action="store_true", help="do not record a bag")
@@ -134,6 +151,8 @@ class Plan:
     out: Path
     namespace: str = ""
     view: bool = False
+    real_cell: str | None = None
+    """The rehearsal's command (twist, trajectory, gripper_shift), or None: the simulator's whole contract."""
 
     @property
     def cameras(self) -> tuple[str, ...]:
@@ -141,7 +160,14 @@ class Plan:
 
     @property
     def command_topic(self) -> str:
-        return contract.GRIPPER_SHIFT if self.world == "kuka" else contract.JOINT_SHIFT
+        """What drives the arm: the agent's command, or the arm bridge's."""
+        bridge = {"twist": contract.TWIST_COMMAND, "trajectory": contract.JOINT_TRAJECTORY}
+        return bridge.get(self.real_cell) or (contract.GRIPPER_SHIFT if self.world == "kuka" else contract.JOINT_SHIFT)
+
+    @property
+    def state_topic(self) -> str:
+        """Where the demo, the evaluator, reads the ground truth."""
+        return contract.evaluation_topic(contract.CELL_STATE) if self.real_cell else contract.CELL_STATE
 
     @property
     def logs(self) -> Path:
@@ -157,12 +183,14 @@ def plan(opts) -> Plan:
     card = json.loads((policy / "card.json").read_text()) if (policy / "card.json").exists() else {}
     max_steps = opts.max_steps or int(card.get("config", {}).get("max_steps", 20))
     goal_mode = opts.goal or card.get("config", {}).get("goal", "fixed")
-    specs = {s.name.split("_")[0]: s for s in visual_loop(opts.world, max_steps, opts.seed, vae, policy, goal_mode)}
-    order = [x.strip() for x in opts.order.split(",")]
+    nodes = (real_cell_loop(opts.world, max_steps, opts.seed, vae, policy, goal_mode, opts.real_cell)
+             if opts.real_cell else visual_loop(opts.world, max_steps, opts.seed, vae, policy, goal_mode))
+    specs = {s.name.split("_")[0]: s for s in nodes}
+    order = [x.strip() for x in opts.order.split(",")] if opts.order else list(specs)
     if sorted(order) != sorted(specs):
-        raise ValueError("--order must name sim, perception and agent once each")
+        raise ValueError(f"--order must name {', '.join(specs)} once each")
     out = opts.out or Path("runs") / "demo" / time.strftime("%Y%m%d-%H%M%S")
-    return Plan(opts.world, vae, policy, specs, order, out, opts.namespace, opts.view)
+    return Plan(opts.world, vae, policy, specs, order, out, opts.namespace, opts.view, opts.real_cell)
 
 
 @dataclass
@@ -187,7 +215,7 @@ class Watcher:
         self.node = Node("visual_demo", context=self.context, namespace=self.plan.namespace or None)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        watch(self.node, self.states, self.rewards)
+        watch(self.node, self.states, self.rewards, self.plan.state_topic)
         for cam in self.plan.cameras:
             self.node.create_subscription(Image, contract.camera_topic(cam), lambda m, c=cam: self._image(c, m),
                                           contract.SENSOR)
@@ -254,12 +282,16 @@ def start_processes(w: Watcher) -> None:
               f"{viewer_url(VIEW_PORT, data_uri(DATA_PORT))}")
 
 
-def wait_for_graph(w: Watcher) -> None:
+def wait_for_graph(w: Watcher, seed: int) -> None:
     """Until the sim's reset service, perception's latents and the agent's commands are there, and perception's
-    writer knows this reader: its latched reward of the sim's first observation arriving proves that."""
+    writer knows this reader: its latched reward of the sim's first observation arriving proves that. A realtime
+    sim (the real-cell rehearsal) may have run its first episode to its end before perception was there: a
+    warm-up reset (seed above the demo's) gives perception new images."""
     w.spin(lambda: w.reset_client.service_is_ready(), 120.0, "sim_node's reset service")
     w.spin(lambda: w.node.count_publishers(contract.LATENT) > 0 and w.node.count_publishers(w.plan.command_topic) > 0,
            120.0, "perception_node and agent_node")
+    if w.plan.real_cell:
+        w.reset(seed + 999)
     try:
         w.spin(lambda: len(w.rewards) > 0, 30.0, "perception_node's first reward")
     except TimeoutError:
@@ -271,6 +303,14 @@ def warn(text: str) -> None:
 
 
 
+def _declared(topic: str) -> tuple[str, object]:
+    """(type name, QoS profile) of a contract topic, as the recorder declares a topic it subscribes before it is
+    offered."""
+    msgtype, profile = contract.TOPICS[topic]
+    pkg, type_name = msgtype.split("/")
+    return f"{pkg}/msg/{type_name}", contract.PROFILES[profile]
+
+
 class BagRecording:
     """The demo's bag: a Recorder on its own node that shares the watcher's executor. Every topic is subscribed
     and matched before the first episode, so the bag is complete."""
@@ -280,17 +320,17 @@ class BagRecording:
         self.watcher = w
         self.node = Node("demo_bag_record", context=w.context, namespace=p.namespace or None)
         w.executor.add_node(self.node)
-        self.topics = [contract.CELL_STATE, contract.LATENT, contract.GOAL_LATENT, contract.REWARD,
-                       contract.EPISODE_EVENTS, p.command_topic, contract.JOINT_STATES, contract.TF, contract.TF_STATIC,
-                       contract.ROBOT_DESCRIPTION]
+        # a rehearsal's bag holds the agent's side only: what a real cell has, none of the ground truth
+        truth = [] if p.real_cell else [contract.CELL_STATE, contract.EPISODE_EVENTS]
+        commands = list(dict.fromkeys([contract.COMMAND[p.world], p.command_topic]))
+        self.topics = truth + [contract.LATENT, contract.GOAL_LATENT, contract.REWARD, *commands, contract.JOINT_STATES,
+                               contract.TF, contract.TF_STATIC, contract.ROBOT_DESCRIPTION]
         self.topics += [contract.camera_topic(c) for c in p.cameras] + [contract.goal_image_topic(c) for c in p.cameras]
         # the commands are volatile and not re-sent: their reader is made before agent_node exists, so the
         # agent's writer matches it when it is created (a reader made on discovery missed an episode's first
         # commands under load); the other topics are latched or re-sent on a match (below)
-        msgtype, profile = contract.TOPICS[p.command_topic]
-        pkg, type_name = msgtype.split("/")
         self.recorder = Recorder(self.node, str(p.out / "bag"), topics=self.topics, discovery_period=0.1,
-                                 declared={p.command_topic: (f"{pkg}/msg/{type_name}", contract.PROFILES[profile])})
+                                 declared={t: _declared(t) for t in commands})
 
     def count(self, topic: str) -> int:
         return self.recorder.counts.get(self.node.resolve_topic_name(topic), 0)
@@ -461,14 +501,16 @@ def report(p: Plan, results: list[dict]) -> None:
     fin = [r["final_latent_distance"] for r in results if r["final_latent_distance"] is not None]
     print(f"demo: {ok}/{len(results)} episodes ended at the goal (state space); mean latent distance "
           f"{np.mean(init) if init else float('nan'):.3f} -> {np.mean(fin) if fin else float('nan'):.3f} "
-          f"(three processes: sim_node, perception_node, agent_node)")
+          f"({len(p.specs)} processes: {', '.join(s.name for s in p.specs.values())}"
+          + (f"; real-cell rehearsal, {p.real_cell}" if p.real_cell else "") + ")")
     (p.out / "results.json").write_text(json.dumps({"world": p.world, "episodes": results, "vae": str(p.vae),
-                                                    "policy": str(p.policy)}, indent=2) + "\n")
+                                                    "policy": str(p.policy), "real_cell": p.real_cell},
+                                                   indent=2) + "\n")
 
 
 def run(w: Watcher, opts, bag: BagRecording | None) -> int:
     start_processes(w)
-    wait_for_graph(w)
+    wait_for_graph(w, opts.seed)
     if bag is not None:
         bag.wait_until_complete(opts.seed)
     results, best = [], None
@@ -514,7 +556,7 @@ def main(args=None, prog="kuka-cell demo") -> int:
         return 1
     except KeyboardInterrupt:
         interrupted = True
-        print("\ndemo: interrupted; stopping the three processes", file=sys.stderr)
+        print("\ndemo: interrupted; stopping the processes", file=sys.stderr)
         return 130
     finally:
         if bag is not None:

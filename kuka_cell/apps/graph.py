@@ -50,6 +50,31 @@ def visual_loop(world: str = "kuka", max_steps: int = 20, seed: int = 1, vae: Pa
             NodeSpec("agent_node", "kuka_cell.agent.agent_node", "agent_node", {"policy": str(policy)})]
 
 
+REAL_CELL_COMMANDS = ("twist", "trajectory", "gripper_shift")
+"""How the rehearsal's agent drives the arm: through the arm bridge's TwistStamped or JointTrajectory, or
+gripper_shift straight into the simulator (the same episodes without the bridge, for comparison)."""
+REAL_CELL_RATE_HZ = 10.0
+"""The rehearsal's realtime step rate (a real arm does not wait for the agent)."""
+
+
+def real_cell_loop(world: str = "kuka", max_steps: int = 20, seed: int = 1, vae: Path | None = None,
+                   policy: Path | None = None, goal: str = "fixed", command: str = "twist") -> list[NodeSpec]:
+    """The rehearsal of a real cell: :func:`visual_loop`'s nodes with sim_node in the real-cell profile (realtime,
+    its ground truth under ``evaluation/``), agent_node in its real-cell mode (its own episodes) and, for
+    ``twist`` or ``trajectory``, the arm bridge between them."""
+    if command not in REAL_CELL_COMMANDS:
+        raise ValueError(f"command must be one of {REAL_CELL_COMMANDS}, got {command!r}")
+    sim, perception, agent = visual_loop(world, max_steps, seed, vae, policy, goal)
+    sim.parameters.update(profile="real", mode="realtime", rate_hz=REAL_CELL_RATE_HZ)
+    agent.parameters.update(cell="real", max_steps=max_steps)
+    nodes = [sim, perception, agent]
+    if command != "gripper_shift":
+        bridge = {"output": command, "period": 1.0 / REAL_CELL_RATE_HZ}
+        bridge.update({k: v for k, v in sim_parameters(agent.parameters["policy"]).items() if k == "grasp_point"})
+        nodes.append(NodeSpec("arm_bridge_node", "kuka_cell.arm.arm_bridge_node", "arm_bridge_node", bridge))
+    return nodes
+
+
 def feature_policy(task: str, layout: str) -> tuple[str, Path] | None:
     """(feature space, run dir) of the first bundled feature policy for ``task`` on ``layout`` (Place policies are
     bundled per layout: absolute or relative), or None."""

@@ -153,15 +153,19 @@ class SimNode(Node):
         """What this node serves, in one line: the world, the episode, the mode, the topics and services."""
         c, p = self.config, self.params
         rate = f" at {p['rate_hz']:g} Hz" if self.mode == "realtime" else " (one step per command)"
-        truth = [self.pub_state.topic_name, self.pub_features.topic_name, self.pub_events.topic_name]
-        topics = [contract.JOINT_STATES, contract.CLOCK] + [contract.camera_topic(cam.name) for cam in self.cell.cameras]
+        real = p["profile"] == "real"
+        truth = [contract.evaluation_topic(t) if real else t for t in (contract.CELL_STATE, contract.FEATURES,
+                                                                        contract.EPISODE_EVENTS)]
+        cameras = [contract.camera_topic(cam.name) for cam in self.cell.cameras]
+        topics = [contract.JOINT_STATES, contract.CLOCK] + (cameras if real else truth + cameras)
         commands = contract.COMMAND[c.world] + (f", {contract.TWIST_COMMAND}, {contract.JOINT_TRAJECTORY}"
                                                 if c.world == "kuka" else "")
         return (f"ready: {c.world} world, {c.task}/{c.layout}" + (f", tower of {c.tower_height}" if c.world == "kuka"
                                                                     else "")
                 + f", {c.observation_space} observations; {self.mode}{rate}; in {self.get_namespace()}: publishes "
-                f"{', '.join(topics)}; the ground truth on {', '.join(truth)} ({p['profile']} profile); takes "
-                f"{commands}; serves {contract.RESET_SERVICE}, {contract.STEP_SERVICE}")
+                f"{', '.join(topics)}" + (f"; the ground truth on {', '.join(truth)} only (real profile)" if real
+                                          else "") + f"; takes {commands}; serves {contract.RESET_SERVICE}, "
+                f"{contract.STEP_SERVICE}")
 
     def _log_summary(self) -> None:
         """Realtime: one line per period, how it runs (steps, rate, episode, rejected commands, holding)."""
@@ -389,10 +393,14 @@ class SimNode(Node):
             for cam in c.cameras:
                 self.pub_info[cam.name].publish(cdr.with_stamp(self._camera_info(cam), sec, nsec))
         self.pub_clock.publish(cdr.clock(sec, nsec))
-        names, pos, vel = c.joint_state()
-        self.pub_joints.publish(cdr.joint_state(sec, nsec, "", names, pos, vel))
+        self._publish_joints()
         if self.params["publish_tf"] and self.pub_tf.get_subscription_count() > 0:  # (message objects: only if read)
             self.pub_tf.publish(convert.tf_message(c.frames(), stamp, frame))
+
+    def _publish_joints(self) -> None:
+        stamp = self.stamp()
+        names, pos, vel = self.cell.joint_state()
+        self.pub_joints.publish(cdr.joint_state(stamp.sec, stamp.nanosec, "", names, pos, vel))
 
     def _publish_images(self, sec: int, nsec: int) -> None:
         c = self.cell
@@ -570,6 +578,8 @@ class SimNode(Node):
         return True, ""
 
     def _tick(self) -> None:
+        if self.cell.done:  # (auto_reset false) waiting for a reset: the arm stands, its driver still reports it
+            return self._publish_joints()
         now = self.get_clock().now().nanoseconds * 1e-9
         shift = np.zeros(self.cell.action_size)
         if self._latest is not None and (not self._stale(self._latest[2]) if self._latest[2]
@@ -583,8 +593,6 @@ class SimNode(Node):
             # (an episode's first steps before its first command hold still too, but are no watchdog timeout)
             self.get_logger().warning(f"watchdog: no command for {self.params['command_timeout']} s; holding still")
             self._holding = True
-        if self.cell.done:
-            return
         self._apply(shift)
 
     # -- services ----------------------------------------------------------------------------------
