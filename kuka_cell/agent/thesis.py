@@ -56,7 +56,8 @@ THESIS_ROWS: dict[str, list[str]] = \
  'place 4 on 9|sens, relative, no gr|0': ['0.8305 ± 1.99%', '9.8760 ± 2.27%', '0.0263 ± 43.35%', '0.0050 ± 10.00%']}
 
 
-def _lam_key(lam: float) -> str:
+def lam_key(lam: float) -> str:
+    """λ as the thesis writes it: 0, 1/16, 1/25, ..."""
     if lam == 0:
         return "0"
     f = Fraction(lam).limit_denominator(100)
@@ -65,7 +66,7 @@ def _lam_key(lam: float) -> str:
 
 def thesis_row(test: str, label: str, lam: float = 0.0) -> list[str] | None:
     """The thesis's cells for this test and experiment, or None when it reports none."""
-    return THESIS_ROWS.get(f"{test}|{label}|{_lam_key(lam)}")
+    return THESIS_ROWS.get(f"{test}|{label}|{lam_key(lam)}")
 
 
 # Table 4.2: (policy, initial distance) -> (initial latent distance, final latent distance), "mean ± spread"
@@ -94,3 +95,17 @@ VISUAL = {
     "policies": [("vanilla", "hand-crafted"), ("vanilla", "state-similarity"), ("action", "state-similarity")],
     "max_steps": 20,
 }
+
+
+THESIS_TRAINING_TIMES: dict[str, dict[str, str]] = {
+    "3.1": {"none in obs, absolute": "42m 39s", "all in obs, absolute": "41m 38s", "sens, absolute": "2h 17m 26s",
+            "sens, relative": "29m 42s", "sens, relative, no gr": "31m 16s"},
+    "3.3": {"none in obs|0": "26m 51s", "none in obs|1/16": "39m 35s", "all in obs|0": "51m 2s",
+            "all in obs|1/16": "1h 8m 17s", "sens|0": "2h 1m 12s", "sens, no gr|0": "1h 58m 11s"},
+    "4.1": {"kuka vanilla, hand-crafted": "1h 25m 44s", "kuka vanilla, state-similarity": "1h 24m 52s",
+            "kuka action, state-similarity": "1h 10m 19s", "reacher vanilla, state-similarity": "1h 23m 06s",
+            "reacher action, state-similarity": "1h 25m 57s"},
+}
+"""Tables 3.1, 3.3 and 4.1: the training time of each policy, by its experiment name (Table 3.3 also by λ). The
+thesis trained on an AWS m5.24xlarge (48 cores, Chapter 3) and a c5.9xlarge (36 vCPUs, Chapter 4)."""
+THESIS_MACHINES = {"3.1": "48 cores", "3.3": "48 cores", "4.1": "36 vCPUs"}

@@ -15,7 +15,7 @@ from pathlib import Path
 from kuka_cell.agent.bundled import BUNDLED_LATENT, MODELS
 from kuka_cell.agent.evaluate import markdown_table, policy_label
 from kuka_cell.agent.seeds import markdown as seeds_markdown
-from kuka_cell.agent.thesis import THESIS_TABLE_4_2
+from kuka_cell.agent.thesis import THESIS_MACHINES, THESIS_TABLE_4_2, THESIS_TRAINING_TIMES, lam_key
 from kuka_cell.agent.visual_eval import markdown as latent_markdown
 from kuka_cell.base.paths import PACKAGE_PARENT
 from kuka_cell.perception.bundled import BUNDLED_VAE
@@ -52,6 +52,37 @@ def policy_section(name: str) -> list[str]:
     return lines + ["", markdown_table(results), ""]
 
 
+def duration(seconds: float) -> str:
+    """Seconds as the thesis writes a training time: ``1h 8m 17s``."""
+    s = int(round(seconds))
+    h, m = divmod(s // 60, 60)
+    return (f"{h}h " if h else "") + f"{m}m {s % 60}s"
+
+
+def training_times(table: str, rows: list[tuple[str, str]]) -> list[str]:
+    """Our bundled policies' training times (``(model name, the thesis's key)``) beside the thesis's Table
+    ``table``: their env steps (reduced budgets) on this project's 2 vCPUs against the thesis's machine."""
+    lines = [f"| policy | experiment | env steps | training time here (2 vCPUs) | env steps/s | thesis, Table {table} "
+             f"({THESIS_MACHINES[table]}) |", "|---|---|---|---|---|---|"]
+    for name, key in rows:
+        c = card(MODELS / name)
+        lines.append(f"| {name} | {key.replace('|', ', λ=')} | {c['env_steps']:,} | {duration(c['train_seconds'])} | "
+                     f"{c.get('steps_per_second') or c['env_steps'] / c['train_seconds']:.0f} | "
+                     f"{THESIS_TRAINING_TIMES[table].get(key, '-')} |")
+    return lines + [""]
+
+
+TIMES_NOTE = ("The thesis does not give its budgets in env steps. A time here is the whole run's, as its card "
+              "records it (a selected checkpoint's run went on after it), and includes whatever else the machine "
+              "ran then (the cards' notes say so): an upper bound for this machine.")
+
+
+def _key(name: str, with_lam: bool) -> str:
+    c = card(MODELS / name)
+    label = policy_label(c)
+    return f"{label}|{lam_key(float(c['env_kwargs'].get('lam', 0.0)))}" if with_lam else label
+
+
 def reproduced(docs: Path, folder: Path, figures: tuple[str, ...] = ("curves.png",)) -> list[str]:
     """A ``kuka-cell reproduce`` output kept in ``folder``: its table (with the command it states) and figures."""
     table = folder / "table.md"
@@ -76,6 +107,9 @@ def chapter3(docs: Path) -> str:
         lines += policy_section(name)
     lines += ["## Table 3.5: the λ of eq. 3.8 (reduced budget)", ""] + reproduced(docs, docs / "chapter3" / "table-3.5")
     lines += ["## Across training seeds", ""] + seeds_section(docs / "chapter3" / "seeds")
+    lines += ["## Training times (Tables 3.1 and 3.3)", ""]
+    lines += training_times("3.3", [(n, _key(n, True)) for n in PICK])
+    lines += training_times("3.1", [(n, _key(n, False)) for n in PLACE]) + [TIMES_NOTE, ""]
     return "\n".join(lines).rstrip() + "\n"
 
 
@@ -138,6 +172,9 @@ def chapter4(docs: Path) -> str:
     for world in ("kuka", "reacher"):
         lines += latent_section(world)
     lines += ["## Table 4.2 (reduced budget)", ""] + reproduced(docs, docs / "chapter4" / "table-4.2")
+    lines += ["## Training times (Table 4.1)", ""]
+    lines += training_times("4.1", [(BUNDLED_LATENT[w], f"{w} action, state-similarity") for w in ("kuka", "reacher")])
+    lines += [TIMES_NOTE, ""]
     return "\n".join(lines + eval_vae_section(docs)).rstrip() + "\n"
 
 

@@ -21,6 +21,14 @@ def test_the_pages_give_every_bundled_row_beside_the_thesis_and_the_commands(tmp
     assert ch3.count("| thesis |") == 12  # each of our 12 rows has the thesis's beside it (or "not reported")
     assert "kuka-reach-latent" in ch4 and "reacher-reach-latent" in ch4 and "held-out reconstruction MSE" in ch4
     assert "Not kept here" in ch3  # no kept Table 3.5 output in this folder: the page says so
+    # the training times beside Tables 3.1, 3.3 and 4.1, from the cards
+    for page, table, name, thesis in ((ch3, "3.3", "pick3-sens", "2h 1m 12s"), (ch3, "3.1", "place4-abs-none",
+                                                                                "42m 39s"),
+                                      (ch4, "4.1", "kuka-reach-latent", "1h 10m 19s")):
+        card = json.loads((MODELS / name / "card.json").read_text())
+        row = next((line for line in page.splitlines() if line.startswith(f"| {name} |")), "")
+        assert f"thesis, Table {table}" in page and row.endswith(f"| {thesis} |"), row
+        assert f"| {results.duration(card['train_seconds'])} |" in row and f"{card['env_steps']:,}" in row, row
 
 
 def test_a_kept_reproduce_output_and_its_figure_go_into_the_page(tmp_path):
