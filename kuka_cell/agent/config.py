@@ -16,6 +16,7 @@ from kuka_cell.base.params import SETTINGS, one_line_errors
 from kuka_cell.sim.config import (
     LAYOUTS,
     REACH_DISTANCE_MAX,
+    Chi,
     Goal,
     GraspPoint,
     Lam,
@@ -95,6 +96,9 @@ class TrainConfig:
     """Environment steps over which lambda rises linearly from 0 to ``lam``, after ``lam_delay`` (set in every
     environment at the start of each rollout, logged as ``train/lam``). 0: ``lam`` from the first step (after
     the delay)."""
+    chi: Chi = "pose"
+    """Eq. 3.8's block configuration chi_i: ``pose`` (position and orientation) or ``position`` (the centre only);
+    see kuka_cell.sim's CellConfig."""
     grasp_point: GraspPoint = "fingers"
     """Kuka: where the cell puts X_grip, ``fingers`` (midway between the finger tips) or ``link`` (the first
     default; see kuka_cell.sim's CellConfig). A policy's card records it, and its evaluation and agent use the
@@ -198,6 +202,8 @@ class TrainConfig:
             kw.update(tower_height=self.tower_height, lam=self.lam, grasp_point=self.grasp_point)
             if self.task == "pick":
                 kw["tower_gap"] = self.tower_gap
+            if self.task != "reach":
+                kw["chi"] = self.chi
         if self.task == "reach":
             kw.update(goal=self.goal, reach_distance=self.reach_distance)
             if self.obs == "latent":

@@ -20,6 +20,7 @@ Layout = Literal["tower", "row", "absolute", "relative", "free"]
 ObservationSpace = Literal["all", "none", "sens", "sens_no_gr", "images"]
 GraspPoint = Literal["link", "fingers"]  # where X_grip is: CellConfig.grasp_point
 Goal = Literal["random", "fixed"]
+Chi = Literal["pose", "position"]  # what eq. 3.8's chi of a block is: CellConfig.chi
 TOWER_GAP_MAX = 0.2
 """Metres: CellConfig.tower_gap is in [0, TOWER_GAP_MAX]."""
 TowerHeight = Annotated[int, Field(ge=1, le=9)]
@@ -81,6 +82,10 @@ class CellConfig:
     """Sensing radius r_max in block sizes (40 * 0.05 m = 2 m)."""
     lam: Lam = 0.0
     """Lambda of eq. 3.8: weight of the block-disturbance penalty."""
+    chi: Chi = "pose"
+    """What eq. 3.8's chi_i, a block's configuration, is: ``pose`` (position and orientation quaternion, the first
+    reading here) or ``position`` (the centre only). The thesis does not say; a tipped block weighs far more in
+    ``pose`` (kuka_cell.sim.reward)."""
     max_steps: MaxSteps = 50
     """Observations per episode before it is truncated."""
     relative_radius: Positive = 0.15

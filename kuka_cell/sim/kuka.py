@@ -435,7 +435,7 @@ class KukaCell(CellBase):
         pos, quat = self.block_poses()
         cfg = block_configs(pos, quat)
         return hand_crafted_reward(self.goal_position(), self.grasp_point(), cfg[self.tower], self._cfg0[self.tower],
-                                   self.config.lam, outcome)
+                                   self.config.lam, outcome, self.config.chi)
 
     def _info(self) -> dict:
         pos, _ = self.block_poses()

@@ -27,19 +27,27 @@ def hand_crafted_reward(
     blocks0: np.ndarray,
     lam: float = 0.0,
     outcome: str = "running",
+    chi: str = "pose",
 ) -> float:
     """R_t = -10 |X_goal - X_grip|^2 + C - 100 lambda sum_i |chi_i^t - chi_i^0|^2  (eq. 3.8).
 
     ``blocks``/``blocks0`` are (n, 7) block configurations now and at reset (the blocks
     whose disturbance is penalised: every block but the goal block). ``outcome`` is
-    ``"success"`` (C = +50), ``"failure"`` (C = -1) or ``"running"`` (C = 0).
+    ``"success"`` (C = +50), ``"failure"`` (C = -1) or ``"running"`` (C = 0). ``chi``: the
+    configuration compared, ``pose`` (position and canonical quaternion) or ``position`` (the
+    first three columns): a block turned by an angle theta adds |q - q0|^2 = 2 - 2 cos(theta / 2)
+    to the sum in ``pose`` (0.59 for a block tipped over, 90 degrees), in ``position`` only its
+    centre's squared shift (about 0.0006 m^2 for the same block: its centre moves some 2.5 cm).
     """
     if outcome not in ("running", "success", "failure"):
         raise ValueError(f"outcome must be running/success/failure, got {outcome!r}")
     dist2 = float(np.sum((np.asarray(goal, np.float64) - np.asarray(grip, np.float64)) ** 2))
     b = np.asarray(blocks, np.float64).reshape(-1, 7)
     b0 = np.asarray(blocks0, np.float64).reshape(-1, 7)
-    disturbance = float(np.sum((b - b0) ** 2))
+    if chi not in ("pose", "position"):
+        raise ValueError(f"chi must be pose or position, got {chi!r}")
+    cols = slice(0, 7) if chi == "pose" else slice(0, 3)
+    disturbance = float(np.sum((b[:, cols] - b0[:, cols]) ** 2))
     bonus = {"running": 0.0, "success": SUCCESS_BONUS, "failure": FAILURE_PENALTY}[outcome]
     return -10.0 * dist2 + bonus - 100.0 * lam * disturbance
 

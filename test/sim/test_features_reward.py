@@ -65,6 +65,33 @@ def test_reward_eq_3_8_known_states():
     assert displacement([[0, 0, 0], [1, 1, 1]], [[0, 0, 1], [1, 1, 1]]) == pytest.approx(1.0)
 
 
+def test_eq_3_8_reads_chi_as_the_pose_or_as_the_position_of_a_block():
+    goal = grip = np.zeros(3)
+    b0 = np.array([[0.5, 0.05, 0.025, 0, 0, 0, 1.0]])
+    s = np.sin(np.pi / 4)
+    tipped = np.array([[0.5, 0.075, 0.025, s, 0, 0, s]])  # rolled over by 90 degrees, its centre 2.5 cm on
+    pose, position = (hand_crafted_reward(goal, grip, tipped, b0, lam=1 / 36, chi=c) for c in ("pose", "position"))
+    assert pose == pytest.approx(-100 / 36 * (0.025 ** 2 + 2 - 2 * np.cos(np.pi / 4)))
+    assert position == pytest.approx(-100 / 36 * 0.025 ** 2)
+    with pytest.raises(ValueError, match="chi"):
+        hand_crafted_reward(goal, grip, b0, b0, chi="angle")
+
+
+def test_a_cells_chi_setting_reaches_its_reward():
+    from kuka_cell.sim.config import CellConfig
+    from kuka_cell.sim.worlds import make_cell
+
+    rewards = {}
+    for chi in ("pose", "position"):
+        with make_cell(CellConfig(task="pick", lam=1.0, chi=chi, observation_space="none")) as cell:
+            cell.reset(seed=9)
+            cell.client.resetBasePositionAndOrientation(cell.blocks[cell.tower[-1]], (0.9, 0.3, 0.025),
+                                                        (np.sin(np.pi / 4), 0, 0, np.sin(np.pi / 4)))
+            cell.touch()
+            rewards[chi] = cell.step([0.0, 0.0, 0.0, 0.0]).reward
+    assert rewards["pose"] < rewards["position"] < 0
+
+
 def test_summary_of_episodes():
     rows = [{"success": True, "trace": 4, "displacement": 0.1}, {"success": False, "trace": 50, "displacement": 0.5}]
     s = summarise(rows)
