@@ -32,6 +32,8 @@ from pathlib import Path
 from kuka_cell.agent.config import TrainConfig
 from kuka_cell.agent.curves import plot_curves
 from kuka_cell.agent.evaluate import breakdown_lines, evaluate, markdown_table, write_csv
+from kuka_cell.agent.seeds import across_seeds, load_cards
+from kuka_cell.agent.seeds import markdown as seeds_markdown
 from kuka_cell.agent.strip import execution_strip
 from kuka_cell.agent.thesis import THESIS_TABLE_4_2, VISUAL
 from kuka_cell.agent.train import learner_threads, train
@@ -157,7 +159,8 @@ def write_results(out: Path, results: list[dict]) -> None:
 def _command(table: str, opts, grasp_point: str) -> str:
     """The reproduce command line that made a table (and its policies' cards): every setting that changes the result
     (not the output folder or the progress bar)."""
-    words = [f"kuka-cell reproduce {table} --budget {opts.budget} --seed {opts.seed} --grasp-point {grasp_point}"]
+    seeds = f"--seeds {' '.join(map(str, seeds_of(opts)))}" if getattr(opts, "seeds", None) else f"--seed {opts.seed}"
+    words = [f"kuka-cell reproduce {table} --budget {opts.budget} {seeds} --grasp-point {grasp_point}"]
     for flag, value, default in (("--n-envs", opts.n_envs, 0), ("--episodes", opts.episodes, None),
                                  ("--steps", opts.steps, None), ("--rollout", opts.rollout, 512)):
         if value != default:
@@ -189,6 +192,8 @@ def _options_problem(opts) -> str | None:
     for name in ("steps", "episodes"):
         if getattr(opts, name) is not None and getattr(opts, name) < 1:
             return f"--{name} must be >= 1 (leave it out for the budget's), got {getattr(opts, name)}"
+    if opts.seeds and (opts.table == "table-4.2" or min(opts.seeds) < 0):
+        return f"--seeds takes seeds >= 0, for the tables 3.x (Table 4.2: one --seed), got {opts.seeds}"
     if opts.n_envs < 0 or opts.rollout < 1 or opts.seed < 0:
         return (f"--n-envs must be >= 0, --rollout >= 1 and --seed >= 0, got {opts.n_envs}, {opts.rollout} and "
                 f"{opts.seed}")
@@ -202,6 +207,9 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
     parser.add_argument("--budget", choices=sorted(BUDGETS), default="small")
     parser.add_argument("--out", type=Path, default=None, help="results directory (default runs/reproduce/TABLE-BUDGET)")
     parser.add_argument("--seed", type=int, default=1, help="training seed of every policy")
+    parser.add_argument("--seeds", type=int, nargs="+", default=None,
+                        help="tables 3.x: train every policy once per seed (runs OUT/<policy>-s<seed>) and report each "
+                             "row over the seeds, IQM and mean with 95%% stratified-bootstrap intervals (rliable)")
     parser.add_argument("--n-envs", type=int, default=0, help="parallel environments (0: one per core)")
     parser.add_argument("--episodes", type=int, default=None, help="evaluation episodes per test (default by budget)")
     parser.add_argument("--steps", type=int, default=None,
@@ -226,6 +234,21 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
     if opts.table == "table-4.2":
         return reproduce_visual(opts)
 
+    return reproduce_features(opts)
+
+
+def seeds_of(opts) -> list[int]:
+    """The training seeds: ``--seeds``, or the one ``--seed``."""
+    return list(dict.fromkeys(opts.seeds)) if opts.seeds else [opts.seed]
+
+
+def run_name(name: str, seed: int, opts) -> str:
+    """A policy's run folder in OUT: its name, with ``-s<seed>`` when several seeds are trained."""
+    return f"{name}-s{seed}" if len(seeds_of(opts)) > 1 else name
+
+
+def reproduce_features(opts) -> int:
+    """Tables 3.2, 3.4 and 3.5 (see the module docstring), each policy for every training seed."""
     table, budget = TABLES[opts.table], BUDGETS[opts.budget]
     out = opts.out or Path("runs") / "reproduce" / f"{opts.table}-{opts.budget}"
     out.mkdir(parents=True, exist_ok=True)
@@ -237,20 +260,22 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
     print(banner, flush=True)
     t0 = time.monotonic()
     results, runs = [], []
-    for name, spec in table["policies"]:
-        config = TrainConfig(seed=opts.seed, n_envs=opts.n_envs, n_steps=opts.rollout,
-                             batch_size=min(256, opts.rollout), eval_episodes=0, grasp_point=opts.grasp_point,
-                             total_steps=opts.steps or table_steps(opts.table, opts.budget, spec["task"]), **spec)
-        run = out / name
-        runs.append(run)
-        stop = _train_if_needed(name, run, config, opts, opts.table)
-        if stop is not None:
-            return stop
-        print(f"== {name}: evaluating over {episodes} episodes per test", flush=True)
-        for test in table["tests"]:
-            results += evaluate(run, episodes, (0,), test["heights"], test["layouts"], opts.n_envs)
-        execution_strip(run, out / f"strip-{name}.png")
+    for seed in seeds_of(opts):
+        for name, spec in table["policies"]:
+            config = TrainConfig(seed=seed, n_envs=opts.n_envs, n_steps=opts.rollout,
+                                 batch_size=min(256, opts.rollout), eval_episodes=0, grasp_point=opts.grasp_point,
+                                 total_steps=opts.steps or table_steps(opts.table, opts.budget, spec["task"]), **spec)
+            run = out / run_name(name, seed, opts)
+            runs.append(run)
+            stop = _train_if_needed(run.name, run, config, opts, opts.table)
+            if stop is not None:
+                return stop
+            print(f"== {run.name}: evaluating over {episodes} episodes per test", flush=True)
+            for test in table["tests"]:
+                results += evaluate(run, episodes, (0,), test["heights"], test["layouts"], opts.n_envs)
+            execution_strip(run, out / f"strip-{run.name}.png")
     md = markdown_table(results) + "\n\nHow the episodes ended:\n\n" + breakdown_lines(results)
+    md += _across_seeds(out, opts, results, runs)
     header = [f"# {opts.table}, budget {opts.budget}" + (" (reduced)" if reduced else ""), "",
               f"Command: `{_command(opts.table, opts, opts.grasp_point)}`; "
               f"{episodes} evaluation episodes per test (evaluation seed 0); wall time "
@@ -264,3 +289,16 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
     print(md)
     print(f"reproduce: wrote {out / 'table.md'}, table.csv, results.json, curves.png and the strips", flush=True)
     return 0
+
+
+def _across_seeds(out: Path, opts, results: list[dict], runs: list[Path]) -> str:
+    """With several seeds: each policy's rows over its seeds (IQM and mean, 95% stratified-bootstrap intervals),
+    also kept as ``seeds.json`` (the format ``kuka-cell results`` reads from docs/results/chapter3/seeds/)."""
+    if len(seeds_of(opts)) < 2:
+        return ""
+    rows = across_seeds(results, load_cards(runs))
+    named = [{**r, "policy": str(Path(r["policy"]).name)} for r in results]
+    (out / "seeds.json").write_text(json.dumps({"command": _command(opts.table, opts, opts.grasp_point),
+                                                "runs": named, "across_seeds": rows}, indent=2) + "\n")
+    return ("\n\nAcross training seeds (seeds " + ", ".join(map(str, seeds_of(opts))) + "; IQM and mean over the "
+            "seeds, 95% stratified-bootstrap intervals):\n\n" + seeds_markdown(rows))

@@ -51,3 +51,22 @@ def test_table_3_5_small_gives_each_of_its_six_policies_half_the_steps():
     assert table_steps("table-3.4", "small", "pick") == 60_000
     assert table_steps("table-3.2", "small", "place") == 50_000
     assert table_steps("table-3.5", "full", "pick") == 1_000_000
+
+
+def test_reproduce_with_several_seeds_reports_each_row_over_them(tmp_path, capsys):
+    """table-3.4 for seeds 1 and 2 at a tiny budget: a run per policy and seed, the across-seeds rows in table.md and
+    seeds.json, the command with its seeds."""
+    from kuka_cell.agent.reproduce import main
+
+    out = tmp_path / "t34s"
+    assert main(["table-3.4", "--out", str(out), "--seeds", "1", "2", "--steps", "32", "--rollout", "32",
+                 "--episodes", "1", "--n-envs", "1", "--no-progress"]) == 0
+    assert sorted(p.name for p in out.iterdir() if p.is_dir()) == ["pick3-none-s1", "pick3-none-s2", "pick3-sens-s1",
+                                                                   "pick3-sens-s2"]
+    table = (out / "table.md").read_text()
+    assert "--seeds 1 2 --grasp-point fingers" in table and "Across training seeds (seeds 1, 2;" in table
+    data = json.loads((out / "seeds.json").read_text())
+    rows = {(r["test"], r["label"]): r for r in data["across_seeds"]}
+    assert len(rows) == 8 and all(r["seeds"] == [1, 2] for r in rows.values())
+    assert all(r["policies"][0].endswith("-s1") for r in rows.values()) and data["command"].startswith("kuka-cell")
+    assert main(["table-4.2", "--seeds", "1", "2"]) == 2 and "--seeds" in capsys.readouterr().err
