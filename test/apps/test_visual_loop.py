@@ -146,7 +146,7 @@ def test_a_process_that_dies_stops_the_others_and_is_named(tiny_models, tmp_path
     assert "cannot load the policy" in r.stderr  # the dead process's own last words
 
 
-def _load_launch_file(world: str) -> list:
+def _load_launch_file(world: str, real_cell: str = "") -> list:
     """Run launch/visual_loop.launch.py's generate_launch_description() and its OpaqueFunction for ``world``, with
     stand-ins for the ``launch`` and ``launch_ros`` classes it uses (those libraries are not on PyPI): the
     ``launch_ros.actions.Node`` objects it would start, as the keyword arguments it gave them."""
@@ -177,7 +177,7 @@ def _load_launch_file(world: str) -> list:
         spec.loader.exec_module(module)
         entities = module.generate_launch_description()
         opaque = next(e for e in entities if "function" in e.kwargs)
-        context = types.SimpleNamespace(launch_configurations={"world": world})
+        context = types.SimpleNamespace(launch_configurations={"world": world, "real_cell": real_cell})
         return [n.kwargs for n in opaque.kwargs["function"](context)]
     finally:
         for k, v in saved.items():
@@ -203,6 +203,16 @@ def test_the_launch_file_starts_the_nodes_of_the_orchestrators_graph(world):
     assert all(s.executable in executables for s in nodes)
     assert {k: v for k, v in nodes[0].parameters.items() if k in ("task", "goal", "reach_terminate")} == \
         {"task": "reach", "goal": "fixed", "reach_terminate": False}
+
+
+def test_the_launch_file_starts_the_real_cell_rehearsal_of_the_orchestrator():
+    """real_cell:=trajectory: the nodes of kuka_cell.apps.graph.real_cell_loop, the arm bridge among them."""
+    from kuka_cell.apps.graph import real_cell_loop
+
+    launched = _load_launch_file("kuka", "trajectory")
+    nodes = real_cell_loop("kuka", command="trajectory")
+    assert [(n["executable"], n["parameters"]) for n in launched] == [(s.executable, [s.parameters]) for s in nodes]
+    assert launched[-1]["executable"] == "arm_bridge_node" and launched[0]["parameters"][0]["profile"] == "real"
 
 
 def test_replaying_the_demo_bag_into_perception_gives_the_live_latents_and_rewards(demo_run, tiny_models, ros):
