@@ -466,10 +466,11 @@ class AgentNode(Node):
         """Lockstep: a new command subscriber while the newest cell_state is still the step last answered (the
         simulator has not moved on) gets that answer again: a reliable command sent before a subscriber matched
         this writer never reaches it, and a restarted simulator would wait for it forever. A simulator that already
-        had it has moved on by then, or rejects the repeat as a stale step."""
+        had it has moved on by then, or rejects the repeat as a stale step. Never on a real cell (``cell:=real``,
+        which acts in realtime): a repeated command would move the arm twice."""
         last = self._last_command
         if (status.current_count_change > 0 and last is not None and self.params["mode"] == "lockstep"
-                and last[0] == self._newest_state()):
+                and not self.real and last[0] == self._newest_state()):
             last[2].publish(last[1])
 
 DESCRIPTION = __doc__.split("\n\n")[0]

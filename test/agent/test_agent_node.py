@@ -1,6 +1,7 @@
 """agent_node in-process against sim_node over real Fast DDS: the lockstep loop, late start, bad input held."""
 from __future__ import annotations
 
+import json
 import time
 
 import numpy as np
@@ -384,3 +385,51 @@ def test_a_goal_conditioned_policy_acts_on_latent_and_goal_latent_and_holds_with
     assert spin_until(executor, lambda: len(got) == 1, 10.0)  # the 0.1 s timer answers the waiting observation
     want = np.clip(Policy(run).shift(np.concatenate([z, zg])), -0.5, 0.5)
     assert got[0].step == 1 and np.allclose(got[0].shifts, want, atol=1e-5), (list(got[0].shifts), want)
+
+
+def test_a_real_cell_agent_answers_each_latent_once_and_repeats_nothing_to_a_new_subscriber(ros):
+    """cell:=real with the bundled Kuka latent policy: no command before a goal or without the arm's joint_states,
+    one per latent after them, none repeated when another node subscribes to the commands, and none past the step
+    limit."""
+    from kuka_cell_msgs.msg import GripperShift, LatentState
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from kuka_cell.agent.bundled import MODELS
+
+    context, executor = ros
+    model_id = json.loads((MODELS / "kuka-reach-latent" / "card.json").read_text())["vae_model_id"]
+    agent = AgentNode(context=context, parameter_overrides=[Parameter("cell", value="real"),
+                                                             Parameter("max_steps", value=4)])
+    probe = Node("probe", context=context)
+    for n in (agent, probe):
+        executor.add_node(n)
+    latent = probe.create_publisher(LatentState, contract.LATENT, LATCHED)
+    goal = probe.create_publisher(LatentState, contract.GOAL_LATENT, LATCHED)
+    joints = probe.create_publisher(JointState, contract.JOINT_STATES, RELIABLE)
+    got, later = [], []
+    probe.create_subscription(GripperShift, contract.GRIPPER_SHIFT, got.append, RELIABLE)
+    assert spin_until(executor, lambda: latent.get_subscription_count() and agent.pub.get_subscription_count())
+    rng = np.random.default_rng(0)
+
+    def send(pub, sec):
+        m = LatentState(model_id=model_id, mean=[float(v) for v in rng.normal(size=256)])
+        m.header.stamp.sec = sec
+        pub.publish(m)
+
+    send(latent, 1)  # no goal yet: not answered
+    send(goal, 2)
+    send(latent, 2)  # a goal, but no joint_states yet: held
+    assert spin_until(executor, lambda: len(agent.pending) == 2 and agent.goal_latent is not None) and not got
+    joints.publish(JointState(name=["J0"], position=[0.0]))
+    assert spin_until(executor, lambda: len(got) == 1, 10.0)
+    assert got[0].step == 0 and got[0].header.stamp.sec == 2
+    probe.create_subscription(GripperShift, contract.GRIPPER_SHIFT, later.append, RELIABLE)
+    assert spin_until(executor, lambda: agent.pub.get_subscription_count() == 2, 10.0)
+    for sec in (3, 4, 5):  # steps 2 and 3 of 4 observations are answered, the fourth is the episode's last
+        joints.publish(JointState(name=["J0"], position=[0.0]))
+        send(latent, sec)
+        assert spin_until(executor, lambda: not agent.pending, 10.0)
+    assert spin_until(executor, lambda: len(later) >= 2, 10.0)
+    assert [m.header.stamp.sec for m in got] == [2, 3, 4], "a command repeated or one past the step limit"
+    assert agent.episodes_own.ended.startswith("step limit")
