@@ -27,6 +27,9 @@ DISCOVERY_S = 2.0
 """How long list, info and node list listen for the graph before they answer (DDS discovery takes a moment)."""
 NAMES_S = 5.0
 """How much longer info and node list wait, at most, for the names of the nodes whose endpoints they found."""
+INFO_S = 10.0
+"""How long info waits, at most, for the topic it is asked about to be discovered (it answers once it is: a
+loaded machine discovers slowly, and an unknown topic is an error, not an empty answer)."""
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 """rclpy's node name of an endpoint whose node's name has not reached this participant yet."""
 
@@ -217,7 +220,8 @@ def main(args=None, prog="kuka-cell topic") -> int:
         if o.verb in ("echo", "hz"):
             wait_for_publisher(g, o)
         else:
-            g.spin(o.spin_time, until=lambda: o.verb == "info" and g.resolve(o.topic) in g.topics())
+            wait = max(o.spin_time, INFO_S) if o.verb == "info" else o.spin_time
+            g.spin(wait, until=lambda: o.verb == "info" and g.resolve(o.topic) in g.topics())
         return VERBS[o.verb](g, o)
     except BagError as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
