@@ -449,6 +449,69 @@ def test_a_burst_on_a_reliable_topic_is_recorded_whole(ros, tmp_path):
     assert _steps_in(tmp_path / "burst") == list(range(1, n + 1))
 
 
+LATCHED_STREAM = """
+import sys, time
+import rclpy
+from rclpy.node import Node
+from kuka_cell_msgs.msg import CellState
+from kuka_cell.base import contract
+rclpy.init()
+node = Node("latched_stream")
+pub = node.create_publisher(CellState, contract.CELL_STATE, contract.LATCHED)
+t0, k = time.monotonic(), 0
+while time.monotonic() - t0 < float(sys.argv[1]):
+    k += 1
+    pub.publish(CellState(step=k))
+    time.sleep(0.002)
+"""
+
+
+def test_joining_a_running_latched_stream_is_no_loss_but_a_gap_is():
+    """A depth-1 latched writer that publishes while a recorder is being matched replaces the sample the recorder
+    was to get first: DDS reports it lost (seen as 'cell_state: (lost 1)' in most joins of a running loop), though
+    the recording only starts at the next one. Only a gap in the publisher's sequence is lost from the bag."""
+    from kuka_cell.apps.bag.record import SEQUENCE_UNSUPPORTED, _Losses
+
+    joined = _Losses()
+    joined.reported = 1
+    for seq in (921, 922, 923):
+        joined.received(seq)
+    assert (joined.missing, joined.before_first) == (0, 1)
+    gap = _Losses()
+    for seq in (5, 6, 9, 10, 2, 3):  # 7 and 8 missing, then a new publisher (a restarted sim) from 2
+        gap.received(seq)
+    gap.reported = 2
+    assert (gap.missing, gap.before_first) == (2, 0)
+    unnumbered = _Losses()
+    unnumbered.received(SEQUENCE_UNSUPPORTED)
+    unnumbered.reported = 3
+    assert unnumbered.missing == 3
+
+
+def test_a_recorder_that_joins_a_running_latched_stream_reports_nothing_lost(ros, tmp_path):
+    """Three recorders join, one after the other, a cell_state stream at some 400 Hz from another process: each
+    records a gapless run of steps and reports none lost."""
+    from rclpy.node import Node
+
+    context, executor = ros
+    stream = subprocess.Popen([sys.executable, "-c", LATCHED_STREAM, "60"])
+    try:
+        for i in range(3):
+            node = Node(f"bag_record_{i}", context=context)
+            executor.add_node(node)
+            rec = Recorder(node, str(tmp_path / f"bag{i}"), topics=["cell_state"], discovery_period=0.05)
+            assert spin_until(executor, lambda rec=rec: rec.counts.get("/cell_state", 0) >= 300, 30.0), rec.counts
+            report = rec.close()
+            executor.remove_node(node)
+            node.destroy_node()
+            assert report["lost"] == {"/cell_state": 0}, report
+            steps = _steps_in(tmp_path / f"bag{i}")
+            assert steps == list(range(steps[0], steps[0] + len(steps))), steps[:5]
+    finally:
+        stream.terminate()
+        stream.wait(10)
+
+
 def test_a_declared_topic_records_what_a_new_publisher_sends_at_once(ros, tmp_path):
     """A volatile command topic declared to the Recorder is subscribed before its publisher exists, so a writer
     created later matches it on creation and the messages it sends at once are recorded (the demo's bag of the

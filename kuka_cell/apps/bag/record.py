@@ -52,6 +52,42 @@ SPECS = [
 ]
 
 
+SEQUENCE_UNSUPPORTED = 2**64 - 1
+"""What an RMW that does not number its samples gives as ``publication_sequence_number``."""
+
+
+class _Losses:
+    """One topic's lost messages: what the middleware reports (``message_lost`` events) and the gaps in the
+    publishers' sequence numbers between the messages the recorder received.
+
+    A latched writer of depth 1 that publishes while this recorder is being matched replaces its sample before
+    the recorder gets it: the middleware counts that as lost, though the recording only starts at the next one.
+    So the bag is said to lack what both agree on: the smaller of the two counts (a number that decreases is a
+    new publisher, not a gap; where the RMW does not number samples, the middleware's count stands)."""
+
+    def __init__(self):
+        self.reported = 0
+        self.gaps = 0
+        self.numbered = True
+        self._last: int | None = None
+
+    def received(self, seq: int | None) -> None:
+        if seq is None or seq == SEQUENCE_UNSUPPORTED:
+            self.numbered = False
+            return
+        if self._last is not None and seq > self._last + 1:
+            self.gaps += seq - self._last - 1
+        self._last = seq
+
+    @property
+    def missing(self) -> int:
+        return min(self.reported, self.gaps) if self.numbered else self.reported
+
+    @property
+    def before_first(self) -> int:
+        return self.reported - self.missing
+
+
 class Recorder:
     """A node that subscribes raw to topics and writes what it receives to a rosbags Writer."""
 
@@ -80,7 +116,8 @@ class Recorder:
             raise BagError(str(exc)) from None
         self.connections = {}  # topic -> rosbags Connection
         self.counts: dict[str, int] = {}
-        self.lost: dict[str, int] = {}
+        self.lost: dict[str, int] = {}  # what the bag lacks: see _Losses
+        self._losses: dict[str, _Losses] = {}
         self.bytes = 0
         self.t0 = time.monotonic()
         self.closed = False
@@ -133,16 +170,20 @@ class Recorder:
         self.connections[topic] = conn
         self.counts[topic] = 0
         self.lost[topic] = 0
+        losses = self._losses[topic] = _Losses()
 
         def on_lost(event, topic=topic):
-            self.lost[topic] += event.total_count_change
+            losses.reported += event.total_count_change
+            self.lost[topic] = losses.missing
 
-        def on_data(data, topic=topic, conn=conn):
+        def on_data(data, info, topic=topic, conn=conn):
             if self.closed:
                 return
             self.writer.write(conn, time.time_ns(), data)
             self.counts[topic] += 1
             self.bytes += len(data)
+            losses.received(info.get("publication_sequence_number"))
+            self.lost[topic] = losses.missing
 
         events = SubscriptionEventCallbacks(message_lost=on_lost)
         try:
@@ -166,6 +207,7 @@ class Recorder:
 
     def report(self) -> dict:
         return {"path": str(self.path), "messages": dict(self.counts), "lost": dict(self.lost),
+                "replaced_before_first": {t: v.before_first for t, v in self._losses.items() if v.before_first},
                 "bytes": self.bytes, "duration_s": time.monotonic() - self.t0, "total": self.total,
                 "files": self.writer.files if self.closed else None}
 
@@ -177,9 +219,12 @@ def print_report(rep: dict, out=sys.stdout) -> None:
           file=out)
     for topic, n in sorted(rep["messages"].items()):
         lost = rep["lost"].get(topic, 0)
-        print(f"  {topic}: {n}" + (f" (lost {lost})" if lost else ""), file=out)
+        early = rep.get("replaced_before_first", {}).get(topic, 0)
+        print(f"  {topic}: {n}" + (f" (lost {lost})" if lost else "") +
+              (f" (joined a running stream: {early} reported lost before the first arrived; none missing since)"
+               if early else ""), file=out)
     if not any(rep["lost"].values()):
-        print("  no subscription reported lost messages", file=out)
+        print("  no messages lost", file=out)
 
 
 def parser(prog: str) -> argparse.ArgumentParser:
