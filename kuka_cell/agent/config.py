@@ -96,9 +96,9 @@ class TrainConfig:
     """Environment steps over which lambda rises linearly from 0 to ``lam``, after ``lam_delay`` (set in every
     environment at the start of each rollout, logged as ``train/lam``). 0: ``lam`` from the first step (after
     the delay)."""
-    chi: Chi = "pose"
-    """Eq. 3.8's block configuration chi_i: ``pose`` (position and orientation) or ``position`` (the centre only);
-    see kuka_cell.sim's CellConfig."""
+    chi: Chi = "position"
+    """Eq. 3.8's block configuration chi_i: ``position`` (the centre only) or ``pose`` (position and orientation);
+    see kuka_cell.sim's CellConfig. A card that predates this setting means ``pose``."""
     grasp_point: GraspPoint = "fingers"
     """Kuka: where the cell puts X_grip, ``fingers`` (midway between the finger tips) or ``link`` (the first
     default; see kuka_cell.sim's CellConfig). A policy's card records it, and its evaluation and agent use the
@@ -226,23 +226,32 @@ class TrainConfig:
         d = dict(d)
         if "net" in d:
             d["net"] = tuple(int(x) for x in d["net"])
-        if d.get("world", "kuka") == "kuka":
-            d.setdefault("grasp_point", LEGACY_GRASP_POINT)
-        return cls(**d)
+        return cls(**legacy_settings(d))
 
 
 LEGACY_GRASP_POINT = "link"
 """What a Kuka card or config.json that does not name a grasp point was trained with: the link point, the first
 default (cards and configs written before the setting existed, or before ``env_kwargs`` always recorded it)."""
+LEGACY_CHI = "pose"
+"""What a Kuka pick or place card or config that does not name eq. 3.8's chi was trained with: the block's pose,
+the only reading before the setting existed."""
+
+
+def legacy_settings(d: dict) -> dict:
+    """A config or ``env_kwargs`` dict with what it leaves out read as it was meant when it was written, not as
+    today's defaults: a Kuka cell without ``grasp_point`` is a ``link`` cell (LEGACY_GRASP_POINT), a Kuka pick or
+    place cell without ``chi`` a ``pose`` one (LEGACY_CHI)."""
+    d = dict(d)
+    if d and d.get("world", "kuka") == "kuka":
+        d.setdefault("grasp_point", LEGACY_GRASP_POINT)
+        if d.get("task", "pick") != "reach":
+            d.setdefault("chi", LEGACY_CHI)
+    return d
 
 
 def card_env_kwargs(env_kwargs: dict) -> dict:
-    """A card's ``env_kwargs`` with what it leaves out read as it was meant when it was written: a Kuka cell
-    without ``grasp_point`` is a ``link`` cell (LEGACY_GRASP_POINT), not today's default."""
-    kw = dict(env_kwargs)
-    if kw and kw.get("world", "kuka") == "kuka":
-        kw.setdefault("grasp_point", LEGACY_GRASP_POINT)
-    return kw
+    """A card's ``env_kwargs`` read as it was meant when it was written (``legacy_settings``)."""
+    return legacy_settings(env_kwargs)
 
 
 def field_docs() -> dict[str, str]:

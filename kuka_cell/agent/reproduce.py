@@ -5,6 +5,8 @@ Tables (the thesis, sections 3.5 and 4.5):
 - ``table-3.4``: Pick, trained on a 3-block tower, tested on 3, 4, 2 and row: ``sens`` and ``none``.
 - ``table-3.2``: Place, trained on 4, tested on 3, 4 and 8: ``sens, relative, no gr`` and ``none, absolute``.
 - ``table-3.5``: Pick, the lambda sweep of eq. 3.8 (``none`` at 0, 1/36, 1/25, 1/16; ``sens`` at 0, 1/25).
+- ``eq-3.8``: what eq. 3.8's chi of a block is, measured: Pick 3, ``none``, lambda = 1/36, trained once with
+  ``chi=position`` and once with ``chi=pose`` (kuka_cell.sim.reward), tested on 3 and 2.
 - ``table-4.2``: the visual loop (Chapter 4): PPO on VAE latents of the goal-image reach
   tasks, Kuka (tested 1, 2, 4, 5 blocks from the goal) and Reacher (30..160 degrees), for
   ``vanilla, hand-crafted``, ``vanilla, state-similarity`` and ``action, state-similarity``;
@@ -17,7 +19,8 @@ Tables (the thesis, sections 3.5 and 4.5):
 writes says so. Table 3.5 trains six policies, so its ``small`` gives each half the steps of
 the other tables' (30k instead of 60k: at 60k it took about an hour). ``full`` is the real reproduction (more
 steps, 2000 evaluation episodes like the thesis; scales with cores via ``--n-envs``).
-Runs are kept in ``OUT/<policy>`` and reused: a finished run is evaluated again, an
+``--chi`` sets eq. 3.8's chi of the policies that do not fix it themselves; ``--only NAME`` trains and
+evaluates only the named policies of a table. Runs are kept in ``OUT/<policy>`` and reused: a finished run is evaluated again, an
 interrupted one resumed. Output: ``OUT/table.md``, ``table.csv``, ``results.json``,
 ``curves.png`` (TensorBoard scalars) and one execution strip PNG per policy.
 """
@@ -28,6 +31,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import get_args
 
 from kuka_cell.agent.config import TrainConfig
 from kuka_cell.agent.curves import plot_curves
@@ -39,7 +43,7 @@ from kuka_cell.agent.thesis import THESIS_TABLE_4_2, VISUAL
 from kuka_cell.agent.train import learner_threads, train
 from kuka_cell.agent.visual_eval import evaluate_visual, markdown
 from kuka_cell.base.outputs import output_dir_problem
-from kuka_cell.sim.config import GRASP_POINTS
+from kuka_cell.sim.config import GRASP_POINTS, Chi
 
 BUDGETS = {
     "small": {"total_steps": {"pick": 60_000, "place": 50_000}, "episodes": 100},
@@ -62,6 +66,12 @@ TABLES = {
                      for obs, lams in (("none", ((0.0, "0"), (1 / 36, "1_36"), (1 / 25, "1_25"), (1 / 16, "1_16"))),
                                        ("sens", ((0.0, "0"), (1 / 25, "1_25"))))
                      for lam, name in lams],
+        "tests": [{"heights": [3, 2], "layouts": ["tower"]}],
+    },
+    "eq-3.8": {
+        "total_steps": {"small": {"pick": 40_960}},  # two policies; the steps of the first measured comparison
+        "policies": [(f"pick3-none-lam1_36-{chi}", dict(task="pick", tower_height=3, obs="none", lam=1 / 36, chi=chi))
+                     for chi in ("position", "pose")],
         "tests": [{"heights": [3, 2], "layouts": ["tower"]}],
     },
 }
@@ -167,6 +177,11 @@ def _command(table: str, opts, grasp_point: str) -> str:
             words.append(f"{flag} {value}")
     if table == "table-4.2":
         words.append(f"--vaes {opts.vaes}" + (f" --worlds {' '.join(opts.worlds)}" if opts.worlds else ""))
+    else:
+        if opts.chi != TrainConfig.chi and any("chi" not in spec for _, spec in selected_policies(opts)):
+            words.append(f"--chi {opts.chi}")
+        if opts.only:
+            words.append(f"--only {' '.join(opts.only)}")
     return " ".join(words)
 
 
@@ -194,6 +209,13 @@ def _options_problem(opts) -> str | None:
             return f"--{name} must be >= 1 (leave it out for the budget's), got {getattr(opts, name)}"
     if opts.seeds and (opts.table == "table-4.2" or min(opts.seeds) < 0):
         return f"--seeds takes seeds >= 0, for the tables 3.x (Table 4.2: one --seed), got {opts.seeds}"
+    if opts.only and opts.table in TABLES:
+        names = [n for n, _ in TABLES[opts.table]["policies"]]
+        unknown = [n for n in opts.only if n not in names]
+        if unknown:
+            return f"--only: {opts.table} has no policy {', '.join(unknown)} (its policies: {', '.join(names)})"
+    if opts.only and opts.table not in TABLES:
+        return f"--only is for the tables 3.x and eq-3.8, got {opts.table}"
     if opts.n_envs < 0 or opts.rollout < 1 or opts.seed < 0:
         return (f"--n-envs must be >= 0, --rollout >= 1 and --seed >= 0, got {opts.n_envs}, {opts.rollout} and "
                 f"{opts.seed}")
@@ -218,6 +240,11 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
     parser.add_argument("--grasp-point", choices=GRASP_POINTS, default="fingers",
                         help="the Kuka cells' X_grip (kuka_cell.sim's CellConfig; fingers: midway between the finger tips, "
                              "the default; link: the first default, 2.4 cm off them)")
+    parser.add_argument("--chi", choices=get_args(Chi), default=TrainConfig.chi,
+                        help="eq. 3.8's chi of the policies that do not fix it (tables 3.x): a block's position or "
+                             "its pose (kuka_cell.sim.reward)")
+    parser.add_argument("--only", nargs="+", metavar="POLICY", default=None,
+                        help="train and evaluate only these policies of the table (tables 3.x and eq-3.8)")
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--vaes", type=Path, default=Path("runs/vae"),
                         help="table-4.2: folder with {kuka,reacher}-{vanilla,action}/model.pt")
@@ -235,6 +262,12 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
         return reproduce_visual(opts)
 
     return reproduce_features(opts)
+
+
+def selected_policies(opts) -> list[tuple[str, dict]]:
+    """The policies of ``opts.table`` to train and evaluate: all of them, or those ``--only`` names."""
+    policies = TABLES[opts.table]["policies"]
+    return [(n, spec) for n, spec in policies if not opts.only or n in opts.only]
 
 
 def seeds_of(opts) -> list[int]:
@@ -261,10 +294,11 @@ def reproduce_features(opts) -> int:
     t0 = time.monotonic()
     results, runs = [], []
     for seed in seeds_of(opts):
-        for name, spec in table["policies"]:
+        for name, spec in selected_policies(opts):
             config = TrainConfig(seed=seed, n_envs=opts.n_envs, n_steps=opts.rollout,
                                  batch_size=min(256, opts.rollout), eval_episodes=0, grasp_point=opts.grasp_point,
-                                 total_steps=opts.steps or table_steps(opts.table, opts.budget, spec["task"]), **spec)
+                                 total_steps=opts.steps or table_steps(opts.table, opts.budget, spec["task"]),
+                                 **{"chi": opts.chi, **spec})
             run = out / run_name(name, seed, opts)
             runs.append(run)
             stop = _train_if_needed(run.name, run, config, opts, opts.table)

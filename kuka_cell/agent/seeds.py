@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kuka_cell.agent.config import TrainConfig
+from kuka_cell.agent.config import TrainConfig, legacy_settings
 from kuka_cell.agent.thesis import thesis_row
 from kuka_cell.sim.config import CellConfig
 
@@ -34,11 +34,17 @@ def experiment_key(card: dict) -> str:
 
     A setting that a card lacks was added after that run was trained: the run had its declared default (a new
     setting defaults to what the cell did before it), so the default stands in for it and the run is still the
-    same experiment as a newer one with that default."""
-    config = {**_defaults(TrainConfig), **card.get("config", {})}
+    same experiment as a newer one with that default; except where a setting's default changed
+    (``legacy_settings``: a card without ``chi`` was a ``pose`` run). With lambda = 0, chi weighs nothing, so it does
+    not tell two runs apart."""
+    config = {**_defaults(TrainConfig), **legacy_settings(card.get("config", {}))}
     config = {k: v for k, v in config.items() if k not in SEEDLESS}
     env = card.get("env_kwargs")
-    env = {**_defaults(CellConfig), **env} if env is not None else None
+    env = {**_defaults(CellConfig), **legacy_settings(env)} if env is not None else None
+    if not config.get("lam"):
+        config.pop("chi", None)
+        if env is not None:
+            env.pop("chi", None)
     return json.dumps({"algo": card.get("algo"), "config": config, "env_kwargs": env}, sort_keys=True, default=repr)
 
 

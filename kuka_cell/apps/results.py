@@ -23,6 +23,10 @@ from kuka_cell.perception.bundled import BUNDLED_VAE
 DOCS = PACKAGE_PARENT / "docs" / "results"
 HEADER = "<!-- written by `kuka-cell results`; edit the models or the outputs it reads, then run it again -->\n\n"
 PICK, PLACE = ("pick3-sens", "pick3-none"), ("place4-rel-sens_no_gr", "place4-abs-none")
+CHI_NOTE = ("The thesis writes chi_i for a block's configuration without saying whether its orientation is part of "
+            "it. Its Table 3.5 has Pick policies trained with λ > 0 that still succeed (none in obs: 0.928 at λ = 0, "
+            "0.944 at 1/36). The same policy trained with each reading (λ = 1/36) tells which one reproduces that: "
+            "`position` is the default since this comparison (kuka_cell.sim.reward), `pose` an option (`--chi pose`).")
 
 
 def card(path: Path) -> dict:
@@ -105,6 +109,8 @@ def chapter3(docs: Path) -> str:
     lines += ["## Table 3.2: Place, trained on a tower of 4", ""]
     for name in PLACE:
         lines += policy_section(name)
+    lines += ["## Eq. 3.8: a block's position or its pose (reduced budget)", "", CHI_NOTE, ""]
+    lines += reproduced(docs, docs / "chapter3" / "eq-3.8")
     lines += ["## Table 3.5: the λ of eq. 3.8 (reduced budget)", ""] + reproduced(docs, docs / "chapter3" / "table-3.5")
     lines += ["## Across training seeds", ""] + seeds_section(docs / "chapter3" / "seeds")
     lines += ["## Training times (Tables 3.1 and 3.3)", ""]

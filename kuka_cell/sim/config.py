@@ -82,10 +82,11 @@ class CellConfig:
     """Sensing radius r_max in block sizes (40 * 0.05 m = 2 m)."""
     lam: Lam = 0.0
     """Lambda of eq. 3.8: weight of the block-disturbance penalty."""
-    chi: Chi = "pose"
-    """What eq. 3.8's chi_i, a block's configuration, is: ``pose`` (position and orientation quaternion, the first
-    reading here) or ``position`` (the centre only). The thesis does not say; a tipped block weighs far more in
-    ``pose`` (kuka_cell.sim.reward)."""
+    chi: Chi = "position"
+    """What eq. 3.8's chi_i, a block's configuration, is: ``position`` (the centre only, the default: the reading that
+    reproduces Table 3.5's pattern, kuka_cell.sim.reward says how it was chosen) or ``pose`` (position and
+    orientation quaternion, the first reading here). The thesis does not say; a tipped block weighs far more in
+    ``pose``."""
     max_steps: MaxSteps = 50
     """Observations per episode before it is truncated."""
     relative_radius: Positive = 0.15

@@ -27,7 +27,7 @@ def hand_crafted_reward(
     blocks0: np.ndarray,
     lam: float = 0.0,
     outcome: str = "running",
-    chi: str = "pose",
+    chi: str = "position",
 ) -> float:
     """R_t = -10 |X_goal - X_grip|^2 + C - 100 lambda sum_i |chi_i^t - chi_i^0|^2  (eq. 3.8).
 
@@ -38,6 +38,12 @@ def hand_crafted_reward(
     first three columns): a block turned by an angle theta adds |q - q0|^2 = 2 - 2 cos(theta / 2)
     to the sum in ``pose`` (0.59 for a block tipped over, 90 degrees), in ``position`` only its
     centre's squared shift (about 0.0006 m^2 for the same block: its centre moves some 2.5 cm).
+
+    ``position`` is the default because it is the reading that reproduces the thesis's Table 3.5: there a
+    Pick policy trained with lambda = 1/36 still succeeds (0.944, against 0.928 at lambda = 0). Trained the same
+    way here (pick 3, ``none``, 40,960 steps, seed 1, 200 episodes on a tower of 3), ``position`` gives 0.915
+    success, ``pose`` 0.000 (every episode a timeout: a tipped block costs about 1.7 a step at lambda = 1/36, so
+    the policy learns to keep away from the tower). docs/results/chapter3.md gives the comparison.
     """
     if outcome not in ("running", "success", "failure"):
         raise ValueError(f"outcome must be running/success/failure, got {outcome!r}")

@@ -54,19 +54,32 @@ def test_table_3_5_small_gives_each_of_its_six_policies_half_the_steps():
 
 
 def test_reproduce_with_several_seeds_reports_each_row_over_them(tmp_path, capsys):
-    """table-3.4 for seeds 1 and 2 at a tiny budget: a run per policy and seed, the across-seeds rows in table.md and
-    seeds.json, the command with its seeds."""
+    """table-3.4's pick3-sens (--only) for seeds 1 and 2 at a tiny budget, chi set to pose: a run per seed, the
+    across-seeds rows in table.md and seeds.json, the command with its seeds, policy and chi."""
     from kuka_cell.agent.reproduce import main
 
     out = tmp_path / "t34s"
-    assert main(["table-3.4", "--out", str(out), "--seeds", "1", "2", "--steps", "32", "--rollout", "32",
-                 "--episodes", "1", "--n-envs", "1", "--no-progress"]) == 0
-    assert sorted(p.name for p in out.iterdir() if p.is_dir()) == ["pick3-none-s1", "pick3-none-s2", "pick3-sens-s1",
-                                                                   "pick3-sens-s2"]
+    assert main(["table-3.4", "--out", str(out), "--seeds", "1", "2", "--only", "pick3-sens", "--chi", "pose",
+                 "--steps", "32", "--rollout", "32", "--episodes", "1", "--n-envs", "1", "--no-progress"]) == 0
+    assert sorted(p.name for p in out.iterdir() if p.is_dir()) == ["pick3-sens-s1", "pick3-sens-s2"]
+    card = json.loads((out / "pick3-sens-s2" / "card.json").read_text())
+    assert card["config"]["chi"] == card["env_kwargs"]["chi"] == "pose" and card["seed"] == 2
     table = (out / "table.md").read_text()
     assert "--seeds 1 2 --grasp-point fingers" in table and "Across training seeds (seeds 1, 2;" in table
+    assert "--chi pose --only pick3-sens" in table
     data = json.loads((out / "seeds.json").read_text())
     rows = {(r["test"], r["label"]): r for r in data["across_seeds"]}
-    assert len(rows) == 8 and all(r["seeds"] == [1, 2] for r in rows.values())
+    assert len(rows) == 4 and all(r["seeds"] == [1, 2] for r in rows.values())
     assert all(r["policies"][0].endswith("-s1") for r in rows.values()) and data["command"].startswith("kuka-cell")
     assert main(["table-4.2", "--seeds", "1", "2"]) == 2 and "--seeds" in capsys.readouterr().err
+    assert main(["table-3.4", "--only", "pick3-all"]) == 2 and "its policies: pick3-sens, pick3-none" in \
+        capsys.readouterr().err
+
+
+def test_the_eq_3_8_comparison_trains_the_same_policy_with_each_chi():
+    from kuka_cell.agent.reproduce import TABLES, table_steps
+
+    specs = dict(TABLES["eq-3.8"]["policies"])
+    assert sorted(spec.pop("chi") for spec in specs.values()) == ["pose", "position"]
+    first, second = specs.values()
+    assert first == second and first["lam"] == 1 / 36 and table_steps("eq-3.8", "small", "pick") == 40_960

@@ -64,3 +64,17 @@ def test_a_card_written_before_a_setting_existed_is_the_same_experiment_as_one_w
     assert experiment_key(old) == experiment_key(new)
     new["env_kwargs"]["tower_gap"] = 0.03
     assert experiment_key(old) != experiment_key(new)
+
+
+def test_a_card_without_chi_was_a_pose_run_and_at_lambda_zero_chi_tells_nothing_apart():
+    """chi's default changed from pose to position: a lambda > 0 card that predates the setting is a pose run, not
+    one of today's default; at lambda = 0 the term weighs nothing, so runs that differ only in chi are one."""
+    old, pose, position = _card(1), _card(2), _card(3)
+    for card, chi in ((pose, "pose"), (position, "position")):
+        card["config"]["chi"] = card["env_kwargs"]["chi"] = chi
+    for card in (old, pose, position):
+        card["config"]["lam"] = card["env_kwargs"]["lam"] = 1 / 36
+    assert experiment_key(old) == experiment_key(pose) != experiment_key(position)
+    for card in (old, pose, position):
+        card["config"]["lam"] = card["env_kwargs"]["lam"] = 0.0
+    assert experiment_key(old) == experiment_key(pose) == experiment_key(position)

@@ -82,11 +82,15 @@ def test_a_card_names_its_grasp_point_and_one_without_it_is_a_link_policy(tiny_r
     for name in ("card.json", "config.json"):
         d = json.loads((old / name).read_text())
         for part in (d, d.get("config", {}), d.get("env_kwargs", {})):
-            part.pop("grasp_point", None)
+            for key in ("grasp_point", "chi"):
+                part.pop(key, None)
         (old / name).write_text(json.dumps(d))
     assert Policy(old).env_kwargs["grasp_point"] == "link" and trained_cell(old / "model.zip")["grasp_point"] == "link"
     assert TrainConfig.from_dict(json.loads((old / "config.json").read_text())).grasp_point == "link"
     assert TrainConfig.from_dict({"world": "reacher", "task": "reach", "obs": "none"}).grasp_point == "fingers"  # no Kuka
+    # chi likewise: a pick or place card without it was a pose run (today's default is position)
+    assert Policy(old).env_kwargs["chi"] == "pose" and TrainConfig.from_dict({"task": "pick"}).chi == "pose"
+    assert Policy(run).env_kwargs["chi"] == TrainConfig().chi == "position"
     sim = {s.name: s.parameters for s in visual_loop("kuka", policy=old)}["sim_node"]
     assert sim["grasp_point"] == "link"
     assert {s.name: s.parameters for s in visual_loop("kuka", policy=run)}["sim_node"]["grasp_point"] == "fingers"
