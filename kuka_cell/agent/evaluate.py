@@ -36,7 +36,7 @@ from kuka_cell.agent.policy import Policy, PolicyError, load_policy, read_card, 
 from kuka_cell.agent.seeds import across_seeds, load_cards
 from kuka_cell.agent.seeds import markdown as seeds_markdown
 from kuka_cell.agent.strip import episode_gif, execution_strip
-from kuka_cell.agent.thesis import THESIS_TABLE_4_2, VISUAL, thesis_row
+from kuka_cell.agent.thesis import THESIS_TABLE_4_2, VISUAL, reward_setting, thesis_row
 from kuka_cell.base.outputs import output_dir_problem, output_file_problem
 from kuka_cell.base.params import field_problem
 from kuka_cell.sim.config import CellConfig
@@ -247,7 +247,8 @@ def markdown_table(results: list[dict]) -> str:
              "displ. in successful runs |", "|---|---|---|---|---|---|---|---|"]
     for r in results:
         row = r["row"]
-        lines.append(f"| {row['name']} | {r['label']} | ours (λ={r['lam']:g}) | {row['episodes']} | "
+        setting = reward_setting(r["lam"], r.get("env_kwargs", {}).get("chi"))
+        lines.append(f"| {row['name']} | {r['label']} | ours ({setting}) | {row['episodes']} | "
                      f"{fmt(row['success_rate'], row['success_rse'])} | {fmt(row['trace'], row['trace_rse'])} | "
                      f"{fmt(row['displacement'], row['displacement_rse'])} | "
                      f"{fmt(row['displacement_success'], row['displacement_success_rse'])} |")

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from kuka_cell.agent.config import TrainConfig, legacy_settings
-from kuka_cell.agent.thesis import thesis_row
+from kuka_cell.agent.thesis import reward_setting, thesis_row
 from kuka_cell.sim.config import CellConfig
 
 REPS = 5000
@@ -91,7 +91,8 @@ def across_seeds(results: list[dict], cards: dict[str, dict]) -> list[dict]:
             seeds = [cards[r["policy"]].get("seed") for r in rows]
             if len(rows) < 2:
                 continue
-            entry = {"test": test, "label": rows[0]["label"], "lam": rows[0]["lam"], "seeds": seeds,
+            entry = {"test": test, "label": rows[0]["label"], "lam": rows[0]["lam"],
+                     "chi": rows[0].get("env_kwargs", {}).get("chi"), "seeds": seeds,
                      "episodes": [r["row"]["episodes"] for r in rows], "policies": [r["policy"] for r in rows]}
             for m in METRICS:
                 values = [r["row"][m] for r in rows]
@@ -109,7 +110,8 @@ def markdown(rows: list[dict]) -> str:
         s, t, d = r["success_rate"], r["trace"], r["displacement"]
         per = ", ".join(f"{v:.3f} (s{k})" for v, k in zip(s["per_seed"], r["seeds"]))
         thesis = (thesis_row(r["test"], r["label"], r["lam"]) or ["-"])[0]
-        lines.append(f"| {r['test']} | {r['label']} | {len(r['seeds'])} | {_ci(s, 'iqm')} | {_ci(s, 'mean')} | {per} | "
+        setting = f" ({reward_setting(r['lam'], r.get('chi'))})" if r["lam"] else ""
+        lines.append(f"| {r['test']} | {r['label']}{setting} | {len(r['seeds'])} | {_ci(s, 'iqm')} | {_ci(s, 'mean')} | {per} | "
                      f"{thesis} | {_ci(t, 'iqm', 2)} | {_ci(d, 'iqm')} |")
     return "\n".join(lines)
 

@@ -64,6 +64,12 @@ def lam_key(lam: float) -> str:
     return f"{f.numerator}/{f.denominator}"
 
 
+def reward_setting(lam: float, chi: str | None = None) -> str:
+    """How a row's eq. 3.8 was set, for a table: ``λ=0``, ``λ=1/36, chi=position`` (chi only where λ > 0, the only
+    place it weighs, and only where the row records it)."""
+    return f"λ={lam_key(lam)}" + (f", chi={chi}" if lam and chi else "")
+
+
 def thesis_row(test: str, label: str, lam: float = 0.0) -> list[str] | None:
     """The thesis's cells for this test and experiment, or None when it reports none."""
     return THESIS_ROWS.get(f"{test}|{label}|{lam_key(lam)}")

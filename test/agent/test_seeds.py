@@ -78,3 +78,10 @@ def test_a_card_without_chi_was_a_pose_run_and_at_lambda_zero_chi_tells_nothing_
     for card in (old, pose, position):
         card["config"]["lam"] = card["env_kwargs"]["lam"] = 0.0
     assert experiment_key(old) == experiment_key(pose) == experiment_key(position)
+
+
+def test_a_row_says_its_lambda_as_the_thesis_writes_it_and_its_chi_where_lambda_weighs():
+    from kuka_cell.agent.thesis import reward_setting
+
+    assert reward_setting(0.0, "pose") == "λ=0" and reward_setting(1 / 36, "pose") == "λ=1/36, chi=pose"
+    assert reward_setting(1 / 25) == "λ=1/25"
