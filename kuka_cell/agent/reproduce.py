@@ -313,8 +313,7 @@ def reproduce_features(opts) -> int:
     header = [f"# {opts.table}, budget {opts.budget}" + (" (reduced)" if reduced else ""), "",
               f"Command: `{_command(opts.table, opts, opts.grasp_point)}`; "
               f"{episodes} evaluation episodes per test (evaluation seed 0); wall time "
-              f"{time.monotonic() - t0:.0f} s. Training steps per policy: "
-              + ", ".join(f"{r.name} {json.loads((r / 'card.json').read_text())['env_steps']}" for r in runs) + ".",
+              f"{time.monotonic() - t0:.0f} s (a finished run is reused, not trained again). " + _training_line(runs),
               "Displacement is in metres (summed over the surrounding blocks); the thesis does not state its unit.", ""]
     (out / "table.md").write_text("\n".join(header) + md + "\n")
     write_results(out, results)
@@ -323,6 +322,13 @@ def reproduce_features(opts) -> int:
     print(md)
     print(f"reproduce: wrote {out / 'table.md'}, table.csv, results.json, curves.png and the strips", flush=True)
     return 0
+
+
+def _training_line(runs: list[Path]) -> str:
+    """Each run's training as its card records it: env steps and seconds."""
+    cards = {r.name: json.loads((r / "card.json").read_text()) for r in runs}
+    return ("Training per policy (env steps / seconds): "
+            + ", ".join(f"{n} {c['env_steps']} / {c.get('train_seconds', 0):.0f} s" for n, c in cards.items()) + ".")
 
 
 def _across_seeds(out: Path, opts, results: list[dict], runs: list[Path]) -> str:
