@@ -48,8 +48,8 @@ def test_every_frame_at_every_step_with_its_stamp_and_the_urdf_of_those_links(ro
             send_shift(rec, k, [0.02, 0.0, -0.02, 0.1])
         else:
             rec.joint_shift.publish(JointShift(step=k, shifts=[0.1, -0.1]))
-    assert spin_until(executor, lambda: rec.latest().step == 4 and len(got["tf"]) >= 4 and got["robot_description"],
-                      10.0), (len(got["tf"]), len(got["robot_description"]))
+    assert spin_until(executor, lambda: rec.latest().step == 4 and len(got["tf"]) >= 4 and got["robot_description"]
+                      and got["tf_static"], 10.0), (len(got["tf"]), len(got["robot_description"]), len(got["tf_static"]))
     urdf = ET.fromstring(got["robot_description"][-1].data)
     links = [link.get("name") for link in urdf.iter("link")]
     world_frames = (["gripper"] + [f"block_{i}" for i in range(len(rec.latest().block_poses))] if world == "kuka"
