@@ -429,7 +429,7 @@ def test_a_real_cell_agent_answers_each_latent_once_and_repeats_nothing_to_a_new
     for sec in (3, 4, 5):  # steps 2 and 3 of 4 observations are answered, the fourth is the episode's last
         joints.publish(JointState(name=["J0"], position=[0.0]))
         send(latent, sec)
-        assert spin_until(executor, lambda: not agent.pending, 10.0)
+        assert spin_until(executor, lambda sec=sec: agent.episodes_own.last == (sec, 0) and not agent.pending, 10.0)
     assert spin_until(executor, lambda: len(later) >= 2, 10.0)
     assert [m.header.stamp.sec for m in got] == [2, 3, 4], "a command repeated or one past the step limit"
     assert agent.episodes_own.ended.startswith("step limit")
