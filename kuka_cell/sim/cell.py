@@ -98,7 +98,11 @@ class CellBase:
     def frames(self) -> list[Frame]:
         """Every moving frame of the cell in the world frame: the robot's links, then the world's own
         (:meth:`world_frames`)."""
-        return self.cached("frames", lambda: link_frames(self.client, self.robot_body()) + self.world_frames())
+        return self.robot_frames() + self.world_frames()
+
+    def robot_frames(self) -> list[Frame]:
+        """The robot's links in the world frame (what a real arm's robot_state_publisher gives from its joints)."""
+        return self.cached("robot_frames", lambda: link_frames(self.client, self.robot_body()))
 
     def world_frames(self) -> list[Frame]:
         """The frames besides the robot's links: ``goal`` (and the subclass's own)."""

@@ -154,8 +154,7 @@ class SimNode(Node):
         c, p = self.config, self.params
         rate = f" at {p['rate_hz']:g} Hz" if self.mode == "realtime" else " (one step per command)"
         real = p["profile"] == "real"
-        truth = [contract.evaluation_topic(t) if real else t for t in (contract.CELL_STATE, contract.FEATURES,
-                                                                        contract.EPISODE_EVENTS)]
+        truth = list(contract.EVALUATION_TOPICS) if real else list(contract.GROUND_TRUTH)
         cameras = [contract.camera_topic(cam.name) for cam in self.cell.cameras]
         topics = [contract.JOINT_STATES, contract.CLOCK] + (cameras if real else truth + cameras)
         commands = contract.COMMAND[c.world] + (f", {contract.TWIST_COMMAND}, {contract.JOINT_TRAJECTORY}"
@@ -210,6 +209,8 @@ class SimNode(Node):
             self.pub_goal[cam.name] = pub(convert.Image, contract.goal_image_topic(cam.name), LATCHED)
         if self.params["publish_tf"]:
             self.pub_tf = pub(TFMessage, contract.TF, contract.TF_QOS)
+            # real profile: tf holds the arm's links only; the world's frames (goal, blocks) are ground truth
+            self.pub_tf_truth = pub(TFMessage, truth(contract.TF), contract.TF_QOS) if truth is not str else None
             self.pub_tf_static = pub(TFMessage, contract.TF_STATIC, LATCHED)
             self.pub_description = pub(String, contract.ROBOT_DESCRIPTION, LATCHED)
             self._model_of = None  # the render_mesh whose URDF robot_description holds
@@ -394,8 +395,17 @@ class SimNode(Node):
                 self.pub_info[cam.name].publish(cdr.with_stamp(self._camera_info(cam), sec, nsec))
         self.pub_clock.publish(cdr.clock(sec, nsec))
         self._publish_joints()
-        if self.params["publish_tf"] and self.pub_tf.get_subscription_count() > 0:  # (message objects: only if read)
-            self.pub_tf.publish(convert.tf_message(c.frames(), stamp, frame))
+        if self.params["publish_tf"]:
+            self._publish_tf(stamp, frame)
+
+    def _publish_tf(self, stamp, frame: str) -> None:
+        """This step's frames on ``tf`` (message objects: only while someone reads them); in the real profile the
+        world's frames go to ``evaluation/tf`` instead."""
+        c, truth = self.cell, self.pub_tf_truth
+        if self.pub_tf.get_subscription_count() > 0:
+            self.pub_tf.publish(convert.tf_message(c.robot_frames() if truth else c.frames(), stamp, frame))
+        if truth is not None and truth.get_subscription_count() > 0:
+            truth.publish(convert.tf_message(c.world_frames(), stamp, frame))
 
     def _publish_joints(self) -> None:
         stamp = self.stamp()

@@ -20,7 +20,7 @@ from kuka_cell.base import contract
 from kuka_cell.base.processes import log_tail, start_logged, stop_all
 
 CLI = [sys.executable, "-m", "kuka_cell.apps.cli"]
-TRUTH = set(contract.GROUND_TRUTH) | {contract.evaluation_topic(t) for t in contract.GROUND_TRUTH}
+TRUTH = set(contract.GROUND_TRUTH) | set(contract.EVALUATION_TOPICS)
 AGENT_SIDE = {"agent_node": {contract.LATENT, contract.GOAL_LATENT, contract.JOINT_STATES},
               "arm_bridge_node": {contract.GRIPPER_SHIFT, contract.JOINT_STATES, contract.EMERGENCY_STOP}}
 """What each node of the agent's side may subscribe to (besides ROS's own parameter_events)."""
@@ -71,13 +71,17 @@ def test_the_rehearsal_demo_reaches_the_goal_and_its_bag_has_no_ground_truth(com
     assert r.returncode == 0, r.stdout + r.stderr
     results = json.loads((out / "results.json").read_text())
     assert results["real_cell"] == command and sum(e["success"] for e in results["episodes"]) >= 1, r.stdout
-    from rosbags.rosbag2 import Reader
+    from rosbags.highlevel import AnyReader
 
-    with Reader(out / "bag") as reader:
+    frames = set()  # tf: the arm's links only; the goal's and the blocks' frames are ground truth
+    with AnyReader([out / "bag"]) as reader:
         topics = {c.topic.split("/", 2)[-1] for c in reader.connections}
         counts: dict[str, int] = {}
-        for conn, _, _ in reader.messages():
+        for conn, _, raw in reader.messages():
             name = conn.topic.split("/", 2)[-1]
             counts[name] = counts.get(name, 0) + 1
+            if name == contract.TF:
+                frames |= {t.child_frame_id for t in reader.deserialize(raw, conn.msgtype).transforms}
     assert not topics & TRUTH, topics
+    assert frames and not {f for f in frames if f == "goal" or f.startswith("block_")}, sorted(frames)
     assert counts.get(contract.JOINT_TRAJECTORY, 0) >= 10 and counts.get(contract.GRIPPER_SHIFT, 0) >= 10, counts

@@ -71,7 +71,7 @@ def test_sim_node_publishes_the_contract(ros):
     executor.add_node(sim)
     others = (contract.GRIPPER_SHIFT, contract.JOINT_SHIFT, contract.LATENT, contract.GOAL_LATENT, contract.REWARD,
               contract.TWIST_COMMAND, contract.JOINT_TRAJECTORY, contract.EMERGENCY_STOP,
-              *(contract.evaluation_topic(t) for t in contract.GROUND_TRUTH))  # others', or the real-cell profile's
+              *contract.EVALUATION_TOPICS)  # others', or the real-cell profile's
     published = [n for n in contract.TOPICS if n not in others
                  and n not in (contract.camera_topic("camera"), contract.camera_info_topic("camera"),
                                contract.goal_image_topic("camera"))]

@@ -88,7 +88,7 @@ def test_bad_standard_commands_are_rejected_counted_and_move_nothing(ros, stand_
 def test_the_real_cell_profile_keeps_the_ground_truth_under_evaluation_only(ros):
     sim, rec = start(ros, profile="real")
     _, executor = ros
-    truth = {contract.evaluation_topic(t) for t in contract.GROUND_TRUTH}
+    truth = set(contract.EVALUATION_TOPICS)
     ns = sim.get_namespace().rstrip("/")
 
     def offered(topic):
