@@ -209,13 +209,13 @@ def _options_problem(opts) -> str | None:
             return f"--{name} must be >= 1 (leave it out for the budget's), got {getattr(opts, name)}"
     if opts.seeds and (opts.table == "table-4.2" or min(opts.seeds) < 0):
         return f"--seeds takes seeds >= 0, for the tables 3.x (Table 4.2: one --seed), got {opts.seeds}"
-    if opts.only and opts.table in TABLES:
+    if opts.only:
+        if opts.table not in TABLES:
+            return f"--only is for the tables 3.x and eq-3.8, got {opts.table}"
         names = [n for n, _ in TABLES[opts.table]["policies"]]
         unknown = [n for n in opts.only if n not in names]
         if unknown:
             return f"--only: {opts.table} has no policy {', '.join(unknown)} (its policies: {', '.join(names)})"
-    if opts.only and opts.table not in TABLES:
-        return f"--only is for the tables 3.x and eq-3.8, got {opts.table}"
     if opts.n_envs < 0 or opts.rollout < 1 or opts.seed < 0:
         return (f"--n-envs must be >= 0, --rollout >= 1 and --seed >= 0, got {opts.n_envs}, {opts.rollout} and "
                 f"{opts.seed}")

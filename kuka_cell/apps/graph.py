@@ -70,7 +70,9 @@ def real_cell_loop(world: str = "kuka", max_steps: int = 20, seed: int = 1, vae:
     nodes = [sim, perception, agent]
     if command != "gripper_shift":
         bridge = {"output": command, "period": 1.0 / REAL_CELL_RATE_HZ}
-        bridge.update({k: v for k, v in sim_parameters(agent.parameters["policy"]).items() if k == "grasp_point"})
+        grasp_point = sim_parameters(agent.parameters["policy"]).get("grasp_point")
+        if grasp_point is not None:
+            bridge["grasp_point"] = grasp_point
         nodes.append(NodeSpec("arm_bridge_node", "kuka_cell.arm.arm_bridge_node", "arm_bridge_node", bridge))
     return nodes
 

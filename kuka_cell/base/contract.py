@@ -132,9 +132,10 @@ TOPICS: dict[str, tuple[str, str]] = {
     JOINT_TRAJECTORY: ("trajectory_msgs/JointTrajectory", "reliable"),
     EMERGENCY_STOP: ("std_msgs/Bool", "latched"),
 }
-EVALUATION_TOPICS = tuple(evaluation_topic(t) for t in (*GROUND_TRUTH, TF))
+_EVALUATED = (*GROUND_TRUTH, TF)
+EVALUATION_TOPICS = tuple(evaluation_topic(t) for t in _EVALUATED)
 """What the real-cell profile publishes for an evaluator only: the ground truth, and on ``evaluation/tf`` the world's
 frames (goal, blocks), while ``tf`` keeps the arm's links."""
-TOPICS |= {evaluation_topic(t): TOPICS[t] for t in (*GROUND_TRUTH, TF)}
+TOPICS |= {evaluation_topic(t): TOPICS[t] for t in _EVALUATED}
 SERVICES = {RESET_SERVICE: "kuka_cell_msgs/srv/ResetCell", STEP_SERVICE: "kuka_cell_msgs/srv/StepCell",
             START_EPISODE: "std_srvs/srv/Trigger"}

@@ -193,7 +193,8 @@ class SimNode(Node):
         self.pub_joints = pub(convert.JointState, contract.JOINT_STATES, RELIABLE)
         self.pub_clock = pub(Clock, contract.CLOCK, RELIABLE)
         # latched: an agent that subscribes after the simulator still gets the current step
-        truth = contract.evaluation_topic if self.params["profile"] == "real" else str
+        real = self.params["profile"] == "real"
+        truth = contract.evaluation_topic if real else str
         self.pub_state = pub(CellState, truth(contract.CELL_STATE), LATCHED)
         self.pub_features = pub(Features, truth(contract.FEATURES), LATCHED)
         self.pub_events = pub(EpisodeEvent, truth(contract.EPISODE_EVENTS), EVENTS)
@@ -210,7 +211,7 @@ class SimNode(Node):
         if self.params["publish_tf"]:
             self.pub_tf = pub(TFMessage, contract.TF, contract.TF_QOS)
             # real profile: tf holds the arm's links only; the world's frames (goal, blocks) are ground truth
-            self.pub_tf_truth = pub(TFMessage, truth(contract.TF), contract.TF_QOS) if truth is not str else None
+            self.pub_tf_truth = pub(TFMessage, truth(contract.TF), contract.TF_QOS) if real else None
             self.pub_tf_static = pub(TFMessage, contract.TF_STATIC, LATCHED)
             self.pub_description = pub(String, contract.ROBOT_DESCRIPTION, LATCHED)
             self._model_of = None  # the render_mesh whose URDF robot_description holds

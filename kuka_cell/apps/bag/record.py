@@ -116,7 +116,6 @@ class Recorder:
             raise BagError(str(exc)) from None
         self.connections = {}  # topic -> rosbags Connection
         self.counts: dict[str, int] = {}
-        self.lost: dict[str, int] = {}  # what the bag lacks: see _Losses
         self._losses: dict[str, _Losses] = {}
         self.bytes = 0
         self.t0 = time.monotonic()
@@ -128,6 +127,11 @@ class Recorder:
         node.create_timer(discovery_period, self.discover)
         if storage == "mcap":
             node.create_timer(flush_interval, self.flush)
+
+    @property
+    def lost(self) -> dict[str, int]:
+        """Per topic, the messages the bag lacks (see _Losses)."""
+        return {t: v.missing for t, v in self._losses.items()}
 
     @property
     def total(self) -> int:
@@ -169,12 +173,10 @@ class Recorder:
         conn = self.writer.add_connection(topic, msgtype, offered_qos_profiles=[to_bag_qos(offered[0])])
         self.connections[topic] = conn
         self.counts[topic] = 0
-        self.lost[topic] = 0
         losses = self._losses[topic] = _Losses()
 
-        def on_lost(event, topic=topic):
+        def on_lost(event):
             losses.reported += event.total_count_change
-            self.lost[topic] = losses.missing
 
         def on_data(data, info, topic=topic, conn=conn):
             if self.closed:
@@ -183,7 +185,6 @@ class Recorder:
             self.counts[topic] += 1
             self.bytes += len(data)
             losses.received(info.get("publication_sequence_number"))
-            self.lost[topic] = losses.missing
 
         events = SubscriptionEventCallbacks(message_lost=on_lost)
         try:
