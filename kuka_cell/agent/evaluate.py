@@ -231,6 +231,8 @@ def policy_label(card: dict) -> str:
         parts.append(kw["layout"])
     if kw["observation_space"] == "sens_no_gr":
         parts.append("no gr")
+    if card.get("algo", "ppo") != "ppo":  # the thesis's rows are PPO's (Figure 3.5 set DDPG aside)
+        parts.append(card["algo"].upper())
     return ", ".join(parts)
 
 

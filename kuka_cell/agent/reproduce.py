@@ -2,11 +2,16 @@
 
 Tables (the thesis, sections 3.5 and 4.5):
 
-- ``table-3.4``: Pick, trained on a 3-block tower, tested on 3, 4, 2 and row: ``sens`` and ``none``.
-- ``table-3.2``: Place, trained on 4, tested on 3, 4 and 8: ``sens, relative, no gr`` and ``none, absolute``.
+- ``table-3.4``: Pick, trained on a 3-block tower, tested on 3, 4, 2 and row: ``sens``, ``none``, ``sens, no gr``
+  and ``all`` (its blocks padded to ``all_max_blocks``, so it is tested beyond its training height too; the
+  thesis, whose ``all`` vector grows with the blocks, reports it on the training height only).
+- ``table-3.2``: Place, trained on 4, tested on 3, 4 and 8: ``sens, relative, no gr``, ``none, absolute``,
+  ``sens, relative``, ``sens, absolute`` and ``all, absolute``.
 - ``table-3.5``: Pick, the lambda sweep of eq. 3.8 (``none`` at 0, 1/36, 1/25, 1/16; ``sens`` at 0, 1/25).
 - ``eq-3.8``: what eq. 3.8's chi of a block is, measured: Pick 3, ``none``, lambda = 1/36, trained once with
   ``chi=position`` and once with ``chi=pose`` (kuka_cell.sim.reward), tested on 3 and 2.
+- ``fig-3.5``: PPO against DDPG on Pick 3, ``none`` (Figure 3.5 compares their cumulative rewards on Pick):
+  ``curves.png`` is the figure, the table their success.
 - ``table-4.2``: the visual loop (Chapter 4): PPO on VAE latents of the goal-image reach
   tasks, Kuka (tested 1, 2, 4, 5 blocks from the goal) and Reacher (30..160 degrees), for
   ``vanilla, hand-crafted``, ``vanilla, state-similarity`` and ``action, state-similarity``;
@@ -15,10 +20,11 @@ Tables (the thesis, sections 3.5 and 4.5):
   ``{kuka,reacher}-{vanilla,action}/model.pt`` as ``kuka-cell train-vae`` writes them
   (default ``runs/vae``; see README "Learning from pictures").
 
-``small`` is a reduced budget that finishes in about 30 minutes on 2 cores; every table it
-writes says so. Table 3.5 trains six policies, so its ``small`` gives each half the steps of
-the other tables' (30k instead of 60k: at 60k it took about an hour). ``full`` is the real reproduction (more
-steps, 2000 evaluation episodes like the thesis; scales with cores via ``--n-envs``).
+``small`` is a reduced budget: each policy trains in about 10 to 15 minutes on 2 cores (a table's
+headline pair in about 30); every table it writes says so. Table 3.5 trains six policies, so its ``small``
+gives each half the steps of the other tables' (30k instead of 60k: at 60k it took about an hour).
+``full`` is the real reproduction (more steps, 2000 evaluation episodes like the thesis; scales with
+cores via ``--n-envs``).
 ``--chi`` sets eq. 3.8's chi of the policies that do not fix it themselves; ``--only NAME`` trains and
 evaluates only the named policies of a table. Runs are kept in ``OUT/<policy>`` and reused: a finished run is evaluated again, an
 interrupted one resumed. Output: ``OUT/table.md``, ``table.csv``, ``results.json``,
@@ -52,12 +58,17 @@ BUDGETS = {
 TABLES = {
     "table-3.4": {
         "policies": [("pick3-sens", dict(task="pick", tower_height=3, obs="sens")),
-                     ("pick3-none", dict(task="pick", tower_height=3, obs="none"))],
+                     ("pick3-none", dict(task="pick", tower_height=3, obs="none")),
+                     ("pick3-sens_no_gr", dict(task="pick", tower_height=3, obs="sens_no_gr")),
+                     ("pick3-all", dict(task="pick", tower_height=3, obs="all"))],
         "tests": [{"heights": [3, 4, 2], "layouts": ["tower"]}, {"heights": [3], "layouts": ["row"]}],
     },
     "table-3.2": {
         "policies": [("place4-rel-sens_no_gr", dict(task="place", layout="relative", tower_height=4, obs="sens_no_gr")),
-                     ("place4-abs-none", dict(task="place", layout="absolute", tower_height=4, obs="none"))],
+                     ("place4-abs-none", dict(task="place", layout="absolute", tower_height=4, obs="none")),
+                     ("place4-rel-sens", dict(task="place", layout="relative", tower_height=4, obs="sens")),
+                     ("place4-abs-sens", dict(task="place", layout="absolute", tower_height=4, obs="sens")),
+                     ("place4-abs-all", dict(task="place", layout="absolute", tower_height=4, obs="all"))],
         "tests": [{"heights": [3, 4, 8], "layouts": None}],
     },
     "table-3.5": {
@@ -73,6 +84,12 @@ TABLES = {
         "policies": [(f"pick3-none-lam1_36-{chi}", dict(task="pick", tower_height=3, obs="none", lam=1 / 36, chi=chi))
                      for chi in ("position", "pose")],
         "tests": [{"heights": [3, 2], "layouts": ["tower"]}],
+    },
+    "fig-3.5": {
+        "total_steps": {"small": {"pick": 40_960}},  # two policies
+        "policies": [(f"pick3-none-{algo}", dict(task="pick", tower_height=3, obs="none", algo=algo))
+                     for algo in ("ppo", "ddpg")],
+        "tests": [{"heights": [3], "layouts": ["tower"]}],
     },
 }
 

@@ -5,7 +5,7 @@ import json
 
 
 def test_reproduce_writes_the_table_beside_the_thesis_and_says_it_is_reduced(tmp_path, capsys):
-    """A tiny reproduce of table-3.4: trains both policies, evaluates 4 tests each, writes table, CSV, PNGs."""
+    """A tiny reproduce of table-3.4: trains its four policies, evaluates 4 tests each, writes table, CSV, PNGs."""
     from kuka_cell.agent.reproduce import main
 
     out = tmp_path / "t34"
@@ -20,7 +20,10 @@ def test_reproduce_writes_the_table_beside_the_thesis_and_says_it_is_reduced(tmp
             "--episodes 2 --steps 32 --rollout 32`") in table
     for test in ("pick 3 on 3", "pick 3 on 4", "pick 3 on 2", "pick 3 on row"):
         assert f"| {test} | sens | ours" in table and f"| {test} | none in obs | thesis | 2000 |" in table
-    assert len((out / "table.csv").read_text().splitlines()) == 1 + 8
+        assert f"| {test} | sens, no gr | thesis | 2000 |" in table and f"| {test} | all in obs | ours" in table
+    assert "| pick 3 on 3 | all in obs | thesis | 2000 | 0.9475" in table  # the thesis's only all-in-obs test
+    assert "| pick 3 on 4 | all in obs | thesis | - | not reported |" in table
+    assert len((out / "table.csv").read_text().splitlines()) == 1 + 16
     for png in ("curves.png", "strip-pick3-sens.png", "strip-pick3-none.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # a second call reuses the finished runs (no training), also one whose card predates a setting (cpu_affinity:
@@ -72,8 +75,8 @@ def test_reproduce_with_several_seeds_reports_each_row_over_them(tmp_path, capsy
     assert len(rows) == 4 and all(r["seeds"] == [1, 2] for r in rows.values())
     assert all(r["policies"][0].endswith("-s1") for r in rows.values()) and data["command"].startswith("kuka-cell")
     assert main(["table-4.2", "--seeds", "1", "2"]) == 2 and "--seeds" in capsys.readouterr().err
-    assert main(["table-3.4", "--only", "pick3-all"]) == 2 and "its policies: pick3-sens, pick3-none" in \
-        capsys.readouterr().err
+    assert main(["table-3.4", "--only", "pick3-every"]) == 2 and \
+        "its policies: pick3-sens, pick3-none, pick3-sens_no_gr, pick3-all" in capsys.readouterr().err
 
 
 def test_the_eq_3_8_comparison_trains_the_same_policy_with_each_chi():
@@ -83,3 +86,17 @@ def test_the_eq_3_8_comparison_trains_the_same_policy_with_each_chi():
     assert sorted(spec.pop("chi") for spec in specs.values()) == ["pose", "position"]
     first, second = specs.values()
     assert first == second and first["lam"] == 1 / 36 and table_steps("eq-3.8", "small", "pick") == 40_960
+
+
+def test_figure_3_5_trains_the_same_pick_policy_with_ppo_and_with_ddpg():
+    """The two policies differ in their algorithm only, and DDPG's rows say so (the thesis's rows are PPO's)."""
+    from kuka_cell.agent.evaluate import policy_label
+    from kuka_cell.agent.reproduce import TABLES, table_steps
+
+    specs = dict(TABLES["fig-3.5"]["policies"])
+    assert sorted(spec.pop("algo") for spec in specs.values()) == ["ddpg", "ppo"]
+    first, second = specs.values()
+    assert first == second and table_steps("fig-3.5", "small", "pick") == 40_960
+    kwargs = {"observation_space": "none", "task": "pick"}
+    assert policy_label({"algo": "ddpg", "env_kwargs": kwargs}) == "none in obs, DDPG"
+    assert policy_label({"algo": "ppo", "env_kwargs": kwargs}) == "none in obs"
