@@ -22,6 +22,7 @@ from kuka_cell.sim.config import (
     Lam,
     Layout,
     MaxSteps,
+    ReacherBounds,
     Task,
     TowerGap,
     TowerHeight,
@@ -87,6 +88,10 @@ class TrainConfig:
     reach_distance: Annotated[float, Field(ge=0.0, le=REACH_DISTANCE_MAX["reacher"])] = 0.0
     """Reach: the start's distance from the goal (Kuka blocks, Reacher degrees; 0: Kuka 1..5 blocks at random,
     Reacher a random start), see kuka_cell.sim's CellConfig."""
+    reacher_bounds: ReacherBounds = "open"
+    """Reacher: ``open`` (the bottom joint wraps, the elbow bends to +-3 rad) or ``thesis`` (the bottom joint
+    stops at +-180 degrees, the elbow at +-90: no path through the board's centre); see kuka_cell.sim's
+    CellConfig."""
     lam: Lam = 0.0
     """Lambda of eq. 3.8 (block-disturbance penalty); with ``lam_delay``/``lam_warmup``, the value it reaches."""
     lam_delay: Annotated[int, Field(ge=0)] = 0
@@ -210,6 +215,8 @@ class TrainConfig:
                 kw["reach_terminate"] = False  # learning from images only: the state never ends an episode
         if self.world == "reacher":
             kw["reacher_reward"] = "distance"  # eq. 4.1, the hand-crafted baseline
+            if self.reacher_bounds != "open":  # (a card without it is an open world)
+                kw["reacher_bounds"] = self.reacher_bounds
         return kw
 
     def as_dict(self) -> dict:
@@ -265,6 +272,8 @@ def combination_problem(c: TrainConfig) -> str | None:
         (c.world == "reacher" and c.task != "reach", f"task must be reach for reacher, got {c.task!r}"),
         (bool(c.layout) and c.layout not in LAYOUTS[c.task],
          f"layout for {c.task} must be one of {LAYOUTS[c.task]}, got {c.layout!r}"),
+        (c.world != "reacher" and c.reacher_bounds != "open",
+         f"reacher_bounds is Reacher's, got {c.reacher_bounds!r} for world {c.world!r}"),
         (c.world == "reacher" and c.obs not in ("none", "latent"),
          f"obs must be one of ('none', 'latent') for reacher, got {c.obs!r}"),
         (c.reach_distance > REACH_DISTANCE_MAX[c.world],

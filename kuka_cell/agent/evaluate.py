@@ -25,6 +25,7 @@ import sys
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
+from typing import get_args
 
 import numpy as np
 
@@ -39,7 +40,7 @@ from kuka_cell.agent.strip import episode_gif, execution_strip
 from kuka_cell.agent.thesis import THESIS_TABLE_4_2, VISUAL, reward_setting, thesis_row
 from kuka_cell.base.outputs import output_dir_problem, output_file_problem
 from kuka_cell.base.params import field_problem
-from kuka_cell.sim.config import CellConfig
+from kuka_cell.sim.config import CellConfig, ReacherBounds
 
 THESIS_GAP = CellConfig().tower_gap
 """The thesis's Pick tower gap (adjacent: 4 mm), which its tables' rows mean."""
@@ -335,10 +336,11 @@ def _evaluate_visual(opts) -> int:
         for p in opts.policies:
             policy = Policy(p)
             world = policy.env_kwargs.get("world", "kuka")
+            overrides, name = _bounds_override(policy.env_kwargs, opts.reacher_bounds)
             for d in opts.distances or VISUAL["worlds"][world]:
                 for seed in opts.seeds:
-                    records = visual_eval.run_episodes(policy, d, opts.episodes, seed)
-                    rows.append(visual_eval.summarise(f"{world} {p}", d, records))
+                    records = visual_eval.run_episodes(policy, d, opts.episodes, seed, overrides)
+                    rows.append(visual_eval.summarise(f"{world} {p}{name}", d, records))
     except (PolicyError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -346,6 +348,15 @@ def _evaluate_visual(opts) -> int:
     if opts.json:
         opts.json.write_text(json.dumps(rows, indent=2) + "\n")
     return 0
+
+
+def _bounds_override(env_kwargs: dict, bounds: str | None) -> tuple[dict, str]:
+    """``--reacher-bounds``: the Reacher cell's overrides and what a row's name adds where they differ from the
+    policy's training world (CellConfig.reacher_bounds)."""
+    trained = env_kwargs.get("reacher_bounds", CellConfig().reacher_bounds)
+    if bounds is None or env_kwargs.get("world") != "reacher" or bounds == trained:
+        return {}, ""
+    return {"reacher_bounds": bounds}, f" ({bounds} bounds; trained {trained})"
 
 
 def options_problem(opts) -> str | None:
@@ -393,6 +404,9 @@ def parse(args, prog: str) -> argparse.Namespace:
     parser.add_argument("--video", type=Path, default=None,
                         help="also write one episode (seed 0) per policy and test cell as an animated GIF into this "
                              "folder: the cameras side by side, step by step")
+    parser.add_argument("--reacher-bounds", choices=get_args(ReacherBounds), default=None,
+                        help="Reacher policies on VAE latents: test in this world's joint limits (default: the "
+                             "policy's own; kuka_cell.sim's CellConfig.reacher_bounds)")
     parser.add_argument("--distances", type=float, nargs="+", default=None,
                         help="policies on VAE latents (reach): initial distances to test (Kuka blocks, Reacher "
                              "degrees; default Table 4.2's)")

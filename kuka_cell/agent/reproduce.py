@@ -49,7 +49,7 @@ from kuka_cell.agent.thesis import THESIS_TABLE_4_2, VISUAL
 from kuka_cell.agent.train import learner_threads, train
 from kuka_cell.agent.visual_eval import evaluate_visual, markdown
 from kuka_cell.base.outputs import output_dir_problem
-from kuka_cell.sim.config import GRASP_POINTS, Chi
+from kuka_cell.sim.config import GRASP_POINTS, Chi, ReacherBounds
 
 BUDGETS = {
     "small": {"total_steps": {"pick": 60_000, "place": 50_000}, "episodes": 100},
@@ -106,7 +106,8 @@ def reproduce_visual(opts) -> int:
     """Table 4.2 (see the module docstring)."""
 
     budget = VISUAL["budgets"][opts.budget]
-    out = opts.out or Path("runs") / "reproduce" / f"table-4.2-{opts.budget}"
+    bounds = "" if opts.reacher_bounds == TrainConfig.reacher_bounds else f"-reacher-{opts.reacher_bounds}"
+    out = opts.out or Path("runs") / "reproduce" / f"table-4.2-{opts.budget}{bounds}"
     out.mkdir(parents=True, exist_ok=True)
     episodes = opts.episodes or budget["episodes"]
     reduced = opts.budget != "full" or opts.steps is not None or opts.episodes is not None
@@ -125,7 +126,8 @@ def reproduce_visual(opts) -> int:
     for world in worlds:
         for kind, reward in VISUAL["policies"]:
             name = f"{world} {kind}, {reward}"
-            config = TrainConfig(world=world, task="reach", obs="latent", reward=reward, goal="fixed",
+            limits = {"reacher_bounds": opts.reacher_bounds} if world == "reacher" else {}
+            config = TrainConfig(world=world, task="reach", obs="latent", reward=reward, goal="fixed", **limits,
                                  vae=str(opts.vaes / f"{world}-{kind}" / "model.pt"), max_steps=VISUAL["max_steps"],
                                  seed=opts.seed, n_envs=opts.n_envs, n_steps=opts.rollout,
                                  batch_size=min(256, opts.rollout), eval_episodes=0, grasp_point=opts.grasp_point,
@@ -142,7 +144,8 @@ def reproduce_visual(opts) -> int:
     header = [f"# Table 4.2, budget {opts.budget}" + (" (reduced)" if reduced else ""), "",
               f"Command: `{_command('table-4.2', opts, opts.grasp_point)}`; {episodes} "
               f"evaluation episodes per initial distance (evaluation seed 0), {VISUAL['max_steps']} observations per "
-              f"episode, one fixed goal (Kuka: grasp point (0.55, 0, 0.3); Reacher: joints (0, 1) rad); wall time "
+              f"episode, one fixed goal (Kuka: grasp point (0.55, 0, 0.3); Reacher: joints (0, 1) rad); Reacher's "
+              f"joint limits {opts.reacher_bounds} (CellConfig.reacher_bounds); wall time "
               f"{time.monotonic() - t0:.0f} s. Initial distance: Kuka blocks, Reacher degrees. Latent distances are "
               f"each in its own VAE's latent space. Training (env steps, seconds): "
               + ", ".join(f"{n} {json.loads((r / 'card.json').read_text())['env_steps']} / {times[n]:.0f} s"
@@ -194,6 +197,8 @@ def _command(table: str, opts, grasp_point: str) -> str:
             words.append(f"{flag} {value}")
     if table == "table-4.2":
         words.append(f"--vaes {opts.vaes}" + (f" --worlds {' '.join(opts.worlds)}" if opts.worlds else ""))
+        if opts.reacher_bounds != TrainConfig.reacher_bounds:
+            words.append(f"--reacher-bounds {opts.reacher_bounds}")
     else:
         if opts.chi != TrainConfig.chi and any("chi" not in spec for _, spec in selected_policies(opts)):
             words.append(f"--chi {opts.chi}")
@@ -267,6 +272,9 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
                         help="table-4.2: folder with {kuka,reacher}-{vanilla,action}/model.pt")
     parser.add_argument("--worlds", nargs="+", choices=("kuka", "reacher"), default=None,
                         help="table-4.2: only these worlds (default both)")
+    parser.add_argument("--reacher-bounds", choices=get_args(ReacherBounds), default=TrainConfig.reacher_bounds,
+                        help="table-4.2: the Reacher's joint limits, open or the thesis's (no path through the "
+                             "board's centre; kuka_cell.sim's CellConfig.reacher_bounds)")
     opts = parser.parse_args(args)
     if problem := _options_problem(opts):
         print(f"error: {problem}", file=sys.stderr)

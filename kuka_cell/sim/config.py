@@ -21,6 +21,7 @@ ObservationSpace = Literal["all", "none", "sens", "sens_no_gr", "images"]
 GraspPoint = Literal["link", "fingers"]  # where X_grip is: CellConfig.grasp_point
 Goal = Literal["random", "fixed"]
 Chi = Literal["pose", "position"]  # what eq. 3.8's chi of a block is: CellConfig.chi
+ReacherBounds = Literal["open", "thesis"]  # the Reacher's joint limits: CellConfig.reacher_bounds
 TOWER_GAP_MAX = 0.2
 """Metres: CellConfig.tower_gap is in [0, TOWER_GAP_MAX]."""
 TowerHeight = Annotated[int, Field(ge=1, le=9)]
@@ -126,6 +127,13 @@ class CellConfig:
     reacher_reward: Literal["shaped", "distance"] = "shaped"
     """Reacher's hand-crafted reward: ``shaped`` (-10 d_tip^2, +50 on success) or ``distance`` (eq. 4.1:
     minus the joint-space distance to the goal, no bonus; the baseline of section 4.5)."""
+    reacher_bounds: ReacherBounds = "open"
+    """Reacher's joint limits. ``open``: the bottom joint turns without end and the elbow bends to +-3 rad
+    (pybullet_data's reacher.xml), so the fingertip can pass within 2 cm of the board's centre. ``thesis``: the
+    world of section 4.4.2 and Table 4.2's discussion, "a physical boundary of 180 degrees" and the path
+    through the centre of the board illegal: the bottom joint stops at +-180 degrees (it does not wrap, so the
+    arm never turns past the back of the board, and the state distance does not wrap either) and the elbow at
+    +-90 degrees (the fingertip stays at least 0.149 m from the centre). The pictures are the same."""
 
     def __post_init__(self) -> None:
         if problem := combination_problem(self):

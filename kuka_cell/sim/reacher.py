@@ -1,12 +1,14 @@
 """The Reacher world of section 4.4.2: a planar 2-joint arm, no friction or inertia, one camera.
 
 Action: shifts (w1, w2) of the two joint angles; the next configuration is
-(alpha + w1, beta + w2), with beta clipped to the elbow's range [-3, 3] rad. With no
+(alpha + w1, beta + w2), with beta clipped to the elbow's range ([-3, 3] rad; ``reacher_bounds``,
+:data:`BOUNDS`) and alpha wrapped (``open``) or clipped to [-pi, pi] (``thesis``). With no
 inertia the arm is kinematic: the configuration is set, not driven through motors.
 The goal is a configuration given as an image (rendered at reset): random (``goal=random``)
 or always (0, 1) rad (``goal=fixed``). The start is random too, or, with ``reach_distance``
 = d degrees (Table 4.2's rows), the goal's configuration with the bottom joint turned by
-+-d degrees (sign at random; the elbow as the goal's). ``reach_terminate=false`` runs to
++-d degrees (sign at random; the elbow as the goal's; with ``thesis`` bounds the other sign where the first
+would pass the bottom joint's stop). ``reach_terminate=false`` runs to
 ``max_steps`` (``info["at_goal"]`` says whether the fingertip is within the tolerance). The episode
 succeeds (terminates) when the fingertip is within ``reacher_success_tolerance`` of the
 goal fingertip; truncation gives no penalty (C = 0, the same rule as the Kuka world).
@@ -32,6 +34,8 @@ from kuka_cell.sim.config import CellConfig
 from kuka_cell.sim.reward import SUCCESS_BONUS
 
 ELBOW_LIMIT = 3.0
+BOUNDS = {"open": (True, ELBOW_LIMIT), "thesis": (False, np.pi / 2)}
+"""``reacher_bounds`` -> (whether the bottom joint wraps, the elbow's limit in rad); see CellConfig.reacher_bounds."""
 LINK = 0.1
 TIP = 0.11
 FIXED_GOAL = (0.0, 1.0)
@@ -67,10 +71,11 @@ def wrap(angle):
     return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
 
 
-def state_distance(q: np.ndarray, q_goal: np.ndarray) -> float:
-    """d(s, s_g) of eq. 4.1 in the configuration space: the base angle wraps, the elbow does not."""
+def state_distance(q: np.ndarray, q_goal: np.ndarray, base_wraps: bool = True) -> float:
+    """d(s, s_g) of eq. 4.1 in the configuration space: the base angle's difference wraps where the joint does
+    (``reacher_bounds`` open), the elbow's never."""
     d = np.asarray(q, dtype=np.float64) - np.asarray(q_goal, dtype=np.float64)
-    return float(np.hypot(wrap(d[0]), d[1]))
+    return float(np.hypot(wrap(d[0]) if base_wraps else d[0], d[1]))
 
 
 def fingertip(q: np.ndarray) -> np.ndarray:
@@ -127,14 +132,31 @@ class ReacherCell(CellBase):
             hide(c, [b for b in bodies if b != self.body])
             self._backdrop_on = True
         cfg = self.config
-        self.q = np.array([self.rng.uniform(-np.pi, np.pi), self.rng.uniform(-ELBOW_LIMIT, ELBOW_LIMIT)])
-        self.q_goal = np.array([self.rng.uniform(-np.pi, np.pi), self.rng.uniform(-ELBOW_LIMIT, ELBOW_LIMIT)])
+        elbow = self.elbow_limit
+        self.q = np.array([self.rng.uniform(-np.pi, np.pi), self.rng.uniform(-elbow, elbow)])
+        self.q_goal = np.array([self.rng.uniform(-np.pi, np.pi), self.rng.uniform(-elbow, elbow)])
         if cfg.goal == "fixed":
             self.q_goal = np.array(FIXED_GOAL, dtype=np.float64)
         if cfg.reach_distance > 0:
             sign = 1.0 if self.rng.random() < 0.5 else -1.0
-            self.q = np.array([wrap(self.q_goal[0] + sign * np.radians(cfg.reach_distance)), self.q_goal[1]])
+            self.q = np.array([self._start_base(sign * np.radians(cfg.reach_distance)), self.q_goal[1]])
         self._apply(self.q)
+
+    @property
+    def base_wraps(self) -> bool:
+        return BOUNDS[self.config.reacher_bounds][0]
+
+    @property
+    def elbow_limit(self) -> float:
+        return BOUNDS[self.config.reacher_bounds][1]
+
+    def _start_base(self, turn: float) -> float:
+        """The bottom joint's start ``turn`` rad from the goal's: wrapped, or (a joint with stops) the opposite
+        turn where this one would pass a stop."""
+        if self.base_wraps:
+            return float(wrap(self.q_goal[0] + turn))
+        start = self.q_goal[0] + turn
+        return float(start if -np.pi <= start <= np.pi else self.q_goal[0] - turn)
 
     def _apply(self, q: np.ndarray) -> None:
         self.client.resetJointState(self.body, self.joints["joint0"], float(q[0]))
@@ -143,13 +165,14 @@ class ReacherCell(CellBase):
     def _step(self, action: np.ndarray) -> StepResult:
         with np.errstate(over="ignore", invalid="ignore"):
             q = self.q + action
-        self.q = np.array([wrap(q[0]), np.clip(q[1], -ELBOW_LIMIT, ELBOW_LIMIT)])
+        base = wrap(q[0]) if self.base_wraps else np.clip(q[0], -np.pi, np.pi)
+        self.q = np.array([base, np.clip(q[1], -self.elbow_limit, self.elbow_limit)])
         self._apply(self.q)
         self.sim_time += 0.01  # one control period of the original Reacher
         dist = float(np.linalg.norm(fingertip(self.q) - fingertip(self.q_goal)))
         success = dist <= self.config.reacher_success_tolerance and self.config.reach_terminate
         if self.config.reacher_reward == "distance":
-            reward = -state_distance(self.q, self.q_goal)
+            reward = -state_distance(self.q, self.q_goal, self.base_wraps)
         else:
             reward = -10.0 * dist**2 + (SUCCESS_BONUS if success else 0.0)
         return StepResult(0, reward, success, False, "success" if success else "running",
@@ -174,6 +197,6 @@ class ReacherCell(CellBase):
     def _info(self) -> dict:
         return {"seed": self.seed, "step": self.step_index, "q": self.q.copy(), "q_goal": self.q_goal.copy(),
                 "distance": float(np.linalg.norm(fingertip(self.q) - fingertip(self.q_goal))),
-                "angle_distance": state_distance(self.q, self.q_goal),
+                "angle_distance": state_distance(self.q, self.q_goal, self.base_wraps),
                 "at_goal": bool(np.linalg.norm(fingertip(self.q) - fingertip(self.q_goal))
                                 <= self.config.reacher_success_tolerance)}

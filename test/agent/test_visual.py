@@ -1,6 +1,8 @@
 """The visual loop's core: latents as observations, the state-similarity reward, batched encoding, and PPO on it."""
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -100,6 +102,8 @@ def test_latent_settings_are_checked():
         TrainConfig(task="reach", obs="none", reward="state-similarity")
     with pytest.raises(ValueError, match="reacher"):
         TrainConfig(world="reacher", task="pick", obs="none")
+    with pytest.raises(ValueError, match="reacher_bounds is Reacher's"):
+        TrainConfig(task="reach", obs="none", reacher_bounds="thesis")
 
 
 def test_ppo_trains_on_latents_and_saves_a_card(reacher_vae, tmp_path):
@@ -121,6 +125,11 @@ def test_ppo_trains_on_latents_and_saves_a_card(reacher_vae, tmp_path):
                      "--json", str(tmp_path / "rows.json")]) == 0
     rows = json.loads((tmp_path / "rows.json").read_text())
     assert [r["distance"] for r in rows] == [30.0, 160.0] and all(r["episodes"] == 2 for r in rows)
+    # the same policy in the thesis's joint limits: its rows say so
+    assert evaluate([str(tmp_path / "run"), "--episodes", "1", "--distances", "160", "--reacher-bounds", "thesis",
+                     "--json", str(tmp_path / "thesis.json")]) == 0
+    [row] = json.loads((tmp_path / "thesis.json").read_text())
+    assert row["policy"].endswith("run (thesis bounds; trained open)") and row["episodes"] == 1
 
 
 def test_her_sees_goal_dicts_relabels_with_the_latent_reward_and_its_policy_takes_z_and_z_goal(reacher_vae, tmp_path):
@@ -185,12 +194,15 @@ def test_reproduce_table_4_2_runs_end_to_end_on_tiny_models(tmp_path):
         save_checkpoint(tmp_path / "vaes" / f"reacher-{kind}" / "model.pt", StateVAE(config),
                         ActionVAE(config) if kind == "action" else None)
     rc = main(["table-4.2", "--worlds", "reacher", "--vaes", str(tmp_path / "vaes"), "--out", str(tmp_path / "out"),
-               "--steps", "64", "--episodes", "2", "--rollout", "32", "--n-envs", "1", "--no-progress"])
+               "--steps", "64", "--episodes", "2", "--rollout", "32", "--n-envs", "1", "--no-progress",
+               "--reacher-bounds", "thesis"])
     assert rc == 0
     table = (tmp_path / "out" / "table.md").read_text()
     assert "(reduced)" in table and "reacher action, state-similarity | 160" in table
+    assert "--reacher-bounds thesis`" in table and "Reacher's joint limits thesis" in table
+    card = json.loads((tmp_path / "out" / "reacher-action-state-similarity" / "card.json").read_text())
+    assert card["env_kwargs"]["reacher_bounds"] == card["config"]["reacher_bounds"] == "thesis"
     assert "2.3935 ± 0.1044" in table  # the thesis's number beside ours
-    import json
 
     rows = json.loads((tmp_path / "out" / "results.json").read_text())
     assert len(rows) == 3 * 5 and all(r["episodes"] == 2 and 0 <= r["success_rate"] <= 1 for r in rows)

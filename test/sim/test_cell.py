@@ -425,6 +425,41 @@ def test_reacher_hand_crafted_baseline_is_eq_4_1_and_truncation_gives_no_penalty
         CellConfig(reacher_reward="other")
 
 
+def test_reacher_thesis_bounds_stop_the_bottom_joint_and_keep_the_fingertip_off_the_centre():
+    """``reacher_bounds=thesis``: the bottom joint stops at +-180 degrees instead of wrapping, the elbow at +-90
+    (the fingertip never nearer the centre than 0.149 m), and the state distance does not wrap; ``open`` wraps
+    and lets the fingertip pass within 2 cm of the centre."""
+    from kuka_cell.sim.reacher import fingertip, state_distance
+
+    def run(bounds: str) -> tuple[np.ndarray, float, dict]:
+        with make_cell(CellConfig(world="reacher", task="reach", layout="free", observation_space="none",
+                                  goal="fixed", reach_distance=160.0, reacher_bounds=bounds,
+                                  reacher_reward="distance")) as cell:
+            cell.reset(seed=3)
+            nearest = 1.0
+            for _ in range(5):
+                r = cell.step([1.0, 1.0])
+                nearest = min(nearest, float(np.linalg.norm(fingertip(cell.q))))
+            return cell.q.copy(), nearest, r
+
+    q, nearest, r = run("thesis")
+    assert q == pytest.approx([np.pi, np.pi / 2]) and nearest == pytest.approx(0.1487, abs=1e-4)
+    assert r.reward == pytest.approx(-np.hypot(np.pi, np.pi / 2 - 1.0))  # the long way back: no wrap
+    q, nearest, _ = run("open")
+    assert -np.pi <= q[0] < np.pi and q[0] != pytest.approx(np.pi) and q[1] == 3.0 and nearest < 0.02
+    assert state_distance([np.pi - 0.1, 0.0], [-np.pi + 0.1, 0.0], base_wraps=False) == pytest.approx(2 * np.pi - 0.2)
+
+
+def test_reacher_thesis_bounds_start_on_the_side_the_stops_allow():
+    """A start d degrees from a goal near a stop turns the other way rather than through the stop."""
+    with make_cell(CellConfig(world="reacher", task="reach", layout="free", observation_space="none",
+                              goal="random", reach_distance=170.0, reacher_bounds="thesis")) as cell:
+        for seed in range(12):
+            info = cell.reset(seed=seed).info
+            assert -np.pi <= info["q"][0] <= np.pi and abs(info["q_goal"][1]) <= np.pi / 2
+            assert abs(info["q"][0] - info["q_goal"][0]) == pytest.approx(np.radians(170.0))
+
+
 def _finger_axis_angle(cell) -> float:
     from kuka_cell.sim.kinematics import TIPS
 
