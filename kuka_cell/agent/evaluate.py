@@ -33,7 +33,7 @@ from kuka_cell.agent import visual_eval
 from kuka_cell.agent.cards import write_card
 from kuka_cell.agent.curves import plot_curves
 from kuka_cell.agent.envs import make_env
-from kuka_cell.agent.policy import Policy, PolicyError, load_policy, read_card, run_dir
+from kuka_cell.agent.policy import SCRIPTED, Policy, PolicyError, load_policy, read_card, run_dir
 from kuka_cell.agent.seeds import across_seeds, load_cards
 from kuka_cell.agent.seeds import markdown as seeds_markdown
 from kuka_cell.agent.strip import episode_gif, execution_strip
@@ -104,15 +104,49 @@ def _run_episodes(job) -> list[dict]:
     out = []
     try:
         for seed in seeds:
-            obs, _ = env.reset(seed=int(seed))
+            obs, info = env.reset(seed=int(seed))
+            closest = float(info.get("distance", np.nan))
             while True:
                 obs, _, terminated, truncated, info = env.step(policy.act(obs))
+                closest = min(closest, float(info.get("distance", np.nan)))
                 if terminated or truncated:
-                    sides = getattr(env.unwrapped.cell, "tower_sides", ())
-                    out.append({**info["episode_metrics"], **({"tower_sides": " ".join(sides)} if sides else {})})
+                    out.append({**info["episode_metrics"], **_episode_context(env, info, closest)})
                     break
     finally:
         env.close()
+    return out
+
+
+def _episode_context(env, info: dict, closest: float) -> dict:
+    """What an ended episode's record keeps beside its metrics, to tell failures apart: Pick the tower's sides;
+    Place where the arm started (the held block's distance to X_goal after reset), how close the grasp point came
+    to X_goal, and X_goal."""
+    cell = env.unwrapped.cell
+    if cell.config.task == "place":
+        return {"start_distance": round(float(info["start_distance"]), 4), "closest": round(closest, 4),
+                "goal": [round(float(v), 4) for v in info["goal"]]}
+    sides = getattr(cell, "tower_sides", ())
+    return {"tower_sides": " ".join(sides)} if sides else {}
+
+
+def place_starts(metrics: list[dict], radius: float, within: float = 0.01) -> dict:
+    """Place ``relative``: successes and episodes by where the start was against the sphere of ``radius``
+    (``on the sphere`` within ``within`` m of it, ``nearer``, ``farther``), and the timed-out episodes' closest
+    approach to X_goal (metres: min, median, max)."""
+    starts: dict[str, list[int]] = {}
+    for m in metrics:
+        if "start_distance" not in m:
+            continue
+        off = m["start_distance"] - radius
+        kind = "on the sphere" if abs(off) <= within else ("nearer" if off < 0 else "farther")
+        s = starts.setdefault(kind, [0, 0])
+        s[0] += bool(m["success"])
+        s[1] += 1
+    timeouts = [m["closest"] for m in metrics if m.get("outcome") == "truncated" and "closest" in m]
+    out = {"by_start": {k: {"successes": v[0], "episodes": v[1]} for k, v in sorted(starts.items())}}
+    if timeouts:
+        out["timeouts_closest_m"] = [round(float(np.min(timeouts)), 4), round(float(np.median(timeouts)), 4),
+                                     round(float(np.max(timeouts)), 4)]
     return out
 
 
@@ -157,9 +191,10 @@ def reason_summary(reasons: list[str]) -> str:
     return "".join(out).strip() or "(no reason given)"
 
 
-def breakdown(metrics: list[dict]) -> dict:
+def breakdown(metrics: list[dict], env_kwargs: dict | None = None) -> dict:
     """What ended the episodes of one test: outcome counts, failure reasons (numbers stripped),
-    and, for Pick, the success rate by the side of the goal block the tower stands on."""
+    for Pick the success rate by the side of the goal block the tower stands on, and for Place ``relative``
+    by where the start was (:func:`place_starts`)."""
     outcomes = Counter(m.get("outcome", "success" if m["success"] else "unknown") for m in metrics)
     by_kind: dict[str, list[str]] = {}
     for m in metrics:
@@ -172,8 +207,12 @@ def breakdown(metrics: list[dict]) -> dict:
             s = sides.setdefault(m["tower_sides"], [0, 0])
             s[0] += bool(m["success"])
             s[1] += 1
-    return {"outcomes": dict(sorted(outcomes.items())), "failure_reasons": dict(reasons.most_common()),
-            "success_by_tower_side": {k: {"successes": v[0], "episodes": v[1]} for k, v in sorted(sides.items())}}
+    out = {"outcomes": dict(sorted(outcomes.items())), "failure_reasons": dict(reasons.most_common()),
+           "success_by_tower_side": {k: {"successes": v[0], "episodes": v[1]} for k, v in sorted(sides.items())}}
+    kw = env_kwargs or {}
+    if kw.get("task") == "place" and kw.get("layout") == "relative":
+        out["place_starts"] = place_starts(metrics, float(kw.get("relative_radius", CellConfig().relative_radius)))
+    return out
 
 
 def breakdown_lines(results: list[dict]) -> str:
@@ -189,7 +228,33 @@ def breakdown_lines(results: list[dict]) -> str:
         if b["success_by_tower_side"]:
             text += "; success by tower side: " + ", ".join(
                 f"{k} {v['successes']}/{v['episodes']}" for k, v in b["success_by_tower_side"].items())
+        if starts := b.get("place_starts"):
+            text += "; success by start (the held block's distance to X_goal against the sphere): " + ", ".join(
+                f"{k} {v['successes']}/{v['episodes']}" for k, v in starts["by_start"].items())
+            if "timeouts_closest_m" in starts:
+                lo, mid, hi = starts["timeouts_closest_m"]
+                text += f"; timed out with the grasp point at best {lo:g}..{hi:g} m from X_goal (median {mid:g})"
         lines.append(f"- {r['row']['name']} ({r['label']}, λ={r['lam']:g}): {text}")
+    return "\n".join(lines)
+
+
+def shared_failures(results: list[dict]) -> str:
+    """For each test that two or more policies ran on the same seeds: how many of its episodes every one of them
+    failed, and how those ended (outcome counts of the first policy). A failure that a scripted baseline
+    shares points at the cell (an unreachable goal, a start out of reach), not at the learned policy."""
+    by_test: dict[str, list[dict]] = {}
+    for r in results:
+        by_test.setdefault(r["row"]["name"], []).append(r)
+    lines = []
+    for test, rs in by_test.items():
+        seeds = [{m["seed"]: m for m in r["episodes"]} for r in rs]
+        if len(rs) < 2 or any(set(s) != set(seeds[0]) for s in seeds):
+            continue
+        failed = [k for k in seeds[0] if not any(s[k]["success"] for s in seeds)]
+        ends = Counter(seeds[0][k].get("outcome", "unknown") for k in failed)
+        text = ", ".join(f"{n} {k}" for k, n in sorted(ends.items()))
+        lines.append(f"- {test} ({'; '.join(r['label'] for r in rs)}): {len(failed)} of {len(seeds[0])}"
+                     + (f" ({text})" if text else ""))
     return "\n".join(lines)
 
 
@@ -277,7 +342,7 @@ def evaluate(policy_path, episodes: int, seeds=(0,), heights=None, layouts=None,
         metrics = run_episodes(policy_path, kw, episodes, seeds, workers)
         row = summarise_row(name, metrics)
         results.append({"row": row.as_dict(), "label": policy_label(card), "lam": kw.get("lam", 0.0),
-                        "env_kwargs": kw, "policy": str(policy_path), "breakdown": breakdown(metrics)}
+                        "env_kwargs": kw, "policy": str(policy_path), "breakdown": breakdown(metrics, kw)}
                        | ({"episodes": metrics} if keep_episodes else {}))
     return results
 
@@ -324,7 +389,7 @@ def _run_config(path: Path) -> dict:
 
 
 def _latent_policies(paths) -> bool:
-    configs = [_run_config(Path(p)) for p in paths if str(p) != "scripted"]
+    configs = [_run_config(Path(p)) for p in paths if str(p) not in SCRIPTED]
     return bool(configs) and all(c.get("obs") == "latent" for c in configs)
 
 
@@ -379,7 +444,8 @@ def options_problem(opts) -> str | None:
 def parse(args, prog: str) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
     parser.add_argument("policies", nargs="+", type=Path,
-                        help="run directories (or model.zip) of trained policies; 'scripted' for the scripted baseline")
+                        help="run directories (or model.zip) of trained policies; 'scripted' (Pick) or "
+                             "'scripted-place' (Place) for a scripted baseline")
     parser.add_argument("--episodes", type=int, default=200, help="episodes per seed and test cell")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0], help="evaluation seeds")
     parser.add_argument("--heights", type=int, nargs="+", default=None, help="test tower heights (default: trained)")
@@ -418,7 +484,7 @@ def evaluate_all(opts, command: str) -> list[dict]:
     results = []
     for p in opts.policies:
         res = evaluate(p, opts.episodes, opts.seeds, opts.heights, opts.layouts, opts.workers,
-                       keep_episodes=opts.episodes_out is not None, tower_gap=opts.tower_gap)
+                       keep_episodes=True, tower_gap=opts.tower_gap)
         results += res
         if opts.write_card:
             store_in_card(p if p.is_dir() else p.parent, res, command)
@@ -433,7 +499,7 @@ def write_outputs(opts, results: list[dict], seeds: list[dict] | None = None) ->
                 for m in r.pop("episodes"):
                     f.write(json.dumps({"test": r["row"]["name"], "policy": r["policy"], **m}) + "\n")
     if opts.curves:
-        plot_curves([p if p.is_dir() else p.parent for p in opts.policies if str(p) != "scripted"], opts.curves)
+        plot_curves([p if p.is_dir() else p.parent for p in opts.policies if str(p) not in SCRIPTED], opts.curves)
     for r in results if opts.strips else ():
         name = f"{Path(r['policy']).name}-{r['row']['name'].replace(' ', '_')}.png"
         execution_strip(r["policy"], opts.strips / name, seed=0, env_kwargs=r["env_kwargs"])
@@ -463,6 +529,11 @@ def main(args=None, prog="kuka-cell evaluate") -> int:
         return 2
     print(markdown_table(results))
     print("\nHow the episodes ended:\n" + breakdown_lines(results))
+    if shared := shared_failures(results):
+        print("\nEpisodes that every policy failed (the same cell and seed):\n" + shared)
+    if opts.episodes_out is None:
+        for r in results:
+            r.pop("episodes")
     seeds = across_seeds(results, load_cards(opts.policies)) if opts.across_seeds else None
     if seeds is not None:
         print("\nAcross training seeds (IQM and mean over the seeds, 95% stratified-bootstrap intervals):\n"

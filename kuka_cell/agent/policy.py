@@ -156,10 +156,12 @@ class Policy:
         return self.act(obs, deterministic) * self.action_scale
 
 
+SCRIPTED = {"scripted": "pick", "scripted-place": "place"}
+"""The scripted baselines by the name ``evaluate`` takes, and their task."""
+
+
 def load_policy(policy_path):
-    """A trained policy (run directory or zip), or ``scripted`` for the scripted baseline."""
-    if str(policy_path) == "scripted":
-
-        return ScriptedPolicy()
-
+    """A trained policy (run directory or zip), or a scripted baseline (:data:`SCRIPTED`)."""
+    if str(policy_path) in SCRIPTED:
+        return ScriptedPolicy(SCRIPTED[str(policy_path)])
     return Policy(policy_path)

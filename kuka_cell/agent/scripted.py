@@ -55,8 +55,9 @@ class ScriptedPolicy:
     action_size = 4
 
     def __init__(self, task: str = "pick"):
-        self.card = {"algo": "scripted", "env_kwargs": {"world": "kuka", "task": task, "layout": "tower",
-                                                         "tower_height": 3, "observation_space": "none"},
+        layout, height = ("tower", 3) if task == "pick" else ("relative", 4)  # Table 3.4's and 3.2's cells
+        self.card = {"algo": "scripted", "env_kwargs": {"world": "kuka", "task": task, "layout": layout,
+                                                         "tower_height": height, "observation_space": "none"},
                      "config": {"all_max_blocks": 19}}
         self.env_kwargs = self.card["env_kwargs"]
         self.action_scale = np.asarray(DEFAULT_SCALE["kuka"], dtype=np.float64)

@@ -5,6 +5,7 @@ import json
 import re
 
 import numpy as np
+import pytest
 from helpers import REPO, Still
 
 from kuka_cell.agent.evaluate import rse, run_episodes, summarise_row
@@ -94,6 +95,46 @@ def test_evaluate_cli_writes_every_episode(tmp_path, capsys):
                and d["success"] == (d["outcome"] == "success") for d in lines)
     printed = capsys.readouterr().out
     assert "- pick 3 on 2 (scripted baseline, λ=0): " in printed
+
+
+def test_place_episodes_say_where_they_started_and_failures_every_policy_shares(tmp_path, capsys):
+    """Place 4 on 8, the bundled policy beside the scripted baseline on the same seeds: each episode keeps its start
+    distance, closest approach and X_goal; the breakdown counts successes by start; the shared failures are
+    counted."""
+    from kuka_cell.agent.evaluate import main
+
+    out = tmp_path / "episodes.jsonl"
+    policy = str(REPO / "kuka_cell/agent/models/place4-rel-sens_no_gr")
+    assert main([policy, "scripted-place", "--episodes", "3", "--workers", "1", "--heights", "8",
+                 "--episodes-out", str(out)]) == 0
+    lines = [json.loads(line) for line in out.read_text().splitlines()]
+    assert len(lines) == 6 and {d["test"] for d in lines} == {"place 4 on 8"}
+    for d in lines:
+        assert 0 < d["closest"] <= d["start_distance"] < 0.2 and d["goal"][2] == pytest.approx(0.42, abs=0.01)
+    printed = capsys.readouterr().out
+    assert "- place 4 on 8 (scripted baseline, λ=0): " in printed and "success by start (" in printed
+    failed = sum(not any(d["success"] for d in lines if d["seed"] == seed) for seed in (0, 1, 2))
+    assert f"- place 4 on 8 (sens, relative, no gr; scripted baseline): {failed} of 3" in printed
+
+
+def test_shared_failures_and_place_starts_count_what_they_say():
+    from kuka_cell.agent.evaluate import place_starts, shared_failures
+
+    def result(label, successes):
+        episodes = [{"seed": k, "success": ok, "outcome": "success" if ok else "truncated"}
+                    for k, ok in enumerate(successes)]
+        return {"row": {"name": "place 4 on 9"}, "label": label, "episodes": episodes}
+
+    text = shared_failures([result("a", [True, False, False, True]), result("b", [False, True, False, False])])
+    assert text == "- place 4 on 9 (a; b): 1 of 4 (1 truncated)"
+    assert shared_failures([result("a", [False])]) == ""  # one policy: nothing to share
+    metrics = [{"success": True, "start_distance": 0.155, "outcome": "success", "closest": 0.01},
+               {"success": False, "start_distance": 0.10, "outcome": "truncated", "closest": 0.08},
+               {"success": False, "start_distance": 0.17, "outcome": "truncated", "closest": 0.12}]
+    got = place_starts(metrics, 0.15)
+    assert got["by_start"] == {"farther": {"successes": 0, "episodes": 1}, "nearer": {"successes": 0, "episodes": 1},
+                               "on the sphere": {"successes": 1, "episodes": 1}}
+    assert got["timeouts_closest_m"] == [0.08, 0.1, 0.12]
 
 
 def test_evaluate_refuses_bad_seeds_and_unwritable_outputs_before_any_episode_runs(tmp_path, capsys, monkeypatch):
