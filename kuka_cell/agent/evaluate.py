@@ -394,7 +394,8 @@ def _latent_policies(paths) -> bool:
 
 
 def _evaluate_visual(opts) -> int:
-    """Policies that see VAE latents: Table 4.2's columns (kuka_cell.agent.visual_eval) at each initial distance."""
+    """Policies that see VAE latents: Table 4.2's columns (kuka_cell.agent.visual_eval) at each initial distance
+    (``--write-card``: each policy's rows into its card, with the command)."""
 
     rows = []
     try:
@@ -402,17 +403,32 @@ def _evaluate_visual(opts) -> int:
             policy = Policy(p)
             world = policy.env_kwargs.get("world", "kuka")
             overrides, name = _bounds_override(policy.env_kwargs, opts.reacher_bounds)
+            own = []
             for d in opts.distances or VISUAL["worlds"][world]:
                 for seed in opts.seeds:
                     records = visual_eval.run_episodes(policy, d, opts.episodes, seed, overrides)
-                    rows.append(visual_eval.summarise(f"{world} {p}{name}", d, records))
+                    own.append(visual_eval.summarise(f"{world} {p}{name}", d, records))
+            rows += own
+            if opts.write_card:
+                run = p if p.is_dir() else p.parent
+                card = json.loads((run / "card.json").read_text())
+                card["evaluation"] = {"table": "4.2", "source": opts.command, "rows": own}
+                write_card(run, card)
     except (PolicyError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(visual_eval.markdown(rows, THESIS_TABLE_4_2))
+    text = visual_eval.markdown(rows, THESIS_TABLE_4_2)
+    print(text)
     if opts.json:
         opts.json.write_text(json.dumps(rows, indent=2) + "\n")
+    _write_markdown(opts, text)
     return 0
+
+
+def _write_markdown(opts, text: str) -> None:
+    """``--markdown FILE``: what evaluate printed, headed by the command that printed it (a results page keeps it)."""
+    if opts.markdown:
+        opts.markdown.write_text(f"Command: `{opts.command}`\n\n{text.strip()}\n")
 
 
 def _bounds_override(env_kwargs: dict, bounds: str | None) -> tuple[dict, str]:
@@ -435,7 +451,7 @@ def options_problem(opts) -> str | None:
         return f"--seeds must be >= 0, got {' '.join(map(str, opts.seeds))}"
     if opts.workers < 0:
         return f"--workers must be >= 0 (0: one per core), got {opts.workers}"
-    for path in (opts.csv, opts.json, opts.episodes_out, opts.curves):
+    for path in (opts.csv, opts.json, opts.episodes_out, opts.curves, opts.markdown):
         if path is not None and (problem := output_file_problem(path)):
             return problem
     return output_dir_problem(opts.strips) if opts.strips is not None else None
@@ -460,6 +476,8 @@ def parse(args, prog: str) -> argparse.Namespace:
                         help="also write every episode as one JSON line (test, policy, seed, success, trace, "
                              "displacement, outcome, reason, tower_sides)")
     parser.add_argument("--write-card", action="store_true", help="store the rows in each policy's card")
+    parser.add_argument("--markdown", type=Path, default=None,
+                        help="also write what it prints, headed by this command, as markdown (a kept output)")
     parser.add_argument("--curves", type=Path, default=None, help="also plot the policies' training curves (PNG)")
     parser.add_argument("--strips", type=Path, default=None,
                         help="also write one policy-execution strip PNG per policy and test cell into this folder")
@@ -519,24 +537,25 @@ def main(args=None, prog="kuka-cell evaluate") -> int:
     if problem := options_problem(opts):
         print(f"error: {problem}", file=sys.stderr)
         return 2
+    opts.command = "kuka-cell evaluate " + " ".join(sys.argv[2:] if args is None else args)
     if _latent_policies(opts.policies):
         return _evaluate_visual(opts)
-    opts.command = "kuka-cell evaluate " + " ".join(sys.argv[2:] if args is None else args)
     try:
         results = evaluate_all(opts, opts.command)
     except (PolicyError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(markdown_table(results))
-    print("\nHow the episodes ended:\n" + breakdown_lines(results))
+    text = markdown_table(results) + "\n\nHow the episodes ended:\n\n" + breakdown_lines(results)
     if shared := shared_failures(results):
-        print("\nEpisodes that every policy failed (the same cell and seed):\n" + shared)
+        text += "\n\nEpisodes that every policy failed (the same cell and seed):\n\n" + shared
     if opts.episodes_out is None:
         for r in results:
             r.pop("episodes")
     seeds = across_seeds(results, load_cards(opts.policies)) if opts.across_seeds else None
     if seeds is not None:
-        print("\nAcross training seeds (IQM and mean over the seeds, 95% stratified-bootstrap intervals):\n"
-              + (seeds_markdown(seeds) if seeds else "no experiment has two seeds among these runs"))
+        text += ("\n\nAcross training seeds (IQM and mean over the seeds, 95% stratified-bootstrap intervals):\n\n"
+                 + (seeds_markdown(seeds) if seeds else "no experiment has two seeds among these runs"))
+    print(text)
+    _write_markdown(opts, text)
     write_outputs(opts, results, seeds)
     return 0

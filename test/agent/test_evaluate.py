@@ -70,7 +70,8 @@ def test_evaluate_cli_writes_tables_curves_strips_and_videos(tiny_run, tmp_path,
     run, _ = tiny_run
     assert main([str(run), "--episodes", "2", "--workers", "1", "--heights", "1", "2", "--csv", str(tmp_path / "t.csv"),
                  "--json", str(tmp_path / "t.json"), "--curves", str(tmp_path / "c.png"),
-                 "--strips", str(tmp_path / "strips"), "--video", str(tmp_path / "video")]) == 0
+                 "--strips", str(tmp_path / "strips"), "--video", str(tmp_path / "video"),
+                 "--markdown", str(tmp_path / "t.md")]) == 0
     out = capsys.readouterr().out
     gifs = sorted((tmp_path / "video").glob("*.gif"))
     assert len(gifs) == 2 and out.count("video: ") == 2
@@ -79,9 +80,11 @@ def test_evaluate_cli_writes_tables_curves_strips_and_videos(tiny_run, tmp_path,
         assert 2 <= gif.n_frames <= trace + 1 and gif.size == (2 * 128, 128)  # (a repeated frame is merged)
     assert "| pick 1 on 1 | sens | ours (λ=0) | 2 |" in out and "| pick 1 on 2 | sens | ours" in out
     assert len(list((tmp_path / "strips").glob("*.png"))) == 2 and (tmp_path / "c.png").exists()
-    assert "How the episodes ended:\n- pick 1 on 1 (sens, λ=0): " in out and "success by tower side: " in out
+    assert "How the episodes ended:\n\n- pick 1 on 1 (sens, λ=0): " in out and "success by tower side: " in out
     results = json.loads((tmp_path / "t.json").read_text())
     assert all(sum(r["breakdown"]["outcomes"].values()) == 2 and "episodes" not in r for r in results)
+    kept = (tmp_path / "t.md").read_text()  # what it printed, headed by its command
+    assert kept.startswith(f"Command: `kuka-cell evaluate {run} --episodes 2 ") and "| pick 1 on 2 | sens | ours" in kept
 
 
 def test_evaluate_cli_writes_every_episode(tmp_path, capsys):

@@ -130,6 +130,12 @@ def test_ppo_trains_on_latents_and_saves_a_card(reacher_vae, tmp_path):
                      "--json", str(tmp_path / "thesis.json")]) == 0
     [row] = json.loads((tmp_path / "thesis.json").read_text())
     assert row["policy"].endswith("run (thesis bounds; trained open)") and row["episodes"] == 1
+    # --write-card keeps a latent policy's rows and command in its card (as the results pages read them)
+    assert evaluate([str(tmp_path / "run"), "--episodes", "1", "--distances", "30", "--write-card",
+                     "--markdown", str(tmp_path / "rows.md")]) == 0
+    ev = json.loads((tmp_path / "run" / "card.json").read_text())["evaluation"]
+    assert ev["table"] == "4.2" and ev["source"].startswith("kuka-cell evaluate ") and len(ev["rows"]) == 1
+    assert (tmp_path / "rows.md").read_text().startswith("Command: `kuka-cell evaluate ")
 
 
 def test_her_sees_goal_dicts_relabels_with_the_latent_reward_and_its_policy_takes_z_and_z_goal(reacher_vae, tmp_path):
