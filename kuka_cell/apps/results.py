@@ -2,9 +2,9 @@
 
 Each page puts our rows beside the thesis's numbers and says which command produced each: the bundled models'
 cards (``kuka_cell/agent/models``, ``kuka_cell/perception/models``: their evaluation rows, budgets and commands) and
-the outputs of ``kuka-cell reproduce`` and ``kuka-cell eval-vae`` kept under ``docs/results/chapter3/`` and
-``docs/results/chapter4/`` (their ``table.md``, ``metrics.md`` and figures, as those commands wrote them). A page is
-regenerated, never edited: run this again after a model or an output changes.
+the outputs of ``kuka-cell reproduce``, ``kuka-cell evaluate --markdown`` and ``kuka-cell eval-vae`` kept under
+``docs/results/chapter3/`` and ``docs/results/chapter4/`` (their ``table.md``, ``metrics.md`` and figures, as
+those commands wrote them). A page is regenerated, never edited: run this again after a model or an output changes.
 """
 from __future__ import annotations
 
@@ -23,6 +23,23 @@ from kuka_cell.perception.bundled import BUNDLED_VAE
 DOCS = PACKAGE_PARENT / "docs" / "results"
 HEADER = "<!-- written by `kuka-cell results`; edit the models or the outputs it reads, then run it again -->\n\n"
 PICK, PLACE = ("pick3-sens", "pick3-none"), ("place4-rel-sens_no_gr", "place4-abs-none")
+OTHER_ROWS_NOTE = ("The rows of Tables 3.4 and 3.2 that no bundled policy stands for, each trained once at the small "
+                   "budget by `kuka-cell reproduce --only`. `all in obs` pads the blocks to `all_max_blocks` (19), "
+                   "so it is tested beyond its training height too; the thesis, whose vector grows with the blocks, "
+                   "reports it on the training height only.")
+FIG_3_5_NOTE = ("Figure 3.5 compares PPO and DDPG by their cumulative reward on Pick. The same Pick 3 `none` "
+                "policy, trained once with each at the same budget: `curves.png` is the figure's shape, the table "
+                "their success.")
+TALL_NOTE = ("Where the bundled Place policy's failures on towers of 8 and 9 come from: each episode's start "
+             "against the relative sphere (its radius 0.15 m; a tall tower's sphere lies partly above the "
+             "workspace, so those starts are clipped nearer), the grasp point's closest approach in the episodes "
+             "that timed out, and the scripted Place baseline (straight at X_goal, above the tower) on the same "
+             "cells and seeds: an episode that it fails too points at the cell, one it solves at the policy.")
+REACHER_NOTE = ("The thesis's Reacher has \"a physical boundary of 180 degrees\" and no legal path through the "
+                "board's centre (section 4.4.2 and Table 4.2's discussion); its action-VAE policy failed beyond 90 "
+                "degrees. `reacher_bounds=thesis` gives ours those limits (the bottom joint stops at +-180 degrees, "
+                "the elbow at +-90; kuka_cell.sim's CellConfig): the policies trained in it, then the bundled policy, "
+                "trained in the open world, tested in it.")
 CHI_NOTE = ("The thesis writes chi_i for a block's configuration without saying whether its orientation is part of "
             "it. Its Table 3.5 has Pick policies trained with λ > 0 that still succeed (none in obs: 0.928 at λ = 0, "
             "0.944 at 1/36). The same policy trained with each reading (λ = 1/36) tells which one reproduces that: "
@@ -109,6 +126,13 @@ def chapter3(docs: Path) -> str:
     lines += ["## Table 3.2: Place, trained on a tower of 4", ""]
     for name in PLACE:
         lines += policy_section(name)
+    lines += ["## Tables 3.4 and 3.2: the other rows (reduced budget)", "", OTHER_ROWS_NOTE, ""]
+    for table in ("table-3.4", "table-3.2"):
+        lines += [f"### {table}", ""] + reproduced(docs, docs / "chapter3" / table)
+    lines += ["## Figure 3.5: PPO against DDPG (reduced budget)", "", FIG_3_5_NOTE, ""]
+    lines += reproduced(docs, docs / "chapter3" / "fig-3.5")
+    lines += ["## Place on towers of 8 and 9: where the failures come from", "", TALL_NOTE, ""]
+    lines += reproduced(docs, docs / "chapter3" / "place-tall")
     lines += ["## Eq. 3.8: a block's position or its pose (reduced budget)", "", CHI_NOTE, ""]
     lines += reproduced(docs, docs / "chapter3" / "eq-3.8")
     lines += ["## Table 3.5: the λ of eq. 3.8 (reduced budget)", ""] + reproduced(docs, docs / "chapter3" / "table-3.5")
@@ -178,6 +202,10 @@ def chapter4(docs: Path) -> str:
     for world in ("kuka", "reacher"):
         lines += latent_section(world)
     lines += ["## Table 4.2 (reduced budget)", ""] + reproduced(docs, docs / "chapter4" / "table-4.2")
+    lines += ["## Table 4.2 in the thesis's Reacher (reduced budget)", "", REACHER_NOTE, ""]
+    lines += reproduced(docs, docs / "chapter4" / "table-4.2-reacher-thesis")
+    lines += ["### The bundled Reacher policy in the thesis's Reacher", ""]
+    lines += reproduced(docs, docs / "chapter4" / "reacher-bundled-thesis")
     lines += ["## Training times (Table 4.1)", ""]
     lines += training_times("4.1", [(BUNDLED_LATENT[w], f"{w} action, state-similarity") for w in ("kuka", "reacher")])
     lines += [TIMES_NOTE, ""]
