@@ -34,7 +34,7 @@ from kuka_cell.agent.cards import write_card
 from kuka_cell.agent.curves import plot_curves
 from kuka_cell.agent.envs import make_env
 from kuka_cell.agent.policy import SCRIPTED, Policy, PolicyError, load_policy, read_card, run_dir
-from kuka_cell.agent.seeds import across_seeds, load_cards
+from kuka_cell.agent.seeds import across_seeds, latent_across_seeds, latent_markdown, load_cards
 from kuka_cell.agent.seeds import markdown as seeds_markdown
 from kuka_cell.agent.strip import episode_gif, execution_strip
 from kuka_cell.agent.thesis import THESIS_TABLE_4_2, VISUAL, reward_setting, thesis_row
@@ -397,7 +397,7 @@ def _evaluate_visual(opts) -> int:
     """Policies that see VAE latents: Table 4.2's columns (kuka_cell.agent.visual_eval) at each initial distance
     (``--write-card``: each policy's rows into its card, with the command)."""
 
-    rows = []
+    rows, by_policy = [], {}
     try:
         for p in opts.policies:
             policy = Policy(p)
@@ -409,6 +409,7 @@ def _evaluate_visual(opts) -> int:
                     records = visual_eval.run_episodes(policy, d, opts.episodes, seed, overrides)
                     own.append(visual_eval.summarise(f"{world} {p}{name}", d, records))
             rows += own
+            by_policy[str(p)] = own
             if opts.write_card:
                 run = p if p.is_dir() else p.parent
                 card = json.loads((run / "card.json").read_text())
@@ -418,9 +419,14 @@ def _evaluate_visual(opts) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     text = visual_eval.markdown(rows, THESIS_TABLE_4_2)
+    seeds = latent_across_seeds(by_policy, load_cards(opts.policies)) if opts.across_seeds else None
+    if seeds is not None:
+        text += ("\n\nAcross training seeds (IQM and mean over the seeds, 95% stratified-bootstrap intervals):\n\n"
+                 + (latent_markdown(seeds) if seeds else "no experiment has two seeds among these runs"))
     print(text)
     if opts.json:
-        opts.json.write_text(json.dumps(rows, indent=2) + "\n")
+        data = rows if seeds is None else {"command": opts.command, "runs": rows, "across_seeds": seeds}
+        opts.json.write_text(json.dumps(data, indent=2) + "\n")
     _write_markdown(opts, text)
     return 0
 

@@ -101,6 +101,46 @@ def across_seeds(results: list[dict], cards: dict[str, dict]) -> list[dict]:
     return out
 
 
+LATENT_METRICS = ("success_rate", "final", "final_over_initial")
+"""Table 4.2's indicators that ``latent_across_seeds`` reports over seeds."""
+
+
+def latent_across_seeds(rows: dict[str, list[dict]], cards: dict[str, dict]) -> list[dict]:
+    """Table 4.2's rows over training seeds: ``rows`` maps each policy to its kuka_cell.agent.visual_eval rows (one
+    per initial distance); per experiment with two or more seeds and distance, each of :data:`LATENT_METRICS` as
+    IQM and mean with 95% stratified-bootstrap intervals, beside every seed's value."""
+    groups: dict[str, list[str]] = {}
+    for policy in rows:
+        groups.setdefault(experiment_key(cards[policy]), []).append(policy)
+    out = []
+    for policies in groups.values():
+        if len(policies) < 2:
+            continue
+        distances = [r["distance"] for r in rows[policies[0]]]
+        for d in distances:
+            per = [next(r for r in rows[p] if r["distance"] == d) for p in policies]
+            entry = {"world": cards[policies[0]]["env_kwargs"].get("world", "kuka"), "distance": d,
+                     "seeds": [cards[p].get("seed") for p in policies], "policies": policies,
+                     "episodes": [r["episodes"] for r in per]}
+            for m in LATENT_METRICS:
+                values = [r[m] for r in per]
+                entry[m] = {"per_seed": values, **interval(values)}
+            out.append(entry)
+    return out
+
+
+def latent_markdown(rows: list[dict]) -> str:
+    """``latent_across_seeds``'s rows as a table."""
+    lines = ["| world | initial distance | seeds | success (state space): IQM [95% CI] | mean [95% CI] | per seed | "
+             "final latent: IQM [95% CI] | final / initial: IQM [95% CI] |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        s = r["success_rate"]
+        per = ", ".join(f"{v:.3f} (s{k})" for v, k in zip(s["per_seed"], r["seeds"]))
+        lines.append(f"| {r['world']} | {r['distance']:g} | {len(r['seeds'])} | {_ci(s, 'iqm')} | {_ci(s, 'mean')} | "
+                     f"{per} | {_ci(r['final'], 'iqm')} | {_ci(r['final_over_initial'], 'iqm')} |")
+    return "\n".join(lines)
+
+
 def markdown(rows: list[dict]) -> str:
     """The across-seeds rows as a table: IQM [95% CI], mean [95% CI], each seed's value, and the thesis's success
     rate for the row (one training run, 2000 trials; "-" where it has none)."""

@@ -138,6 +138,27 @@ def test_ppo_trains_on_latents_and_saves_a_card(reacher_vae, tmp_path):
     assert (tmp_path / "rows.md").read_text().startswith("Command: `kuka-cell evaluate ")
 
 
+def test_latent_policies_of_several_seeds_get_table_4_2_rows_over_the_seeds(reacher_vae, tmp_path):
+    from kuka_cell.agent.evaluate import main as evaluate
+    from kuka_cell.agent.train import train
+
+    runs = []
+    for seed in (1, 2):
+        c = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(reacher_vae), reward="state-similarity",
+                        max_steps=3, total_steps=32, n_envs=1, n_steps=32, batch_size=32, n_epochs=1, eval_episodes=0,
+                        seed=seed)
+        train(c, tmp_path / f"s{seed}", progress=False, subprocess_envs=False)
+        runs.append(str(tmp_path / f"s{seed}"))
+    assert evaluate([*runs, "--episodes", "2", "--distances", "30", "160", "--across-seeds",
+                     "--json", str(tmp_path / "seeds.json"), "--markdown", str(tmp_path / "seeds.md")]) == 0
+    data = json.loads((tmp_path / "seeds.json").read_text())
+    assert len(data["runs"]) == 4 and [r["distance"] for r in data["across_seeds"]] == [30.0, 160.0]
+    for r in data["across_seeds"]:
+        assert r["seeds"] == [1, 2] and r["world"] == "reacher" and len(r["success_rate"]["per_seed"]) == 2
+        assert r["final"]["iqm_ci"][0] <= r["final"]["iqm"] <= r["final"]["iqm_ci"][1]
+    assert "| reacher | 160 | 2 | " in (tmp_path / "seeds.md").read_text()
+
+
 def test_her_sees_goal_dicts_relabels_with_the_latent_reward_and_its_policy_takes_z_and_z_goal(reacher_vae, tmp_path):
     import json
 
