@@ -5,7 +5,32 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from kuka_cell.agent.thesis import FEATURE_BUDGETS, VISUAL
+
 CARD_VERSION = 1
+
+
+def full_steps(card: dict) -> int | None:
+    """The env steps of ``kuka-cell reproduce``'s full budget for this card's policy (None where it has none)."""
+    kw = card.get("env_kwargs") or {}
+    if (card.get("config") or {}).get("obs") == "latent":
+        return VISUAL["budgets"]["full"]["total_steps"].get(kw.get("world", "kuka"))
+    return FEATURE_BUDGETS["full"]["total_steps"].get(kw.get("task"))
+
+
+def budget_label(card: dict) -> str:
+    """`` (REDUCED budget: ...)`` where the policy trained on fewer env steps than the full budget, else ``""``."""
+    full = full_steps(card)
+    return f" (REDUCED budget: the full one is {full:,} env steps)" if full and card["env_steps"] < full else ""
+
+
+def observation_line(card: dict) -> list[str]:
+    """A latent policy's observation and reward (the VAE it sees through), as a card line; none for features."""
+    cfg = card.get("config") or {}
+    if cfg.get("obs") != "latent":
+        return []
+    return [f"- observation: the latent of `{cfg['vae']}` (model_id {str(card.get('vae_model_id', '?'))[:16]}); "
+            f"reward {cfg['reward']}; goal {cfg['goal']}; goal-conditioned {cfg['goal_conditioned']}"]
 
 
 def write_card(run: Path, card: dict) -> None:
@@ -14,17 +39,17 @@ def write_card(run: Path, card: dict) -> None:
     (run / "card.json").write_text(json.dumps(card, indent=2) + "\n")
     lines = [f"# Policy card: {run.name}", "",
              f"- command: `{card['command']}`", f"- algorithm: {card['algo']}, seed {card['seed']}",
-             f"- revision: {card['revision']}",
+             f"- revision: {card['revision']}", *observation_line(card),
              f"- env: {json.dumps(card['env_kwargs'])}",
              f"- env steps: {card['env_steps']} ({card['n_envs']} envs), training time {card['train_seconds']} s "
-             f"({card['steps_per_second']} steps/s), device {card['device']}",
+             f"({card['steps_per_second']} steps/s), device {card['device']}{budget_label(card)}",
              f"- finished: {card['finished']}" + (" (interrupted)" if card["interrupted"] else ""),
              f"- versions: {json.dumps(card['versions'])}"]
     if card.get("note"):
         lines += ["", f"> {card['note']}"]
     ev = card.get("evaluation")
     if ev:
-        lines += ["", "## Evaluation (deterministic policy)", "", ev.get("command", ""), ""]
+        lines += ["", "## Evaluation (deterministic policy)", "", ev.get("command") or ev.get("source", ""), ""]
         lines += latent_rows(ev["rows"]) if ev.get("table") == "4.2" else feature_rows(ev["rows"])
     (run / "card.md").write_text("\n".join(lines) + "\n")
 

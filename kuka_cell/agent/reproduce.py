@@ -45,16 +45,13 @@ from kuka_cell.agent.evaluate import breakdown_lines, evaluate, markdown_table, 
 from kuka_cell.agent.seeds import across_seeds, load_cards
 from kuka_cell.agent.seeds import markdown as seeds_markdown
 from kuka_cell.agent.strip import execution_strip
-from kuka_cell.agent.thesis import THESIS_TABLE_4_2, VISUAL
+from kuka_cell.agent.thesis import FEATURE_BUDGETS, THESIS_TABLE_4_2, VISUAL
 from kuka_cell.agent.train import learner_threads, train
 from kuka_cell.agent.visual_eval import evaluate_visual, markdown
 from kuka_cell.base.outputs import output_dir_problem
 from kuka_cell.sim.config import GRASP_POINTS, Chi, ReacherBounds
 
-BUDGETS = {
-    "small": {"total_steps": {"pick": 60_000, "place": 50_000}, "episodes": 100},
-    "full": {"total_steps": {"pick": 1_000_000, "place": 600_000}, "episodes": 2000},
-}
+BUDGETS = FEATURE_BUDGETS
 TABLES = {
     "table-3.4": {
         "policies": [("pick3-sens", dict(task="pick", tower_height=3, obs="sens")),

@@ -94,6 +94,14 @@ THESIS_TABLE_4_2: dict[tuple[str, float], tuple[str, str]] = {
 """The thesis did not report ``vanilla, state-similarity`` (it "did not converge") nor any success rate."""
 
 
+FEATURE_BUDGETS = {
+    "small": {"total_steps": {"pick": 60_000, "place": 50_000}, "episodes": 100},
+    "full": {"total_steps": {"pick": 1_000_000, "place": 600_000}, "episodes": 2000},
+}
+"""``kuka-cell reproduce``'s budgets for the Chapter 3 tables: env steps per policy by task, evaluation episodes
+per test. ``full`` is the real reproduction; a policy trained on fewer steps is a reduced budget."""
+
+
 VISUAL = {
     "budgets": {"small": {"total_steps": {"kuka": 12_000, "reacher": 24_000}, "episodes": 20},
                 "full": {"total_steps": {"kuka": 300_000, "reacher": 300_000}, "episodes": 200}},

@@ -302,4 +302,6 @@ def test_the_latent_training_command_evaluates_its_card_on_latents(reacher_vae, 
     ev = json.loads((run / "card.json").read_text())["evaluation"]
     assert ev["table"] == "4.2" and [r["distance"] for r in ev["rows"]] == VISUAL["worlds"]["reacher"]
     assert all(r["episodes"] == 2 for r in ev["rows"])
-    assert "| initial distance |" in (run / "card.md").read_text()
+    md = (run / "card.md").read_text()
+    assert "| initial distance |" in md and "- observation: the latent of `" in md
+    assert "(REDUCED budget: the full one is 300,000 env steps)" in md  # 16 steps: labelled wherever it shows
