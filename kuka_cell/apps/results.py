@@ -40,6 +40,10 @@ REACHER_NOTE = ("The thesis's Reacher has \"a physical boundary of 180 degrees\"
                 "degrees. `reacher_bounds=thesis` gives ours those limits (the bottom joint stops at +-180 degrees, "
                 "the elbow at +-90; kuka_cell.sim's CellConfig): the policies trained in it, then the bundled policy, "
                 "trained in the open world, tested in it.")
+GC_NOTE = ("PPO on [z_t, z_goal] with a new goal every episode (`--goal random --goal-conditioned true`), trained "
+           "in the thesis's limits; tested there at each initial distance from a random goal.")
+SEEDS_4_NOTE = ("The bundled fixed-goal Reacher policy (seed 1) and two more seeds of its command, each evaluated "
+                "over 200 episodes per initial distance.")
 CHI_NOTE = ("The thesis writes chi_i for a block's configuration without saying whether its orientation is part of "
             "it. Its Table 3.5 has Pick policies trained with λ > 0 that still succeed (none in obs: 0.928 at λ = 0, "
             "0.944 at 1/36). The same policy trained with each reading (λ = 1/36) tells which one reproduces that: "
@@ -160,6 +164,18 @@ def seeds_section(folder: Path) -> list[str]:
     return lines
 
 
+def latent_seeds_section(folder: Path) -> list[str]:
+    """A kept ``kuka-cell evaluate RUN_s1 RUN_s2 ... --across-seeds --markdown`` of latent policies: how each seed's
+    run was trained (from ``seeds.json``'s runs), then what the command printed."""
+    kept = folder / "seeds.json"
+    if not kept.exists():
+        return [f"Not kept here: `kuka-cell evaluate RUN_s1 RUN_s2 ... --across-seeds --json {folder.name}/seeds.json "
+                f"--markdown {folder.name}/table.md` writes it.", ""]
+    runs = dict.fromkeys(p for r in json.loads(kept.read_text())["across_seeds"] for p in r["policies"])
+    return [f"- `{run}`: {budget_line(card(PACKAGE_PARENT / run))}" for run in runs] + [""] + reproduced(
+        folder.parent, folder)
+
+
 def vae_section(world: str) -> list[str]:
     c = json.loads(BUNDLED_VAE[world].with_name("card.json").read_text())
     m = c.get("eval_vae", {})
@@ -206,6 +222,10 @@ def chapter4(docs: Path) -> str:
     lines += reproduced(docs, docs / "chapter4" / "table-4.2-reacher-thesis")
     lines += ["### The bundled Reacher policy in the thesis's Reacher", ""]
     lines += reproduced(docs, docs / "chapter4" / "reacher-bundled-thesis")
+    lines += ["### A goal-conditioned policy in the thesis's Reacher", "", GC_NOTE, ""]
+    lines += reproduced(docs, docs / "chapter4" / "reacher-gc-thesis")
+    lines += ["## Across training seeds (Table 4.2, Reacher, action VAE)", "", SEEDS_4_NOTE, ""]
+    lines += latent_seeds_section(docs / "chapter4" / "seeds-reacher")
     lines += ["## Training times (Table 4.1)", ""]
     lines += training_times("4.1", [(BUNDLED_LATENT[w], f"{w} action, state-similarity") for w in ("kuka", "reacher")])
     lines += [TIMES_NOTE, ""]
