@@ -41,6 +41,7 @@ from kuka_cell.agent.thesis import THESIS_TABLE_4_2, VISUAL, reward_setting, the
 from kuka_cell.base.outputs import output_dir_problem, output_file_problem
 from kuka_cell.base.params import field_problem
 from kuka_cell.sim.config import CellConfig, ReacherBounds
+from kuka_cell.sim.kinematics import BASE_POS
 
 THESIS_GAP = CellConfig().tower_gap
 """The thesis's Pick tower gap (adjacent: 4 mm), which its tables' rows mean."""
@@ -143,11 +144,27 @@ def place_starts(metrics: list[dict], radius: float, within: float = 0.01) -> di
         s[0] += bool(m["success"])
         s[1] += 1
     timeouts = [m["closest"] for m in metrics if m.get("outcome") == "truncated" and "closest" in m]
-    out = {"by_start": {k: {"successes": v[0], "episodes": v[1]} for k, v in sorted(starts.items())}}
+    out = {"by_start": {k: {"successes": v[0], "episodes": v[1]} for k, v in sorted(starts.items())},
+           "by_reach": goal_reach(metrics)}
     if timeouts:
         out["timeouts_closest_m"] = [round(float(np.min(timeouts)), 4), round(float(np.median(timeouts)), 4),
                                      round(float(np.max(timeouts)), 4)]
     return out
+
+
+def goal_reach(metrics: list[dict], width: float = 0.1) -> dict:
+    """Successes and episodes by X_goal's horizontal distance from the arm's base, in bins of ``width`` metres
+    (``"0.6-0.7"``): how far the arm must stretch."""
+    bins: dict[str, list[int]] = {}
+    for m in metrics:
+        if "goal" not in m:
+            continue
+        r = float(np.hypot(m["goal"][0] - BASE_POS[0], m["goal"][1] - BASE_POS[1]))
+        lo = math.floor(r / width + 1e-9) * width
+        b = bins.setdefault(f"{lo:.1f}-{lo + width:.1f}", [0, 0])
+        b[0] += bool(m["success"])
+        b[1] += 1
+    return {k: {"successes": v[0], "episodes": v[1]} for k, v in sorted(bins.items())}
 
 
 def run_episodes(policy_path, env_kwargs: dict, episodes: int, seeds=(0,), workers: int = 0) -> list[dict]:
@@ -231,6 +248,8 @@ def breakdown_lines(results: list[dict]) -> str:
         if starts := b.get("place_starts"):
             text += "; success by start (the held block's distance to X_goal against the sphere): " + ", ".join(
                 f"{k} {v['successes']}/{v['episodes']}" for k, v in starts["by_start"].items())
+            text += "; by X_goal's distance from the arm's base (m): " + ", ".join(
+                f"{k} {v['successes']}/{v['episodes']}" for k, v in starts["by_reach"].items())
             if "timeouts_closest_m" in starts:
                 lo, mid, hi = starts["timeouts_closest_m"]
                 text += f"; timed out with the grasp point at best {lo:g}..{hi:g} m from X_goal (median {mid:g})"

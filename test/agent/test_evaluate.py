@@ -121,7 +121,7 @@ def test_place_episodes_say_where_they_started_and_failures_every_policy_shares(
 
 
 def test_shared_failures_and_place_starts_count_what_they_say():
-    from kuka_cell.agent.evaluate import place_starts, shared_failures
+    from kuka_cell.agent.evaluate import goal_reach, place_starts, shared_failures
 
     def result(label, successes):
         episodes = [{"seed": k, "success": ok, "outcome": "success" if ok else "truncated"}
@@ -138,6 +138,9 @@ def test_shared_failures_and_place_starts_count_what_they_say():
     assert got["by_start"] == {"farther": {"successes": 0, "episodes": 1}, "nearer": {"successes": 0, "episodes": 1},
                                "on the sphere": {"successes": 1, "episodes": 1}}
     assert got["timeouts_closest_m"] == [0.08, 0.1, 0.12]
+    reach = goal_reach([{"success": True, "goal": [0.5, 0.0, 0.4]}, {"success": False, "goal": [0.55, 0.1, 0.4]},
+                        {"success": True, "goal": [0.62, 0.0, 0.4]}])  # the base stands at (-0.1, 0)
+    assert reach == {"0.6-0.7": {"successes": 1, "episodes": 2}, "0.7-0.8": {"successes": 1, "episodes": 1}}
 
 
 def test_evaluate_refuses_bad_seeds_and_unwritable_outputs_before_any_episode_runs(tmp_path, capsys, monkeypatch):
