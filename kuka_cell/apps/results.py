@@ -40,8 +40,11 @@ REACHER_NOTE = ("The thesis's Reacher has \"a physical boundary of 180 degrees\"
                 "degrees. `reacher_bounds=thesis` gives ours those limits (the bottom joint stops at +-180 degrees, "
                 "the elbow at +-90; kuka_cell.sim's CellConfig): the policies trained in it, then the bundled policy, "
                 "trained in the open world, tested in it.")
-GC_NOTE = ("PPO on [z_t, z_goal] with a new goal every episode (`--goal random --goal-conditioned true`), trained "
-           "in the thesis's limits; tested there at each initial distance from a random goal.")
+GC_NOTE = ("PPO on [z_t, z_goal] with a new goal every episode, trained in the thesis's limits at a reduced budget "
+           "by `kuka-cell train-agent --world reacher --task reach --obs latent --reward state-similarity --vae "
+           "kuka_cell/perception/models/reacher-action/model.pt --goal random --goal-conditioned true --reacher-bounds "
+           "thesis --max-steps 20 --total-steps 49152 --seed 1 --n-steps 512 --batch-size 256 --eval-episodes 0 --out "
+           "runs/reacher-gc-thesis`; tested there at each initial distance from a random goal.")
 SEEDS_4_NOTE = ("The bundled fixed-goal Reacher policy (seed 1) and two more seeds of its command, each evaluated "
                 "over 200 episodes per initial distance.")
 CHI_NOTE = ("The thesis writes chi_i for a block's configuration without saying whether its orientation is part of "

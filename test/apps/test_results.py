@@ -49,3 +49,18 @@ def test_the_committed_pages_are_what_the_command_writes_today(tmp_path):
     results.main(["--out", str(tmp_path / "results")])
     for page in results.PAGES:
         assert (tmp_path / "results" / page).read_text() == (REPO / "docs" / "results" / page).read_text(), page
+
+
+def test_kept_latent_seeds_name_how_each_seed_was_trained(tmp_path):
+    """chapter4/seeds-reacher: each run of the kept seeds.json with its budget line, then what evaluate printed."""
+    kept = tmp_path / "chapter4" / "seeds-reacher"
+    kept.mkdir(parents=True)
+    runs = ["kuka_cell/agent/models/reacher-reach-latent", "kuka_cell/agent/models/reacher-reach-latent-s2"]
+    (kept / "seeds.json").write_text(json.dumps({"across_seeds": [{"policies": runs}]}))
+    (kept / "table.md").write_text("Command: `kuka-cell evaluate A B --across-seeds`\n\n| world | x |\n")
+    results.main(["--out", str(tmp_path)])
+    page = (tmp_path / "chapter4.md").read_text()
+    for run in runs:
+        card = json.loads((REPO / run / "card.json").read_text())
+        assert f"- `{run}`: {card['env_steps']:,} env steps (reduced budget), seed {card['seed']}" in page
+    assert "Command: `kuka-cell evaluate A B --across-seeds`" in page
