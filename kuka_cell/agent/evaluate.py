@@ -105,27 +105,27 @@ def _run_episodes(job) -> list[dict]:
     out = []
     try:
         for seed in seeds:
-            obs, info = env.reset(seed=int(seed))
-            closest = float(info.get("distance", np.nan))
+            obs, start = env.reset(seed=int(seed))
+            closest = float(start.get("distance", np.nan))
             while True:
                 obs, _, terminated, truncated, info = env.step(policy.act(obs))
                 closest = min(closest, float(info.get("distance", np.nan)))
                 if terminated or truncated:
-                    out.append({**info["episode_metrics"], **_episode_context(env, info, closest)})
+                    out.append({**info["episode_metrics"], **_episode_context(env, start, closest)})
                     break
     finally:
         env.close()
     return out
 
 
-def _episode_context(env, info: dict, closest: float) -> dict:
+def _episode_context(env, start: dict, closest: float) -> dict:
     """What an ended episode's record keeps beside its metrics, to tell failures apart: Pick the tower's sides;
     Place where the arm started (the held block's distance to X_goal after reset), how close the grasp point came
-    to X_goal, and X_goal."""
+    to X_goal, and X_goal as the episode began (``start``: the reset's info; a toppled tower moves X_goal)."""
     cell = env.unwrapped.cell
     if cell.config.task == "place":
-        return {"start_distance": round(float(info["start_distance"]), 4), "closest": round(closest, 4),
-                "goal": [round(float(v), 4) for v in info["goal"]]}
+        return {"start_distance": round(float(start["start_distance"]), 4), "closest": round(closest, 4),
+                "goal": [round(float(v), 4) for v in start["goal"]]}
     sides = getattr(cell, "tower_sides", ())
     return {"tower_sides": " ".join(sides)} if sides else {}
 
