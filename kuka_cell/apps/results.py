@@ -26,7 +26,9 @@ PICK, PLACE = ("pick3-sens", "pick3-none"), ("place4-rel-sens_no_gr", "place4-ab
 OTHER_ROWS_NOTE = ("The rows of Tables 3.4 and 3.2 that no bundled policy stands for, each trained once at the small "
                    "budget by `kuka-cell reproduce --only`. `all in obs` pads the blocks to `all_max_blocks` (19), "
                    "so it is tested beyond its training height too; the thesis, whose vector grows with the blocks, "
-                   "reports it on the training height only.")
+                   "reports it on the training height only. Their `curves.png` (TensorBoard scalars of these runs) "
+                   "have the shape of Figures 3.9 (Pick) and 3.6 (Place); the bundled policies' own TensorBoard logs "
+                   "were not kept with them.")
 FIG_3_5_NOTE = ("Figure 3.5 compares PPO and DDPG by their cumulative reward on Pick. The same Pick 3 `none` "
                 "policy, trained once with each at the same budget: `curves.png` is the figure's shape, the table "
                 "their success.")
@@ -40,6 +42,7 @@ REACHER_NOTE = ("The thesis's Reacher has \"a physical boundary of 180 degrees\"
                 "degrees. `reacher_bounds=thesis` gives ours those limits (the bottom joint stops at +-180 degrees, "
                 "the elbow at +-90; kuka_cell.sim's CellConfig): the policies trained in it, then the bundled policy, "
                 "trained in the open world, tested in it.")
+FIG_4_6_NOTE = "Its `curves.png` (the reward and success curves of its six runs) has the shape of Figure 4.6."
 GC_NOTE = ("PPO on [z_t, z_goal] with a new goal every episode, trained in the thesis's limits at a reduced budget "
            "by `kuka-cell train-agent --world reacher --task reach --obs latent --reward state-similarity --vae "
            "kuka_cell/perception/models/reacher-action/model.pt --goal random --goal-conditioned true --reacher-bounds "
@@ -220,7 +223,7 @@ def chapter4(docs: Path) -> str:
     lines += ["## Table 4.2: the bundled latent policies", ""]
     for world in ("kuka", "reacher"):
         lines += latent_section(world)
-    lines += ["## Table 4.2 (reduced budget)", ""] + reproduced(docs, docs / "chapter4" / "table-4.2")
+    lines += ["## Table 4.2 (reduced budget)", "", FIG_4_6_NOTE, ""] + reproduced(docs, docs / "chapter4" / "table-4.2")
     lines += ["## Table 4.2 in the thesis's Reacher (reduced budget)", "", REACHER_NOTE, ""]
     lines += reproduced(docs, docs / "chapter4" / "table-4.2-reacher-thesis")
     lines += ["### The bundled Reacher policy in the thesis's Reacher", ""]
