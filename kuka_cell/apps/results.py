@@ -41,7 +41,8 @@ REACHER_NOTE = ("The thesis's Reacher has \"a physical boundary of 180 degrees\"
                 "board's centre (section 4.4.2 and Table 4.2's discussion); its action-VAE policy failed beyond 90 "
                 "degrees. `reacher_bounds=thesis` gives ours those limits (the bottom joint stops at +-180 degrees, "
                 "the elbow at +-90; kuka_cell.sim's CellConfig): the policies trained in it, then the bundled policy, "
-                "trained in the open world, tested in it.")
+                "trained in the open world, tested in it. Its vanilla rows use a Reacher vanilla VAE that is not bundled "
+                "(`runs/vae`, made by the commands of docs/training.md).")
 FIG_4_6_NOTE = "Its `curves.png` (the reward and success curves of its six runs) has the shape of Figure 4.6."
 GC_NOTE = ("PPO on [z_t, z_goal] with a new goal every episode, trained in the thesis's limits at a reduced budget "
            "by `kuka-cell train-agent --world reacher --task reach --obs latent --reward state-similarity --vae "
