@@ -43,6 +43,11 @@ REACHER_NOTE = ("The thesis's Reacher has \"a physical boundary of 180 degrees\"
                 "the elbow at +-90; kuka_cell.sim's CellConfig): the policies trained in it, then the bundled policy, "
                 "trained in the open world, tested in it. Its vanilla rows use a Reacher vanilla VAE that is not bundled "
                 "(`runs/vae`, made by the commands of docs/training.md).")
+REACHER_200_NOTE = ("The Reacher's three policies of the table above, trained again by the same command and "
+                    "tested over 200 episodes per initial distance in the open world (the Kuka's vanilla VAE needs "
+                    "a 1 GB collection and is not kept here; its rows stay at 20 episodes). Its vanilla rows use "
+                    "a Reacher vanilla VAE that is not bundled (`runs/vae`, made by the commands of "
+                    "docs/training.md).")
 FIG_4_6_NOTE = "Its `curves.png` (the reward and success curves of its six runs) has the shape of Figure 4.6."
 GC_NOTE = ("PPO on [z_t, z_goal] with a new goal every episode, trained in the thesis's limits at a reduced budget "
            "by `kuka-cell train-agent --world reacher --task reach --obs latent --reward state-similarity --vae "
@@ -225,6 +230,8 @@ def chapter4(docs: Path) -> str:
     for world in ("kuka", "reacher"):
         lines += latent_section(world)
     lines += ["## Table 4.2 (reduced budget)", "", FIG_4_6_NOTE, ""] + reproduced(docs, docs / "chapter4" / "table-4.2")
+    lines += ["### Reacher at 200 episodes per initial distance", "", REACHER_200_NOTE, ""]
+    lines += reproduced(docs, docs / "chapter4" / "table-4.2-reacher")
     lines += ["## Table 4.2 in the thesis's Reacher (reduced budget)", "", REACHER_NOTE, ""]
     lines += reproduced(docs, docs / "chapter4" / "table-4.2-reacher-thesis")
     lines += ["### The bundled Reacher policy in the thesis's Reacher", ""]
