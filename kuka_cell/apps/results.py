@@ -43,11 +43,13 @@ REACHER_NOTE = ("The thesis's Reacher has \"a physical boundary of 180 degrees\"
                 "the elbow at +-90; kuka_cell.sim's CellConfig): the policies trained in it, then the bundled policy, "
                 "trained in the open world, tested in it. Its vanilla rows use a Reacher vanilla VAE that is not bundled "
                 "(`runs/vae`, made by the commands of docs/training.md).")
-REACHER_200_NOTE = ("The Reacher's three policies of the table above, trained again by the same command and "
+REACHER_200_NOTE = ("The Reacher's three policies of the table above, trained again (the command below) and "
                     "tested over 200 episodes per initial distance in the open world (the Kuka's vanilla VAE needs "
                     "a 1 GB collection and is not kept here; its rows stay at 20 episodes). Its vanilla rows use "
                     "a Reacher vanilla VAE that is not bundled (`runs/vae`, made by the commands of "
-                    "docs/training.md).")
+                    "docs/training.md). Its action row differs a little from the bundled policy's: that one was trained at "
+                    "an earlier revision whose training draws differ (the bundled seed 2's command, run again "
+                    "today, gives it bit for bit).")
 FIG_4_6_NOTE = "Its `curves.png` (the reward and success curves of its six runs) has the shape of Figure 4.6."
 GC_NOTE = ("PPO on [z_t, z_goal] with a new goal every episode, trained in the thesis's limits at a reduced budget "
            "by `kuka-cell train-agent --world reacher --task reach --obs latent --reward state-similarity --vae "
