@@ -30,8 +30,8 @@ OTHER_ROWS_NOTE = ("The rows of Tables 3.4 and 3.2 that no bundled policy stands
                    "have the shape of Figures 3.9 (Pick) and 3.6 (Place); the bundled policies' own TensorBoard logs "
                    "were not kept with them.")
 FIG_3_5_NOTE = ("Figure 3.5 compares PPO and DDPG by their cumulative reward on Pick. The same Pick 3 `none` "
-                "policy, trained once with each at the same budget: `curves.png` is the figure's shape, the table "
-                "their success.")
+                "policy, trained with each at the same budget over three seeds: `curves.png` is the figure's shape, "
+                "the table their success, per seed and over the seeds.")
 TALL_NOTE = ("Where the bundled Place policy's failures on towers of 8 and 9 come from: each episode's start "
              "against the relative sphere (its radius 0.15 m; a tall tower's sphere lies partly above the "
              "workspace, so those starts are clipped nearer), the grasp point's closest approach in the episodes "
