@@ -130,22 +130,34 @@ def _episode_context(env, start: dict, closest: float) -> dict:
     return {"tower_sides": " ".join(sides)} if sides else {}
 
 
+def tally(metrics: list[dict], group) -> dict:
+    """Successes and episodes per group, sorted by group: ``group(m)`` names an episode's group (None: left out)."""
+    counts: dict[str, list[int]] = {}
+    for m in metrics:
+        if (key := group(m)) is not None:
+            c = counts.setdefault(key, [0, 0])
+            c[0] += bool(m["success"])
+            c[1] += 1
+    return {k: {"successes": v[0], "episodes": v[1]} for k, v in sorted(counts.items())}
+
+
+def tally_text(counts: dict) -> str:
+    """A :func:`tally` as ``group successes/episodes, ...``."""
+    return ", ".join(f"{k} {v['successes']}/{v['episodes']}" for k, v in counts.items())
+
+
 def place_starts(metrics: list[dict], radius: float, within: float = 0.01) -> dict:
     """Place ``relative``: successes and episodes by where the start was against the sphere of ``radius``
     (``on the sphere`` within ``within`` m of it, ``nearer``, ``farther``), and the timed-out episodes' closest
     approach to X_goal (metres: min, median, max)."""
-    starts: dict[str, list[int]] = {}
-    for m in metrics:
+    def start(m: dict) -> str | None:
         if "start_distance" not in m:
-            continue
+            return None
         off = m["start_distance"] - radius
-        kind = "on the sphere" if abs(off) <= within else ("nearer" if off < 0 else "farther")
-        s = starts.setdefault(kind, [0, 0])
-        s[0] += bool(m["success"])
-        s[1] += 1
+        return "on the sphere" if abs(off) <= within else ("nearer" if off < 0 else "farther")
+
     timeouts = [m["closest"] for m in metrics if m.get("outcome") == "truncated" and "closest" in m]
-    out = {"by_start": {k: {"successes": v[0], "episodes": v[1]} for k, v in sorted(starts.items())},
-           "by_reach": goal_reach(metrics)}
+    out = {"by_start": tally(metrics, start), "by_reach": goal_reach(metrics)}
     if timeouts:
         out["timeouts_closest_m"] = [round(float(np.min(timeouts)), 4), round(float(np.median(timeouts)), 4),
                                      round(float(np.max(timeouts)), 4)]
@@ -155,16 +167,13 @@ def place_starts(metrics: list[dict], radius: float, within: float = 0.01) -> di
 def goal_reach(metrics: list[dict], width: float = 0.1) -> dict:
     """Successes and episodes by X_goal's horizontal distance from the arm's base, in bins of ``width`` metres
     (``"0.6-0.7"``): how far the arm must stretch."""
-    bins: dict[str, list[int]] = {}
-    for m in metrics:
+    def reach(m: dict) -> str | None:
         if "goal" not in m:
-            continue
-        r = float(np.hypot(m["goal"][0] - BASE_POS[0], m["goal"][1] - BASE_POS[1]))
-        lo = math.floor(r / width + 1e-9) * width
-        b = bins.setdefault(f"{lo:.1f}-{lo + width:.1f}", [0, 0])
-        b[0] += bool(m["success"])
-        b[1] += 1
-    return {k: {"successes": v[0], "episodes": v[1]} for k, v in sorted(bins.items())}
+            return None
+        lo = math.floor(float(np.hypot(m["goal"][0] - BASE_POS[0], m["goal"][1] - BASE_POS[1])) / width + 1e-9) * width
+        return f"{lo:.1f}-{lo + width:.1f}"
+
+    return tally(metrics, reach)
 
 
 def run_episodes(policy_path, env_kwargs: dict, episodes: int, seeds=(0,), workers: int = 0) -> list[dict]:
@@ -218,14 +227,8 @@ def breakdown(metrics: list[dict], env_kwargs: dict | None = None) -> dict:
         if not m["success"]:
             by_kind.setdefault(reason_kind(m.get("reason", "")), []).append(m.get("reason", ""))
     reasons = Counter({reason_summary(rs) if rs[0] else "(no reason given)": len(rs) for rs in by_kind.values()})
-    sides: dict[str, list[int]] = {}
-    for m in metrics:
-        if "tower_sides" in m:
-            s = sides.setdefault(m["tower_sides"], [0, 0])
-            s[0] += bool(m["success"])
-            s[1] += 1
     out = {"outcomes": dict(sorted(outcomes.items())), "failure_reasons": dict(reasons.most_common()),
-           "success_by_tower_side": {k: {"successes": v[0], "episodes": v[1]} for k, v in sorted(sides.items())}}
+           "success_by_tower_side": tally(metrics, lambda m: m.get("tower_sides"))}
     kw = env_kwargs or {}
     if kw.get("task") == "place" and kw.get("layout") == "relative":
         out["place_starts"] = place_starts(metrics, float(kw.get("relative_radius", CellConfig().relative_radius)))
@@ -243,13 +246,11 @@ def breakdown_lines(results: list[dict]) -> str:
         if b["failure_reasons"]:
             text += "; not successful: " + ", ".join(f"{n}x {k}" for k, n in b["failure_reasons"].items())
         if b["success_by_tower_side"]:
-            text += "; success by tower side: " + ", ".join(
-                f"{k} {v['successes']}/{v['episodes']}" for k, v in b["success_by_tower_side"].items())
+            text += "; success by tower side: " + tally_text(b["success_by_tower_side"])
         if starts := b.get("place_starts"):
-            text += "; success by start (the held block's distance to X_goal against the sphere): " + ", ".join(
-                f"{k} {v['successes']}/{v['episodes']}" for k, v in starts["by_start"].items())
-            text += "; by X_goal's distance from the arm's base (m): " + ", ".join(
-                f"{k} {v['successes']}/{v['episodes']}" for k, v in starts["by_reach"].items())
+            text += ("; success by start (the held block's distance to X_goal against the sphere): "
+                     + tally_text(starts["by_start"]))
+            text += "; by X_goal's distance from the arm's base (m): " + tally_text(starts["by_reach"])
             if "timeouts_closest_m" in starts:
                 lo, mid, hi = starts["timeouts_closest_m"]
                 text += f"; timed out with the grasp point at best {lo:g}..{hi:g} m from X_goal (median {mid:g})"
@@ -366,12 +367,16 @@ def evaluate(policy_path, episodes: int, seeds=(0,), heights=None, layouts=None,
     return results
 
 
+def store_evaluation(run: Path, evaluation: dict) -> None:
+    """The run's card with ``evaluation`` (its rows and the command that made them) in place of the one it had."""
+    card = json.loads((run / "card.json").read_text())
+    card["evaluation"] = evaluation
+    write_card(run, card)
+
+
 def store_in_card(run: Path, results: list[dict], command: str) -> None:
     """Write evaluation rows (and the command that made them) into the run's card."""
-
-    card = json.loads((run / "card.json").read_text())
-    card["evaluation"] = {"command": command, "rows": [r["row"] for r in results]}
-    write_card(run, card)
+    store_evaluation(run, {"command": command, "rows": [r["row"] for r in results]})
 
 
 def evaluate_into_card(run: Path, episodes: int) -> None:
@@ -382,9 +387,8 @@ def evaluate_into_card(run: Path, episodes: int) -> None:
     if card.get("config", {}).get("obs") != "latent":
         return store_in_card(run, evaluate(run, episodes), command)
     world = card["env_kwargs"].get("world", "kuka")
-    card["evaluation"] = {"table": "4.2", "command": command,
-                          "rows": visual_eval.evaluate_visual(run, VISUAL["worlds"][world], episodes, name=str(run))}
-    write_card(run, card)
+    store_evaluation(run, {"table": "4.2", "command": command,
+                           "rows": visual_eval.evaluate_visual(run, VISUAL["worlds"][world], episodes, name=str(run))})
 
 
 def write_csv(path: Path, results: list[dict]) -> None:
@@ -430,24 +434,28 @@ def _evaluate_visual(opts) -> int:
             rows += own
             by_policy[str(p)] = own
             if opts.write_card:
-                run = p if p.is_dir() else p.parent
-                card = json.loads((run / "card.json").read_text())
-                card["evaluation"] = {"table": "4.2", "source": opts.command, "rows": own}
-                write_card(run, card)
+                store_evaluation(p if p.is_dir() else p.parent, {"table": "4.2", "source": opts.command, "rows": own})
     except (PolicyError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     text = visual_eval.markdown(rows, THESIS_TABLE_4_2)
     seeds = latent_across_seeds(by_policy, load_cards(opts.policies)) if opts.across_seeds else None
-    if seeds is not None:
-        text += ("\n\nAcross training seeds (IQM and mean over the seeds, 95% stratified-bootstrap intervals):\n\n"
-                 + (latent_markdown(seeds) if seeds else "no experiment has two seeds among these runs"))
+    text += _seeds_text(seeds, latent_markdown)
     print(text)
     if opts.json:
         data = rows if seeds is None else {"command": opts.command, "runs": rows, "across_seeds": seeds}
         opts.json.write_text(json.dumps(data, indent=2) + "\n")
     _write_markdown(opts, text)
     return 0
+
+
+def _seeds_text(seeds: list[dict] | None, table) -> str:
+    """``--across-seeds``: the rows over training seeds as ``table`` writes them, under their heading ("" without
+    the option)."""
+    if seeds is None:
+        return ""
+    return ("\n\nAcross training seeds (IQM and mean over the seeds, 95% stratified-bootstrap intervals):\n\n"
+            + (table(seeds) if seeds else "no experiment has two seeds among these runs"))
 
 
 def _write_markdown(opts, text: str) -> None:
@@ -577,9 +585,7 @@ def main(args=None, prog="kuka-cell evaluate") -> int:
         for r in results:
             r.pop("episodes")
     seeds = across_seeds(results, load_cards(opts.policies)) if opts.across_seeds else None
-    if seeds is not None:
-        text += ("\n\nAcross training seeds (IQM and mean over the seeds, 95% stratified-bootstrap intervals):\n\n"
-                 + (seeds_markdown(seeds) if seeds else "no experiment has two seeds among these runs"))
+    text += _seeds_text(seeds, seeds_markdown)
     print(text)
     _write_markdown(opts, text)
     write_outputs(opts, results, seeds)

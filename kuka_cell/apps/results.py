@@ -37,17 +37,17 @@ TALL_NOTE = ("Where the bundled Place policy's failures on towers of 8 and 9 com
              "workspace, so those starts are clipped nearer), the grasp point's closest approach in the episodes "
              "that timed out, and the scripted Place baseline (straight at X_goal, above the tower) on the same "
              "cells and seeds: an episode that it fails too points at the cell, one it solves at the policy.")
+VANILLA_VAE_NOTE = ("Its vanilla rows use a Reacher vanilla VAE that is not bundled (`runs/vae`, made by the "
+                    "commands of docs/training.md).")
 REACHER_NOTE = ("The thesis's Reacher has \"a physical boundary of 180 degrees\" and no legal path through the "
                 "board's centre (section 4.4.2 and Table 4.2's discussion); its action-VAE policy failed beyond 90 "
                 "degrees. `reacher_bounds=thesis` gives ours those limits (the bottom joint stops at +-180 degrees, "
                 "the elbow at +-90; kuka_cell.sim's CellConfig): the policies trained in it, then the bundled policy, "
-                "trained in the open world, tested in it. Its vanilla rows use a Reacher vanilla VAE that is not bundled "
-                "(`runs/vae`, made by the commands of docs/training.md).")
+                "trained in the open world, tested in it. " + VANILLA_VAE_NOTE)
 REACHER_200_NOTE = ("The Reacher's three policies of the table above, trained again (the command below) and "
                     "tested over 200 episodes per initial distance in the open world (the Kuka's vanilla VAE needs "
-                    "a 1 GB collection and is not kept here; its rows stay at 20 episodes). Its vanilla rows use "
-                    "a Reacher vanilla VAE that is not bundled (`runs/vae`, made by the commands of "
-                    "docs/training.md). Its action row differs a little from the bundled policy's: that one was trained at "
+                    "a 1 GB collection and is not kept here; its rows stay at 20 episodes). " + VANILLA_VAE_NOTE +
+                    " Its action row differs a little from the bundled policy's: that one was trained at "
                     "an earlier revision whose training draws differ (the bundled seed 2's command, run again "
                     "today, gives it bit for bit).")
 FIG_4_6_NOTE = "Its `curves.png` (the reward and success curves of its six runs) has the shape of Figure 4.6."
@@ -172,8 +172,7 @@ def seeds_section(folder: Path) -> list[str]:
     for path in kept:
         data = json.loads(path.read_text())
         lines += [f"### {path.stem}", "", f"- evaluated by `{data.get('command', '')}`"]
-        for run in dict.fromkeys(r["policy"] for r in data["runs"]):
-            lines.append(f"- `{run}`: {budget_line(card(PACKAGE_PARENT / run))}")
+        lines += trained_lines(r["policy"] for r in data["runs"])
         lines += ["", seeds_markdown(data["across_seeds"]), ""]
     return lines
 
@@ -185,9 +184,13 @@ def latent_seeds_section(folder: Path) -> list[str]:
     if not kept.exists():
         return [f"Not kept here: `kuka-cell evaluate RUN_s1 RUN_s2 ... --across-seeds --json {folder.name}/seeds.json "
                 f"--markdown {folder.name}/table.md` writes it.", ""]
-    runs = dict.fromkeys(p for r in json.loads(kept.read_text())["across_seeds"] for p in r["policies"])
-    return [f"- `{run}`: {budget_line(card(PACKAGE_PARENT / run))}" for run in runs] + [""] + reproduced(
-        folder.parent, folder)
+    runs = (p for r in json.loads(kept.read_text())["across_seeds"] for p in r["policies"])
+    return trained_lines(runs) + [""] + reproduced(folder.parent, folder)
+
+
+def trained_lines(runs) -> list[str]:
+    """One line per bundled run (each once, in order): how it was trained, from its card."""
+    return [f"- `{run}`: {budget_line(card(PACKAGE_PARENT / run))}" for run in dict.fromkeys(runs)]
 
 
 def vae_section(world: str) -> list[str]:
