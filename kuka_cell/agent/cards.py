@@ -49,7 +49,7 @@ def write_card(run: Path, card: dict) -> None:
         lines += ["", f"> {card['note']}"]
     ev = card.get("evaluation")
     if ev:
-        lines += ["", "## Evaluation (deterministic policy)", "", ev.get("command") or ev.get("source", ""), ""]
+        lines += ["", "## Evaluation (deterministic policy)", "", ev.get("command", ""), ""]
         lines += latent_rows(ev["rows"]) if ev.get("table") == "4.2" else feature_rows(ev["rows"])
     (run / "card.md").write_text("\n".join(lines) + "\n")
 

@@ -434,7 +434,7 @@ def _evaluate_visual(opts) -> int:
             rows += own
             by_policy[str(p)] = own
             if opts.write_card:
-                store_evaluation(p if p.is_dir() else p.parent, {"table": "4.2", "source": opts.command, "rows": own})
+                store_evaluation(p if p.is_dir() else p.parent, {"table": "4.2", "command": opts.command, "rows": own})
     except (PolicyError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -213,11 +213,8 @@ def latent_section(world: str) -> list[str]:
     ev = c.get("evaluation") or {}
     rows = [{**r, "policy": f"{world} {name}"} for r in ev.get("rows", [])]
     lines = [f"### {name}", "", f"- {budget_line(c)}"]
-    source = ev.get("source", "")
-    if source.startswith("kuka-cell"):
-        lines.append(f"- evaluated by `{source}`")
-    elif source:
-        lines.append(f"- evaluated by the command that trained it (its rows, from `{source}`)")
+    if ev.get("command"):
+        lines.append(f"- evaluated by `{ev['command']}`")
     if not rows:
         return lines + ["- no evaluation rows in its card", ""]
     return lines + ["", latent_markdown(rows, THESIS_TABLE_4_2), ""]

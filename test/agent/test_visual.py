@@ -134,7 +134,7 @@ def test_ppo_trains_on_latents_and_saves_a_card(reacher_vae, tmp_path):
     assert evaluate([str(tmp_path / "run"), "--episodes", "1", "--distances", "30", "--write-card",
                      "--markdown", str(tmp_path / "rows.md")]) == 0
     ev = json.loads((tmp_path / "run" / "card.json").read_text())["evaluation"]
-    assert ev["table"] == "4.2" and ev["source"].startswith("kuka-cell evaluate ") and len(ev["rows"]) == 1
+    assert ev["table"] == "4.2" and ev["command"].startswith("kuka-cell evaluate ") and len(ev["rows"]) == 1
     assert (tmp_path / "rows.md").read_text().startswith("Command: `kuka-cell evaluate ")
 
 
