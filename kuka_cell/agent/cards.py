@@ -42,7 +42,7 @@ def write_card(run: Path, card: dict) -> None:
              f"- revision: {card['revision']}", *observation_line(card),
              f"- env: {json.dumps(card['env_kwargs'])}",
              f"- env steps: {card['env_steps']} ({card['n_envs']} envs), training time {card['train_seconds']} s "
-             f"({card['steps_per_second']} steps/s), device {card['device']}{budget_label(card)}",
+             f"({card['steps_per_second']} steps/s), device {card['device']}{threads_text(card)}{budget_label(card)}",
              f"- finished: {card['finished']}" + (" (interrupted)" if card["interrupted"] else ""),
              f"- versions: {json.dumps(card['versions'])}"]
     if card.get("note"):
@@ -52,6 +52,11 @@ def write_card(run: Path, card: dict) -> None:
         lines += ["", "## Evaluation (deterministic policy)", "", ev.get("command", ""), ""]
         lines += latent_rows(ev["rows"]) if ev.get("table") == "4.2" else feature_rows(ev["rows"])
     (run / "card.md").write_text("\n".join(lines) + "\n")
+
+
+def threads_text(card: dict) -> str:
+    """The learner's torch threads, where the card records them (cards written before it did not)."""
+    return f", {card['torch_threads']} torch threads" if "torch_threads" in card else ""
 
 
 def feature_rows(rows: list[dict]) -> list[str]:

@@ -278,7 +278,6 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
         return 2
     import torch
 
-
     torch.set_num_threads(learner_threads())  # as kuka-cell train-agent (the evaluations set their own)
     if opts.table == "table-4.2":
         return reproduce_visual(opts)

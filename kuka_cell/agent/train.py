@@ -160,7 +160,7 @@ def policy_card(c: TrainConfig, run: Path, done, envs: Environments, revision: s
         "seed": c.seed,
         "revision": f"{previous.get('revision', 'unknown')}, resumed at {revision}" if resumed else revision,
         "config": c.as_dict(), "env_kwargs": c.env_kwargs(), "n_envs": envs.n_envs, "environments": envs.source,
-        "device": device, "env_steps": int(model.num_timesteps),
+        "device": device, "torch_threads": _threads(previous, resumed), "env_steps": int(model.num_timesteps),
         "train_seconds": round(float(previous.get("train_seconds", 0.0)) + done.seconds, 1),
         "interrupted": done.interrupted,
         "finished": (not done.interrupted) and model.num_timesteps >= c.total_steps,
@@ -170,6 +170,16 @@ def policy_card(c: TrainConfig, run: Path, done, envs: Environments, revision: s
     if c.obs == "latent":  # the latent space the policy acts in: agent_node refuses latents of another VAE
         card["vae_model_id"] = digest(c.vae)
     return card
+
+
+def _threads(previous: dict, resumed: bool) -> int | str:
+    """The learner's torch threads: a run's weights depend on them (torch splits its sums by thread), so the same
+    command and seed give the same policy bit for bit only at the same count (``learner_threads``)."""
+    import torch
+
+    now = torch.get_num_threads()
+    before = previous.get("torch_threads", "unknown") if resumed else now
+    return now if before == now else f"{before}, resumed with {now}"
 
 
 def _previous_card(run: Path) -> dict:
