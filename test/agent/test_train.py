@@ -42,7 +42,7 @@ def test_training_saves_model_normalisation_checkpoints_card_and_tensorboard(tin
     assert list((run / "tb").glob("**/events.out.tfevents.*"))
     assert card["env_steps"] == 64 and card["finished"] and not card["interrupted"]
     assert card["seed"] == 0 and card["revision"] and card["command"] == "test"
-    assert card["torch_threads"] == torch.get_num_threads() and "torch threads" in (run / "card.md").read_text()
+    assert f", {card['torch_threads']} torch threads" in (run / "card.md").read_text()  # the learner's, then
 
 
 def test_the_docs_start_each_bundled_policys_simulator_on_its_own_grasp_point():
@@ -227,14 +227,20 @@ def test_linear_learning_rate_falls_to_zero_at_total_steps_also_when_resumed(tmp
 
     c = TrainConfig(task="pick", obs="sens", max_steps=8, total_steps=128, n_envs=1, n_steps=32, batch_size=32,
                     n_epochs=1, eval_episodes=0, checkpoint_every=64, lr_schedule="linear", learning_rate=1e-3)
-    train(c.replace(total_steps=64), tmp_path / "run", progress=False, subprocess_envs=False)
+    threads = torch.get_num_threads()
+    card = train(c.replace(total_steps=64), tmp_path / "run", progress=False, subprocess_envs=False)
+    assert card["torch_threads"] == threads
     lr = scalars(tmp_path / "run", "train/learning_rate")
     # over a total of 64 steps: after the first rollout of 32, 1e-3 * (1 - 32/64)
     # SB3 logs each update's rate at the next dump: the update after the rollout of steps 1..32 used 1e-3 * (1 - 32/64)
     assert lr == [(64, pytest.approx(5e-4, rel=1e-4))], lr
-    train(c, tmp_path / "run", resume=tmp_path / "run", progress=False, subprocess_envs=False)
+    torch.set_num_threads(threads + 1)  # a resume on another thread count: the card keeps both
+    try:
+        card = train(c, tmp_path / "run", resume=tmp_path / "run", progress=False, subprocess_envs=False)
+    finally:
+        torch.set_num_threads(threads)
+    assert card["torch_threads"] == f"{threads}, resumed with {threads + 1}"
     lr = scalars(tmp_path / "run", "train/learning_rate")
-    # resumed with total 128: the schedule is over the new total, falling on from the steps done
     # resumed with a total of 128: the schedule runs over the new total, from the steps done (update at 96)
     assert lr[1:] == [(128, pytest.approx(1e-3 * (1 - 96 / 128), rel=1e-4))], lr
     with pytest.raises(ValueError, match="lr_schedule"):
