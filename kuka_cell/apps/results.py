@@ -62,15 +62,14 @@ CHI_NOTE = ("The thesis writes chi_i for a block's configuration without saying 
             "it. Its Table 3.5 has Pick policies trained with λ > 0 that still succeed (none in obs: 0.928 at λ = 0, "
             "0.944 at 1/36). The same policy trained with each reading (λ = 1/36) tells which one reproduces that: "
             "`position` is the default since this comparison (kuka_cell.sim.reward), `pose` an option (`--chi pose`).")
-
 TABLE_3_5_NOTE = ("Pick 3 trained with eq. 3.8's displacement penalty at the λ of the thesis's Table 3.5, chi = "
                   "position (the default; with chi = pose the λ = 1/36 policy never succeeds, as the comparison above "
-                  "shows). "
-                  "Every policy has 81,920 env steps, one seed: the bundled pick3-none's budget (80,896), a "
+                  "shows). Every policy has 81,920 env steps, one seed: the bundled pick3-none's budget (80,896), a "
                   "seventh of the bundled pick3-sens's (539,780), so the `sens` rows are further from converged. "
                   "With `none`, as in the thesis, success holds at λ = 1/36 and the displacement falls as λ grows; "
                   "at λ = 1/25 and 1/16 success falls much less than the thesis's (0.40 and 0.45 there), and the "
                   "execution trace grows with λ where the thesis's shrinks.")
+
 
 def card(path: Path) -> dict:
     return json.loads((path / "card.json").read_text())
