@@ -79,9 +79,16 @@ def interval(values, seed: int = 0) -> dict:
             "mean_ci": [float(mean_lo), float(mean_hi)]}
 
 
+def model_kind(card: dict) -> str:
+    """Which model of its run a policy is: ``final``, or ``selected at 260k`` for a checkpoint that
+    ``kuka-cell select-policy`` chose (its card's ``selected``)."""
+    chosen = card.get("selected")
+    return f"selected at {chosen['env_steps'] / 1000:g}k" if chosen else "final"
+
+
 def across_seeds(results: list[dict], cards: dict[str, dict]) -> list[dict]:
     """One row per experiment and test cell with at least two seeds: each metric's IQM and mean with intervals,
-    and the seeds with their own values."""
+    and the seeds with their own values and models (:func:`model_kind`)."""
     out = []
     for runs in group_by_experiment(results, cards).values():
         by_test: dict[str, list[dict]] = {}
@@ -93,7 +100,8 @@ def across_seeds(results: list[dict], cards: dict[str, dict]) -> list[dict]:
                 continue
             entry = {"test": test, "label": rows[0]["label"], "lam": rows[0]["lam"],
                      "chi": rows[0].get("env_kwargs", {}).get("chi"), "seeds": seeds,
-                     "episodes": [r["row"]["episodes"] for r in rows], "policies": [r["policy"] for r in rows]}
+                     "episodes": [r["row"]["episodes"] for r in rows], "policies": [r["policy"] for r in rows],
+                     "models": [model_kind(cards[r["policy"]]) for r in rows]}
             for m in METRICS:
                 values = [r["row"][m] for r in rows]
                 entry[m] = {"per_seed": values, **interval(values)}
@@ -142,18 +150,28 @@ def latent_markdown(rows: list[dict]) -> str:
 
 
 def markdown(rows: list[dict]) -> str:
-    """The across-seeds rows as a table: IQM [95% CI], mean [95% CI], each seed's value, and the thesis's success
-    rate for the row (one training run, 2000 trials; "-" where it has none)."""
-    lines = ["| test | experiment | seeds | success rate: IQM [95% CI] | mean [95% CI] | per seed | thesis | execution "
-             "trace: IQM [95% CI] | block displacement: IQM [95% CI] |", "|---|---|---|---|---|---|---|---|---|"]
+    """The across-seeds rows as a table: which model of each run (final, or a selected checkpoint), IQM [95% CI],
+    mean [95% CI], each seed's value, and the thesis's success rate for the row (one training run, 2000 trials; "-"
+    where it has none)."""
+    lines = ["| test | experiment | seeds | model | success rate: IQM [95% CI] | mean [95% CI] | per seed | thesis | "
+             "execution trace: IQM [95% CI] | block displacement: IQM [95% CI] |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         s, t, d = r["success_rate"], r["trace"], r["displacement"]
         per = ", ".join(f"{v:.3f} (s{k})" for v, k in zip(s["per_seed"], r["seeds"]))
         thesis = (thesis_row(r["test"], r["label"], r["lam"]) or ["-"])[0]
         setting = f" ({reward_setting(r['lam'], r.get('chi'))})" if r["lam"] else ""
-        lines.append(f"| {r['test']} | {r['label']}{setting} | {len(r['seeds'])} | {_ci(s, 'iqm')} | {_ci(s, 'mean')} | {per} | "
-                     f"{thesis} | {_ci(t, 'iqm', 2)} | {_ci(d, 'iqm')} |")
+        lines.append(f"| {r['test']} | {r['label']}{setting} | {len(r['seeds'])} | {_models(r)} | {_ci(s, 'iqm')} | "
+                     f"{_ci(s, 'mean')} | {per} | {thesis} | {_ci(t, 'iqm', 2)} | {_ci(d, 'iqm')} |")
     return "\n".join(lines)
+
+
+def _models(row: dict) -> str:
+    """``final`` where every seed's run is its final model, else each seed's (``s1 selected at 260k``)."""
+    models = row["models"]
+    if set(models) == {"final"}:
+        return "final"
+    return ", ".join(f"s{k} {m}" for k, m in zip(row["seeds"], models))
 
 
 def _ci(m: dict, which: str, digits: int = 3) -> str:

@@ -15,6 +15,7 @@ from pathlib import Path
 from kuka_cell.agent.bundled import BUNDLED_LATENT, MODELS
 from kuka_cell.agent.evaluate import markdown_table, policy_label
 from kuka_cell.agent.seeds import markdown as seeds_markdown
+from kuka_cell.agent.seeds import model_kind
 from kuka_cell.agent.thesis import THESIS_MACHINES, THESIS_TABLE_4_2, THESIS_TRAINING_TIMES, lam_key
 from kuka_cell.agent.visual_eval import markdown as latent_markdown
 from kuka_cell.base.paths import PACKAGE_PARENT
@@ -80,6 +81,9 @@ def budget_line(c: dict) -> str:
     cfg = c.get("config", {})
     planned = cfg.get("total_steps", c["env_steps"])
     cut = "" if c.get("finished", True) else f" of the planned {planned:,}"
+    if c.get("selected"):
+        cut = (f", the checkpoint that `kuka-cell select-policy` chose from {c['selected']['candidates']} of a "
+               f"{planned:,}-step run")
     kw = c["env_kwargs"]
     point = f", grasp point {kw.get('grasp_point', 'link')}" if kw.get("world", "kuka") == "kuka" else ""
     return (f"{c['env_steps']:,} env steps{cut} (reduced budget), seed {c['seed']}{point}, revision {c['revision']}; "
@@ -179,6 +183,8 @@ def seeds_section(folder: Path) -> list[str]:
     lines = []
     for path in kept:
         data = json.loads(path.read_text())
+        for row in data["across_seeds"]:  # an output kept before rows named their models: read them off the cards
+            row.setdefault("models", [model_kind(card(PACKAGE_PARENT / p)) for p in row["policies"]])
         lines += [f"### {path.stem}", "", f"- evaluated by `{data.get('command', '')}`"]
         lines += trained_lines(r["policy"] for r in data["runs"])
         lines += ["", seeds_markdown(data["across_seeds"]), ""]

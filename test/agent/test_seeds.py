@@ -85,3 +85,16 @@ def test_a_row_says_its_lambda_as_the_thesis_writes_it_and_its_chi_where_lambda_
 
     assert reward_setting(0.0, "pose") == "λ=0" and reward_setting(1 / 36, "pose") == "λ=1/36, chi=pose"
     assert reward_setting(1 / 25) == "λ=1/25"
+
+
+def test_a_row_says_whether_each_seed_is_its_runs_final_model_or_a_selected_checkpoint():
+    from kuka_cell.agent.seeds import markdown
+
+    cards = {"a1": _card(1), "a2": _card(2), "a3": _card(3)}
+    results = [_result(p, "pick 3 on 3", s) for p, s in (("a1", 0.9), ("a2", 1.0), ("a3", 0.8))]
+    assert across_seeds(results, cards)[0]["models"] == ["final"] * 3
+    assert "| 3 | final |" in markdown(across_seeds(results, cards))
+    cards["a2"]["selected"] = {"env_steps": 260000, "candidates": 16}
+    row = across_seeds(results, cards)[0]
+    assert row["models"] == ["final", "selected at 260k", "final"]
+    assert "| s1 final, s2 selected at 260k, s3 final |" in markdown([row])

@@ -16,6 +16,8 @@ def test_the_pages_give_every_bundled_row_beside_the_thesis_and_the_commands(tmp
     for name in results.PICK + results.PLACE:
         card = json.loads((MODELS / name / "card.json").read_text())
         assert f"### {name}" in ch3 and card["command"] in ch3 and card["evaluation"]["command"] in ch3
+        if card.get("selected"):  # a selected checkpoint says so, and of what run
+            assert f"`kuka-cell select-policy` chose from {card['selected']['candidates']} of a" in ch3
         for row in card["evaluation"]["rows"]:
             assert f"| {row['name']} |" in ch3 and f"{row['success_rate']:.4f}" in ch3
     assert ch3.count("| thesis |") == 12  # each of our 12 rows has the thesis's beside it (or "not reported")
