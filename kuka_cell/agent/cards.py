@@ -56,7 +56,10 @@ def write_card(run: Path, card: dict) -> None:
 
 def threads_text(card: dict) -> str:
     """The learner's torch threads, where the card records them (cards written before it did not)."""
-    return f", {card['torch_threads']} torch threads" if "torch_threads" in card else ""
+    if "torch_threads" not in card:
+        return ""
+    n = card["torch_threads"]
+    return f", {n} torch thread{'s' if n != 1 else ''}"
 
 
 def feature_rows(rows: list[dict]) -> list[str]:

@@ -42,7 +42,7 @@ def test_training_saves_model_normalisation_checkpoints_card_and_tensorboard(tin
     assert list((run / "tb").glob("**/events.out.tfevents.*"))
     assert card["env_steps"] == 64 and card["finished"] and not card["interrupted"]
     assert card["seed"] == 0 and card["revision"] and card["command"] == "test"
-    assert f", {card['torch_threads']} torch threads" in (run / "card.md").read_text()
+    assert f", {card['torch_threads']} torch thread" in (run / "card.md").read_text()
 
 
 def test_the_docs_start_each_bundled_policys_simulator_on_its_own_grasp_point():
