@@ -80,10 +80,10 @@ def interval(values, seed: int = 0) -> dict:
 
 
 def model_kind(card: dict) -> str:
-    """Which model of its run a policy is: ``final``, or ``selected at 260k`` for a checkpoint that
+    """Which model of its run a policy is: ``final``, or ``selected at 260,000`` (env steps) for a checkpoint that
     ``kuka-cell select-policy`` chose (its card's ``selected``)."""
     chosen = card.get("selected")
-    return f"selected at {chosen['env_steps'] / 1000:g}k" if chosen else "final"
+    return f"selected at {chosen['env_steps']:,}" if chosen else "final"
 
 
 def across_seeds(results: list[dict], cards: dict[str, dict]) -> list[dict]:
@@ -167,7 +167,7 @@ def markdown(rows: list[dict]) -> str:
 
 
 def _models(row: dict) -> str:
-    """``final`` where every seed's run is its final model, else each seed's (``s1 selected at 260k``)."""
+    """``final`` where every seed's run is its final model, else each seed's (``s1 selected at 260,000``)."""
     models = row["models"]
     if set(models) == {"final"}:
         return "final"

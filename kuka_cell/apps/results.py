@@ -183,8 +183,8 @@ def seeds_section(folder: Path) -> list[str]:
     lines = []
     for path in kept:
         data = json.loads(path.read_text())
-        for row in data["across_seeds"]:  # an output kept before rows named their models: read them off the cards
-            row.setdefault("models", [model_kind(card(PACKAGE_PARENT / p)) for p in row["policies"]])
+        for row in data["across_seeds"]:  # which model of each run, as the bundled cards say today
+            row["models"] = [model_kind(card(PACKAGE_PARENT / p)) for p in row["policies"]]
         lines += [f"### {path.stem}", "", f"- evaluated by `{data.get('command', '')}`"]
         lines += trained_lines(r["policy"] for r in data["runs"])
         lines += ["", seeds_markdown(data["across_seeds"]), ""]

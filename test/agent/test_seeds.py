@@ -96,5 +96,5 @@ def test_a_row_says_whether_each_seed_is_its_runs_final_model_or_a_selected_chec
     assert "| 3 | final |" in markdown(across_seeds(results, cards))
     cards["a2"]["selected"] = {"env_steps": 260000, "candidates": 16}
     row = across_seeds(results, cards)[0]
-    assert row["models"] == ["final", "selected at 260k", "final"]
-    assert "| s1 final, s2 selected at 260k, s3 final |" in markdown([row])
+    assert row["models"] == ["final", "selected at 260,000", "final"]
+    assert "| s1 final, s2 selected at 260,000, s3 final |" in markdown([row])
