@@ -57,8 +57,8 @@ GC_NOTE = ("PPO on [z_t, z_goal] with a new goal every episode, trained in the t
            "kuka_cell/perception/models/reacher-action/model.pt --goal random --goal-conditioned true --reacher-bounds "
            "thesis --max-steps 20 --total-steps 49152 --seed 1 --n-steps 512 --batch-size 256 --eval-episodes 0 --out "
            "runs/reacher-gc-thesis`; tested there at each initial distance from a random goal.")
-SEEDS_4_NOTE = ("The bundled fixed-goal Reacher policy (seed 1) and two more seeds of its command, each evaluated "
-                "over 200 episodes per initial distance.")
+SEEDS_4_NOTE = ("The bundled fixed-goal policy (seed 1) and two more seeds of its command, each evaluated over 200 "
+                "episodes per initial distance.")
 CHI_NOTE = ("The thesis writes chi_i for a block's configuration without saying whether its orientation is part of "
             "it. Its Table 3.5 has Pick policies trained with λ > 0 that still succeed (none in obs: 0.928 at λ = 0, "
             "0.944 at 1/36). The same policy trained with each reading (λ = 1/36) tells which one reproduces that: "
@@ -254,8 +254,9 @@ def chapter4(docs: Path) -> str:
     lines += reproduced(docs, docs / "chapter4" / "reacher-bundled-thesis")
     lines += ["### A goal-conditioned policy in the thesis's Reacher", "", GC_NOTE, ""]
     lines += reproduced(docs, docs / "chapter4" / "reacher-gc-thesis")
-    lines += ["## Across training seeds (Table 4.2, Reacher, action VAE)", "", SEEDS_4_NOTE, ""]
-    lines += latent_seeds_section(docs / "chapter4" / "seeds-reacher")
+    for world in ("kuka", "reacher"):
+        lines += [f"## Across training seeds (Table 4.2, {world.capitalize()}, action VAE)", "", SEEDS_4_NOTE, ""]
+        lines += latent_seeds_section(docs / "chapter4" / f"seeds-{world}")
     lines += ["## Training times (Table 4.1)", ""]
     lines += training_times("4.1", [(BUNDLED_LATENT[w], f"{w} action, state-similarity") for w in ("kuka", "reacher")])
     lines += [TIMES_NOTE, ""]
