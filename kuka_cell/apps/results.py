@@ -183,8 +183,9 @@ def seeds_section(folder: Path) -> list[str]:
     lines = []
     for path in kept:
         data = json.loads(path.read_text())
+        kinds = {p: model_kind(card(PACKAGE_PARENT / p)) for p in dict.fromkeys(r["policy"] for r in data["runs"])}
         for row in data["across_seeds"]:  # which model of each run, as the bundled cards say today
-            row["models"] = [model_kind(card(PACKAGE_PARENT / p)) for p in row["policies"]]
+            row["models"] = [kinds[p] for p in row["policies"]]
         lines += [f"### {path.stem}", "", f"- evaluated by `{data.get('command', '')}`"]
         lines += trained_lines(r["policy"] for r in data["runs"])
         lines += ["", seeds_markdown(data["across_seeds"]), ""]
