@@ -45,6 +45,13 @@ def test_training_saves_model_normalisation_checkpoints_card_and_tensorboard(tin
     assert f", {card['torch_threads']} torch thread" in (run / "card.md").read_text()
 
 
+def test_a_card_says_its_torch_threads_in_the_singular_or_plural():
+    from kuka_cell.agent.cards import threads_text
+
+    assert threads_text({"torch_threads": 1}) == ", 1 torch thread"
+    assert threads_text({"torch_threads": 2}) == ", 2 torch threads" and threads_text({}) == ""
+
+
 def test_the_docs_start_each_bundled_policys_simulator_on_its_own_grasp_point():
     """A command block in the README or docs that runs a bundled policy with a ``grasp_point:=`` for sim_node
     must give the point that policy's card records (agent_node refuses any other and exits 2)."""
