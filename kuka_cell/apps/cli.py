@@ -37,6 +37,8 @@ COMMANDS = {
     "evaluate": ("kuka_cell.agent.evaluate", "", "evaluate a policy over many episodes; the thesis's table rows beside ours"),
     "select-policy": ("kuka_cell.agent.selection", "", "the best checkpoint of a run by a deterministic evaluation on its "
                       "training cell, kept as RUN/best"),
+    "bundle-policy": ("kuka_cell.agent.bundling", "", "copy a trained policy (a run, or RUN/best) into the package's "
+                      "models with its card"),
     "results": ("kuka_cell.apps.results", "", "write the results pages docs/results/chapter3.md and chapter4.md from "
                 "the bundled models' cards and the kept command outputs"),
     "reproduce": ("kuka_cell.agent.reproduce", "", "train and evaluate what a thesis table needs (Tables 3.2, 3.4, 3.5 "

@@ -1,0 +1,55 @@
+"""kuka_cell.agent.bundling: a trained policy copied into the models with its card."""
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+
+from kuka_cell.agent import bundling
+from kuka_cell.agent.policy import Policy
+
+
+def test_a_bundle_acts_as_its_run_and_its_card_says_where_it_came_from(tiny_run, tmp_path, capsys, monkeypatch):
+    run, card = tiny_run
+    models = tmp_path / "models"
+    monkeypatch.chdir(run.parent)
+    assert bundling.main([run.name, "tiny-s1", "--models", str(models), "--note", "Seed 1 of the test."]) == 0
+    dest = models / "tiny-s1"
+    assert sorted(p.name for p in dest.iterdir()) == ["card.json", "card.md", "config.json", "model.zip",
+                                                      "normalization.npz"]
+    kept = json.loads((dest / "card.json").read_text())
+    assert kept["bundled_from"] == "tiny" and kept["note"] == "Seed 1 of the test."
+    assert {k: v for k, v in kept.items() if k not in ("bundled_from", "note")} == json.loads(
+        (run / "card.json").read_text())
+    assert "> Seed 1 of the test." in (dest / "card.md").read_text()
+    obs = np.random.default_rng(0).normal(size=Policy(run).obs_size).astype(np.float32)
+    np.testing.assert_array_equal(Policy(dest).act(obs), Policy(run).act(obs))
+    assert f"-> {dest}" in capsys.readouterr().out
+    # a bundle is replaced only on request; the card's own note is kept after the given one
+    assert bundling.main([run.name, "tiny-s1", "--models", str(models)]) == 2
+    assert "--force replaces it" in capsys.readouterr().err
+    source = tmp_path / "noted"
+    shutil.copytree(dest, source)
+    assert bundling.main([str(source), "tiny-s1", "--models", str(models), "--force", "--note", "Again."]) == 0
+    assert json.loads((dest / "card.json").read_text())["note"] == "Again. Seed 1 of the test."
+    assert not list(models.glob(".*"))  # no temporary folder left
+
+
+def test_bad_bundles_are_refused_and_write_nothing(tiny_run, tmp_path, capsys):
+    run, _ = tiny_run
+    models = tmp_path / "models"
+    assert bundling.main([str(run), "../escape", "--models", str(models)]) == 2
+    assert "one folder name" in capsys.readouterr().err
+    training = tmp_path / "training"  # a run still training: no card yet
+    training.mkdir()
+    shutil.copyfile(run / "config.json", training / "config.json")
+    shutil.copyfile(run / "model.zip", training / "model.zip")
+    assert bundling.main([str(training), "x", "--models", str(models)]) == 2
+    assert "has no card.json" in capsys.readouterr().err
+    damaged = tmp_path / "damaged"
+    shutil.copytree(run, damaged, ignore=shutil.ignore_patterns("checkpoints", "tb"))
+    (damaged / "model.zip").write_bytes(b"not a zip")
+    assert bundling.main([str(damaged), "x", "--models", str(models)]) == 2
+    assert "cannot load the policy" in capsys.readouterr().err
+    assert not models.exists()
