@@ -129,7 +129,7 @@ def latent_across_seeds(rows: dict[str, list[dict]], cards: dict[str, dict]) -> 
             per = [next(r for r in rows[p] if r["distance"] == d) for p in policies]
             entry = {"world": cards[policies[0]]["env_kwargs"].get("world", "kuka"), "distance": d,
                      "seeds": [cards[p].get("seed") for p in policies], "policies": policies,
-                     "episodes": [r["episodes"] for r in per]}
+                     "episodes": [r["episodes"] for r in per], "models": [model_kind(cards[p]) for p in policies]}
             for m in LATENT_METRICS:
                 values = [r[m] for r in per]
                 entry[m] = {"per_seed": values, **interval(values)}
@@ -138,14 +138,15 @@ def latent_across_seeds(rows: dict[str, list[dict]], cards: dict[str, dict]) -> 
 
 
 def latent_markdown(rows: list[dict]) -> str:
-    """``latent_across_seeds``'s rows as a table."""
-    lines = ["| world | initial distance | seeds | success (state space): IQM [95% CI] | mean [95% CI] | per seed | "
-             "final latent: IQM [95% CI] | final / initial: IQM [95% CI] |", "|---|---|---|---|---|---|---|---|"]
+    """``latent_across_seeds``'s rows as a table, with which model of each run (final, or a selected checkpoint)."""
+    lines = ["| world | initial distance | seeds | model | success (state space): IQM [95% CI] | mean [95% CI] | "
+             "per seed | final latent: IQM [95% CI] | final / initial: IQM [95% CI] |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         s = r["success_rate"]
         per = ", ".join(f"{v:.3f} (s{k})" for v, k in zip(s["per_seed"], r["seeds"]))
-        lines.append(f"| {r['world']} | {r['distance']:g} | {len(r['seeds'])} | {_ci(s, 'iqm')} | {_ci(s, 'mean')} | "
-                     f"{per} | {_ci(r['final'], 'iqm')} | {_ci(r['final_over_initial'], 'iqm')} |")
+        lines.append(f"| {r['world']} | {r['distance']:g} | {len(r['seeds'])} | {_models(r)} | {_ci(s, 'iqm')} | "
+                     f"{_ci(s, 'mean')} | {per} | {_ci(r['final'], 'iqm')} | {_ci(r['final_over_initial'], 'iqm')} |")
     return "\n".join(lines)
 
 

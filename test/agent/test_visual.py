@@ -156,7 +156,8 @@ def test_latent_policies_of_several_seeds_get_table_4_2_rows_over_the_seeds(reac
     for r in data["across_seeds"]:
         assert r["seeds"] == [1, 2] and r["world"] == "reacher" and len(r["success_rate"]["per_seed"]) == 2
         assert r["final"]["iqm_ci"][0] <= r["final"]["iqm"] <= r["final"]["iqm_ci"][1]
-    assert "| reacher | 160 | 2 | " in (tmp_path / "seeds.md").read_text()
+        assert r["models"] == ["final", "final"]  # a latent row says which model of each run it tested, too
+    assert "| reacher | 160 | 2 | final | " in (tmp_path / "seeds.md").read_text()
 
 
 def test_her_sees_goal_dicts_relabels_with_the_latent_reward_and_its_policy_takes_z_and_z_goal(reacher_vae, tmp_path):
