@@ -45,9 +45,18 @@ REACHER_NOTE = ("The thesis's Reacher has \"a physical boundary of 180 degrees\"
                 "degrees. `reacher_bounds=thesis` gives ours those limits (the bottom joint stops at +-180 degrees, "
                 "the elbow at +-90; kuka_cell.sim's CellConfig): the policies trained in it, then the bundled policy, "
                 "trained in the open world, tested in it. " + VANILLA_VAE_NOTE)
+KUKA_200_NOTE = ("The Kuka's three policies of the table above, trained again (the command below) and tested over "
+                 "200 episodes per initial distance. Its vanilla rows use a Kuka vanilla VAE that is not bundled "
+                 "(`runs/vae/kuka-vanilla`, trained on a 1 GB collection by the commands of docs/training.md); its "
+                 "action row uses the bundled action VAE, `kuka_cell/perception/models/kuka-action` (model_id {id}), "
+                 "copied to `runs/vae/kuka-action`. One seed per row at 12,288 env steps (a quarter of the bundled "
+                 "policy's): every row ends nearer its goal, in latent and state space. The thesis's vanilla rows "
+                 "end farther from the goal image in latent space than they start (13.9 against 5.4 at 1 block); ours "
+                 "do not: on our vanilla latent, with either reward, the policy ends nearer the goal. The action row "
+                 "has the smallest final / initial latent distance at every initial distance, but not the highest "
+                 "success at this budget.")
 REACHER_200_NOTE = ("The Reacher's three policies of the table above, trained again (the command below) and "
-                    "tested over 200 episodes per initial distance in the open world (the Kuka's vanilla VAE needs "
-                    "a 1 GB collection and is not kept here; its rows stay at 20 episodes). " + VANILLA_VAE_NOTE +
+                    "tested over 200 episodes per initial distance in the open world. " + VANILLA_VAE_NOTE +
                     " Its action row differs a little from the bundled policy's: that one was trained at "
                     "an earlier revision whose training draws differ (the bundled seed 2's command, run again "
                     "today, gives it bit for bit).")
@@ -65,8 +74,8 @@ CHI_NOTE = ("The thesis writes chi_i for a block's configuration without saying 
             "`position` is the default since this comparison (kuka_cell.sim.reward), `pose` an option (`--chi pose`).")
 TABLE_3_5_NOTE = ("Pick 3 trained with eq. 3.8's displacement penalty at the λ of the thesis's Table 3.5, chi = "
                   "position (the default; with chi = pose the λ = 1/36 policy never succeeds, as the comparison above "
-                  "shows). Every policy has 81,920 env steps, one seed: the bundled pick3-none's budget (80,896), a "
-                  "seventh of the bundled pick3-sens's (539,780), so the `sens` rows are further from converged. "
+                  "shows). Every policy has 81,920 env steps, one seed: about the bundled pick3-none's budget ({none:,}), "
+                  "far below the bundled pick3-sens's ({sens:,}), so the `sens` rows are further from converged. "
                   "With `none`, as in the thesis, success holds at λ = 1/36 and the displacement falls as λ grows; "
                   "at λ = 1/25 and 1/16 success falls much less than the thesis's (0.40 and 0.45 there), and the "
                   "execution trace grows with λ where the thesis's shrinks.")
@@ -164,7 +173,8 @@ def chapter3(docs: Path) -> str:
     lines += reproduced(docs, docs / "chapter3" / "place-tall")
     lines += ["## Eq. 3.8: a block's position or its pose (reduced budget)", "", CHI_NOTE, ""]
     lines += reproduced(docs, docs / "chapter3" / "eq-3.8")
-    lines += ["## Table 3.5: the λ of eq. 3.8 (reduced budget)", "", TABLE_3_5_NOTE, ""]
+    bundled = {k: card(MODELS / f"pick3-{k}")["env_steps"] for k in ("none", "sens")}
+    lines += ["## Table 3.5: the λ of eq. 3.8 (reduced budget)", "", TABLE_3_5_NOTE.format(**bundled), ""]
     lines += reproduced(docs, docs / "chapter3" / "table-3.5")
     lines += ["## Across training seeds", ""] + seeds_section(docs / "chapter3" / "seeds")
     lines += ["## Training times (Tables 3.1 and 3.3)", ""]
@@ -247,6 +257,9 @@ def chapter4(docs: Path) -> str:
     for world in ("kuka", "reacher"):
         lines += latent_section(world)
     lines += ["## Table 4.2 (reduced budget)", "", FIG_4_6_NOTE, ""] + reproduced(docs, docs / "chapter4" / "table-4.2")
+    kuka_vae = json.loads(BUNDLED_VAE["kuka"].with_name("card.json").read_text())
+    lines += ["### Kuka at 200 episodes per initial distance", "", KUKA_200_NOTE.format(id=kuka_vae["model_id"]), ""]
+    lines += reproduced(docs, docs / "chapter4" / "table-4.2-kuka")
     lines += ["### Reacher at 200 episodes per initial distance", "", REACHER_200_NOTE, ""]
     lines += reproduced(docs, docs / "chapter4" / "table-4.2-reacher")
     lines += ["## Table 4.2 in the thesis's Reacher (reduced budget)", "", REACHER_NOTE, ""]
