@@ -48,9 +48,9 @@ def bundle_card(run: Path, note: str | None) -> dict:
     """The run's card with ``bundled_from`` and ``note`` (the given note first, then what the card said)."""
     card = json.loads((run / "card.json").read_text())
     card["bundled_from"] = source_name(run)
-    card["note"] = " ".join(t for t in (note, card.get("note")) if t) or None
-    if card["note"] is None:
-        del card["note"]
+    text = " ".join(t for t in (note, card.get("note")) if t)
+    if text:
+        card["note"] = text
     return card
 
 
