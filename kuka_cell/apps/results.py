@@ -49,8 +49,8 @@ KUKA_200_NOTE = ("The Kuka's three policies of the table above, trained again (t
                  "200 episodes per initial distance. Its vanilla rows use a Kuka vanilla VAE that is not bundled "
                  "(`runs/vae/kuka-vanilla`, trained on a 1 GB collection by the commands of docs/training.md); its "
                  "action row uses the bundled action VAE, `kuka_cell/perception/models/kuka-action` (model_id {id}), "
-                 "copied to `runs/vae/kuka-action`. One seed per row at 12,288 env steps (a quarter of the bundled "
-                 "policy's): every row ends nearer its goal, in latent and state space. The thesis's vanilla rows "
+                 "copied to `runs/vae/kuka-action`. One seed per row at 12,288 env steps (the bundled policy has "
+                 "{bundled:,}): every row ends nearer its goal, in latent and state space. The thesis's vanilla rows "
                  "end farther from the goal image in latent space than they start (13.9 against 5.4 at 1 block); ours "
                  "do not: on our vanilla latent, with either reward, the policy ends nearer the goal. The action row "
                  "has the smallest final / initial latent distance at every initial distance, but not the highest "
@@ -219,7 +219,7 @@ def trained_lines(runs) -> list[str]:
 
 
 def vae_section(world: str) -> list[str]:
-    c = json.loads(BUNDLED_VAE[world].with_name("card.json").read_text())
+    c = card(BUNDLED_VAE[world].parent)
     m = c.get("eval_vae", {})
     lines = [f"### {BUNDLED_VAE[world].parent.name}", "", f"- trained by `{c['command']}` (seed {c['seed']}, revision "
              f"{c['revision']}; {c['steps']} steps + {c['action_steps']} action-VAE steps, {c['train_seconds']} s, "
@@ -257,8 +257,9 @@ def chapter4(docs: Path) -> str:
     for world in ("kuka", "reacher"):
         lines += latent_section(world)
     lines += ["## Table 4.2 (reduced budget)", "", FIG_4_6_NOTE, ""] + reproduced(docs, docs / "chapter4" / "table-4.2")
-    kuka_vae = json.loads(BUNDLED_VAE["kuka"].with_name("card.json").read_text())
-    lines += ["### Kuka at 200 episodes per initial distance", "", KUKA_200_NOTE.format(id=kuka_vae["model_id"]), ""]
+    note = KUKA_200_NOTE.format(id=card(BUNDLED_VAE["kuka"].parent)["model_id"],
+                                bundled=card(MODELS / BUNDLED_LATENT["kuka"])["env_steps"])
+    lines += ["### Kuka at 200 episodes per initial distance", "", note, ""]
     lines += reproduced(docs, docs / "chapter4" / "table-4.2-kuka")
     lines += ["### Reacher at 200 episodes per initial distance", "", REACHER_200_NOTE, ""]
     lines += reproduced(docs, docs / "chapter4" / "table-4.2-reacher")
