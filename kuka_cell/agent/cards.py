@@ -29,8 +29,9 @@ def observation_line(card: dict) -> list[str]:
     cfg = card.get("config") or {}
     if cfg.get("obs") != "latent":
         return []
-    return [f"- observation: the latent of `{cfg['vae']}` (model_id {str(card.get('vae_model_id', '?'))[:16]}); "
-            f"reward {cfg['reward']}; goal {cfg['goal']}; goal-conditioned {cfg['goal_conditioned']}"]
+    engine = f", encoded by {card['encoder_engine']}" if "encoder_engine" in card else ""
+    return [f"- observation: the latent of `{cfg['vae']}` (model_id {str(card.get('vae_model_id', '?'))[:16]}"
+            f"{engine}); reward {cfg['reward']}; goal {cfg['goal']}; goal-conditioned {cfg['goal_conditioned']}"]
 
 
 def write_card(run: Path, card: dict) -> None:

@@ -22,22 +22,24 @@ def cell_parameters(env_kwargs: dict, vae: str | None = None) -> dict:
     return params
 
 
-def cell_nodes(env_kwargs: dict, vae: str | None = None, busy_wait_us: int = 0) -> list[NodeSpec]:
+def cell_nodes(env_kwargs: dict, vae: str | None = None, busy_wait_us: int = 0,
+               engine: str = "auto") -> list[NodeSpec]:
     """The nodes of one training cell: a lockstep sim_node that the env resets itself (``auto_reset`` off), without
-    images, or, with ``vae``, with images and a perception_node beside it."""
+    images, or, with ``vae``, with images and a perception_node beside it (its encoder on ``engine``)."""
     sim = {"auto_reset": False, "publish_images": "auto" if vae else "never", "busy_wait_us": int(busy_wait_us),
            **cell_parameters(env_kwargs, vae)}
     nodes = [NodeSpec("sim_node", "kuka_cell.sim.sim_node", "sim_node", sim)]
     if vae:
         nodes.append(NodeSpec("perception_node", "kuka_cell.perception.perception_node", "perception_node",
-                              {"checkpoint": vae, "busy_wait_us": int(busy_wait_us)}))
+                              {"checkpoint": vae, "busy_wait_us": int(busy_wait_us), "engine": engine}))
     return nodes
 
 
 def launch_cells(n: int, env_kwargs: dict, prefix: str = "/cell", vae: str | None = None,
                  log_dir: str | Path | None = None, busy_wait_us: int = 0,
-                 cpus: list[int] | None = None) -> tuple[list[str], list[subprocess.Popen]]:
-    """Start the nodes of n cells (:func:`cell_nodes`) in namespaces prefix1..prefixN.
+                 cpus: list[int] | None = None, engine: str = "auto") -> tuple[list[str], list[subprocess.Popen]]:
+    """Start the nodes of n cells (:func:`cell_nodes`, ``engine`` their perception_nodes') in namespaces
+    prefix1..prefixN.
 
     Each process logs to its own file in ``log_dir`` (a new temporary folder by default; the path is
     ``proc.log_path``, :func:`cell_logs` gives their tails). ``cpus`` (from
@@ -49,7 +51,7 @@ def launch_cells(n: int, env_kwargs: dict, prefix: str = "/cell", vae: str | Non
     names, procs = [], []
     for i in range(1, n + 1):
         ns = f"{prefix}{i}"
-        for node in cell_nodes(env_kwargs, vae, busy_wait_us):
+        for node in cell_nodes(env_kwargs, vae, busy_wait_us, engine):
             log = log_dir / f"{ns.strip('/').replace('/', '_')}_{node.name}.log"
             procs.append(start_logged(node.command(ns), log, None if cpus is None else cpus[i - 1],
                                       stdout_to_log=False))

@@ -13,6 +13,7 @@ from pydantic.dataclasses import dataclass
 
 from kuka_cell.base import params
 from kuka_cell.base.params import SETTINGS, one_line_errors
+from kuka_cell.perception.core import ENGINES
 from kuka_cell.sim.config import (
     LAYOUTS,
     REACH_DISTANCE_MAX,
@@ -32,6 +33,7 @@ from kuka_cell.sim.config import (
 Algo = Literal["ppo", "ddpg", "sac"]
 Obs = Literal["all", "none", "sens", "sens_no_gr", "latent"]
 Reward = Literal["hand-crafted", "state-similarity"]
+Engine = Literal[ENGINES]
 ALGOS: tuple[str, ...] = Algo.__args__
 OBS: tuple[str, ...] = Obs.__args__
 FEATURE_SPACES = OBS[:-1]
@@ -67,6 +69,11 @@ class TrainConfig:
     (-||z_t - z_goal||^2, eq. 4.2; needs ``obs=latent``)."""
     vae: str = ""
     """``obs=latent``: the VAE checkpoint (kuka_cell.perception) that encodes the images."""
+    encoder_engine: Engine = "auto"
+    """``obs=latent``: what runs the encoder, in-process and in the perception_nodes of ``--cells``
+    (kuka_cell.perception.core): ``auto`` is onnxruntime on the CPU when it imports, else torch. The two give
+    latents within 3e-7 of each other, but training adds up those differences: the same command and seed give
+    the same policy bit for bit only on the same engine, so the card records the one that ran."""
     goal_conditioned: StrictBool = False
     """``obs=latent``: observe the goal's latent beside z_t (a policy for any goal image), see ``goal_input``."""
     goal_input: Literal["stack", "difference"] = "stack"
@@ -281,6 +288,8 @@ def combination_problem(c: TrainConfig) -> str | None:
         (c.obs == "latent" and not c.vae, "obs=latent needs --vae CHECKPOINT (a kuka_cell.perception model)"),
         (c.obs != "latent" and (c.reward == "state-similarity" or c.goal_conditioned),
          "reward=state-similarity and goal_conditioned need obs=latent"),
+        (c.obs != "latent" and c.encoder_engine != "auto",
+         f"encoder_engine runs the VAE of obs=latent, got {c.encoder_engine!r} for obs {c.obs!r}"),
         (c.lam_scheduled and not (c.lam > 0 and c.world == "kuka" and c.task != "reach"),
          "lam_delay and lam_warmup schedule eq. 3.8's lambda: they need lam > 0 on a Kuka pick or place task"),
         (bool(c.select_episodes) and c.obs == "latent",

@@ -58,7 +58,8 @@ def in_process_env(c: TrainConfig, n_envs: int, seed: int, subprocess_envs: bool
     venv = SubprocVecEnv(worker_factories(fns, c.cpu_affinity)) if subprocess_envs and n_envs > 1 else DummyVecEnv(fns)
     venv.seed(seed)
     if c.obs == "latent":
-        venv = LatentVecEnv(venv, c.vae, c.reward, c.goal_conditioned, goal_input=c.goal_input, her=c.her)
+        venv = LatentVecEnv(venv, c.vae, c.reward, c.goal_conditioned, goal_input=c.goal_input, her=c.her,
+                            engine=c.encoder_engine)
     return VecMonitor(venv)
 
 

@@ -40,6 +40,7 @@ from kuka_cell.agent.placement import pinned
 from kuka_cell.agent.selection import select
 from kuka_cell.base.cards import git_revision
 from kuka_cell.base.params import parse_command, problem
+from kuka_cell.perception.core import resolve_engine
 
 
 def default_run_dir(c: TrainConfig) -> Path:
@@ -98,7 +99,7 @@ def environments(c: TrainConfig, cells: int, attach: list[str] | None, subproces
         if cells:
             cpus = envs.placement.enter_context(pinned(cells, c.cpu_affinity, perception=latent is not None))
             launched, envs.procs = launch_cells(cells, kwargs, vae=c.vae if latent else None,
-                                                busy_wait_us=c.busy_wait_us, cpus=cpus)
+                                                busy_wait_us=c.busy_wait_us, cpus=cpus, engine=c.encoder_engine)
             names += launched
         envs.venv = learner.graph_env(c, names, kwargs, latent)
     except Exception as exc:
@@ -169,6 +170,7 @@ def policy_card(c: TrainConfig, run: Path, done, envs: Environments, revision: s
     }
     if c.obs == "latent":  # the latent space the policy acts in: agent_node refuses latents of another VAE
         card["vae_model_id"] = digest(c.vae)
+        card["encoder_engine"] = _resumed_with(previous, resumed, "encoder_engine", resolve_engine(c.encoder_engine))
     return card
 
 
@@ -177,8 +179,13 @@ def _threads(previous: dict, resumed: bool) -> int | str:
     command and seed give the same policy bit for bit only at the same count (``learner_threads``)."""
     import torch
 
-    now = torch.get_num_threads()
-    before = previous.get("torch_threads", "unknown") if resumed else now
+    return _resumed_with(previous, resumed, "torch_threads", torch.get_num_threads())
+
+
+def _resumed_with(previous: dict, resumed: bool, key: str, now):
+    """A setting that the weights depend on, as the card records it: ``now``, or where a resumed run's earlier
+    part had another, both (``"2, resumed with 1"``)."""
+    before = previous.get(key, "unknown") if resumed else now
     return now if before == now else f"{before}, resumed with {now}"
 
 

@@ -36,12 +36,12 @@ class LatentVecEnv(VecEnvWrapper):
     """A VecEnv of :class:`GoalStack` cells seen through a VAE encoder (see the module docstring)."""
 
     def __init__(self, venv, checkpoint, reward: str = "state-similarity", goal_conditioned: bool = False,
-                 device: str = "cpu", goal_input: str = "stack", her: bool = False):
+                 device: str = "cpu", goal_input: str = "stack", her: bool = False, engine: str = "auto"):
 
         if reward not in REWARDS:
             raise ValueError(f"reward must be one of {REWARDS}, got {reward!r}")
         h, w, c2 = venv.observation_space.shape
-        self.encoder = Encoder(checkpoint, in_channels=c2 // 2, device=device)
+        self.encoder = Encoder(checkpoint, in_channels=c2 // 2, device=device, engine=engine)
         if self.encoder.config.image_size != h:
             raise ValueError(f"{checkpoint} takes {self.encoder.config.image_size}x{self.encoder.config.image_size} "
                              f"images; the cells render {h}x{w}")

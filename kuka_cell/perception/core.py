@@ -236,6 +236,16 @@ def _onnx_graphs(model, model_id: str, use_cache: bool = True) -> dict[str, byte
     return graphs
 
 
+def resolve_engine(engine: str, device: str = "cpu") -> str:
+    """The engine an :class:`Encoder` of ``engine`` runs on ``device``: ``auto`` is onnxruntime on the CPU when
+    it imports, else torch."""
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+    if engine == "auto":
+        return "onnxruntime" if device == "cpu" and _have_onnxruntime() else "torch"
+    return engine
+
+
 class Encoder:
     def __init__(self, checkpoint, in_channels: int | None = None, device: str = "cpu", engine: str = "auto",
                  threads: int = 1):
@@ -243,8 +253,7 @@ class Encoder:
 
         from kuka_cell.perception.model import digest, load_checkpoint
 
-        if engine not in ENGINES:
-            raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+        engine = resolve_engine(engine, device)
         if engine == "onnxruntime" and device != "cpu":
             raise ValueError(f"the onnxruntime engine runs on the cpu here, not on {device!r}; use engine torch")
 
@@ -256,8 +265,6 @@ class Encoder:
         self.model_id = digest(checkpoint)
         self.device = device
         self._torch = torch
-        if engine == "auto":
-            engine = "onnxruntime" if device == "cpu" and _have_onnxruntime() else "torch"
         self.engine = engine
         self._sessions: dict = {}
         if engine == "onnxruntime":

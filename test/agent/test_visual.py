@@ -104,6 +104,31 @@ def test_latent_settings_are_checked():
         TrainConfig(world="reacher", task="pick", obs="none")
     with pytest.raises(ValueError, match="reacher_bounds is Reacher's"):
         TrainConfig(task="reach", obs="none", reacher_bounds="thesis")
+    with pytest.raises(ValueError, match="encoder_engine runs the VAE of obs=latent"):
+        TrainConfig(task="pick", obs="none", encoder_engine="torch")
+
+
+def test_training_encodes_on_the_engine_it_is_given(reacher_vae):
+    """``encoder_engine`` reaches the learner's encoder; torch and onnxruntime agree to 1e-5, not necessarily bit
+    for bit (why a card records the engine)."""
+    from kuka_cell.agent.learner import in_process_env
+
+    latents = {}
+    for engine in ("torch", "onnxruntime"):
+        c = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(reacher_vae), max_steps=4,
+                        encoder_engine=engine)
+        venv = in_process_env(c, 1, seed=5, subprocess_envs=False)
+        try:
+            assert venv.venv.encoder.engine == engine
+            latents[engine] = venv.reset()
+        finally:
+            venv.close()
+    np.testing.assert_allclose(latents["torch"], latents["onnxruntime"], atol=1e-5)
+    # through the graph, each cell's perception_node gets it as its engine parameter
+    from kuka_cell.agent.cells import cell_nodes
+
+    sim, perception = cell_nodes(c.env_kwargs(), str(reacher_vae), engine="torch")
+    assert perception.name == "perception_node" and perception.parameters["engine"] == "torch"
 
 
 def test_ppo_trains_on_latents_and_saves_a_card(reacher_vae, tmp_path):
@@ -111,9 +136,10 @@ def test_ppo_trains_on_latents_and_saves_a_card(reacher_vae, tmp_path):
 
     c = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(reacher_vae), reward="state-similarity",
                     max_steps=5, total_steps=64, n_envs=2, n_steps=32, batch_size=32, n_epochs=1, eval_episodes=0,
-                    checkpoint_every=32)
+                    checkpoint_every=32, encoder_engine="torch")
     card = train(c, tmp_path / "run", progress=False, subprocess_envs=False)
-    assert card["env_steps"] >= 64 and card["finished"]
+    assert card["env_steps"] >= 64 and card["finished"] and card["encoder_engine"] == "torch"
+    assert "encoded by torch" in (tmp_path / "run" / "card.md").read_text()
     assert (tmp_path / "run" / "model.zip").exists() and (tmp_path / "run" / "normalization.npz").exists()
     import json
 
