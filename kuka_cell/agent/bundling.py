@@ -72,7 +72,7 @@ def bundle(run: Path, name: str, note: str | None = None, models: Path = MODELS,
     for f in FILES:
         if (run / f).exists():
             shutil.copyfile(run / f, tmp / f)
-    write_card(tmp, bundle_card(run, note))
+    write_card(tmp, bundle_card(run, note), name=name)
     shutil.rmtree(dest, ignore_errors=True)
     tmp.rename(dest)
     return dest

@@ -34,11 +34,12 @@ def observation_line(card: dict) -> list[str]:
             f"{engine}); reward {cfg['reward']}; goal {cfg['goal']}; goal-conditioned {cfg['goal_conditioned']}"]
 
 
-def write_card(run: Path, card: dict) -> None:
+def write_card(run: Path, card: dict, name: str | None = None) -> None:
     """``card.json`` as given and ``card.md`` for people: how the policy was made and its evaluation rows (a feature
-    policy's table rows, or a latent policy's Table 4.2 rows)."""
+    policy's table rows, or a latent policy's Table 4.2 rows). ``name``: the policy's folder name where ``run`` is
+    a temporary folder that will be renamed (default: ``run``'s own name)."""
     (run / "card.json").write_text(json.dumps(card, indent=2) + "\n")
-    lines = [f"# Policy card: {run.name}", "",
+    lines = [f"# Policy card: {name or run.name}", "",
              f"- command: `{card['command']}`", f"- algorithm: {card['algo']}, seed {card['seed']}",
              f"- revision: {card['revision']}", *observation_line(card),
              f"- env: {json.dumps(card['env_kwargs'])}",

@@ -136,8 +136,8 @@ def _write_best(run: Path, best: dict, sel: dict) -> None:
     card["note"] = (f"Chosen from {len(sel['entries'])} checkpoints of {run.name} by kuka-cell select-policy: "
                     f"success {best['success_rate']:.3f} over {sel['episodes']} deterministic episodes on the "
                     f"training cell (seeds {sel['seed']}_000_000+i).")
-    write_card(tmp, card)
     final = run / "best"
+    write_card(tmp, card, name=final.name)
     shutil.rmtree(final, ignore_errors=True)
     tmp.rename(final)
 

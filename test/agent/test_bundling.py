@@ -22,6 +22,7 @@ def test_a_bundle_acts_as_its_run_and_its_card_says_where_it_came_from(tiny_run,
     assert kept["bundled_from"] == "tiny" and kept["note"] == "Seed 1 of the test."
     assert {k: v for k, v in kept.items() if k not in ("bundled_from", "note")} == json.loads(
         (run / "card.json").read_text())
+    assert (dest / "card.md").read_text().startswith("# Policy card: tiny-s1\n")  # not its temporary folder's
     assert "> Seed 1 of the test." in (dest / "card.md").read_text()
     obs = np.random.default_rng(0).normal(size=Policy(run).obs_size).astype(np.float32)
     np.testing.assert_array_equal(Policy(dest).act(obs), Policy(run).act(obs))

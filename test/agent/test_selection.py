@@ -37,6 +37,7 @@ def test_select_policy_scores_each_checkpoint_and_keeps_the_best_as_a_policy_dir
     card = json.loads((run / "best" / "card.json").read_text())
     assert card["selected"]["from"] == f"run/{best['checkpoint']}" and card["env_steps"] == best["env_steps"]
     assert "evaluation" not in card and f"best {best['checkpoint']}" in out
+    assert (run / "best" / "card.md").read_text().startswith("# Policy card: best\n")
     assert (run / "best" / "config.json").read_text() == (run / "config.json").read_text()
     chosen, kept = Policy(run / best["checkpoint"]), Policy(run / "best")
     obs = np.random.default_rng(0).normal(size=chosen.obs_size).astype(np.float32)
