@@ -57,9 +57,12 @@ KUKA_200_NOTE = ("The Kuka's three policies of the table above, trained again (t
                  "success at this budget.")
 REACHER_200_NOTE = ("The Reacher's three policies of the table above, trained again (the command below) and "
                     "tested over 200 episodes per initial distance in the open world. " + VANILLA_VAE_NOTE +
-                    " Its action row differs a little from the bundled policy's: that one was trained at "
-                    "an earlier revision whose training draws differ (the bundled seed 2's command, run again "
-                    "today, gives it bit for bit).")
+                    " Its action row differs a little from the bundled policy's, which `kuka-cell reproduce "
+                    "table-4.2` made at revision 8b9351e: that revision's code, trained again here with the "
+                    "bundled settings, does not give it either (largest weight difference 0.084), while today's "
+                    "code with that revision's encoder engine and learner threads (`--encoder-engine torch`, 2 "
+                    "threads) gives that revision's weights bit for bit. So no later change of the code explains "
+                    "the difference. The bundled seed 2's command, run again today, gives it bit for bit.")
 FIG_4_6_NOTE = "Its `curves.png` (the reward and success curves of its six runs) has the shape of Figure 4.6."
 GC_NOTE = ("PPO on [z_t, z_goal] with a new goal every episode, trained in the thesis's limits at a reduced budget "
            "by `kuka-cell train-agent --world reacher --task reach --obs latent --reward state-similarity --vae "
