@@ -31,6 +31,16 @@ def _no_orphan_processes(monkeypatch):
             proc.wait(timeout=10)
 
 
+@pytest.fixture(autouse=True)
+def _ctrl_c_still_stops_this_process():
+    """No test leaves this process ignoring SIGINT: an ignored signal survives exec, so every node process started
+    afterwards would ignore its Ctrl-C too (and be killed after a timeout instead of stopping cleanly)."""
+    import signal
+
+    yield
+    assert signal.getsignal(signal.SIGINT) is not signal.SIG_IGN, "the test left SIGINT ignored in this process"
+
+
 @pytest.fixture
 def ros():
     """(context, executor): a private Context with a SingleThreadedExecutor, shut down in finally."""

@@ -9,12 +9,11 @@ mark such rows as ours.
 """
 from __future__ import annotations
 
-import signal
-
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from kuka_cell.base.processes import sigint_ignorer
 from kuka_cell.sim.envs import CellEnv
 
 
@@ -43,12 +42,12 @@ def make_env(env_kwargs: dict, all_max_blocks: int = 19) -> gym.Env:
 
 
 def env_factory(env_kwargs: dict, all_max_blocks: int = 19, ignore_sigint: bool = True):
-    """A picklable thunk for SubprocVecEnv. Workers ignore SIGINT: Ctrl-C reaches the learner only,
-    which saves and then closes them (a worker killed by the same SIGINT would lose the save)."""
+    """A picklable thunk for SubprocVecEnv. Workers ignore SIGINT (``kuka_cell.base.processes.sigint_ignorer``):
+    Ctrl-C reaches the learner only."""
+    ignore = sigint_ignorer() if ignore_sigint else (lambda: None)
 
     def thunk():
-        if ignore_sigint:
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        ignore()
         return make_env(env_kwargs, all_max_blocks)
 
     return thunk

@@ -3,14 +3,13 @@ each observation, what a latent policy observes, and the cell settings a VAE nee
 (the learner's batched encoder) and the evaluation and the agent node share them."""
 from __future__ import annotations
 
-import signal
-
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
 from kuka_cell.base.images import stack_channels
 from kuka_cell.base.paths import package_relative
+from kuka_cell.base.processes import sigint_ignorer
 from kuka_cell.sim.envs import CellEnv
 
 
@@ -54,13 +53,12 @@ def vae_env_kwargs(env_kwargs: dict, checkpoint) -> dict:
 
 
 def visual_factory(env_kwargs: dict, ignore_sigint: bool = True):
-    """A picklable thunk: one cell with the images space, wrapped in :class:`GoalStack`."""
+    """A picklable thunk: one cell with the images space, wrapped in :class:`GoalStack`; a worker process ignores
+    SIGINT (``kuka_cell.base.processes.sigint_ignorer``)."""
+    ignore = sigint_ignorer() if ignore_sigint else (lambda: None)
 
     def thunk():
-
-
-        if ignore_sigint:
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        ignore()
         return GoalStack(CellEnv(**env_kwargs))
 
     return thunk

@@ -32,6 +32,21 @@ class NodeSpec:
         return [sys.executable, "-m", self.module] + self.ros_args(namespace)
 
 
+def sigint_ignorer():
+    """A call that makes the process it runs in ignore SIGINT, unless that is the process that made it: an
+    environment worker leaves Ctrl-C to the learner, which saves and then closes it (a worker killed by the same
+    SIGINT would lose the save). Where the environments run in the learner's own process (a DummyVecEnv), the call
+    leaves its SIGINT alone: ignoring it there would also reach every process it starts later (an ignored signal
+    survives exec), and those would no longer stop on Ctrl-C."""
+    maker = os.getpid()
+
+    def ignore() -> None:
+        if os.getpid() != maker:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    return ignore
+
+
 def param_args(parameters: dict) -> list[str]:
     """``-p name:=value`` arguments for ``--ros-args`` (booleans as ROS writes them: true/false)."""
     out = []

@@ -328,6 +328,28 @@ def test_ctrl_c_saves_and_exits_zero(tmp_path):
     assert Policy(out).obs_size == 138
 
 
+def test_environment_workers_ignore_ctrl_c_and_a_learner_with_its_environments_in_process_keeps_it():
+    """SubprocVecEnv workers leave Ctrl-C to the learner; a DummyVecEnv's cells run in the learner's own process,
+    which keeps its Ctrl-C (an ignored SIGINT would reach every process it starts later)."""
+    import signal
+
+    from kuka_cell.agent.learner import in_process_env
+
+    c = TrainConfig(task="pick", tower_height=1, obs="sens", max_steps=8)
+    before = signal.getsignal(signal.SIGINT)
+    for subprocess_envs, n in ((False, 2), (True, 1), (True, 2)):
+        venv = in_process_env(c, n, c.seed, subprocess_envs)
+        try:
+            assert signal.getsignal(signal.SIGINT) is before
+            if hasattr(venv.venv, "processes"):  # the workers: their disposition, from /proc
+                for p in venv.venv.processes:
+                    ignored = int(next(ln for ln in open(f"/proc/{p.pid}/status") if ln.startswith("SigIgn"))
+                                  .split()[1], 16)
+                    assert ignored >> (signal.SIGINT - 1) & 1, "a worker would die of the learner's Ctrl-C"
+        finally:
+            venv.close()
+
+
 def test_closing_after_a_ctrl_c_between_two_workers_replies_does_not_hang():
     """A KeyboardInterrupt inside SubprocVecEnv.step_wait, after worker 0's reply was read and before worker 1's:
     close_vec_env still closes (SB3's close() alone waits again for worker 0's reply, forever)."""
