@@ -33,6 +33,7 @@ from kuka_cell.agent import visual_eval
 from kuka_cell.agent.cards import write_card
 from kuka_cell.agent.curves import plot_curves
 from kuka_cell.agent.envs import make_env
+from kuka_cell.agent.placement import preload_workers
 from kuka_cell.agent.policy import SCRIPTED, Policy, PolicyError, load_policy, read_card, run_dir
 from kuka_cell.agent.seeds import across_seeds, latent_across_seeds, latent_markdown, load_cards
 from kuka_cell.agent.seeds import markdown as seeds_markdown
@@ -188,6 +189,7 @@ def run_episodes(policy_path, env_kwargs: dict, episodes: int, seeds=(0,), worke
     if len(jobs) == 1:
         _WORKER["policy"] = probe
         return _run_episodes(jobs[0])
+    preload_workers()
     ctx = mp.get_context("forkserver")
     with ctx.Pool(len(jobs), initializer=_init_worker, initargs=(str(policy_path),)) as pool:
         parts = pool.map(_run_episodes, jobs)

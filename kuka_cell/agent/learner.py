@@ -26,7 +26,7 @@ from kuka_cell.agent.envs import env_factory
 from kuka_cell.agent.graph_vec_env import graph_vec_env
 from kuka_cell.agent.latent import vae_env_kwargs, visual_factory
 from kuka_cell.agent.overlap import OverlappedPPO
-from kuka_cell.agent.placement import worker_factories
+from kuka_cell.agent.placement import preload_workers, worker_factories
 from kuka_cell.agent.policy import algo_class, save_normalization
 from kuka_cell.agent.selection import select
 from kuka_cell.agent.visual import LatentVecEnv
@@ -55,7 +55,11 @@ def in_process_env(c: TrainConfig, n_envs: int, seed: int, subprocess_envs: bool
         fns = [visual_factory(kwargs) for _ in range(n_envs)]
     else:
         fns = [env_factory(c.env_kwargs(), c.all_max_blocks) for _ in range(n_envs)]
-    venv = SubprocVecEnv(worker_factories(fns, c.cpu_affinity)) if subprocess_envs and n_envs > 1 else DummyVecEnv(fns)
+    if subprocess_envs and n_envs > 1:
+        preload_workers()
+        venv = SubprocVecEnv(worker_factories(fns, c.cpu_affinity))
+    else:
+        venv = DummyVecEnv(fns)
     venv.seed(seed)
     if c.obs == "latent":
         venv = LatentVecEnv(venv, c.vae, c.reward, c.goal_conditioned, goal_input=c.goal_input, her=c.her,

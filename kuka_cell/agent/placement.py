@@ -1,4 +1,5 @@
-"""Where training's processes run: CPU affinity for lockstep cells and SubprocVecEnv workers (``--cpu-affinity``).
+"""Where training's processes run: CPU affinity for lockstep cells and SubprocVecEnv workers (``--cpu-affinity``),
+and what those workers (and the evaluation's) start with (:func:`preload_workers`).
 
 Lockstep work hands over between processes every step: the learner waits while the cells
 step, and the cells wait while the learner picks actions. On this project's 2-vCPU VM such
@@ -16,9 +17,23 @@ Pinning changes no result: the same seeds give the same episodes wherever they r
 from __future__ import annotations
 
 import contextlib
+import multiprocessing
 import os
 
 from kuka_cell.agent.config import CPU_AFFINITIES
+
+WORKER_MODULES = ("__main__", "stable_baselines3.common.vec_env.subproc_vec_env", "kuka_cell.agent.envs",
+                  "kuka_cell.agent.latent", "kuka_cell.agent.placement", "kuka_cell.agent.evaluate")
+"""What the forkserver imports once, before it forks any worker: SB3's SubprocVecEnv worker (torch with it), the
+environments and the evaluation's episode runner. ``__main__`` is multiprocessing's own default."""
+
+
+def preload_workers() -> None:
+    """Have the forkserver (SB3's SubprocVecEnv workers and ``evaluate``'s pool fork from it) import
+    :data:`WORKER_MODULES` once, so that a worker is a fork of a process that has them, not a fresh import of
+    torch and PyBullet. ``bench/worker_start.py`` measures it. Takes effect where the forkserver has not started
+    yet (it is started once per process); calling it again changes nothing."""
+    multiprocessing.set_forkserver_preload(list(WORKER_MODULES))
 
 
 def _placeable_cpus(mode: str) -> list[int]:

@@ -62,9 +62,15 @@ def interval(values, seed: int = 0) -> dict:
     from rliable import metrics
 
     scores = np.asarray(values, dtype=np.float64).reshape(-1, 1)  # (seeds, one task)
+    # a few seeds have few distinct resamples (3 seeds: 27 in order, against REPS draws): each is aggregated once;
+    # the key is the resample's values in order, so every draw gets the very numbers it would get computed afresh
+    seen: dict[bytes, np.ndarray] = {}
 
     def both(x):
-        return np.array([metrics.aggregate_iqm(x), metrics.aggregate_mean(x)])
+        key = x.tobytes()
+        if key not in seen:
+            seen[key] = np.array([metrics.aggregate_iqm(x), metrics.aggregate_mean(x)])
+        return seen[key]
 
     # rliable's StratifiedBootstrap draws its resamples from numpy's global generator (its random_state does not
     # reach them): seed that one for the call, and give the caller's state back
