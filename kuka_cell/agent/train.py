@@ -108,7 +108,7 @@ def environments(c: TrainConfig, cells: int, attach: list[str] | None, subproces
         if logged is not None:
             raise logged from None
         raise
-    envs.n_envs, envs.source = len(names), {"through": "ros graph", "cells": names}
+    envs.n_envs, envs.source = len(names), {"through": "ros graph", "cells": names, "attached": list(attach or [])}
     return envs
 
 
@@ -170,7 +170,7 @@ def policy_card(c: TrainConfig, run: Path, done, envs: Environments, revision: s
     }
     if c.obs == "latent":  # the latent space the policy acts in: agent_node refuses latents of another VAE
         card["vae_model_id"] = digest(c.vae)
-        card["encoder_engine"] = _resumed_with(previous, resumed, "encoder_engine", resolve_engine(c.encoder_engine))
+        card["encoder_engine"] = _resumed_with(previous, resumed, "encoder_engine", encoder_engine(c, envs))
     return card
 
 
@@ -212,11 +212,31 @@ def graph_options_problem(cells: int, attach: list[str] | None) -> str | None:
 
 
 def schedule_problem(c: TrainConfig, cells: int, attach: list[str] | None) -> str | None:
-    """Why ``c``'s lambda schedule cannot train over these graph cells, or None (checked before anything starts)."""
+    """Why ``c`` cannot train over these graph cells, or None (checked before anything starts): a lambda schedule
+    or an encoder engine that would not reach them."""
     if (cells or attach) and c.lam_scheduled:
         return ("--lam-delay/--lam-warmup change lambda in in-process environments only (a graph cell's lam is its "
                 "sim_node's parameter)")
+    if attach and c.encoder_engine != "auto":
+        return (f"--encoder-engine reaches the perception_nodes of cells started here, not attached ones; start "
+                f"those with -p engine:={c.encoder_engine}")
     return None
+
+
+ATTACHED_ENGINE = "the attached perception_nodes' own engine parameter"
+"""What a card says ran the encoder of attached cells: their nodes were started elsewhere, with their own settings."""
+
+
+def encoder_engine(c: TrainConfig, envs: Environments) -> str:
+    """Which engine encoded the latents the policy learned from: the learner's LatentVecEnv in-process, the
+    perception_nodes started here (CPU, the same rule), and for attached cells what their own nodes run."""
+    here = resolve_engine(c.encoder_engine)
+    attached = envs.source.get("attached", [])
+    if not attached:
+        return here
+    if len(attached) == len(envs.source["cells"]):
+        return ATTACHED_ENGINE
+    return f"{here} on the cells started here, {ATTACHED_ENGINE} on {', '.join(attached)}"
 
 
 @dataclasses.dataclass

@@ -127,25 +127,52 @@ def test_pinned_places_the_learner_and_the_cells_and_gives_the_cpus_back():
     assert params["grasp_point"] == "fingers" and "n_envs" not in params
 
 
-@pytest.mark.parametrize("cells", [1, 2])
-def test_ppo_trains_over_sim_node_processes(tmp_path, cells):
-    """kuka-cell train-agent --cells N: sim_node processes in /cell1.., PPO updates, saved policy; with one cell
-    the learner ran pinned (--cpu-affinity auto) and has all its CPUs back for what follows."""
+@pytest.mark.parametrize("cells, attached", [(1, 0), (1, 1)])
+def test_ppo_trains_over_sim_node_processes(tmp_path, cells, attached):
+    """kuka-cell train-agent --cells N [--attach NS]: sim_node processes in /cell1.. (and a cell started elsewhere
+    beforehand), PPO updates, saved policy; with one cell the learner ran pinned (--cpu-affinity auto) and has all
+    its CPUs back for what follows."""
     import os
 
+    from kuka_cell.agent.cells import launch_cells, stop_cells
     from kuka_cell.agent.config import TrainConfig
+    from kuka_cell.agent.learner import graph_cell_kwargs
     from kuka_cell.agent.policy import Policy
     from kuka_cell.agent.train import train
 
     before = os.sched_getaffinity(0)
+    n = cells + attached
     c = TrainConfig(task="pick", tower_height=1, obs="sens", max_steps=8, n_steps=16, batch_size=16, n_epochs=1,
-                    net=(16,), checkpoint_every=32, eval_episodes=0, total_steps=32 * cells, busy_wait_us=1000)
-    card = train(c, tmp_path / "g", progress=False, command="test", cells=cells)
-    assert card["environments"] == {"through": "ros graph", "cells": [f"/cell{i}" for i in range(1, cells + 1)]}
-    assert card["env_steps"] == 32 * cells and card["n_envs"] == cells and card["finished"]
+                    net=(16,), checkpoint_every=32, eval_episodes=0, total_steps=32 * n, busy_wait_us=1000)
+    elsewhere, procs = launch_cells(attached, graph_cell_kwargs(c)[0], prefix=f"/elsewhere{np.random.randint(1e9)}_")
+    try:
+        card = train(c, tmp_path / "g", progress=False, command="test", cells=cells, attach=elsewhere)
+    finally:
+        stop_cells(procs)
+    assert card["environments"] == {"through": "ros graph", "attached": elsewhere,
+                                    "cells": elsewhere + [f"/cell{i}" for i in range(1, cells + 1)]}
+    assert card["env_steps"] == 32 * n and card["n_envs"] == n and card["finished"]
     assert card["config"]["cpu_affinity"] == "auto"
     assert Policy(tmp_path / "g").obs_size == 138
     assert os.sched_getaffinity(0) == before
+
+
+def test_a_card_names_the_engine_that_encoded_each_cells_latents():
+    """In-process and --cells: the engine that --encoder-engine resolves to (the learner's encoder, or the
+    perception_nodes started here on the CPU); attached cells: their own nodes' parameter, which train-agent does
+    not set."""
+    from kuka_cell.agent.config import TrainConfig
+    from kuka_cell.agent.train import ATTACHED_ENGINE, Environments, encoder_engine
+    from kuka_cell.perception.bundled import BUNDLED_VAE
+
+    c = TrainConfig(task="reach", obs="latent", vae=str(BUNDLED_VAE["kuka"]), encoder_engine="torch")
+    graph = {"through": "ros graph", "cells": ["/a", "/cell1"]}
+    assert encoder_engine(c, Environments(None, 4, {"through": "in-process", "cells": []})) == "torch"
+    assert encoder_engine(c, Environments(None, 2, {**graph, "attached": []})) == "torch"
+    assert encoder_engine(c, Environments(None, 1, {"through": "ros graph", "cells": ["/a"], "attached": ["/a"]})) \
+        == ATTACHED_ENGINE
+    assert encoder_engine(c, Environments(None, 2, {**graph, "attached": ["/a"]})) == \
+        f"torch on the cells started here, {ATTACHED_ENGINE} on /a"
 
 
 def test_launch_cells_pins_each_cell_to_its_cpu():

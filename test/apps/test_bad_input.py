@@ -39,6 +39,8 @@ def garbage_bag(tmp_path):
     (["train-agent", "--attach", "bad ns!!"], "is not a valid ROS namespace"),
     (["train-agent", "--lam-warmup", "100"], "need lam > 0"),
     (["train-agent", "--lam", "0.04", "--lam-delay", "100", "--cells", "1"], "in-process environments only"),
+    (["train-agent", "--obs", "latent", "--vae", str(BUNDLED_VAE), "--encoder-engine", "torch", "--attach", "/a"],
+     "-p engine:=torch"),
     (["reproduce", "table-3.4", "--steps", "0"], "--steps must be >= 1"),
     (["eval-vae", "{tmp}/none.pt", "--out", "{tmp}/e", "--episodes", "0"], "--episodes and --steps must be >= 1"),
     (["export-vae", str(BUNDLED_VAE), "/proc/x.pt"], "cannot write /proc/x.pt"),
