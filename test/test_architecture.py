@@ -145,15 +145,25 @@ def history_problems(path: Path, text: str) -> list[str]:
     return out
 
 
+PRINTABLE_RUN = re.compile(rb"[ -~]{4,}")
+
+
+def readable(data: bytes) -> str:
+    """A file's text, or of a binary file (pickles, tensors) its printable runs, as ``strings`` shows them."""
+    if b"\0" not in data[:8192]:
+        return data.decode("utf-8", errors="replace")
+    return "\n".join(run.decode("ascii") for run in PRINTABLE_RUN.findall(data))
+
+
 def texts_of(path: Path):
-    """(name, text) of a file, and of each member of a zip archive (SB3's model.zip keeps its log folder there)."""
-    data = path.read_bytes()
+    """(name, text) of a file, and of each member of a zip archive (SB3's model.zip keeps its log folder there;
+    a torch checkpoint is a zip of its pickle and its tensors' bytes)."""
     if zipfile.is_zipfile(path):
         with zipfile.ZipFile(path) as z:
             for member in z.namelist():
-                yield f"{path.name}/{member}", z.read(member).decode("utf-8", errors="replace")
-    elif b"\0" not in data[:8192]:
-        yield path.name, data.decode("utf-8", errors="replace")
+                yield f"{path.name}/{member}", readable(z.read(member))
+    else:
+        yield path.name, readable(path.read_bytes())
 
 
 def test_the_tree_holds_no_development_history_and_no_machine_paths():
@@ -181,3 +191,12 @@ def test_the_history_check_reads_inside_a_model_zip(tmp_path):
     with zipfile.ZipFile(tmp_path / "model.zip", "w") as z:
         z.writestr("data", '{"tensorboard_log": "/wo' 'rk/main/runs/x/tb"}')
     assert any(history_problems(tmp_path / "model.zip", t) for _, t in texts_of(tmp_path / "model.zip"))
+
+
+def test_the_history_check_reads_the_strings_of_a_binary_file(tmp_path):
+    """A pickle (a torch checkpoint's, a VecNormalize's) is binary, but the paths it keeps are readable."""
+    import pickle
+
+    (tmp_path / "stats.pkl").write_bytes(pickle.dumps({"data": "/wo" "rk/main/runs/x", "n": 0}, protocol=4))
+    assert b"\0" in (tmp_path / "stats.pkl").read_bytes()
+    assert any(history_problems(tmp_path / "stats.pkl", t) for _, t in texts_of(tmp_path / "stats.pkl"))

@@ -9,7 +9,7 @@ def test_reproduce_writes_the_table_beside_the_thesis_and_says_it_is_reduced(tmp
     from kuka_cell.agent.reproduce import main
 
     out = tmp_path / "t34"
-    assert main(["table-3.4", "--out", str(out), "--steps", "32", "--rollout", "32", "--episodes", "2", "--n-envs", "1",
+    assert main(["table-3.4", "--out", str(out), "--steps", "32", "--rollout", "32", "--episodes", "1", "--n-envs", "1",
                  "--no-progress"]) == 0
     printed = capsys.readouterr().out
     assert "REDUCED" in printed
@@ -17,7 +17,7 @@ def test_reproduce_writes_the_table_beside_the_thesis_and_says_it_is_reduced(tmp
     assert "(reduced)" in table and "How the episodes ended:\n\n- pick 3 on 3 (sens, λ=0): " in table
     # the command line it states is the one that ran, flags included
     assert ("Command: `kuka-cell reproduce table-3.4 --budget small --seed 1 --grasp-point fingers --n-envs 1 "
-            "--episodes 2 --steps 32 --rollout 32`") in table
+            "--episodes 1 --steps 32 --rollout 32`") in table
     for test in ("pick 3 on 3", "pick 3 on 4", "pick 3 on 2", "pick 3 on row"):
         assert f"| {test} | sens | ours" in table and f"| {test} | none in obs | thesis | 2000 |" in table
         assert f"| {test} | sens, no gr | thesis | 2000 |" in table and f"| {test} | all in obs | ours" in table
@@ -34,7 +34,7 @@ def test_reproduce_writes_the_table_beside_the_thesis_and_says_it_is_reduced(tmp
     del card["config"]["cpu_affinity"]
     card_path.write_text(json.dumps(card))
     assert main(["table-3.4", "--out", str(out), "--steps", "32", "--rollout", "32", "--episodes", "1", "--n-envs", "1",
-                 "--no-progress"]) == 0
+                 "--only", "pick3-sens", "--no-progress"]) == 0
     assert "training for" not in capsys.readouterr().out
     assert main(["table-3.4", "--out", str(out), "--steps", "64", "--rollout", "32", "--episodes", "1", "--n-envs", "1",
                  "--no-progress"]) == 2

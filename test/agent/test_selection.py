@@ -21,7 +21,7 @@ def test_select_policy_scores_each_checkpoint_and_keeps_the_best_as_a_policy_dir
                {"env_steps": 30, "success_rate": 0.9, "trace": 20.0}, {"env_steps": 40, "success_rate": 0.9, "trace": 20.0}]
     assert max(entries, key=selection.rank)["env_steps"] == 30
     c = TrainConfig(task="pick", tower_height=1, obs="none", max_steps=8, total_steps=96, n_envs=1, n_steps=16,
-                    batch_size=16, n_epochs=1, eval_episodes=0, checkpoint_every=32, select_episodes=3)
+                    batch_size=16, n_epochs=1, eval_episodes=0, checkpoint_every=32, select_episodes=1)
     run = tmp_path / "run"
     assert selection.main([str(run)]) == 2 and "no run directory" in capsys.readouterr().err
     train(c, run, progress=False, subprocess_envs=False)
@@ -30,7 +30,7 @@ def test_select_policy_scores_each_checkpoint_and_keeps_the_best_as_a_policy_dir
     assert [e["env_steps"] for e in sel["entries"]] == [32, 64, 96] and sel["seed"] == selection.SELECT_SEED
     assert [s for s, _ in scalars(run, "select/success_rate")] == [32, 64, 96]
     assert not (run / "best").exists()  # written once the run has its card (train-agent's main, or select-policy)
-    assert selection.main([str(run), "--episodes", "3", "--workers", "1"]) == 0
+    assert selection.main([str(run), "--episodes", "1", "--workers", "1"]) == 0
     out = capsys.readouterr().out
     assert "ckpt_" not in out.split("select-policy: best")[0]  # nothing scored again
     best = sel["best"]

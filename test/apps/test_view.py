@@ -4,6 +4,7 @@ read back from the recording it saved, must hold both cameras, both reconstructi
 events and the 3D scene."""
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import sys
@@ -19,20 +20,41 @@ from kuka_cell.apps.graph import data_uri, viewer_url, visual_loop
 from kuka_cell.base.processes import log_tail, start_logged, stop_all
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-ENOUGH = 10  # rows of each camera, reconstruction, plot and scene entity before the page is loaded
+ENOUGH = 10  # rows of each camera, reconstruction, plot and scene entity before the screenshot
 
 
-def screenshot(url: str, path: Path, seconds: float) -> None:
-    """Load ``url`` in headless Chromium, let the viewer take its data for ``seconds``, save a screenshot."""
+@contextlib.contextmanager
+def viewer_page(url: str, seconds: float):
+    """``url`` loading in headless Chromium (within ``seconds``, while the view's web server starts): the viewer
+    compiles and starts in the browser while the test goes on."""
+    from playwright.sync_api import Error
+
     assert Path(CHROMIUM).exists(), "Debian's chromium is missing: scripts/setup.sh installs it (as root)"
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox", "--use-angle=swiftshader",
                                                                      "--enable-unsafe-swiftshader"])
         page = browser.new_page(viewport={"width": 1400, "height": 900})
-        page.goto(url)
-        time.sleep(seconds)
+        end = time.monotonic() + seconds
+        while True:
+            try:
+                page.goto(url)
+                break
+            except Error:  # the web server is not up yet
+                assert time.monotonic() < end, f"the view's page did not load within {seconds} s: {url}"
+                page.wait_for_timeout(500)
+        try:
+            yield page
+        finally:
+            browser.close()
+
+
+def screenshot_until(page, path: Path, drawn, seconds: float) -> None:
+    """Screenshots of ``page`` to ``path`` until ``drawn(path)`` holds, at most ``seconds`` (the last one stays)."""
+    end = time.monotonic() + seconds
+    page.screenshot(path=str(path), timeout=120_000)
+    while not drawn(path) and time.monotonic() < end:
+        page.wait_for_timeout(1000)
         page.screenshot(path=str(path), timeout=120_000)
-        browser.close()
 
 
 def colours(path: Path) -> int:
@@ -69,17 +91,18 @@ def live_view(tmp_path):
 def test_the_view_shows_cameras_reconstructions_plots_events_and_the_scene(live_view, tmp_path):
     procs, rrd, url = live_view
     logs = lambda: "\n".join(f"--- {p.log_path.name}\n{log_tail(p.log_path, 6)}" for p in procs)  # noqa: E731
-    end = time.monotonic() + 180.0
-    while not (rrd.exists() and all(rrd_rows(rrd)[e] >= ENOUGH for e in WANTED)):
-        assert time.monotonic() < end, (dict(rrd_rows(rrd)) if rrd.exists() else "no recording", logs())
-        assert all(p.poll() is None for p in procs), logs()
-        time.sleep(2.0)
     shot = tmp_path / "view.png"
-    screenshot(url, shot, 30.0)
+    with viewer_page(url, 60.0) as page:  # the page loads while the view takes the loop's data
+        end = time.monotonic() + 180.0
+        while not (rrd.exists() and all(rrd_rows(rrd)[e] >= ENOUGH for e in WANTED)):
+            assert time.monotonic() < end, (dict(rrd_rows(rrd)) if rrd.exists() else "no recording", logs())
+            assert all(p.poll() is None for p in procs), logs()
+            time.sleep(2.0)
+        # the viewer's start page and its loading screen have a few hundred colours; camera images,
+        # reconstructions and a 3D scene on screen have thousands
+        screenshot_until(page, shot, lambda path: colours(path) > 2000, 120.0)
     if os.environ.get("KUKA_CELL_VIEW_SCREENSHOT"):  # where a person wants to look at it
         shutil.copy(shot, os.environ["KUKA_CELL_VIEW_SCREENSHOT"])
-    # the viewer's start page and its loading screen have a few hundred colours; camera images, reconstructions
-    # and a 3D scene on screen have thousands
     assert colours(shot) > 2000, (colours(shot), shot)
     stop_all(procs, timeout=15.0)
     got = rrd_rows(rrd)
