@@ -44,7 +44,7 @@ def make_env(env_kwargs: dict, all_max_blocks: int = 19) -> gym.Env:
 def env_factory(env_kwargs: dict, all_max_blocks: int = 19, ignore_sigint: bool = True):
     """A picklable thunk for SubprocVecEnv. Workers ignore SIGINT (``kuka_cell.base.processes.sigint_ignorer``):
     Ctrl-C reaches the learner only."""
-    ignore = sigint_ignorer() if ignore_sigint else (lambda: None)
+    ignore = sigint_ignorer(ignore_sigint)
 
     def thunk():
         ignore()

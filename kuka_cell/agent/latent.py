@@ -55,7 +55,7 @@ def vae_env_kwargs(env_kwargs: dict, checkpoint) -> dict:
 def visual_factory(env_kwargs: dict, ignore_sigint: bool = True):
     """A picklable thunk: one cell with the images space, wrapped in :class:`GoalStack`; a worker process ignores
     SIGINT (``kuka_cell.base.processes.sigint_ignorer``)."""
-    ignore = sigint_ignorer() if ignore_sigint else (lambda: None)
+    ignore = sigint_ignorer(ignore_sigint)
 
     def thunk():
         ignore()

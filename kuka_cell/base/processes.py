@@ -32,16 +32,16 @@ class NodeSpec:
         return [sys.executable, "-m", self.module] + self.ros_args(namespace)
 
 
-def sigint_ignorer():
-    """A call that makes the process it runs in ignore SIGINT, unless that is the process that made it: an
-    environment worker leaves Ctrl-C to the learner, which saves and then closes it (a worker killed by the same
-    SIGINT would lose the save). Where the environments run in the learner's own process (a DummyVecEnv), the call
-    leaves its SIGINT alone: ignoring it there would also reach every process it starts later (an ignored signal
-    survives exec), and those would no longer stop on Ctrl-C."""
+def sigint_ignorer(enabled: bool = True):
+    """A call that makes the process it runs in ignore SIGINT (with ``enabled``; else it does nothing), unless that
+    is the process that made it: an environment worker leaves Ctrl-C to the learner, which saves and then closes
+    it (a worker killed by the same SIGINT would lose the save). Where the environments run in the learner's own
+    process (a DummyVecEnv), the call leaves its SIGINT alone: ignoring it there would also reach every process it
+    starts later (an ignored signal survives exec), and those would no longer stop on Ctrl-C."""
     maker = os.getpid()
 
     def ignore() -> None:
-        if os.getpid() != maker:
+        if enabled and os.getpid() != maker:
             signal.signal(signal.SIGINT, signal.SIG_IGN)
 
     return ignore
