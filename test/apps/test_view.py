@@ -33,7 +33,7 @@ def viewer_page(url: str, seconds: float):
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox", "--use-angle=swiftshader",
                                                                      "--enable-unsafe-swiftshader"])
-        page = browser.new_page(viewport={"width": 1400, "height": 900})
+        page = browser.new_page(viewport=VIEWPORT)
         end = time.monotonic() + seconds
         while True:
             try:
@@ -48,17 +48,43 @@ def viewer_page(url: str, seconds: float):
             browser.close()
 
 
-def screenshot_until(page, path: Path, drawn, seconds: float) -> None:
-    """Screenshots of ``page`` to ``path`` until ``drawn(path)`` holds, at most ``seconds`` (the last one stays)."""
+def screenshot_until(page, path: Path, missing, seconds: float) -> None:
+    """Screenshots of ``page`` to ``path`` until ``missing(path)`` is empty, at most ``seconds`` (the last one stays).
+    In software GL on a loaded machine a frame can take long: a screenshot that times out is taken again."""
+    from playwright.sync_api import TimeoutError as ScreenshotTimeout
+
     end = time.monotonic() + seconds
-    page.screenshot(path=str(path), timeout=120_000)
-    while not drawn(path) and time.monotonic() < end:
+    while True:
+        try:
+            page.screenshot(path=str(path), timeout=60_000)
+            if not missing(path):
+                return
+        except ScreenshotTimeout:
+            pass
+        assert time.monotonic() < end, f"not drawn within {seconds} s: {path.exists() and missing(path)}"
         page.wait_for_timeout(1000)
-        page.screenshot(path=str(path), timeout=120_000)
 
 
-def colours(path: Path) -> int:
-    return len(Image.open(path).convert("RGB").getcolors(1 << 24) or [])
+def colours(path: Path, box: tuple[int, int, int, int] | None = None) -> int:
+    image = Image.open(path).convert("RGB")
+    return len((image.crop(box) if box else image).getcolors(1 << 24) or [])
+
+
+VIEWPORT = {"width": 1400, "height": 900}
+# kuka_cell.apps.view.layout at VIEWPORT: image panels in three rows (cameras, reconstructions, goals) of two in
+# the left half, the scene above the plots and the events in the right half; each box inside a panel's title bar
+# and borders. An empty panel ("No data available") has about 220 colours, a drawn camera image over 2,000, the
+# empty scene's grid about 10 and the drawn arm over 1,000.
+ROWS = {"cameras": (60, 310), "reconstruction": (340, 590), "goal": (620, 870)}
+IMAGE_PANELS = {f"{kind} {cam}": (x0, y0, x1, y1) for kind, (y0, y1) in ROWS.items()
+                for cam, (x0, x1) in (("camera_xz", (5, 345)), ("camera_yz", (355, 695)))}
+SCENE_PANEL = (705, 60, 1395, 310)
+
+
+def empty_panels(path: Path) -> dict[str, int]:
+    """Panel -> colours, for each panel of the screenshot still empty (an empty dict: all drawn)."""
+    got = {name: colours(path, box) for name, box in IMAGE_PANELS.items()} | {"scene": colours(path, SCENE_PANEL)}
+    return {name: n for name, n in got.items() if n < (500 if name == "scene" else 1000)}
 
 
 WANTED = {"cameras/camera_xz", "cameras/camera_yz", "reconstruction/camera_xz", "reconstruction/camera_yz",
@@ -94,19 +120,28 @@ def test_the_view_shows_cameras_reconstructions_plots_events_and_the_scene(live_
     shot = tmp_path / "view.png"
     with viewer_page(url, 60.0) as page:  # the page loads while the view takes the loop's data
         end = time.monotonic() + 180.0
-        while not (rrd.exists() and all(rrd_rows(rrd)[e] >= ENOUGH for e in WANTED)):
+        while not (rrd.exists() and recorded(rrd_rows(rrd))):
             assert time.monotonic() < end, (dict(rrd_rows(rrd)) if rrd.exists() else "no recording", logs())
             assert all(p.poll() is None for p in procs), logs()
             time.sleep(2.0)
-        # the viewer's start page and its loading screen have a few hundred colours; camera images,
-        # reconstructions and a 3D scene on screen have thousands
-        screenshot_until(page, shot, lambda path: colours(path) > 2000, 120.0)
+        # the loop has given the view all it must show: stopping it leaves the cores to the browser's software GL
+        # (the view goes on serving what it took)
+        loop, view = procs[:-1], procs[-1]
+        stop_all(loop, timeout=15.0)
+        assert view.poll() is None, logs()
+        # until every camera, reconstruction and goal image and the scene is on screen: the viewer takes the
+        # data it lags behind (tens of seconds in software GL) after the loop stops
+        screenshot_until(page, shot, empty_panels, 240.0)
     if os.environ.get("KUKA_CELL_VIEW_SCREENSHOT"):  # where a person wants to look at it
         shutil.copy(shot, os.environ["KUKA_CELL_VIEW_SCREENSHOT"])
-    assert colours(shot) > 2000, (colours(shot), shot)
     stop_all(procs, timeout=15.0)
     got = rrd_rows(rrd)
-    assert all(got[e] >= ENOUGH for e in WANTED) and got["events"] >= 1, dict(got)
+    assert recorded(got), dict(got)
+
+
+def recorded(rows) -> bool:
+    """The recording holds enough of every entity the page must show, and an episode's event."""
+    return all(rows[e] >= ENOUGH for e in WANTED) and rows["events"] >= 1
 
 
 def test_the_foxglove_layout_names_only_the_contracts_topics():
