@@ -2,12 +2,20 @@
 from __future__ import annotations
 
 import os
+import signal
 
 import pytest
 
 # Each test run gets its own DDS domain, so parallel runs on one machine never cross-talk.
 os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+
+def pytest_configure(config):
+    """A shell starts a background job (``nohup scripts/test.sh &``) with SIGINT ignored, and every node process a
+    test starts would inherit that: the suite takes Ctrl-C as a run in the foreground does, however it was started."""
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture(autouse=True)
@@ -35,8 +43,6 @@ def _no_orphan_processes(monkeypatch):
 def _ctrl_c_still_stops_this_process():
     """No test leaves this process ignoring SIGINT: an ignored signal survives exec, so every node process started
     afterwards would ignore its Ctrl-C too (and be killed after a timeout instead of stopping cleanly)."""
-    import signal
-
     yield
     assert signal.getsignal(signal.SIGINT) is not signal.SIG_IGN, "the test left SIGINT ignored in this process"
 
