@@ -70,6 +70,12 @@ BENCHES = (
     Bench("realtime_soak", ("--seconds", "120"), "the visual loop in realtime at 10 Hz: steps the agent answered",
           (("steps answered while their episode ran (%)", rf"answered \d+ \({NUM}%\)", "higher"),
            ("watchdog holds", rf"watchdog holds {NUM}", "lower")), r"^realtime soak"),
+    Bench("worker_start", ("--rounds", "2"), "worker processes' start: the forkserver with the workers' modules "
+          "preloaded against a plain one", (("next 3-worker SubprocVecEnv, preloaded / plain (time)",
+                                              rf"^next vecenv\s+[\d.]+\s+[\d.]+\s+{NUM}", "lower"),
+                                             ("evaluate's 2-worker pool, preloaded / plain (time)",
+                                              rf"^eval pool\s+[\d.]+\s+[\d.]+\s+{NUM}", "lower")),
+          r"^worker start-up"),
     Bench("render_views", ("--rounds", "2", "--renders", "20", "--png", str(ROOT / "bench" / "out" / "views.png")),
           "the two cameras' render time", (("both cameras, default render (ms)",
                                             rf"\| lowpoly 0\.05 \(default\) \| backdrop \(default\) \|[^|]*\| {NUM} \|",
