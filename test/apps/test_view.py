@@ -65,9 +65,8 @@ def screenshot_until(page, path: Path, missing, seconds: float) -> None:
         page.wait_for_timeout(1000)
 
 
-def colours(path: Path, box: tuple[int, int, int, int] | None = None) -> int:
-    image = Image.open(path).convert("RGB")
-    return len((image.crop(box) if box else image).getcolors(1 << 24) or [])
+def colours(image: Image.Image) -> int:
+    return len(image.convert("RGB").getcolors(1 << 24) or [])
 
 
 VIEWPORT = {"width": 1400, "height": 900}
@@ -76,15 +75,17 @@ VIEWPORT = {"width": 1400, "height": 900}
 # and borders. An empty panel ("No data available") has about 220 colours, a drawn camera image over 2,000, the
 # empty scene's grid about 10 and the drawn arm over 1,000.
 ROWS = {"cameras": (60, 310), "reconstruction": (340, 590), "goal": (620, 870)}
-IMAGE_PANELS = {f"{kind} {cam}": (x0, y0, x1, y1) for kind, (y0, y1) in ROWS.items()
-                for cam, (x0, x1) in (("camera_xz", (5, 345)), ("camera_yz", (355, 695)))}
-SCENE_PANEL = (705, 60, 1395, 310)
+PANELS = {f"{kind} {cam}": ((x0, y0, x1, y1), 1000) for kind, (y0, y1) in ROWS.items()
+          for cam, (x0, x1) in (("camera_xz", (5, 345)), ("camera_yz", (355, 695)))}
+PANELS["scene"] = ((705, 60, 1395, 310), 500)
+"""Panel -> (its box in the screenshot, the colours that mean it is drawn)."""
 
 
 def empty_panels(path: Path) -> dict[str, int]:
     """Panel -> colours, for each panel of the screenshot still empty (an empty dict: all drawn)."""
-    got = {name: colours(path, box) for name, box in IMAGE_PANELS.items()} | {"scene": colours(path, SCENE_PANEL)}
-    return {name: n for name, n in got.items() if n < (500 if name == "scene" else 1000)}
+    image = Image.open(path)
+    got = {name: colours(image.crop(box)) for name, (box, _) in PANELS.items()}
+    return {name: n for name, n in got.items() if n < PANELS[name][1]}
 
 
 WANTED = {"cameras/camera_xz", "cameras/camera_yz", "reconstruction/camera_xz", "reconstruction/camera_yz",
