@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>kuka_cell</name>
-  <version>0.2.0</version>
+  <version>0.3.0</version>
   <description>A ROS 2 robot cell where a learned agent drives a simulated Kuka IIWA: PyBullet simulator, VAE perception and PPO agent nodes.</description>
   <maintainer email="kuka-cell@example.com">kuka_cell developers</maintainer>
   <license>Apache-2.0</license>

@@ -3,25 +3,27 @@
 from setuptools import find_packages, setup
 
 PACKAGE = "kuka_cell"
+TOP_LEVEL = ("cell_base", "kuka_sim", "perception_vae", "rl_agent", "arm_bridge", "thesis_harness", "cell_apps")
+"""The Python packages, in their layers from the bottom (``.importlinter``)."""
 NODES = {
-    "sim_node": "kuka_cell.sim.sim_node:main",
-    "perception_node": "kuka_cell.perception.perception_node:main",
-    "agent_node": "kuka_cell.agent.agent_node:main",
-    "arm_bridge_node": "kuka_cell.arm.arm_bridge_node:main",
-    "bag_record": "kuka_cell.apps.bag.record:main",
-    "bag_play": "kuka_cell.apps.bag.play:main",
+    "sim_node": "kuka_sim.ros.sim_node:main",
+    "perception_node": "perception_vae.ros.perception_node:main",
+    "agent_node": "rl_agent.ros.agent_node:main",
+    "arm_bridge_node": "arm_bridge.ros.arm_bridge_node:main",
+    "bag_record": "cell_apps.bag.record:main",
+    "bag_play": "cell_apps.bag.play:main",
 }
 
 setup(
     name=PACKAGE,
-    version="0.2.0",
-    packages=find_packages(include=["kuka_cell", "kuka_cell.*"]),
+    version="0.3.0",
+    packages=find_packages(include=[name for top in TOP_LEVEL for name in (top, f"{top}.*")]),
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/launch", ["launch/visual_loop.launch.py"]),
     ],
-    package_data={"kuka_cell.agent": ["models/*/*"], "kuka_cell.perception": ["models/*/*"]},  # bundled policies / VAEs + cards
+    package_data={"rl_agent": ["models/*/*"], "perception_vae": ["models/*/*"]},  # bundled policies / VAEs + cards
     install_requires=["setuptools"],
     zip_safe=False,
     maintainer="kuka_cell developers",
@@ -30,6 +32,6 @@ setup(
     license="Apache-2.0",
     tests_require=["pytest"],
     entry_points={
-        "console_scripts": ["kuka-cell = kuka_cell.apps.cli:main"] + [f"{name} = {target}" for name, target in NODES.items()],
+        "console_scripts": ["kuka-cell = cell_apps.cli:main"] + [f"{name} = {target}" for name, target in NODES.items()],
     },
 )

@@ -8,7 +8,7 @@ one cell on the learner's CPU) and as the OS places them (``none``). Rounds alte
 and the medians are reported with the ratio graph / in-process at equal cell count, and
 where the time goes: environment (rollout collection) vs learner (PPO updates). Every variant uses
 train-agent's default PPO (SB3's rollout loop); three more rows run ``--rollout-loop overlapped``
-(``kuka_cell.agent.overlap.OverlappedPPO``: a step's bookkeeping runs while the environments compute the next),
+(``rl_agent.overlapped_ppo.OverlappedPPO``: a step's bookkeeping runs while the environments compute the next),
 in-process and through the graph placed both ways (with ``none`` a single cell is not on the learner's CPU,
 so its step can run beside the learner's bookkeeping).
 
@@ -52,8 +52,7 @@ def rollout_timer():
 
 def bench_config(cells: int, n_steps: int, affinity: str):
     """The TrainConfig of every run here: PPO on pick 3 on 3 with the sensing sphere, ``cells`` environments."""
-    from kuka_cell.agent.config import TrainConfig
-
+    from rl_agent.config import TrainConfig
     return TrainConfig(task="pick", tower_height=3, obs="sens", n_envs=cells, n_steps=n_steps, batch_size=64,
                        cpu_affinity=affinity)
 
@@ -62,8 +61,7 @@ def bench_model(venv, n_steps: int, rollout: str):
     """The learner of every run here, with SB3's rollout loop or ``overlapped`` (as train-agent --rollout-loop)."""
     from stable_baselines3 import PPO
 
-    from kuka_cell.agent.overlap import OverlappedPPO
-
+    from rl_agent.overlapped_ppo import OverlappedPPO
     algo = OverlappedPPO if rollout == "overlapped" else PPO
     return algo("MlpPolicy", venv, n_steps=n_steps, batch_size=64, n_epochs=10, seed=0, device="cpu",
                 policy_kwargs={"net_arch": [128, 128], "log_std_init": -1.5})
@@ -73,11 +71,10 @@ def one_run(cells: int, graph: bool, steps: int, n_steps: int, busy_wait_us: int
             rollout: str = "sb3") -> dict:
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-    from kuka_cell.agent.cells import launch_cells, stop_cells
-    from kuka_cell.agent.graph_vec_env import graph_vec_env
-    from kuka_cell.agent.learner import in_process_env as build_vec_env
-    from kuka_cell.agent.placement import pinned
-
+    from rl_agent.learner import in_process_env as build_vec_env
+    from rl_agent.ros.cells import launch_cells, stop_cells
+    from rl_agent.ros.graph_vec_env import graph_vec_env
+    from rl_agent.workers import pinned
     c = bench_config(cells, n_steps, affinity)
     procs = []
     placement = pinned(cells, affinity if graph else "none")  # train-agent --cells (in-process: build_vec_env)
@@ -115,15 +112,14 @@ def paired_run(cells: int, steps: int, n_steps: int, affinity: str = "auto", rol
     its own episodes across blocks (the model's last observation is swapped with the environment), so
     neither pays extra resets. Placement as train-agent's: the in-process side as ``build_vec_env`` places
     its workers; for the graph, ``pinned`` (with one cell, the learner joins the cell's CPU for graph blocks).
-    ``rollout``: the loop of both sides, SB3's or ``overlapped`` (kuka_cell.agent.overlap; with one in-process env, a
+    ``rollout``: the loop of both sides, SB3's or ``overlapped`` (rl_agent.overlapped_ppo; with one in-process env, a
     DummyVecEnv, it has nothing to overlap and costs what SB3's loop does)."""
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-    from kuka_cell.agent.cells import launch_cells, stop_cells
-    from kuka_cell.agent.graph_vec_env import graph_vec_env
-    from kuka_cell.agent.learner import in_process_env as build_vec_env
-    from kuka_cell.agent.placement import pinned
-
+    from rl_agent.learner import in_process_env as build_vec_env
+    from rl_agent.ros.cells import launch_cells, stop_cells
+    from rl_agent.ros.graph_vec_env import graph_vec_env
+    from rl_agent.workers import pinned
     c = bench_config(cells, n_steps, affinity)
     with pinned(cells, affinity) as cpus:  # the cells' CPUs; the learner is pinned per graph block below
         names, procs = launch_cells(cells, c.env_kwargs(), prefix=f"/paired{int(time.time() * 1000) % 100000}_",
@@ -199,7 +195,7 @@ def main() -> int:
     parser.add_argument("--cells", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--torch-threads", type=int, default=0,
                         help="torch threads of the learner (0: what kuka-cell train-agent uses, "
-                             "kuka_cell.agent.train.learner_threads)")
+                             "rl_agent.train.learner_threads)")
     parser.add_argument("--busy-wait-us", type=int, default=0,
                         help="also measure the graph with the learner and the sim_nodes polling this long before "
                              "they sleep (TrainConfig.busy_wait_us)")
@@ -211,8 +207,7 @@ def main() -> int:
     opts = parser.parse_args()
     import torch
 
-    from kuka_cell.agent.train import learner_threads
-
+    from rl_agent.train import learner_threads
     threads = opts.torch_threads or learner_threads()
     if opts.one:
         torch.set_num_threads(threads)
@@ -228,7 +223,7 @@ def main() -> int:
     results, paired = {}, {}
     # (graph, busy_wait_us, cpu affinity, rollout loop): in-process and through the graph, each placed as
     # train-agent does by default (auto) and by the OS (none), with train-agent's default rollout loop (SB3's) and
-    # with --rollout-loop overlapped (kuka_cell.agent.overlap); the ratios are against in-process auto, SB3's loop
+    # with --rollout-loop overlapped (rl_agent.overlapped_ppo); the ratios are against in-process auto, SB3's loop
     O, S = "overlapped", "sb3"  # noqa: E741
     variants = [(False, 0, "auto", S), (False, 0, "none", S), (True, 0, "auto", S), (True, 0, "none", S),
                 (False, 0, "auto", O), (True, 0, "auto", O), (True, 0, "none", O)]

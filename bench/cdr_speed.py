@@ -1,4 +1,4 @@
-"""The per-step messages of sim_node: kuka_cell.base.cdr (bytes from numpy) vs message objects + rclpy's serializer.
+"""The per-step messages of sim_node: cell_base.cdr (bytes from numpy) vs message objects + rclpy's serializer.
 
 For states of a Pick/sens cell (4-block tower) and a Pick/all row of 9 (19 blocks), times
 building and serializing cell_state, features and joint_states both ways, in one run
@@ -22,9 +22,8 @@ def main() -> int:
     from rclpy.parameter import Parameter
     from rclpy.serialization import serialize_message
 
-    from kuka_cell.base import cdr, convert
-    from kuka_cell.sim.sim_node import SimNode
-
+    from cell_base import cdr, convert
+    from kuka_sim.ros.sim_node import SimNode
     rclpy.init()
     for label, params in (("pick/sens, 4-block tower", {"tower_height": 4}),
                           ("pick/all, row of 9 (19 blocks)", {"layout": "row", "tower_height": 9,
@@ -59,7 +58,7 @@ def main() -> int:
                     fn()
                 times[name].append((time.perf_counter() - t0) / opts.n * 1e6)
         a, b = statistics.median(times["cdr"]), statistics.median(times["rclpy"])
-        print(f"{label}: kuka_cell.base.cdr {a:.1f} us/step, message objects + rclpy serialize {b:.1f} us/step "
+        print(f"{label}: cell_base.cdr {a:.1f} us/step, message objects + rclpy serialize {b:.1f} us/step "
               f"(both include measuring the state): rclpy / cdr = {b / a:.2f}")
         node.destroy_node()
     rclpy.shutdown()

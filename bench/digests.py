@@ -16,15 +16,15 @@ import time
 
 import numpy as np
 
-from kuka_cell.agent import evaluate as ev
-from kuka_cell.agent import visual_eval as vev
-from kuka_cell.agent.bundled import BUNDLED, BUNDLED_LATENT, MODELS
-from kuka_cell.agent.cells import launch_cells, stop_cells
-from kuka_cell.agent.graph_env import GraphEnv
-from kuka_cell.agent.policy import Policy
-from kuka_cell.perception.bundled import BUNDLED_VAE as VAES
-from kuka_cell.perception.core import Encoder
-from kuka_cell.sim.envs import CellEnv
+from kuka_sim.envs import CellEnv
+from perception_vae.bundled_models import BUNDLED_VAE as VAES
+from perception_vae.core import Encoder
+from rl_agent import evaluate as ev
+from rl_agent import visual_eval as vev
+from rl_agent.bundled_models import BUNDLED, BUNDLED_LATENT, MODELS
+from rl_agent.policy import Policy
+from rl_agent.ros.cells import launch_cells, stop_cells
+from rl_agent.ros.graph_env import GraphEnv
 
 CELLS = [("kuka", "pick", "tower"), ("kuka", "pick", "row"), ("kuka", "place", "absolute"),
          ("kuka", "place", "relative"), ("kuka", "reach", "free"), ("reacher", "reach", "free")]

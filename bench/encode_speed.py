@@ -16,7 +16,7 @@ import statistics
 import time
 from pathlib import Path
 
-from kuka_cell.perception.bundled import BUNDLED_VAE
+from perception_vae.bundled_models import BUNDLED_VAE
 
 ROOT = Path(__file__).resolve().parents[1]
 def median_ms(f, repeats: int) -> float:
@@ -39,8 +39,7 @@ def main() -> int:
     import numpy as np
     import torch
 
-    from kuka_cell.perception.core import Encoder
-
+    from perception_vae.core import Encoder
     torch.set_num_threads(1)
     enc = Encoder(o.checkpoint, engine=o.engine)
     c = enc.config

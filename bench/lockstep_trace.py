@@ -7,7 +7,7 @@ for ``--mode reward``, ``perception_node``) run as separate processes under a tr
 (``--child``). The wrapper records ``time.monotonic_ns()`` (one clock for every process of the
 machine) on entry to and exit from the node methods of the hot path, and the duration of every
 ``publish``. A client in this process drives the cell in lockstep. It takes raw messages from one
-wait set, as ``kuka_cell.agent.graph_env`` does, and records when it sends each command and when the last
+wait set, as ``rl_agent.ros.graph_env`` does, and records when it sends each command and when the last
 awaited message of the step arrives.
 
 Modes: ``features`` (no cameras; the client waits for ``features`` and ``cell_state``, as graph
@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kuka_cell.perception.bundled import BUNDLED_VAE
+from perception_vae.bundled_models import BUNDLED_VAE
 
 ROOT = Path(__file__).resolve().parents[1]
 CELL = {"world": "kuka", "auto_reset": "true", "max_steps": 100000, "seed": 1}
@@ -41,13 +41,13 @@ CELL = {"world": "kuka", "auto_reset": "true", "max_steps": 100000, "seed": 1}
 # with these small shifts and seed 1 its episode did not end within 400 steps; if one ends, the client says so)
 TASKS = {"reach": {"task": "reach", "layout": "free"}, "pick": {"task": "pick", "layout": "tower", "tower_height": 3}}
 # the traced methods: a rename in the nodes makes the child fail loudly (AttributeError), never trace nothing
-TRACED = {"sim": [("kuka_cell.sim.sim_node", "SimNode", "_command", "command"),
-                  ("kuka_cell.sim.sim_node", "SimNode", "_publish_step", "publish_step"),
-                  ("kuka_cell.sim.sim_node", "SimNode", "_publish_images", "publish_images")],
-          "perception": [("kuka_cell.perception.perception_node", "PerceptionNode", "_on_image", "on_image"),
-                         ("kuka_cell.perception.core", "Encoder", "combine", "encode"),
-                         ("kuka_cell.perception.perception_node", "PerceptionNode", "_emit", "emit"),
-                         ("kuka_cell.perception.perception_node", "PerceptionNode", "_publish_reward", "reward")]}
+TRACED = {"sim": [("kuka_sim.ros.sim_node", "SimNode", "_command", "command"),
+                  ("kuka_sim.ros.sim_node", "SimNode", "_publish_step", "publish_step"),
+                  ("kuka_sim.ros.sim_node", "SimNode", "_publish_images", "publish_images")],
+          "perception": [("perception_vae.ros.perception_node", "PerceptionNode", "_on_image", "on_image"),
+                         ("perception_vae.core", "Encoder", "combine", "encode"),
+                         ("perception_vae.ros.perception_node", "PerceptionNode", "_emit", "emit"),
+                         ("perception_vae.ros.perception_node", "PerceptionNode", "_publish_reward", "reward")]}
 
 
 def actions(n: int) -> np.ndarray:
@@ -88,13 +88,12 @@ def child(which: str, trace: str, ros_args: list[str]) -> int:
             publishes[self.topic_name.split("/", 2)[-1]].append(time.perf_counter_ns() - t)  # (namespace dropped)
     rclpy.publisher.Publisher.publish = timed_publish
     atexit.register(lambda: Path(trace).write_text(json.dumps({"marks": marks, "publishes": publishes})))
-    module = importlib.import_module("kuka_cell.sim.sim_node" if which == "sim" else "kuka_cell.perception.perception_node")
+    module = importlib.import_module("kuka_sim.ros.sim_node" if which == "sim" else "perception_vae.ros.perception_node")
     return module.main(ros_args)
 
 
 def start(which: str, ns: str, params: dict, trace: Path, cpu: int | None = None) -> subprocess.Popen:
-    from kuka_cell.base.processes import on_cpu, param_args
-
+    from cell_base.processes import on_cpu, param_args
     args = [sys.executable, __file__, "--child", which, "--trace", str(trace), "--", "--ros-args",
             "-r", f"__ns:={ns}"] + param_args(params)
     return subprocess.Popen(args, stdout=subprocess.DEVNULL, cwd=ROOT, preexec_fn=on_cpu(cpu))
@@ -123,10 +122,10 @@ def drive(mode: str, steps: int, busy_wait_us: int, tmp: Path, pin: str = "none"
     from rclpy.node import Node
     from sensor_msgs.msg import Image
 
-    from kuka_cell.agent.cells import stop_cells
-    from kuka_cell.base import cdr, contract
-    from kuka_cell.base.fast_spin import SubscriptionWaiter
-
+    from cell_base import cdr
+    from cell_base.ros import contract
+    from cell_base.ros.fast_spin import SubscriptionWaiter
+    from rl_agent.ros.cells import stop_cells
     ns = f"/trace{int(time.time() * 1000) % 10**6}"
     sim = dict(CELL, **TASKS[task], observation_space="sens" if mode == "features" else "images",
                publish_images="never" if mode == "features" else "auto", busy_wait_us=busy_wait_us)
@@ -203,19 +202,17 @@ def drive(mode: str, steps: int, busy_wait_us: int, tmp: Path, pin: str = "none"
 
 def in_process(mode: str, steps: int, checkpoint: str, task: str = "reach") -> dict:
     """Median ms of each part of the same steps in this process."""
-    from kuka_cell.base import contract
-    from kuka_cell.base.images import stack_channels
-    from kuka_cell.sim.config import CellConfig
-    from kuka_cell.sim.worlds import make_cell
-
+    from cell_base.images import stack_channels
+    from cell_base.ros import contract
+    from kuka_sim.config import CellConfig
+    from kuka_sim.worlds import make_cell
     cell = make_cell(CellConfig(**TASKS[task], max_steps=10**6))
     cell.reset(seed=1)
     encoder = None
     if mode == "reward":
         import torch
 
-        from kuka_cell.perception.core import Encoder
-
+        from perception_vae.core import Encoder
         torch.set_num_threads(1)
         encoder = Encoder(checkpoint)
     parts = {"step": [], "features": [], "images": [], "encode": []}

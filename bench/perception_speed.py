@@ -33,15 +33,13 @@ import tempfile
 import time
 from pathlib import Path
 
-from kuka_cell.perception.bundled import BUNDLED_VAE
+from perception_vae.bundled_models import BUNDLED_VAE
 
 ROOT = Path(__file__).resolve().parents[1]
 def start(module: str, ns: str, params: dict, cpu: int | None = None) -> subprocess.Popen:
-    from kuka_cell.base.processes import param_args
-
+    from cell_base.processes import param_args
     args = [sys.executable, "-m", module, "--ros-args", "-r", f"__ns:={ns}"] + param_args(params)
-    from kuka_cell.base.processes import on_cpu
-
+    from cell_base.processes import on_cpu
     return subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=None, cwd=ROOT,  # start-up errors show
                             preexec_fn=on_cpu(cpu))
 
@@ -62,12 +60,12 @@ def one_round(kind: str, checkpoint: str, steps: int, world: str, tag: str, torc
 def graph(kind: str, ns: str, checkpoint: str, world: str, torch_threads: int = 1, busy_wait_us: int = 0,
           engine: str = "auto", cpu: int | None = None) -> list:
     """The processes of one measured graph in namespace ``ns``: sim_node, and for ``reward`` perception_node."""
-    procs = [start("kuka_cell.sim.sim_node", ns, {"world": world, "task": "reach", "layout": "free",
+    procs = [start("kuka_sim.ros.sim_node", ns, {"world": world, "task": "reach", "layout": "free",
                                               "observation_space": "images", "auto_reset": "true",
                                               "max_steps": 100000, "seed": 1, "busy_wait_us": busy_wait_us},
                    cpu)]
     if kind == "reward":
-        procs.append(start("kuka_cell.perception.perception_node", ns, {"checkpoint": checkpoint,
+        procs.append(start("perception_vae.ros.perception_node", ns, {"checkpoint": checkpoint,
                                                                    "torch_threads": torch_threads, "engine": engine,
                                                                    "busy_wait_us": busy_wait_us}, cpu))
     return procs
@@ -83,8 +81,7 @@ class Client:
         from rclpy.node import Node
         from sensor_msgs.msg import Image
 
-        from kuka_cell.base import contract
-
+        from cell_base.ros import contract
         self.ex, self.kind, self.world = ex, kind, world
         self.node = Node("perception_bench", namespace=ns, context=ctx)
         ex.add_node(self.node)
@@ -163,8 +160,7 @@ def _round(kind, checkpoint, steps, world, tag, torch_threads, busy_wait_us, eng
         client.node.destroy_node()
         ex.shutdown()
         rclpy.try_shutdown(context=ctx)
-        from kuka_cell.agent.cells import stop_cells
-
+        from rl_agent.ros.cells import stop_cells
         stop_cells(procs, timeout=15.0)
 
 
@@ -203,8 +199,7 @@ def paired_round(checkpoint, steps, world, tag, block, torch_threads=1, engine="
             c.node.destroy_node()
         ex.shutdown()
         rclpy.try_shutdown(context=ctx)
-        from kuka_cell.agent.cells import stop_cells
-
+        from rl_agent.ros.cells import stop_cells
         stop_cells(procs, timeout=15.0)
 
 
@@ -216,8 +211,7 @@ def main() -> int:
     p.add_argument("--steps", type=int, default=100)
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--torch-threads", type=int, default=1, help="perception_node's torch_threads")
-    from kuka_cell.perception.core import ENGINES
-
+    from perception_vae.core import ENGINES
     p.add_argument("--engines", nargs="+", default=["auto"], choices=ENGINES,
                    help="perception_node's encoder engine(s), each measured in every round")
     p.add_argument("--busy-wait-us", type=int, default=0,
@@ -231,8 +225,7 @@ def main() -> int:
     o = p.parse_args()
     checkpoint = o.checkpoint
     if o.untrained:
-        from kuka_cell.perception.model import ActionVAE, StateVAE, VAEConfig, save_checkpoint
-
+        from perception_vae.model import ActionVAE, StateVAE, VAEConfig, save_checkpoint
         c = VAEConfig(in_channels=6 if o.world == "kuka" else 3, action_dim=4 if o.world == "kuka" else 2)
         checkpoint = str(Path(tempfile.mkdtemp()) / "untrained.pt")
         save_checkpoint(checkpoint, StateVAE(c).eval(), ActionVAE(c).eval())
@@ -281,8 +274,7 @@ def main() -> int:
     import numpy as np
     import torch
 
-    from kuka_cell.perception.core import Encoder
-
+    from perception_vae.core import Encoder
     torch.set_num_threads(o.torch_threads)
     obs = np.random.default_rng(0).integers(0, 256, (128, 128, 6 if o.world == "kuka" else 3), dtype=np.uint8)
     for e in o.engines:

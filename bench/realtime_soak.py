@@ -1,7 +1,7 @@
 """The visual loop in realtime mode for a while: how many of the simulator's steps the agent answered.
 
 sim_node (``mode:=realtime``, ``rate_hz``), perception_node and agent_node (``mode:=realtime``) run as three
-processes with the bundled Kuka models (kuka_cell.apps.graph.visual_loop), episodes one after the other
+processes with the bundled Kuka models (cell_apps.graph.visual_loop), episodes one after the other
 (``auto_reset``). A watcher in this process counts every running step that ``cell_state`` announces and every
 ``gripper_shift`` the agent sends: a step is answered when a command carrying its step number arrives while its
 episode runs (a command for the last episode's step that comes after the next one started is counted as late:
@@ -26,9 +26,9 @@ from kuka_cell_msgs.msg import CellState, GripperShift
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
-from kuka_cell.apps.graph import visual_loop
-from kuka_cell.base import contract
-from kuka_cell.base.processes import logs_of, start_logged, stop_all
+from cell_apps.graph import visual_loop
+from cell_base.processes import logs_of, start_logged, stop_all
+from cell_base.ros import contract
 
 
 class Watch:

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kuka_cell.base import contract
+from cell_base.ros import contract
 
 TOPICS = (contract.camera_topic("camera_xz"), contract.camera_topic("camera_yz"))
 
@@ -38,8 +38,7 @@ def publisher(n: int, subscribers: int) -> None:
     from rclpy.node import Node
     from sensor_msgs.msg import Image
 
-    from kuka_cell.base import convert
-
+    from cell_base import convert
     rclpy.init()
     node = Node("bench_camera_pub")
     ex = SingleThreadedExecutor()

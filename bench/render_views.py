@@ -1,8 +1,8 @@
 """Both Kuka camera views with the arm's original visual meshes and with decimated ones, as one PNG, and the
 render time of the two cameras for each (medians, alternating rounds in one run); then the same with the
-table drawn from its backdrop (kuka_cell.sim.cameras.Backdrop) instead of rasterised on every frame.
+table drawn from its backdrop (kuka_sim.cameras.Backdrop) instead of rasterised on every frame.
 
-Each row of the PNG is one mesh set (``full``, then each ``--ratios`` value of kuka_cell.sim.lowpoly), both
+Each row of the PNG is one mesh set (``full``, then each ``--ratios`` value of kuka_sim.lowpoly), both
 cameras side by side, after the same seed and shifts; the arm's link triangles are printed per row. The
 backdrop rows are not drawn: their bytes are checked equal to the row with the same meshes.
 
@@ -24,10 +24,9 @@ SHIFTS = [(0.02, 0.01, -0.03, 0.1)] * 5
 def cell_for(ratio, backdrop=False):
     """A pick cell (tower 3, seed 1, five shifts) whose arm has ``ratio`` of its triangles (None: the originals;
     "reacher": a Reacher cell), its static bodies drawn from the backdrop or rasterised on every frame."""
-    import kuka_cell.sim.lowpoly as lowpoly
-    from kuka_cell.sim.config import CellConfig
-    from kuka_cell.sim.worlds import make_cell
-
+    import kuka_sim.lowpoly as lowpoly
+    from kuka_sim.config import CellConfig
+    from kuka_sim.worlds import make_cell
     if ratio == "reacher":
         cell = make_cell(CellConfig(world="reacher", task="reach", layout="free", observation_space="images",
                                     max_steps=10**6))
@@ -55,8 +54,7 @@ def cell_for(ratio, backdrop=False):
 def triangles(ratio) -> int:
     import pybullet_data
 
-    from kuka_cell.sim.lowpoly import SDF, lowpoly_sdf, read_obj
-
+    from kuka_sim.lowpoly import SDF, lowpoly_sdf, read_obj
     if ratio is None:
         meshes = sorted((Path(pybullet_data.getDataPath()) / SDF).parent.glob("meshes/link_*.obj"))
     else:
@@ -65,8 +63,7 @@ def triangles(ratio) -> int:
 
 
 def main() -> int:
-    from kuka_cell.sim.lowpoly import RATIO
-
+    from kuka_sim.lowpoly import RATIO
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--ratios", type=float, nargs="+", default=[0.1, RATIO, 0.03])
     p.add_argument("--rounds", type=int, default=5)

@@ -18,9 +18,8 @@ import time
 
 
 def make(reuse: bool):
-    from kuka_cell.sim.config import CellConfig
-    from kuka_cell.sim.worlds import make_cell
-
+    from kuka_sim.config import CellConfig
+    from kuka_sim.worlds import make_cell
     cell = make_cell(CellConfig(task="pick", tower_height=3))
     cell.reuse_static_world = reuse
     cell.reset(seed=0)  # the first reset loads everything on both paths
@@ -38,8 +37,7 @@ def resets(reuse: bool, n: int) -> float:
 
 
 def episodes(reuse: bool, n: int) -> float:
-    from kuka_cell.agent.scripted import ScriptedPolicy
-
+    from rl_agent.scripted import ScriptedPolicy
     cell, policy, steps = make(reuse), ScriptedPolicy(), 0
     t0 = time.perf_counter()
     for seed in range(n):

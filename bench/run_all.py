@@ -54,7 +54,7 @@ BENCHES = (
           (("graph step / in-process step", rf"the graph takes {NUM}x the in-process time", "lower"),),
           r"^\| phase|^\| \*\*one step"),
     Bench("cdr_speed", ("--rounds", "3", "--n", "1000"), "hand-written CDR against message objects",
-          (("per-step messages, kuka_cell.base.cdr (us)", rf"kuka_cell(?:\.base)?\.cdr {NUM} us/step", "lower"),
+          (("per-step messages, cell_base.cdr (us)", rf"kuka_cell(?:\.base)?\.cdr {NUM} us/step", "lower"),
            ("the same with message objects (us)", rf"message objects \+ rclpy serialize {NUM} us/step", "lower")), r"."),
     Bench("encode_speed", ("--repeats", "100"), "the encoder in-process",
           (("encode one observation (ms)", rf"encode_batch of\s+1:\s+{NUM} ms", "lower"),), r"^encode_batch|^perception"),

@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from kuka_cell.base import contract
+from cell_base.ros import contract
 
 ACTIONS_SEED = 0
 
@@ -32,9 +32,8 @@ def actions(n):
 def in_process(n, cameras, mesh="lowpoly", backdrop=True):
     """Steps/s of a cell of this process; ``backdrop`` False rasterises the table on every frame (with ``mesh``
     "full": the render path before this project made it faster, the baseline of the render speed-up)."""
-    from kuka_cell.sim.config import CellConfig
-    from kuka_cell.sim.worlds import make_cell
-
+    from kuka_sim.config import CellConfig
+    from kuka_sim.worlds import make_cell
     cell = make_cell(CellConfig(task="pick", max_steps=10**6, render_mesh=mesh))
     cell.static_backdrop = backdrop  # read when the cell loads its table, at its first reset
     cell.reset(seed=1)
@@ -57,8 +56,8 @@ def client(n, images="decoded", sim_pid=0, busy_wait_us=0, paired_block=0, mesh=
     the same minutes of the machine; prints the graph rate, the in-process rate and the median per-block ratio.
 
     ``images``: ``decoded`` (message objects, rclpy's executor), ``raw`` (raw bytes, the executor),
-    ``fast`` (raw bytes taken from one wait set, kuka_cell.base.fast_spin.SubscriptionWaiter, as
-    kuka_cell.agent.graph_env waits; ``busy_wait_us`` polls before sleeping) or ``none`` (cell_state only)."""
+    ``fast`` (raw bytes taken from one wait set, cell_base.ros.fast_spin.SubscriptionWaiter, as
+    rl_agent.ros.graph_env waits; ``busy_wait_us`` polls before sleeping) or ``none`` (cell_state only)."""
     import rclpy
     from kuka_cell_msgs.msg import CellState, GripperShift
     from kuka_cell_msgs.srv import ResetCell
@@ -66,9 +65,8 @@ def client(n, images="decoded", sim_pid=0, busy_wait_us=0, paired_block=0, mesh=
     from rclpy.node import Node
     from sensor_msgs.msg import Image
 
-    from kuka_cell.base import cdr
-    from kuka_cell.base.contract import RELIABLE
-
+    from cell_base import cdr
+    from cell_base.ros.contract import RELIABLE
     rclpy.init()
     node = Node("bench_client")
     ex = SingleThreadedExecutor()
@@ -121,8 +119,7 @@ def client(n, images="decoded", sim_pid=0, busy_wait_us=0, paired_block=0, mesh=
     acts = actions(n)
     t0 = None
     if images == "fast":
-        from kuka_cell.base.fast_spin import SubscriptionWaiter
-
+        from cell_base.ros.fast_spin import SubscriptionWaiter
         waiter = SubscriptionWaiter(node.context, subs, busy_wait=busy_wait_us * 1e-6)
         wait = waiter.wait
     else:
@@ -153,9 +150,8 @@ def paired(graph_step, acts, block, mesh="lowpoly"):
     """Alternate blocks of lockstep steps (``graph_step``, this process on core 1) and in-process steps (a cell of
     this process, moved to core 0, sim_node's, while sim_node waits for its next command), first one then the
     other in turn. Returns "graph_rate inproc_rate median_block_ratio" (ratio: in-process time / graph time)."""
-    from kuka_cell.sim.config import CellConfig
-    from kuka_cell.sim.worlds import make_cell
-
+    from kuka_sim.config import CellConfig
+    from kuka_sim.worlds import make_cell
     cell = make_cell(CellConfig(task="pick", max_steps=10**6, render_mesh=mesh))
     cell.reset(seed=1)
     here = os.sched_getaffinity(0)
@@ -205,7 +201,7 @@ def unpin():
 
 
 def through_node(n, images="decoded", busy_wait_us=0, client_busy_us=0, paired_block=0, mesh="lowpoly"):
-    sim = subprocess.Popen([sys.executable, "-m", "kuka_cell.sim.sim_node", "--ros-args", "-p", "max_steps:=100000",
+    sim = subprocess.Popen([sys.executable, "-m", "kuka_sim.ros.sim_node", "--ros-args", "-p", "max_steps:=100000",
                             "-p", "seed:=1", "-p", "publish_images:=always", "-p", f"busy_wait_us:={busy_wait_us}",
                             "-p", f"render_mesh:={mesh}"],
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
@@ -297,7 +293,7 @@ def main():
           f"   (backdrop / rasterised table per round: {' '.join(f'{b / r:.2f}' for b, r in zip(baselines, rasterised))})")
     line("sim_node lockstep, client in another process", rows["decoded"])
     line("  same, client takes images raw (no decoding)", rows["raw"])
-    line("  same, raw, one wait set (as kuka_cell.agent.graph_env)", rows["fast"])
+    line("  same, raw, one wait set (as rl_agent.ros.graph_env)", rows["fast"])
     line("  same, client waits for cell_state only", rows["none"])
     if rows["busy"]:
         line(f"  one wait set, both poll {opts.busy_wait_us} us before sleeping", rows["busy"])

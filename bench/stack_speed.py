@@ -1,4 +1,4 @@
-"""The cameras' channel stack: ``kuka_cell.base.images.stack_channels`` against ``np.concatenate(axis=2)``, the
+"""The cameras' channel stack: ``cell_base.images.stack_channels`` against ``np.concatenate(axis=2)``, the
 baseline, in one run (alternating rounds, medians), with the same bytes checked.
 
     .venv/bin/python bench/stack_speed.py [--size 128] [--cameras 2] [--calls 500] [--rounds 5]
@@ -19,8 +19,7 @@ def main() -> int:
     p.add_argument("--calls", type=int, default=500)
     p.add_argument("--rounds", type=int, default=5)
     o = p.parse_args()
-    from kuka_cell.base.images import stack_channels
-
+    from cell_base.images import stack_channels
     rng = np.random.default_rng(0)
     images = [rng.integers(0, 256, (o.size, o.size, 3), dtype=np.uint8) for _ in range(o.cameras)]
     assert np.array_equal(stack_channels(images), np.concatenate(images, axis=2))

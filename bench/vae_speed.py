@@ -18,8 +18,7 @@ import time
 def collect(n: int, seed: int = 0):
     import numpy as np
 
-    from kuka_cell.sim.envs import CellEnv
-
+    from kuka_sim.envs import CellEnv
     rng = np.random.default_rng(seed)
     out = []
     env = None
@@ -42,8 +41,7 @@ def run(channels, data, held, budget: float, batch: int = 32):
     import numpy as np
     import torch
 
-    from kuka_cell.perception.model import StateVAE, VAEConfig, parameter_count, vanilla_loss
-
+    from perception_vae.model import StateVAE, VAEConfig, parameter_count, vanilla_loss
     torch.manual_seed(0)
     model = StateVAE(VAEConfig(kind="vanilla", channels=tuple(channels)))
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)

@@ -1,4 +1,4 @@
-"""Start-up cost of worker processes: the forkserver with ``kuka_cell.agent.placement.WORKER_MODULES`` preloaded
+"""Start-up cost of worker processes: the forkserver with ``rl_agent.workers.WORKER_MODULES`` preloaded
 (what training and evaluation do) against a plain forkserver (each worker imports torch, SB3 and PyBullet itself).
 
 Each round starts two fresh Python processes in turn, one per variant (the forkserver is started once per process,
@@ -24,13 +24,12 @@ import tempfile
 CHILD = r"""
 import json, sys, time
 preload = sys.argv[1] == "preloaded"
-from kuka_cell.agent import placement
+from rl_agent import workers
 if not preload:
-    placement.preload_workers = lambda: None
-from kuka_cell.agent import evaluate, learner
-from kuka_cell.agent.config import TrainConfig
-from kuka_cell.agent.train import train
-
+    workers.preload_workers = lambda: None
+from rl_agent import evaluate, learner
+from rl_agent.config import TrainConfig
+from rl_agent.train import train
 c = TrainConfig(task="pick", tower_height=1, obs="none", max_steps=8)
 out = {}
 for key in ("first vecenv", "next vecenv"):

@@ -1,7 +1,7 @@
 """ros2 launch kuka_cell visual_loop.launch.py [world:=kuka|reacher] [real_cell:=twist|trajectory|gripper_shift]:
 sim_node, perception_node and agent_node (and, for the real-cell rehearsal, the arm bridge).
 
-The nodes and their parameters come from ``kuka_cell.apps.graph.visual_loop`` or ``real_cell_loop`` (the same lists
+The nodes and their parameters come from ``cell_apps.graph.visual_loop`` or ``real_cell_loop`` (the same lists
 ``kuka-cell demo`` and ``kuka-cell demo --real-cell`` start as processes on a pip install), with the bundled models.
 """
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
@@ -12,8 +12,7 @@ from launch import LaunchDescription
 
 
 def _nodes(context):
-    from kuka_cell.apps.graph import real_cell_loop, visual_loop
-
+    from cell_apps.graph import real_cell_loop, visual_loop
     world = LaunchConfiguration("world").perform(context)
     real_cell = LaunchConfiguration("real_cell").perform(context)
     nodes = real_cell_loop(world, command=real_cell) if real_cell else visual_loop(world)

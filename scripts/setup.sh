@@ -39,7 +39,7 @@ STAMPS=$VENV/.kuka_cell
 venv_ok() { [ -x "$VENV/bin/python" ] && "$VENV/bin/python" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' >/dev/null 2>&1; }
 stamp_ok() { [ -f "$STAMPS/$1" ] && [ "$(cat "$STAMPS/$1")" = "$2" ]; }
 smoke() { (cd /tmp && env -u PYTHONPATH -u AMENT_PREFIX_PATH "$VENV/bin/python" -c \
-  'import rclpy, kuka_cell_msgs.msg, kuka_cell_msgs.srv, tf2_msgs.msg, pybullet, torch, stable_baselines3, rosbags, kuka_cell.sim, kuka_cell, fast_simplification, tensorboard, matplotlib, onnx, onnxruntime, pydantic, tyro, importlinter' ) >"$1" 2>&1; }
+  'import rclpy, kuka_cell_msgs.msg, kuka_cell_msgs.srv, tf2_msgs.msg, pybullet, torch, stable_baselines3, rosbags, cell_base, kuka_sim, perception_vae, rl_agent, arm_bridge, thesis_harness, cell_apps, fast_simplification, tensorboard, matplotlib, onnx, onnxruntime, pydantic, tyro, importlinter' ) >"$1" 2>&1; }
 
 ensure_browser() {  # Debian's Chromium: kuka-cell view's test loads the live view in it
   command -v chromium >/dev/null 2>&1 && return 0

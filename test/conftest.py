@@ -71,10 +71,9 @@ def ros():
 
 @pytest.fixture(scope="session")
 def tiny_policy(tmp_path_factory):
-    """(run dir, card) of a tiny PPO policy on Pick/sens trained for 64 steps by kuka_cell.agent.train (seconds)."""
-    from kuka_cell.agent.config import TrainConfig
-    from kuka_cell.agent.train import train
-
+    """(run dir, card) of a tiny PPO policy on Pick/sens trained for 64 steps by rl_agent.train (seconds)."""
+    from rl_agent.config import TrainConfig
+    from rl_agent.train import train
     run = tmp_path_factory.mktemp("policy") / "tiny"
     config = TrainConfig(task="pick", tower_height=1, obs="sens", max_steps=8, n_envs=1, n_steps=32, batch_size=16,
                          n_epochs=1, net=(16,), checkpoint_every=32, eval_episodes=0, total_steps=64)
@@ -87,9 +86,8 @@ def tiny_models(tmp_path_factory):
     """A tiny Reacher VAE (32x32) and a PPO policy trained on its latents for a few steps, by the project's code."""
     from helpers import save_tiny_reacher_vae
 
-    from kuka_cell.agent.config import TrainConfig
-    from kuka_cell.agent.train import train
-
+    from rl_agent.config import TrainConfig
+    from rl_agent.train import train
     out = tmp_path_factory.mktemp("loop")
     save_tiny_reacher_vae(out / "vae.pt")
     tc = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(out / "vae.pt"), reward="state-similarity",

@@ -21,10 +21,10 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 
-from kuka_cell.agent.policy import PolicyError
-from kuka_cell.base import contract
-from kuka_cell.perception.model import ActionVAE, StateVAE, VAEConfig, save_checkpoint
-from kuka_cell.sim.sim_node import SimNode
+from cell_base.ros import contract
+from kuka_sim.ros.sim_node import SimNode
+from perception_vae.model import ActionVAE, StateVAE, VAEConfig, save_checkpoint
+from rl_agent.policy import PolicyError
 
 REPO = Path(__file__).resolve().parents[1]
 """The repository (tests read its docs, launch file and scripts)."""

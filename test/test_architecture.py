@@ -1,5 +1,5 @@
 """The shape of the repository, checked: functions a person can hold in their head, the contract's names and QoS
-only from kuka_cell.base.contract, and a tree that speaks of the product, not of its development history.
+only from cell_base.ros.contract, and a tree that speaks of the product, not of its development history.
 (The layers are import-linter's: ``.importlinter``, run by scripts/test.sh; sizes also by ruff.toml.)"""
 from __future__ import annotations
 
@@ -12,9 +12,10 @@ from pathlib import Path
 import pytest
 from helpers import REPO
 
-from kuka_cell.base import contract
+from cell_base.ros import contract
 
-PRODUCT = REPO / "kuka_cell"
+PRODUCT = sorted(init.parent for init in REPO.glob("*/__init__.py"))
+"""The product's Python packages: every top-level folder with an ``__init__.py`` (setup.py's TOP_LEVEL)."""
 MAX_FUNCTION_LINES = 80
 HISTORY = re.compile(r"\bsession[ _-]?\d+|bench_sess" r"ion|\bqueue\d+[a-z]?\b|\bsitting\b|\bthis VM\b", re.IGNORECASE)
 UNLINKED_ISSUE = re.compile(r"\bissues? #?\d+\b(?!\]\(https?://|,? \(?https?://)", re.IGNORECASE)
@@ -51,7 +52,7 @@ def long_functions(paths, limit: int = MAX_FUNCTION_LINES) -> list[str]:
 
 
 def test_no_function_in_the_product_is_longer_than_80_lines():
-    assert long_functions(python_files(PRODUCT)) == []
+    assert long_functions(python_files(*PRODUCT)) == []
 
 
 def test_the_size_check_sees_a_long_function(tmp_path):
@@ -85,7 +86,7 @@ def topic_argument_problems(call: ast.Call, name: str) -> list[str]:
 
 def contract_violations(path: Path) -> list[str]:
     """Topic names of the contract spelled as literals (in a topic call, or a camera/goal image name) and QoS
-    profiles built outside kuka_cell.base.contract."""
+    profiles built outside cell_base.ros.contract."""
     out = []
     for node in ast.walk(ast.parse(path.read_text())):
         where = f"{rel(path)}:{getattr(node, 'lineno', 0)}"
@@ -106,8 +107,8 @@ def contract_violations(path: Path) -> list[str]:
 
 
 def test_topic_names_and_qos_come_only_from_the_contract():
-    files = [p for p in python_files(PRODUCT, REPO / "test", REPO / "bench", REPO / "launch")
-             if p != REPO / "kuka_cell" / "base" / "contract.py" and p != Path(__file__).resolve()]
+    files = [p for p in python_files(*PRODUCT, REPO / "test", REPO / "bench", REPO / "launch")
+             if p != REPO / "cell_base" / "ros" / "contract.py" and p != Path(__file__).resolve()]
     bad = [v for p in files for v in contract_violations(p)]
     assert bad == [], "\n".join(bad)
 
@@ -200,3 +201,15 @@ def test_the_history_check_reads_the_strings_of_a_binary_file(tmp_path):
     (tmp_path / "stats.pkl").write_bytes(pickle.dumps({"data": "/wo" "rk/main/runs/x", "n": 0}, protocol=4))
     assert b"\0" in (tmp_path / "stats.pkl").read_bytes()
     assert any(history_problems(tmp_path / "stats.pkl", t) for _, t in texts_of(tmp_path / "stats.pkl"))
+
+
+# -- the design card's layout ------------------------------------------------------------------------------------
+CARD_TOP_LEVEL = ("package.xml", "setup.py", "kuka_sim", "perception_vae", "rl_agent", "msg_defs", "test", "README.md")
+
+
+def test_the_top_level_is_the_design_cards():
+    """The card's names stand at the root, and the Python packages there are exactly the ones setup.py installs."""
+    assert [name for name in CARD_TOP_LEVEL if not (REPO / name).exists()] == []
+    top_level = re.search(r"TOP_LEVEL = \(([^)]*)\)", (REPO / "setup.py").read_text()).group(1)
+    assert sorted(re.findall(r'"(\w+)"', top_level)) == [p.name for p in PRODUCT]
+

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from kuka_cell.apps.cli import COMMANDS
+from cell_apps.cli import COMMANDS
 
 ROOT = Path(__file__).resolve().parents[1]
 SETUP = ROOT / "scripts" / "setup.sh"
@@ -62,7 +62,7 @@ def test_unusable_interpreter_stops_with_what_to_do(tmp_path):
 
 def test_cli_without_the_interface_package_says_what_to_do():
     code = ("import sys; sys.modules['kuka_cell_msgs'] = None; sys.modules['kuka_cell_msgs.msg'] = None\n"
-            "from kuka_cell.apps.cli import main; sys.exit(main(['sim', '--help']))")
+            "from cell_apps.cli import main; sys.exit(main(['sim', '--help']))")
     out = run([sys.executable, "-c", code], cwd="/tmp")
     assert out.returncode == 2
     assert "run scripts/setup.sh" in out.stderr and "Traceback" not in out.stderr
@@ -96,6 +96,5 @@ def test_no_broken_ros_command_is_installed():
 
 
 def test_kuka_cell_without_a_command_is_a_usage_error_and_help_is_not():
-    from kuka_cell.apps.cli import main
-
+    from cell_apps.cli import main
     assert main([]) == 2 and main(["--help"]) == 0 and main(["no-such-command"]) == 2

@@ -1,0 +1,18 @@
+"""What every model card records about where it came from: the code's revision and the library versions."""
+from __future__ import annotations
+
+import subprocess
+
+from cell_base.paths import PACKAGE_PARENT
+
+
+def git_revision() -> str:
+    root = PACKAGE_PARENT
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=root, capture_output=True, text=True,
+                             timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+        return (rev + ("+dirty" if dirty else "")) if rev else "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"

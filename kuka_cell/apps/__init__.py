@@ -1,2 +1,0 @@
-"""The applications: ``kuka-cell`` (the command line), the two demos, the results pages, the VAE dataset tool and
-the rosbag2 tools. They may use every layer below."""

@@ -1,2 +1,0 @@
-"""The perception layer: the VAEs of Chapter 4, their data, training and metrics, the encoder core (no rclpy)
-and perception_node (images -> latent and reward)."""

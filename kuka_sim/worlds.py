@@ -1,0 +1,12 @@
+"""The two worlds of the cell: ``make_cell(config)`` builds the one ``config.world`` names."""
+from __future__ import annotations
+
+from kuka_sim.config import CellConfig
+from kuka_sim.kuka import KukaCell
+from kuka_sim.reacher import ReacherCell
+
+
+def make_cell(config: CellConfig | None = None) -> KukaCell | ReacherCell:
+    """The world of ``config.world``: a KukaCell or a ReacherCell."""
+    config = config or CellConfig()
+    return ReacherCell(config) if config.world == "reacher" else KukaCell(config)

@@ -1,0 +1,2 @@
+"""The agent layer: policies on features or latents (stable-baselines3), training in-process and through the
+ROS graph, the evaluation's episodes, the agent core (no rclpy) and ``rl_agent.ros.agent_node``."""

@@ -1,0 +1,101 @@
+"""Every ``kuka-cell`` command that README.md and docs/ show parses: its command exists, and each of its flags and
+``-p name:=value`` ROS parameters is one that the command's own ``--help`` lists (so a renamed or removed option
+cannot leave a documented command broken). The commands that run whole loops are run by their own tests
+(test_visual_loop, test_demo_features, test_train, test_bag)."""
+from __future__ import annotations
+
+import re
+import shlex
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from functools import cache
+
+from helpers import REPO
+
+from cell_apps.cli import COMMANDS
+
+DOCS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
+CLI = [sys.executable, "-m", "cell_apps.cli"]
+
+
+EXECUTABLES = {exe: sub for sub, (_, exe, _) in COMMANDS.items() if exe}
+COMMAND = re.compile(r"(?:\.venv/bin/)?kuka-cell (\S.*)|ros2 run kuka_cell (\w+)(.*)")
+
+
+def documented_commands(text: str) -> list[str]:
+    """The ``kuka-cell ...`` command lines of a Markdown text, and its ``ros2 run kuka_cell <executable> ...``
+    lines as the ``kuka-cell`` command they equal: in indented or fenced blocks (continued lines joined, comments
+    cut) and in inline code. Placeholders (``kuka-cell <command>``) and the bare ``--help`` are left out."""
+    out = []
+    for line in re.sub(r"\\\n\s*", " ", text).splitlines():
+        for span in re.findall(r"`([^`]*(?:kuka-cell|ros2 run kuka_cell) [^`]*)`", line) if "`" in line else [line]:
+            m = COMMAND.search(span.split(" #")[0])
+            if m is None:
+                continue
+            command = m.group(1) or f"{EXECUTABLES.get(m.group(2), m.group(2))}{m.group(3)}"
+            if not command.startswith(("<", "-")):
+                out.append(command.strip())
+    return out
+
+
+def options_of(command: str) -> tuple[str, list[str], list[str]]:
+    """(subcommand words, --flags, ROS parameter names) of a documented command line."""
+    try:
+        words = shlex.split(command)
+    except ValueError:
+        words = command.split()
+    sub = [w for w in words[:2] if not w.startswith("-") and re.fullmatch(r"[a-z][a-z-]*", w)]
+    if len(sub) == 2 and sub[1] not in ("list", "info", "echo", "hz", "from-bag"):
+        sub = sub[:1]
+    flags, params = [], []
+    ros = False
+    for i, w in enumerate(words):
+        if w == "--ros-args":
+            ros = True
+        elif ros and w == "-p" and i + 1 < len(words):
+            params.append(words[i + 1].split(":=")[0])
+        elif not ros and (w.startswith("--") and len(w) > 2 or re.fullmatch(r"-[a-zA-Z]", w)):
+            flags.append(w.split("=")[0])
+    return " ".join(sub), flags, params
+
+
+@cache
+def help_text(sub: str) -> str:
+    r = subprocess.run(CLI + sub.split() + ["--help"], capture_output=True, text=True, timeout=120, cwd=REPO)
+    assert r.returncode == 0, f"kuka-cell {sub} --help exited {r.returncode}: {r.stderr[-800:]}"
+    return r.stdout
+
+
+def problems(command: str, help_of=help_text) -> list[str]:
+    sub, flags, params = options_of(command)
+    if not sub or sub.split()[0] not in COMMANDS:
+        return [f"kuka-cell {command}: no such command"]
+    text = help_of(sub)
+    out = [f"kuka-cell {command}: {f} is not an option of 'kuka-cell {sub}'" for f in flags
+           if not re.search(rf"(?<![\w-]){re.escape(f)}(?![\w-])", text)]
+    out += [f"kuka-cell {command}: {p} is not a ROS parameter of 'kuka-cell {sub}'" for p in params
+            if not re.search(rf"^\s+{re.escape(p)} \(", text, re.M)]
+    return out
+
+
+def test_the_checker_finds_a_wrong_flag_a_wrong_parameter_and_a_wrong_command():
+    fake = {"train-agent": "  --task TASK\n  --total-steps N\n", "sim": "ROS parameters:\n  tower_height (int)\n"}
+    doc = ("    .venv/bin/kuka-cell train-agent --task pick --totl-steps 10   # a typo\n"
+           "Run `ros2 run kuka_cell sim_node --ros-args -p tower_hight:=4` and `kuka-cell simulate`.\n")
+    found = [p for c in documented_commands(doc) for p in problems(c, fake.get)]
+    assert any("--totl-steps is not an option" in p for p in found), found
+    assert any("tower_hight is not a ROS parameter" in p for p in found), found
+    assert any("kuka-cell simulate: no such command" in p for p in found), found
+    assert not problems("train-agent --task pick --total-steps 10", fake.get)
+
+
+def test_every_documented_command_parses():
+    commands = sorted({c for path in DOCS for c in documented_commands(path.read_text())})
+    assert len(commands) >= 20, commands  # the pages show this many at least: the extraction works
+    subs = sorted({options_of(c)[0] for c in commands if options_of(c)[0].split()[:1] and
+                   options_of(c)[0].split()[0] in COMMANDS})
+    with ThreadPoolExecutor(2) as pool:  # every --help once (several load torch), two at a time
+        list(pool.map(help_text, subs))
+    found = [p for c in commands for p in problems(c)]
+    assert not found, "\n".join(found)

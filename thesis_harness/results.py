@@ -1,0 +1,319 @@
+"""``kuka-cell results``: the results pages, one per thesis chapter, written from what the project's commands made.
+
+Each page puts our rows beside the thesis's numbers and says which command produced each: the bundled models'
+cards (``rl_agent/models``, ``perception_vae/models``: their evaluation rows, budgets and commands) and
+the outputs of ``kuka-cell reproduce``, ``kuka-cell evaluate --markdown`` and ``kuka-cell eval-vae`` kept under
+``docs/results/chapter3/`` and ``docs/results/chapter4/`` (their ``table.md``, ``metrics.md`` and figures, as
+those commands wrote them). A page is regenerated, never edited: run this again after a model or an output changes.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from cell_base.paths import PACKAGE_PARENT
+from perception_vae.bundled_models import BUNDLED_VAE
+from rl_agent.bundled_models import BUNDLED_LATENT, MODELS
+from rl_agent.evaluate import policy_label
+from rl_agent.visual_eval import markdown as latent_markdown
+from thesis_harness.evaluate import markdown_table
+from thesis_harness.seeds import markdown as seeds_markdown
+from thesis_harness.seeds import model_kind
+from thesis_harness.thesis import THESIS_MACHINES, THESIS_TABLE_4_2, THESIS_TRAINING_TIMES, lam_key
+
+DOCS = PACKAGE_PARENT / "docs" / "results"
+HEADER = "<!-- written by `kuka-cell results`; edit the models or the outputs it reads, then run it again -->\n\n"
+PICK, PLACE = ("pick3-sens", "pick3-none"), ("place4-rel-sens_no_gr", "place4-abs-none")
+OTHER_ROWS_NOTE = ("The rows of Tables 3.4 and 3.2 that no bundled policy stands for, each trained once at the small "
+                   "budget by `kuka-cell reproduce --only`. `all in obs` pads the blocks to `all_max_blocks` (19), "
+                   "so it is tested beyond its training height too; the thesis, whose vector grows with the blocks, "
+                   "reports it on the training height only. Their `curves.png` (TensorBoard scalars of these runs) "
+                   "have the shape of Figures 3.9 (Pick) and 3.6 (Place); the bundled policies' own TensorBoard logs "
+                   "were not kept with them.")
+FIG_3_5_NOTE = ("Figure 3.5 compares PPO and DDPG by their cumulative reward on Pick. The same Pick 3 `none` "
+                "policy, trained with each at the same budget over three seeds: `curves.png` is the figure's shape, "
+                "the table their success, per seed and over the seeds.")
+TALL_NOTE = ("Where the bundled Place policy's failures on towers of 8 and 9 come from: each episode's start "
+             "against the relative sphere (its radius 0.15 m; a tall tower's sphere lies partly above the "
+             "workspace, so those starts are clipped nearer), the grasp point's closest approach in the episodes "
+             "that timed out, and the scripted Place baseline (straight at X_goal, above the tower) on the same "
+             "cells and seeds: an episode that it fails too points at the cell, one it solves at the policy.")
+VANILLA_VAE_NOTE = ("Its vanilla rows use a Reacher vanilla VAE that is not bundled (`runs/vae`, made by the "
+                    "commands of docs/training.md).")
+REACHER_NOTE = ("The thesis's Reacher has \"a physical boundary of 180 degrees\" and no legal path through the "
+                "board's centre (section 4.4.2 and Table 4.2's discussion); its action-VAE policy failed beyond 90 "
+                "degrees. `reacher_bounds=thesis` gives ours those limits (the bottom joint stops at +-180 degrees, "
+                "the elbow at +-90; kuka_sim's CellConfig): the policies trained in it, then the bundled policy, "
+                "trained in the open world, tested in it. " + VANILLA_VAE_NOTE)
+KUKA_200_NOTE = ("The Kuka's three policies of the table above, trained again (the command below) and tested over "
+                 "200 episodes per initial distance. Its vanilla rows use a Kuka vanilla VAE that is not bundled "
+                 "(`runs/vae/kuka-vanilla`, trained on a 1 GB collection by the commands of docs/training.md); its "
+                 "action row uses the bundled action VAE, `perception_vae/models/kuka-action` (model_id {id}), "
+                 "copied to `runs/vae/kuka-action`. One seed per row at 12,288 env steps (the bundled policy has "
+                 "{bundled:,}): every row ends nearer its goal, in latent and state space. The thesis's vanilla rows "
+                 "end farther from the goal image in latent space than they start (13.9 against 5.4 at 1 block); ours "
+                 "do not: on our vanilla latent, with either reward, the policy ends nearer the goal. The action row "
+                 "has the smallest final / initial latent distance at every initial distance, but not the highest "
+                 "success at this budget.")
+REACHER_200_NOTE = ("The Reacher's three policies of the table above, trained again (the command below) and "
+                    "tested over 200 episodes per initial distance in the open world. " + VANILLA_VAE_NOTE +
+                    " Its action row differs a little from the bundled policy's, which `kuka-cell reproduce "
+                    "table-4.2` made at revision 8b9351e: that revision's code, trained again here with the "
+                    "bundled settings, does not give it either (largest weight difference 0.084), while today's "
+                    "code with that revision's encoder engine and learner threads (`--encoder-engine torch`, 2 "
+                    "threads) gives that revision's weights bit for bit. So no later change of the code explains "
+                    "the difference. The bundled seed 2's command, run again today, gives it bit for bit.")
+FIG_4_6_NOTE = "Its `curves.png` (the reward and success curves of its six runs) has the shape of Figure 4.6."
+GC_NOTE = ("PPO on [z_t, z_goal] with a new goal every episode, trained in the thesis's limits at a reduced budget "
+           "by `kuka-cell train-agent --world reacher --task reach --obs latent --reward state-similarity --vae "
+           "perception_vae/models/reacher-action/model.pt --goal random --goal-conditioned true --reacher-bounds "
+           "thesis --max-steps 20 --total-steps 49152 --seed 1 --n-steps 512 --batch-size 256 --eval-episodes 0 --out "
+           "runs/reacher-gc-thesis`; tested there at each initial distance from a random goal.")
+SEEDS_4_NOTE = ("The bundled fixed-goal policy (seed 1) and two more seeds of its command, each evaluated over 200 "
+                "episodes per initial distance.")
+CHI_NOTE = ("The thesis writes chi_i for a block's configuration without saying whether its orientation is part of "
+            "it. Its Table 3.5 has Pick policies trained with λ > 0 that still succeed (none in obs: 0.928 at λ = 0, "
+            "0.944 at 1/36). The same policy trained with each reading (λ = 1/36) tells which one reproduces that: "
+            "`position` is the default since this comparison (kuka_sim.reward), `pose` an option (`--chi pose`).")
+TABLE_3_5_NOTE = ("Pick 3 trained with eq. 3.8's displacement penalty at the λ of the thesis's Table 3.5, chi = "
+                  "position (the default; with chi = pose the λ = 1/36 policy never succeeds, as the comparison above "
+                  "shows). Every policy has 81,920 env steps, one seed: about the bundled pick3-none's budget ({none:,}), "
+                  "far below the bundled pick3-sens's ({sens:,}), so the `sens` rows are further from converged. "
+                  "With `none`, as in the thesis, success holds at λ = 1/36 and the displacement falls as λ grows; "
+                  "at λ = 1/25 and 1/16 success falls much less than the thesis's (0.40 and 0.45 there), and the "
+                  "execution trace grows with λ where the thesis's shrinks.")
+
+
+def card(path: Path) -> dict:
+    return json.loads((path / "card.json").read_text())
+
+
+def budget_line(c: dict) -> str:
+    """How a policy was trained: its env steps of the planned budget, the cells, the command."""
+    cfg = c.get("config", {})
+    planned = cfg.get("total_steps", c["env_steps"])
+    cut = "" if c.get("finished", True) else f" of the planned {planned:,}"
+    if c.get("selected"):
+        cut = (f", the checkpoint that `kuka-cell select-policy` chose from {c['selected']['candidates']} of a "
+               f"{planned:,}-step run")
+    kw = c["env_kwargs"]
+    point = f", grasp point {kw.get('grasp_point', 'link')}" if kw.get("world", "kuka") == "kuka" else ""
+    return (f"{c['env_steps']:,} env steps{cut} (reduced budget), seed {c['seed']}{point}, revision {c['revision']}; "
+            f"trained by `{c['command']}`")
+
+
+def policy_section(name: str) -> list[str]:
+    """A bundled feature policy: how it was made and its evaluation rows beside the thesis's."""
+    c = card(MODELS / name)
+    ev = c.get("evaluation") or {}
+    results = [{"row": row, "label": policy_label(c), "lam": float(c["env_kwargs"].get("lam", 0.0)),
+                "env_kwargs": c["env_kwargs"]} for row in ev.get("rows", [])]
+    lines = [f"### {name}", "", f"- {budget_line(c)}", f"- evaluated by `{ev.get('command', '')}`"]
+    if c.get("note"):
+        lines.append(f"- {c['note']}")
+    return lines + ["", markdown_table(results), ""]
+
+
+def duration(seconds: float) -> str:
+    """Seconds as the thesis writes a training time: ``1h 8m 17s``."""
+    s = int(round(seconds))
+    h, m = divmod(s // 60, 60)
+    return (f"{h}h " if h else "") + f"{m}m {s % 60}s"
+
+
+def training_times(table: str, rows: list[tuple[str, str]]) -> list[str]:
+    """Our bundled policies' training times (``(model name, the thesis's key)``) beside the thesis's Table
+    ``table``: their env steps (reduced budgets) on this project's 2 vCPUs against the thesis's machine."""
+    lines = [f"| policy | experiment | env steps | training time here (2 vCPUs) | env steps/s | thesis, Table {table} "
+             f"({THESIS_MACHINES[table]}) |", "|---|---|---|---|---|---|"]
+    for name, key in rows:
+        c = card(MODELS / name)
+        lines.append(f"| {name} | {key.replace('|', ', λ=')} | {c['env_steps']:,} | {duration(c['train_seconds'])} | "
+                     f"{c.get('steps_per_second') or c['env_steps'] / c['train_seconds']:.0f} | "
+                     f"{THESIS_TRAINING_TIMES[table].get(key, '-')} |")
+    return lines + [""]
+
+
+TIMES_NOTE = ("The thesis does not give its budgets in env steps. A time here is the whole run's, as its card "
+              "records it (a selected checkpoint's run went on after it), and includes whatever else the machine "
+              "ran then (the cards' notes say so): an upper bound for this machine.")
+
+
+def _key(name: str, with_lam: bool) -> str:
+    c = card(MODELS / name)
+    label = policy_label(c)
+    return f"{label}|{lam_key(float(c['env_kwargs'].get('lam', 0.0)))}" if with_lam else label
+
+
+def reproduced(docs: Path, folder: Path, figures: tuple[str, ...] = ("curves.png",)) -> list[str]:
+    """A ``kuka-cell reproduce`` output kept in ``folder``: its table (with the command it states) and figures."""
+    table = folder / "table.md"
+    if not table.exists():
+        return [f"Not kept here: `kuka-cell reproduce` writes `table.md`; copy its output to `{folder.name}/`.", ""]
+    body = [ln for ln in table.read_text().strip().splitlines() if not ln.startswith("# ")]
+    pics = [f"![{f}]({folder.relative_to(docs)}/{f})" for f in figures if (folder / f).exists()]
+    return body + [""] + pics + [""]
+
+
+def chapter3(docs: Path) -> str:
+    lines = ["# Chapter 3: fixed-size observations", "", HEADER.strip(), "",
+             "Our rows come from the bundled policies (each at a reduced budget: far fewer environment steps than the "
+             "thesis's hours of training) evaluated over 2000 deterministic episodes per test cell; the thesis's "
+             "rows are its Tables 3.2, 3.4 and 3.5 (2000 trials each). Every figure is mean ± relative standard "
+             "error. Displacement is in metres, summed over the other blocks (the thesis does not state its unit).",
+             "", "## Table 3.4: Pick, trained on a tower of 3", ""]
+    for name in PICK:
+        lines += policy_section(name)
+    lines += ["## Table 3.2: Place, trained on a tower of 4", ""]
+    for name in PLACE:
+        lines += policy_section(name)
+    lines += ["## Tables 3.4 and 3.2: the other rows (reduced budget)", "", OTHER_ROWS_NOTE, ""]
+    for table in ("table-3.4", "table-3.2"):
+        lines += [f"### {table}", ""] + reproduced(docs, docs / "chapter3" / table)
+    lines += ["## Figure 3.5: PPO against DDPG (reduced budget)", "", FIG_3_5_NOTE, ""]
+    lines += reproduced(docs, docs / "chapter3" / "fig-3.5")
+    lines += ["## Place on towers of 8 and 9: where the failures come from", "", TALL_NOTE, ""]
+    lines += reproduced(docs, docs / "chapter3" / "place-tall")
+    lines += ["## Eq. 3.8: a block's position or its pose (reduced budget)", "", CHI_NOTE, ""]
+    lines += reproduced(docs, docs / "chapter3" / "eq-3.8")
+    bundled = {k: card(MODELS / f"pick3-{k}")["env_steps"] for k in ("none", "sens")}
+    lines += ["## Table 3.5: the λ of eq. 3.8 (reduced budget)", "", TABLE_3_5_NOTE.format(**bundled), ""]
+    lines += reproduced(docs, docs / "chapter3" / "table-3.5")
+    lines += ["## Across training seeds", ""] + seeds_section(docs / "chapter3" / "seeds")
+    lines += ["## Training times (Tables 3.1 and 3.3)", ""]
+    lines += training_times("3.3", [(n, _key(n, True)) for n in PICK])
+    lines += training_times("3.1", [(n, _key(n, False)) for n in PLACE]) + [TIMES_NOTE, ""]
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def seeds_section(folder: Path) -> list[str]:
+    """The ``kuka-cell evaluate --across-seeds --json`` outputs kept in ``folder``: per experiment its command, how
+    each seed's run was trained, and the IQM and mean over the seeds with their 95% intervals."""
+    kept = sorted(folder.glob("*.json"))
+    if not kept:
+        return [f"Not kept here: `kuka-cell evaluate RUN_s1 RUN_s2 ... --across-seeds --json {folder.name}/NAME.json` "
+                "writes one.", ""]
+    lines = []
+    for path in kept:
+        data = json.loads(path.read_text())
+        kinds = {p: model_kind(card(PACKAGE_PARENT / p)) for p in dict.fromkeys(r["policy"] for r in data["runs"])}
+        for row in data["across_seeds"]:  # which model of each run, as the bundled cards say today
+            row["models"] = [kinds[p] for p in row["policies"]]
+        lines += [f"### {path.stem}", "", f"- evaluated by `{data.get('command', '')}`"]
+        lines += trained_lines(r["policy"] for r in data["runs"])
+        lines += ["", seeds_markdown(data["across_seeds"]), ""]
+    return lines
+
+
+def latent_seeds_section(folder: Path) -> list[str]:
+    """A kept ``kuka-cell evaluate RUN_s1 RUN_s2 ... --across-seeds --markdown`` of latent policies: how each seed's
+    run was trained (from ``seeds.json``'s runs), then what the command printed."""
+    kept = folder / "seeds.json"
+    if not kept.exists():
+        return [f"Not kept here: `kuka-cell evaluate RUN_s1 RUN_s2 ... --across-seeds --json {folder.name}/seeds.json "
+                f"--markdown {folder.name}/table.md` writes it.", ""]
+    runs = (p for r in json.loads(kept.read_text())["across_seeds"] for p in r["policies"])
+    return trained_lines(runs) + [""] + reproduced(folder.parent, folder)
+
+
+def trained_lines(runs) -> list[str]:
+    """One line per bundled run (each once, in order): how it was trained, from its card."""
+    return [f"- `{run}`: {budget_line(card(PACKAGE_PARENT / run))}" for run in dict.fromkeys(runs)]
+
+
+def vae_section(world: str) -> list[str]:
+    c = card(BUNDLED_VAE[world].parent)
+    m = c.get("eval_vae", {})
+    lines = [f"### {BUNDLED_VAE[world].parent.name}", "", f"- trained by `{c['command']}` (seed {c['seed']}, revision "
+             f"{c['revision']}; {c['steps']} steps + {c['action_steps']} action-VAE steps, {c['train_seconds']} s, "
+             "reduced budget)", f"- data: {'; '.join(c.get('data_made_by', c['data']))}",
+             f"- held-out reconstruction MSE per pixel: {c['heldout_mse_per_pixel']:.5f}"]
+    if m:
+        lines.append(f"- `kuka-cell eval-vae` on {m['observations']} held-out observations: triplet order "
+                     f"{m['triplet_order']:.3f}, triangle-inequality violations {m['triangle_violation_rate']:.3f}, "
+                     f"Spearman {m['spearman']:.3f}, action alignment {m['action_alignment']:.3f}")
+    return lines + [""]
+
+
+def latent_section(world: str) -> list[str]:
+    name = BUNDLED_LATENT[world]
+    c = card(MODELS / name)
+    ev = c.get("evaluation") or {}
+    rows = [{**r, "policy": f"{world} {name}"} for r in ev.get("rows", [])]
+    lines = [f"### {name}", "", f"- {budget_line(c)}"]
+    if ev.get("command"):
+        lines.append(f"- evaluated by `{ev['command']}`")
+    if not rows:
+        return lines + ["- no evaluation rows in its card", ""]
+    return lines + ["", latent_markdown(rows, THESIS_TABLE_4_2), ""]
+
+
+def chapter4(docs: Path) -> str:
+    lines = ["# Chapter 4: a reward learned from pictures", "", HEADER.strip(), "",
+             "The bundled action-regularised VAEs and the PPO policies trained on their latents, as their cards "
+             "record them; then Table 4.2 at the small budget, all six policies of the thesis's comparison. Latent "
+             "distances are each in its own VAE's latent space; success is the last state within the state-space "
+             "tolerance.", "", "## The VAEs", ""]
+    for world in ("kuka", "reacher"):
+        lines += vae_section(world)
+    lines += ["## Table 4.2: the bundled latent policies", ""]
+    for world in ("kuka", "reacher"):
+        lines += latent_section(world)
+    lines += ["## Table 4.2 (reduced budget)", "", FIG_4_6_NOTE, ""] + reproduced(docs, docs / "chapter4" / "table-4.2")
+    note = KUKA_200_NOTE.format(id=card(BUNDLED_VAE["kuka"].parent)["model_id"],
+                                bundled=card(MODELS / BUNDLED_LATENT["kuka"])["env_steps"])
+    lines += ["### Kuka at 200 episodes per initial distance", "", note, ""]
+    lines += reproduced(docs, docs / "chapter4" / "table-4.2-kuka")
+    lines += ["### Reacher at 200 episodes per initial distance", "", REACHER_200_NOTE, ""]
+    lines += reproduced(docs, docs / "chapter4" / "table-4.2-reacher")
+    lines += ["## Table 4.2 in the thesis's Reacher (reduced budget)", "", REACHER_NOTE, ""]
+    lines += reproduced(docs, docs / "chapter4" / "table-4.2-reacher-thesis")
+    lines += ["### The bundled Reacher policy in the thesis's Reacher", ""]
+    lines += reproduced(docs, docs / "chapter4" / "reacher-bundled-thesis")
+    lines += ["### A goal-conditioned policy in the thesis's Reacher", "", GC_NOTE, ""]
+    lines += reproduced(docs, docs / "chapter4" / "reacher-gc-thesis")
+    for world in ("kuka", "reacher"):
+        lines += [f"## Across training seeds (Table 4.2, {world.capitalize()}, action VAE)", "", SEEDS_4_NOTE, ""]
+        lines += latent_seeds_section(docs / "chapter4" / f"seeds-{world}")
+    lines += ["## Training times (Table 4.1)", ""]
+    lines += training_times("4.1", [(BUNDLED_LATENT[w], f"{w} action, state-similarity") for w in ("kuka", "reacher")])
+    lines += [TIMES_NOTE, ""]
+    return "\n".join(lines + eval_vae_section(docs)).rstrip() + "\n"
+
+
+def eval_vae_section(docs: Path) -> list[str]:
+    """The latent-structure metrics and Figures 4.4 and 4.5 of each world's vanilla and action VAE, as
+    ``kuka-cell eval-vae`` wrote them (kept in ``chapter4/eval-vae``)."""
+    folder = docs / "chapter4" / "eval-vae"
+    lines = []
+    for world in ("kuka", "reacher"):
+        metrics = folder / f"metrics-{world}.md"
+        if not metrics.exists():
+            continue
+        lines += [f"## The latent spaces, {world} (Figures 4.4 and 4.5)", "",
+                  f"`kuka-cell eval-vae runs/vae/{world}-vanilla/model.pt runs/vae/{world}-action/model.pt --out "
+                  f"runs/vae/eval-{world} --episodes 40 --steps 20 --seed 12345` (the VAEs of the commands in "
+                  "docs/training.md; `kuka-action` and `reacher-action` are the bundled ones):", "",
+                  metrics.read_text().strip(), ""]
+        lines += [f"![{f.name}]({f.relative_to(docs)})" for f in sorted(folder.glob(f"fig4.*-{world}.png"))] + [""]
+    return lines
+
+
+PAGES = {"chapter3.md": chapter3, "chapter4.md": chapter4}
+
+
+def main(args=None, prog="kuka-cell results") -> int:
+    p = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", type=Path, default=DOCS, help="the results folder (its chapter3/ and chapter4/ hold "
+                   "the kept command outputs)")
+    o = p.parse_args(args)
+    o.out.mkdir(parents=True, exist_ok=True)
+    for name, page in PAGES.items():
+        (o.out / name).write_text(page(o.out))
+        print(f"results: wrote {o.out / name}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
