@@ -30,7 +30,7 @@ def main() -> int:
                                                               "observation_space": "all"})):
         node = SimNode(parameter_overrides=[Parameter(k, value=v) for k, v in params.items()] +
                        [Parameter("seed", value=1)])
-        node._apply([0.02, 0.0, -0.02, 0.0])
+        node.apply([0.02, 0.0, -0.02, 0.0])
 
         def ours(node=node):
             stamp = node.stamp()

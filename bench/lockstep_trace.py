@@ -42,8 +42,8 @@ CELL = {"world": "kuka", "auto_reset": "true", "max_steps": 100000, "seed": 1}
 TASKS = {"reach": {"task": "reach", "layout": "free"}, "pick": {"task": "pick", "layout": "tower", "tower_height": 3}}
 # the traced methods: a rename in the nodes makes the child fail loudly (AttributeError), never trace nothing
 TRACED = {"sim": [("kuka_sim.ros.sim_node", "SimNode", "_command", "command"),
-                  ("kuka_sim.ros.sim_node", "SimNode", "_publish_step", "publish_step"),
-                  ("kuka_sim.ros.sim_node", "SimNode", "_publish_images", "publish_images")],
+                  ("kuka_sim.ros.sim_publish", "StepPublisher", "step", "publish_step"),
+                  ("kuka_sim.ros.sim_publish", "StepPublisher", "_images", "publish_images")],
           "perception": [("perception_vae.ros.perception_node", "PerceptionNode", "_on_image", "on_image"),
                          ("perception_vae.core", "Encoder", "combine", "encode"),
                          ("perception_vae.ros.perception_node", "PerceptionNode", "_emit", "emit"),

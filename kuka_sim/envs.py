@@ -25,7 +25,6 @@ import numpy as np
 from gymnasium import spaces
 
 from kuka_sim.config import CellConfig, episode_success
-from kuka_sim.features import observation_size
 from kuka_sim.worlds import make_cell
 
 DEFAULT_SCALE = {"kuka": (0.1, 0.1, 0.1, 0.5), "reacher": (0.5, 0.5)}
@@ -55,13 +54,7 @@ class CellEnv(gym.Env):
         if cfg.observation_space == "images":
             channels = 3 * len(self.cell.cameras)
             return spaces.Box(0, 255, (cfg.image_size, cfg.image_size, channels), dtype=np.uint8)
-        if cfg.world == "reacher":
-            size = 8
-        else:
-            n_blocks = (0 if cfg.task == "reach" else 1) + cfg.tower_height * (
-                2 if cfg.task == "pick" and cfg.layout == "row" else 1)
-            size = observation_size(cfg.observation_space, n_blocks, cfg.sens_meridians, cfg.sens_parallels)
-        return spaces.Box(-np.inf, np.inf, (size,), dtype=np.float32)
+        return spaces.Box(-np.inf, np.inf, (self.cell.feature_size(cfg),), dtype=np.float32)
 
     def _obs(self):
         if self.config.observation_space == "images":
@@ -117,26 +110,29 @@ class CellEnv(gym.Env):
         self.cell.close()
 
 
+KUKA_SPACES = ("all", "none", "sens", "sens_no_gr", "images")
+REGISTERED = {  # the Gymnasium ids' names: (cell settings, observation spaces)
+    "Pick": ({"world": "kuka", "task": "pick", "layout": "tower"}, KUKA_SPACES),
+    "Place": ({"world": "kuka", "task": "place", "layout": "relative"}, KUKA_SPACES),
+    "Reach": ({"world": "kuka", "task": "reach", "layout": "free"}, KUKA_SPACES),
+    "Reacher": ({"world": "reacher", "task": "reach", "layout": "free"}, ("images", "none")),
+}
+
+
 def env_ids() -> list[str]:
-    ids = [f"kuka_cell/{task.capitalize()}-{space}-v0" for task in ("pick", "place", "reach")
-           for space in ("all", "none", "sens", "sens_no_gr", "images")]
-    return ids + ["kuka_cell/Reacher-images-v0", "kuka_cell/Reacher-none-v0"]
+    return [f"kuka_cell/{name}-{space}-v0" for name, (_, spaces_) in REGISTERED.items() for space in spaces_]
 
 
 def register_all() -> None:
-    for env_id in env_ids():
-        if env_id in gym.registry:
-            continue
-        name = env_id.split("/")[1].rsplit("-", 1)[0]
-        task, space = name.split("-", 1)
-        if task == "Reacher":
-            kwargs = {"world": "reacher", "task": "reach", "layout": "free", "observation_space": space}
-        else:
-            layout = {"Pick": "tower", "Place": "relative", "Reach": "free"}[task]
-            kwargs = {"world": "kuka", "task": task.lower(), "layout": layout, "observation_space": space}
-        # the cell truncates after max_steps - 1 actions; gymnasium's TimeLimit says so too (spec.max_episode_steps)
-        gym.register(id=env_id, entry_point="kuka_sim.envs:CellEnv", kwargs=kwargs,
-                     max_episode_steps=CellConfig().max_steps - 1)
+    for name, (settings, spaces_) in REGISTERED.items():
+        for space in spaces_:
+            env_id = f"kuka_cell/{name}-{space}-v0"
+            if env_id in gym.registry:
+                continue
+            # the cell truncates after max_steps - 1 actions; gymnasium's TimeLimit says so too
+            # (spec.max_episode_steps)
+            gym.register(id=env_id, entry_point="kuka_sim.envs:CellEnv", kwargs={**settings, "observation_space": space},
+                         max_episode_steps=CellConfig().max_steps - 1)
 
 
 register_all()

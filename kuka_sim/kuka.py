@@ -94,44 +94,19 @@ import os
 import numpy as np
 
 from kuka_sim import features as feat
-from kuka_sim.bullet import pb, pybullet_data
+from kuka_sim.bullet import pybullet_data
 from kuka_sim.cameras import KUKA_CAMERAS, Backdrop, hide
-from kuka_sim.cell import CellBase, InvalidCommand, StepResult
+from kuka_sim.cell import CellBase, StepResult
 from kuka_sim.frames import Frame
-from kuka_sim.kinematics import (
-    ARM_JOINTS,
-    BASE_POS,
-    COMMANDED_JOINTS,
-    FINGERS,
-    HOME,
-    JOINT_INDICES,
-    JOINT_LIMIT,
-    JOINT_NAMES,
-    TIPS,
-    YAW_JOINT,
-    grasp_point_of,
-    inverse_kinematics,
-)
-from kuka_sim.lowpoly import lowpoly_sdf
-from kuka_sim.reward import block_configs, displacement, hand_crafted_reward
+from kuka_sim.iiwa import FINGER_OPEN, Iiwa
+from kuka_sim.reward import block_configs, displacement
+from kuka_sim.tasks import BLOCK, GOAL_REGION, PICK_START, SIDE_NAMES, SIDES, TASKS, WORKSPACE, Task
 
-BLOCK = 0.05
+__all__ = ["BLOCK", "FINGER_OPEN", "FLOOR_Z", "SIDES", "SIDE_NAMES", "WORKSPACE", "KukaCell"]
+
 TABLE_POS = (0.5, 0.0, -0.626)
 FLOOR_Z = -0.626  # the floor the table stands on
-WORKSPACE = np.array([[0.3, -0.35, 0.02], [0.75, 0.35, 0.55]])
-GOAL_REGION = np.array([[0.45, -0.15], [0.65, 0.15]])
-PICK_START = np.array([0.45, 0.0, 0.35])
-REACH_FIXED_GOAL = np.array([0.55, 0.0, 0.3])
-REACH_REGION = np.array([[0.45, -0.15, 0.2], [0.65, 0.15, 0.4]])
-REACH_TOWER_CLEARANCE = 0.1  # x-y distance between the reach goal and the tower, metres
-PLACE_ABSOLUTE_START = np.array([0.45, 0.0, 0.55])
-LIFT = 0.1
-FINGER_OPEN = 0.3
-BLUE = (0.1, 0.3, 0.9, 1.0)
-RED = (0.9, 0.1, 0.1, 1.0)
 GREY = (0.75, 0.7, 0.6, 1.0)
-SIDES = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
-SIDE_NAMES = ("+x", "-x", "+y", "-y")  # of SIDES: where a Pick tower stands, seen from the goal block (world axes)
 
 
 def _load_table(c) -> int:
@@ -143,7 +118,8 @@ _TABLE = Backdrop(_load_table)
 
 
 class KukaCell(CellBase):
-    """The Kuka block cell. See the module docstring for the world, tasks and end conditions."""
+    """The Kuka block cell: the robot (``kuka_sim.iiwa.Iiwa``), the blocks, and the episode's task
+    (``kuka_sim.tasks``). See the module docstring for the world, tasks and end conditions."""
 
     world = "kuka"
     cameras = KUKA_CAMERAS
@@ -152,18 +128,26 @@ class KukaCell(CellBase):
     def __init__(self, config=None):
         super().__init__(config)
         self._data = pybullet_data.getDataPath()
-        self.arm = -1
+        self.robot = Iiwa(self.client)
+        self.robot.target = PICK_START.copy()
+        self.task: Task = TASKS[self.config.task](self)
         self.blocks: list[int] = []
         self.goal_block = -1  # index into self.blocks
         self.tower: list[int] = []  # indices of tower blocks (the blocks whose disturbance counts)
-        self.grasp_cid = -1
-        self.target = PICK_START.copy()
-        self.target_yaw = 0.0
-        self.finger = FINGER_OPEN
         self.toppled = False
-        self.reach_goal = REACH_FIXED_GOAL.copy()
         self.tower_sides: tuple[str, ...] = ()  # Pick: the side(s) of the goal block its tower(s) stand on
         self._static = None  # (render_mesh, saveState id) of the loaded table, floor and arm; see _clear_world
+
+    @staticmethod
+    def feature_size(config) -> int:
+        """The length of the feature vector of ``config``'s task and observation space."""
+        return feat.observation_size(config.observation_space, TASKS[config.task].n_blocks(config),
+                                     config.sens_meridians, config.sens_parallels)
+
+    @property
+    def arm(self) -> int:
+        """The arm's PyBullet body."""
+        return self.robot.body
 
     # -- building ---------------------------------------------------------------------
     reuse_static_world = True
@@ -189,7 +173,7 @@ class KukaCell(CellBase):
             super()._clear_world()
             self._static = None
             return
-        self._detach()
+        self.robot.detach()
         for uid in reversed(self.blocks):  # removeBody also drops the collision filter pairs a grasp set
             c.removeBody(uid)
         self.blocks = []
@@ -207,122 +191,54 @@ class KukaCell(CellBase):
         # falling forever (which made every later step run the full substep cap); the cameras do not see it
         floor = c.loadURDF(os.path.join(self._data, "plane.urdf"), (0.0, 0.0, FLOOR_Z), useFixedBase=True)
         c.changeVisualShape(floor, -1, rgbaColor=(1.0, 1.0, 1.0, 0.0))
-        if self.config.render_mesh == "lowpoly":
-
-            sdf = str(lowpoly_sdf(self._data))
-        else:
-            sdf = os.path.join(self._data, "kuka_iiwa/kuka_with_gripper2.sdf")
-        self.arm = c.loadSDF(sdf)[0]
-        c.resetBasePositionAndOrientation(self.arm, BASE_POS, (0, 0, 0, 1))
+        self.robot.load(self._data, self.config.render_mesh)
         self._static = (self.config.render_mesh, c.saveState()) if self.reuse_static_world else None
 
     def _build_episode(self) -> None:
         if self._static is None:
             self._build_static()
-        self.blocks, self.tower, self.goal_block, self.grasp_cid = [], [], -1, -1
+        cfg, robot = self.config, self.robot
+        robot.grasp_mode, robot.grasp_cid = cfg.grasp_point, -1
+        self.task = TASKS[cfg.task](self)
+        self.blocks, self.tower, self.goal_block = [], [], -1
         self.tower_sides = ()
         self.toppled = False
-        cfg = self.config
         centre = self.rng.uniform(GOAL_REGION[0], GOAL_REGION[1])
-        layout = {"pick": self._lay_out_pick, "reach": self._lay_out_reach, "place": self._lay_out_place}[cfg.task]
-        start, yaw, finger = layout(centre)
-        self._set_arm_joints(start, yaw, finger)
-        if cfg.task == "place":
-            self.goal_block = self._add_block(tuple(self.grasp_point()), RED)
+        start, yaw, finger = self.task.lay_out(centre)
+        self.place_arm(start, yaw, finger)
+        self.task.take_start()
         self._start_distance = float(np.linalg.norm(self.grasp_point() - self.goal_position()))
-        if cfg.task == "place":
-            self._attach(self.goal_block)
-        self.target, self.target_yaw, self.finger = np.array(start, dtype=np.float64), yaw, finger
-        self._drive()
-        self._settle(min_steps=10)
+        robot.target, robot.target_yaw, robot.finger = np.array(start, dtype=np.float64), yaw, finger
+        robot.drive()
+        self.settle(min_steps=10)
         self.sim_time = 0.0
         pos, quat = self.block_poses()
-        self._pos0, self._cfg0 = pos.copy(), block_configs(pos, quat)
-        self._grip_z0 = float(self.grasp_point()[2])
+        self.start_positions, self.start_configs = pos.copy(), block_configs(pos, quat)
 
-    def _stack_tower(self, xy) -> None:
+    # -- the scene, for the tasks -------------------------------------------------------------
+    def stack_tower(self, xy) -> None:
+        """A tower of ``tower_height`` grey blocks at ``xy``, on the table."""
         for level in range(self.config.tower_height):
-            self.tower.append(self._add_block((xy[0], xy[1], BLOCK / 2 + level * BLOCK), GREY))
+            self.tower.append(self.add_block((xy[0], xy[1], BLOCK / 2 + level * BLOCK), GREY))
 
-    def _lay_out_pick(self, centre):
-        """The goal block at ``centre``, a tower beside it on one random side (``row``: two opposite sides);
-        (arm start, yaw, finger opening)."""
-        cfg, rng = self.config, self.rng
-        self.goal_block = self._add_block((centre[0], centre[1], BLOCK / 2), BLUE)
-        picked = [int(rng.integers(4))] if cfg.layout == "tower" else list((0, 1) if rng.integers(2) == 0 else (2, 3))
-        self.tower_sides = tuple(SIDE_NAMES[k] for k in picked)
-        for side in SIDES[picked]:
-            self._stack_tower(centre + side * (BLOCK + cfg.tower_gap))
-        return PICK_START, 0.0, FINGER_OPEN
-
-    def _lay_out_reach(self, centre):
-        """A goal pose (fixed, or drawn in the reach region), a tower clear of it, the start r blocks away."""
-        cfg, rng = self.config, self.rng
-        self.reach_goal = REACH_FIXED_GOAL.copy() if cfg.goal == "fixed" else rng.uniform(REACH_REGION[0], REACH_REGION[1])
-        for _ in range(1000):  # the tower stands clear of the goal
-            if np.linalg.norm(centre - self.reach_goal[:2]) >= REACH_TOWER_CLEARANCE:
-                break
-            centre = rng.uniform(GOAL_REGION[0], GOAL_REGION[1])
-        self._stack_tower(centre)
-        r = cfg.reach_distance if cfg.reach_distance > 0 else rng.uniform(1.0, 5.0)
-        direction = rng.normal(size=3)
-        direction /= np.linalg.norm(direction)
-        return np.clip(self.reach_goal + r * BLOCK * direction, WORKSPACE[0], WORKSPACE[1]), 0.0, FINGER_OPEN
-
-    def _lay_out_place(self, centre):
-        """A tower at ``centre``; the start fixed (``absolute``) or on the half-sphere above the goal (``relative``)."""
-        cfg, rng = self.config, self.rng
-        self._stack_tower(centre)
-        goal = np.array([centre[0], centre[1], BLOCK / 2 + cfg.tower_height * BLOCK])
-        if cfg.layout == "absolute":
-            return PLACE_ABSOLUTE_START, 0.0, 0.0
-        azimuth = rng.uniform(0.0, 2.0 * np.pi)
-        elevation = rng.uniform(np.radians(30.0), np.radians(90.0))
-        direction = np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth),
-                              np.sin(elevation)])
-        return np.clip(goal + cfg.relative_radius * direction, WORKSPACE[0], WORKSPACE[1]), 0.0, 0.0
-
-    def _add_block(self, pos, rgba) -> int:
+    def add_block(self, pos, rgba) -> int:
+        """A block at ``pos``; its index into ``blocks``."""
         uid = self.client.loadURDF(os.path.join(self._data, "cube_small.urdf"), pos)
         self.client.changeVisualShape(uid, -1, rgbaColor=rgba)
         self.blocks.append(uid)
         self.touch()
         return len(self.blocks) - 1
 
-    def _ik(self, grasp_target: np.ndarray, yaw_joint: float) -> list[float]:
-        return inverse_kinematics(self.client, self.arm, self.config.grasp_point, grasp_target, yaw_joint)
-
-    def _set_arm_joints(self, grasp_target, yaw, finger) -> None:
-        """Place the arm at a pose instantly: only at reset (and for goal images), never mid-episode."""
-        c = self.client
-        for i, qi in zip(ARM_JOINTS, HOME):  # IK from the folded home pose finds the elbow-up branch
-            c.resetJointState(self.arm, i, qi)
-        for _ in range(4):  # and converges in a few rounds
-            q = self._ik(grasp_target, yaw)
-            for i, qi in zip(ARM_JOINTS, q):
-                c.resetJointState(self.arm, i, qi)
-        c.resetJointState(self.arm, YAW_JOINT, yaw)
-        c.resetJointState(self.arm, FINGERS[0], -finger)
-        c.resetJointState(self.arm, FINGERS[1], finger)
-        for tip in TIPS:
-            c.resetJointState(self.arm, tip, 0.0)
+    def place_arm(self, grasp_target, yaw, finger) -> None:
+        """The arm at a pose instantly: only at reset (and for goal images), never mid-episode."""
+        self.robot.place(grasp_target, yaw, finger)
         self.touch()
 
-    def _drive(self, q: list[float] | None = None) -> None:
-        """Send motor targets for self.target / target_yaw / finger (the arm's joints: ``q``, or by inverse
-        kinematics of the target)."""
-        c, arm = self.client, self.arm
-        q = self._ik(self.target, self.target_yaw) if q is None else q
-        c.setJointMotorControlArray(arm, ARM_JOINTS, pb.POSITION_CONTROL, targetPositions=q,
-                                    targetVelocities=[0.0] * 7, forces=[200.0] * 7,
-                                    positionGains=[0.3] * 7, velocityGains=[1.0] * 7)
-        c.setJointMotorControl2(arm, YAW_JOINT, pb.POSITION_CONTROL, targetPosition=self.target_yaw, force=200.0)
-        c.setJointMotorControl2(arm, FINGERS[0], pb.POSITION_CONTROL, targetPosition=-self.finger, force=10.0)
-        c.setJointMotorControl2(arm, FINGERS[1], pb.POSITION_CONTROL, targetPosition=self.finger, force=10.0)
-        for tip in TIPS:
-            c.setJointMotorControl2(arm, tip, pb.POSITION_CONTROL, targetPosition=0.0, force=2.0)
+    def attach(self, index: int) -> None:
+        """The gripper grasps block ``index``."""
+        self.robot.attach(self.blocks[index])
 
-    def _settle(self, min_steps: int = 8, max_steps: int | None = None) -> int:
+    def settle(self, min_steps: int = 8, max_steps: int | None = None) -> int:
         """Simulate until the arm and the blocks are still (or the cap). Returns substeps run."""
         c = self.client
         cap = self.config.substeps_max if max_steps is None else max_steps
@@ -333,48 +249,35 @@ class KukaCell(CellBase):
             n += 4
             if n < min_steps:
                 continue
-            joints = c.getJointStates(self.arm, ARM_JOINTS + (YAW_JOINT,))
-            if max(abs(j[1]) for j in joints) > eps:
+            if self.robot.speed() > eps:
                 continue
             if all(np.linalg.norm(c.getBaseVelocity(b)[0]) <= eps for b in self.blocks):
                 break
         return n
 
-    def _attach(self, index: int) -> None:
-        c, uid = self.client, self.blocks[index]
-        link = c.getLinkState(self.arm, YAW_JOINT, computeForwardKinematics=True)
-        lpos, lorn = link[4], link[5]
-        bpos, born = c.getBasePositionAndOrientation(uid)
-        inv_pos, inv_orn = c.invertTransform(lpos, lorn)
-        rel_pos, rel_orn = c.multiplyTransforms(inv_pos, inv_orn, bpos, born)
-        for link_index in range(YAW_JOINT, c.getNumJoints(self.arm)):
-            c.setCollisionFilterPair(self.arm, uid, link_index, -1, 0)
-        self.grasp_cid = c.createConstraint(self.arm, YAW_JOINT, uid, -1, pb.JOINT_FIXED, (0, 0, 0),
-                                            rel_pos, (0, 0, 0), rel_orn)
-        c.changeConstraint(self.grasp_cid, maxForce=500.0)
+    def move(self, target: np.ndarray, yaw: float | None = None) -> int:
+        """Drive the grasp point to ``target`` (clipped to the workspace) and settle; substeps run."""
+        robot = self.robot
+        robot.target = np.clip(target, WORKSPACE[0], WORKSPACE[1])
+        if yaw is not None:
+            robot.target_yaw = float(yaw)
+        robot.drive()
+        return self.settle()
 
-    def _detach(self) -> None:
-        if self.grasp_cid >= 0:
-            self.client.removeConstraint(self.grasp_cid)
-            self.grasp_cid = -1
+    def tower_moved(self) -> bool:
+        """Whether any tower block is more than half a block from where it started (toppled)."""
+        pos, _ = self.block_poses()
+        return bool(np.any(np.linalg.norm(pos[self.tower] - self.start_positions[self.tower], axis=1) > BLOCK / 2))
 
     # -- measuring ----------------------------------------------------------------------
     def grasp_point(self) -> np.ndarray:
         """X_grip, world frame: below the last arm link, or midway between the finger tips (``grasp_point``)."""
-        return self.cached("grasp", self._grasp_point).copy()
-
-    def _grasp_point(self) -> np.ndarray:
-        return grasp_point_of(self.client, self.arm, self.config.grasp_point)
+        return self.cached("grasp", self.robot.grasp_point).copy()
 
     def gripper_pose(self) -> tuple[np.ndarray, np.ndarray, float]:
         """Grasp point, gripper orientation quaternion (xyzw) and yaw."""
-        quat, yaw = self.cached("gripper", self._gripper_orientation)
+        quat, yaw = self.cached("gripper", self.robot.orientation)
         return self.grasp_point(), quat.copy(), yaw
-
-    def _gripper_orientation(self) -> tuple[np.ndarray, float]:
-        link = self.client.getLinkState(self.arm, YAW_JOINT, computeForwardKinematics=True)
-        rot = np.array(self.client.getMatrixFromQuaternion(link[5])).reshape(3, 3)
-        return np.array(link[5]), float(np.arctan2(rot[1, 0], rot[0, 0]))
 
     def block_poses(self) -> tuple[np.ndarray, np.ndarray]:
         """Positions (n, 3) and quaternions (n, 4) of every block (copies)."""
@@ -388,7 +291,7 @@ class KukaCell(CellBase):
         return pos, quat
 
     def robot_body(self) -> int:
-        return self.arm
+        return self.robot.body
 
     def world_frames(self) -> list[Frame]:
         """``gripper`` (the grasp point, in the gripper's orientation), ``block_<i>`` and ``goal``."""
@@ -399,20 +302,10 @@ class KukaCell(CellBase):
                 + super().world_frames())
 
     def goal_position(self) -> np.ndarray:
-        if self.config.task == "reach":
-            return self.reach_goal.copy()
-        pos, _ = self.block_poses()
-        if self.config.task == "pick":
-            return pos[self.goal_block].copy()
-        top = pos[self.tower[-1]]
-        return np.array([top[0], top[1], top[2] + BLOCK])
+        return self.task.goal_position()
 
     def joint_state(self):
-        return self.cached("joint_state", self._read_joint_state)
-
-    def _read_joint_state(self):
-        states = self.client.getJointStates(self.arm, JOINT_INDICES)
-        return list(JOINT_NAMES), np.array([s[0] for s in states]), np.array([s[1] for s in states])
+        return self.cached("joint_state", self.robot.joint_state)
 
     def features(self, space: str | None = None) -> np.ndarray:
         space = space or self.config.observation_space
@@ -420,154 +313,66 @@ class KukaCell(CellBase):
             raise ValueError("the images space has no feature vector; use images()")
         grip, quat, yaw = self.gripper_pose()
         pos, bquat = self.block_poses()
-        sensed = np.delete(pos, self.goal_block, axis=0) if self.config.task == "place" else pos
+        sensed = np.delete(pos, self.goal_block, axis=0) if self.task.holds_goal_block else pos
         cfg = self.config
         return feat.build_observation(space, self.goal_position(), grip, quat, yaw, pos, bquat, sensed,
                                       cfg.sens_meridians, cfg.sens_parallels, cfg.sens_r_max_blocks * BLOCK)
 
     def tower_displacement(self) -> float:
         pos, _ = self.block_poses()
-        return displacement(pos[self.tower], self._pos0[self.tower])
-
-    def _reward(self, outcome: str) -> float:
-        if self.config.task == "reach":  # eq. 4.1
-            return -float(np.linalg.norm(self.grasp_point() - self.reach_goal))
-        pos, quat = self.block_poses()
-        cfg = block_configs(pos, quat)
-        return hand_crafted_reward(self.goal_position(), self.grasp_point(), cfg[self.tower], self._cfg0[self.tower],
-                                   self.config.lam, outcome, self.config.chi)
+        return displacement(pos[self.tower], self.start_positions[self.tower])
 
     def _info(self) -> dict:
         pos, _ = self.block_poses()
-        moved = np.linalg.norm(pos[self.tower] - self._pos0[self.tower], axis=1) if self.tower else np.zeros(0)
+        moved = np.linalg.norm(pos[self.tower] - self.start_positions[self.tower], axis=1) if self.tower else np.zeros(0)
         self.toppled = self.toppled or bool(np.any(moved > BLOCK / 2))
         return {
             "seed": self.seed,
             "step": self.step_index,
             "goal": self.goal_position(),
             "grasp_point": self.grasp_point(),
-            "grasped": self.grasp_cid >= 0,
+            "grasped": self.robot.grasping,
             "block_displacement": float(moved.sum()),
             "toppled": self.toppled,
             "n_blocks": len(self.blocks),
             "distance": float(np.linalg.norm(self.grasp_point() - self.goal_position())),
             "start_distance": getattr(self, "_start_distance", float("nan")),
-        } | ({"at_goal": bool(np.linalg.norm(self.grasp_point() - self.reach_goal) <= self.config.reach_tolerance)}
-             if self.config.task == "reach" else {})
+        } | self.task.info()
 
     # -- stepping -------------------------------------------------------------------------
-    def _move(self, target: np.ndarray, yaw: float | None = None) -> int:
-        self.target = np.clip(target, WORKSPACE[0], WORKSPACE[1])
-        if yaw is not None:
-            self.target_yaw = float(yaw)
-        self._drive()
-        return self._settle()
-
     def _step(self, action: np.ndarray) -> StepResult:
         grip, _, _ = self.gripper_pose()
-        joint_yaw = self.client.getJointState(self.arm, YAW_JOINT)[0]
+        joint_yaw = self.robot.yaw_joint()
         with np.errstate(over="ignore", invalid="ignore"):
             target = grip + action[:3]
             dyaw = float(np.mod(action[3] + np.pi, 2.0 * np.pi) - np.pi)
             yaw = joint_yaw - dyaw  # the joint axis points down: +dyaw about world z is -dyaw about it
-        return self._end_step(self._move(target, yaw))
+        return self._end_step(self.move(target, yaw))
 
     def joint_targets(self, names: list[str], positions) -> dict[str, float]:
         """The arm's joints (``J0``..``J6``, within their limits) and the gripper's yaw joint (continuous) may be
         commanded; the fingers belong to the task's scripts."""
-        try:
-            values = np.asarray(positions, dtype=np.float64).reshape(-1)
-        except (TypeError, ValueError) as exc:
-            raise InvalidCommand(f"joint positions are not numbers: {exc}") from None
-        if len(names) != values.size or not names:
-            raise InvalidCommand(f"{len(names)} joint names for {values.size} positions")
-        unknown = [n for n in names if n not in COMMANDED_JOINTS]
-        if unknown or len(set(names)) != len(names):
-            raise InvalidCommand(f"joints {unknown or names} are not the arm's {', '.join(COMMANDED_JOINTS)} (each "
-                                 "once)")
-        if not np.all(np.isfinite(values)):
-            raise InvalidCommand(f"non-finite joint positions {values.tolist()}; nothing was changed")
-        for name, v in zip(names, values):
-            i = COMMANDED_JOINTS.index(name)
-            if i < len(ARM_JOINTS) and abs(v) > JOINT_LIMIT[i] + 1e-9:
-                raise InvalidCommand(f"joint {name} position {v:.4f} is past its limit +-{JOINT_LIMIT[i]:.4f} rad")
-        return dict(zip(names, map(float, values)))
+        return self.robot.joint_targets(names, positions)
 
     def _step_joints(self, targets: dict[str, float]) -> StepResult:
-        c = self.client
-        now = [s[0] for s in c.getJointStates(self.arm, ARM_JOINTS)]
-        q = [targets.get(JOINT_NAMES[i], now[i]) for i in ARM_JOINTS]
-        self.target_yaw = targets.get(JOINT_NAMES[YAW_JOINT], self.target_yaw)
-        self._drive(q)
-        substeps = self._settle()
-        self.target = self.grasp_point()  # what a later shift or the task's script starts from
+        self.robot.drive_joints(targets)
+        substeps = self.settle()
+        self.robot.target = self.grasp_point()  # what a later shift or the task's script starts from
         return self._end_step(substeps)
 
     def _end_step(self, substeps: int) -> StepResult:
-        outcome, reason = self._check_end()
-        reward = self._reward(outcome)
-        status = {"running": "running", "success": "success", "failure": "failure"}[outcome]
-        return StepResult(0, reward, outcome != "running", False, status, reason, {"substeps": substeps})
-
-    def _check_end(self) -> tuple[str, str]:
-        pos, _ = self.block_poses()
-        grip = self.grasp_point()
-        if self.config.task == "reach":
-            dist = float(np.linalg.norm(grip - self.reach_goal))
-            if dist <= self.config.reach_tolerance and self.config.reach_terminate:
-                return "success", f"grasp point {dist:.3f} m from the goal"
-            return "running", ""
-        if self.config.task == "pick":
-            goal = pos[self.goal_block]
-            if np.linalg.norm(grip - goal) <= self.config.grasp_tolerance:
-                return self._scripted_pick()
-            moved = np.linalg.norm(goal[:2] - self._pos0[self.goal_block][:2])
-            if moved > BLOCK or goal[2] < 0.0:
-                return "failure", f"goal block pushed {moved:.3f} m from its start"
-            return "running", ""
-        if np.any(np.linalg.norm(pos[self.tower] - self._pos0[self.tower], axis=1) > BLOCK / 2):
-            return "failure", "tower toppled"
-        if np.linalg.norm(pos[self.goal_block] - self.goal_position()) <= self.config.place_tolerance:
-            return self._scripted_place()
-        return "running", ""
-
-    def _scripted_pick(self) -> tuple[str, str]:
-        z0 = self.block_poses()[0][self.goal_block][2]
-        self.finger = 0.0
-        self._drive()
-        self._settle(min_steps=40, max_steps=120)
-        self._attach(self.goal_block)
-        self._move(self.grasp_point() + (0.0, 0.0, LIFT))
-        rise = self.block_poses()[0][self.goal_block][2] - z0
-        if rise >= LIFT / 2:
-            return "success", f"goal block grasped and lifted {rise:.3f} m"
-        return "failure", f"grasp closed but the block rose only {rise:.3f} m"
-
-    def _scripted_place(self) -> tuple[str, str]:
-        goal = self.goal_position()
-        self.finger = FINGER_OPEN
-        self._drive()
-        self._settle(min_steps=20, max_steps=60)
-        self._detach()
-        self._settle(min_steps=20)
-        self._move(self.grasp_point() + (0.0, 0.0, LIFT))
-        pos, _ = self.block_poses()
-        off = np.linalg.norm(pos[self.goal_block] - goal)
-        if np.any(np.linalg.norm(pos[self.tower] - self._pos0[self.tower], axis=1) > BLOCK / 2):
-            return "failure", "tower toppled on release"
-        if off > BLOCK / 2:
-            return "failure", f"released block ended {off:.3f} m from the goal"
-        return "success", f"block placed {off:.3f} m from the goal"
+        outcome, reason = self.task.check_end()
+        reward = self.task.reward(outcome)
+        return StepResult(0, reward, outcome != "running", False, outcome, reason, {"substeps": substeps})
 
     def _pose_goal(self) -> None:
         """Arm at the goal (the grasp point on X_goal); for goal images only (state is restored)."""
         goal = self.goal_position()
-        held = self.config.task == "place"
+        held = self.task.holds_goal_block
         if held:
             bpos, born = self.client.getBasePositionAndOrientation(self.blocks[self.goal_block])
             offset = np.array(bpos) - self.grasp_point()
-        yaw = 0.0 if self.config.task == "reach" else self.target_yaw  # reach: the goal pose has the start's yaw
-        self._set_arm_joints(goal, yaw, 0.0 if held else FINGER_OPEN)
-        if held:  # _set_arm_joints has touched, so grasp_point() is the posed one
+        self.place_arm(goal, *self.task.goal_pose())
+        if held:  # place_arm has touched, so grasp_point() is the posed one
             self.client.resetBasePositionAndOrientation(self.blocks[self.goal_block], self.grasp_point() + offset, born)
             self.touch()

@@ -187,6 +187,11 @@ class ReacherCell(CellBase):
     def goal_position(self) -> np.ndarray:
         return np.array([*fingertip(self.q_goal), 0.01])
 
+    @staticmethod
+    def feature_size(config) -> int:
+        """The length of the feature vector: 8 (see :meth:`features`)."""
+        return 8
+
     def features(self, space: str | None = None) -> np.ndarray:
         """``none``: (cos, sin) of both joints, fingertip (x, y) and goal fingertip (x, y): 8 values."""
         return np.concatenate([np.cos(self.q), np.sin(self.q), fingertip(self.q), fingertip(self.q_goal)]).astype(np.float32)

@@ -5,8 +5,11 @@ from kuka_sim.config import CellConfig
 from kuka_sim.kuka import KukaCell
 from kuka_sim.reacher import ReacherCell
 
+CELLS: dict[str, type[KukaCell] | type[ReacherCell]] = {cell.world: cell for cell in (KukaCell, ReacherCell)}
+"""The cell class of each world, by ``CellConfig.world``."""
+
 
 def make_cell(config: CellConfig | None = None) -> KukaCell | ReacherCell:
     """The world of ``config.world``: a KukaCell or a ReacherCell."""
     config = config or CellConfig()
-    return ReacherCell(config) if config.world == "reacher" else KukaCell(config)
+    return CELLS[config.world](config)

@@ -17,6 +17,7 @@ from cell_base.ros import contract
 PRODUCT = sorted(init.parent for init in REPO.glob("*/__init__.py"))
 """The product's Python packages: every top-level folder with an ``__init__.py`` (setup.py's TOP_LEVEL)."""
 MAX_FUNCTION_LINES = 80
+MAX_CLASS_LINES = 300
 HISTORY = re.compile(r"\bsession[ _-]?\d+|bench_sess" r"ion|\bqueue\d+[a-z]?\b|\bsitting\b|\bthis VM\b", re.IGNORECASE)
 UNLINKED_ISSUE = re.compile(r"\bissues? #?\d+\b(?!\]\(https?://|,? \(?https?://)", re.IGNORECASE)
 MACHINE_PATH = re.compile(r"(?:^|[^A-Za-z0-9_.~])/(?:work|home|root|farm|Users|mnt)/[A-Za-z0-9_.-]+")
@@ -42,23 +43,31 @@ def rel(path: Path):
     return path.relative_to(REPO) if path.is_relative_to(REPO) else path.name
 
 
-def long_functions(paths, limit: int = MAX_FUNCTION_LINES) -> list[str]:
+def long_definitions(paths, kinds=(ast.FunctionDef, ast.AsyncFunctionDef), limit: int = MAX_FUNCTION_LINES) -> list[str]:
     out = []
     for path in paths:
         for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef) and node.end_lineno - node.lineno + 1 > limit:
+            if isinstance(node, kinds) and node.end_lineno - node.lineno + 1 > limit:
                 out.append(f"{rel(path)}:{node.lineno} {node.name} ({node.end_lineno - node.lineno + 1})")
     return out
 
 
 def test_no_function_in_the_product_is_longer_than_80_lines():
-    assert long_functions(python_files(*PRODUCT)) == []
+    assert long_definitions(python_files(*PRODUCT)) == []
 
 
-def test_the_size_check_sees_a_long_function(tmp_path):
+def test_no_class_in_the_product_is_longer_than_300_lines():
+    """A class a reader can hold: the nodes, the cells and the tasks are split by what they do."""
+    assert long_definitions(python_files(*PRODUCT), (ast.ClassDef,), MAX_CLASS_LINES) == []
+
+
+def test_the_size_check_sees_a_long_function_and_a_long_class(tmp_path):
     body = "\n".join(f"    x{i} = {i}" for i in range(MAX_FUNCTION_LINES))
     (tmp_path / "big.py").write_text(f"def big():\n{body}\n")
-    assert [s.split()[-2] for s in long_functions([tmp_path / "big.py"])] == ["big"]
+    assert [s.split()[-2] for s in long_definitions([tmp_path / "big.py"])] == ["big"]
+    body = "\n".join(f"    x{i} = {i}" for i in range(MAX_CLASS_LINES))
+    (tmp_path / "wide.py").write_text(f"class Wide:\n{body}\n")
+    assert [s.split()[-2] for s in long_definitions([tmp_path / "wide.py"], (ast.ClassDef,), MAX_CLASS_LINES)] == ["Wide"]
 
 
 # -- the contract's names and QoS ---------------------------------------------------------------------------------

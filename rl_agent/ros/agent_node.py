@@ -13,10 +13,8 @@ wait) not an observation older than ``obs_timeout`` either.
 With an empty ``policy`` it loads the bundled policy for the task and feature space it
 sees (``rl_agent/models``, each with its card); with ``input:=latent``, the bundled
 visual-loop policy of the world it sees.
-Kuka: before its first command it asks the node that publishes ``cell_state`` for its
-``grasp_point`` parameter (``get_parameters``); a sim whose X_grip is not the one the policy was
-trained with (its card) stops the node with a message saying which to start. A driver with no
-such parameter (a real arm's, a bag) is not checked, after at most ``cell_check_timeout``.
+Kuka: before its first command it checks the sim's ``grasp_point`` against the policy's
+(``rl_agent.ros.cell_check``).
 """
 from __future__ import annotations
 
@@ -26,8 +24,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from kuka_cell_msgs.msg import CellState, EpisodeEvent, Features, GripperShift, JointShift, LatentState
-from rcl_interfaces.msg import ParameterType
-from rcl_interfaces.srv import GetParameters
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -53,9 +49,10 @@ from cell_base.ros.contract import (
 from cell_base.ros.node import NodeExit, declare, parse_cli, run_node
 from rl_agent.bundled_models import bundled_policy
 from rl_agent.core import AgentCore
-from rl_agent.latent import policy_input
 from rl_agent.policy import Policy, PolicyError
 from rl_agent.real_cell import RealEpisodes, Step
+from rl_agent.ros.cell_check import GraspPointCheck
+from rl_agent.ros.goal_latent import GoalLatent
 
 SPECS = [
     ParamSpec("policy", "", "policy run directory or model.zip; empty: the bundled policy for the task and "
@@ -139,9 +136,8 @@ class AgentNode(Node):
         self.episodes = {"success": 0, "failure": 0, "truncated": 0}  # ended episodes by their sim_node event
         self.succeeded = 0  # ended episodes the task judged successful (EpisodeEvent.success)
         self._burst = 0
-        self._goal_wait_logged = False
         self._checked: tuple | None = None  # the (space, size) the policy was checked against
-        self._cell_check: dict | None = None  # the grasp_point question to the sim: None (not asked), or its state
+        self.cell_check: GraspPointCheck | None = None  # the grasp_point question to the sim, once asked
         # lockstep: a simulator whose command subscription matches after the answer to its step went out (a restarted
         # one, whose first cell_state beat the match) gets that answer again (see _on_command_matched)
         events = PublisherEventCallbacks(matched=self._on_command_matched, use_default_callbacks=False)
@@ -150,8 +146,7 @@ class AgentNode(Node):
         self._last_command = None  # (newest (stamp, episode, step) when it went out, message, publisher)
         cfg = self.core.policy.card.get("config", {}) if self.core is not None else {}
         self.goal_conditioned = bool(cfg.get("goal_conditioned", False))
-        self.goal_input = cfg.get("goal_input", "stack")
-        self.goal_latent: tuple | None = None  # (z_goal, model_id, stamp) from perception_node's goal_latent
+        self.goal = GoalLatent(cfg.get("goal_input", "stack"), self.get_logger(), self.resolve_topic_name(GOAL_LATENT))
         self.episode_start: tuple | None = None  # stamp of the current episode's first cell_state
         self.real = self.params["cell"] == "real"
         self.episodes_own: RealEpisodes | None = None
@@ -190,7 +185,7 @@ class AgentNode(Node):
         if card.get("obs") != "latent":
             raise ValueError("cell:=real needs a policy trained on VAE latents: a real cell has no features")
         self.input, self.world, self.task = "latent", card.get("world", self.params["world"]), card.get("task", "")
-        self.goal_conditioned, self.goal_input = bool(card.get("goal_conditioned")), card.get("goal_input", "stack")
+        self.goal_conditioned, self.goal.goal_input = bool(card.get("goal_conditioned")), card.get("goal_input", "stack")
         self.episodes_own = RealEpisodes(self.params["max_steps"] or int(card.get("max_steps", 20)),
                                          self.params["goal_distance"])
         self.create_subscription(LatentState, LATENT, self._on_latent, LATCHED_QUEUE)
@@ -226,7 +221,7 @@ class AgentNode(Node):
     def _answer_real(self, obs: Observation, data) -> None:
         ep = self.episodes_own
         before = (ep.episode, ep.ended)
-        step = ep.judge(obs.stamp, obs.data, self.goal_latent[0] if self.goal_latent is not None else None)
+        step = ep.judge(obs.stamp, obs.data, self.goal.z)
         if (ep.episode, ep.ended) != before and ep.ended and before[0] == ep.episode:
             self.get_logger().info(f"episode {ep.episode} (this agent's): {ep.ended}; waiting for a new goal or "
                                    f"{self.resolve_topic_name(START_EPISODE)}")
@@ -241,21 +236,7 @@ class AgentNode(Node):
         self._publish(decision.shift, 0, obs.header_stamp)
 
     def _make_core(self, path) -> AgentCore:
-
-        device = self.params["device"]
-        if device == "auto":
-            import torch
-
-            device = "cuda" if torch.cuda.is_available() else "cpu"
-        try:
-            policy = Policy(path, device=device)
-        except PolicyError as exc:
-            raise ValueError(str(exc)) from None
-        p = self.params
-        core = AgentCore(policy, p["max_shift_xyz"], p["max_shift_yaw"], p["obs_timeout"], p["deterministic"])
-        self.get_logger().info(f"policy {path}: {policy.obs_size} features -> {policy.action_size} actions "
-                               f"({policy.env_kwargs.get('task', '?')}, {policy.env_kwargs.get('observation_space', '?')})")
-        return core
+        return load_core(path, self.params, self.get_logger())
 
     # -- callbacks ---------------------------------------------------------------------------
     def _on_state(self, msg: CellState) -> None:
@@ -300,7 +281,7 @@ class AgentNode(Node):
 
     def _on_goal_latent(self, msg: LatentState) -> None:
         stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-        self.goal_latent = (np.asarray(msg.mean, dtype=np.float64), msg.model_id, stamp)
+        self.goal.update(msg.mean, msg.model_id, stamp)
         if self.real:
             if self.episodes_own.new_goal(stamp):
                 self.get_logger().info(f"new goal: episode {self.episodes_own.episode} (this agent's) starts")
@@ -324,42 +305,14 @@ class AgentNode(Node):
         return True
 
     def _cell_checked(self) -> bool:
-        """True once the sim's grasp_point is known to be the policy's, or cannot be known (see the module
+        """True once a Kuka sim's grasp_point is known to be the policy's, or cannot be known (see the module
         docstring); False while the question is out. Raises NodeExit on a mismatch."""
-        check = self._cell_check
-        want = self.core.policy.env_kwargs.get("grasp_point")
-        if (check is not None and check["done"]) or self.world != "kuka" or not want:
+        if self.world != "kuka":
             return True
-
-        if check is None:
-            pubs = self.get_publishers_info_by_topic(self.resolve_topic_name(CELL_STATE))
-            if not pubs:
-                return True  # (a message from a publisher already gone: nothing to ask)
-            sim = f"{pubs[0].node_namespace.rstrip('/')}/{pubs[0].node_name}"
-            check = self._cell_check = {"done": False, "sim": sim, "future": None,
-                                        "client": self.create_client(GetParameters, f"{sim}/get_parameters"),
-                                        "deadline": time.monotonic() + self.params["cell_check_timeout"]}
-        client, sim = check["client"], check["sim"]
-        if check["future"] is None:
-            if client.service_is_ready():
-                check["future"] = client.call_async(GetParameters.Request(names=["grasp_point"]))
-            elif time.monotonic() > check["deadline"]:
-                self.get_logger().info(f"{sim} answers no get_parameters: its grasp_point is not checked")
-                check["done"] = True
-            return check["done"]
-        if not check["future"].done():
-            return False
-        values = check["future"].result().values
-        check["done"] = True
-        self.destroy_client(client)
-        got = values[0].string_value if values and values[0].type == ParameterType.PARAMETER_STRING else None
-        if got is None:
-            self.get_logger().info(f"{sim} has no grasp_point parameter: not checked")
-        elif got != want:
-            raise NodeExit(f"the policy was trained on cells with grasp_point={want} and {sim} runs "
-                           f"grasp_point={got} (X_grip elsewhere: other observations); start the sim with "
-                           f"-p grasp_point:={want}")
-        return True
+        if self.cell_check is None:
+            self.cell_check = GraspPointCheck(self, self.core.policy.env_kwargs.get("grasp_point"),
+                                               self.params["cell_check_timeout"])
+        return self.cell_check.passed()
 
     def _state_of(self, obs: Observation) -> tuple | None:
         """(episode id, step, status) of the observation's cell_state, once that is here, else None. Features carry
@@ -370,24 +323,9 @@ class AgentNode(Node):
                 return episode_id, step, status
         return None
 
-    def _with_goal(self, data: Observation):
-        """A goal-conditioned latent policy's input: the latent with this episode's goal latent; None (held) while
-        that has not come."""
-        # sim_node stamps a new episode's goal images with its first step's stamp: a goal latent older than
-        # the episode's first observation is the last episode's (this one's is on its way, on another topic)
-        stale = (self.goal_latent is not None and self.episode_start is not None
-                 and self.goal_latent[2] < self.episode_start)
-        if self.goal_latent is None or stale:
-            if not self._goal_wait_logged:
-                self._goal_wait_logged = True
-                self.get_logger().warning(f"waiting (no command sent): a goal-conditioned policy and no "
-                                          f"{self.resolve_topic_name(GOAL_LATENT)} of this episode yet")
-            return None
-        self._goal_wait_logged = False
-        if self.goal_latent[1] != data.model_id:
-            raise NodeExit(f"the goal latent comes from VAE {self.goal_latent[1]!r} and the latent from "
-                           f"{data.model_id!r}: one perception_node must publish both")
-        return policy_input(data.data, self.goal_latent[0], True, self.goal_input)
+    def _with_goal(self, obs: Observation):
+        """A goal-conditioned latent policy's input (rl_agent.ros.goal_latent); None (held) while waiting."""
+        return self.goal.input_for(obs.data, obs.model_id, self.episode_start)
 
     def _check_latent_vae(self, model_id: str) -> None:
         want = self.core.policy.card.get("vae_model_id")
@@ -472,6 +410,22 @@ class AgentNode(Node):
         if (status.current_count_change > 0 and last is not None and self.params["mode"] == "lockstep"
                 and not self.real and last[0] == self._newest_state()):
             last[2].publish(last[1])
+
+def load_core(path, p: dict, logger) -> AgentCore:
+    """The policy at ``path`` on the node's device, behind the safety rules of its parameters ``p``."""
+    device = p["device"]
+    if device == "auto":
+        import torch
+
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+    try:
+        policy = Policy(path, device=device)
+    except PolicyError as exc:
+        raise ValueError(str(exc)) from None
+    logger.info(f"policy {path}: {policy.obs_size} features -> {policy.action_size} actions "
+                f"({policy.env_kwargs.get('task', '?')}, {policy.env_kwargs.get('observation_space', '?')})")
+    return AgentCore(policy, p["max_shift_xyz"], p["max_shift_yaw"], p["obs_timeout"], p["deterministic"])
+
 
 DESCRIPTION = __doc__.split("\n\n")[0]
 

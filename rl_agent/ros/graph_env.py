@@ -29,7 +29,7 @@ import gymnasium as gym
 import numpy as np
 import rclpy
 from gymnasium import spaces
-from kuka_cell_msgs.msg import CellState, Features, GripperShift, JointShift, LatentState, Reward
+from kuka_cell_msgs.msg import CellState, Features, LatentState, Reward
 from kuka_cell_msgs.srv import ResetCell
 from rclpy.exceptions import InvalidNamespaceException
 from rclpy.executors import SingleThreadedExecutor
@@ -41,6 +41,7 @@ from cell_base.ros import contract
 from cell_base.ros.fast_spin import SubscriptionWaiter
 from kuka_sim.config import at_goal, episode_success
 from kuka_sim.envs import DEFAULT_SCALE
+from kuka_sim.ros.sim_world import SHIFT_TYPES, WORLDS
 from rl_agent.envs import observation_size
 
 STATUS_SUCCESS, STATUS_FAILURE, STATUS_TRUNCATED = (contract.STATUS[k] for k in ("success", "failure", "truncated"))
@@ -92,13 +93,11 @@ class CellClient:
         else:
             self.subscriptions = [sub(Features, contract.FEATURES, self._on_features)]
         self.subscriptions.append(sub(CellState, contract.CELL_STATE, self._on_state))
-        if world == "reacher":
-            self.pub = node.create_publisher(JointShift, f"{ns}/{contract.JOINT_SHIFT}", contract.RELIABLE)
-        else:
-            self.pub = node.create_publisher(GripperShift, f"{ns}/{contract.GRIPPER_SHIFT}", contract.RELIABLE)
-        self.JointShift = JointShift
+        self.commands = WORLDS[world]
+        topic = self.commands.shift_topic
+        self.pub = node.create_publisher(SHIFT_TYPES[topic], f"{ns}/{topic}", contract.RELIABLE)
         self.reset_client = node.create_client(ResetCell, f"{ns}/{contract.RESET_SERVICE}")
-        self.GripperShift, self.ResetCell = GripperShift, ResetCell
+        self.ResetCell = ResetCell
         self.episode_id = 0
         self.step = 0
 
@@ -139,12 +138,7 @@ class CellClient:
         return key in self.features
 
     def send(self, shift: np.ndarray) -> tuple[int, int]:
-        if self.world == "reacher":
-            msg = self.JointShift(step=self.step, shifts=[float(shift[0]), float(shift[1])])
-        else:
-            msg = self.GripperShift(step=self.step, dx=float(shift[0]), dy=float(shift[1]), dz=float(shift[2]),
-                                    dyaw=float(shift[3]))
-        self.pub.publish(msg)
+        self.pub.publish(self.commands.command(self.step, shift))
         return (self.episode_id, self.step + 1)
 
     def take(self, key):

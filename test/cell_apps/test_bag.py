@@ -157,7 +157,7 @@ def test_lockstep_episode_recorded_and_replayed_is_identical(ros, tmp_path):
                       and rec.counts.get("/cell_state", 0) == 1 and len(live["cell_state"]) == 1, 10.0), rec.counts
     # every recorder subscription matched (reader side), and every image publisher sees both readers
     assert spin_until(executor, lambda: rec.subscriptions == 3 and rec.all_matched()
-                      and all(p.get_subscription_count() >= 2 for p in sim.pub_images.values()), 10.0)
+                      and all(p.get_subscription_count() >= 2 for p in sim.publish.images.values()), 10.0)
     # readers that joined after step 1 was published get its images once the sim sees them (late subscribers)
     assert spin_until(executor, lambda: not sim.resending
                       and all(rec.counts.get(f"/{t}", 0) >= 1 and live[t] for t in topics if t != "cell_state"), 10.0)

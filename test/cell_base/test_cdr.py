@@ -31,7 +31,7 @@ def _twin_bytes(params: dict, k: int) -> bytes:
         try:
             for i in range(6):
                 if i:
-                    node._apply(rng.uniform(-0.05, 0.05, node.cell.action_size))
+                    node.apply(rng.uniform(-0.05, 0.05, node.cell.action_size))
                 stamp = node.stamp()
                 out.append(cdr.cell_state(stamp.sec, stamp.nanosec, node.state_values()))
         finally:
@@ -62,7 +62,7 @@ def test_every_per_step_message_matches_its_message_object(ros, params):
         rng = np.random.default_rng(3)
         for k in range(6):
             if k:
-                node._apply(rng.uniform(-0.05, 0.05, node.cell.action_size))
+                node.apply(rng.uniform(-0.05, 0.05, node.cell.action_size))
             stamp = node.stamp()
             sec, nsec = stamp.sec, stamp.nanosec
             state = node.cell_state()
@@ -79,10 +79,10 @@ def test_every_per_step_message_matches_its_message_object(ros, params):
             for cam in node.cell.cameras:
                 size = node.cell.config.image_size
                 frame = f"{cam.name}_optical"
-                _same(cdr.with_stamp(node._camera_info(cam), sec, nsec),
+                _same(cdr.with_stamp(node.publish.camera_info(cam), sec, nsec),
                       convert.camera_info_msg(cam.intrinsics(size), size, stamp, frame))
                 img = node.cell.image(cam.name)
-                raw = cdr.image(sec, nsec, node._image_prefix(cam, img), memoryview(img).cast("B"))
+                raw = cdr.image(sec, nsec, node.publish.image_prefix(cam, img), memoryview(img).cast("B"))
                 _same(raw, convert.image_msg(img, stamp, frame))
                 np.testing.assert_array_equal(convert.image_array(deserialize_message(raw, Image)), img)
         if params.get("world") != "reacher":

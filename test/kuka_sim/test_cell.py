@@ -335,7 +335,7 @@ def test_huge_shift_is_clipped_to_the_workspace():
             grip = cell.grasp_point()
             assert np.all(np.isfinite(grip)) and np.isfinite(result.reward)
             assert np.all(grip >= WORKSPACE[0] - 0.05) and np.all(grip <= WORKSPACE[1] + 0.05)
-            assert -np.pi <= cell.target_yaw <= np.pi
+            assert -np.pi <= cell.robot.target_yaw <= np.pi
             assert np.all(np.isfinite(cell.features()))
 
 

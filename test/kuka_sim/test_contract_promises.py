@@ -57,7 +57,7 @@ def test_publish_images_auto_renders_only_for_subscribers(ros):
     assert sim.cell._images == {}  # nobody subscribed: nothing was rendered
     got = []
     client.create_subscription(Image, contract.camera_topic("camera_xz"), got.append, SENSOR)
-    assert spin_until(executor, lambda: sim.pub_images["camera_xz"].get_subscription_count() > 0, 10.0)
+    assert spin_until(executor, lambda: sim.publish.images["camera_xz"].get_subscription_count() > 0, 10.0)
     cmd.publish(GripperShift(step=0, dx=0.01))
     assert spin_until(executor, lambda: len(got) >= 1, 10.0)
     assert "camera_xz" in sim.cell._images

@@ -249,13 +249,13 @@ def test_a_step_publishes_what_lockstep_clients_wait_for_first(ros):
                                                        Parameter("auto_reset", value=False)])
     order = []
     try:
-        for pub in [sim.pub_features, sim.pub_state, sim.pub_clock, sim.pub_joints, *sim.pub_images.values(),
-                    *sim.pub_info.values()]:
+        for pub in [sim.publish.features, sim.publish.state, sim.publish.clock, sim.publish.joints, *sim.publish.images.values(),
+                    *sim.publish.info.values()]:
             def publish(data, pub=pub, real=pub.publish):
                 order.append(pub.topic_name.split("/", 1)[-1])
                 real(data)
             pub.publish = publish
-        sim._apply(np.zeros(4))
+        sim.apply(np.zeros(4))
     finally:
         sim.destroy_node()
     cams = contract.KUKA_CAMERAS

@@ -40,7 +40,7 @@ def test_every_frame_at_every_step_with_its_stamp_and_the_urdf_of_those_links(ro
     sim, rec = start(ros, world=world, publish_images="never")
     executor = ros[1]
     got = _listen(rec)
-    assert spin_until(executor, lambda: sim.pub_tf.get_subscription_count() > 0, 10.0)
+    assert spin_until(executor, lambda: sim.publish.tf.get_subscription_count() > 0, 10.0)
     reset(ros, rec, use_seed=True, seed=3)
     for k in (1, 2, 3):
         assert spin_until(executor, lambda k=k: rec.latest() is not None and rec.latest().step == k, 10.0)

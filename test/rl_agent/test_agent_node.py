@@ -205,7 +205,7 @@ def test_a_kuka_driver_without_a_grasp_point_parameter_is_driven_unchecked(ros, 
     agent, probe = _agent_and_probe(ros, tiny_policy[0], "/driver")
     probe.send(1, np.zeros(138), world="kuka")
     assert spin_until(executor, lambda: len(probe.got) == 1, 10.0)
-    assert agent._cell_check["done"] and agent._cell_check["sim"] == "/driver/probe"
+    assert agent.cell_check.done and agent.cell_check.sim == "/driver/probe"
 
 
 def test_missing_policy_fails_at_start_up(ros, tmp_path):
@@ -376,7 +376,7 @@ def test_a_goal_conditioned_policy_acts_on_latent_and_goal_latent_and_holds_with
     goal.publish(msg(-zg, 0, 6))  # a goal older than the episode's first cell_state (stamp 7): the last episode's
     for _ in range(40):
         executor.spin_once(timeout_sec=0.01)
-    assert got == [] and agent.goal_latent is not None
+    assert got == [] and agent.goal.latest is not None
     goal.publish(msg(zg, 0, 7))  # this episode's goal (sim_node stamps it with the first step's stamp)
     assert spin_until(executor, lambda: len(got) == 1, 10.0)  # the 0.1 s timer answers the waiting observation
     want = np.clip(Policy(run).shift(np.concatenate([z, zg])), -0.5, 0.5)
@@ -415,7 +415,7 @@ def test_a_real_cell_agent_answers_each_latent_once_and_repeats_nothing_to_a_new
     send(latent, 1)  # no goal yet: not answered
     send(goal, 2)
     send(latent, 2)  # a goal, but no joint_states yet: held
-    assert spin_until(executor, lambda: len(agent.pending) == 2 and agent.goal_latent is not None) and not got
+    assert spin_until(executor, lambda: len(agent.pending) == 2 and agent.goal.latest is not None) and not got
     joints.publish(JointState(name=["J0"], position=[0.0]))
     assert spin_until(executor, lambda: len(got) == 1, 10.0)
     assert got[0].step == 0 and got[0].header.stamp.sec == 2
