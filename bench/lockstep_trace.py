@@ -128,7 +128,7 @@ def drive(mode: str, steps: int, busy_wait_us: int, tmp: Path, pin: str = "none"
     from rl_agent.ros.cells import stop_cells
     ns = f"/trace{int(time.time() * 1000) % 10**6}"
     sim = dict(CELL, **TASKS[task], observation_space="sens" if mode == "features" else "images",
-               publish_images="never" if mode == "features" else "auto", busy_wait_us=busy_wait_us)
+               publish_images="never" if mode == "features" else "auto")
     where = placement(pin)
     procs = [start("sim", ns, sim, tmp / "sim.json", where["sim"])]
     if mode == "reward":
@@ -286,7 +286,7 @@ def main() -> int:
     p.add_argument("--steps", type=int, default=300)
     p.add_argument("--task", choices=tuple(TASKS), default="reach",
                    help="the cell: reach in free space, or pick 3 on a tower of 3 (bench/agent_speed.py's)")
-    p.add_argument("--busy-wait-us", type=int, default=0, help="busy_wait_us of the nodes and of the client")
+    p.add_argument("--busy-wait-us", type=int, default=0, help="busy_wait_us of perception_node and of the client")
     p.add_argument("--pin", choices=("none", "same", "separate"), default="none",
                    help="CPU placement: the OS's (none), all on one CPU (same), or sim_node on one and the client "
                         "and perception_node on the other (separate)")

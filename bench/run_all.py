@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/run_all.py                      # every bench, then docs/benchmarks.md
     .venv/bin/python bench/run_all.py --only sim_speed cdr_speed --out /tmp/b.md
-    .venv/bin/python bench/run_all.py --against ../old     # also each bench of another checkout, in turn
+    .venv/bin/python bench/run_all.py --against ../old --out /tmp/against.md --this-out docs/benchmarks.md
 
 Each bench prints its own comparison in one run (graph against in-process, the fast path against the plain one,
 ...); this script keeps its headline figures and the end of its report. With ``--against DIR`` each bench also
@@ -53,9 +53,15 @@ BENCHES = (
     Bench("lockstep_trace", ("--steps", "150"), "where a lockstep step's time goes",
           (("graph step / in-process step", rf"the graph takes {NUM}x the in-process time", "lower"),),
           r"^\| phase|^\| \*\*one step"),
-    Bench("cdr_speed", ("--rounds", "3", "--n", "1000"), "hand-written CDR against message objects",
-          (("per-step messages, cell_base.cdr (us)", rf"kuka_cell(?:\.base)?\.cdr {NUM} us/step", "lower"),
-           ("the same with message objects (us)", rf"message objects \+ rclpy serialize {NUM} us/step", "lower")), r"."),
+    Bench("cdr_speed", ("--rounds", "3", "--n", "1000"), "hand-written CDR against message objects and rosbags",
+          (("per-step messages, cell_base.cdr (us)", rf"(?:cell_base|kuka_cell(?:\.base)?)\.cdr {NUM} us/step", "lower"),
+           ("the same with message objects (us)", rf"message objects \+ rclpy serialize {NUM} us/step", "lower"),
+           ("the same with rosbags (us)", rf"rosbags {NUM} us/step", "lower")), r"."),
+    Bench("spin_speed", ("--block", "100", "--pairs", "6"), "each lockstep node spun by fast_spin against rclpy.spin",
+          (("sim_node round trips, fast_spin / rclpy.spin", rf"^sim\s+[\d.]+\s+[\d.]+\s+{NUM}", "higher"),
+           ("agent_node round trips, fast_spin / rclpy.spin", rf"^agent\s+[\d.]+\s+[\d.]+\s+{NUM}", "higher"),
+           ("perception_node round trips, fast_spin / rclpy.spin", rf"^perception\s+[\d.]+\s+[\d.]+\s+{NUM}",
+            "higher")), r"^spin:"),
     Bench("encode_speed", ("--repeats", "100"), "the encoder in-process",
           (("encode one observation (ms)", rf"encode_batch of\s+1:\s+{NUM} ms", "lower"),), r"^encode_batch|^perception"),
     Bench("record_speed", ("--pairs", "400", "--rounds", "2"), "bag_record against a raw subscriber",
@@ -156,9 +162,12 @@ def main() -> int:
     p.add_argument("--against", type=Path, default=None, help="also run each bench from this checkout, in turn")
     p.add_argument("--pairs", type=int, default=1, help="with --against: alternations of the two checkouts")
     p.add_argument("--out", type=Path, default=ROOT / "docs" / "benchmarks.md")
+    p.add_argument("--this-out", type=Path, default=None,
+                   help="with --against: also write this checkout's figures alone, as a page of their own (e.g. "
+                        "docs/benchmarks.md, while --out takes the comparison)")
     o = p.parse_args()
     chosen = [b for b in BENCHES if o.only is None or b.name in o.only]
-    results, t0 = {}, time.monotonic()
+    results, t0, this_secs = {}, time.monotonic(), 0.0
     for bench in chosen:
         res = results.setdefault(bench.name, {"this": [], "against": []})
         for k in range(o.pairs if o.against else 1):
@@ -174,11 +183,16 @@ def main() -> int:
                 res[side].append(figures(bench, text))
                 if side == "this":
                     res["report"] = report(bench, text)
+                    this_secs += secs
                 print(f"{bench.name} ({side}, {secs:.0f} s): " + ", ".join(
                     f"{label} {fmt(v)}" for (label, _, _), v in zip(bench.figures, res[side][-1])), flush=True)
     o.out.parent.mkdir(parents=True, exist_ok=True)
     o.out.write_text(page(results, o.against, time.monotonic() - t0))
     print(f"wrote {o.out}")
+    if o.this_out is not None and o.against is not None:
+        this = {name: {"this": r["this"], "report": r.get("report", "")} for name, r in results.items()}
+        o.this_out.write_text(page(this, None, this_secs))
+        print(f"wrote {o.this_out}")
     return 0
 
 

@@ -200,9 +200,9 @@ def unpin():
     os.sched_setaffinity(0, CPUS)
 
 
-def through_node(n, images="decoded", busy_wait_us=0, client_busy_us=0, paired_block=0, mesh="lowpoly"):
+def through_node(n, images="decoded", client_busy_us=0, paired_block=0, mesh="lowpoly"):
     sim = subprocess.Popen([sys.executable, "-m", "kuka_sim.ros.sim_node", "--ros-args", "-p", "max_steps:=100000",
-                            "-p", "seed:=1", "-p", "publish_images:=always", "-p", f"busy_wait_us:={busy_wait_us}",
+                            "-p", "seed:=1", "-p", "publish_images:=always",
                             "-p", f"render_mesh:={mesh}"],
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                            preexec_fn=(lambda: pin(0)) if PIN_MODE in ("process", "same") else unpin)
@@ -238,8 +238,8 @@ def main():
                    help="also measure lockstep in paired blocks: the client alternates this many lockstep steps with "
                         "as many in-process steps of its own cell on sim_node's core (0: skip those rows)")
     p.add_argument("--busy-wait-us", type=int, default=10000,
-                   help="also measure the one-wait-set client and sim_node both polling this long before they "
-                        "sleep (sim_node's busy_wait_us; 0: skip that row)")
+                   help="also measure the one-wait-set client polling this long before it sleeps (the graph "
+                        "client's busy_wait; 0: skip that row)")
     opts = p.parse_args()
     global PIN_MODE
     PIN_MODE = opts.pin
@@ -265,7 +265,7 @@ def main():
                 paired_rows[mode].append(through_node(n, mode, paired_block=opts.paired_block))
             paired_rows["full"].append(through_node(n, "decoded", paired_block=opts.paired_block, mesh="full"))
         if opts.busy_wait_us:
-            graph["busy"] = through_node(n, "fast", opts.busy_wait_us, opts.busy_wait_us)
+            graph["busy"] = through_node(n, "fast", opts.busy_wait_us)
         after = in_process(n, True)
         base = 0.5 * (before + after)
         baselines.append(base)
@@ -296,7 +296,7 @@ def main():
     line("  same, raw, one wait set (as rl_agent.ros.graph_env)", rows["fast"])
     line("  same, client waits for cell_state only", rows["none"])
     if rows["busy"]:
-        line(f"  one wait set, both poll {opts.busy_wait_us} us before sleeping", rows["busy"])
+        line(f"  one wait set, the client polls {opts.busy_wait_us} us before sleeping", rows["busy"])
     for mode, label in (("decoded", "client in another process"), ("fast", "raw, one wait set"),
                         ("full", "full meshes (slower render)")):
         if paired_rows[mode]:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import urllib.parse
 from pathlib import Path
 
-from cell_base.processes import NodeSpec
+from cell_base.processes import NodeSpec, package_node
 from perception_vae.bundled_models import BUNDLED_VAE
 from rl_agent.bundled_models import BUNDLED, BUNDLED_LATENT, MODELS, bundled_policy
 from rl_agent.policy import sim_parameters
@@ -44,10 +44,9 @@ def visual_loop(world: str = "kuka", max_steps: int = 20, seed: int = 1, vae: Pa
            "image_size": vae_image_size(vae)}
 
     sim.update(sim_parameters(policy))  # the cell the policy was trained on (its card's grasp point)
-    return [NodeSpec("sim_node", "kuka_sim.ros.sim_node", "sim_node", sim),
-            NodeSpec("perception_node", "perception_vae.ros.perception_node", "perception_node",
-                     {"checkpoint": str(vae)}),
-            NodeSpec("agent_node", "rl_agent.ros.agent_node", "agent_node", {"policy": str(policy)})]
+    return [package_node("sim_node", sim),
+            package_node("perception_node", {"checkpoint": str(vae)}),
+            package_node("agent_node", {"policy": str(policy)})]
 
 
 REAL_CELL_COMMANDS = ("twist", "trajectory", "gripper_shift")
@@ -73,7 +72,7 @@ def real_cell_loop(world: str = "kuka", max_steps: int = 20, seed: int = 1, vae:
         grasp_point = sim_parameters(agent.parameters["policy"]).get("grasp_point")
         if grasp_point is not None:
             bridge["grasp_point"] = grasp_point
-        nodes.append(NodeSpec("arm_bridge_node", "arm_bridge.ros.arm_bridge_node", "arm_bridge_node", bridge))
+        nodes.append(package_node("arm_bridge_node", bridge))
     return nodes
 
 
@@ -93,10 +92,10 @@ def feature_loop(task: str, layout: str, tower_height: int, policy: Path | None,
     sim = {"task": task, "layout": layout, "tower_height": tower_height, "observation_space": space,
            "auto_reset": False}
     if policy is None:
-        return [NodeSpec("sim_node", "kuka_sim.ros.sim_node", "sim_node", sim)]
+        return [package_node("sim_node", sim)]
     sim.update(sim_parameters(policy))
-    return [NodeSpec("sim_node", "kuka_sim.ros.sim_node", "sim_node", sim),
-            NodeSpec("agent_node", "rl_agent.ros.agent_node", "agent_node", {"policy": str(policy)})]
+    return [package_node("sim_node", sim),
+            package_node("agent_node", {"policy": str(policy)})]
 
 
 def viewer_url(web_port: int, data_uri: str) -> str:

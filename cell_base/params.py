@@ -66,7 +66,7 @@ def help_text(specs: list[ParamSpec]) -> str:
 
 
 def busy_wait_spec(waits_for: str) -> ParamSpec:
-    """The ``busy_wait_us`` parameter of a lockstep node (cell_base.ros.fast_spin.FastSpinner's ``busy_wait``)."""
+    """The ``busy_wait_us`` parameter of a node spun by cell_base.ros.fast_spin (FastSpinner's ``busy_wait``)."""
     return ParamSpec("busy_wait_us", 0, f"poll for {waits_for} this many microseconds before sleeping (latency for "
                      "CPU: keeps the core awake for a peer that answers fast; 0: sleep at once)",
                      min=0, max=100_000, read_only=True)

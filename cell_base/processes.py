@@ -32,6 +32,21 @@ class NodeSpec:
         return [sys.executable, "-m", self.module] + self.ros_args(namespace)
 
 
+NODE_MODULES = {
+    "sim_node": "kuka_sim.ros.sim_node",
+    "perception_node": "perception_vae.ros.perception_node",
+    "agent_node": "rl_agent.ros.agent_node",
+    "arm_bridge_node": "arm_bridge.ros.arm_bridge_node",
+}
+"""Every node of the package: its ROS executable (``ros2 run kuka_cell <name>``, setup.py's entry points) -> the
+module whose ``main`` runs it."""
+
+
+def package_node(name: str, parameters: dict | None = None) -> NodeSpec:
+    """The NodeSpec of the package's node ``name`` (a key of ``NODE_MODULES``) with ``parameters``."""
+    return NodeSpec(name, NODE_MODULES[name], name, dict(parameters or {}))
+
+
 def sigint_ignorer(enabled: bool = True):
     """A call that makes the process it runs in ignore SIGINT (with ``enabled``; else it does nothing), unless that
     is the process that made it: an environment worker leaves Ctrl-C to the learner, which saves and then closes

@@ -165,7 +165,7 @@ class TrainConfig:
     """``all`` only: blocks in the padded observation (19 = a row of two 9-block towers + goal block)."""
     busy_wait_us: Annotated[int, Field(ge=0, le=100_000)] = 0
     """Through the graph: the learner polls for each step's messages this many microseconds before sleeping,
-    and the sim_nodes (and perception_nodes) that ``--cells`` starts get it as their ``busy_wait_us``. Latency
+    and the perception_nodes that ``--cells`` starts (latent runs) get it as their ``busy_wait_us``. Latency
     for CPU: worth it where each process has a core of its own (bench/agent_speed.py measures it)."""
     cpu_affinity: Literal["auto", "none"] = "auto"
     """``auto``: in-process, SubprocVecEnv worker i runs on CPU i mod n; through the graph, ``--cells 1`` runs

@@ -222,3 +222,14 @@ def test_the_top_level_is_the_design_cards():
     top_level = re.search(r"TOP_LEVEL = \(([^)]*)\)", (REPO / "setup.py").read_text()).group(1)
     assert sorted(re.findall(r'"(\w+)"', top_level)) == [p.name for p in PRODUCT]
 
+
+
+def test_the_package_nodes_are_listed_once():
+    """setup.py's ``ros2 run`` executables run the modules that cell_base.processes starts, and every start of a
+    package node goes through its list (``package_node``), not a module name of its own."""
+    from cell_base.processes import NODE_MODULES
+    setup = (REPO / "setup.py").read_text()
+    assert all(f'"{name}": "{module}:main"' in setup for name, module in NODE_MODULES.items())
+    spelled = [f"{rel(p)}" for p in python_files(*PRODUCT, REPO / "bench")
+               if p.name != "processes.py" and "NodeSpec(" in p.read_text()]
+    assert spelled == []

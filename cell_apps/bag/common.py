@@ -16,6 +16,7 @@ from rclpy.signals import SignalHandlerOptions
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from cell_base.paths import PACKAGE_PARENT
 from cell_base.ros import contract
 from cell_base.ros.contract import TOPICS
 
@@ -36,7 +37,7 @@ def msg_dirs() -> list[Path]:
     except (PackageNotFoundError, OSError):  # OSError: AMENT_PREFIX_PATH not set
         pass
     dirs.append(Path(sys.prefix) / "share" / "kuka_cell_msgs" / "msg")
-    dirs.append(Path(__file__).resolve().parents[3] / "msg_defs" / "msg")
+    dirs.append(PACKAGE_PARENT / "msg_defs" / "msg")
     return [d for d in dirs if d.is_dir()]
 
 

@@ -18,7 +18,7 @@ from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory
 
 from cell_base import convert
-from cell_base.params import ParamSpec, busy_wait_spec, config_specs, problem
+from cell_base.params import ParamSpec, config_specs, problem
 from cell_base.ros import contract
 from cell_base.ros.contract import COMMANDS
 from cell_base.ros.node import declare, parse_cli, run_node
@@ -55,7 +55,6 @@ SPECS = config_specs(CellConfig, " (takes effect at the next reset)") + [
     ParamSpec("publish_tf", True, "publish the robot's links, the gripper, the blocks and the goal on tf at every "
               "step, the cameras' optical frames on tf_static and the robot's URDF on robot_description",
               read_only=True),
-    busy_wait_spec("the next command (lockstep)"),
 ]
 
 
@@ -75,8 +74,6 @@ class SimNode(Node):
         self.params = declare(self, SPECS, _check_config)
         p = self.params
         self.mode = p["mode"]
-        self.fast_spin = self.mode == "lockstep"  # cell_base.ros.fast_spin: commands straight from the wait set
-        self.busy_wait = p["busy_wait_us"] * 1e-6  # (read by cell_base.ros.node.spin)
         self.config = CellConfig(**{k: p[k] for k in CONFIG_FIELDS})
         self.world = WORLDS[self.config.world]
         self.cell = make_cell(self.config)

@@ -51,6 +51,9 @@ SPECS = [
               min=1, max=10000, read_only=True),
     ParamSpec("queue_size", 8, "stamps kept while waiting for the other camera (older ones are dropped, counted)",
               min=1, max=1000),
+    ParamSpec("spin", "fast", "fast: images and cell_state taken straight from one wait set (cell_base.ros.fast_spin; "
+              "bench/spin_speed.py measures the gain); rclpy: rclpy.spin, the SingleThreadedExecutor",
+              choices=("fast", "rclpy"), read_only=True),
     busy_wait_spec("the next images"),
 ]
 
@@ -73,8 +76,8 @@ class PerceptionNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__("perception_node", **kwargs)
-        self.fast_spin = True  # cell_base.ros.fast_spin: images and cell_state straight from the wait set
         p = self.params = declare(self, SPECS)
+        self.fast_spin = p["spin"] == "fast"  # cell_base.ros.node.spin reads it
         self.busy_wait = p["busy_wait_us"] * 1e-6  # (read by cell_base.ros.node.spin)
         import torch
 
@@ -139,7 +142,8 @@ class PerceptionNode(Node):
         self._burst[kind] += 1
         if self._burst[kind] != 1:
             return
-        text = f"{why} (further '{kind}' problems are counted until an observation is encoded)"
+        until = "goal images come" if kind == "no_goal" else "an observation is encoded"
+        text = f"{why} (further '{kind}' problems are counted until {until})"
         if kind in EXPECTED_AT_START:  # (one call site per severity: rclpy refuses to change a site's severity)
             self.get_logger().info(text)
         else:
@@ -239,6 +243,7 @@ class PerceptionNode(Node):
 
     def _on_goal(self, z, head: tuple[int, int, str], stamp: tuple[int, int]) -> None:
         self.z_goal, self.goal_stamp = z, stamp
+        self._end_bursts(["no_goal"])
         # what a goal-conditioned agent observes beside latent
         self.pub_goal_latent.publish(cdr.latent_state(*head, 0, z, self.encoder.model_id))
         self.get_logger().info("new goal images: the reward changes from the next observation on")
@@ -249,11 +254,14 @@ class PerceptionNode(Node):
             self._publish_reward(*self._awaiting_goal)  # the episode's first observation, with its own goal
             self._awaiting_goal = None
 
+    def _end_bursts(self, kinds) -> None:
+        """The bursts of ``kinds`` are over: say how many problems each counted."""
+        for kind in kinds:
+            if (n := self._burst.pop(kind, 0)) > 1:
+                self.get_logger().info(f"{n} '{kind}' problems in that burst")
+
     def _on_latent(self, z, head: tuple[int, int, str], stamp: tuple[int, int]) -> None:
-        for kind in list(self._burst):
-            if self._burst[kind] > 1:
-                self.get_logger().info(f"{self._burst[kind]} '{kind}' problems in that burst")
-        self._burst.clear()
+        self._end_bursts([k for k in self._burst if k != "no_goal"])  # (a missing goal is not cured by encoding)
         if self._pending is not None:  # a newer pair: the older one's cell_state is not coming
             self._emit(self._pending[0], self._pending[1], 0)
             self._pending = None

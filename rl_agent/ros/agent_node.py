@@ -30,7 +30,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from cell_base.devices import device_problem
-from cell_base.params import ParamSpec, busy_wait_spec
+from cell_base.params import ParamSpec
 from cell_base.ros.contract import (
     CELL_STATE,
     EPISODE_EVENTS,
@@ -85,7 +85,6 @@ SPECS = [
     ParamSpec("device", "cpu", "torch device of the policy", choices=("cpu", "cuda", "auto")),
     ParamSpec("cell_check_timeout", 3.0, "Kuka: how long (s) to wait for the cell_state publisher's get_parameters "
               "service before acting without knowing its grasp_point", min=0.0, max=3600.0, read_only=True),
-    busy_wait_spec("the next observation"),
 ]
 KEEP_STATES = 64
 """How many recent cell_states are kept to match observations that arrive after the next step's cell_state."""
@@ -117,8 +116,6 @@ class AgentNode(Node):
     def __init__(self, **kwargs):
         super().__init__("agent_node", **kwargs)
         self.params = declare(self, SPECS)
-        self.fast_spin = True  # cell_base.ros.fast_spin: observations straight from the wait set (timers as before)
-        self.busy_wait = self.params["busy_wait_us"] * 1e-6  # (read by cell_base.ros.node.spin)
         import torch
 
         torch.set_num_threads(1)  # a small MLP per step: more threads only contend with the sim and perception

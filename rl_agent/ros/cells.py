@@ -7,7 +7,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from cell_base.processes import NodeSpec, logs_of, start_logged, stop_all
+from cell_base.processes import NodeSpec, logs_of, package_node, start_logged, stop_all
 from kuka_sim.config import CONFIG_FIELDS
 from rl_agent.ros.graph_env import GraphError
 
@@ -26,12 +26,10 @@ def cell_nodes(env_kwargs: dict, vae: str | None = None, busy_wait_us: int = 0,
                engine: str = "auto") -> list[NodeSpec]:
     """The nodes of one training cell: a lockstep sim_node that the env resets itself (``auto_reset`` off), without
     images, or, with ``vae``, with images and a perception_node beside it (its encoder on ``engine``)."""
-    sim = {"auto_reset": False, "publish_images": "auto" if vae else "never", "busy_wait_us": int(busy_wait_us),
-           **cell_parameters(env_kwargs, vae)}
-    nodes = [NodeSpec("sim_node", "kuka_sim.ros.sim_node", "sim_node", sim)]
+    sim = {"auto_reset": False, "publish_images": "auto" if vae else "never", **cell_parameters(env_kwargs, vae)}
+    nodes = [package_node("sim_node", sim)]
     if vae:
-        nodes.append(NodeSpec("perception_node", "perception_vae.ros.perception_node", "perception_node",
-                              {"checkpoint": vae, "busy_wait_us": int(busy_wait_us), "engine": engine}))
+        nodes.append(package_node("perception_node", {"checkpoint": vae, "busy_wait_us": int(busy_wait_us), "engine": engine}))
     return nodes
 
 

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from helpers import REPO
 
 from perception_vae.bundled_models import BUNDLED_VAE as _BUNDLED
 
@@ -64,3 +65,4 @@ def test_ros_args_are_split_as_rclpy_splits_them():
     assert split_ros_args(["a", "--ros-args", "-r", "__ns:=/c"]) == (["a"], ["--ros-args", "-r", "__ns:=/c"])
     assert split_ros_args(["a", "b"]) == (["a", "b"], [])
     assert any((d / "CellState.msg").exists() for d in msg_dirs())
+    assert msg_dirs()[-1] == REPO / "msg_defs" / "msg"  # the repository's own, the last resort

@@ -110,3 +110,30 @@ def test_a_reentrant_node_is_not_fast_spun(ros):
     node.create_subscription(Int32, "x", lambda m: None, 1, callback_group=ReentrantCallbackGroup())
     assert not can_fast_spin(node)
     node.destroy_node()
+
+
+def test_the_rclpy_internals_it_leans_on_are_there(ros):
+    """fast_spin uses rclpy internals that no public API offers (a raw take from one wait set of the node's own
+    subscriptions). An rclpy release that renames or reshapes them fails here, by name, instead of a node that
+    hangs or spins on rclpy.spin without saying why (the ``spin`` parameter chooses rclpy's executor meanwhile)."""
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    from rclpy.signals import SignalHandlerGuardCondition
+    from rclpy.subscription import Subscription
+    from rclpy.waitable import NumberOfEntities
+
+    methods = ("clear_entities", "add_subscription", "add_guard_condition", "add_timer", "add_client",
+               "add_service", "wait", "get_ready_entities")
+    assert [m for m in methods if not hasattr(_rclpy.WaitSet, m)] == []
+    assert NumberOfEntities(1, 1, 0, 0, 0).num_subscriptions == 1
+    assert Subscription.CallbackType.MessageOnly is not Subscription.CallbackType.WithMessageInfo
+    context, _ = ros
+    node = Node("internals", context=context)
+    try:
+        sub = node.create_subscription(Int32, "internals_probe", lambda m: None, contract.RELIABLE)
+        assert sub._callback_type is Subscription.CallbackType.MessageOnly
+        assert isinstance(sub.handle.pointer, int) and callable(sub.handle.take_message)
+        assert sub.handle.take_message(Int32, False) is None  # nothing queued: a take returns None, not raises
+        guard = SignalHandlerGuardCondition(context=context)
+        guard.destroy()
+    finally:
+        node.destroy_node()

@@ -218,6 +218,21 @@ def test_a_checkpoint_for_another_camera_layout_is_refused_at_start_up(ros, tmp_
         PerceptionNode(context=ros[0], parameter_overrides=[Parameter("checkpoint", value=str(tmp_path / "none.pt"))])
 
 
+def test_observations_without_goal_images_say_so_once_until_the_goal_comes(ros, tiny_vae, monkeypatch):
+    """Encoding goes on without a goal, so it does not end the 'no_goal' burst: one line, not one per step."""
+    executor = ros[1]
+    node, cams = _perception(ros, tiny_vae, "/nogoal")
+    said = []
+    monkeypatch.setattr(node.get_logger(), "info", lambda msg, **kw: said.append(msg))
+    for sec in (1, 2, 3):
+        cams.send(sec, (10, 20))
+        assert spin_until(executor, lambda n=sec: len(cams.latents) == n, 10.0)
+    assert node.counts["no_goal"] == 3 and sum("no goal images yet" in m for m in said) == 1
+    cams.send(4, (10, 20), goal=True)
+    assert spin_until(executor, lambda: node.z_goal is not None, 10.0)
+    assert any("3 'no_goal' problems in that burst" in m for m in said), said
+
+
 def _spy(monkeypatch, publisher) -> list:
     """Every message ``publisher`` publishes from now on (the node's own publisher: no delivery, no wait)."""
     sent = []
