@@ -157,13 +157,13 @@ class Plan:
 
     @property
     def cameras(self) -> tuple[str, ...]:
-        return contract.KUKA_CAMERAS if self.world == "kuka" else contract.REACHER_CAMERAS
+        return contract.CAMERAS[self.world]
 
     @property
     def command_topic(self) -> str:
         """What drives the arm: the agent's command, or the arm bridge's."""
         bridge = {"twist": contract.TWIST_COMMAND, "trajectory": contract.JOINT_TRAJECTORY}
-        return bridge.get(self.real_cell) or (contract.GRIPPER_SHIFT if self.world == "kuka" else contract.JOINT_SHIFT)
+        return bridge.get(self.real_cell) or contract.COMMAND[self.world]
 
     @property
     def state_topic(self) -> str:

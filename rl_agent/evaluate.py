@@ -115,7 +115,7 @@ def _episode_context(env, start: dict, closest: float) -> dict:
     Place where the arm started (the held block's distance to X_goal after reset), how close the grasp point came
     to X_goal, and X_goal as the episode began (``start``: the reset's info; a toppled tower moves X_goal)."""
     cell = env.unwrapped.cell
-    if cell.config.task == "place":
+    if getattr(getattr(cell, "task", None), "holds_goal_block", False):  # Place: the arm starts holding its block
         return {"start_distance": round(float(start["start_distance"]), 4), "closest": round(closest, 4),
                 "goal": [round(float(v), 4) for v in start["goal"]]}
     sides = getattr(cell, "tower_sides", ())

@@ -24,6 +24,8 @@ def test_evaluation_of_known_policies():
     # every episode says what ended it, and the breakdown counts it
     assert [m["seed"] for m in still_metrics] == [0, 1, 2]
     assert {m["outcome"] for m in still_metrics} == {"truncated"} and all(m["tower_sides"] for m in still_metrics)
+    place = ev._run_episodes(({**kw, "task": "place", "layout": "relative", "observation_space": "sens"}, [0], 19))
+    assert place[0]["start_distance"] > 0.1 and place[0]["closest"] > 0 and "tower_sides" not in place[0]
     b = ev.breakdown(still_metrics)
     assert b["outcomes"] == {"truncated": 3} and b["failure_reasons"] == {"max_steps=15 reached": 3}
     assert sum(v["episodes"] for v in b["success_by_tower_side"].values()) == 3
