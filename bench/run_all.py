@@ -57,7 +57,7 @@ BENCHES = (
           (("per-step messages, cell_base.cdr (us)", rf"(?:cell_base|kuka_cell(?:\.base)?)\.cdr {NUM} us/step", "lower"),
            ("the same with message objects (us)", rf"message objects \+ rclpy serialize {NUM} us/step", "lower"),
            ("the same with rosbags (us)", rf"rosbags {NUM} us/step", "lower")), r"."),
-    Bench("spin_speed", ("--block", "100", "--pairs", "6"), "each lockstep node spun by fast_spin against rclpy.spin",
+    Bench("spin_speed", ("--block", "200", "--pairs", "16"), "each lockstep node spun by fast_spin against rclpy.spin",
           (("sim_node round trips, fast_spin / rclpy.spin", rf"^sim\s+[\d.]+\s+[\d.]+\s+{NUM}", "higher"),
            ("agent_node round trips, fast_spin / rclpy.spin", rf"^agent\s+[\d.]+\s+[\d.]+\s+{NUM}", "higher"),
            ("perception_node round trips, fast_spin / rclpy.spin", rf"^perception\s+[\d.]+\s+[\d.]+\s+{NUM}",

@@ -65,6 +65,13 @@ def help_text(specs: list[ParamSpec]) -> str:
     return "\n".join(lines)
 
 
+def spin_spec(hot_path: str) -> ParamSpec:
+    """The ``spin`` parameter of a node whose lockstep loop gains from cell_base.ros.fast_spin (bench/spin_speed.py)."""
+    return ParamSpec("spin", "fast", f"fast: {hot_path} taken straight from one wait set (cell_base.ros.fast_spin; "
+                     "bench/spin_speed.py measures the gain); rclpy: rclpy.spin, the SingleThreadedExecutor",
+                     choices=("fast", "rclpy"), read_only=True)
+
+
 def busy_wait_spec(waits_for: str) -> ParamSpec:
     """The ``busy_wait_us`` parameter of a node spun by cell_base.ros.fast_spin (FastSpinner's ``busy_wait``)."""
     return ParamSpec("busy_wait_us", 0, f"poll for {waits_for} this many microseconds before sleeping (latency for "

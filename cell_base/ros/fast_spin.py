@@ -4,10 +4,10 @@ wait set; everything else (services, clients, timers, QoS events) goes to an ord
 rclpy's ``SingleThreadedExecutor.spin_once`` walks every entity of its nodes in Python, builds a
 new wait set, a timeout timer and a task on each call: about 0.3 ms, paid once or more per lockstep
 step by every node in the loop. It is kept where it earns its place: ``bench/spin_speed.py`` runs each
-node's lockstep loop spun both ways, paired, and only perception_node (three messages a step) gained 10%
-or more in every run (docs/benchmarks.md), so only it spins here (its ``spin`` parameter); sim_node and
-agent_node use ``rclpy.spin``. :class:`SubscriptionWaiter` serves the graph training clients
-(rl_agent.ros.graph_env), whose gain ``bench/sim_speed.py`` measures.
+node's lockstep loop spun both ways, paired. perception_node (three messages a step) and agent_node (two)
+gain 10% or more over repeated runs, and spin here by default (their ``spin`` parameter); sim_node, whose
+step is mostly PyBullet, gains a few percent and uses ``rclpy.spin``. :class:`SubscriptionWaiter` serves
+the graph training clients (rl_agent.ros.graph_env), whose gain ``bench/sim_speed.py`` measures.
 
 :class:`FastSpinner` waits on all of a node's entities at once (so a service request, a timer or a QoS
 event wakes it as before), takes every ready subscription's messages itself and calls their

@@ -30,7 +30,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image
 
 from cell_base import cdr, convert
-from cell_base.params import ParamSpec, busy_wait_spec
+from cell_base.params import ParamSpec, busy_wait_spec, spin_spec
 from cell_base.ros import contract
 from cell_base.ros.node import declare, parse_cli, run_node
 from perception_vae.bundled_models import BUNDLED_VAE
@@ -51,9 +51,7 @@ SPECS = [
               min=1, max=10000, read_only=True),
     ParamSpec("queue_size", 8, "stamps kept while waiting for the other camera (older ones are dropped, counted)",
               min=1, max=1000),
-    ParamSpec("spin", "fast", "fast: images and cell_state taken straight from one wait set (cell_base.ros.fast_spin; "
-              "bench/spin_speed.py measures the gain); rclpy: rclpy.spin, the SingleThreadedExecutor",
-              choices=("fast", "rclpy"), read_only=True),
+    spin_spec("images and cell_state"),
     busy_wait_spec("the next images"),
 ]
 

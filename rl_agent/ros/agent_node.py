@@ -30,7 +30,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from cell_base.devices import device_problem
-from cell_base.params import ParamSpec
+from cell_base.params import ParamSpec, busy_wait_spec, spin_spec
 from cell_base.ros.contract import (
     CELL_STATE,
     EPISODE_EVENTS,
@@ -83,6 +83,8 @@ SPECS = [
     ParamSpec("deterministic", True, "act with the policy's mean action (false: sample)"),
     ParamSpec("world_frame", "world", "header.frame_id of the published commands"),
     ParamSpec("device", "cpu", "torch device of the policy", choices=("cpu", "cuda", "auto")),
+    spin_spec("observations and cell_state (timers as before)"),
+    busy_wait_spec("the next observation"),
     ParamSpec("cell_check_timeout", 3.0, "Kuka: how long (s) to wait for the cell_state publisher's get_parameters "
               "service before acting without knowing its grasp_point", min=0.0, max=3600.0, read_only=True),
 ]
@@ -116,6 +118,8 @@ class AgentNode(Node):
     def __init__(self, **kwargs):
         super().__init__("agent_node", **kwargs)
         self.params = declare(self, SPECS)
+        self.fast_spin = self.params["spin"] == "fast"  # cell_base.ros.node.spin reads it
+        self.busy_wait = self.params["busy_wait_us"] * 1e-6  # (and this)
         import torch
 
         torch.set_num_threads(1)  # a small MLP per step: more threads only contend with the sim and perception
