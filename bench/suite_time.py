@@ -18,7 +18,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PYTEST_SUMMARY = re.compile(r"=+ (?P<counts>[^=]*?) in (?P<seconds>[\d.]+)s")
+PYTEST_SUMMARY = re.compile(r"^=*\s*(\d+ passed[^\n]*?|[^\n]*\d+ failed[^\n]*?) in ([\d.]+)s", re.MULTILINE)
+"""pytest's last line, with or without its ``=`` banner (``-q``): ``414 passed, 3 warnings in 440.27s (0:07:20)``."""
 
 
 def timed(args: list[str], log: Path) -> tuple[int, float, str]:

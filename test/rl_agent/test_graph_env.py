@@ -53,8 +53,8 @@ def test_graph_episode_equals_in_process_episode(ros, grasp_point):
 @pytest.mark.parametrize("busy_us,grasp_point,affinity", [(0, "fingers", "auto"), (3000, "link", "none")])
 def test_a_sim_node_process_gives_the_in_process_episode_through_the_fast_path(busy_us, grasp_point, affinity):
     """GraphEnv with its own executor (cell_base.ros.fast_spin.SubscriptionWaiter, raw CellState/Features read by
-    cell_base.cdr) against a sim_node process (FastSpinner) that launch_cells started: bytes-identical
-    observations, same rewards, endings; also with both sides polling before they sleep (busy_wait_us). The
+    cell_base.cdr) against a sim_node process (rclpy.spin) that launch_cells started: bytes-identical
+    observations, same rewards, endings; also with the client polling before it sleeps (busy_wait_us). The
     cell gets every CellConfig field of the env (grasp_point too) and, with ``auto``, the learner's CPU."""
     import os
 
