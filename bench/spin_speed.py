@@ -178,31 +178,20 @@ CLASSES = {"sim": ("kuka_sim.ros.sim_node", "SimNode"), "agent": ("rl_agent.ros.
 
 
 def child(which: str, how: str, ros_args: list[str]) -> int:
-    """Build the node ``which`` from ``ros_args`` and spin it ``how`` (fast or rclpy) until SIGINT."""
+    """Run the node ``which`` from ``ros_args`` as its own main does (cell_base.ros.node.run_node), but spun ``how``
+    (fast or rclpy) whatever its own choice: run_node's spin reads the node's ``fast_spin``."""
     import importlib
 
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-
-    from cell_base.ros.fast_spin import FastSpinner
+    from cell_base.ros.node import run_node
     module, cls = CLASSES[which]
-    rclpy.init(args=["spin_speed"] + ros_args)
-    node = getattr(importlib.import_module(module), cls)()
-    try:
-        if how == "fast":
-            spinner = FastSpinner(node)
-            try:
-                spinner.spin()
-            finally:
-                spinner.close()
-        else:
-            rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    node_class = getattr(importlib.import_module(module), cls)
+
+    def build():
+        node = node_class()
+        node.fast_spin = how == "fast"
+        return node
+
+    return run_node(build, ["spin_speed"] + ros_args)
 
 
 def main() -> int:

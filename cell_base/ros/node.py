@@ -110,9 +110,8 @@ class NodeExit(Exception):
 
 def spin(node) -> None:
     """``rclpy.spin(node)``, or cell_base.ros.fast_spin's lean loop for a node that asks for it
-    (``fast_spin = True``: perception_node and agent_node, by their ``spin`` parameter) and whose callback groups allow it."""
-
-
+    (``fast_spin = True``: perception_node and agent_node, by their ``spin`` parameter) and whose callback groups
+    allow it."""
     if getattr(node, "fast_spin", False) and can_fast_spin(node):
         spinner = FastSpinner(node, busy_wait=getattr(node, "busy_wait", 0.0))
         try:

@@ -78,11 +78,11 @@ def _gripper_shift(msg) -> tuple[np.ndarray, str | None]:
     return np.array([msg.dx, msg.dy, msg.dz, msg.dyaw]), None
 
 
-def _gripper_command(step: int, s) -> GripperShift:
+def gripper_command(step: int, s) -> GripperShift:
     return GripperShift(step=int(step), dx=float(s[0]), dy=float(s[1]), dz=float(s[2]), dyaw=float(s[3]))
 
 
-def _joint_command(step: int, s) -> JointShift:
+def joint_command(step: int, s) -> JointShift:
     return JointShift(step=int(step), shifts=[float(s[0]), float(s[1])])
 
 
@@ -114,9 +114,9 @@ class World:
 
 
 WORLDS = {
-    "kuka": World(contract.GRIPPER_SHIFT, _gripper_shift, _gripper_command, lambda request: request.gripper, True, _kuka_state,
+    "kuka": World(contract.GRIPPER_SHIFT, _gripper_shift, gripper_command, lambda request: request.gripper, True, _kuka_state,
                   _kuka_features, lambda c: f", tower of {c.tower_height}"),
-    "reacher": World(contract.JOINT_SHIFT, _joint_shift, _joint_command, lambda request: request.joints, False, _reacher_state,
+    "reacher": World(contract.JOINT_SHIFT, _joint_shift, joint_command, lambda request: request.joints, False, _reacher_state,
                      _reacher_features, lambda c: ""),
 }
 SHIFT_TYPES = {contract.GRIPPER_SHIFT: GripperShift, contract.JOINT_SHIFT: JointShift}

@@ -47,6 +47,7 @@ from cell_base.ros.contract import (
     START_EPISODE,
 )
 from cell_base.ros.node import NodeExit, declare, parse_cli, run_node
+from kuka_sim.ros.sim_world import gripper_command, joint_command
 from rl_agent.bundled_models import bundled_policy
 from rl_agent.core import AgentCore
 from rl_agent.policy import Policy, PolicyError
@@ -389,11 +390,7 @@ class AgentNode(Node):
 
     def _publish(self, s, step: int, stamp) -> None:
         """The shift as the world's command: Reacher joint shifts, Kuka a gripper shift."""
-        if s.size == 2:
-            cmd, pub = JointShift(step=int(step), shifts=[float(s[0]), float(s[1])]), self.pub_joint
-        else:
-            cmd, pub = GripperShift(step=int(step), dx=float(s[0]), dy=float(s[1]), dz=float(s[2]),
-                                    dyaw=float(s[3])), self.pub
+        cmd, pub = (joint_command(step, s), self.pub_joint) if s.size == 2 else (gripper_command(step, s), self.pub)
         cmd.header.stamp, cmd.header.frame_id = stamp, self.params["world_frame"]
         pub.publish(cmd)
         self._last_command = (self._newest_state(), cmd, pub)
