@@ -2,10 +2,15 @@
 limits.
 
 Every rule a real arm needs on this path is here, in this order: an emergency stop holds everything until it is
-released; no command before the arm's joint states are known; a non-finite shift is refused; the target is moved
-onto the workspace box; the grasp point's speed, the gripper's turn rate and (joint output) every joint's speed
-are kept under their limits by slowing the whole step; no fresh shift for ``command_timeout`` gives zero motion.
-A refused shift moves nothing and is counted; a limited one is sent within the limits and counted too.
+released; no command before the arm's joint states are known, nor while they are stale (stamped more than
+``max_state_age`` from the node's clock, or none for ``state_timeout``): the arm then holds, once, and commands
+resume on fresh state; a non-finite shift is refused; a shift that is not newer than the newest one sent (by
+``header.stamp``, then ``step``) is dropped, unless its stamp starts a new timeline (``cell_base.timeline``: a
+restarted agent or simulator) or it carries no order at all (stamp and step 0); the target is moved onto the
+workspace box; the grasp point's speed, the gripper's turn rate and (joint output) every joint's speed are kept
+under their limits by slowing the whole step, and the gripper's yaw joint within its range; no fresh shift for
+``command_timeout`` gives zero motion. A refused or dropped shift moves nothing and is counted; a limited one is
+sent within the limits and counted too.
 """
 from __future__ import annotations
 
@@ -15,7 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from arm_bridge.config import BridgeConfig
-from kuka_sim.kinematics import ARM_JOINTS, COMMANDED_JOINTS, JOINT_LIMIT, ArmModel
+from cell_base.timeline import jumped_back
+from kuka_sim.arm_limits import GRIPPER_RANGE, JOINT_SPEED_LIMIT
+from kuka_sim.kinematics import ARM_JOINTS, COMMANDED_JOINTS, JOINT_LIMIT, YAW_JOINT, ArmModel
 
 
 @dataclass(frozen=True)
@@ -36,6 +43,15 @@ class Refused(str):
     """Why a shift was not sent."""
 
 
+class Dropped(Refused):
+    """Why a shift was not sent because it came out of order (late, or a repeat): counted apart."""
+
+
+Order = tuple[tuple[int, int], int]
+"""A shift's place in its timeline: (its ``header.stamp`` as (sec, nanosec), its ``step``)."""
+UNORDERED: Order = ((0, 0), 0)
+
+
 @dataclass
 class BridgeCore:
     """See the module docstring. ``model`` is the arm's kinematics, set from its joint states."""
@@ -44,33 +60,71 @@ class BridgeCore:
     model: ArmModel
     estop: bool = False
     refused: int = 0
+    dropped: int = 0
     limited: int = 0
     sent: int = 0
-    _joints_known: bool = False
+    timelines: int = 1
+    _state: tuple[float, float] | None = None  # (stamp on the node's clock, arrival monotonic s) of joint_states
     _last_shift: float | None = None  # when the last accepted shift came (monotonic s)
     _zero_sent: bool = True
+    _newest: Order | None = None  # the newest shift sent
+    _last_positions: tuple[float, ...] = ()  # (trajectory) the last joint positions sent
 
-    def joint_states(self, names, positions) -> None:
+    def joint_states(self, names, positions, stamp: float, arrival: float) -> None:
+        """The arm's joint states, stamped ``stamp`` (s on the node's clock), arrived at ``arrival`` (monotonic s)."""
         self.model.set_joints(names, positions)
-        self._joints_known = True
+        self._state = (float(stamp), float(arrival))
 
-    def command(self, shift, now: float) -> Motion | Refused:
-        """The motion for one gripper shift (dx, dy, dz, dyaw), or why it is refused."""
-        why = self._refusal(shift)
+    def state_problem(self, now: float, clock: float) -> str:
+        """Why the arm's state is not known now (monotonic ``now``, the node's ``clock``), or ''."""
+        if self._state is None:
+            return "no joint_states yet: the arm's position is unknown"
+        stamp, arrival = self._state
+        c = self.config
+        if now - arrival > c.state_timeout:
+            return f"no joint_states for {now - arrival:.2f} s (state_timeout {c.state_timeout:g} s)"
+        if abs(clock - stamp) > c.max_state_age:
+            side = "before" if stamp < clock else "ahead of"
+            return (f"stale joint_states: stamped {abs(clock - stamp):.2f} s {side} the node's clock (max_state_age "
+                    f"{c.max_state_age:g} s)")
+        return ""
+
+    def command(self, shift, now: float, clock: float, order: Order = UNORDERED) -> Motion | Refused:
+        """The motion for one gripper shift (dx, dy, dz, dyaw) at monotonic ``now`` and the node's ``clock``, or
+        why it is refused (:class:`Dropped`: out of order)."""
+        why = self._refusal(shift, now, clock)
         if why:
             self.refused += 1
             return Refused(why)
+        if why := self._order_problem(order):
+            self.dropped += 1
+            return Dropped(why)
         motion = self._motion(np.asarray(shift, dtype=np.float64))
         self._last_shift, self._zero_sent = now, False
+        self._newest = order if order != UNORDERED else self._newest
+        self._last_positions = motion.positions
         self.sent += 1
         self.limited += bool(motion.limited)
         return motion
 
-    def _refusal(self, shift) -> str:
+    def _order_problem(self, order: Order) -> str:
+        if order == UNORDERED or self._newest is None:
+            return ""
+        if jumped_back(self._newest[0], order[0]):  # a restarted agent or simulator: a new timeline
+            self._newest = None
+            self.timelines += 1
+            return ""
+        if order <= self._newest:
+            (sec, nsec), step = self._newest
+            return (f"out of order: step {order[1]} stamped {order[0][0]}.{order[0][1]:09d} s is not newer than "
+                    f"step {step} stamped {sec}.{nsec:09d} s, sent already")
+        return ""
+
+    def _refusal(self, shift, now: float, clock: float) -> str:
         if self.estop:
             return "emergency stop: held until it is released"
-        if not self._joints_known:
-            return "no joint_states yet: the arm's position is unknown"
+        if why := self.state_problem(now, clock):
+            return why
         try:
             arr = np.asarray(shift, dtype=np.float64).reshape(-1)
         except (TypeError, ValueError):
@@ -94,6 +148,12 @@ class BridgeCore:
         if abs(dyaw) > c.max_yaw_rate * period:
             dyaw = math.copysign(c.max_yaw_rate * period, dyaw)
             limits.append("turn rate")
+        yaw_joint = float(self.model.joints()[YAW_JOINT])
+        bound = max(GRIPPER_RANGE, abs(yaw_joint))  # (a joint past its range may turn back, not further)
+        turned = float(np.clip(yaw_joint - dyaw, -bound, bound))  # +dyaw about world z is -dyaw on the joint
+        if turned != yaw_joint - dyaw:
+            dyaw = yaw_joint - turned
+            limits.append("gripper range")
         if c.output == "twist":
             return Motion(linear=tuple(map(float, step / period)), yaw_rate=dyaw / period, limited=", ".join(limits))
         return self._joint_motion(grasp + step, dyaw, limits)
@@ -104,30 +164,38 @@ class BridgeCore:
         yaw = now[7] - dyaw  # +dyaw about world z is -dyaw about the gripper's joint, which points down
         q = np.clip(np.array(self.model.ik(target, yaw)), -JOINT_LIMIT, JOINT_LIMIT)
         dq = q - now[: len(ARM_JOINTS)]
-        fastest = float(np.max(np.abs(dq))) / c.period
-        if fastest > c.max_joint_speed:
-            q = now[: len(ARM_JOINTS)] + dq * (c.max_joint_speed / fastest)
+        limit = np.minimum(c.max_joint_speed, JOINT_SPEED_LIMIT)
+        slowest = float(np.min(limit * c.period / np.maximum(np.abs(dq), 1e-12)))  # the step's share each joint allows
+        if slowest < 1.0:
+            q = now[: len(ARM_JOINTS)] + dq * slowest
             limits.append("joint speed")
         return Motion(positions=(*map(float, q), float(yaw)), duration=c.period, limited=", ".join(limits))
 
-    def hold(self) -> Motion:
-        """Zero motion: a zero twist, or the arm's current joints."""
+    def hold(self, stale: bool = False) -> Motion:
+        """Zero motion: a zero twist, or the arm's current joints (on ``stale`` state, the last joints sent: the
+        target the arm's controller holds already, never a pose the arm may have left)."""
         self._zero_sent = True
         if self.config.output == "twist":
             return Motion(zero=True)
-        return Motion(positions=tuple(map(float, self.model.joints())), duration=self.config.period, zero=True)
+        positions = self._last_positions if stale else tuple(map(float, self.model.joints()))
+        return Motion(positions=positions, duration=self.config.period, zero=True)
 
-    def timed_out(self, now: float) -> Motion | None:
-        """Zero motion once the last shift is ``command_timeout`` old (once per silence), else None."""
-        if self._zero_sent or self._last_shift is None or now - self._last_shift < self.config.command_timeout:
-            return None
-        return self.hold() if self._joints_known else None
+    def tick(self, now: float, clock: float) -> tuple[Motion | None, str]:
+        """Zero motion, once, when the arm moves on state no longer known, or when the last shift is
+        ``command_timeout`` old (once per silence); with why. (None, '') otherwise."""
+        if self._zero_sent or self._last_shift is None:
+            return None, ""
+        if why := self.state_problem(now, clock):
+            return self.hold(stale=True), why
+        if now - self._last_shift >= self.config.command_timeout:
+            return self.hold(), f"no shift for {self.config.command_timeout:g} s"
+        return None, ""
 
     def set_estop(self, on: bool) -> Motion | None:
         """Engage (zero motion at once, returned) or release (None) the emergency stop."""
         changed, self.estop = on != self.estop, bool(on)
-        if on and changed and self._joints_known:
-            return self.hold()
+        if on and changed and self._state is not None:
+            return self.hold(stale=True) if self._last_positions else self.hold()
         return None
 
     @property

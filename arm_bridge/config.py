@@ -8,12 +8,15 @@ from pydantic import Field, model_validator
 from pydantic.dataclasses import dataclass
 
 from cell_base.params import SETTINGS, one_line_errors
+from kuka_sim.arm_limits import GRASP_SPEED_LIMIT, GRIPPER_TURN_RATE, JOINT_SPEED_LIMIT
 from kuka_sim.config import GraspPoint
 from kuka_sim.kuka import WORKSPACE
 
 Output = Literal["twist", "trajectory"]
 Metres = Annotated[float, Field(ge=-10.0, le=10.0, allow_inf_nan=False)]
-Rate = Annotated[float, Field(gt=0.0, le=100.0, allow_inf_nan=False)]
+Speed = Annotated[float, Field(gt=0.0, le=GRASP_SPEED_LIMIT, allow_inf_nan=False)]
+TurnRate = Annotated[float, Field(gt=0.0, le=GRIPPER_TURN_RATE, allow_inf_nan=False)]
+JointSpeed = Annotated[float, Field(gt=0.0, le=float(JOINT_SPEED_LIMIT.max()), allow_inf_nan=False)]
 Seconds = Annotated[float, Field(gt=0.0, le=3600.0, allow_inf_nan=False)]
 
 
@@ -33,16 +36,24 @@ class BridgeConfig:
     grasp_point: GraspPoint = "fingers"
     """Where X_grip is on the arm, as the policy was trained (its card): the point the workspace box bounds and
     the shifts move."""
-    max_speed: Rate = 0.25
-    """The grasp point's speed limit, m/s (0.25: the reduced speed usual beside people): a faster shift is scaled
-    down along its own direction."""
-    max_yaw_rate: Rate = 3.0
-    """The gripper's turn-rate limit, rad/s."""
-    max_joint_speed: Rate = 1.5
-    """``trajectory``: every arm joint's speed limit, rad/s (the whole step is slowed to keep it)."""
+    max_speed: Speed = 0.25
+    """The grasp point's speed limit, m/s (0.25: the reduced speed usual beside people; at most the arm's, in
+    ``kuka_sim.arm_limits``): a faster shift is scaled down along its own direction."""
+    max_yaw_rate: TurnRate = 3.0
+    """The gripper's turn-rate limit, rad/s (at most the arm's). The gripper's yaw joint also stays within the
+    arm's range: a turn past it stops at its end."""
+    max_joint_speed: JointSpeed = 1.5
+    """``trajectory``: every arm joint's speed limit, rad/s, and each joint's own from the arm's data sheet where
+    that is lower (the whole step is slowed to keep them)."""
     command_timeout: Seconds = 0.25
     """No fresh gripper shift for this long (s): the bridge sends zero motion (a zero twist, or the arm's
     current joints), once, and again after each later silence."""
+    state_timeout: Seconds = 0.5
+    """No ``joint_states`` for this long (s, by arrival): the arm's state is unknown, so the bridge holds it (zero
+    motion, once) and refuses shifts until fresh state comes."""
+    max_state_age: Seconds = 0.5
+    """A ``joint_states`` stamped more than this (s) before the node's clock, or ahead of it, is stale: the same
+    hold. (With the simulator, run the bridge with ``use_sim_time`` so that its clock is the simulator's.)"""
     workspace_x_min: Metres = float(WORKSPACE[0][0])
     """The workspace box of the grasp point, world frame, m: a target outside it is moved onto it."""
     workspace_x_max: Metres = float(WORKSPACE[1][0])

@@ -11,6 +11,7 @@ import urllib.parse
 from pathlib import Path
 
 from cell_base.processes import NodeSpec, package_node
+from cell_base.ros import contract
 from perception_vae.bundled_models import BUNDLED_VAE
 from rl_agent.bundled_models import BUNDLED, BUNDLED_LATENT, MODELS, bundled_policy
 from rl_agent.policy import sim_parameters
@@ -68,11 +69,14 @@ def real_cell_loop(world: str = "kuka", max_steps: int = 20, seed: int = 1, vae:
     agent.parameters.update(cell="real", max_steps=max_steps)
     nodes = [sim, perception, agent]
     if command != "gripper_shift":
-        bridge = {"output": command, "period": 1.0 / REAL_CELL_RATE_HZ}
+        # use_sim_time: the bridge judges joint_states' stamps against the simulator's clock
+        bridge = {"output": command, "period": 1.0 / REAL_CELL_RATE_HZ, "use_sim_time": True}
         grasp_point = sim_parameters(agent.parameters["policy"]).get("grasp_point")
         if grasp_point is not None:
             bridge["grasp_point"] = grasp_point
-        nodes.append(package_node("arm_bridge_node", bridge))
+        spec = package_node("arm_bridge_node", bridge)
+        spec.remaps["/clock"] = contract.CLOCK  # the simulator's clock in the loop's namespace, not the global one
+        nodes.append(spec)
     return nodes
 
 

@@ -22,10 +22,14 @@ class NodeSpec:
     parameters: dict = field(default_factory=dict)
     package: str = "kuka_cell"
     """The ROS package."""
+    remaps: dict = field(default_factory=dict)
+    """Topic remappings, from -> to (``-r from:=to``)."""
 
     def ros_args(self, namespace: str = "") -> list[str]:
-        """``--ros-args`` with every parameter, and the namespace when one is given."""
-        return ["--ros-args"] + param_args(self.parameters) + (["-r", f"__ns:={namespace}"] if namespace else [])
+        """``--ros-args`` with every parameter and remapping, and the namespace when one is given."""
+        remaps = [arg for k, v in self.remaps.items() for arg in ("-r", f"{k}:={v}")]
+        return (["--ros-args"] + param_args(self.parameters) + remaps
+                + (["-r", f"__ns:={namespace}"] if namespace else []))
 
     def command(self, namespace: str = "") -> list[str]:
         """The command line that runs the node in this interpreter (exactly what ``kuka-cell <command>`` runs)."""

@@ -1,10 +1,11 @@
 """arm_bridge_node: gripper shifts to a real arm's standard commands, with the arm's safety limits.
 
 Thin node: messages <-> numpy; every rule lives in ``arm_bridge.bridge`` (no rclpy). Subscribes
-``gripper_shift`` (the agent's), ``joint_states`` (the arm's) and ``emergency_stop`` (std_msgs/Bool, latched:
-true holds the arm until a false); publishes ``servo_node/delta_twist_cmds`` (geometry_msgs/TwistStamped, for
-MoveIt Servo) or ``joint_trajectory_controller/joint_trajectory`` (trajectory_msgs/JointTrajectory, through the
-arm's inverse kinematics), as ``output`` says. Remap either to the arm's own names.
+``gripper_shift`` (the agent's), ``joint_states`` (the arm's: stale or missing ones hold the arm) and
+``emergency_stop`` (std_msgs/Bool, latched: true holds the arm until a false); publishes
+``servo_node/delta_twist_cmds`` (geometry_msgs/TwistStamped, for MoveIt Servo) or
+``joint_trajectory_controller/joint_trajectory`` (trajectory_msgs/JointTrajectory, through the arm's inverse
+kinematics), as ``output`` says. Remap either to the arm's own names.
 """
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import time
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import TwistStamped
 from kuka_cell_msgs.msg import GripperShift
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
@@ -46,6 +48,7 @@ class ArmBridgeNode(Node):
         self.config = BridgeConfig(**declare(self, SPECS, _check))
         self.core = BridgeCore(self.config, ArmModel(self.config.grasp_point))
         self._burst = 0
+        self._holding = ""  # why the arm holds on its state, while it does
         if self.config.output == "twist":
             self.pub = self.create_publisher(TwistStamped, contract.TWIST_COMMAND, contract.RELIABLE)
         else:
@@ -53,24 +56,35 @@ class ArmBridgeNode(Node):
         self.create_subscription(GripperShift, contract.GRIPPER_SHIFT, self._on_shift, contract.COMMANDS)
         self.create_subscription(JointState, contract.JOINT_STATES, self._on_joints, contract.RELIABLE)
         self.create_subscription(Bool, contract.EMERGENCY_STOP, self._on_estop, contract.LATCHED)
-        self.create_timer(TICK_S, self._tick)
+        # on the steady clock: with use_sim_time a stopped simulator stops ROS time, never these checks
+        self.create_timer(TICK_S, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"ready: {contract.GRIPPER_SHIFT} -> {self.pub.topic_name} ({self.config.output}, "
                                f"{self.config.period:g} s a shift); at most {self.config.max_speed:g} m/s, zero "
-                               f"motion after {self.config.command_timeout:g} s without a shift; "
+                               f"motion after {self.config.command_timeout:g} s without a shift or "
+                               f"{self.config.state_timeout:g} s without joint_states; "
                                f"{contract.EMERGENCY_STOP} holds")
 
+    def _clock_now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
     def _on_joints(self, msg: JointState) -> None:
-        self.core.joint_states(msg.name, msg.position)
+        stamp = msg.header.stamp
+        self.core.joint_states(msg.name, msg.position, stamp.sec + stamp.nanosec * 1e-9, time.monotonic())
+        if self._holding and not self.core.state_problem(time.monotonic(), self._clock_now()):
+            self.get_logger().info(f"joint_states are fresh again: shifts are sent again (held: {self._holding})")
+            self._holding = ""
 
     def _on_shift(self, msg: GripperShift) -> None:
         if msg.header.frame_id and msg.header.frame_id != self.config.frame:
             return self._refused(Refused(f"frame_id {msg.header.frame_id[:64]!r} is not {self.config.frame!r}"))
-        out = self.core.command([msg.dx, msg.dy, msg.dz, msg.dyaw], time.monotonic())
+        order = ((msg.header.stamp.sec, msg.header.stamp.nanosec), msg.step)
+        out = self.core.command([msg.dx, msg.dy, msg.dz, msg.dyaw], time.monotonic(), self._clock_now(), order)
         if isinstance(out, Refused):
             return self._refused(out)
         if self._burst > 1:
             self.get_logger().info(f"{self._burst} shifts were refused in that burst")
         self._burst = 0
+        self._holding = ""  # why the arm holds on its state, while it does
         self._send(out)
 
     def _refused(self, why: str) -> None:
@@ -88,9 +102,13 @@ class ArmBridgeNode(Node):
                                       else "emergency stop: released")
 
     def _tick(self) -> None:
-        zero = self.core.timed_out(time.monotonic())
+        now = time.monotonic()
+        zero, why = self.core.tick(now, self._clock_now())
         if zero is not None:
             self._send(zero)
+        if zero is not None and (state := self.core.state_problem(now, self._clock_now())) and not self._holding:
+            self._holding = state
+            self.get_logger().warning(f"holding the arm: {why}")
 
     def _send(self, m: Motion) -> None:
         if self.config.output == "twist":

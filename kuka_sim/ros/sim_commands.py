@@ -9,13 +9,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
+from kuka_sim.arm_limits import ArmGuard, Now
+from kuka_sim.cell import InvalidCommand
+from kuka_sim.kinematics import COMMANDED_JOINTS
+
 
 @dataclass(frozen=True)
 class JointTarget:
-    """A joint command: the joints' names and their target positions."""
+    """A joint command: the joints' names, their target positions and when they are to be reached (s; 0: in one
+    step)."""
 
     names: tuple[str, ...]
     positions: tuple[float, ...]
+    duration: float = 0.0
 
 
 class Expected(str):
@@ -65,6 +73,37 @@ def header_problem(msg, at: Position) -> str | None:
     return None
 
 
+class CommandLimits:
+    """The arm's limits (``kuka_sim.arm_limits``) on sim_node's commands: on a real arm's standard commands
+    (twist, joint trajectory) always, and in the real-cell profile on the shift command too, since there the
+    simulator plays the arm a bridge or an agent drives."""
+
+    def __init__(self, cell, rate_hz: float, real: bool):
+        self.cell, self.period, self.real = cell, 1.0 / rate_hz, real
+        self.guard = ArmGuard(cell.config.grasp_point)
+
+    @staticmethod
+    def twist(linear, yaw_rate: float) -> str | None:
+        return ArmGuard.twist(linear, yaw_rate)
+
+    def problem(self, command, standard: bool) -> str | None:
+        """Why ``command`` (a shift vector or a JointTarget) is past the arm's limits, or None."""
+        if not (standard or self.real):
+            return None
+        now = Now(np.asarray(self.cell.joint_state()[1][:len(COMMANDED_JOINTS)], dtype=np.float64), self.period)
+        if not isinstance(command, JointTarget):
+            return self.guard.turn(float(command[3]), now)
+        try:
+            targets = self.cell.joint_targets(list(command.names), command.positions)
+        except InvalidCommand as exc:
+            return str(exc)
+        self.guard.model.grasp_point = self.cell.config.grasp_point
+        return self.guard.joints(targets, now, command.duration)
+
+    def close(self) -> None:
+        self.guard.close()
+
+
 class Rejections:
     """The refused commands: how many, the latest reason, one warning per burst (``Expected`` ones at debug)."""
 
@@ -112,6 +151,10 @@ class LatestCommand:
     def keep(self, shift, step: int, now: float) -> None:
         self.latest = (shift, now, step)
 
+    def drop(self) -> None:
+        """The latest command no longer holds (the arm's limits refuse it now): the arm holds still."""
+        self.latest = None
+
     def for_tick(self, now: float, current: int, hold):
         """The command this tick applies: the latest while it is fresh, else ``hold`` (and the watchdog says so
         once)."""
@@ -127,3 +170,51 @@ class LatestCommand:
             self.logger.warning(f"watchdog: no command for {self.timeout()} s; holding still")
             self.holding = True
         return hold
+
+
+class Intake:
+    """sim_node's commands between their arrival and the cell: the arm's limits (Kuka world), the realtime
+    mode's latest command and its watchdog, and the rejections. ``params`` are sim_node's (read when used)."""
+
+    def __init__(self, cell, standard_commands: bool, params: dict, logger):
+        self.cell, self.params = cell, params
+        self.rejections = Rejections(logger)
+        self.latest = LatestCommand(params["rate_hz"], lambda: params["command_timeout"], logger)
+        self.limits = CommandLimits(cell, params["rate_hz"], params["profile"] == "real") if standard_commands else None
+
+    def problem(self, command, standard: bool) -> str | None:
+        """Why a command is past the arm's limits, or None."""
+        return None if self.limits is None else self.limits.problem(command, standard)
+
+    def keep(self, command, step: int, now: float) -> None:
+        """Realtime: check a command and keep it as the one the next ticks apply."""
+        if isinstance(command, JointTarget):
+            try:
+                self.cell.joint_targets(list(command.names), command.positions)
+            except InvalidCommand as exc:
+                return self.rejections.reject(str(exc))
+        elif not np.all(np.isfinite(command)):
+            return self.rejections.reject(f"non-finite shift {command.tolist()}")
+        current = self.cell.step_index
+        if step and self.latest.stale(step, current):
+            return self.rejections.reject(
+                f"stale command: it answers step {step}, {current - step} steps ago (command_timeout "
+                f"{self.params['command_timeout']:g} s at rate_hz {self.params['rate_hz']:g})")
+        self.rejections.accepted()
+        self.latest.keep(command, step, now)
+
+    def for_tick(self, now: float):
+        """Realtime: the command this tick applies (zero shift: hold still)."""
+        hold = np.zeros(self.cell.action_size)
+        command = self.latest.for_tick(now, self.cell.step_index, hold)
+        if command is not hold and self.limits is not None and self.limits.real \
+                and (why := self.limits.problem(command, True)):
+            # the arm moved since the command came: applied again, it would pass a limit
+            self.rejections.reject(why)
+            self.latest.drop()
+            return hold
+        return command
+
+    def close(self) -> None:
+        if self.limits is not None:
+            self.limits.close()

@@ -24,7 +24,7 @@ from cell_base.ros.contract import COMMANDS
 from cell_base.ros.node import declare, parse_cli, run_node
 from kuka_sim.cell import InvalidCommand
 from kuka_sim.config import CONFIG_FIELDS, CellConfig, episode_success
-from kuka_sim.ros.sim_commands import JointTarget, LatestCommand, Position, Rejections, clip_text, frame_problem, header_problem
+from kuka_sim.ros.sim_commands import Intake, JointTarget, Position, clip_text, frame_problem, header_problem
 from kuka_sim.ros.sim_publish import StepPublisher
 from kuka_sim.ros.sim_world import SHIFT_TYPES, WORLDS, StateValues, cell_state_msg, features_msg, state_values
 from kuka_sim.worlds import make_cell
@@ -79,9 +79,9 @@ class SimNode(Node):
         self.cell = make_cell(self.config)
         self.episode_id = 0
         self.time_offset = 0.0  # sim time of earlier episodes, so the clock never runs backwards
-        self.rejections = Rejections(self.get_logger())
+        self.intake = Intake(self.cell, self.world.standard_commands, p, self.get_logger())
+        self.rejections, self.latest = self.intake.rejections, self.intake.latest
         self._steps_taken = 0
-        self.latest = LatestCommand(p["rate_hz"], lambda: self.params["command_timeout"], self.get_logger())
         self._stamp = (None, None)  # (simulation time, its builtin_interfaces/Time)
         self._terminal = None  # (CellState, Features, status) of an episode's last step, when auto_reset moved on
         self.publish = StepPublisher(self)
@@ -262,7 +262,9 @@ class SimNode(Node):
         if abs(w.x) > 0 or abs(w.y) > 0:
             return self.rejections.reject(f"angular velocity about x or y ({w.x:g}, {w.y:g}): the gripper only "
                                           "turns about z")
-        self._command(np.array([v.x, v.y, v.z, w.z]) / self.params["rate_hz"])
+        if why := self.intake.limits.twist((v.x, v.y, v.z), w.z):
+            return self.rejections.reject(why)
+        self._command(np.array([v.x, v.y, v.z, w.z]) / self.params["rate_hz"], standard=True)
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         """A joint trajectory controller's command: the named joints go to the last point's positions in one
@@ -271,28 +273,16 @@ class SimNode(Node):
             return self.rejections.reject(why)
         if not msg.points:
             return self.rejections.reject("a joint trajectory without points")
-        self._command(JointTarget(tuple(msg.joint_names), tuple(msg.points[-1].positions)))
+        last = msg.points[-1]
+        self._command(JointTarget(tuple(msg.joint_names), tuple(last.positions),
+                                  last.time_from_start.sec + last.time_from_start.nanosec * 1e-9), standard=True)
 
-    def _command(self, shift, step: int = 0) -> None:
+    def _command(self, shift, step: int = 0, standard: bool = False) -> None:
+        if why := self.intake.problem(shift, standard):
+            return self.rejections.reject(why)
         if self.mode == "realtime":
-            return self._keep_latest(shift, step)
+            return self.intake.keep(shift, step, self._now())
         self.apply(shift)
-
-    def _keep_latest(self, shift, step: int) -> None:
-        """Realtime: check a command and keep it as the one the next ticks apply."""
-        if isinstance(shift, JointTarget):
-            try:
-                self.cell.joint_targets(list(shift.names), shift.positions)
-            except InvalidCommand as exc:
-                return self.rejections.reject(str(exc))
-        elif not np.all(np.isfinite(shift)):
-            return self.rejections.reject(f"non-finite shift {shift.tolist()}")
-        if step and self.latest.stale(step, self.cell.step_index):
-            return self.rejections.reject(
-                f"stale command: it answers step {step}, {self.cell.step_index - step} steps ago (command_timeout "
-                f"{self.params['command_timeout']:g} s at rate_hz {self.params['rate_hz']:g})")
-        self.rejections.accepted()
-        self.latest.keep(shift, step, self._now())
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -326,7 +316,7 @@ class SimNode(Node):
     def _tick(self) -> None:
         if self.cell.done:  # (auto_reset false) waiting for a reset: the arm stands, its driver still reports it
             return self.publish.joint_states()
-        self.apply(self.latest.for_tick(self._now(), self.cell.step_index, np.zeros(self.cell.action_size)))
+        self.apply(self.intake.for_tick(self._now()))
 
     # -- services ----------------------------------------------------------------------------------
     def _on_reset(self, request: ResetCell.Request, response: ResetCell.Response) -> ResetCell.Response:
@@ -360,6 +350,7 @@ class SimNode(Node):
         return response
 
     def destroy_node(self):
+        self.intake.close()
         self.cell.close()
         return super().destroy_node()
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import TwistStamped
 from helpers import spin_until
 from kuka_cell_msgs.msg import GripperShift
@@ -40,8 +41,9 @@ class Arm:
             names, pos, _ = cell.joint_state()
             self.grasp = cell.grasp_point().copy()
         self.joints = JointState(name=list(names), position=[float(p) for p in pos])
-        pub = self.node.create_publisher(JointState, contract.JOINT_STATES, contract.RELIABLE)
-        self.node.create_timer(0.05, lambda: pub.publish(self.joints))
+        self.state_age = 0.0  # how far behind the clock the joint_states are stamped (s); None: none are sent
+        self._joint_pub = self.node.create_publisher(JointState, contract.JOINT_STATES, contract.RELIABLE)
+        self.node.create_timer(0.05, self._publish_joints)
         self.shift = self.node.create_publisher(GripperShift, contract.GRIPPER_SHIFT, contract.RELIABLE)
         self.estop = self.node.create_publisher(Bool, contract.EMERGENCY_STOP, contract.LATCHED)
         typ, topic = (TwistStamped, contract.TWIST_COMMAND) if output == "twist" else \
@@ -63,10 +65,18 @@ class Arm:
         assert spin_until(self.executor, lambda: len(self.got) > n, TIMEOUT + 5.0), "no zero motion after the warm-up"
         self.got.clear()
 
-    def send(self, *d) -> int:
+    def _publish_joints(self) -> None:
+        if self.state_age is not None:
+            t = self.node.get_clock().now().nanoseconds * 1e-9 - self.state_age
+            self.joints.header.stamp = Time(sec=int(t), nanosec=int((t - int(t)) * 1e9))
+            self._joint_pub.publish(self.joints)
+
+    def send(self, *d, step: int = 0, stamp: tuple[int, int] = (0, 0)) -> int:
         """Publish a shift; the number of commands received before it."""
         before = len(self.got)
-        self.shift.publish(GripperShift(dx=float(d[0]), dy=float(d[1]), dz=float(d[2]), dyaw=float(d[3])))
+        msg = GripperShift(step=step, dx=float(d[0]), dy=float(d[1]), dz=float(d[2]), dyaw=float(d[3]))
+        msg.header.stamp = Time(sec=stamp[0], nanosec=stamp[1])
+        self.shift.publish(msg)
         return before
 
     def next_command(self, before: int, timeout: float = 10.0):
@@ -131,3 +141,52 @@ def test_the_trajectory_bridge_sends_joints_within_their_limits_and_holds_when_s
     hold = arm.next_command(len(arm.got), TIMEOUT + 1.0)  # silent: the arm's current joints
     np.testing.assert_allclose(hold.points[0].positions[:7], q0, atol=1e-9)
     arm.log()
+
+
+def _motions(arm, before: int) -> int:
+    return sum(_moving(m) for m in arm.got[before:])
+
+
+@pytest.mark.parametrize("stale", ["stamped 100 s ago", "stopped"])
+def test_the_bridge_never_moves_an_arm_on_state_it_no_longer_knows(ros, stale):
+    arm = Arm(ros, "twist")
+    n = len(arm.got)
+    assert _moving(arm.next_command(arm.send(0.01, 0, 0, 0)))  # fresh state: the shift is sent
+    if stale == "stopped":
+        arm.state_age = None
+        spin_until(arm.executor, lambda: False, 1.5)  # the case itself: joint_states stopped for 1.5 s
+        assert arm.got and not _moving(arm.got[-1])
+    else:
+        arm.state_age = 100.0
+        assert spin_until(arm.executor, lambda: len(arm.got) > n + 1 and not _moving(arm.got[-1]), 5.0)
+    before = len(arm.got)
+    for _ in range(10):
+        arm.send(0.01, 0, 0, 0)
+    assert not spin_until(arm.executor, lambda: _motions(arm, before) > 0, 1.0)
+    assert _motions(arm, before) == 0
+    arm.state_age = 0.0  # fresh state again: shifts are sent again
+    for _ in range(50):
+        arm.send(0.01, 0, 0, 0)
+        if spin_until(arm.executor, lambda: _motions(arm, before) > 0, 0.2):
+            break
+    assert _motions(arm, before) > 0, "no shift sent on fresh joint_states"
+    log = arm.log()
+    if stale == "stopped":  # (the agent's silence held the arm first: each shift is refused)
+        assert "refused shift: no joint_states for" in log and "shifts were refused in that burst" in log, log
+    else:  # the arm moved when its state went stale: held at once, and said why
+        assert "holding the arm: stale joint_states" in log and "fresh again" in log, log
+
+
+def test_shifts_out_of_order_are_dropped_and_counted(ros):
+    arm = Arm(ros, "twist")
+    before = len(arm.got)
+    for step in (10, 5, 11, 3, 12, 12, 1):
+        arm.send(0.001 * step, 0, 0, 0, step=step, stamp=(50, 0))
+    assert spin_until(arm.executor, lambda: _motions(arm, before) >= 3, 5.0)
+    assert not spin_until(arm.executor, lambda: _motions(arm, before) > 3, 0.5)
+    speeds = [round(m.twist.linear.x, 6) for m in arm.got[before:] if _moving(m)]
+    assert speeds == [0.1, 0.11, 0.12], speeds  # steps 10, 11 and 12, each once
+    arm.send(0.01, 0, 0, 0, step=1, stamp=(1, 0))  # 49 s back: a restarted agent's new timeline
+    assert spin_until(arm.executor, lambda: _motions(arm, before) == 4, 5.0)
+    log = arm.log()
+    assert "refused shift: out of order: step 5" in log, log

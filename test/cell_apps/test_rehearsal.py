@@ -22,8 +22,10 @@ from cell_base.ros import contract
 CLI = [sys.executable, "-m", "cell_apps.cli"]
 TRUTH = set(contract.GROUND_TRUTH) | set(contract.EVALUATION_TOPICS)
 AGENT_SIDE = {"agent_node": {contract.LATENT, contract.GOAL_LATENT, contract.JOINT_STATES},
-              "arm_bridge_node": {contract.GRIPPER_SHIFT, contract.JOINT_STATES, contract.EMERGENCY_STOP}}
-"""What each node of the agent's side may subscribe to (besides ROS's own parameter_events)."""
+              "arm_bridge_node": {contract.GRIPPER_SHIFT, contract.JOINT_STATES, contract.EMERGENCY_STOP,
+                                  contract.CLOCK}}
+"""What each node of the agent's side may subscribe to (besides ROS's own parameter_events); the bridge reads the
+simulator's clock (use_sim_time), as it would a real cell's."""
 
 
 def subscribed(node: Node, name: str, ns: str) -> set[str]:

@@ -3,6 +3,9 @@ real-cell profile, keeps its ground truth under evaluation/ (in-process executor
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,9 +15,11 @@ from kuka_cell_msgs.msg import CellState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from cell_base.ros import contract
+from kuka_sim.arm_limits import GRIPPER_RANGE
 from kuka_sim.kinematics import COMMANDED_JOINTS, ArmModel
 from kuka_sim.worlds import make_cell
 
+KUKA_CELL = Path(sys.executable).parent / "kuka-cell"
 SHIFT = [0.03, -0.02, -0.04, 0.1]
 RATE = 10.0
 
@@ -102,3 +107,61 @@ def test_the_real_cell_profile_keeps_the_ground_truth_under_evaluation_only(ros)
                                  contract.LATCHED_QUEUE)
     assert spin_until(executor, lambda: bool(got)) and got[-1].step == 1
     assert "evaluation/cell_state" in sim.ready_line() and "real profile" in sim.ready_line()
+
+
+def _bounded(names, positions) -> float:
+    return abs(positions[list(names).index("gripper_to_arm")])
+
+
+def test_the_real_cell_profile_refuses_what_the_arm_would_not_take(ros):
+    """``kuka-cell sim`` in the real-cell profile as its own process: a gripper past its range, a twist past its
+    turn rate, joints that leave the workspace box are refused and counted; an allowed twist held on for seconds
+    turns the gripper no further than its range."""
+    context, executor = ros
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    node = Node("stand_in_client", context=context)
+    executor.add_node(node)
+    states, joints = [], []
+    node.create_subscription(CellState, contract.evaluation_topic(contract.CELL_STATE), states.append,
+                             contract.LATCHED_QUEUE)
+    node.create_subscription(JointState, contract.JOINT_STATES, joints.append, contract.RELIABLE)
+    twist = node.create_publisher(TwistStamped, contract.TWIST_COMMAND, contract.RELIABLE)
+    traj = node.create_publisher(JointTrajectory, contract.JOINT_TRAJECTORY, contract.RELIABLE)
+    proc = subprocess.Popen([str(KUKA_CELL), "sim", "--ros-args", "-p", "profile:=real", "-p", "mode:=realtime",
+                             "-p", "task:=reach", "-p", "layout:=free", "-p", "publish_images:=never", "-p",
+                             "auto_reset:=false", "-p", "max_steps:=1000"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert spin_until(executor, lambda: bool(joints) and bool(states) and traj.get_subscription_count() > 0
+                          and twist.get_subscription_count() > 0, 60.0), "the simulator did not come up"
+        q = dict(zip(joints[-1].name, joints[-1].position))
+        turned = {**{n: q[n] for n in COMMANDED_JOINTS}, "J0": q["J0"] + 0.9}  # the grasp point swings out, y > 0.35
+        wide = _trajectory(COMMANDED_JOINTS, [turned[n] for n in COMMANDED_JOINTS])
+        wide.points[0].time_from_start.sec = 3  # slow enough for every joint's speed: only the box refuses it
+        spun = TwistStamped()
+        spun.twist.angular.z = 1e6
+        bad = [(traj, wide), (twist, spun), (traj, _trajectory(["gripper_to_arm"], [50.0])),
+               (traj, _trajectory(["gripper_to_arm"], [1e9]))]
+        for k, (pub, msg) in enumerate(bad):  # each after an accepted one: each refusal's reason is logged
+            pub.publish(msg)
+            assert spin_until(executor, lambda k=k: states[-1].rejected_commands == k + 1, 10.0), \
+                (k, states[-1].rejected_commands)
+            twist.publish(TwistStamped())
+        before = states[-1].rejected_commands
+        allowed = TwistStamped()
+        allowed.twist.angular.z = 6.0  # under the turn rate (2 pi rad/s): 0.6 rad a step
+        deadline = len(joints) + 50  # about 5 s of 10 Hz steps: 30 rad if nothing stopped it
+        while len(joints) < deadline:
+            twist.publish(allowed)
+            n = len(joints)
+            spin_until(executor, lambda n=n: len(joints) > n, 2.0)
+        worst = max(_bounded(m.name, m.position) for m in joints)
+        assert worst <= GRIPPER_RANGE + 1e-3, worst
+        assert spin_until(executor, lambda: states[-1].rejected_commands > before, 5.0)  # the turn past the range
+    finally:
+        proc.terminate()
+        log = proc.communicate(timeout=30)[0]
+    for why in ("past its range", "outside the workspace box", "past the gripper's turn rate"):
+        assert why in log, log
