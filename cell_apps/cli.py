@@ -8,6 +8,8 @@ from __future__ import annotations
 import importlib
 import sys
 
+from cell_base import signals
+
 # subcommand -> (module with main(args, prog), ros2 run executable or "", summary)
 COMMANDS = {
     "sim": ("kuka_sim.ros.sim_node", "sim_node",
@@ -76,7 +78,11 @@ def main(argv: list[str] | None = None) -> int:
               f"kuka-cell: what to do: run scripts/setup.sh (it builds kuka_cell_msgs and installs the dependencies)",
               file=sys.stderr)
         return 2
-    return int(module.main(rest, prog=f"kuka-cell {name}") or 0)
+    signals.take_over()  # from here the command's own clean stop takes Ctrl-C and SIGTERM
+    try:
+        return int(module.main(rest, prog=f"kuka-cell {name}") or 0)
+    except KeyboardInterrupt:  # a signal before the command's own handling began: a clean stop all the same
+        return 0
 
 
 if __name__ == "__main__":

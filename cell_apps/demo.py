@@ -49,6 +49,7 @@ from cell_apps.graph import (
 from cell_base import convert
 from cell_base.processes import log_tail, start_logged, stop_all
 from cell_base.ros import contract
+from cell_base.ros.node import ros_init
 from kuka_sim.config import at_goal, episode_success
 
 DESCRIPTION = __doc__.split("\n\n")[0]
@@ -212,7 +213,7 @@ class Watcher:
 
     def open(self) -> Watcher:
         self.context = rclpy.Context()
-        rclpy.init(context=self.context)
+        ros_init(context=self.context)
         self.node = Node("visual_demo", context=self.context, namespace=self.plan.namespace or None)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)

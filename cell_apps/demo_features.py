@@ -26,6 +26,7 @@ from rclpy.node import Node
 from cell_apps.graph import feature_loop, feature_policy
 from cell_base.processes import log_tail, start_logged, stop_all
 from cell_base.ros import contract
+from cell_base.ros.node import ros_init
 from rl_agent.policy import trained_cell
 from rl_agent.scripted import PLACE_CLEAR, approach
 
@@ -82,7 +83,7 @@ class Driver:
 
     def open(self) -> Driver:
         self.context = rclpy.Context()
-        rclpy.init(context=self.context)
+        ros_init(context=self.context)
         self.node = Node("demo_driver", context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)

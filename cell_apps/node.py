@@ -7,7 +7,7 @@ import sys
 import rclpy
 
 from cell_apps.topic import DISCOVERY_S, Graph
-from cell_base.ros.node import split_ros_args
+from cell_base.ros.node import ros_init, split_ros_args
 
 
 def main(args=None, prog="kuka-cell node") -> int:
@@ -16,7 +16,7 @@ def main(args=None, prog="kuka-cell node") -> int:
     p.add_argument("verb", choices=("list",))
     p.add_argument("--spin-time", type=float, default=DISCOVERY_S, help="seconds to discover the graph first")
     o = p.parse_args(own)
-    rclpy.init(args=[prog] + ros)
+    ros_init(args=[prog] + ros)
     g = Graph("kuka_cell_node_list")
     try:
         g.spin(o.spin_time)

@@ -21,7 +21,7 @@ from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
 from cell_apps.bag.common import BagError, import_type
 from cell_base.ros import contract
-from cell_base.ros.node import split_ros_args
+from cell_base.ros.node import ros_init, split_ros_args
 
 DISCOVERY_S = 2.0
 """How long list, info and node list listen for the graph before they answer (DDS discovery takes a moment)."""
@@ -213,7 +213,7 @@ VERBS = {"list": do_list, "info": do_info, "echo": do_echo, "hz": do_hz}
 def main(args=None, prog="kuka-cell topic") -> int:
     own, ros = split_ros_args(sys.argv[1:] if args is None else list(args))
     o = parser(prog).parse_args(own)
-    rclpy.init(args=[prog] + ros)
+    ros_init(args=[prog] + ros)
     g = None
     try:
         g = Graph()

@@ -32,7 +32,7 @@ from cell_apps.bag.play import open_bag
 from cell_apps.graph import DATA_PORT, VIEW_PORT, viewer_url
 from cell_base import convert
 from cell_base.ros import contract
-from cell_base.ros.node import split_ros_args
+from cell_base.ros.node import ros_init, split_ros_args
 from perception_vae.bundled_models import BUNDLED_VAE
 
 BLOCK_HALF = 0.025  # m: half the edge of a block (kuka_sim.kuka's 0.05 m cubes)
@@ -285,7 +285,7 @@ def _wait() -> int:
 
 
 def _live(ros: list[str], dispatch: Dispatch, prog: str) -> int:
-    rclpy.init(args=[prog] + ros)
+    ros_init(args=[prog] + ros)
     node = Node("view_node")
     subscribe(node, dispatch)
     executor = SingleThreadedExecutor()

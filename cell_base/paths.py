@@ -27,6 +27,18 @@ def cache_root() -> Path:
         return Path(tempfile.gettempdir()) / "kuka_cell"
 
 
+def contain_files() -> None:
+    """Keep what the libraries write inside the project's cache: ROS 2's log files (``python_<pid>_<t>.log``, one
+    per process) go to the cache's ``ros_log/`` (``ROS_LOG_DIR``), matplotlib's font list to its ``matplotlib/``
+    (``MPLCONFIGDIR``), and onnxruntime's telemetry (a queue under ``~/.cache/Microsoft``) is off
+    (``ORT_DISABLE_TELEMETRY``); each unless it is set already. Run when ``cell_base`` is imported, so before any
+    rclpy.init, matplotlib or onnxruntime import of the package's processes."""
+    os.environ.setdefault("ORT_DISABLE_TELEMETRY", "1")
+    for var, folder in (("ROS_LOG_DIR", "ros_log"), ("MPLCONFIGDIR", "matplotlib")):
+        if var not in os.environ:
+            os.environ[var] = str(cache_root() / folder)
+
+
 def package_relative(path) -> Path:
     """``path`` as given when it exists or is absolute, else resolved against :data:`PACKAGE_PARENT` when it names
     a file there (a bundled model named by a card, also by its path before 0.3.0: :data:`MOVED`), else as given."""

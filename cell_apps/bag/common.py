@@ -19,6 +19,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from cell_base.paths import PACKAGE_PARENT
 from cell_base.ros import contract
 from cell_base.ros.contract import TOPICS
+from cell_base.ros.node import ros_init
 
 # The interface contract (relative names, see docs/interfaces.md): recorded by default.
 CONTRACT_TOPICS = tuple(TOPICS)
@@ -95,7 +96,7 @@ def run_tool(prog: str, ros_args: list[str], node_name: str, overrides: list, wo
     ``work(node, executor, stop)`` polls, so a bag is always closed), one node with the command line's parameter
     ``overrides``, and any refusal as one line with exit 2."""
     stop = []
-    rclpy.init(args=[prog] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
+    ros_init(args=[prog] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(True))
     executor = SingleThreadedExecutor()

@@ -11,6 +11,7 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.executors import ExternalShutdownException
 from rclpy.utilities import remove_ros_args
 
+from cell_base import signals
 from cell_base.params import ParamSpec, help_text
 from cell_base.ros.fast_spin import FastSpinner, can_fast_spin
 
@@ -122,6 +123,13 @@ def spin(node) -> None:
         rclpy.spin(node)
 
 
+def ros_init(**kwargs) -> None:
+    """``rclpy.init(**kwargs)`` once the program's own clean stop has taken SIGINT and SIGTERM over
+    (``cell_base.signals``): every program of the package starts rclpy through here."""
+    signals.take_over()
+    rclpy.init(**kwargs)
+
+
 def run_node(factory: Callable[[], object], ros_args: list[str]) -> int:
     """The ros2/examples main(): init, spin, and always destroy the node and shut down.
 
@@ -131,7 +139,7 @@ def run_node(factory: Callable[[], object], ros_args: list[str]) -> int:
     node (a publish on the context that the signal has just shut down is not an error then).
     """
 
-    rclpy.init(args=ros_args)
+    ros_init(args=ros_args)
     node = None
     try:
         try:
@@ -139,6 +147,8 @@ def run_node(factory: Callable[[], object], ros_args: list[str]) -> int:
         except (ValueError, OSError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
+        except (KeyboardInterrupt, ExternalShutdownException):
+            return 0  # a signal while the node was being built
         except Exception:
             if rclpy.ok():
                 raise

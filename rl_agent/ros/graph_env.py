@@ -39,6 +39,7 @@ from rclpy.validate_namespace import validate_namespace
 from cell_base import cdr
 from cell_base.ros import contract
 from cell_base.ros.fast_spin import SubscriptionWaiter
+from cell_base.ros.node import ros_init
 from kuka_sim.config import at_goal, episode_success
 from kuka_sim.envs import DEFAULT_SCALE
 from kuka_sim.ros.sim_world import SHIFT_TYPES, WORLDS
@@ -160,7 +161,7 @@ class GraphCells:
         self._own = context is None
         if self._own:
             context = rclpy.Context()
-            rclpy.init(context=context)
+            ros_init(context=context)
         self.context = context
         self.executor = executor or SingleThreadedExecutor(context=context)
         self.node = Node("graph_env", context=context)

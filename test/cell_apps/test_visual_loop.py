@@ -15,17 +15,40 @@ ROOT = REPO
 CLI = [sys.executable, "-m", "cell_apps.cli"]
 
 
-def _demo(args, timeout=240):
-    return subprocess.run(CLI + ["demo", *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+def _demo(args, timeout=240, env=None):
+    return subprocess.run(CLI + ["demo", *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT, env=env)
 
 
 @pytest.fixture(scope="module")
-def demo_run(tiny_models):
+def home(tmp_path_factory):
+    """A fresh HOME and temporary folder for the demo: what it writes outside the project is all there."""
+    root = tmp_path_factory.mktemp("fresh")
+    (root / "home").mkdir()
+    (root / "tmp").mkdir()
+    return root
+
+
+@pytest.fixture(scope="module")
+def demo_run(tiny_models, home):
     out = tiny_models / "demo"
+    env = {k: v for k, v in os.environ.items() if k not in ("KUKA_CELL_CACHE", "ROS_LOG_DIR", "ORT_DISABLE_TELEMETRY",
+                                                              "MPLCONFIGDIR")}
+    env.update(HOME=str(home / "home"), TMPDIR=str(home / "tmp"))
     r = _demo(["--world", "reacher", "--vae", str(tiny_models / "vae.pt"), "--policy", str(tiny_models / "policy"),
                "--episodes", "2", "--out", str(out), "--order", "agent,perception,sim",
-               "--namespace", f"/vl{os.getpid()}"])
+               "--namespace", f"/vl{os.getpid()}"], env=env)
     return r, out
+
+
+def test_the_demo_writes_nothing_outside_the_project_its_cache_and_its_output(demo_run, home):
+    """Under a fresh HOME: ROS's log files go to the cache, onnxruntime keeps no telemetry queue, and nothing
+    else lands in HOME or the temporary folder."""
+    r, _ = demo_run
+    assert r.returncode == 0, r.stdout + r.stderr
+    cache = home / "home" / ".cache" / "kuka_cell"
+    outside = [str(p.relative_to(home)) for p in sorted(home.rglob("*")) if p.is_file() and cache not in p.parents]
+    assert outside == [], outside
+    assert list((cache / "ros_log").glob("python_*.log")), "the ROS logs went elsewhere"
 
 
 def test_three_processes_close_the_visual_loop_in_any_order(demo_run):
