@@ -251,6 +251,12 @@ def main(args=None, prog="kuka-cell view") -> int:
     if vae is not None and not Path(vae).exists():
         print(f"{prog}: no VAE at {vae} (pass --vae PATH, or --vae none)", file=sys.stderr)
         return 2
+    if o.bag is not None:  # a bag that cannot be read is refused before the view opens
+        try:
+            open_bag(str(o.bag)).close()
+        except BagError as exc:
+            print(f"{prog}: {exc}", file=sys.stderr)
+            return 2
     url, recordings = serve(o)
     dispatch = Dispatch(Scene(o.world, vae, recordings, o.image_rate))
     print(f"{prog}: the view is at {url}", flush=True)

@@ -62,7 +62,7 @@ def open_bag(path: str):
         reader = Reader(p)
         reader.open()
     except (ReaderError, OSError, KeyError, ValueError) as exc:
-        raise BagError(f"{p} is not a readable rosbag2 bag: {exc}") from None
+        raise BagError(f"{p} is not a readable rosbag2 bag: {' '.join(str(exc).split())[:200]}") from None
     unfinished = unfinished_files(p)
     if unfinished:
         print(f"note: {p} also has an unfinished file ({', '.join(f.name for f in unfinished)}), not read: it is still "
@@ -81,7 +81,8 @@ class Player:
         self.node = node
         self.reader = open_bag(bag)
         available = {c.topic for c in self.reader.connections}
-        if topics:
+        if topics:  # a relative name is the player's namespace's topic, as bag-record takes it
+            topics = [node.resolve_topic_name(t) for t in topics]
             unknown = sorted(set(topics) - available)
             if unknown:
                 self.reader.close()

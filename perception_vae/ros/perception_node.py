@@ -126,8 +126,9 @@ class PerceptionNode(Node):
 
         image_qos = contract.sensor(p["image_depth"])
         for cam in self.cameras:
+            lost = SubscriptionEventCallbacks(message_lost=lambda info, c=cam: self._on_lost(c, info.total_count_change))
             self.create_subscription(Image, contract.camera_topic(cam), lambda m, c=cam: self._on_image(c, m, False),
-                                     image_qos, raw=True)
+                                     image_qos, raw=True, event_callbacks=lost)
             self.create_subscription(Image, contract.goal_image_topic(cam), lambda m, c=cam: self._on_image(c, m, True),
                                      contract.LATCHED, event_callbacks=quiet_sub, raw=True)
         self.get_logger().info(f"VAE {path} ({self.encoder.config.kind}, model_id {self.encoder.model_id}, encoder "
@@ -146,6 +147,13 @@ class PerceptionNode(Node):
             self.get_logger().info(text)
         else:
             self.get_logger().warning(text)
+
+    def _on_lost(self, cam: str, n: int) -> None:
+        """Images that the (best-effort) transport lost before they arrived: said, not silence."""
+        for _ in range(n):
+            self._problem("lost", f"images on {contract.camera_topic(cam)} were lost on the way (best effort): an image "
+                                  f"much larger than the model's {self.encoder.config.image_size}x"
+                                  f"{self.encoder.config.image_size} may never arrive whole")
 
     def _on_state(self, data: bytes) -> None:
         try:

@@ -353,6 +353,11 @@ def test_clear_errors_for_existing_path_corrupt_bag_unknown_topic(ros, tmp_path)
     out = subprocess.run([str(VENV_BIN / "kuka-cell"), "bag-play", str(corrupt)], capture_output=True, text=True,
                          timeout=60)
     assert out.returncode == 2 and "not a readable rosbag2 bag" in out.stderr and "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1, out.stderr  # the YAML parser's message in one line
+    out = subprocess.run([str(VENV_BIN / "kuka-cell"), "view", "--bag", str(corrupt), "--no-browser"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and "not a readable rosbag2 bag" in out.stderr and "the view is at" not in out.stdout
+    assert len(out.stderr.strip().splitlines()) == 1, out.stderr
     out = subprocess.run([str(VENV_BIN / "kuka-cell"), "bag-record", "-o", str(tmp_path / "exists")],
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "exists already" in out.stderr and "Traceback" not in out.stderr
@@ -392,6 +397,9 @@ def test_unknown_topic_on_play_and_dataset_from_a_recorded_demo(ros, tmp_path):
     out = subprocess.run([str(VENV_BIN / "kuka-cell"), "bag-play", str(bag), "--topics", "/no_such_topic"],
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "topics not in the bag" in out.stderr
+    out = subprocess.run([str(VENV_BIN / "kuka-cell"), "bag-play", str(bag), "--topics", contract.GRIPPER_SHIFT,
+                          "--fast"], capture_output=True, text=True, timeout=60)  # relative, as bag-record takes it
+    assert out.returncode == 0, out.stderr
     npz = tmp_path / "triples.npz"
     out = subprocess.run([str(VENV_BIN / "kuka-cell"), "dataset", "from-bag", str(bag), str(npz)],
                          capture_output=True, text=True, timeout=120)
@@ -799,7 +807,7 @@ def test_play_remaps_topics_and_fast_timing_publishes_everything(ros, tmp_path):
     got, old = [], []
     watch.create_subscription(Features, f"/old/{contract.FEATURES}", got.append, RELIABLE)
     watch.create_subscription(Features, f"/{contract.FEATURES}", old.append, RELIABLE)
-    player = Player(node, str(bag), topics=["/features"], remap={"/features": "/old/features"})
+    player = Player(node, str(bag), topics=["features"], remap={"/features": "/old/features"})  # relative, as recorded
     assert player.wait_for_subscribers(executor, 10.0)
     assert player.play(executor, timing="fast") == 3
     assert spin_until(executor, lambda: len(got) == 3, 10.0)

@@ -425,3 +425,29 @@ def test_stack_channels_is_a_channel_concatenation_into_a_new_array():
         ref = np.concatenate(images, axis=2)
         assert out.dtype == ref.dtype and out.shape == ref.shape and np.array_equal(out, ref)
         assert not any(np.shares_memory(out, x) for x in images)
+
+
+def test_a_huge_image_pair_gets_a_log_line_from_a_perception_process(ros, tiny_vae):
+    """``kuka-cell perception`` as its own process, sent 1024x1024 pairs (3 MB each, best effort): they do not
+    fit the checkpoint, or the transport loses them, and the node says which (not silence)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    context, executor = ros
+    proc = subprocess.Popen([str(Path(sys.executable).parent / "kuka-cell"), "perception", "--ros-args", "-p",
+                             f"checkpoint:={tiny_vae}", "-r", "__ns:=/huge"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        cams = Cameras(context, "/huge")
+        executor.add_node(cams.node)
+        assert spin_until(executor, lambda: all(p.get_subscription_count() > 0 for p in cams.pubs.values()), 60.0)
+        for k in range(5):
+            cams.send(k + 1, (10, 20), size=1024)
+            spin_until(executor, lambda: False, 0.2)  # paced: one 3 MB pair at a time
+    finally:
+        proc.terminate()
+        log = proc.communicate(timeout=30)[0]
+    # each pair either arrives (and does not fit) or is lost on the way: either way the node says so
+    assert "(1024, 1024, 3) does not fit the model" in log or "were lost on the way" in log, log
+    assert cams.latents == []
