@@ -451,3 +451,21 @@ def test_a_huge_image_pair_gets_a_log_line_from_a_perception_process(ros, tiny_v
     # each pair either arrives (and does not fit) or is lost on the way: either way the node says so
     assert "(1024, 1024, 3) does not fit the model" in log or "were lost on the way" in log, log
     assert cams.latents == []
+
+
+def test_a_bgr8_pair_gives_the_latent_of_the_same_rgb8_pair(ros, tiny_vae):
+    """The contract: rgb8, and bgr8 (many cameras' default) taken and turned to RGB, not encoded as it is."""
+    from builtin_interfaces.msg import Time
+
+    from cell_base import convert
+    executor = ros[1]
+    node, cams = _perception(ros, tiny_vae, "/bgr")
+    rgb = np.random.default_rng(5).integers(0, 256, (32, 32, 3), dtype=np.uint8)
+    for sec, encoding in ((1, "rgb8"), (2, "bgr8")):
+        for cam, pub in cams.pubs.items():
+            msg = convert.image_msg(rgb if encoding == "rgb8" else np.ascontiguousarray(rgb[..., ::-1]),
+                                    Time(sec=sec), f"{cam}_optical")
+            msg.encoding = encoding
+            pub.publish(msg)
+        assert spin_until(executor, lambda sec=sec: len(cams.latents) == sec, 10.0)
+    np.testing.assert_array_equal(cams.latents[0].mean, cams.latents[1].mean)
