@@ -30,6 +30,8 @@ NAMES_S = 5.0
 INFO_S = 10.0
 """How long info waits, at most, for the topic it is asked about to be discovered (it answers once it is: a
 loaded machine discovers slowly, and an unknown topic is an error, not an empty answer)."""
+QUIET_S = 0.5
+"""info: how long a topic's endpoint counts must stay the same before it answers."""
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 """rclpy's node name of an endpoint whose node's name has not reached this participant yet."""
 
@@ -46,6 +48,8 @@ def parser(prog: str) -> argparse.ArgumentParser:
     echo.add_argument("topic")
     echo.add_argument("--once", action="store_true", help="print one message, then exit")
     echo.add_argument("--no-arr", action="store_true", help="print the length of arrays, not their values")
+    echo.add_argument("--field", default="", help="print only this field of each message (dots for nested ones: "
+                      "header.stamp.sec), as ros2 topic echo --field")
     echo.add_argument("--timeout", type=float, default=0.0, help="give up after this many seconds (0: never)")
     hz = sub.add_parser("hz", help="a topic's publishing rate")
     hz.add_argument("topic")
@@ -138,11 +142,25 @@ def do_list(g: Graph, o) -> int:
     return 0
 
 
+def settle(g: Graph, name: str, seconds: float = NAMES_S, quiet: float = QUIET_S) -> None:
+    """Spin until the counts of ``name``'s publishers and subscriptions have not changed for ``quiet`` s (at most
+    ``seconds``): a topic is seen as soon as one endpoint is, its other endpoints may come a moment later."""
+    end, last, since = time.monotonic() + seconds, None, time.monotonic()
+    while time.monotonic() < end:
+        counts = tuple(map(len, g.endpoints(name)))
+        if counts != last:
+            last, since = counts, time.monotonic()
+        elif time.monotonic() - since >= quiet:
+            return
+        g.spin(0.05)
+
+
 def do_info(g: Graph, o) -> int:
     name = g.resolve(o.topic)
     typ = g.topics().get(name)
     if typ is None:
         raise BagError(f"unknown topic {name}")
+    settle(g, name)
     g.await_node_names([name])
     pubs, subs = g.endpoints(name)
     print(f"Type: {typ}\n\nPublisher count: {len(pubs)}")
@@ -160,9 +178,25 @@ def qos_text(q) -> str:
     return f"{rel}, {dur}, depth {q.depth}"
 
 
+def field_of(msg, path: str):
+    """The field ``path`` (``a.b.c``) of a message; BagError naming the first part it lacks."""
+    value = msg
+    for part in path.split(".") if path else ():
+        if not hasattr(value, "get_fields_and_field_types") or part not in value.get_fields_and_field_types():
+            raise BagError(f"{type(msg).__name__} has no field {path!r} (its fields: "
+                           f"{', '.join(msg.get_fields_and_field_types())})")
+        value = getattr(value, part)
+    return value
+
+
 def do_echo(g: Graph, o) -> int:
     got = []
-    g.subscribe(o.topic, lambda m: (print(as_text(m, no_arr=o.no_arr) + "\n---", flush=True), got.append(1)))
+
+    def show(m) -> None:
+        print(as_text(field_of(m, o.field), no_arr=o.no_arr) + "\n---", flush=True)
+        got.append(1)
+
+    g.subscribe(o.topic, show)
     end = time.monotonic() + o.timeout if o.timeout > 0 else math.inf
     while not (o.once and got) and time.monotonic() < end:
         g.executor.spin_once(timeout_sec=0.05)
@@ -220,8 +254,9 @@ def main(args=None, prog="kuka-cell topic") -> int:
         if o.verb in ("echo", "hz"):
             wait_for_publisher(g, o)
         else:
-            wait = max(o.spin_time, INFO_S) if o.verb == "info" else o.spin_time
-            g.spin(wait, until=lambda: o.verb == "info" and g.resolve(o.topic) in g.topics())
+            g.spin(o.spin_time)  # discovery, as ros2 topic does without its daemon
+            if o.verb == "info":  # a loaded machine discovers slowly: wait on for the topic asked about
+                g.spin(INFO_S, until=lambda: g.resolve(o.topic) in g.topics())
         return VERBS[o.verb](g, o)
     except BagError as exc:
         print(f"{prog}: {exc}", file=sys.stderr)

@@ -11,6 +11,7 @@ import sys
 from concurrent.futures import ThreadPoolExecutor
 from functools import cache
 
+import pytest
 from helpers import REPO
 
 from cell_apps.cli import COMMANDS
@@ -99,3 +100,38 @@ def test_every_documented_command_parses():
         list(pool.map(help_text, subs))
     found = [p for c in commands for p in problems(c)]
     assert not found, "\n".join(found)
+
+
+def _table_command(doc, node: str) -> str:
+    """The pip-install column of ``node``'s row in the node table of ``doc``."""
+    for line in doc.read_text().splitlines():
+        if line.startswith(f"| {node} |"):
+            return re.search(r"`\.venv/bin/(kuka-cell [^`]*)`", line.split("|")[3]).group(1)
+    raise AssertionError(f"no {node} row in {doc}")
+
+
+@pytest.mark.parametrize("doc", ["README.md", "docs/running.md"])
+def test_the_node_tables_simulator_and_agent_close_a_loop(doc, tmp_path):
+    """The node table's simulator and agent rows, as written, in two processes: the agent's bundled policy drives
+    the simulator's episodes to successes."""
+    import os
+    import time
+
+    ns = f"/table{os.getpid()}{len(doc)}"
+    procs, logs = [], []
+    for node in ("simulator", "agent"):
+        words = shlex.split(_table_command(REPO / doc, node))[1:]
+        words += ["-r", f"__ns:={ns}"] if "--ros-args" in words else ["--ros-args", "-r", f"__ns:={ns}"]
+        logs.append(tmp_path / f"{node}.log")
+        with open(logs[-1], "w") as out:
+            procs.append(subprocess.Popen(CLI + words, stdout=out, stderr=subprocess.STDOUT, cwd=REPO))
+    try:
+        deadline = time.monotonic() + 120
+        while "success in" not in logs[1].read_text():
+            assert time.monotonic() < deadline and all(p.poll() is None for p in procs), \
+                "\n".join(log.read_text()[-2000:] for log in logs)
+            time.sleep(0.2)
+    finally:
+        for p in procs:
+            p.terminate()
+            p.wait(timeout=30)

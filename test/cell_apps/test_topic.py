@@ -71,3 +71,31 @@ def test_an_unknown_topic_is_one_line_and_exit_2():
     r = subprocess.run(CLI + ["topic", "echo", "/no/such/topic", "--timeout", "1"], capture_output=True,
                        text=True, timeout=60)
     assert r.returncode == 2 and "no publisher of /no/such/topic" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_topic_info_counts_what_the_graph_api_counts(sim, ros):
+    """A topic seen first by its subscriber (the sim's gripper_shift) still counts the publisher that came with it:
+    info waits until the endpoints stop changing, as ros2 topic info's discovery does."""
+    from helpers import spin_until
+    from kuka_cell_msgs.msg import GripperShift
+    from rclpy.node import Node
+
+    context, executor = ros
+    node = Node("shifter", context=context)
+    executor.add_node(node)
+    topic = f"{sim}/{contract.GRIPPER_SHIFT}"
+    node.create_publisher(GripperShift, topic, contract.RELIABLE)
+    assert spin_until(executor, lambda: node.count_subscribers(topic) >= 1, 30.0)
+    for _ in range(4):
+        info = tool("topic", "info", topic)
+        want = (node.count_publishers(topic), node.count_subscribers(topic))
+        got = tuple(int(x) for x in re.findall(r"(?:Publisher|Subscription) count: (\d+)", info))
+        assert got == want, (info, want)
+
+
+def test_topic_echo_field_prints_one_field_as_ros2_does(sim):
+    out = tool("topic", "echo", f"{sim}/{contract.CELL_STATE}", "--once", "--field", "header.stamp", "--timeout", "30")
+    assert re.fullmatch(r"sec: \d+\nnanosec: \d+\n---\n", out), out
+    r = subprocess.run(CLI + ["topic", "echo", f"{sim}/{contract.CELL_STATE}", "--once", "--field", "header.nope",
+                              "--timeout", "30"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "has no field 'header.nope'" in r.stderr and "Traceback" not in r.stderr, r.stderr
