@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from cell_base.cards import commands_text
 from rl_agent.budgets import FEATURE_BUDGETS, VISUAL
 
 CARD_VERSION = 1
@@ -40,7 +41,7 @@ def write_card(run: Path, card: dict, name: str | None = None) -> None:
     a temporary folder that will be renamed (default: ``run``'s own name)."""
     (run / "card.json").write_text(json.dumps(card, indent=2) + "\n")
     lines = [f"# Policy card: {name or run.name}", "",
-             f"- command: `{card['command']}`", f"- algorithm: {card['algo']}, seed {card['seed']}",
+             f"- command: {commands_text(card['command'])}", f"- algorithm: {card['algo']}, seed {card['seed']}",
              f"- revision: {card['revision']}", *observation_line(card),
              f"- env: {json.dumps(card['env_kwargs'])}",
              f"- env steps: {card['env_steps']} ({card['n_envs']} envs), training time {card['train_seconds']} s "
@@ -51,7 +52,7 @@ def write_card(run: Path, card: dict, name: str | None = None) -> None:
         lines += ["", f"> {card['note']}"]
     ev = card.get("evaluation")
     if ev:
-        lines += ["", "## Evaluation (deterministic policy)", "", ev.get("command", ""), ""]
+        lines += ["", "## Evaluation (deterministic policy)", "", commands_text(ev.get("command", "")), ""]
         lines += latent_rows(ev["rows"]) if ev.get("table") == "4.2" else feature_rows(ev["rows"])
     (run / "card.md").write_text("\n".join(lines) + "\n")
 

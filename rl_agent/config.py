@@ -13,6 +13,7 @@ from pydantic.dataclasses import dataclass
 
 from cell_base import params
 from cell_base.params import SETTINGS, one_line_errors
+from cell_base.paths import PACKAGE_PARENT
 from kuka_sim.config import (
     LAYOUTS,
     REACH_DISTANCE_MAX,
@@ -28,6 +29,7 @@ from kuka_sim.config import (
     TowerHeight,
     World,
 )
+from perception_vae.bundled_models import BUNDLED_VAE
 from perception_vae.core import ENGINES
 
 Algo = Literal["ppo", "ddpg", "sac"]
@@ -68,7 +70,8 @@ class TrainConfig:
     """``hand-crafted`` (the cell's own: eq. 3.8, or eq. 4.1 for reach) or ``state-similarity``
     (-||z_t - z_goal||^2, eq. 4.2; needs ``obs=latent``)."""
     vae: str = ""
-    """``obs=latent``: the VAE checkpoint (perception_vae) that encodes the images."""
+    """``obs=latent``: the VAE checkpoint (perception_vae) that encodes the images (empty: the world's bundled
+    one)."""
     encoder_engine: Engine = "auto"
     """``obs=latent``: what runs the encoder, in-process and in the perception_nodes of ``--cells``
     (perception_vae.core): ``auto`` is onnxruntime on the CPU when it imports, else torch. The two give
@@ -176,6 +179,8 @@ class TrainConfig:
     """torch device of the learner: ``auto`` (GPU when torch sees one), ``cpu``, ``cuda``."""
 
     def __post_init__(self) -> None:
+        if self.obs == "latent" and not self.vae:  # the world's bundled VAE, named as cards name bundled models
+            object.__setattr__(self, "vae", str(BUNDLED_VAE[self.world].relative_to(PACKAGE_PARENT)))
         if problem := combination_problem(self):
             raise ValueError(problem)
 
@@ -285,7 +290,6 @@ def combination_problem(c: TrainConfig) -> str | None:
          f"obs must be one of ('none', 'latent') for reacher, got {c.obs!r}"),
         (c.reach_distance > REACH_DISTANCE_MAX[c.world],
          f"reach_distance for {c.world} must be at most {REACH_DISTANCE_MAX[c.world]:g}, got {c.reach_distance!r}"),
-        (c.obs == "latent" and not c.vae, "obs=latent needs --vae CHECKPOINT (a perception_vae model)"),
         (c.obs != "latent" and (c.reward == "state-similarity" or c.goal_conditioned),
          "reward=state-similarity and goal_conditioned need obs=latent"),
         (c.obs != "latent" and c.encoder_engine != "auto",

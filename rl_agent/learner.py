@@ -24,7 +24,7 @@ from rl_agent import replay
 from rl_agent.checkpoints import newest_checkpoint
 from rl_agent.config import TrainConfig
 from rl_agent.envs import env_factory
-from rl_agent.latent import vae_env_kwargs, visual_factory
+from rl_agent.latent import resolve_vae, vae_env_kwargs, visual_factory
 from rl_agent.overlapped_ppo import OverlappedPPO
 from rl_agent.policy import algo_class, save_normalization
 from rl_agent.ros.graph_vec_env import graph_vec_env
@@ -51,7 +51,7 @@ def in_process_env(c: TrainConfig, n_envs: int, seed: int, subprocess_envs: bool
     """``n_envs`` cells in this machine's processes (SubprocVecEnv workers, or in this process), seeded, under a
     VecMonitor; latent policies get the images in the workers and one batched encode here (LatentVecEnv)."""
     if c.obs == "latent":
-        kwargs = vae_env_kwargs(c.env_kwargs(), c.vae)
+        kwargs = vae_env_kwargs(c.env_kwargs(), resolve_vae(c.vae))
         fns = [visual_factory(kwargs) for _ in range(n_envs)]
     else:
         fns = [env_factory(c.env_kwargs(), c.all_max_blocks) for _ in range(n_envs)]
@@ -62,7 +62,7 @@ def in_process_env(c: TrainConfig, n_envs: int, seed: int, subprocess_envs: bool
         venv = DummyVecEnv(fns)
     venv.seed(seed)
     if c.obs == "latent":
-        venv = LatentVecEnv(venv, c.vae, c.reward, c.goal_conditioned, goal_input=c.goal_input, her=c.her,
+        venv = LatentVecEnv(venv, resolve_vae(c.vae), c.reward, c.goal_conditioned, goal_input=c.goal_input, her=c.her,
                             engine=c.encoder_engine)
     return VecMonitor(venv)
 
@@ -75,8 +75,8 @@ def graph_cell_kwargs(c: TrainConfig) -> tuple[dict, dict | None]:
         return kwargs, None
     if c.goal_conditioned:
         raise ValueError("goal_conditioned policies train in-process only (perception_node publishes no goal latent)")
-    latent = {"dim": load_checkpoint(c.vae)[0].config.latent_dim, "reward": c.reward}
-    return vae_env_kwargs(kwargs, c.vae), latent
+    latent = {"dim": load_checkpoint(resolve_vae(c.vae))[0].config.latent_dim, "reward": c.reward}
+    return vae_env_kwargs(kwargs, resolve_vae(c.vae)), latent
 
 
 def graph_env(c: TrainConfig, names: list[str], kwargs: dict, latent: dict | None):

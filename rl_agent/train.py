@@ -29,12 +29,13 @@ from typing import Annotated
 
 import tyro
 
-from cell_base.cards import git_revision
+from cell_base.cards import RESUMED, git_revision
 from cell_base.params import parse_command, problem
 from perception_vae.core import resolve_engine
 from rl_agent.cards import CARD_VERSION, write_card
 from rl_agent.config import TrainConfig
 from rl_agent.evaluate import evaluate_into_card
+from rl_agent.latent import resolve_vae
 from rl_agent.ros.cells import launch_cells, stop_cells, with_cell_logs
 from rl_agent.ros.graph_env import GraphError, namespace_problem
 from rl_agent.selection import select
@@ -94,7 +95,7 @@ def environments(c: TrainConfig, cells: int, attach: list[str] | None, subproces
     try:
         if cells:
             cpus = envs.placement.enter_context(pinned(cells, c.cpu_affinity, perception=latent is not None))
-            launched, envs.procs = launch_cells(cells, kwargs, vae=c.vae if latent else None,
+            launched, envs.procs = launch_cells(cells, kwargs, vae=resolve_vae(c.vae) if latent else None,
                                                 busy_wait_us=c.busy_wait_us, cpus=cpus, engine=c.encoder_engine)
             names += launched
         envs.venv = learner.graph_env(c, names, kwargs, latent)
@@ -151,7 +152,7 @@ def policy_card(c: TrainConfig, run: Path, done, envs: Environments, revision: s
     model = done.model
     card = {
         "card_version": CARD_VERSION, "kind": "policy", "algo": c.algo,
-        "command": f"{previous['command']} ; resumed by: {command}" if previous.get("command") else command,
+        "command": f"{previous['command']}{RESUMED}{command}" if previous.get("command") else command,
         "seed": c.seed,
         "revision": f"{previous.get('revision', 'unknown')}, resumed at {revision}" if resumed else revision,
         "config": c.as_dict(), "env_kwargs": c.env_kwargs(), "n_envs": envs.n_envs, "environments": envs.source,
@@ -163,7 +164,7 @@ def policy_card(c: TrainConfig, run: Path, done, envs: Environments, revision: s
         "versions": library_versions(), "evaluation": previous.get("evaluation"),
     }
     if c.obs == "latent":  # the latent space the policy acts in: agent_node refuses latents of another VAE
-        card["vae_model_id"] = digest(c.vae)
+        card["vae_model_id"] = digest(resolve_vae(c.vae))
         card["encoder_engine"] = _resumed_with(previous, resumed, "encoder_engine", encoder_engine(c, envs))
     return card
 

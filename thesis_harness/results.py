@@ -12,6 +12,7 @@ import argparse
 import json
 from pathlib import Path
 
+from cell_base.cards import commands_text
 from cell_base.paths import PACKAGE_PARENT
 from perception_vae.bundled_models import BUNDLED_VAE
 from rl_agent.bundled_models import BUNDLED_LATENT, MODELS
@@ -100,7 +101,7 @@ def budget_line(c: dict) -> str:
     kw = c["env_kwargs"]
     point = f", grasp point {kw.get('grasp_point', 'link')}" if kw.get("world", "kuka") == "kuka" else ""
     return (f"{c['env_steps']:,} env steps{cut} (reduced budget), seed {c['seed']}{point}, revision {c['revision']}; "
-            f"trained by `{c['command']}`")
+            f"trained by {commands_text(c['command'])}")
 
 
 def policy_section(name: str) -> list[str]:
@@ -109,7 +110,7 @@ def policy_section(name: str) -> list[str]:
     ev = c.get("evaluation") or {}
     results = [{"row": row, "label": policy_label(c), "lam": float(c["env_kwargs"].get("lam", 0.0)),
                 "env_kwargs": c["env_kwargs"]} for row in ev.get("rows", [])]
-    lines = [f"### {name}", "", f"- {budget_line(c)}", f"- evaluated by `{ev.get('command', '')}`"]
+    lines = [f"### {name}", "", f"- {budget_line(c)}", f"- evaluated by {commands_text(ev.get('command', ''))}"]
     if c.get("note"):
         lines.append(f"- {c['note']}")
     return lines + ["", markdown_table(results), ""]
@@ -200,7 +201,7 @@ def seeds_section(folder: Path) -> list[str]:
         kinds = {p: model_kind(card(PACKAGE_PARENT / p)) for p in dict.fromkeys(r["policy"] for r in data["runs"])}
         for row in data["across_seeds"]:  # which model of each run, as the bundled cards say today
             row["models"] = [kinds[p] for p in row["policies"]]
-        lines += [f"### {path.stem}", "", f"- evaluated by `{data.get('command', '')}`"]
+        lines += [f"### {path.stem}", "", f"- evaluated by {commands_text(data.get('command', ''))}"]
         lines += trained_lines(r["policy"] for r in data["runs"])
         lines += ["", seeds_markdown(data["across_seeds"]), ""]
     return lines
@@ -225,9 +226,10 @@ def trained_lines(runs) -> list[str]:
 def vae_section(world: str) -> list[str]:
     c = card(BUNDLED_VAE[world].parent)
     m = c.get("eval_vae", {})
-    lines = [f"### {BUNDLED_VAE[world].parent.name}", "", f"- trained by `{c['command']}` (seed {c['seed']}, revision "
-             f"{c['revision']}; {c['steps']} steps + {c['action_steps']} action-VAE steps, {c['train_seconds']} s, "
-             "reduced budget)", f"- data: {'; '.join(c.get('data_made_by', c['data']))}",
+    lines = [f"### {BUNDLED_VAE[world].parent.name}", "",
+             f"- trained by {commands_text(c['command'])} (seed {c['seed']}, revision {c['revision']}; {c['steps']} "
+             f"steps + {c['action_steps']} action-VAE steps, {c['train_seconds']} s, reduced budget)",
+             f"- data: {'; '.join(c.get('data_made_by', c['data']))}",
              f"- held-out reconstruction MSE per pixel: {c['heldout_mse_per_pixel']:.5f}"]
     if m:
         lines.append(f"- `kuka-cell eval-vae` on {m['observations']} held-out observations: triplet order "
@@ -243,7 +245,7 @@ def latent_section(world: str) -> list[str]:
     rows = [{**r, "policy": f"{world} {name}"} for r in ev.get("rows", [])]
     lines = [f"### {name}", "", f"- {budget_line(c)}"]
     if ev.get("command"):
-        lines.append(f"- evaluated by `{ev['command']}`")
+        lines.append(f"- evaluated by {commands_text(ev['command'])}")
     if not rows:
         return lines + ["- no evaluation rows in its card", ""]
     return lines + ["", latent_markdown(rows, THESIS_TABLE_4_2), ""]

@@ -523,3 +523,17 @@ def _ppo_after(cls, subprocess_envs: bool, stop_at: int | None = None):
 
     model.learn(total_timesteps=128, callback=Stop())
     return model, venv
+
+
+def test_a_latent_run_without_vae_takes_its_worlds_bundled_vae():
+    from pathlib import Path
+
+    from perception_vae.bundled_models import BUNDLED_VAE
+    from rl_agent.config import TrainConfig
+    from rl_agent.latent import resolve_vae
+
+    for world in ("kuka", "reacher"):
+        c = TrainConfig(world=world, task="reach", obs="latent")
+        assert c.vae == f"perception_vae/models/{world}-action/model.pt"  # as cards name bundled models
+        assert Path(resolve_vae(c.vae)).resolve() == BUNDLED_VAE[world]
+    assert TrainConfig(obs="sens").vae == ""

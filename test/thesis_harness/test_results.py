@@ -2,10 +2,12 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 
 from helpers import REPO
 
+from cell_base.cards import commands_text
 from rl_agent.bundled_models import MODELS
 from thesis_harness import results
 
@@ -15,7 +17,8 @@ def test_the_pages_give_every_bundled_row_beside_the_thesis_and_the_commands(tmp
     ch3, ch4 = (tmp_path / "chapter3.md").read_text(), (tmp_path / "chapter4.md").read_text()
     for name in results.PICK + results.PLACE:
         card = json.loads((MODELS / name / "card.json").read_text())
-        assert f"### {name}" in ch3 and card["command"] in ch3 and card["evaluation"]["command"] in ch3
+        assert f"### {name}" in ch3 and commands_text(card["command"]) in ch3
+        assert f"evaluated by {commands_text(card['evaluation']['command'])}" in ch3
         if card.get("selected"):  # a selected checkpoint says so, and of what run
             assert f"`kuka-cell select-policy` chose from {card['selected']['candidates']} of a" in ch3
         for row in card["evaluation"]["rows"]:
@@ -66,3 +69,13 @@ def test_kept_latent_seeds_name_how_each_seed_was_trained(tmp_path):
         card = json.loads((REPO / run / "card.json").read_text())
         assert f"- `{run}`: {card['env_steps']:,} env steps (reduced budget), seed {card['seed']}" in page
     assert "Command: `kuka-cell evaluate A B --across-seeds`" in page
+
+
+def test_a_command_chain_is_written_as_commands_that_can_be_pasted():
+    """Two evaluation commands, a training and its resumptions: each its own inline code, never joined by ';'."""
+    assert commands_text(["kuka-cell evaluate a --layouts tower", "kuka-cell evaluate a --layouts row"]) == \
+        "`kuka-cell evaluate a --layouts tower` and `kuka-cell evaluate a --layouts row`"
+    assert commands_text("kuka-cell train-agent --out r ; resumed by: kuka-cell train-agent --resume r") == \
+        "`kuka-cell train-agent --out r`, resumed by `kuka-cell train-agent --resume r`"
+    pages = "".join((REPO / "docs" / "results" / f"chapter{n}.md").read_text() for n in (3, 4))
+    assert not [c for c in re.findall(r"`(kuka-cell [^`]*)`", pages) if ";" in c]
