@@ -63,14 +63,27 @@ class ProcessDied(RuntimeError):
     pass
 
 
+def complete(images: dict, cameras: tuple[str, ...]) -> bool:
+    """Whether a step's ``images`` hold every camera's."""
+    return all(cam in images for cam in cameras)
+
+
+def strip_frames(frames: list[dict], cameras: tuple[str, ...], max_cols: int = 8) -> list[dict]:
+    """The frames a strip shows: at most ``max_cols - 1`` (a goal column besides), evenly spread over those whose
+    every camera image arrived (a strip never labels a frame it cannot show)."""
+    frames = [f for f in frames if complete(f.get("images", {}), cameras)]
+    if len(frames) <= max_cols - 1:
+        return frames
+    return [frames[int(round(i))] for i in np.linspace(0, len(frames) - 1, max_cols - 1)]
+
+
 def write_strip(frames: list[dict], goal: dict, cameras: tuple[str, ...], out: Path, max_cols: int = 8) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    picks = frames if len(frames) <= max_cols - 1 else [frames[int(round(i))] for i in
-                                                        np.linspace(0, len(frames) - 1, max_cols - 1)]
+    picks = strip_frames(frames, cameras, max_cols)
     cols = [("goal", goal)] + [(f"step {f['step']}\nd={f['distance']:.2f}" if f.get("distance") is not None
                                 else f"step {f['step']}", f["images"]) for f in picks]
     fig, axes = plt.subplots(len(cameras), len(cols), figsize=(1.7 * len(cols), 1.8 * len(cameras)), squeeze=False)
@@ -418,6 +431,11 @@ def run_episode(w: Watcher, index: int, seed: int) -> tuple[dict, Episode]:
         pass
     for s in _news(w, ep, every=True):
         ep.line(s.step, w.rewards[stamp_of(s)], stamp_of(s))
+    try:  # the camera images of the last steps, still on their way (best effort: one may never come)
+        w.spin(lambda: all(complete(w.images.get(f["key"], {}), w.plan.cameras) for f in ep.frames), 2.0,
+               "the episode's last images")
+    except TimeoutError:
+        pass
     ep.goal = dict(w.goal)
     return _judge(w.plan.world, ep, last, w.rewards.get(stamp_of(last)), time.monotonic() - t0), ep
 

@@ -354,3 +354,25 @@ def test_the_view_shows_a_recorded_demo_bag(demo_run, tiny_models, tmp_path):
     assert got["scene/arm"] == tf >= sum(len(ep["steps"]) for ep in list(story.values())[-2:]), (dict(got), tf)
     assert 1 <= got["cameras/camera"] <= got["plots/reward"] and got["reconstruction/camera"] >= 1, dict(got)
     assert got["events"] >= 4 and got[entity("goal", "camera")] >= 1, dict(got)
+
+
+def test_a_strip_shows_every_frame_it_labels(tmp_path):
+    """Pixel-wise: each labelled panel of the strip is drawn (every step a solid colour of its own); a step whose
+    camera_yz image never came is not labelled, rather than shown as a blank panel."""
+    import numpy as np
+    from PIL import Image
+
+    from cell_apps.demo import strip_frames, write_strip
+
+    cams = ("camera_xz", "camera_yz")
+    colour = {(k, c): (20 * k + 5, 200 if c == "camera_xz" else 100, 60 + 30 * k) for k in range(1, 7) for c in cams}
+    solid = {key: np.full((32, 32, 3), rgb, np.uint8) for key, rgb in colour.items()}
+    frames = [{"step": k, "distance": 1.0 / k, "images": {c: solid[(k, c)] for c in cams if (k, c) != (6, cams[1])}}
+              for k in range(1, 7)]
+    goal = {c: np.full((32, 32, 3), (250, 250, 0), np.uint8) for c in cams}
+    shown = [f["step"] for f in strip_frames(frames, cams)]
+    assert shown == [1, 2, 3, 4, 5]
+    png = np.asarray(Image.open(write_strip(frames, goal, cams, tmp_path / "strip.png")).convert("RGB"))
+    present = {rgb for rgb in map(tuple, png.reshape(-1, 3).tolist())}
+    assert all(colour[(k, c)] in present for k in shown for c in cams)  # every labelled panel is drawn
+    assert colour[(6, cams[0])] not in present  # the incomplete step is not labelled at all
