@@ -44,10 +44,18 @@ DATA = pybullet_data.getDataPath()
 """pybullet_data's folder: the arm, the table, the blocks."""
 
 
+class Client(bullet_client.BulletClient):
+    """pybullet's BulletClient, whose clean-up also survives a construction that a signal cut short: without a
+    connection yet it has nothing to disconnect (BulletClient's own ``__del__`` then printed an AttributeError
+    traceback on a Ctrl-C during a node's start)."""
+
+    _client = -1
+
+
 def direct_client() -> bullet_client.BulletClient:
     """A new physics client without a window (DIRECT), its "argv[0]=" line silenced."""
     with c_output_silenced():
-        return bullet_client.BulletClient(connection_mode=pb.DIRECT)
+        return Client(connection_mode=pb.DIRECT)
 
 
-__all__ = ["DATA", "bullet_client", "c_output_silenced", "direct_client", "pb", "pybullet_data"]
+__all__ = ["DATA", "Client", "bullet_client", "c_output_silenced", "direct_client", "pb", "pybullet_data"]

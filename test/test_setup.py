@@ -98,3 +98,12 @@ def test_no_broken_ros_command_is_installed():
 def test_kuka_cell_without_a_command_is_a_usage_error_and_help_is_not():
     from cell_apps.cli import main
     assert main([]) == 2 and main(["--help"]) == 0 and main(["no-such-command"]) == 2
+
+
+def test_every_console_script_is_a_program_that_stops_cleanly_from_its_first_instant():
+    import ast
+
+    from cell_base.signals import PROGRAMS
+    tree = ast.parse((ROOT / "setup.py").read_text())
+    nodes = next(n.value for n in tree.body if isinstance(n, ast.Assign) and n.targets[0].id == "NODES")
+    assert set(PROGRAMS) == {"kuka-cell", *(k.value for k in nodes.keys)}

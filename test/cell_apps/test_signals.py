@@ -1,7 +1,9 @@
 """Clean stops from the first instant: SIGINT or SIGTERM at a random moment of a program's start-up (its imports
-included) ends every node and command with exit 0 and no traceback (cell_base.signals)."""
+included, from the package's first statement on) ends every node and command with exit 0 and no traceback
+(cell_base.signals)."""
 from __future__ import annotations
 
+import os
 import random
 import signal
 import subprocess
@@ -36,9 +38,15 @@ def _programs(tmp: Path) -> dict[str, list[str]]:
     }
 
 
-def _stop_at(cmd: list[str], sig: int, at: float) -> tuple[int, str]:
+def _stop_at(cmd: list[str], sig: int, at: float, ready: Path) -> tuple[int, str]:
+    """Start ``cmd``, send ``sig`` ``at`` s after the program's first instant (KUKA_CELL_READY_FILE: before it,
+    Python itself is starting, and the signal gets Python's default behaviour); (exit code, output)."""
+    ready.unlink(missing_ok=True)
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
+                            start_new_session=True, env={**os.environ, "KUKA_CELL_READY_FILE": str(ready)})
+    deadline = time.monotonic() + 60.0
+    while not ready.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.001)
     deadline = time.monotonic() + at
     while time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.005)
@@ -56,8 +64,8 @@ def test_a_signal_at_any_moment_of_start_up_is_a_clean_stop(tmp_path, sig):
     rng = random.Random(f"{SEED}-{sig.name}")
     unclean = []
     for name, cmd in _programs(tmp_path).items():
-        at = rng.uniform(0.05, 2.5)  # from the interpreter's first imports to a node that is up
-        rc, out = _stop_at(cmd, sig, at)
+        at = rng.uniform(0.0, 2.5)  # from the program's first instant, through its imports, to a node that is up
+        rc, out = _stop_at(cmd, sig, at, tmp_path / "ready")
         if rc != 0 or "Traceback" in out:
             unclean.append(f"{name} at {at:.2f} s: rc {rc}\n{out[-4000:]}")
     assert not unclean, "\n\n".join(unclean)

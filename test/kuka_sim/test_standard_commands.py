@@ -131,13 +131,14 @@ def test_the_real_cell_profile_refuses_what_the_arm_would_not_take(ros):
     traj = node.create_publisher(JointTrajectory, contract.JOINT_TRAJECTORY, contract.RELIABLE)
     proc = subprocess.Popen([str(KUKA_CELL), "sim", "--ros-args", "-p", "profile:=real", "-p", "mode:=realtime",
                              "-p", "task:=reach", "-p", "layout:=free", "-p", "publish_images:=never", "-p",
-                             "auto_reset:=false", "-p", "max_steps:=1000"],
+                             "auto_reset:=false", "-p", "max_steps:=1000", "-p", "seed:=1"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         assert spin_until(executor, lambda: bool(joints) and bool(states) and traj.get_subscription_count() > 0
                           and twist.get_subscription_count() > 0, 60.0), "the simulator did not come up"
         q = dict(zip(joints[-1].name, joints[-1].position))
-        turned = {**{n: q[n] for n in COMMANDED_JOINTS}, "J0": q["J0"] + 0.9}  # the grasp point swings out, y > 0.35
+        # the arm turns about its base by 1.2 rad, away from x: the grasp point swings out to |y| > 0.4 m
+        turned = {**{n: q[n] for n in COMMANDED_JOINTS}, "J0": q["J0"] + math.copysign(1.2, q["J0"])}
         wide = _trajectory(COMMANDED_JOINTS, [turned[n] for n in COMMANDED_JOINTS])
         wide.points[0].time_from_start.sec = 3  # slow enough for every joint's speed: only the box refuses it
         spun = TwistStamped()
