@@ -36,16 +36,14 @@ from sensor_msgs.msg import Image
 
 from cell_apps.bag.record import Recorder
 from cell_apps.graph import (
-    DATA_PORT,
     POLICY,
     REAL_CELL_COMMANDS,
     VAE,
     VIEW_PORT,
-    data_uri,
     real_cell_loop,
-    viewer_url,
     visual_loop,
 )
+from cell_apps.view_address import plain_address
 from cell_base import convert
 from cell_base.processes import log_tail, start_logged, stop_all
 from cell_base.ros import contract
@@ -294,7 +292,7 @@ def start_processes(w: Watcher) -> None:
         w.procs["view"] = start_logged([sys.executable, "-m", "cell_apps.view", "--world", p.world, "--vae",
                                         str(p.vae)] + ros, p.logs / "view.log")
         print(f"demo: the live view (kuka-cell view, pid {w.procs['view'].pid}) is at "
-              f"{viewer_url(VIEW_PORT, data_uri(DATA_PORT))}")
+              f"{plain_address(VIEW_PORT)}")
 
 
 def wait_for_graph(w: Watcher, seed: int) -> None:
@@ -547,7 +545,7 @@ def run(w: Watcher, opts, bag: BagRecording | None) -> int:
 
 def hold_view(w: Watcher) -> None:
     """Keep the live view (and the nodes, idle) until Ctrl-C, so that the episodes can still be looked at."""
-    print(f"demo: the view stays at {viewer_url(VIEW_PORT, data_uri(DATA_PORT))}; Ctrl-C ends it", flush=True)
+    print(f"demo: the view stays at {plain_address(VIEW_PORT)}; Ctrl-C ends it", flush=True)
     try:
         while w.procs["view"].poll() is None:
             w.executor.spin_once(timeout_sec=0.2)

@@ -30,6 +30,7 @@ from tf2_msgs.msg import TFMessage
 from cell_apps.bag.common import BagError
 from cell_apps.bag.play import open_bag
 from cell_apps.graph import DATA_PORT, VIEW_PORT, viewer_url
+from cell_apps.view_address import free_port, plain_address, serve_redirect
 from cell_base import convert
 from cell_base.ros import contract
 from cell_base.ros.node import ros_init, split_ros_args
@@ -227,7 +228,8 @@ def layout(cameras: tuple[str, ...]):
 
 
 def serve(o) -> tuple[str, list]:
-    """Start the data server and the web viewer: (the viewer's address, the recordings to log to). ``--save``
+    """Start the data server and the web viewer: (the view's plain address, which redirects to the viewer reading
+    the data server (``cell_apps.view_address``), the recordings to log to). ``--save``
     adds a second recording of the same id that writes the file (a file sink beside the server's stops the
     server's stream)."""
     served = rr.RecordingStream("kuka_cell")
@@ -239,8 +241,10 @@ def serve(o) -> tuple[str, list]:
         saved = rr.RecordingStream("kuka_cell", recording_id=served.get_recording_id())
         saved.save(str(o.save))
         recordings.append(saved)
-    rr.serve_web_viewer(web_port=o.web_port, open_browser=not o.no_browser, connect_to=uri)
-    return viewer_url(o.web_port, uri), recordings
+    inner = free_port()  # rerun's viewer; the web port answers with a redirect to it, reading this data server
+    serve_redirect(o.web_port, viewer_url(inner, uri))
+    rr.serve_web_viewer(web_port=inner, open_browser=not o.no_browser, connect_to=uri)
+    return plain_address(o.web_port), recordings
 
 
 

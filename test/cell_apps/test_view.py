@@ -17,6 +17,7 @@ from PIL import Image
 from playwright.sync_api import sync_playwright
 
 from cell_apps.graph import data_uri, viewer_url, visual_loop
+from cell_apps.view_address import plain_address
 from cell_base.processes import log_tail, start_logged, stop_all
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
@@ -110,7 +111,7 @@ def live_view(tmp_path):
                                "--save", str(rrd), "--web-port", str(web), "--grpc-port", str(grpc),
                                "--ros-args", "-r", f"__ns:={ns}"], tmp_path / "view.log"))
     try:
-        yield procs, rrd, viewer_url(web, data_uri(grpc))
+        yield procs, rrd, plain_address(web)  # the address as README.md prints it (with this test's port)
     finally:
         stop_all(procs, timeout=15.0)
 
@@ -165,3 +166,36 @@ def test_the_foxglove_layout_names_only_the_contracts_topics():
         topics += list(config.get("topics", {})) + [p["value"].split(".")[0] for p in config.get("paths", [])]
         topics += [config["topicPath"]] if "topicPath" in config else []
     assert topics and {t.lstrip("/") for t in topics} <= set(contract.TOPICS), topics
+
+
+def test_the_plain_address_sends_the_browser_to_the_viewer_of_the_views_data(tmp_path):
+    """``http://127.0.0.1:<web port>/`` (the README's address) answers with a redirect to rerun's viewer with the
+    view's data server as its source; rerun's viewer without one shows its welcome page only."""
+    import re
+    import urllib.request
+
+    web, grpc = free_port(), free_port()
+    proc = start_logged([sys.executable, "-m", "cell_apps.view", "--world", "kuka", "--vae", "none", "--no-browser",
+                         "--web-port", str(web), "--grpc-port", str(grpc)], tmp_path / "view.log")
+    try:
+        end = time.monotonic() + 60.0
+        while "the view is at" not in (tmp_path / "view.log").read_text():
+            assert time.monotonic() < end and proc.poll() is None, log_tail(proc.log_path, 20)
+            time.sleep(0.2)
+        printed = re.search(r"the view is at (\S+)", (tmp_path / "view.log").read_text()).group(1)
+        assert printed == plain_address(web)
+
+        class NoFollow(urllib.request.HTTPRedirectHandler):
+            def redirect_request(self, *args, **kwargs):
+                return None
+
+        with pytest.raises(urllib.error.HTTPError) as answer:
+            urllib.request.build_opener(NoFollow).open(printed, timeout=10)
+        assert answer.value.code == 302
+        target = answer.value.headers["Location"]
+        inner = int(re.match(r"http://127\.0\.0\.1:(\d+)/\?url=", target).group(1))
+        assert target == viewer_url(inner, data_uri(grpc)) and inner != web
+        with urllib.request.urlopen(printed, timeout=30) as page:  # followed: rerun's viewer page
+            assert page.status == 200 and b"<html" in page.read(2000).lower()
+    finally:
+        stop_all([proc], timeout=15.0)
