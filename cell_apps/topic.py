@@ -30,8 +30,9 @@ NAMES_S = 5.0
 INFO_S = 10.0
 """How long info waits, at most, for the topic it is asked about to be discovered (it answers once it is: a
 loaded machine discovers slowly, and an unknown topic is an error, not an empty answer)."""
-QUIET_S = 0.5
-"""info: how long a topic's endpoint counts must stay the same before it answers."""
+QUIET_S = 1.0
+"""info: how long a topic's endpoint counts must stay the same before it answers (a participant that another
+discovered first can take a while longer on a loaded machine)."""
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 """rclpy's node name of an endpoint whose node's name has not reached this participant yet."""
 

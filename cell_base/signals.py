@@ -32,12 +32,17 @@ def started_as_program() -> bool:
     return argv0 == "-m" or os.path.basename(argv0) in PROGRAMS
 
 
+_program = False  # whether this process is a program of the package (stop_cleanly ran)
+
+
 def _stop(signum, frame):
     os._exit(0)
 
 
 def stop_cleanly() -> None:
     """SIGINT and SIGTERM end the program at once with exit 0, no traceback (until :func:`take_over`)."""
+    global _program
+    _program = True
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _stop)
     ready = os.environ.get("KUKA_CELL_READY_FILE")
@@ -52,3 +57,13 @@ def take_over() -> None:
     if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGINT) is _stop:
         signal.signal(signal.SIGINT, signal.default_int_handler)
         signal.signal(signal.SIGTERM, signal.default_int_handler)
+
+
+def leave_to_rclpy() -> None:
+    """A node program: SIGINT and SIGTERM to their default action just before ``rclpy.init``, whose handler then
+    shuts the context down and calls no Python handler (it calls the one it replaces unless that is the default):
+    the node's spin ends with ``ExternalShutdownException`` where the executor checks, never with a
+    ``KeyboardInterrupt`` inside rclpy. Only in a program of the package, in its main thread."""
+    if _program and threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_DFL)

@@ -123,10 +123,15 @@ def spin(node) -> None:
         rclpy.spin(node)
 
 
-def ros_init(**kwargs) -> None:
+def ros_init(interrupt: bool = True, **kwargs) -> None:
     """``rclpy.init(**kwargs)`` once the program's own clean stop has taken SIGINT and SIGTERM over
-    (``cell_base.signals``): every program of the package starts rclpy through here."""
+    (``cell_base.signals``): every program of the package starts rclpy through here. ``interrupt``: rclpy's
+    handler also raises ``KeyboardInterrupt`` (what the tools' loops catch); without, a node's spin alone ends,
+    with ``ExternalShutdownException``, at a point of its own (a ``KeyboardInterrupt`` at any bytecode could cut
+    an rclpy object half-made, whose clean-up then prints a traceback)."""
     signals.take_over()
+    if not interrupt:
+        signals.leave_to_rclpy()
     rclpy.init(**kwargs)
 
 
@@ -139,7 +144,7 @@ def run_node(factory: Callable[[], object], ros_args: list[str]) -> int:
     node (a publish on the context that the signal has just shut down is not an error then).
     """
 
-    ros_init(args=ros_args)
+    ros_init(interrupt=False, args=ros_args)
     node = None
     try:
         try:

@@ -92,8 +92,7 @@ def test_a_vae_for_the_other_world_is_refused(reacher_vae):
 
 
 def test_latent_settings_are_checked():
-    with pytest.raises(ValueError, match="vae"):
-        TrainConfig(world="reacher", task="reach", obs="latent")
+    assert TrainConfig(world="reacher", task="reach", obs="latent").vae  # the world's bundled VAE (test_train)
     with pytest.raises(ValueError, match="state-similarity"):
         TrainConfig(task="reach", obs="none", reward="state-similarity")
     with pytest.raises(ValueError, match="reacher"):
