@@ -158,6 +158,8 @@ def run_node(factory: Callable[[], object], ros_args: list[str]) -> int:
             if rclpy.ok():
                 raise
             return 0  # a signal shut the context down while the node was being built (its first publish): a clean stop
+        if not rclpy.ok():  # a signal while the node was being built: an executor on that context fails half-made
+            return 0
         try:
             spin(node)
         except (KeyboardInterrupt, ExternalShutdownException):

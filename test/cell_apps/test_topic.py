@@ -87,7 +87,7 @@ def test_topic_info_counts_what_the_graph_api_counts(sim, ros):
     node.create_publisher(GripperShift, topic, contract.RELIABLE)
     assert spin_until(executor, lambda: node.count_subscribers(topic) >= 1, 30.0)
     for _ in range(4):
-        info = tool("topic", "info", topic)
+        info = tool("topic", "info", topic, "--spin-time", "5")  # a loaded machine discovers slowly
         want = (node.count_publishers(topic), node.count_subscribers(topic))
         got = tuple(int(x) for x in re.findall(r"(?:Publisher|Subscription) count: (\d+)", info))
         assert got == want, (info, want)
