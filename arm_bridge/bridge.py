@@ -21,7 +21,7 @@ import numpy as np
 
 from arm_bridge.config import BridgeConfig
 from cell_base.timeline import jumped_back
-from kuka_sim.arm_limits import GRIPPER_RANGE, JOINT_SPEED_LIMIT
+from kuka_sim.arm_limits import JOINT_SPEED_LIMIT, gripper_bound
 from kuka_sim.kinematics import ARM_JOINTS, COMMANDED_JOINTS, JOINT_LIMIT, YAW_JOINT, ArmModel
 
 
@@ -149,7 +149,7 @@ class BridgeCore:
             dyaw = math.copysign(c.max_yaw_rate * period, dyaw)
             limits.append("turn rate")
         yaw_joint = float(self.model.joints()[YAW_JOINT])
-        bound = max(GRIPPER_RANGE, abs(yaw_joint))  # (a joint past its range may turn back, not further)
+        bound = gripper_bound(yaw_joint)
         turned = float(np.clip(yaw_joint - dyaw, -bound, bound))  # +dyaw about world z is -dyaw on the joint
         if turned != yaw_joint - dyaw:
             dyaw = yaw_joint - turned

@@ -92,10 +92,15 @@ class ArmGuard:
         return None
 
 
+def gripper_bound(now: float) -> float:
+    """How far (±rad) the gripper's joint may turn from ``now``: its range, or where it stands when past it (a turn
+    back toward the range is taken, one further is not)."""
+    return max(GRIPPER_RANGE, abs(now))
+
+
 def _gripper_range(now: float, yaw_joint: float) -> str | None:
-    """Why turning the gripper's joint from ``now`` to ``yaw_joint`` is refused: it leaves the range (a turn back
-    toward it is taken)."""
-    if not abs(yaw_joint) <= max(GRIPPER_RANGE, abs(now)):
+    """Why turning the gripper's joint from ``now`` to ``yaw_joint`` is refused: it leaves :func:`gripper_bound`."""
+    if not abs(yaw_joint) <= gripper_bound(now):
         return f"the gripper's yaw joint would reach {yaw_joint:.4g} rad, past its range +-{GRIPPER_RANGE:.4g} rad"
     return None
 

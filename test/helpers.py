@@ -4,7 +4,6 @@ topic of the contract, sim_node started in-process, and a tiny seeded VAE. Test 
 from __future__ import annotations
 
 import re
-import socket
 import time
 import warnings
 from collections import Counter
@@ -21,6 +20,7 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 
+from cell_apps.view_address import free_port  # noqa: F401  (the tests' servers: the view's own helper)
 from cell_base.ros import contract
 from kuka_sim.ros.sim_node import SimNode
 from perception_vae.model import ActionVAE, StateVAE, VAEConfig, save_checkpoint
@@ -159,11 +159,6 @@ class Fixed(Still):
         return self._shift
 
 
-def free_port() -> int:
-    """A TCP port of this machine that is free now (for a server a test starts)."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def rrd_rows(rrd) -> Counter:
