@@ -3,12 +3,13 @@ from __future__ import annotations
 
 import argparse
 import sys
+import threading
 from collections.abc import Callable
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.utilities import remove_ros_args
 
 from cell_base import signals
@@ -110,9 +111,9 @@ class NodeExit(Exception):
 
 
 def spin(node) -> None:
-    """``rclpy.spin(node)``, or cell_base.ros.fast_spin's lean loop for a node that asks for it
-    (``fast_spin = True``: perception_node and agent_node, by their ``spin`` parameter) and whose callback groups
-    allow it."""
+    """``rclpy.spin(node)`` on an executor of the node's context, woken when that context shuts down
+    (:class:`WakeAtShutdown`), or cell_base.ros.fast_spin's lean loop for a node that asks for it (``fast_spin =
+    True``: perception_node and agent_node, by their ``spin`` parameter) and whose callback groups allow it."""
     if getattr(node, "fast_spin", False) and can_fast_spin(node):
         spinner = FastSpinner(node, busy_wait=getattr(node, "busy_wait", 0.0))
         try:
@@ -120,7 +121,40 @@ def spin(node) -> None:
         finally:
             spinner.close()
     else:
-        rclpy.spin(node)
+        executor = SingleThreadedExecutor(context=node.context)
+        try:
+            with WakeAtShutdown(node.context, executor.wake):
+                rclpy.spin(node, executor)
+        finally:
+            executor.shutdown(timeout_sec=0)
+
+
+class WakeAtShutdown:
+    """Wakes an executor once its context has shut down, within ``period`` s (a context manager).
+
+    rclpy's signal handling triggers the executors' SIGINT guard condition first and shuts the contexts down
+    after, from its own thread, without calling their Python ``on_shutdown`` callbacks: an executor that wakes
+    on the guard condition in between still finds its context up, waits again, and nothing wakes it any more
+    (a node with no timer then never ends). This watch ends that wait."""
+
+    def __init__(self, context, wake: Callable[[], None], period: float = 0.1):
+        self.context, self.wake, self.period = context, wake, period
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._watch, name="wake-at-shutdown", daemon=True)
+
+    def _watch(self) -> None:
+        while not self._stop.wait(self.period):
+            if not self.context.ok():
+                self.wake()
+                return
+
+    def __enter__(self) -> WakeAtShutdown:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
 
 
 def ros_init(interrupt: bool = True, **kwargs) -> None:

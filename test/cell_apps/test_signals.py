@@ -42,8 +42,9 @@ def _stop_at(cmd: list[str], sig: int, at: float, ready: Path) -> tuple[int, str
     """Start ``cmd``, send ``sig`` ``at`` s after the program's first instant (KUKA_CELL_READY_FILE: before it,
     Python itself is starting, and the signal gets Python's default behaviour); (exit code, output)."""
     ready.unlink(missing_ok=True)
+    env = {**os.environ, "KUKA_CELL_READY_FILE": str(ready), "PYTHONFAULTHANDLER": "1"}  # SIGABRT: the stacks
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True, env={**os.environ, "KUKA_CELL_READY_FILE": str(ready)})
+                            start_new_session=True, env=env)
     deadline = time.monotonic() + 60.0
     while not ready.exists() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.001)
@@ -54,8 +55,13 @@ def _stop_at(cmd: list[str], sig: int, at: float, ready: Path) -> tuple[int, str
     try:
         out = proc.communicate(timeout=60)[0]
     except subprocess.TimeoutExpired:
-        proc.kill()
-        out = proc.communicate()[0] + "\n(did not stop within 60 s of the signal)"
+        proc.send_signal(signal.SIGABRT)  # faulthandler prints where every thread waits
+        try:
+            out = proc.communicate(timeout=10)[0]
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out = proc.communicate()[0]
+        out += "\n(did not stop within 60 s of the signal)"
     return proc.returncode, out
 
 
