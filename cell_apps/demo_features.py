@@ -27,6 +27,7 @@ from cell_apps.graph import feature_loop, feature_policy
 from cell_base.processes import log_tail, start_logged, stop_all
 from cell_base.ros import contract
 from cell_base.ros.node import ros_init
+from kuka_sim.config import TASK_RULES
 from rl_agent.policy import trained_cell
 from rl_agent.scripted import PLACE_CLEAR, approach
 
@@ -43,7 +44,7 @@ def scripted_shift(state, limit: float = 0.1, limit_yaw: float = 0.5) -> np.ndar
 
     grip = np.array([state.gripper_pose.position.x, state.gripper_pose.position.y, state.gripper_pose.position.z])
     goal = np.array([state.goal.x, state.goal.y, state.goal.z])
-    if state.task == "place" and state.goal_block >= 0:
+    if TASK_RULES[state.task].holds_goal_block and state.goal_block >= 0:
         b = state.block_poses[state.goal_block].position
         d = approach(goal, np.array([b.x, b.y, b.z]), clear=PLACE_CLEAR)
     else:
@@ -68,7 +69,7 @@ def parse(args, prog: str) -> argparse.Namespace:
     if opts.episodes < 1 or opts.seed < 0 or not opts.timeout > 0:
         parser.error(f"--episodes must be >= 1, --seed >= 0 and --timeout > 0, got {opts.episodes}, {opts.seed} and "
                      f"{opts.timeout}")
-    opts.layout = opts.layout or ("tower" if opts.task == "pick" else "relative")
+    opts.layout = opts.layout or TASK_RULES[opts.task].headline_layout
     return opts
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from cell_base.processes import NodeSpec, package_node
 from cell_base.ros import contract
+from kuka_sim.config import TASK_RULES
 from perception_vae.bundled_models import BUNDLED_VAE
 from rl_agent.bundled_models import BUNDLED, BUNDLED_LATENT, MODELS, bundled_policy
 from rl_agent.policy import sim_parameters
@@ -85,7 +86,8 @@ def feature_policy(task: str, layout: str) -> tuple[str, Path] | None:
     bundled per layout: absolute or relative), or None."""
     for (t, space), name in BUNDLED.items():
         path = bundled_policy(t, space)
-        if t == task and path is not None and (task == "pick" or name.split("-")[1][:3] == layout[:3]):
+        per_layout = TASK_RULES[task].policy_per_layout
+        if t == task and path is not None and (not per_layout or name.split("-")[1][:3] == layout[:3]):
             return space, path
     return None
 

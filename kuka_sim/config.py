@@ -33,16 +33,82 @@ MaxSteps = Annotated[int, Field(ge=1, le=10_000_000)]
 Positive = Annotated[float, Field(gt=0.0, le=1e6, allow_inf_nan=False)]
 """A tolerance, radius or speed: finite and > 0."""
 
-WORLDS: tuple[str, ...] = World.__args__
-TASKS = {"kuka": ("pick", "place", "reach"), "reacher": ("reach",)}
-"""The tasks of each world."""
-LAYOUTS = {"pick": ("tower", "row"), "place": ("absolute", "relative"), "reach": ("free",)}
-"""The layouts of each task; the first is the default."""
 OBS_SPACES = SPACES + ("images",)
-WORLD_SPACES = {"kuka": OBS_SPACES, "reacher": ("images", "none")}
-"""The observation spaces of each world."""
 GRASP_POINTS: tuple[str, ...] = GraspPoint.__args__
-REACH_DISTANCE_MAX = {"kuka": 10.0, "reacher": 180.0}
+
+
+@dataclass(frozen=True)
+class WorldRules:
+    """What the code outside a world's cell class needs to know of that world: each such rule is stated once,
+    here, and read from :data:`WORLD_RULES` (not by comparing world names)."""
+
+    tasks: tuple[str, ...]
+    """Its tasks."""
+    spaces: tuple[str, ...]
+    """Its observation spaces."""
+    reach_distance_max: float
+    """Reach tasks: the largest start distance (CellConfig.reach_distance), in ``reach_distance_unit``."""
+    reach_distance_unit: str
+    cameras: int
+    """How many cameras its cell renders (three image channels each; the cell classes' ``cameras``)."""
+    grasp_point: bool = False
+    """Its arm has a grasp point and a yaw (Kuka): CellConfig.grasp_point applies, ``cell_state`` reports them,
+    and the first five numbers of a state are the arm's."""
+    joint_bounds: bool = False
+    """CellConfig.reacher_bounds applies (the Reacher's joint limits)."""
+
+
+WORLD_RULES: dict[str, WorldRules] = {
+    "kuka": WorldRules(tasks=("pick", "place", "reach"), spaces=OBS_SPACES, reach_distance_max=10.0,
+                       reach_distance_unit="blocks", cameras=2, grasp_point=True),
+    "reacher": WorldRules(tasks=("reach",), spaces=("images", "none"), reach_distance_max=180.0,
+                          reach_distance_unit="degrees", cameras=1, joint_bounds=True),
+}
+"""The rules of each world (CellConfig.world)."""
+
+
+@dataclass(frozen=True)
+class TaskRules:
+    """What the code outside a task's class (``kuka_sim.tasks``) needs to know of that task: each such rule is
+    stated once, here, and read from :data:`TASK_RULES` (not by comparing task names)."""
+
+    layouts: tuple[str, ...]
+    """Its layouts (CellConfig.layout); the first is CellConfig's default."""
+    headline_layout: str
+    """The layout of the thesis's headline cell of the task (Pick: Table 3.4's tower; Place: Table 3.2's
+    relative start): training's default layout, the scripted baseline's and the demo's."""
+    headline_height: int = 0
+    """The tower height of that cell (Pick 3, Place 4); 0: the task has no tower of its own (Reach)."""
+    holds_goal_block: bool = False
+    """The arm starts holding the goal block and carries it to the goal (Place): the sensing sphere does not
+    see it, and a scripted approach moves the block, not the grasp point."""
+    goal_images: bool = False
+    """Its goal is a pose given as images (Reach, sections 4.4.1-4.4.2): success is the grasp point (fingertip)
+    at the goal (``info["at_goal"]``), and a run is named by its goal and reward."""
+    tower_gap: bool = False
+    """Its towers stand CellConfig.tower_gap from the goal block (Pick); a gap other than the thesis's is named
+    in a row."""
+    policy_per_layout: bool = False
+    """Its policies are trained and named per layout (Place: absolute or relative, Table 3.2); Pick's train on
+    a tower and are tested on rows."""
+
+
+TASK_RULES: dict[str, TaskRules] = {
+    "pick": TaskRules(layouts=("tower", "row"), headline_layout="tower", headline_height=3, tower_gap=True),
+    "place": TaskRules(layouts=("absolute", "relative"), headline_layout="relative", headline_height=4,
+                       holds_goal_block=True, policy_per_layout=True),
+    "reach": TaskRules(layouts=("free",), headline_layout="free", goal_images=True),
+}
+"""The rules of each task (CellConfig.task)."""
+
+WORLDS: tuple[str, ...] = World.__args__
+TASKS = {world: rules.tasks for world, rules in WORLD_RULES.items()}
+"""The tasks of each world."""
+LAYOUTS = {task: rules.layouts for task, rules in TASK_RULES.items()}
+"""The layouts of each task; the first is the default."""
+WORLD_SPACES = {world: rules.spaces for world, rules in WORLD_RULES.items()}
+"""The observation spaces of each world."""
+REACH_DISTANCE_MAX = {world: rules.reach_distance_max for world, rules in WORLD_RULES.items()}
 """Reach tasks: the largest start distance of each world (Kuka blocks, Reacher degrees)."""
 
 
@@ -156,7 +222,7 @@ def combination_problem(cfg: CellConfig) -> str | None:
         return (f"observation_space for world {cfg.world!r} must be one of {WORLD_SPACES[cfg.world]}, "
                 f"got {cfg.observation_space!r}")
     if cfg.reach_distance > REACH_DISTANCE_MAX[cfg.world]:
-        unit = "degrees" if cfg.world == "reacher" else "blocks"
+        unit = WORLD_RULES[cfg.world].reach_distance_unit
         return (f"reach_distance for world {cfg.world!r} must be in [0, {REACH_DISTANCE_MAX[cfg.world]:g}] ({unit}), "
                 f"got {cfg.reach_distance!r}")
     return None

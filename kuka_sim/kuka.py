@@ -279,6 +279,13 @@ class KukaCell(CellBase):
         quat, yaw = self.cached("gripper", self.robot.orientation)
         return self.grasp_point(), quat.copy(), yaw
 
+    def state_vector(self) -> np.ndarray:
+        """The true state that a latent is probed for (perception_vae.evaluate): grasp point, the yaw as a
+        5 cm vector (cos, sin), every block's position."""
+        grip, _, yaw = self.gripper_pose()
+        pos, _ = self.block_poses()
+        return np.concatenate([grip, [0.05 * np.cos(yaw), 0.05 * np.sin(yaw)], pos.reshape(-1)])
+
     def block_poses(self) -> tuple[np.ndarray, np.ndarray]:
         """Positions (n, 3) and quaternions (n, 4) of every block (copies)."""
         pos, quat = self.cached("blocks", self._block_poses)

@@ -199,6 +199,10 @@ class ReacherCell(CellBase):
     def joint_state(self):
         return ["joint0", "joint1"], self.q.copy(), np.zeros(2)
 
+    def state_vector(self) -> np.ndarray:
+        """The true state that a latent is probed for (perception_vae.evaluate): (cos, sin) of both joints."""
+        return np.concatenate([np.cos(self.q), np.sin(self.q)])
+
     def _info(self) -> dict:
         return {"seed": self.seed, "step": self.step_index, "q": self.q.copy(), "q_goal": self.q_goal.copy(),
                 "distance": float(np.linalg.norm(fingertip(self.q) - fingertip(self.q_goal))),

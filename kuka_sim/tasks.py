@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from kuka_sim.config import TASK_RULES
 from kuka_sim.iiwa import FINGER_OPEN
 from kuka_sim.reward import block_configs, hand_crafted_reward
 
@@ -34,11 +35,15 @@ class Task:
     """What the tasks share: the hand-crafted reward on the tower's disturbance, and no extra info."""
 
     name = ""
-    holds_goal_block = False
-    """Whether the arm holds the goal block from the start (the sensing sphere then does not see it)."""
 
     def __init__(self, cell):
         self.cell = cell
+
+    @property
+    def holds_goal_block(self) -> bool:
+        """Whether the arm holds the goal block from the start (the sensing sphere then does not see it):
+        ``kuka_sim.config.TASK_RULES``."""
+        return TASK_RULES[self.name].holds_goal_block
 
     @staticmethod
     def n_blocks(config) -> int:
@@ -125,7 +130,6 @@ class Place(Task):
     """The held red block put on top of a tower; the start fixed (``absolute``) or above the goal (``relative``)."""
 
     name = "place"
-    holds_goal_block = True
 
     def lay_out(self, centre):
         c, rng = self.cell, self.cell.rng

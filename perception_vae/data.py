@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from kuka_sim.config import CellConfig
+from kuka_sim.config import WORLD_RULES, CellConfig
 from kuka_sim.envs import CellEnv
 
 KEYS = ("obs", "actions", "next_obs", "episode", "step")
@@ -50,17 +50,28 @@ def exploration_action(rng: np.random.Generator, n: int, policy: str, unit_scale
     raise ValueError(f"policy must be random, unit or mix, got {policy!r}")
 
 
-def episode_kwargs(world: str, rng: np.random.Generator, image_size: int, grasp_point: str | None = None) -> dict:
-    """The cell of one collected episode (Kuka: half Reach, half Pick); ``grasp_point`` None: the default."""
-    if world == "reacher":
-        return {"world": "reacher", "task": "reach", "layout": "free", "observation_space": "images",
-                "image_size": image_size}
+def _kuka_episode(rng: np.random.Generator, image_size: int, grasp_point: str | None) -> dict:
+    """Half Reach (towers of 1..4 beside the goal), half Pick (towers or rows of 1..9)."""
     point = {} if grasp_point is None else {"grasp_point": grasp_point}
     if rng.random() < 0.5:
         return {"world": "kuka", "task": "reach", "layout": "free", "goal": "random",
                 "tower_height": int(rng.integers(1, 5)), "observation_space": "images", "image_size": image_size} | point
     return {"world": "kuka", "task": "pick", "layout": "row" if rng.random() < 0.2 else "tower",
             "tower_height": int(rng.integers(1, 10)), "observation_space": "images", "image_size": image_size} | point
+
+
+def _reacher_episode(rng: np.random.Generator, image_size: int, grasp_point: str | None) -> dict:
+    return {"world": "reacher", "task": "reach", "layout": "free", "observation_space": "images",
+            "image_size": image_size}
+
+
+EPISODES = {"kuka": _kuka_episode, "reacher": _reacher_episode}
+"""Each world's cells of collected episodes."""
+
+
+def episode_kwargs(world: str, rng: np.random.Generator, image_size: int, grasp_point: str | None = None) -> dict:
+    """The cell of one collected episode of ``world`` (:data:`EPISODES`); ``grasp_point`` None: the default."""
+    return EPISODES[world](rng, image_size, grasp_point)
 
 
 class CollectionInterrupted(KeyboardInterrupt):
@@ -160,7 +171,7 @@ def collect(out: Path, world: str = "kuka", episodes: int = 100, steps: int = 20
     index = {"format": "kuka_cell triples v1", "world": world, "episodes": episodes, "steps": steps, "policy": policy,
              "seed": seed, "image_size": image_size, "unit_scale": unit_scale, "triples": writer.total,
              "shards": writer.shards}
-    if world == "kuka":
+    if WORLD_RULES[world].grasp_point:
         index["grasp_point"] = grasp_point
     if interrupted:  # the triples of the episode cut short are kept too: each is a whole (o_t, a_t, o_t+1)
         index.update({"interrupted": True, "episodes_finished": done})

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from cell_base.outputs import output_dir_problem
-from kuka_sim.config import GRASP_POINTS, CellConfig
+from kuka_sim.config import GRASP_POINTS, WORLD_RULES, CellConfig
 from kuka_sim.envs import CellEnv
 from perception_vae.data import episode_kwargs, exploration_action, unit_actions
 from perception_vae.metrics import all_metrics
@@ -63,12 +63,7 @@ def _pad(states):
 
 
 def state_of(env) -> np.ndarray:
-    cell = env.unwrapped.cell
-    if cell.world == "reacher":
-        return np.concatenate([np.cos(cell.q), np.sin(cell.q)])
-    grip, _, yaw = cell.gripper_pose()
-    pos, _ = cell.block_poses()
-    return np.concatenate([grip, [0.05 * np.cos(yaw), 0.05 * np.sin(yaw)], pos.reshape(-1)])
+    return env.unwrapped.cell.state_vector()
 
 
 def unit_sequences(world: str, seed: int, image_size: int, repeats: int = 5, scale: float = 0.5,
@@ -148,7 +143,7 @@ def main(args=None, prog="kuka-cell eval-vae") -> int:
 
         z = encode_all(model, obs)
         m = all_metrics(z, states, z[pairs[:, 1]] - z[pairs[:, 0]], actions, seed=o.seed)
-        if world == "kuka":  # the arm alone (grasp point and yaw): what a reach goal is about; blocks are small
+        if WORLD_RULES[world].grasp_point:  # the arm alone (grasp point and yaw): what a reach goal is about
             g = all_metrics(z, states[:, :5], seed=o.seed)
             m.update({f"gripper_{k}": v for k, v in g.items()})
         m.update({"checkpoint": str(path), "kind": c.kind, "world": world, "observations": int(len(obs)),

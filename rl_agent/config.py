@@ -17,6 +17,7 @@ from cell_base.paths import PACKAGE_PARENT
 from kuka_sim.config import (
     LAYOUTS,
     REACH_DISTANCE_MAX,
+    TASK_RULES,
     Chi,
     Goal,
     GraspPoint,
@@ -209,7 +210,7 @@ class TrainConfig:
 
     @property
     def resolved_layout(self) -> str:
-        return self.layout or {"pick": "tower", "place": "relative", "reach": "free"}[self.task]
+        return self.layout or TASK_RULES[self.task].headline_layout
 
     def env_kwargs(self) -> dict:
         """CellConfig fields of the training environments."""

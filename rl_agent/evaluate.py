@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kuka_sim.config import CellConfig
+from kuka_sim.config import TASK_RULES, CellConfig
 from kuka_sim.kinematics import BASE_POS
 from rl_agent import visual_eval
 from rl_agent.budgets import VISUAL
@@ -223,7 +223,7 @@ def breakdown(metrics: list[dict], env_kwargs: dict | None = None) -> dict:
     out = {"outcomes": dict(sorted(outcomes.items())), "failure_reasons": dict(reasons.most_common()),
            "success_by_tower_side": tally(metrics, lambda m: m.get("tower_sides"))}
     kw = env_kwargs or {}
-    if kw.get("task") == "place" and kw.get("layout") == "relative":
+    if kw.get("layout") == "relative":  # Place's start above the goal
         out["place_starts"] = place_starts(metrics, float(kw.get("relative_radius", CellConfig().relative_radius)))
     return out
 
@@ -274,7 +274,8 @@ def shared_failures(results: list[dict]) -> str:
 def gap_suffix(env_kwargs: dict) -> str:
     """`` (gap 3 cm)`` for a Pick cell whose tower is not the thesis's adjacent one (CellConfig.tower_gap), else ``""``."""
     gap = env_kwargs.get("tower_gap", THESIS_GAP)
-    return "" if env_kwargs.get("task") != "pick" or gap == THESIS_GAP else f" (gap {100 * gap:g} cm)"
+    task = env_kwargs.get("task", CellConfig.task)
+    return "" if not TASK_RULES[task].tower_gap or gap == THESIS_GAP else f" (gap {100 * gap:g} cm)"
 
 
 def test_cells(card: dict, heights: list[int] | None, layouts: list[str] | None,
@@ -283,7 +284,7 @@ def test_cells(card: dict, heights: list[int] | None, layouts: list[str] | None,
     ``tower_gap``; a gap other than the thesis's is named in the row)."""
     base = dict(card["env_kwargs"])
     task, train_h = base["task"], base["tower_height"]
-    if tower_gap is not None and task == "pick":
+    if tower_gap is not None and TASK_RULES[task].tower_gap:
         base["tower_gap"] = float(tower_gap)
     heights = heights or [train_h]
     layouts = layouts or [base["layout"]]
@@ -291,8 +292,8 @@ def test_cells(card: dict, heights: list[int] | None, layouts: list[str] | None,
     for layout in layouts:
         for h in heights:
             kw = {**base, "tower_height": h, "layout": layout}
-            if task == "pick" and layout == "row":
-                name = f"pick {train_h} on row" if h == train_h else f"pick {train_h} on row of {h}"
+            if layout != base["layout"]:  # Pick's policies, trained on a tower, tested on rows
+                name = f"{task} {train_h} on {layout}" + ("" if h == train_h else f" of {h}")
             else:
                 name = f"{task} {train_h} on {h}"
             cells.append((name + gap_suffix(kw), kw))
@@ -306,7 +307,7 @@ def policy_label(card: dict) -> str:
         return "scripted baseline"
     space = {"all": "all in obs", "none": "none in obs", "sens": "sens", "sens_no_gr": "sens"}[kw["observation_space"]]
     parts = [space]
-    if kw["task"] == "place":
+    if TASK_RULES[kw["task"]].policy_per_layout:
         parts.append(kw["layout"])
     if kw["observation_space"] == "sens_no_gr":
         parts.append("no gr")

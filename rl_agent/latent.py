@@ -10,6 +10,7 @@ from gymnasium import spaces
 from cell_base.images import stack_channels
 from cell_base.paths import package_relative
 from cell_base.processes import sigint_ignorer
+from kuka_sim.config import WORLD_RULES, CellConfig
 from kuka_sim.envs import CellEnv
 
 
@@ -44,10 +45,10 @@ def vae_env_kwargs(env_kwargs: dict, checkpoint) -> dict:
     """``env_kwargs`` with the images the VAE takes: the ``images`` space at the checkpoint's image size."""
     from perception_vae.model import load_checkpoint
     model, _, _ = load_checkpoint(checkpoint)
-    want = 6 if env_kwargs.get("world", "kuka") == "kuka" else 3
+    world = env_kwargs.get("world", CellConfig.world)
+    want = 3 * WORLD_RULES[world].cameras
     if model.config.in_channels != want:
-        raise ValueError(f"{checkpoint} takes {model.config.in_channels} channels; the {env_kwargs.get('world', 'kuka')} "
-                         f"cameras give {want}")
+        raise ValueError(f"{checkpoint} takes {model.config.in_channels} channels; the {world} cameras give {want}")
     return {**env_kwargs, "observation_space": "images", "image_size": model.config.image_size}
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from kuka_sim.config import TASK_RULES
 from kuka_sim.envs import DEFAULT_SCALE
 
 DIAGONAL_YAW = 3 * np.pi / 4
@@ -55,18 +56,22 @@ class ScriptedPolicy:
     action_size = 4
 
     def __init__(self, task: str = "pick"):
-        layout, height = ("tower", 3) if task == "pick" else ("relative", 4)  # Table 3.4's and 3.2's cells
+        rules = TASK_RULES[task]
+        if not rules.headline_height:
+            raise ValueError(f"the scripted baseline is for Pick and Place, got task {task!r}")
+        layout, height = rules.headline_layout, rules.headline_height  # Table 3.4's and 3.2's cells
         self.card = {"algo": "scripted", "env_kwargs": {"world": "kuka", "task": task, "layout": layout,
                                                          "tower_height": height, "observation_space": "none"},
                      "config": {"all_max_blocks": 19}}
         self.env_kwargs = self.card["env_kwargs"]
+        self.carries_block = rules.holds_goal_block
         self.action_scale = np.asarray(DEFAULT_SCALE["kuka"], dtype=np.float64)
 
     def act(self, obs, deterministic: bool = True) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float64).reshape(-1)  # none: X_goal (3), gripper position (3), quaternion
-        if self.env_kwargs["task"] == "pick":
-            return np.clip(approach(obs[0:3], obs[3:6], yaw=quaternion_yaw(obs[6:10])) / self.action_scale, -1, 1)
-        return np.clip(approach(obs[0:3], obs[3:6], clear=PLACE_CLEAR) / self.action_scale, -1.0, 1.0)
+        if self.carries_block:
+            return np.clip(approach(obs[0:3], obs[3:6], clear=PLACE_CLEAR) / self.action_scale, -1.0, 1.0)
+        return np.clip(approach(obs[0:3], obs[3:6], yaw=quaternion_yaw(obs[6:10])) / self.action_scale, -1, 1)
 
     def shift(self, obs, deterministic: bool = True) -> np.ndarray:
         return self.act(obs, deterministic) * self.action_scale

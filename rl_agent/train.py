@@ -31,6 +31,7 @@ import tyro
 
 from cell_base.cards import RESUMED, git_revision
 from cell_base.params import parse_command, problem
+from kuka_sim.config import TASK_RULES
 from perception_vae.core import resolve_engine
 from rl_agent.cards import CARD_VERSION, write_card
 from rl_agent.config import TrainConfig
@@ -43,7 +44,7 @@ from rl_agent.workers import pinned
 
 
 def default_run_dir(c: TrainConfig) -> Path:
-    if c.task == "reach":
+    if TASK_RULES[c.task].goal_images:
         return Path("runs") / f"{c.algo}-{c.world}-reach-{c.goal}-{c.obs}-{c.reward}-s{c.seed}"
     return Path("runs") / f"{c.algo}-{c.task}-{c.resolved_layout}{c.tower_height}-{c.obs}-lam{c.lam:g}-s{c.seed}"
 

@@ -233,3 +233,43 @@ def test_the_package_nodes_are_listed_once():
     spelled = [f"{rel(p)}" for p in python_files(*PRODUCT, REPO / "bench")
                if p.name != "processes.py" and "NodeSpec(" in p.read_text()]
     assert spelled == []
+
+
+# -- task and world rules ----------------------------------------------------------------------------------------
+SETTINGS_MODULES = ("kuka_sim/config.py", "rl_agent/config.py")
+"""Where the settings are parsed: the only modules that may tell tasks and worlds apart by name."""
+
+
+def name_comparisons(path: Path) -> list[str]:
+    """Comparisons of a task or world variable with a task's or world's name (``task == "pick"``): a rule that
+    belongs in kuka_sim.config's TASK_RULES or WORLD_RULES."""
+    from kuka_sim.config import TASKS, WORLDS
+
+    names = set(WORLDS) | {t for tasks in TASKS.values() for t in tasks}
+
+    def is_name(node) -> bool:
+        if isinstance(node, (ast.Tuple, ast.List, ast.Set)):
+            return any(is_name(e) for e in node.elts)
+        return isinstance(node, ast.Constant) and node.value in names
+
+    out = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Compare):
+            operands = [node.left, *node.comparators]
+            if any(is_name(o) for o in operands) and any(
+                    not is_name(o) and re.search(r"task|world", ast.unparse(o)) for o in operands):
+                out.append(f"{rel(path)}:{node.lineno} {ast.unparse(node)}")
+    return out
+
+
+def test_tasks_and_worlds_are_told_apart_by_their_rules_not_their_names():
+    """Outside the settings modules a task's or world's difference is read from TASK_RULES / WORLD_RULES (or the
+    task and cell classes), so that each such rule is stated once."""
+    paths = [p for p in python_files(*PRODUCT) if str(rel(p)) not in SETTINGS_MODULES]
+    assert [c for p in paths for c in name_comparisons(p)] == []
+
+
+def test_the_name_check_sees_a_comparison_of_a_task_or_world(tmp_path):
+    (tmp_path / "m.py").write_text('if cfg.task == "pick" or kw.get("world") in ("kuka",):\n    pass\n'
+                                   'if layout == "row" or mode == "pick":\n    pass\n')
+    assert [c.split()[0] for c in name_comparisons(tmp_path / "m.py")] == ["m.py:1", "m.py:1"]

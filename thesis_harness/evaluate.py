@@ -14,7 +14,7 @@ from typing import get_args
 
 from cell_base.outputs import output_dir_problem, output_file_problem
 from cell_base.params import field_problem
-from kuka_sim.config import CellConfig, ReacherBounds
+from kuka_sim.config import WORLD_RULES, CellConfig, ReacherBounds
 from rl_agent import visual_eval
 from rl_agent.budgets import VISUAL
 from rl_agent.evaluate import (
@@ -137,7 +137,7 @@ def _bounds_override(env_kwargs: dict, bounds: str | None) -> tuple[dict, str]:
     """``--reacher-bounds``: the Reacher cell's overrides and what a row's name adds where they differ from the
     policy's training world (CellConfig.reacher_bounds)."""
     trained = env_kwargs.get("reacher_bounds", CellConfig().reacher_bounds)
-    if bounds is None or env_kwargs.get("world") != "reacher" or bounds == trained:
+    if bounds is None or not WORLD_RULES[env_kwargs.get("world", CellConfig.world)].joint_bounds or bounds == trained:
         return {}, ""
     return {"reacher_bounds": bounds}, f" ({bounds} bounds; trained {trained})"
 

@@ -40,7 +40,7 @@ from pathlib import Path
 from typing import get_args
 
 from cell_base.outputs import output_dir_problem
-from kuka_sim.config import GRASP_POINTS, Chi, ReacherBounds
+from kuka_sim.config import GRASP_POINTS, WORLD_RULES, Chi, ReacherBounds
 from rl_agent.budgets import FEATURE_BUDGETS, VISUAL
 from rl_agent.config import TrainConfig
 from rl_agent.evaluate import breakdown_lines, evaluate
@@ -125,7 +125,7 @@ def reproduce_visual(opts) -> int:
     for world in worlds:
         for kind, reward in VISUAL["policies"]:
             name = f"{world} {kind}, {reward}"
-            limits = {"reacher_bounds": opts.reacher_bounds} if world == "reacher" else {}
+            limits = {"reacher_bounds": opts.reacher_bounds} if WORLD_RULES[world].joint_bounds else {}
             config = TrainConfig(world=world, task="reach", obs="latent", reward=reward, goal="fixed", **limits,
                                  vae=str(opts.vaes / f"{world}-{kind}" / "model.pt"), max_steps=VISUAL["max_steps"],
                                  seed=opts.seed, n_envs=opts.n_envs, n_steps=opts.rollout,

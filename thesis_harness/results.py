@@ -14,6 +14,7 @@ from pathlib import Path
 
 from cell_base.cards import commands_text
 from cell_base.paths import PACKAGE_PARENT
+from kuka_sim.config import WORLD_RULES, WORLDS, CellConfig
 from perception_vae.bundled_models import BUNDLED_VAE
 from rl_agent.bundled_models import BUNDLED_LATENT, MODELS
 from rl_agent.evaluate import policy_label
@@ -99,7 +100,8 @@ def budget_line(c: dict) -> str:
         cut = (f", the checkpoint that `kuka-cell select-policy` chose from {c['selected']['candidates']} of a "
                f"{planned:,}-step run")
     kw = c["env_kwargs"]
-    point = f", grasp point {kw.get('grasp_point', 'link')}" if kw.get("world", "kuka") == "kuka" else ""
+    grasp = WORLD_RULES[kw.get("world", CellConfig.world)].grasp_point
+    point = f", grasp point {kw.get('grasp_point', 'link')}" if grasp else ""  # cards without one were link's
     return (f"{c['env_steps']:,} env steps{cut} (reduced budget), seed {c['seed']}{point}, revision {c['revision']}; "
             f"trained by {commands_text(c['command'])}")
 
@@ -257,10 +259,10 @@ def chapter4(docs: Path) -> str:
              "record them; then Table 4.2 at the small budget, all six policies of the thesis's comparison. Latent "
              "distances are each in its own VAE's latent space; success is the last state within the state-space "
              "tolerance.", "", "## The VAEs", ""]
-    for world in ("kuka", "reacher"):
+    for world in WORLDS:
         lines += vae_section(world)
     lines += ["## Table 4.2: the bundled latent policies", ""]
-    for world in ("kuka", "reacher"):
+    for world in WORLDS:
         lines += latent_section(world)
     lines += ["## Table 4.2 (reduced budget)", "", FIG_4_6_NOTE, ""] + reproduced(docs, docs / "chapter4" / "table-4.2")
     note = KUKA_200_NOTE.format(id=card(BUNDLED_VAE["kuka"].parent)["model_id"],
@@ -275,11 +277,11 @@ def chapter4(docs: Path) -> str:
     lines += reproduced(docs, docs / "chapter4" / "reacher-bundled-thesis")
     lines += ["### A goal-conditioned policy in the thesis's Reacher", "", GC_NOTE, ""]
     lines += reproduced(docs, docs / "chapter4" / "reacher-gc-thesis")
-    for world in ("kuka", "reacher"):
+    for world in WORLDS:
         lines += [f"## Across training seeds (Table 4.2, {world.capitalize()}, action VAE)", "", SEEDS_4_NOTE, ""]
         lines += latent_seeds_section(docs / "chapter4" / f"seeds-{world}")
     lines += ["## Training times (Table 4.1)", ""]
-    lines += training_times("4.1", [(BUNDLED_LATENT[w], f"{w} action, state-similarity") for w in ("kuka", "reacher")])
+    lines += training_times("4.1", [(BUNDLED_LATENT[w], f"{w} action, state-similarity") for w in WORLDS])
     lines += [TIMES_NOTE, ""]
     return "\n".join(lines + eval_vae_section(docs)).rstrip() + "\n"
 
@@ -289,7 +291,7 @@ def eval_vae_section(docs: Path) -> list[str]:
     ``kuka-cell eval-vae`` wrote them (kept in ``chapter4/eval-vae``)."""
     folder = docs / "chapter4" / "eval-vae"
     lines = []
-    for world in ("kuka", "reacher"):
+    for world in WORLDS:
         metrics = folder / f"metrics-{world}.md"
         if not metrics.exists():
             continue

@@ -47,6 +47,7 @@ from cell_base.ros.contract import (
     START_EPISODE,
 )
 from cell_base.ros.node import NodeExit, declare, parse_cli, run_node
+from kuka_sim.config import WORLD_RULES
 from kuka_sim.ros.sim_world import gripper_command, joint_command
 from rl_agent.bundled_models import bundled_policy
 from rl_agent.core import AgentCore
@@ -309,7 +310,8 @@ class AgentNode(Node):
     def _cell_checked(self) -> bool:
         """True once a Kuka sim's grasp_point is known to be the policy's, or cannot be known (see the module
         docstring); False while the question is out. Raises NodeExit on a mismatch."""
-        if self.world != "kuka":
+        rules = WORLD_RULES.get(self.world)
+        if rules is None or not rules.grasp_point:
             return True
         if self.cell_check is None:
             self.cell_check = GraspPointCheck(self, self.core.policy.env_kwargs.get("grasp_point"),

@@ -40,7 +40,7 @@ from cell_base import cdr
 from cell_base.ros import contract
 from cell_base.ros.fast_spin import SubscriptionWaiter
 from cell_base.ros.node import ros_init
-from kuka_sim.config import at_goal, episode_success
+from kuka_sim.config import TASK_RULES, at_goal, episode_success
 from kuka_sim.envs import DEFAULT_SCALE
 from kuka_sim.ros.sim_world import SHIFT_TYPES, WORLDS
 from rl_agent.envs import observation_size
@@ -244,7 +244,7 @@ def _outcome(state, features: np.ndarray, size: int, latent_reward: float | None
     info = {"status": contract.STATUS_NAMES[status],
             "reason": state.status_reason, "step": int(state.step), "block_displacement": state.block_displacement,
             "seed": int(state.seed), "episode_id": int(state.episode_id)}
-    if state.task == "reach":  # the state-space test of the in-process cell's info["at_goal"]
+    if TASK_RULES[state.task].goal_images:  # the state-space test of the in-process cell's info["at_goal"]
         g, p = state.goal, state.gripper_pose.position
         info["at_goal"] = at_goal(state.world, (p.x, p.y, p.z), (g.x, g.y, g.z))
     if terminated or truncated:

@@ -649,3 +649,25 @@ def test_reach_distance_out_of_range_is_refused():
         CellConfig(world="reacher", task="reach", layout="free", observation_space="images", reach_distance=181)
     with pytest.raises(ValueError, match="goal"):
         CellConfig(task="reach", layout="free", goal="sometimes")
+
+
+def test_the_world_and_task_rules_are_the_cells_and_tasks():
+    """kuka_sim.config's WORLD_RULES and TASK_RULES say what the cell and task classes do: the cameras a cell
+    renders, whether its arm has a grasp point, which tasks it runs and which of them holds its goal block."""
+    from kuka_sim.config import LAYOUTS, TASK_RULES, WORLD_RULES
+    from kuka_sim.tasks import TASKS as TASK_CLASSES
+    from kuka_sim.worlds import CELLS
+
+    for world, rules in WORLD_RULES.items():
+        assert len(CELLS[world].cameras) == rules.cameras
+        assert hasattr(CELLS[world], "gripper_pose") == rules.grasp_point
+    assert set(TASK_CLASSES) == set(TASK_RULES)
+    for name, rules in TASK_RULES.items():
+        assert rules.headline_layout in rules.layouts
+        cell = make_cell(CellConfig(task=name, layout=rules.headline_layout, tower_height=rules.headline_height or 1))
+        try:
+            info = cell.reset(seed=3).info
+            assert cell.task.name == name and cell.task.holds_goal_block == rules.holds_goal_block
+            assert ("at_goal" in info) == rules.goal_images
+        finally:
+            cell.close()
