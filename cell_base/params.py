@@ -31,6 +31,11 @@ class ParamSpec:
     min: float | None = None
     max: float | None = None
     read_only: bool = False
+    group: str = ""
+    """The heading ``--help`` lists it under (a group's parameters together, the groups in order)."""
+    when: tuple[tuple[str, tuple], ...] = ()
+    """``(parameter, values)`` pairs under which it matters, e.g. ``(("task", ("pick",)),)``: ``--help`` leaves it
+    out when the command line sets one of those parameters to another value."""
 
     def check(self, value) -> str | None:
         """None when ``value`` is acceptable, else the reason it is refused."""
@@ -50,19 +55,52 @@ class ParamSpec:
         return None
 
 
-def help_text(specs: list[ParamSpec]) -> str:
+def matters(spec: ParamSpec, values: dict[str, str]) -> bool:
+    """Whether ``spec`` matters with the parameters ``values`` (name -> text) that a command line sets."""
+    return all(name not in values or values[name] in {str(v) for v in allowed} for name, allowed in spec.when)
+
+
+def _spec_line(s: ParamSpec) -> str:
+    limits = []
+    if s.choices:
+        limits.append("one of " + "|".join(str(c) for c in s.choices))
+    if s.min is not None or s.max is not None:
+        limits.append(f"range [{s.min if s.min is not None else '-inf'}, {s.max if s.max is not None else 'inf'}]")
+    if s.read_only:
+        limits.append("read-only")
+    extra = f" ({'; '.join(limits)})" if limits else ""
+    return f"    {s.name} ({type(s.default).__name__}, default {s.default!r}){extra}\n        {s.description}"
+
+
+def help_text(specs: list[ParamSpec], values: dict[str, str] | None = None) -> str:
+    """The ``--help`` listing of ``specs`` by group; with ``values`` (what the command line sets, e.g.
+    ``{"task": "place"}``) only the parameters that matter then (:func:`matters`)."""
+    values = values or {}
+    shown = [s for s in specs if matters(s, values)]
     lines = ["ROS parameters (set with --ros-args -p name:=value):"]
-    for s in specs:
-        limits = []
-        if s.choices:
-            limits.append("one of " + "|".join(str(c) for c in s.choices))
-        if s.min is not None or s.max is not None:
-            limits.append(f"range [{s.min if s.min is not None else '-inf'}, {s.max if s.max is not None else 'inf'}]")
-        if s.read_only:
-            limits.append("read-only")
-        extra = f" ({'; '.join(limits)})" if limits else ""
-        lines.append(f"  {s.name} ({type(s.default).__name__}, default {s.default!r}){extra}\n      {s.description}")
+    keys = sorted({name for s in specs for name, _ in s.when})
+    if len(shown) < len(specs):
+        chosen = ", ".join(f"{k}:={v}" for k, v in values.items() if k in keys)
+        lines.append(f"  (those that matter with {chosen}; {len(specs) - len(shown)} others left out)")
+    elif keys:
+        lines.append(f"  (--help --ros-args -p NAME:=VALUE lists only those that matter then, for NAME one of "
+                     f"{', '.join(keys)})")
+    groups: dict[str, list[ParamSpec]] = {}
+    for s in shown:
+        groups.setdefault(s.group, []).append(s)
+    for group, members in groups.items():
+        lines += [f"\n  {group}:" if group else ""] + [_spec_line(s) for s in members]
     return "\n".join(lines)
+
+
+def set_parameters(ros_args: list[str]) -> dict[str, str]:
+    """The ``-p name:=value`` (``--param``) settings of a ``--ros-args`` section, name -> value text."""
+    out = {}
+    for flag, arg in zip(ros_args, ros_args[1:]):
+        if flag in ("-p", "--param") and ":=" in arg:
+            name, value = arg.split(":=", 1)
+            out[name] = value
+    return out
 
 
 def spin_spec(hot_path: str) -> ParamSpec:
@@ -112,15 +150,22 @@ def _limits(info) -> dict:
     return out
 
 
-def config_specs(cls, note: str = "") -> list[ParamSpec]:
+def config_specs(cls, note: str = "", groups: tuple = ()) -> list[ParamSpec]:
     """One ParamSpec per field of the settings dataclass ``cls``: its default, docstring (+ ``note``) and limits
     (a ``Literal``'s values as choices, ``ge``/``gt``/``le``/``lt`` as the range). The dataclass itself still
-    judges a whole set of values (its rules across fields)."""
+    judges a whole set of values (its rules across fields). ``groups``: ``(heading, when, field names)`` for
+    ``--help`` (:attr:`ParamSpec.group`, :attr:`ParamSpec.when`), which then must name every field once; the
+    specs come in the groups' order."""
+    place = {name: (heading, when) for heading, when, names in groups for name in names}
+    if groups and sorted(n for _, _, names in groups for n in names) != sorted(cls.__pydantic_fields__):
+        raise ValueError(f"the help groups of {cls.__name__} must name each of its fields once")
     specs = []
     for name, info in cls.__pydantic_fields__.items():
         doc = " ".join((info.description or name).split())
-        specs.append(ParamSpec(name, info.default, doc + note, **_limits(info)))
-    return specs
+        heading, when = place.get(name, ("", ()))
+        specs.append(ParamSpec(name, info.default, doc + note, group=heading, when=when, **_limits(info)))
+    order = {name: i for i, name in enumerate(n for _, _, names in groups for n in names)}
+    return sorted(specs, key=lambda s: order.get(s.name, 0))
 
 
 class SettingsError(ValueError):

@@ -212,6 +212,24 @@ class CellConfig:
         return asdict(self)
 
 
+KUKA = (("world", ("kuka",)),)
+HELP_GROUPS = (
+    ("the cell", (), ("world", "task", "layout", "tower_height", "observation_space", "max_steps")),
+    ("cameras", (), ("image_size", "render_mesh")),
+    ("the sensing sphere (sens, sens_no_gr)", KUKA + (("observation_space", ("sens", "sens_no_gr")),),
+     ("sens_meridians", "sens_parallels", "sens_r_max_blocks")),
+    ("the reward, eq. 3.8 (Pick, Place)", KUKA + (("task", ("pick", "place")),), ("lam", "chi")),
+    ("the arm (Kuka)", KUKA, ("grasp_point", "substeps_max", "settle_velocity")),
+    ("Pick", KUKA + (("task", ("pick",)),), ("tower_gap", "grasp_tolerance")),
+    ("Place", KUKA + (("task", ("place",)),), ("relative_radius", "place_tolerance")),
+    ("Reach", (("task", ("reach",)),), ("goal", "reach_distance", "reach_tolerance", "reach_terminate")),
+    ("the Reacher", (("world", ("reacher",)), ("task", ("reach",))),
+     ("reacher_success_tolerance", "reacher_reward", "reacher_bounds")),
+)
+"""CellConfig's fields by what they are about, for ``--help`` (``cell_base.params.config_specs``): (heading, the
+settings under which they matter, field names)."""
+
+
 def combination_problem(cfg: CellConfig) -> str | None:
     """What is wrong with the fields of ``cfg`` together (each field alone is checked by its type), or None."""
     if cfg.task not in TASKS[cfg.world]:

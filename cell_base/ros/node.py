@@ -13,7 +13,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.utilities import remove_ros_args
 
 from cell_base import signals
-from cell_base.params import ParamSpec, help_text
+from cell_base.params import ParamSpec, help_text, set_parameters
 from cell_base.ros.fast_spin import FastSpinner, can_fast_spin
 
 
@@ -95,7 +95,7 @@ def parse_cli(argv: list[str] | None, prog: str, description: str, specs: list[P
     """Handle --help (listing the ROS parameters); return the arguments for rclpy.init."""
     argv = sys.argv[1:] if argv is None else list(argv)
     own, ros = split_ros_args(argv)
-    parser = argparse.ArgumentParser(prog=prog, description=description, epilog=help_text(specs),
+    parser = argparse.ArgumentParser(prog=prog, description=description, epilog=help_text(specs, set_parameters(ros)),
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.parse_args(own)
     return [prog] + ros

@@ -23,7 +23,7 @@ from cell_base.ros import contract
 from cell_base.ros.contract import COMMANDS
 from cell_base.ros.node import declare, parse_cli, run_node
 from kuka_sim.cell import InvalidCommand
-from kuka_sim.config import CONFIG_FIELDS, CellConfig, episode_success
+from kuka_sim.config import CONFIG_FIELDS, HELP_GROUPS, CellConfig, episode_success
 from kuka_sim.ros.sim_commands import Intake, JointTarget, Position, clip_text, frame_problem, header_problem
 from kuka_sim.ros.sim_publish import StepPublisher
 from kuka_sim.ros.sim_world import SHIFT_TYPES, WORLDS, StateValues, cell_state_msg, features_msg, state_values
@@ -34,28 +34,34 @@ EVENT = {"success": EpisodeEvent.EVENT_SUCCEEDED, "failure": EpisodeEvent.EVENT_
          "truncated": EpisodeEvent.EVENT_TRUNCATED}
 
 
-SPECS = config_specs(CellConfig, " (takes effect at the next reset)") + [
+NODE = "the node"
+REALTIME = {"group": "realtime mode", "when": (("mode", ("realtime",)),)}
+_CELL = config_specs(CellConfig, " (takes effect at the next reset)", HELP_GROUPS)
+_NODE = [
     ParamSpec("profile", "sim", "sim: the whole contract; real: what a real cell publishes (cameras, joint_states, "
               "clock, tf), with the ground truth (cell_state, features, episode_events) under evaluation/ only, for "
-              "an evaluator (docs/interfaces.md, \"The real-cell profile\")", choices=("sim", "real"), read_only=True),
+              "an evaluator (docs/interfaces.md, \"The real-cell profile\")", choices=("sim", "real"), read_only=True,
+              group=NODE),
     ParamSpec("mode", "lockstep", "lockstep: one step per command; realtime: steps at rate_hz applying the latest "
-              "command", choices=("lockstep", "realtime"), read_only=True),
-    ParamSpec("rate_hz", 10.0, "realtime mode: steps per second", min=0.1, max=1000.0, read_only=True),
+              "command", choices=("lockstep", "realtime"), read_only=True, group=NODE),
+    ParamSpec("rate_hz", 10.0, "realtime mode: steps per second", min=0.1, max=1000.0, read_only=True, **REALTIME),
     ParamSpec("command_timeout", 0.5, "realtime mode: the arm holds still once the latest command is this old (s): "
               "a numbered command (step k) by its step, command_timeout * rate_hz steps after step k, so a command "
               "that DDS delivered late is stale however late; an unnumbered one (step 0) by its arrival",
-              min=0.01, max=3600.0),
-    ParamSpec("seed", -1, "seed of the first episode (-1: random); episode k uses seed + k - 1", min=-1, max=2**62),
+              min=0.01, max=3600.0, **REALTIME),
+    ParamSpec("seed", -1, "seed of the first episode (-1: random); episode k uses seed + k - 1", min=-1, max=2**62, group=NODE),
     ParamSpec("summary_period", 10.0, "realtime mode: seconds between one-line summaries in the log (rate, episode, "
-              "rejected commands, holding)", min=0.1, max=3600.0, read_only=True),
-    ParamSpec("auto_reset", True, "start the next episode as soon as one ends"),
-    ParamSpec("world_frame", "world", "frame_id of poses and accepted frame of commands"),
+              "rejected commands, holding)", min=0.1, max=3600.0, read_only=True, **REALTIME),
+    ParamSpec("auto_reset", True, "start the next episode as soon as one ends", group=NODE),
+    ParamSpec("world_frame", "world", "frame_id of poses and accepted frame of commands", group=NODE),
     ParamSpec("publish_images", "auto", "auto: render and publish camera images only while someone subscribes; "
-              "always; never", choices=("auto", "always", "never")),
+              "always; never", choices=("auto", "always", "never"), group=NODE),
     ParamSpec("publish_tf", True, "publish the robot's links, the gripper, the blocks and the goal on tf at every "
               "step, the cameras' optical frames on tf_static and the robot's URDF on robot_description",
-              read_only=True),
+              read_only=True, group=NODE),
 ]
+SPECS = [s for s in _CELL if s.group == "the cell"] + _NODE + [s for s in _CELL if s.group != "the cell"]
+"""sim_node's parameters: the cell's settings (CellConfig) and the node's own, in ``--help``'s order."""
 
 
 def _check_config(values: dict) -> str | None:

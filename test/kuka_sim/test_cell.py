@@ -654,7 +654,7 @@ def test_reach_distance_out_of_range_is_refused():
 def test_the_world_and_task_rules_are_the_cells_and_tasks():
     """kuka_sim.config's WORLD_RULES and TASK_RULES say what the cell and task classes do: the cameras a cell
     renders, whether its arm has a grasp point, which tasks it runs and which of them holds its goal block."""
-    from kuka_sim.config import LAYOUTS, TASK_RULES, WORLD_RULES
+    from kuka_sim.config import TASK_RULES, WORLD_RULES
     from kuka_sim.tasks import TASKS as TASK_CLASSES
     from kuka_sim.worlds import CELLS
 
