@@ -48,6 +48,10 @@ REACHER_NOTE = ("The thesis's Reacher has \"a physical boundary of 180 degrees\"
                 "degrees. `reacher_bounds=thesis` gives ours those limits (the bottom joint stops at +-180 degrees, "
                 "the elbow at +-90; kuka_sim's CellConfig): the policies trained in it, then the bundled policy, "
                 "trained in the open world, tested in it. " + VANILLA_VAE_NOTE)
+VAE_FOLDERS_NOTE = ("Each card gives the command as it ran, in the folders of that run (the Kuka VAE's data sat in "
+                    "`runs/data-kuka`); docs/training.md gives the same commands with every folder under `runs/vae/` "
+                    "(`runs/vae/data-kuka`, `runs/vae/kuka-action`), where `kuka-cell reproduce --vaes runs/vae` "
+                    "looks. `collect`'s defaults are `--policy mix` and `--grasp-point fingers`.")
 KUKA_200_NOTE = ("The Kuka's three policies of the table above, trained again (the command below) and tested over "
                  "200 episodes per initial distance. Its vanilla rows use a Kuka vanilla VAE that is not bundled "
                  "(`runs/vae/kuka-vanilla`, trained on a 1 GB collection by the commands of docs/training.md); its "
@@ -258,7 +262,7 @@ def chapter4(docs: Path) -> str:
              "The bundled action-regularised VAEs and the PPO policies trained on their latents, as their cards "
              "record them; then Table 4.2 at the small budget, all six policies of the thesis's comparison. Latent "
              "distances are each in its own VAE's latent space; success is the last state within the state-space "
-             "tolerance.", "", "## The VAEs", ""]
+             "tolerance.", "", "## The VAEs", "", VAE_FOLDERS_NOTE, ""]
     for world in WORLDS:
         lines += vae_section(world)
     lines += ["## Table 4.2: the bundled latent policies", ""]
