@@ -25,11 +25,13 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Image
+from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
 
 from cell_apps.bag.common import BagError
 from cell_apps.bag.play import open_bag
 from cell_apps.graph import DATA_PORT, VIEW_PORT, viewer_url
+from cell_apps.robot_model import visuals
 from cell_apps.view_address import free_port, plain_address, serve_redirect
 from cell_base import convert
 from cell_base.ros import contract
@@ -71,20 +73,22 @@ class Scene:
         self._shown: dict[str, float] = {}  # entity -> sim time of the last image logged
         self.decoder = _decoder(vae) if vae is not None else None
         self.recordings = recordings  # rerun RecordingStreams: the served one, and a saved one with --save
+        self.robot_links: set[str] = set()  # the links drawn from robot_description (none: the arm as lines)
+        self._urdf = ""
 
     def _at(self, t: float) -> None:
         for rec in self.recordings:
             rec.set_time("sim_time", duration=t)
 
-    def _log(self, path: str, item) -> None:
+    def _log(self, path: str, item, static: bool = False) -> None:
         for rec in self.recordings:
-            rec.log(path, item)
+            rec.log(path, item, static=static)
 
     def due(self, entity: str, t: float) -> bool:
         """Whether an image of ``entity`` at sim time ``t`` is logged (``image_rate``; a time that went back, a new
         timeline, always is)."""
         last = self._shown.get(entity)
-        if last is not None and 0.0 <= t - last < self.image_gap:
+        if last is not None and 0.0 <= t - last < self.image_gap - 1e-6:  # a gap of exactly image_gap counts
             return False
         self._shown[entity] = t
         return True
@@ -112,13 +116,39 @@ class Scene:
         self._at(t)
         self._log("events", rr.TextLog(text))
 
+    def robot(self, urdf: str) -> None:
+        """The robot's meshes and boxes from its URDF (``robot_description``), logged once under
+        ``scene/robot/<link>``, where each link's ``tf`` pose then places them. A mesh file missing on this machine
+        (a bag from another one) leaves its visual out; with none drawn the arm stays a line through its links."""
+        if urdf == self._urdf:
+            return
+        self._urdf = urdf
+        try:
+            parts = [v for v in visuals(urdf) if v.mesh is None or v.mesh.is_file()]
+        except ValueError:
+            return
+        for i, v in enumerate(parts):
+            path = f"scene/robot/{v.link}/visual_{i}"
+            self._log(path, rr.Transform3D(translation=v.position, quaternion=rr.Quaternion(xyzw=v.quaternion),
+                                           scale=v.scale), static=True)
+            colour = [int(255 * c + 0.5) for c in v.rgba]
+            self._log(path, rr.Asset3D(path=v.mesh, albedo_factor=colour) if v.mesh is not None else
+                      rr.Boxes3D(half_sizes=[[s / 2 for s in v.box]], colors=[colour], fill_mode="solid"), static=True)
+        self.robot_links = {v.link for v in parts}
+
     def frames(self, t: float, frames: dict[str, tuple]) -> None:
         """``frames``: name -> (position, quaternion xyzw), as ``tf`` gives them (kuka_sim.frames)."""
         self._at(t)
         links = [n for n in frames if n not in ("gripper", "goal") and not n.startswith("block_")]
-        chain = [frames[n][0] for n in links if "finger" not in n]
-        self._log("scene/arm", rr.LineStrips3D([chain], radii=0.02, colors=[(70, 110, 200)]))
-        self._log("scene/links", rr.Points3D([frames[n][0] for n in links], radii=0.025, colors=[(70, 110, 200)]))
+        drawn = [n for n in links if n in self.robot_links]
+        if drawn and self.due("scene/robot", t):
+            for n in drawn:
+                self._log(f"scene/robot/{n}", rr.Transform3D(translation=frames[n][0],
+                                                             quaternion=rr.Quaternion(xyzw=frames[n][1])))
+        elif not drawn:
+            chain = [frames[n][0] for n in links if "finger" not in n]
+            self._log("scene/arm", rr.LineStrips3D([chain], radii=0.02, colors=[(70, 110, 200)]))
+            self._log("scene/links", rr.Points3D([frames[n][0] for n in links], radii=0.025, colors=[(70, 110, 200)]))
         blocks = sorted(n for n in frames if n.startswith("block_"))
         if blocks:
             self._log("scene/blocks", rr.Boxes3D(centers=[frames[n][0] for n in blocks], half_sizes=[[BLOCK_HALF] * 3],
@@ -150,6 +180,7 @@ class Dispatch:
     def __init__(self, scene: Scene):
         self.scene = scene
         self.handlers = {contract.TF: (TFMessage, self.tf), contract.REWARD: (Reward, self.reward),
+                         contract.ROBOT_DESCRIPTION: (String, lambda m: self.scene.robot(m.data)),
                          contract.LATENT: (LatentState, self.latent), contract.EPISODE_EVENTS: (EpisodeEvent, self.event)}
         for cam in scene.cameras:
             self.handlers[contract.camera_topic(cam)] = (Image, lambda m, c=cam: self.image(c, m, False))

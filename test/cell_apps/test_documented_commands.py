@@ -135,3 +135,33 @@ def test_the_node_tables_simulator_and_agent_close_a_loop(doc, tmp_path):
         for p in procs:
             p.terminate()
             p.wait(timeout=30)
+
+
+TINY = {"--episodes": "4", "--steps": "12", "--action-steps": "2", "--total-steps": "64", "--n-steps": "32",
+        "--batch-size": "32", "--max-steps": "4"}
+"""The budget flags of a documented command at the size a test runs it; every other word stays as written."""
+
+
+def tiny(command: str) -> list[str]:
+    """``command``'s words with each budget flag of :data:`TINY` at its tiny value."""
+    words = shlex.split(command)
+    return [TINY[words[i - 1]] if i and words[i - 1] in TINY else w for i, w in enumerate(words)]
+
+
+def test_the_guides_chapter_4_commands_run_as_written_at_a_tiny_size(tmp_path):
+    """docs/training.md's "Learning from pictures" commands, in its order and with its folders (in a scratch
+    directory): collect, both VAEs, eval-vae, export-vae, then train-agent on the exported VAE and, without
+    ``--vae``, on the bundled one. Only the budgets are cut down (:data:`TINY`)."""
+    text = (REPO / "docs" / "training.md").read_text()
+    section = text.split("## Learning from pictures", 1)[1].split("\n## ", 1)[0]
+    chain = [c for c in documented_commands(section)
+             if options_of(c)[0].split()[0] in ("collect", "train-vae", "eval-vae", "export-vae", "train-agent")]
+    kinds = [options_of(c)[0].split()[0] for c in chain]
+    assert kinds == ["collect", "train-vae", "train-vae", "eval-vae", "export-vae", "train-agent", "train-agent"], kinds
+    for command in chain:
+        extra = ["--no-progress"] if kinds[chain.index(command)] in ("collect", "train-vae", "train-agent") else []
+        r = subprocess.run(CLI + tiny(command) + extra, capture_output=True, text=True, timeout=300, cwd=tmp_path)
+        assert r.returncode == 0, f"kuka-cell {command}:\n{r.stdout[-1500:]}\n{r.stderr[-1500:]}"
+    assert (tmp_path / "runs" / "vae" / "kuka-action-export" / "model.pt").is_file()
+    assert len(list((tmp_path / "runs").glob("ppo-kuka-reach-fixed-latent-*"))) == 1  # the two trainings apart
+    assert (tmp_path / "runs" / "kuka-reach-bundled-vae" / "card.json").is_file()

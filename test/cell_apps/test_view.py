@@ -90,7 +90,8 @@ def empty_panels(path: Path) -> dict[str, int]:
 
 
 WANTED = {"cameras/camera_xz", "cameras/camera_yz", "reconstruction/camera_xz", "reconstruction/camera_yz",
-          "plots/latent_distance", "plots/reward", "scene/arm", "scene/blocks", "scene/goal", "scene/gripper"}
+          "plots/latent_distance", "plots/reward", "scene/robot/lbr_iiwa_link_7", "scene/blocks", "scene/goal",
+          "scene/gripper"}
 
 
 @pytest.fixture
@@ -199,3 +200,43 @@ def test_the_plain_address_sends_the_browser_to_the_viewer_of_the_views_data(tmp
             assert page.status == 200 and b"<html" in page.read(2000).lower()
     finally:
         stop_all([proc], timeout=15.0)
+
+
+def test_the_scene_draws_the_robot_of_robot_description_at_its_tf_poses(tmp_path):
+    """The view's Scene (no ROS): the URDF that sim_node publishes gives every link's meshes and boxes, logged
+    once; each tf message then moves the links (at the image rate), and no line stands in for the arm."""
+    import rerun as rr
+
+    from cell_apps.robot_model import rpy_quaternion, visuals
+    from cell_apps.view import Scene
+    from kuka_sim.frames import body_urdf, link_frames
+    from kuka_sim.worlds import make_cell
+
+    cell = make_cell()
+    try:
+        cell.reset(seed=5)
+        urdf = body_urdf(cell.client, cell.robot_body())
+        poses = [{f.name: (f.position, f.orientation) for f in link_frames(cell.client, cell.robot_body())}]
+        cell.step([0.05, 0.0, -0.05, 0.0])
+        poses.append({f.name: (f.position, f.orientation) for f in link_frames(cell.client, cell.robot_body())})
+    finally:
+        cell.close()
+    parts = visuals(urdf)
+    assert {v.link for v in parts} >= {f"lbr_iiwa_link_{i}" for i in range(8)}
+    assert all(v.mesh is None or v.mesh.is_file() for v in parts) and any(v.box for v in parts)
+    rec = rr.RecordingStream("kuka_cell_test")
+    rec.save(str(tmp_path / "scene.rrd"))
+    scene = Scene("kuka", None, [rec], image_rate=10.0)
+    scene.robot(urdf)
+    for k in range(20):  # 20 tf messages 0.05 s apart: the robot moves at 10 per second of sim time
+        scene.frames(0.05 * k, poses[k % 2])
+    rec.flush()
+    rows = rrd_rows(tmp_path / "scene.rrd")
+    assert rows["scene/robot/lbr_iiwa_link_7"] == 10 and rows["scene/arm"] == 0
+    assert sum(n for e, n in rows.items() if e.startswith("scene/robot/") and "/visual_" in e) >= 2 * len(parts)
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+    for rpy in ((0.3, -0.2, 1.1), (np.pi, 0.0, -np.pi / 2)):
+        assert np.allclose(rpy_quaternion(*rpy), Rotation.from_euler("xyz", rpy).as_quat())
+    with pytest.raises(ValueError, match="not a URDF"):
+        visuals("<robot")
