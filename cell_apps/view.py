@@ -54,8 +54,8 @@ def parser(prog: str) -> argparse.ArgumentParser:
     p.add_argument("--save", type=Path, default=None, help="also write everything shown to this .rrd file")
     p.add_argument("--no-browser", action="store_true", help="do not open a browser (print the address only)")
     p.add_argument("--image-rate", type=float, default=10.0, help="at most this many images per second of sim time "
-                   "for each camera and reconstruction (a lockstep run steps faster than a browser draws); plots and "
-                   "events show every step")
+                   "for each camera and reconstruction, and scene poses (a lockstep run steps faster than a browser "
+                   "draws); plots and events show every step")
     return p
 
 
@@ -137,15 +137,18 @@ class Scene:
         self.robot_links = {v.link for v in parts}
 
     def frames(self, t: float, frames: dict[str, tuple]) -> None:
-        """``frames``: name -> (position, quaternion xyzw), as ``tf`` gives them (kuka_sim.frames)."""
+        """``frames``: name -> (position, quaternion xyzw), as ``tf`` gives them (kuka_sim.frames); drawn at the
+        image rate, as the cameras are (a free-running cell publishes tf faster than a person can follow)."""
+        if not self.due("scene", t):
+            return
         self._at(t)
         links = [n for n in frames if n not in ("gripper", "goal") and not n.startswith("block_")]
         drawn = [n for n in links if n in self.robot_links]
-        if drawn and self.due("scene/robot", t):
+        if drawn:
             for n in drawn:
                 self._log(f"scene/robot/{n}", rr.Transform3D(translation=frames[n][0],
                                                              quaternion=rr.Quaternion(xyzw=frames[n][1])))
-        elif not drawn:
+        else:
             chain = [frames[n][0] for n in links if "finger" not in n]
             self._log("scene/arm", rr.LineStrips3D([chain], radii=0.02, colors=[(70, 110, 200)]))
             self._log("scene/links", rr.Points3D([frames[n][0] for n in links], radii=0.025, colors=[(70, 110, 200)]))
@@ -214,12 +217,15 @@ class Dispatch:
         self.scene.frames(convert.from_time(msg.transforms[0].header.stamp), frames)
 
 
-def subscribe(node: Node, dispatch: Dispatch) -> None:
-    """The live graph: one subscription per topic the view draws, with a profile its writer's QoS admits."""
+def subscribe(node: Node, dispatch: Dispatch, wrap=None) -> None:
+    """The live graph: one subscription per topic the view draws, with a profile its writer's QoS admits.
+    ``wrap(topic, handler)``: the callback to subscribe instead of ``handler`` (bench/view_lag.py times it)."""
     for topic, (msgtype, handler) in dispatch.handlers.items():
         kind = contract.TOPICS[topic][1]  # a latched topic with a queue: every step's reward, not only the last
         profile = contract.LATCHED_QUEUE if kind == "latched" else contract.PROFILES[kind]
-        node.create_subscription(msgtype, topic, handler, profile)
+        if topic == contract.TF:
+            profile = contract.TF_LATEST  # the scene draws the newest poses: older ones are not worth a wait
+        node.create_subscription(msgtype, topic, wrap(topic, handler) if wrap else handler, profile)
 
 
 def replay(bag: Path, dispatch: Dispatch) -> int:

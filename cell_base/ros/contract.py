@@ -27,6 +27,10 @@ EVENTS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability
 """``episode_events``: reliable, transient-local, depth 10."""
 TF_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 """``tf``: reliable, volatile, depth 100 (tf2_ros's broadcaster profile)."""
+TF_LATEST = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+"""What a *subscriber* of ``tf`` uses that draws only the newest poses (the view): a queue of one, so poses it
+had no time for are replaced by newer ones instead of waiting (bench/view_lag.py: at depth 100 a free-running
+cell's tf waited about a second in the view's queue)."""
 SENSOR = qos_profile_sensor_data
 """Camera images and camera info: best effort, volatile, depth 5."""
 
