@@ -322,8 +322,8 @@ def test_the_readme_demo_runs_with_the_bundled_models(world, tmp_path):
 
 
 def test_the_view_shows_a_recorded_demo_bag(demo_run, tiny_models, tmp_path):
-    """kuka-cell view --bag: every reward of the bag on the plots, every tf message in the 3D scene, the camera
-    images at most --image-rate per second of sim time, the events."""
+    """kuka-cell view --bag: every reward of the bag on the plots, the 3D scene and the camera images at most
+    --image-rate per second of sim time (each tf message the rate lets through), the events."""
     import time
 
     from helpers import free_port, rrd_rows
@@ -347,11 +347,19 @@ def test_the_view_shows_a_recorded_demo_bag(demo_run, tiny_models, tmp_path):
     got = rrd_rows(rrd)
     rewards = sum(ep["rewards"] for ep in story.values())
     assert got["plots/latent_distance"] == got["plots/reward"] == rewards, (dict(got), rewards)
+    from rclpy.serialization import deserialize_message
     from rosbags.rosbag2 import Reader
+    from tf2_msgs.msg import TFMessage
 
+    from cell_apps.view import Scene
+    from cell_base import convert
     with Reader(out / "bag") as reader:  # tf is volatile: the bag has it from the recorder's start on
-        tf = sum(1 for c, _, _ in reader.messages() if c.topic.endswith(f"/{contract.TF}"))
-    assert got["scene/arm"] == tf >= sum(len(ep["steps"]) for ep in list(story.values())[-2:]), (dict(got), tf)
+        stamps = [convert.from_time(deserialize_message(bytes(raw), TFMessage).transforms[0].header.stamp)
+                  for c, _, raw in reader.messages() if c.topic.endswith(f"/{contract.TF}")]
+    assert len(stamps) >= sum(len(ep["steps"]) for ep in list(story.values())[-2:]), len(stamps)
+    rate = Scene("reacher", None, [], image_rate=10.0)  # the view's default --image-rate, without a recording
+    shown = sum(rate.due("scene", t) for t in stamps)
+    assert got["scene/arm"] == shown and 1 <= shown < len(stamps), (dict(got), shown, len(stamps))
     assert 1 <= got["cameras/camera"] <= got["plots/reward"] and got["reconstruction/camera"] >= 1, dict(got)
     assert got["events"] >= 4 and got[entity("goal", "camera")] >= 1, dict(got)
 
