@@ -18,6 +18,7 @@ from kuka_sim.config import (
     LAYOUTS,
     REACH_DISTANCE_MAX,
     TASK_RULES,
+    WORLD_RULES,
     Chi,
     Goal,
     GraspPoint,
@@ -216,17 +217,18 @@ class TrainConfig:
         """CellConfig fields of the training environments."""
         kw = {"world": self.world, "task": self.task, "layout": self.resolved_layout, "max_steps": self.max_steps,
               "observation_space": "images" if self.obs == "latent" else self.obs}
-        if self.world == "kuka":
+        world, task = WORLD_RULES[self.world], TASK_RULES[self.task]
+        if world.grasp_point:  # the Kuka's blocks and arm
             kw.update(tower_height=self.tower_height, lam=self.lam, grasp_point=self.grasp_point)
-            if self.task == "pick":
+            if task.tower_gap:
                 kw["tower_gap"] = self.tower_gap
-            if self.task != "reach":
+            if not task.goal_images:
                 kw["chi"] = self.chi
-        if self.task == "reach":
+        if task.goal_images:
             kw.update(goal=self.goal, reach_distance=self.reach_distance)
             if self.obs == "latent":
                 kw["reach_terminate"] = False  # learning from images only: the state never ends an episode
-        if self.world == "reacher":
+        if world.joint_bounds:  # the Reacher
             kw["reacher_reward"] = "distance"  # eq. 4.1, the hand-crafted baseline
             if self.reacher_bounds != "open":  # (a card without it is an open world)
                 kw["reacher_bounds"] = self.reacher_bounds
@@ -262,9 +264,9 @@ def legacy_settings(d: dict) -> dict:
     today's defaults: a Kuka cell without ``grasp_point`` is a ``link`` cell (LEGACY_GRASP_POINT), a Kuka pick or
     place cell without ``chi`` a ``pose`` one (LEGACY_CHI)."""
     d = dict(d)
-    if d and d.get("world", "kuka") == "kuka":
+    if d and WORLD_RULES[d.get("world", "kuka")].grasp_point:
         d.setdefault("grasp_point", LEGACY_GRASP_POINT)
-        if d.get("task", "pick") != "reach":
+        if not TASK_RULES[d.get("task", "pick")].goal_images:
             d.setdefault("chi", LEGACY_CHI)
     return d
 
