@@ -23,7 +23,8 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/launch", ["launch/visual_loop.launch.py"]),
     ],
-    package_data={"rl_agent": ["models/*/*"], "perception_vae": ["models/*/*"]},  # bundled policies / VAEs + cards
+    # bundled policies / VAEs + cards, and the learners' settings
+    package_data={"rl_agent": ["models/*/*", "hyperparams/*.yml"], "perception_vae": ["models/*/*"]},
     install_requires=["setuptools"],
     zip_safe=False,
     maintainer="kuka_cell developers",

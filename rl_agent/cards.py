@@ -22,7 +22,11 @@ def full_steps(card: dict) -> int | None:
 def budget_label(card: dict) -> str:
     """`` (REDUCED budget: ...)`` where the policy trained on fewer env steps than the full budget, else ``""``."""
     full = full_steps(card)
-    return f" (REDUCED budget: the full one is {full:,} env steps)" if full and card["env_steps"] < full else ""
+    if not full or card["env_steps"] >= full:
+        return ""
+    if card.get("algo", "ppo") in ("ppo", "scripted"):
+        return f" (REDUCED budget: the full one is {full:,} env steps)"
+    return f" (REDUCED budget against the thesis's PPO one, {full:,} env steps)"
 
 
 def observation_line(card: dict) -> list[str]:
@@ -46,6 +50,7 @@ def write_card(run: Path, card: dict, name: str | None = None) -> None:
              f"- env: {json.dumps(card['env_kwargs'])}",
              f"- env steps: {card['env_steps']} ({card['n_envs']} envs), training time {card['train_seconds']} s "
              f"({card['steps_per_second']} steps/s), device {card['device']}{threads_text(card)}{budget_label(card)}",
+             *hyperparams_line(card),
              f"- finished: {card['finished']}" + (" (interrupted)" if card["interrupted"] else ""),
              f"- versions: {json.dumps(card['versions'])}"]
     if card.get("note"):
@@ -55,6 +60,15 @@ def write_card(run: Path, card: dict, name: str | None = None) -> None:
         lines += ["", "## Evaluation (deterministic policy)", "", commands_text(ev.get("command", "")), ""]
         lines += latent_rows(ev["rows"]) if ev.get("table") == "4.2" else feature_rows(ev["rows"])
     (run / "card.md").write_text("\n".join(lines) + "\n")
+
+
+def hyperparams_line(card: dict) -> list[str]:
+    """Which entry of rl_agent/hyperparams gave the run's settings (rl_agent.hyperparams), where one did."""
+    h = card.get("hyperparams")
+    if not h:
+        return []
+    over = f"; given on the command line instead: {', '.join(h['overridden'])}" if h["overridden"] else ""
+    return [f"- settings from `{h['file']}` entry `{h['entry']}`: {', '.join(h['applied'])}{over}"]
 
 
 def threads_text(card: dict) -> str:

@@ -34,13 +34,15 @@ from kuka_sim.config import (
 from perception_vae.bundled_models import BUNDLED_VAE
 from perception_vae.core import ENGINES
 
-Algo = Literal["ppo", "ddpg", "sac"]
+Algo = Literal["ppo", "ddpg", "sac", "tqc"]
 Obs = Literal["all", "none", "sens", "sens_no_gr", "latent"]
 Reward = Literal["hand-crafted", "state-similarity"]
 Engine = Literal[ENGINES]
 ALGOS: tuple[str, ...] = Algo.__args__
 OBS: tuple[str, ...] = Obs.__args__
 FEATURE_SPACES = OBS[:-1]
+OFF_POLICY = ("ddpg", "sac", "tqc")
+"""The learners with a replay buffer (train_freq, gradient_steps, tau, buffer_size, learning_starts)."""
 CPU_AFFINITIES = ("auto", "none")
 """Where training's processes run (``TrainConfig.cpu_affinity``; rl_agent.workers)."""
 REWARDS: tuple[str, ...] = Reward.__args__
@@ -52,8 +54,10 @@ class TrainConfig:
     """How a policy is trained: the cell (the types of kuka_sim.config), the learner, the budget."""
 
     algo: Algo = "ppo"
-    """``ppo`` (the thesis's algorithm), ``ddpg`` (its comparison, section 3.5.1) or ``sac`` (off-policy, with
-    ``her`` for goal-conditioned latent policies)."""
+    """``ppo`` (the thesis's algorithm), ``ddpg`` (its comparison, section 3.5.1), or the off-policy learners
+    ``sac`` and ``tqc`` (sb3-contrib's Truncated Quantile Critics); ``her`` for goal-conditioned latent
+    policies. An algorithm with a file in ``rl_agent/hyperparams/`` takes its task's settings from it, for every
+    setting the command line does not give (rl_agent.hyperparams)."""
     world: World = "kuka"
     """``kuka`` or ``reacher`` (reach only, section 4.4.2)."""
     task: Task = "pick"
@@ -95,6 +99,15 @@ class TrainConfig:
     HER's dict is about 6 KB)."""
     learning_starts: Annotated[int, Field(ge=0)] = 100
     """``sac``/``ddpg``: environment steps of random actions before the first gradient step (SB3's default)."""
+    train_freq: Annotated[int, Field(ge=1)] = 1
+    """Off-policy: steps of each environment between updates (SB3's default 1)."""
+    gradient_steps: Annotated[int, Field(ge=-1)] = 1
+    """Off-policy: gradient steps per update (-1: as many as the environment steps collected; 0: none)."""
+    tau: Annotated[float, Field(gt=0.0, le=1.0)] = 0.005
+    """Off-policy: the target networks' soft update coefficient (SB3's default)."""
+    top_quantiles_to_drop: Annotated[int, Field(ge=0)] = 2
+    """``tqc``: quantiles dropped per critic network from the top of the target distribution (sb3-contrib's
+    default 2 of 25), what keeps TQC's value estimate from rising past the returns."""
     goal: Goal = "fixed"
     """Reach: ``fixed`` (one goal pose for every episode, as the thesis's z_t-only policies need) or ``random``."""
     reach_distance: Annotated[float, Field(ge=0.0, le=REACH_DISTANCE_MAX["reacher"])] = 0.0
@@ -131,7 +144,7 @@ class TrainConfig:
     n_steps: Annotated[int, Field(ge=1)] = 256
     """PPO: steps per environment per update (the rollout is n_steps * n_envs)."""
     batch_size: Annotated[int, Field(ge=1)] = 128
-    """PPO/DDPG: minibatch size."""
+    """PPO and the off-policy learners: minibatch size."""
     n_epochs: Annotated[int, Field(ge=1)] = 10
     """PPO: optimisation epochs per rollout."""
     learning_rate: Annotated[float, Field(gt=0.0, lt=1.0)] = 3e-4
@@ -301,8 +314,9 @@ def combination_problem(c: TrainConfig) -> str | None:
          "lam_delay and lam_warmup schedule eq. 3.8's lambda: they need lam > 0 on a Kuka pick or place task"),
         (bool(c.select_episodes) and c.obs == "latent",
          "select_episodes scores feature policies; a latent policy's evaluation needs its VAE"),
-        (c.her and not (c.goal_conditioned and c.algo in ("sac", "ddpg")),
-         "her needs goal_conditioned (obs=latent) and an off-policy algo (sac or ddpg)"),
+        (c.her and not (c.goal_conditioned and c.algo in OFF_POLICY),
+         "her needs goal_conditioned (obs=latent) and an off-policy algo (sac, tqc or ddpg)"),
+        (c.algo != "tqc" and c.top_quantiles_to_drop != 2, "top_quantiles_to_drop is tqc's"),
         (c.her and c.goal_input != "stack", "her observes the goal as desired_goal: goal_input must be stack"),
         (c.her and c.learning_starts <= c.max_steps,
          "her samples from finished episodes: learning_starts must exceed max_steps"),

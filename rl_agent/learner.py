@@ -2,6 +2,7 @@
 fit itself. SB3 (and torch) load with this module, so ``rl_agent.train`` imports it only when it trains."""
 from __future__ import annotations
 
+import json
 import signal
 import sys
 import time
@@ -11,9 +12,10 @@ from pathlib import Path
 
 import gymnasium
 import numpy as np
+import sb3_contrib
 import stable_baselines3
 import torch
-from stable_baselines3 import DDPG, SAC, HerReplayBuffer
+from stable_baselines3 import DDPG, HerReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.utils import FloatSchedule, LinearSchedule
@@ -35,7 +37,8 @@ from rl_agent.workers import preload_workers, worker_factories
 
 def library_versions() -> dict:
     """The versions a policy card records."""
-    return {"stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__,
+    return {"stable_baselines3": stable_baselines3.__version__, "sb3_contrib": sb3_contrib.__version__,
+            "torch": torch.__version__,
             "gymnasium": gymnasium.__version__, "python": sys.version.split()[0]}
 
 
@@ -162,6 +165,44 @@ class SelectCheckpoint(BaseCallback):
         return True
 
 
+TIMELINE = "timeline.jsonl"
+"""A run's time line: one JSON line per checkpoint, ``{"env_steps": ..., "train_seconds": ...}``, the training
+time (learning only, as the card counts it) that the run had spent when it saved that checkpoint."""
+
+
+class Timeline(BaseCallback):
+    """Appends the env steps and training seconds of each checkpoint to ``RUN/timeline.jsonl`` (time to result:
+    a checkpoint's score against the wall time it cost). A resumed run goes on from its last line at or before
+    the step it resumed from, its time counted on from there."""
+
+    def __init__(self, run: Path, freq: int):
+        super().__init__()
+        self.path, self.freq = run / TIMELINE, freq
+        self.t0, self.offset = 0.0, 0.0
+
+    def _on_training_start(self) -> None:
+        kept = [e for e in read_timeline(self.path.parent) if e["env_steps"] <= self.num_timesteps]
+        self.offset = kept[-1]["train_seconds"] if kept else 0.0
+        self.path.write_text("".join(json.dumps(e) + "\n" for e in kept))
+        self.t0 = time.monotonic()
+
+    def _on_step(self) -> bool:
+        if self.n_calls % self.freq == 0:
+            entry = {"env_steps": int(self.num_timesteps),
+                     "train_seconds": round(self.offset + time.monotonic() - self.t0, 1)}
+            with self.path.open("a") as f:
+                f.write(json.dumps(entry) + "\n")
+        return True
+
+
+def read_timeline(run: Path) -> list[dict]:
+    """The entries of ``RUN/timeline.jsonl`` ([] without one)."""
+    path = Path(run) / TIMELINE
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
 class Interrupts:
     """Ctrl-C and SIGTERM as a KeyboardInterrupt, held back while a callback writes files: an interrupt in the
     middle of a checkpoint's zip would tear it (and raise from torch's writer instead), so it is raised once the
@@ -218,7 +259,7 @@ def callbacks(c: TrainConfig, run: Path, n_envs: int, interrupts: Interrupts | N
     for the files of a step to be written."""
     freq = max(1, c.checkpoint_every // n_envs)
     out = [CheckpointCallback(save_freq=freq, save_path=str(run / "checkpoints"), name_prefix="ckpt",
-                              save_vecnormalize=True), EpisodeMetrics()]
+                              save_vecnormalize=True), EpisodeMetrics(), Timeline(run, freq)]
     if c.lam_scheduled:
         out.append(LamSchedule(c))
     if c.select_episodes:  # after the checkpoint in the list: the checkpoint of this step is saved first
@@ -249,7 +290,7 @@ def new_model(c: TrainConfig, venv, run: Path, device: str):
                      ent_coef=c.ent_coef, **common)
         return model, venv
     off_policy = {"buffer_size": c.buffer_size, "learning_starts": c.learning_starts, "batch_size": c.batch_size,
-                  **common}
+                  "train_freq": c.train_freq, "gradient_steps": c.gradient_steps, "tau": c.tau, **common}
     if c.her:
         off_policy.update(replay_buffer_class=HerReplayBuffer,
                           replay_buffer_kwargs={"n_sampled_goal": 4, "goal_selection_strategy": "future"})
@@ -257,7 +298,9 @@ def new_model(c: TrainConfig, venv, run: Path, device: str):
     if c.algo == "ddpg":
         n = venv.action_space.shape[0]
         return DDPG(mlp, venv, action_noise=NormalActionNoise(np.zeros(n), 0.2 * np.ones(n)), **off_policy), venv
-    return SAC(mlp, venv, **off_policy), venv
+    if c.algo == "tqc":
+        off_policy["top_quantiles_to_drop_per_net"] = c.top_quantiles_to_drop
+    return algo_class(c.algo)(mlp, venv, **off_policy), venv
 
 
 def resumed_model(c: TrainConfig, venv, run: Path, device: str, resume: Path):

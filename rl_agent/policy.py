@@ -31,6 +31,10 @@ def save_normalization(venv, path: Path) -> None:
 
 def algo_class(name: str):
     """The SB3 class of a card's ``algo``."""
+    if name == "tqc":
+        from sb3_contrib import TQC
+
+        return TQC
     from stable_baselines3 import DDPG, PPO, SAC
 
     return {"ppo": PPO, "ddpg": DDPG, "sac": SAC}[name]

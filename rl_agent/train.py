@@ -1,4 +1,4 @@
-"""``kuka-cell train-agent``: train a PPO, DDPG or SAC policy on the cell's features or VAE latents.
+"""``kuka-cell train-agent``: train a PPO, DDPG, SAC or TQC policy on the cell's features or VAE latents.
 
 A run directory holds everything a policy needs and everything that says how it was made::
 
@@ -6,8 +6,9 @@ A run directory holds everything a policy needs and everything that says how it 
     RUN/vecnormalize.pkl     its observation/reward normalisation
     RUN/card.json, card.md   command, seed, revision, training time, env steps, evaluation
     RUN/checkpoints/         ckpt_<steps>_steps.zip + ckpt_vecnormalize_<steps>_steps.pkl
-                             (sac/ddpg: + the newest ckpt_replay_buffer_<steps>_steps.npz, rl_agent.replay)
-    RUN/replay_buffer.npz    sac/ddpg: the filled part of the final replay buffer (resume continues with it)
+                             (off-policy: + the newest ckpt_replay_buffer_<steps>_steps.npz, rl_agent.replay)
+    RUN/replay_buffer.npz    off-policy: the filled part of the final replay buffer (resume continues with it)
+    RUN/timeline.jsonl       env steps and training seconds at each checkpoint (time to result)
     RUN/tb/                  TensorBoard logs (losses, episode reward, success rate, trace, displacement)
 
 Ctrl-C (or SIGTERM) stops learning, saves ``model.zip`` and a card marked ``interrupted``,
@@ -36,6 +37,7 @@ from perception_vae.core import resolve_engine
 from rl_agent.cards import CARD_VERSION, write_card
 from rl_agent.config import TrainConfig
 from rl_agent.evaluate import evaluate_into_card
+from rl_agent.hyperparams import with_hyperparams
 from rl_agent.latent import resolve_vae
 from rl_agent.ros.cells import launch_cells, stop_cells, with_cell_logs
 from rl_agent.ros.graph_env import GraphError, namespace_problem
@@ -111,8 +113,11 @@ def environments(c: TrainConfig, cells: int, attach: list[str] | None, subproces
 
 
 def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool = True, command: str = "",
-          subprocess_envs: bool = True, cells: int = 0, attach: list[str] | None = None) -> dict:
+          subprocess_envs: bool = True, cells: int = 0, attach: list[str] | None = None,
+          hyperparams: dict | None = None) -> dict:
     """Train, save into ``run``, return the card. Ctrl-C saves and returns a card with ``interrupted``.
+    ``hyperparams``: which entry of rl_agent/hyperparams gave settings of ``c`` (rl_agent.hyperparams), for the
+    card.
 
     ``cells`` > 0 trains through the ROS graph over that many sim_node processes started here
     (namespaces /cell1..); ``attach`` names cells that already run anywhere in the ROS domain."""
@@ -139,6 +144,8 @@ def train(c: TrainConfig, run: Path, resume: Path | None = None, progress: bool 
             learner.save(c, model, envs.venv, run)
         envs.close(interrupted=bool(done and done.interrupted))
     card = policy_card(c, run, done, envs, revision, command, resumed=resume is not None, device=device)
+    if hyperparams:
+        card["hyperparams"] = hyperparams
     write_card(run, card)
     return card
 
@@ -164,6 +171,8 @@ def policy_card(c: TrainConfig, run: Path, done, envs: Environments, revision: s
         "steps_per_second": round((model.num_timesteps - done.start_steps) / max(done.seconds, 1e-9), 1),
         "versions": library_versions(), "evaluation": previous.get("evaluation"),
     }
+    if previous.get("hyperparams"):
+        card["hyperparams"] = previous["hyperparams"]
     if c.obs == "latent":  # the latent space the policy acts in: agent_node refuses latents of another VAE
         card["vae_model_id"] = digest(resolve_vae(c.vae))
         card["encoder_engine"] = _resumed_with(previous, resumed, "encoder_engine", encoder_engine(c, envs))
@@ -257,14 +266,16 @@ def parse(argv: list[str], prog: str) -> TrainCommand:
     return parse_command(TrainCommand, argv, prog, __doc__.split("\n\n")[0])
 
 
-def run_settings(cmd: TrainCommand, argv: list[str]) -> tuple[TrainConfig, Path]:
-    """(the settings, the run directory): a new run's from the command line; a resumed run's from its
-    ``config.json``, where only ``--total-steps`` may change. Raises ValueError with the reason."""
+def run_settings(cmd: TrainCommand, argv: list[str]) -> tuple[TrainConfig, Path, dict | None]:
+    """(the settings, the run directory, the hyperparameter entry used): a new run's from the command line and
+    its algorithm's entry in rl_agent/hyperparams; a resumed run's from its ``config.json``, where only
+    ``--total-steps`` may change. Raises ValueError with the reason."""
     if cmd.resume is None:
-        run = cmd.out or default_run_dir(cmd.config)
+        c, origin = with_hyperparams(cmd.config, given_config_fields(argv))
+        run = cmd.out or default_run_dir(c)
         if (run / "model.zip").exists():
             raise ValueError(f"{run} already holds a policy; use --resume {run} or another --out")
-        return cmd.config, run
+        return c, run, origin
     if not cmd.resume.exists():
         raise ValueError(f"cannot resume: no run directory or checkpoint at {cmd.resume}")
     home = cmd.resume if cmd.resume.is_dir() else cmd.resume.parent.parent
@@ -277,7 +288,7 @@ def run_settings(cmd: TrainCommand, argv: list[str]) -> tuple[TrainConfig, Path]
                          "got " + ", ".join("--" + n.replace("_", "-") for n in other))
     if "total_steps" in given:
         c = c.replace(total_steps=cmd.config.total_steps)
-    return c, cmd.out or home
+    return c, cmd.out or home, None
 
 
 def main(args=None, prog="kuka-cell train-agent") -> int:
@@ -287,7 +298,7 @@ def main(args=None, prog="kuka-cell train-agent") -> int:
         attach = list(cmd.attach) if cmd.attach else None
         if why := graph_options_problem(cmd.cells, attach):
             raise ValueError(why)
-        c, run = run_settings(cmd, argv)
+        c, run, origin = run_settings(cmd, argv)
         if why := schedule_problem(c, cmd.cells, attach):
             raise ValueError(why)
     except (ValueError, OSError) as exc:
@@ -299,7 +310,7 @@ def main(args=None, prog="kuka-cell train-agent") -> int:
     command = " ".join(["kuka-cell train-agent"] + argv)
     try:
         card = train(c, run, resume=cmd.resume, progress=not cmd.no_progress, command=command, cells=cmd.cells,
-                     attach=attach)
+                     attach=attach, hyperparams=origin)
     except (FileNotFoundError, GraphError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
