@@ -27,7 +27,7 @@ from rl_agent.evaluate import (
 )
 from rl_agent.policy import SCRIPTED, Policy, PolicyError, read_card, run_dir
 from thesis_harness.curves import plot_curves
-from thesis_harness.seeds import across_seeds, latent_across_seeds, latent_markdown, load_cards
+from thesis_harness.seeds import across_seeds, heading, latent_across_seeds, latent_markdown, load_cards
 from thesis_harness.seeds import markdown as seeds_markdown
 from thesis_harness.strip import episode_gif, execution_strip
 from thesis_harness.thesis import THESIS_TABLE_4_2, reward_setting, thesis_row
@@ -123,8 +123,9 @@ def _seeds_text(seeds: list[dict] | None, table) -> str:
     the option)."""
     if seeds is None:
         return ""
-    return ("\n\nAcross training seeds (IQM and mean over the seeds, 95% stratified-bootstrap intervals):\n\n"
-            + (table(seeds) if seeds else "no experiment has two seeds among these runs"))
+    if not seeds:
+        return "\n\nAcross training seeds: no experiment has two seeds among these runs"
+    return f"\n\n{heading(seeds)}\n\n{table(seeds)}"
 
 
 def _write_markdown(opts, text: str) -> None:
@@ -185,8 +186,9 @@ def parse(args, prog: str) -> argparse.Namespace:
                         help="also write one policy-execution strip PNG per policy and test cell into this folder")
     parser.add_argument("--across-seeds", action="store_true",
                         help="also report the runs that differ only in their training seed as one experiment: per "
-                             "test cell the IQM and the mean over the seeds with 95%% stratified-bootstrap intervals "
-                             "(rliable) and each seed's value; with --json the file holds {runs, across_seeds}")
+                             "test cell the mean over the seeds with its 95%% t-interval, the seeds' range, each "
+                             "seed's value and from 5 seeds the IQM (thesis_harness.seeds); with --json the file holds "
+                             "{runs, across_seeds}")
     parser.add_argument("--video", type=Path, default=None,
                         help="also write one episode (seed 0) per policy and test cell as an animated GIF into this "
                              "folder: the cameras side by side, step by step")

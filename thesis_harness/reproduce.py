@@ -48,7 +48,7 @@ from rl_agent.train import learner_threads, train
 from rl_agent.visual_eval import evaluate_visual, markdown
 from thesis_harness.curves import plot_curves
 from thesis_harness.evaluate import markdown_table, write_csv
-from thesis_harness.seeds import across_seeds, load_cards
+from thesis_harness.seeds import across_seeds, heading, load_cards
 from thesis_harness.seeds import markdown as seeds_markdown
 from thesis_harness.strip import execution_strip
 from thesis_harness.thesis import THESIS_TABLE_4_2
@@ -252,7 +252,8 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
     parser.add_argument("--seed", type=int, default=1, help="training seed of every policy")
     parser.add_argument("--seeds", type=int, nargs="+", default=None,
                         help="tables 3.x: train every policy once per seed (runs OUT/<policy>-s<seed>) and report each "
-                             "row over the seeds, IQM and mean with 95%% stratified-bootstrap intervals (rliable)")
+                             "row over the seeds: the mean with its 95%% t-interval and the seeds' range "
+                             "(thesis_harness.seeds)")
     parser.add_argument("--n-envs", type=int, default=0, help="parallel environments (0: one per core)")
     parser.add_argument("--episodes", type=int, default=None, help="evaluation episodes per test (default by budget)")
     parser.add_argument("--steps", type=int, default=None,
@@ -355,7 +356,7 @@ def _training_line(runs: list[Path]) -> str:
 
 
 def _across_seeds(out: Path, opts, results: list[dict], runs: list[Path]) -> str:
-    """With several seeds: each policy's rows over its seeds (IQM and mean, 95% stratified-bootstrap intervals),
+    """With several seeds: each policy's rows over its seeds (thesis_harness.seeds: mean and t-interval, range),
     also kept as ``seeds.json`` (the format ``kuka-cell results`` reads from docs/results/chapter3/seeds/)."""
     if len(seeds_of(opts)) < 2:
         return ""
@@ -363,5 +364,4 @@ def _across_seeds(out: Path, opts, results: list[dict], runs: list[Path]) -> str
     named = [{**r, "policy": str(Path(r["policy"]).name)} for r in results]
     (out / "seeds.json").write_text(json.dumps({"command": _command(opts.table, opts, opts.grasp_point),
                                                 "runs": named, "across_seeds": rows}, indent=2) + "\n")
-    return ("\n\nAcross training seeds (seeds " + ", ".join(map(str, seeds_of(opts))) + "; IQM and mean over the "
-            "seeds, 95% stratified-bootstrap intervals):\n\n" + seeds_markdown(rows))
+    return f"\n\n{heading(rows)}\n\n{seeds_markdown(rows)}" if rows else ""

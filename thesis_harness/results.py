@@ -19,7 +19,9 @@ from perception_vae.bundled_models import BUNDLED_VAE
 from rl_agent.bundled_models import BUNDLED_LATENT, MODELS
 from rl_agent.evaluate import policy_label
 from rl_agent.visual_eval import markdown as latent_markdown
+from thesis_harness import seeds
 from thesis_harness.evaluate import markdown_table
+from thesis_harness.seeds import latent_markdown as latent_seeds_markdown
 from thesis_harness.seeds import markdown as seeds_markdown
 from thesis_harness.seeds import model_kind
 from thesis_harness.thesis import THESIS_MACHINES, THESIS_TABLE_4_2, THESIS_TRAINING_TIMES, lam_key
@@ -154,11 +156,16 @@ def _key(name: str, with_lam: bool) -> str:
 
 
 def reproduced(docs: Path, folder: Path, figures: tuple[str, ...] = ("curves.png",)) -> list[str]:
-    """A ``kuka-cell reproduce`` output kept in ``folder``: its table (with the command it states) and figures."""
+    """A ``kuka-cell reproduce`` output kept in ``folder``: its table (with the command it states) and figures. Its
+    rows across training seeds are computed again from its ``results.json`` (the per-seed values), so the page
+    shows today's interval method whatever the output was written with."""
     table = folder / "table.md"
     if not table.exists():
         return [f"Not kept here: `kuka-cell reproduce` writes `table.md`; copy its output to `{folder.name}/`.", ""]
     body = [ln for ln in table.read_text().strip().splitlines() if not ln.startswith("# ")]
+    if (folder / "results.json").exists():
+        body = with_fresh_seeds(body, seeds.from_named_runs(json.loads((folder / "results.json").read_text())),
+                                seeds_markdown)
     pics = [f"![{f}]({folder.relative_to(docs)}/{f})" for f in figures if (folder / f).exists()]
     return body + [""] + pics + [""]
 
@@ -194,9 +201,24 @@ def chapter3(docs: Path) -> str:
     return "\n".join(lines).rstrip() + "\n"
 
 
+def with_fresh_seeds(body: list[str], rows: list[dict], render) -> list[str]:
+    """``body`` (a kept output's lines) with its across-seeds heading and table rendered again from ``rows``."""
+    start = next((i for i, ln in enumerate(body) if ln.startswith("Across training seeds")), None)
+    if start is None or not rows:
+        return body
+    end = start + 1
+    while end < len(body) and (not body[end].strip() or body[end].startswith("|")):
+        if body[end].startswith("|") and (end + 1 == len(body) or not body[end + 1].startswith("|")):
+            end += 1
+            break
+        end += 1
+    return body[:start] + [seeds.heading(rows), "", render(rows)] + body[end:]
+
+
 def seeds_section(folder: Path) -> list[str]:
     """The ``kuka-cell evaluate --across-seeds --json`` outputs kept in ``folder``: per experiment its command, how
-    each seed's run was trained, and the IQM and mean over the seeds with their 95% intervals."""
+    each seed's run was trained, and the rows over the seeds (thesis_harness.seeds, computed again from the
+    per-seed values)."""
     kept = sorted(folder.glob("*.json"))
     if not kept:
         return [f"Not kept here: `kuka-cell evaluate RUN_s1 RUN_s2 ... --across-seeds --json {folder.name}/NAME.json` "
@@ -209,7 +231,7 @@ def seeds_section(folder: Path) -> list[str]:
             row["models"] = [kinds[p] for p in row["policies"]]
         lines += [f"### {path.stem}", "", f"- evaluated by {commands_text(data.get('command', ''))}"]
         lines += trained_lines(r["policy"] for r in data["runs"])
-        lines += ["", seeds_markdown(data["across_seeds"]), ""]
+        lines += ["", seeds.heading(data["across_seeds"]), "", seeds_markdown(data["across_seeds"]), ""]
     return lines
 
 
@@ -220,8 +242,10 @@ def latent_seeds_section(folder: Path) -> list[str]:
     if not kept.exists():
         return [f"Not kept here: `kuka-cell evaluate RUN_s1 RUN_s2 ... --across-seeds --json {folder.name}/seeds.json "
                 f"--markdown {folder.name}/table.md` writes it.", ""]
-    runs = (p for r in json.loads(kept.read_text())["across_seeds"] for p in r["policies"])
-    return trained_lines(runs) + [""] + reproduced(folder.parent, folder)
+    rows = json.loads(kept.read_text())["across_seeds"]
+    body = [ln for ln in (folder / "table.md").read_text().strip().splitlines() if not ln.startswith("# ")]
+    body = with_fresh_seeds(body, rows, latent_seeds_markdown)
+    return trained_lines(p for r in rows for p in r["policies"]) + [""] + body + [""]
 
 
 def trained_lines(runs) -> list[str]:

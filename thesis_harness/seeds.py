@@ -1,15 +1,26 @@
 """Results across training seeds (no rclpy): runs that differ only in their training seed form one experiment, and
-each of its test rows is reported as the interquartile mean and the mean over the seeds, each with a 95%
-stratified-bootstrap interval (rliable, Agarwal et al. 2021, the field's library for this), beside every seed's own
-number. One seed is an anecdote; these rows are what a claim rests on.
+each of its test rows is reported over the seeds, beside every seed's own number. One seed is an anecdote; these rows
+are what a claim rests on.
 
-The bootstrap resamples the seeds (one success rate per seed and row: a run's episodes are its measurement, the
-seed is the unit of replication), with a fixed random state, so the same runs give the same intervals.
+The seed is the unit of replication (a run's episodes are its measurement, so each seed's value already carries its
+own sampling error). Over n seeds a row gives:
+
+- the **mean with a 95% Student-t interval**, mean +- t(0.975, n-1) s / sqrt(n), clipped to what the metric can
+  take (a success rate lies in [0, 1]): the interval a claim rests on;
+- the **range** of the seeds, [min, max], named so: at n = 3 it covers the true mean only about 75% of the time
+  (``test/thesis_harness/test_seeds.py`` measures both by simulation);
+- from :data:`IQM_MIN_SEEDS` seeds up, the **IQM** (interquartile mean) with a 95% stratified-bootstrap interval
+  (rliable, Agarwal et al. 2021); below that the 25% trim removes nothing and the IQM is the mean.
+
+Beside the thesis's figure (one training run, 2000 trials, mean +- relative standard error), a row is called above
+or below the thesis only where its t-interval clears the thesis's own 95% interval (mean +- 1.96 standard errors);
+else the two overlap (:func:`against_thesis`).
 """
 from __future__ import annotations
 
 import dataclasses
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -56,33 +67,78 @@ def group_by_experiment(results: list[dict], cards: dict[str, dict]) -> dict[str
     return groups
 
 
-def interval(values, seed: int = 0) -> dict:
-    """IQM and mean of ``values`` (one per training seed) with their 95% stratified-bootstrap intervals."""
+IQM_MIN_SEEDS = 5
+"""Seeds from which a row also reports the IQM (below 5 it trims nothing, and equals the mean)."""
+BOUNDS = {"success_rate": (0.0, 1.0), "trace": (0.0, np.inf), "displacement": (0.0, np.inf), "final": (0.0, np.inf),
+          "final_over_initial": (0.0, np.inf)}
+"""What a metric can take, where its t-interval is clipped (a rate lies in [0, 1]; steps and distances are >= 0)."""
+
+
+def t_interval(values, bounds: tuple[float, float] | None = None) -> tuple[float, float]:
+    """The 95% Student-t interval of the mean of ``values`` (one per seed, at least two), clipped to ``bounds``."""
+    from scipy import stats
+
+    x = np.asarray(values, dtype=np.float64)
+    half = stats.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / np.sqrt(len(x))
+    lo, hi = x.mean() - half, x.mean() + half
+    if bounds is not None:
+        lo, hi = max(lo, bounds[0]), min(hi, bounds[1])
+    return float(lo), float(hi)
+
+
+def interval(values, seed: int = 0, bounds: tuple[float, float] | None = None) -> dict:
+    """The mean of ``values`` (one per training seed) with its 95% t-interval, the seeds' range, and from
+    IQM_MIN_SEEDS seeds up the IQM with its 95% stratified-bootstrap interval."""
+    x = np.asarray(values, dtype=np.float64)
+    out = {"n": len(x), "mean": float(x.mean()), "mean_ci": list(t_interval(x, bounds)),
+           "range": [float(x.min()), float(x.max())]}
+    if len(x) >= IQM_MIN_SEEDS:
+        out["iqm"], out["iqm_ci"] = _iqm_bootstrap(x, seed)
+    return out
+
+
+def _iqm_bootstrap(x: np.ndarray, seed: int) -> tuple[float, list[float]]:
+    """rliable's IQM of ``x`` and its 95% stratified-bootstrap interval (one task), reproducibly."""
     from rliable import library as rly
     from rliable import metrics
-
-    scores = np.asarray(values, dtype=np.float64).reshape(-1, 1)  # (seeds, one task)
-    # a few seeds have few distinct resamples (3 seeds: 27 in order, against REPS draws): each is aggregated once;
-    # the key is the resample's values in order, so every draw gets the very numbers it would get computed afresh
-    seen: dict[bytes, np.ndarray] = {}
-
-    def both(x):
-        key = x.tobytes()
-        if key not in seen:
-            seen[key] = np.array([metrics.aggregate_iqm(x), metrics.aggregate_mean(x)])
-        return seen[key]
 
     # rliable's StratifiedBootstrap draws its resamples from numpy's global generator (its random_state does not
     # reach them): seed that one for the call, and give the caller's state back
     saved = np.random.get_state()
     np.random.seed(seed)
     try:
-        point, ci = rly.get_interval_estimates({"x": scores}, both, reps=REPS)
+        point, ci = rly.get_interval_estimates({"x": x.reshape(-1, 1)}, lambda s: np.array([metrics.aggregate_iqm(s)]),
+                                               reps=REPS)
     finally:
         np.random.set_state(saved)
-    (iqm, mean), ((iqm_lo, mean_lo), (iqm_hi, mean_hi)) = point["x"], ci["x"]
-    return {"iqm": float(iqm), "iqm_ci": [float(iqm_lo), float(iqm_hi)], "mean": float(mean),
-            "mean_ci": [float(mean_lo), float(mean_hi)]}
+    return float(point["x"][0]), [float(ci["x"][0][0]), float(ci["x"][1][0])]
+
+
+def refreshed(row: dict, metrics=METRICS) -> dict:
+    """A kept across-seeds row with each metric's statistics computed again from its per-seed values (a page
+    regenerated from an output that an older interval method wrote shows today's)."""
+    row = dict(row)
+    for m in metrics:
+        if m in row:
+            row[m] = {"per_seed": row[m]["per_seed"], **interval(row[m]["per_seed"], bounds=BOUNDS.get(m))}
+    return row
+
+
+def thesis_interval(cell: str) -> tuple[float, float]:
+    """The thesis's 95% interval of a ``"mean ± RSE%"`` cell: mean +- 1.96 standard errors."""
+    mean, rse = cell.replace("%", "").split("±")
+    m = float(mean)
+    half = 1.96 * m * float(rse) / 100.0
+    return m - half, m + half
+
+
+def against_thesis(ours: tuple[float, float], cell: str | None) -> str:
+    """``above`` / ``below`` where our interval clears the thesis's 95% interval, ``overlaps`` where not, ``-``
+    where the thesis has no figure."""
+    if not cell or "±" not in cell:
+        return "-"
+    lo, hi = thesis_interval(cell)
+    return "above" if ours[0] > hi else "below" if ours[1] < lo else "overlaps"
 
 
 def model_kind(card: dict) -> str:
@@ -110,7 +166,7 @@ def across_seeds(results: list[dict], cards: dict[str, dict]) -> list[dict]:
                      "models": [model_kind(cards[r["policy"]]) for r in rows]}
             for m in METRICS:
                 values = [r["row"][m] for r in rows]
-                entry[m] = {"per_seed": values, **interval(values)}
+                entry[m] = {"per_seed": values, **interval(values, bounds=BOUNDS.get(m))}
             out.append(entry)
     return out
 
@@ -138,38 +194,51 @@ def latent_across_seeds(rows: dict[str, list[dict]], cards: dict[str, dict]) -> 
                      "episodes": [r["episodes"] for r in per], "models": [model_kind(cards[p]) for p in policies]}
             for m in LATENT_METRICS:
                 values = [r[m] for r in per]
-                entry[m] = {"per_seed": values, **interval(values)}
+                entry[m] = {"per_seed": values, **interval(values, bounds=BOUNDS.get(m))}
             out.append(entry)
     return out
 
 
+HEADING = ("Across training seeds (seeds {seeds}; the mean over the seeds with its 95% Student-t interval, the seeds' "
+           "range, and from 5 seeds the IQM with its 95% stratified-bootstrap interval; thesis_harness.seeds):")
+"""The heading of every across-seeds table (``{seeds}``: the training seeds)."""
+
+
+def heading(rows: list[dict]) -> str:
+    seeds = sorted({k for r in rows for k in r["seeds"]})
+    return HEADING.format(seeds=", ".join(map(str, seeds)) or "none")
+
+
 def latent_markdown(rows: list[dict]) -> str:
     """``latent_across_seeds``'s rows as a table, with which model of each run (final, or a selected checkpoint)."""
-    lines = ["| world | initial distance | seeds | model | success (state space): IQM [95% CI] | mean [95% CI] | "
-             "per seed | final latent: IQM [95% CI] | final / initial: IQM [95% CI] |",
-             "|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
+    lines = ["| world | initial distance | seeds | model | success (state space): mean [95% t-interval] | range | "
+             "per seed | IQM [95% CI] | final latent: mean [95% t] | final / initial: mean [95% t] |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in map(lambda r: refreshed(r, LATENT_METRICS), rows):
         s = r["success_rate"]
         per = ", ".join(f"{v:.3f} (s{k})" for v, k in zip(s["per_seed"], r["seeds"]))
-        lines.append(f"| {r['world']} | {r['distance']:g} | {len(r['seeds'])} | {_models(r)} | {_ci(s, 'iqm')} | "
-                     f"{_ci(s, 'mean')} | {per} | {_ci(r['final'], 'iqm')} | {_ci(r['final_over_initial'], 'iqm')} |")
+        lines.append(f"| {r['world']} | {r['distance']:g} | {len(r['seeds'])} | {_models(r)} | {_ci(s, 'mean')} | "
+                     f"{_range(s)} | {per} | {_iqm(s)} | {_ci(r['final'], 'mean')} | "
+                     f"{_ci(r['final_over_initial'], 'mean')} |")
     return "\n".join(lines)
 
 
 def markdown(rows: list[dict]) -> str:
-    """The across-seeds rows as a table: which model of each run (final, or a selected checkpoint), IQM [95% CI],
-    mean [95% CI], each seed's value, and the thesis's success rate for the row (one training run, 2000 trials; "-"
-    where it has none)."""
-    lines = ["| test | experiment | seeds | model | success rate: IQM [95% CI] | mean [95% CI] | per seed | thesis | "
-             "execution trace: IQM [95% CI] | block displacement: IQM [95% CI] |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
+    """The across-seeds rows as a table: which model of each run (final, or a selected checkpoint), the mean
+    [95% t-interval], the seeds' range, each seed's value, the thesis's success rate for the row (one training
+    run, 2000 trials; "-" where it has none) and whether our interval clears its 95% interval, then the IQM (from
+    5 seeds), trace and displacement."""
+    lines = ["| test | experiment | seeds | model | success rate: mean [95% t-interval] | range | per seed | thesis | "
+             "against the thesis | IQM [95% CI] | execution trace: mean [95% t] | block displacement: mean [95% t] |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in map(refreshed, rows):
         s, t, d = r["success_rate"], r["trace"], r["displacement"]
         per = ", ".join(f"{v:.3f} (s{k})" for v, k in zip(s["per_seed"], r["seeds"]))
         thesis = (thesis_row(r["test"], r["label"], r["lam"]) or ["-"])[0]
         setting = f" ({reward_setting(r['lam'], r.get('chi'))})" if r["lam"] else ""
-        lines.append(f"| {r['test']} | {r['label']}{setting} | {len(r['seeds'])} | {_models(r)} | {_ci(s, 'iqm')} | "
-                     f"{_ci(s, 'mean')} | {per} | {thesis} | {_ci(t, 'iqm', 2)} | {_ci(d, 'iqm')} |")
+        lines.append(f"| {r['test']} | {r['label']}{setting} | {len(r['seeds'])} | {_models(r)} | {_ci(s, 'mean')} | "
+                     f"{_range(s)} | {per} | {thesis} | {against_thesis(s['mean_ci'], thesis)} | {_iqm(s)} | "
+                     f"{_ci(t, 'mean', 2)} | {_ci(d, 'mean')} |")
     return "\n".join(lines)
 
 
@@ -184,6 +253,38 @@ def _models(row: dict) -> str:
 def _ci(m: dict, which: str, digits: int = 3) -> str:
     lo, hi = m[f"{which}_ci"]
     return f"{m[which]:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+
+
+def _range(m: dict, digits: int = 3) -> str:
+    lo, hi = m["range"]
+    return f"{lo:.{digits}f} .. {hi:.{digits}f}"
+
+
+def _iqm(m: dict) -> str:
+    return _ci(m, "iqm") if "iqm" in m else f"- (n < {IQM_MIN_SEEDS})"
+
+
+def from_named_runs(results: list[dict]) -> list[dict]:
+    """Across-seeds rows from evaluation results whose policies are named ``<experiment>-s<seed>`` (a kept
+    ``kuka-cell reproduce --seeds`` output's results.json, whose runs are not kept beside it): each final."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in results:
+        m = re.fullmatch(r"(.+)-s(\d+)", Path(r["policy"]).name)
+        if m:
+            groups.setdefault((m.group(1), r["row"]["name"]), []).append({**r, "seed": int(m.group(2))})
+    out = []
+    for (_, test), rows in groups.items():
+        if len(rows) < 2:
+            continue
+        entry = {"test": test, "label": rows[0]["label"], "lam": rows[0]["lam"],
+                 "chi": rows[0].get("env_kwargs", {}).get("chi"), "seeds": [r["seed"] for r in rows],
+                 "episodes": [r["row"]["episodes"] for r in rows], "policies": [r["policy"] for r in rows],
+                 "models": ["final"] * len(rows)}
+        for m in METRICS:
+            values = [r["row"][m] for r in rows]
+            entry[m] = {"per_seed": values, **interval(values, bounds=BOUNDS.get(m))}
+        out.append(entry)
+    return out
 
 
 def load_cards(paths) -> dict[str, dict]:

@@ -171,7 +171,7 @@ def test_latent_policies_of_several_seeds_get_table_4_2_rows_over_the_seeds(reac
     assert len(data["runs"]) == 4 and [r["distance"] for r in data["across_seeds"]] == [30.0, 160.0]
     for r in data["across_seeds"]:
         assert r["seeds"] == [1, 2] and r["world"] == "reacher" and len(r["success_rate"]["per_seed"]) == 2
-        assert r["final"]["iqm_ci"][0] <= r["final"]["iqm"] <= r["final"]["iqm_ci"][1]
+        assert r["final"]["mean_ci"][0] <= r["final"]["mean"] <= r["final"]["mean_ci"][1] and "iqm" not in r["final"]
         assert r["models"] == ["final", "final"]  # a latent row says which model of each run it tested, too
     assert "| reacher | 160 | 2 | final | " in (tmp_path / "seeds.md").read_text()
 

@@ -1,12 +1,15 @@
-"""Results across training seeds: intervals from rliable, grouping by experiment, the evaluate command's table."""
+"""Results across training seeds: t-intervals (their coverage measured), the range, the IQM from five seeds, the
+verdict against the thesis, grouping by experiment, the evaluate command's table, a page regenerated from a kept
+output."""
 from __future__ import annotations
 
 import json
 import shutil
 
+import numpy as np
 import pytest
 
-from thesis_harness.seeds import across_seeds, experiment_key, interval
+from thesis_harness.seeds import across_seeds, against_thesis, experiment_key, from_named_runs, interval, refreshed, t_interval
 
 
 def _result(policy, test, success, trace=5.0, disp=0.1):
@@ -28,6 +31,45 @@ def test_the_interval_holds_its_point_is_reproducible_and_narrows_with_agreeing_
     assert interval([0.55, 0.80, 0.95, 1.00, 0.60]) == spread  # a fixed random state
     tight = interval([0.97, 0.98, 0.99, 0.98, 0.97])
     assert tight["mean_ci"][1] - tight["mean_ci"][0] < 0.03
+
+
+def test_three_seeds_give_a_t_interval_and_a_range_but_no_iqm():
+    """The issue's case: pick 3 sens on a row, 0.813 / 0.950 / 0.800. Its t-interval is mean +- 4.303 s / sqrt(3);
+    the seeds' bracket is only their range, and at n = 3 the IQM would trim nothing."""
+    got = interval([0.813, 0.950, 0.800], bounds=(0.0, 1.0))
+    x = np.array([0.813, 0.950, 0.800])
+    half = 4.302652729911275 * x.std(ddof=1) / np.sqrt(3)
+    assert got["mean_ci"] == pytest.approx([x.mean() - half, 1.0])  # clipped at 1: a rate
+    assert got["range"] == [0.8, 0.95] and got["n"] == 3 and "iqm" not in got
+    assert against_thesis(got["mean_ci"], "0.7675 ± 2.41%") == "overlaps"  # not "above": it reaches below 0.80
+    assert against_thesis((0.908, 1.0), "0.7660 ± 2.43%") == "above"
+    assert against_thesis((0.0, 0.0), "0.9440 ± 1.07%") == "below" and against_thesis((0.5, 0.6), None) == "-"
+
+
+@pytest.mark.parametrize("n", [3, 5])
+def test_the_t_interval_covers_95_percent_and_the_range_of_three_seeds_about_75(n):
+    """Coverage by simulation: seeds drawn from a normal around a known mean (each seed a success rate near 0.8,
+    its spread from training and from its own episodes). The t-interval covers the mean in 95% of experiments;
+    the range of n seeds covers it with probability 1 - 2 / 2^n (75% at n = 3), which is why it is not called an
+    interval."""
+    rng = np.random.default_rng(0)
+    trials = 2000
+    draws = rng.normal(0.8, 0.05, size=(trials, n))
+    t_cover = np.mean([lo <= 0.8 <= hi for lo, hi in map(t_interval, draws)])
+    range_cover = np.mean((draws.min(axis=1) <= 0.8) & (draws.max(axis=1) >= 0.8))
+    assert 0.92 <= t_cover <= 0.98, t_cover
+    assert abs(range_cover - (1 - 2 / 2**n)) < 0.03, range_cover
+
+
+def test_a_kept_row_is_computed_again_and_named_runs_group_by_experiment():
+    old = {"test": "t", "success_rate": {"per_seed": [0.8, 0.9, 1.0], "iqm": 0.9, "iqm_ci": [0.8, 1.0],
+                                         "mean": 0.9, "mean_ci": [0.8, 1.0]}}
+    new = refreshed(old)["success_rate"]
+    assert "iqm" not in new and new["range"] == [0.8, 1.0] and new["mean_ci"][0] < 0.8
+    runs = [_result(f"out/pick3-none-s{k}", "pick 3 on 3", v) for k, v in ((1, 0.8), (2, 0.9), (3, 0.85))]
+    rows = from_named_runs(runs + [_result("out/alone", "pick 3 on 3", 0.1)])
+    assert [(r["test"], r["seeds"], r["success_rate"]["per_seed"]) for r in rows] == \
+        [("pick 3 on 3", [1, 2, 3], [0.8, 0.9, 0.85])]
 
 
 def test_runs_that_differ_only_in_seed_are_one_experiment_and_a_lone_seed_is_no_row():
