@@ -34,6 +34,7 @@ from cell_base.cards import RESUMED, git_revision
 from cell_base.params import parse_command, problem
 from kuka_sim.config import TASK_RULES
 from perception_vae.core import resolve_engine
+from rl_agent import grid
 from rl_agent.cards import CARD_VERSION, write_card
 from rl_agent.config import TrainConfig
 from rl_agent.evaluate import evaluate_into_card
@@ -252,6 +253,12 @@ class TrainCommand:
     attach: Annotated[tuple[str, ...] | None, tyro.conf.arg(metavar="NS [NS ...]", help_behavior_hint="")] = None
     """train through the ROS graph over cells already running in these namespaces (any process or machine of the
     ROS domain; lockstep, auto_reset:=false)"""
+    seeds: Annotated[tuple[int, ...] | None, tyro.conf.arg(metavar="SEED [SEED ...]", help_behavior_hint="")] = None
+    """a seed sweep: one run per seed (instead of --seed), in OUT-s<seed> (default: the default run directory of
+    each seed), one after the other, or as Ray tasks with --ray"""
+    ray: Annotated[str | None, tyro.conf.arg(metavar="auto|ADDRESS", help_behavior_hint="")] = None
+    """--seeds: train the runs as Ray tasks, each with the CPUs of its environments: auto starts a Ray of this
+    machine on the loopback address, ADDRESS joins a cluster (rl_agent.grid)"""
 
 
 def given_config_fields(argv: list[str]) -> set[str]:
@@ -291,10 +298,63 @@ def run_settings(cmd: TrainCommand, argv: list[str]) -> tuple[TrainConfig, Path,
     return c, cmd.out or home, None
 
 
+SWEEP_FLAGS = {"--seeds": -1, "--ray": 1, "--seed": 1, "--out": 1}
+"""The flags a seed sweep sets per run (and how many values each takes; -1: every value up to the next flag)."""
+
+
+def sweep_argv(argv: list[str], seed: int, out: Path | None) -> list[str]:
+    """One run's command line of a seed sweep: ``argv`` without the sweep's flags, with ``--seed`` (and
+    ``--out OUT-s<seed>``)."""
+    kept, i = [], 0
+    while i < len(argv):
+        name = argv[i].split("=", 1)[0]
+        if name not in SWEEP_FLAGS:
+            kept.append(argv[i])
+            i += 1
+            continue
+        i += 1
+        if "=" not in argv[i - 1]:
+            n = SWEEP_FLAGS[name]
+            while i < len(argv) and not argv[i].startswith("--") and n != 0:
+                i, n = i + 1, n - 1
+    kept += ["--seed", str(seed)]
+    return kept + (["--out", f"{out}-s{seed}"] if out is not None else [])
+
+
+def sweep(cmd: TrainCommand, argv: list[str], prog: str) -> int:
+    """``--seeds``: one run per seed, here one after the other, or (``--ray``) as Ray tasks (rl_agent.grid)."""
+    runs = [sweep_argv(argv, seed, cmd.out) for seed in dict.fromkeys(cmd.seeds)]
+    if cmd.ray is None:
+        codes = [main(run, prog) for run in runs]
+        return max(codes)
+    tasks = []
+    for run in runs:
+        c, _, _ = run_settings(parse(run, prog), run)
+        tasks.append(grid.Task(name=f"seed {c.seed}", function="rl_agent.train:main", kwargs={"args": run},
+                               cpus=c.n_envs or os.cpu_count() or 1))
+    codes = grid.run(tasks, cmd.ray)
+    return max((1 if code is None else code) for code in codes)
+
+
+def sweep_problem(cmd: TrainCommand) -> str | None:
+    """What is wrong with --seeds / --ray, or None."""
+    if cmd.ray is not None and not cmd.seeds:
+        return "--ray runs the runs of a seed sweep: give --seeds"
+    if cmd.seeds and (cmd.resume is not None or cmd.cells or cmd.attach):
+        return "--seeds starts new in-process runs: resume each run with --resume, and sweep graph cells by hand"
+    if cmd.seeds and min(cmd.seeds) < 0:
+        return f"--seeds takes seeds >= 0, got {list(cmd.seeds)}"
+    return None
+
+
 def main(args=None, prog="kuka-cell train-agent") -> int:
     argv = sys.argv[1:] if args is None else list(args)
     try:
         cmd = parse(argv, prog)
+        if why := sweep_problem(cmd):
+            raise ValueError(why)
+        if cmd.seeds:
+            return sweep(cmd, argv, prog)
         attach = list(cmd.attach) if cmd.attach else None
         if why := graph_options_problem(cmd.cells, attach):
             raise ValueError(why)

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -41,6 +42,7 @@ from typing import get_args
 
 from cell_base.outputs import output_dir_problem
 from kuka_sim.config import GRASP_POINTS, WORLD_RULES, Chi, ReacherBounds
+from rl_agent import grid
 from rl_agent.budgets import FEATURE_BUDGETS, VISUAL
 from rl_agent.config import TrainConfig
 from rl_agent.evaluate import breakdown_lines, evaluate
@@ -228,6 +230,8 @@ def _options_problem(opts) -> str | None:
     for name in ("steps", "episodes"):
         if getattr(opts, name) is not None and getattr(opts, name) < 1:
             return f"--{name} must be >= 1 (leave it out for the budget's), got {getattr(opts, name)}"
+    if opts.ray and opts.table == "table-4.2":
+        return "--ray trains the policies of the tables 3.x and eq-3.8 (table-4.2 trains in this process)"
     if opts.seeds and (opts.table == "table-4.2" or min(opts.seeds) < 0):
         return f"--seeds takes seeds >= 0, for the tables 3.x (Table 4.2: one --seed), got {opts.seeds}"
     if opts.only:
@@ -267,6 +271,10 @@ def main(args=None, prog="kuka-cell reproduce") -> int:
                              "its pose (kuka_sim.reward)")
     parser.add_argument("--only", nargs="+", metavar="POLICY", default=None,
                         help="train and evaluate only these policies of the table (tables 3.x and eq-3.8)")
+    parser.add_argument("--ray", metavar="auto|ADDRESS", default=None,
+                        help="tables 3.x: train the policies (every seed) as Ray tasks, each with the CPUs of its "
+                             "environments, then evaluate here: auto starts a Ray of this machine on the loopback "
+                             "address, ADDRESS joins a cluster (rl_agent.grid)")
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--vaes", type=Path, default=Path("runs/vae"),
                         help="table-4.2: folder with {kuka,reacher}-{vanilla,action}/model.pt")
@@ -316,22 +324,20 @@ def reproduce_features(opts) -> int:
                if reduced else ""))
     print(banner, flush=True)
     t0 = time.monotonic()
+    planned = [(out / run_name(name, seed, opts), feature_config(opts, seed, spec))
+               for seed in seeds_of(opts) for name, spec in selected_policies(opts)]
+    if opts.ray and (stop := train_on_ray(planned, opts)) is not None:
+        return stop
     results, runs = [], []
-    for seed in seeds_of(opts):
-        for name, spec in selected_policies(opts):
-            config = TrainConfig(seed=seed, n_envs=opts.n_envs, n_steps=opts.rollout,
-                                 batch_size=min(256, opts.rollout), eval_episodes=0, grasp_point=opts.grasp_point,
-                                 total_steps=opts.steps or table_steps(opts.table, opts.budget, spec["task"]),
-                                 **{"chi": opts.chi, **spec})
-            run = out / run_name(name, seed, opts)
-            runs.append(run)
-            stop = _train_if_needed(run.name, run, config, opts, opts.table)
-            if stop is not None:
-                return stop
-            print(f"== {run.name}: evaluating over {episodes} episodes per test", flush=True)
-            for test in table["tests"]:
-                results += evaluate(run, episodes, (0,), test["heights"], test["layouts"], opts.n_envs)
-            execution_strip(run, out / f"strip-{run.name}.png")
+    for run, config in planned:
+        runs.append(run)
+        stop = _train_if_needed(run.name, run, config, opts, opts.table)
+        if stop is not None:
+            return stop
+        print(f"== {run.name}: evaluating over {episodes} episodes per test", flush=True)
+        for test in table["tests"]:
+            results += evaluate(run, episodes, (0,), test["heights"], test["layouts"], opts.n_envs)
+        execution_strip(run, out / f"strip-{run.name}.png")
     md = markdown_table(results) + "\n\nHow the episodes ended:\n\n" + breakdown_lines(results)
     md += _across_seeds(out, opts, results, runs)
     header = [f"# {opts.table}, budget {opts.budget}" + (" (reduced)" if reduced else ""), "",
@@ -346,6 +352,48 @@ def reproduce_features(opts) -> int:
     print(md)
     print(f"reproduce: wrote {out / 'table.md'}, table.csv, results.json, curves.png and the strips", flush=True)
     return 0
+
+
+def feature_config(opts, seed: int, spec: dict) -> TrainConfig:
+    """The settings of one policy of a table 3.x for one training seed."""
+    return TrainConfig(seed=seed, n_envs=opts.n_envs, n_steps=opts.rollout, batch_size=min(256, opts.rollout),
+                       eval_episodes=0, grasp_point=opts.grasp_point,
+                       total_steps=opts.steps or table_steps(opts.table, opts.budget, spec["task"]),
+                       **{"chi": opts.chi, **spec})
+
+
+def train_task(config: dict, run: str, resume: bool, command: str) -> bool:
+    """One policy's training as a Ray task (rl_agent.grid): whether it was interrupted."""
+    import torch
+
+    torch.set_num_threads(learner_threads())
+    card = train(TrainConfig.from_dict(config), Path(run), resume=Path(run) if resume else None, progress=False,
+                 command=command)
+    return bool(card["interrupted"])
+
+
+def train_on_ray(planned: list[tuple[Path, TrainConfig]], opts) -> int | None:
+    """``--ray``: train every run of ``planned`` that is not finished as a Ray task, each with the CPUs of its
+    environments; an exit code when reproduce must stop (a refused run, or Ctrl-C), else None (evaluate next)."""
+    tasks = []
+    for run, config in planned:
+        try:
+            state = _needs_training(run, config)
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        if state != "done":
+            tasks.append(grid.Task(name=run.name, function="thesis_harness.reproduce:train_task",
+                                   kwargs={"config": config.as_dict(), "run": str(run), "resume": state == "resume",
+                                           "command": _command(opts.table, opts, config.grasp_point)},
+                                   cpus=config.n_envs or os.cpu_count() or 1))
+    if not tasks:
+        return None
+    interrupted = grid.run(tasks, opts.ray)
+    if any(flag is not False for flag in interrupted):
+        print("reproduce: interrupted while training on Ray; run the same command again to resume", flush=True)
+        return 0
+    return None
 
 
 def _training_line(runs: list[Path]) -> str:

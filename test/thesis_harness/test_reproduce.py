@@ -54,13 +54,17 @@ def test_table_3_5_small_gives_each_of_its_six_policies_half_the_steps():
     assert table_steps("table-3.5", "full", "pick") == 1_000_000
 
 
-def test_reproduce_with_several_seeds_reports_each_row_over_them(tmp_path, capsys):
-    """table-3.4's pick3-sens (--only) for seeds 1 and 2 at a tiny budget, chi set to pose: a run per seed, the
-    across-seeds rows in table.md and seeds.json, the command with its seeds, policy and chi."""
+def test_reproduce_with_several_seeds_reports_each_row_over_them(tmp_path, capsys, monkeypatch):
+    """table-3.4's pick3-sens (--only) for seeds 1 and 2 at a tiny budget, chi set to pose, trained as tasks of a
+    local Ray (--ray auto): a run per seed, the across-seeds rows in table.md and seeds.json, the command with its
+    seeds, policy and chi."""
     from thesis_harness.reproduce import main
+    monkeypatch.setenv("KUKA_CELL_CACHE", str(tmp_path / "cache"))
     out = tmp_path / "t34s"
     assert main(["table-3.4", "--out", str(out), "--seeds", "1", "2", "--only", "pick3-sens", "--chi", "pose",
-                 "--steps", "32", "--rollout", "32", "--episodes", "1", "--n-envs", "1", "--no-progress"]) == 0
+                 "--steps", "32", "--rollout", "32", "--episodes", "1", "--n-envs", "1", "--no-progress",
+                 "--ray", "auto"]) == 0
+    assert "grid: 2 tasks on Ray" in capsys.readouterr().out
     assert sorted(p.name for p in out.iterdir() if p.is_dir()) == ["pick3-sens-s1", "pick3-sens-s2"]
     card = json.loads((out / "pick3-sens-s2" / "card.json").read_text())
     assert card["config"]["chi"] == card["env_kwargs"]["chi"] == "pose" and card["seed"] == 2
@@ -72,6 +76,7 @@ def test_reproduce_with_several_seeds_reports_each_row_over_them(tmp_path, capsy
     assert len(rows) == 4 and all(r["seeds"] == [1, 2] for r in rows.values())
     assert all(r["policies"][0].endswith("-s1") for r in rows.values()) and data["command"].startswith("kuka-cell")
     assert main(["table-4.2", "--seeds", "1", "2"]) == 2 and "--seeds" in capsys.readouterr().err
+    assert main(["table-4.2", "--ray", "auto"]) == 2 and "--ray trains" in capsys.readouterr().err
     assert main(["table-3.4", "--only", "pick3-every"]) == 2 and \
         "its policies: pick3-sens, pick3-none, pick3-sens_no_gr, pick3-all" in capsys.readouterr().err
 
