@@ -35,10 +35,13 @@ COMMANDS = {
     "train-vae": ("perception_vae.train", "", "train the vanilla or the action-regularised VAE on triples"),
     "export-vae": ("perception_vae.export", "", "a deployable copy of a VAE checkpoint (no optimiser state)"),
     "eval-vae": ("perception_vae.evaluate", "", "held-out error, latent-structure metrics and Figures 4.4/4.5 of VAEs"),
-    "train-agent": ("rl_agent.train", "", "train a PPO/DDPG policy on the cell's features or VAE latents (in-process)"),
+    "train-agent": ("rl_agent.train", "", "train a PPO, DDPG, SAC or TQC policy on the cell's features or VAE latents "
+                    "(in-process, through the graph, or a seed sweep on Ray)"),
     "evaluate": ("thesis_harness.evaluate", "", "evaluate a policy over many episodes; the thesis's table rows beside ours"),
     "select-policy": ("rl_agent.selection", "", "the best checkpoint of a run by a deterministic evaluation on its "
                       "training cell, kept as RUN/best"),
+    "time-to-result": ("thesis_harness.time_to_result", "", "learners compared by success against env steps and "
+                       "against wall time, over their seeds"),
     "bundle-policy": ("thesis_harness.bundle_policy", "", "copy a trained policy (a run, or RUN/best) into the package's "
                       "models with its card"),
     "results": ("thesis_harness.results", "", "write the results pages docs/results/chapter3.md and chapter4.md from "

@@ -2,9 +2,22 @@
 names) and what is saved beside each, and the newest of them for ``--resume``."""
 from __future__ import annotations
 
+import json
 import re
 import zipfile
 from pathlib import Path
+
+TIMELINE = "timeline.jsonl"
+"""A run's time line: one JSON line per checkpoint, ``{"env_steps": ..., "train_seconds": ...}``, the training
+time (learning only, as the card counts it) that the run had spent when it saved that checkpoint."""
+
+
+def read_timeline(run: Path) -> list[dict]:
+    """The entries of ``RUN/timeline.jsonl`` ([] without one)."""
+    path = Path(run) / TIMELINE
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
 def saved_beside(model_zip: Path, kind: str, final: str) -> Path:

@@ -23,7 +23,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMoni
 
 from perception_vae.model import load_checkpoint
 from rl_agent import replay
-from rl_agent.checkpoints import newest_checkpoint
+from rl_agent.checkpoints import TIMELINE, newest_checkpoint, read_timeline
 from rl_agent.config import TrainConfig
 from rl_agent.envs import env_factory
 from rl_agent.latent import resolve_vae, vae_env_kwargs, visual_factory
@@ -165,11 +165,6 @@ class SelectCheckpoint(BaseCallback):
         return True
 
 
-TIMELINE = "timeline.jsonl"
-"""A run's time line: one JSON line per checkpoint, ``{"env_steps": ..., "train_seconds": ...}``, the training
-time (learning only, as the card counts it) that the run had spent when it saved that checkpoint."""
-
-
 class Timeline(BaseCallback):
     """Appends the env steps and training seconds of each checkpoint to ``RUN/timeline.jsonl`` (time to result:
     a checkpoint's score against the wall time it cost). A resumed run goes on from its last line at or before
@@ -193,14 +188,6 @@ class Timeline(BaseCallback):
             with self.path.open("a") as f:
                 f.write(json.dumps(entry) + "\n")
         return True
-
-
-def read_timeline(run: Path) -> list[dict]:
-    """The entries of ``RUN/timeline.jsonl`` ([] without one)."""
-    path = Path(run) / TIMELINE
-    if not path.exists():
-        return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
 class Interrupts:

@@ -537,3 +537,48 @@ def test_a_latent_run_without_vae_takes_its_worlds_bundled_vae():
         assert c.vae == f"perception_vae/models/{world}-action/model.pt"  # as cards name bundled models
         assert Path(resolve_vae(c.vae)).resolve() == BUNDLED_VAE[world]
     assert TrainConfig(obs="sens").vae == ""
+
+
+def read_timeline(run):
+    return [json.loads(line) for line in (run / "timeline.jsonl").read_text().splitlines()]
+
+
+def test_tqc_takes_its_tasks_settings_from_its_file_and_a_flag_wins(tmp_path):
+    """rl_agent/hyperparams/tqc.yml: every setting of the task's entry that the command line does not give; the
+    card names the entry and the settings a flag overrode; the policy loads and acts like any other."""
+    from rl_agent.hyperparams import table
+    from rl_agent.train import main
+    entry = table("tqc")["pick"]
+    run = tmp_path / "tqc"
+    assert main(["--algo", "tqc", "--task", "pick", "--tower-height", "1", "--obs", "none", "--max-steps", "8",
+                 "--total-steps", "48", "--learning-starts", "16", "--batch-size", "8", "--net", "16", "16",
+                 "--checkpoint-every", "24", "--eval-episodes", "2", "--out", str(run), "--no-progress"]) == 0
+    card = json.loads((run / "card.json").read_text())
+    assert card["algo"] == "tqc" and card["env_steps"] == 48 and "sb3_contrib" in card["versions"]
+    config = card["config"]
+    assert config["tau"] == entry["tau"] and config["n_envs"] == entry["n_envs"] == 1  # from the file
+    assert config["learning_starts"] == 16 and config["net"] == [16, 16]  # the flags, not the file
+    assert card["hyperparams"]["file"] == "rl_agent/hyperparams/tqc.yml" and card["hyperparams"]["entry"] == "pick"
+    assert {"learning_starts", "batch_size", "net", "checkpoint_every"} <= set(card["hyperparams"]["overridden"])
+    assert "settings from `rl_agent/hyperparams/tqc.yml` entry `pick`" in (run / "card.md").read_text()
+    assert [e["env_steps"] for e in read_timeline(run)] == [24, 48]
+    assert Policy(run).act(np.zeros(10)).shape == (4,) and card["evaluation"]["rows"]
+
+
+def test_a_resumed_run_goes_on_with_its_time_line(tmp_path):
+    """timeline.jsonl: a checkpoint's env steps and the training seconds it had cost; a resume from an earlier
+    checkpoint drops the lines after it and counts on from its time."""
+    from rl_agent.train import train
+    c = TrainConfig(task="pick", tower_height=1, obs="none", max_steps=8, n_envs=1, n_steps=16, batch_size=16,
+                    checkpoint_every=16, eval_episodes=0, total_steps=48)
+    run = tmp_path / "r"
+    train(c, run, progress=False, command="test", subprocess_envs=False)
+    first = read_timeline(run)
+    assert [e["env_steps"] for e in first] == [16, 32, 48]
+    assert all(a["train_seconds"] <= b["train_seconds"] for a, b in zip(first, first[1:]))
+    (run / "model.zip").unlink()  # back to the 32-step checkpoint
+    (run / "checkpoints" / "ckpt_48_steps.zip").unlink()
+    train(c.replace(total_steps=64), run, resume=run, progress=False, command="resume", subprocess_envs=False)
+    again = read_timeline(run)
+    assert [e["env_steps"] for e in again] == [16, 32, 48, 64] and again[:2] == first[:2]
+    assert again[2]["train_seconds"] >= first[1]["train_seconds"]

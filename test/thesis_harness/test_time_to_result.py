@@ -1,0 +1,39 @@
+"""kuka-cell time-to-result: checkpoints scored on the training cell, placed at the env steps and training seconds
+they cost; a bundled policy as its card's one point; per learner the seeds' mean with its t-interval."""
+from __future__ import annotations
+
+import json
+
+from rl_agent.bundled_models import MODELS
+from rl_agent.config import TrainConfig
+from rl_agent.train import train
+from thesis_harness.time_to_result import at_minutes, first_at, main
+
+
+def test_points_at_a_mark_and_at_a_target():
+    points = [[100, 60.0, 0.2], [200, 120.0, 0.995], [300, 200.0, 0.99]]
+    assert at_minutes(points, 2) == [200, 120.0, 0.995] and at_minutes(points, 0.5) is None
+    assert first_at(points, 0.99) == [200, 120.0, 0.995] and first_at(points, 1.0) is None
+
+
+def test_runs_and_a_bundled_policy_give_curves_a_table_and_a_figure(tmp_path):
+    runs = []
+    for seed in (1, 2):
+        c = TrainConfig(task="pick", tower_height=3, obs="sens", max_steps=8, n_envs=1, n_steps=16, batch_size=16,
+                        checkpoint_every=16, eval_episodes=0, total_steps=32, seed=seed)
+        train(c, tmp_path / f"s{seed}", progress=False, command="test", subprocess_envs=False)
+        runs.append(str(tmp_path / f"s{seed}"))
+    out = tmp_path / "ttr"
+    assert main([*runs, str(MODELS / "pick3-sens"), "--out", str(out), "--episodes", "2", "--workers", "1",
+                 "--minutes", "0.5"]) == 0
+    data = json.loads((out / "results.json").read_text())
+    mine, bundled = data["runs"][:2], data["runs"][2]
+    assert [len(r["points"]) for r in mine] == [2, 2] and all(r["curve"] for r in mine)
+    assert [p[0] for p in mine[0]["points"]] == [16, 32] and mine[0]["points"][0][1] <= mine[0]["points"][1][1]
+    assert (tmp_path / "s1" / "selection.json").exists()  # scored by select-policy, kept in the run
+    assert bundled["points"] == [[539780, 5506.0, 0.9875]] and not bundled["curve"]
+    ppo = data["learners"][0]
+    assert ppo["learner"] == "PPO" and ppo["seeds"] == [1, 2, 1] and "last_success" in ppo
+    table = (out / "table.md").read_text()
+    assert "| PPO | 1 | 539,780 | 91.8 | 0.988 |" in table and "success at 0.5 minutes" in table
+    assert (out / "curves.png").stat().st_size > 10_000
