@@ -150,10 +150,10 @@ class CellConfig:
     lam: Lam = 0.0
     """Lambda of eq. 3.8: weight of the block-disturbance penalty."""
     chi: Chi = "position"
-    """What eq. 3.8's chi_i, a block's configuration, is: ``position`` (the centre only, the default: the reading that
-    reproduces Table 3.5's pattern, kuka_sim.reward says how it was chosen) or ``pose`` (position and
-    orientation quaternion, the first reading here). The thesis does not say; a tipped block weighs far more in
-    ``pose``."""
+    """What eq. 3.8's chi_i, a block's configuration, is: ``pose`` (x, y, z and orientation quaternion q, in R^7: the
+    thesis's own definition, eq. 3.2) or ``position`` (the centre only: this project's deviation and its default,
+    chosen from two seeds at 40,960 env steps and lambda = 1/36, where every ``pose`` episode timed out; kuka_sim.reward
+    says how). A tipped block weighs far more in ``pose``."""
     max_steps: MaxSteps = 50
     """Observations per episode before it is truncated."""
     relative_radius: Positive = 0.15

@@ -39,8 +39,10 @@ def hand_crafted_reward(
     to the sum in ``pose`` (0.59 for a block tipped over, 90 degrees), in ``position`` only its
     centre's squared shift (about 0.0006 m^2 for the same block: its centre moves some 2.5 cm).
 
-    ``position`` is the default because it is the reading that reproduces the thesis's Table 3.5: there a
-    Pick policy trained with lambda = 1/36 still succeeds (0.944, against 0.928 at lambda = 0). Trained the same
+    ``pose`` is the thesis's own definition of a block's configuration (eq. 3.2: x, y, z and orientation
+    quaternion q). ``position`` is this project's deviation from it, and the default because at a reduced budget it
+    is the reading that reproduces the thesis's Table 3.5: there a Pick policy trained with lambda = 1/36 still
+    succeeds (0.944, against 0.928 at lambda = 0). Trained the same
     way here (pick 3, ``none``, 40,960 steps, seed 1, 200 episodes on a tower of 3), ``position`` gives 0.915
     success, ``pose`` 0.000 (every episode a timeout: a tipped block costs about 1.7 a step at lambda = 1/36, so
     the policy learns to keep away from the tower). docs/results/chapter3.md gives the comparison.

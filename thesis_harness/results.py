@@ -80,10 +80,13 @@ GC_NOTE = ("PPO on [z_t, z_goal] with a new goal every episode, trained in the t
            "runs/reacher-gc-thesis`; tested there at each initial distance from a random goal.")
 SEEDS_4_NOTE = ("The bundled fixed-goal policy (seed 1) and two more seeds of its command, each evaluated over 200 "
                 "episodes per initial distance.")
-CHI_NOTE = ("The thesis writes chi_i for a block's configuration without saying whether its orientation is part of "
-            "it. Its Table 3.5 has Pick policies trained with λ > 0 that still succeed (none in obs: 0.928 at λ = 0, "
-            "0.944 at 1/36). The same policy trained with each reading (λ = 1/36) tells which one reproduces that: "
-            "`position` is the default since this comparison (kuka_sim.reward), `pose` an option (`--chi pose`).")
+CHI_NOTE = ("The thesis defines a block's configuration chi_o as its coordinates x, y, z and its orientation quaternion "
+            "q (eq. 3.2): `pose` (`--chi pose`) is the thesis's reading of eq. 3.8. Its Table 3.5 has Pick policies "
+            "trained with λ > 0 that still succeed (none in obs: 0.928 at λ = 0, 0.944 at 1/36). The same policy "
+            "trained with each reading (λ = 1/36, two seeds, 40,960 env steps) shows which reproduces that at this "
+            "budget: `position`, the centre only, is this project's deviation from eq. 3.2 and its default since this "
+            "comparison (kuka_sim.reward). The λ sweep over both readings at the thesis's budget that would settle "
+            "the default is not run yet.")
 TABLE_3_5_NOTE = ("Pick 3 trained with eq. 3.8's displacement penalty at the λ of the thesis's Table 3.5, chi = "
                   "position (the default; with chi = pose the λ = 1/36 policy never succeeds, as the comparison above "
                   "shows). Every policy has 81,920 env steps, one seed: about the bundled pick3-none's budget ({none:,}), "
