@@ -4,11 +4,14 @@ command line's help; the nodes' own parameters are ParamSpecs (no rclpy here).""
 from __future__ import annotations
 
 import argparse
+import ast
 import contextlib
 import functools
+import inspect
 import io
 import re
 import sys
+import textwrap
 from dataclasses import dataclass, fields
 from typing import Literal, get_args, get_origin
 
@@ -91,6 +94,77 @@ def help_text(specs: list[ParamSpec], values: dict[str, str] | None = None) -> s
     for group, members in groups.items():
         lines += [f"\n  {group}:" if group else ""] + [_spec_line(s) for s in members]
     return "\n".join(lines)
+
+
+def attribute_docs(cls) -> dict[str, str]:
+    """Field name -> the docstring written under it in the class body (for a plain dataclass, as tyro reads them)."""
+    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    body = tree.body[0].body
+    out = {}
+    for field, doc in zip(body, body[1:]):
+        if isinstance(field, ast.AnnAssign) and isinstance(doc, ast.Expr) and isinstance(doc.value, ast.Constant):
+            out[field.target.id] = " ".join(str(doc.value.value).split())
+    return out
+
+
+def flag_help(specs: list[ParamSpec], values: dict[str, str] | None = None, width: int = 118,
+              metavars: dict[str, str] | None = None) -> str:
+    """A command's ``--help`` listing of ``specs`` as ``--flag-name`` options, by group, each described by the first
+    sentence of its text (the rest is in docs/training.md and the dataclass); with ``values`` (the flags that the
+    command line sets, name -> text) only the options that matter then (:func:`matters`)."""
+    values = values or {}
+    shown = [s for s in specs if matters(s, values)]
+    keys = sorted({name for s in specs for name, _ in s.when})
+    lines = []
+    if len(shown) < len(specs):
+        chosen = ", ".join(f"--{k.replace('_', '-')} {v}" for k, v in values.items() if k in keys)
+        lines.append(f"(the options that matter with {chosen}; {len(specs) - len(shown)} others left out)")
+    elif keys:
+        lines.append("(with --" + ", --".join(k.replace("_", "-") for k in keys) + " given, --help lists only the "
+                     "options that matter then)")
+    groups: dict[str, list[ParamSpec]] = {}
+    for spec in shown:
+        groups.setdefault(spec.group, []).append(spec)
+    for group, members in groups.items():
+        lines += ["", f"{group}:"] + [_flag_line(spec, width, (metavars or {}).get(spec.name)) for spec in members]
+    return "\n".join(lines)
+
+
+def _flag_line(s: ParamSpec, width: int, metavar: str | None = None) -> str:
+    kind = "{" + ",".join(str(c) for c in s.choices) + "}" if s.choices else _metavar(s.default)
+    kind = kind if metavar is None else metavar
+    default = (" ".join(map(str, s.default)) if isinstance(s.default, tuple)
+               else str(s.default).lower() if isinstance(s.default, bool) else s.default)
+    head = f"  --{s.name.replace('_', '-')} {kind}".rstrip()
+    text = f"{first_sentence(s.description.replace('``', ''))} (default: {default if default != '' else 'none'})"
+    body = [" " * 30 + b for b in textwrap.wrap(text, width - 30)]
+    if len(head) < 30:
+        return "\n".join([head + body[0][len(head):]] + body[1:])
+    return "\n".join([head] + body)
+
+
+ABBREVIATIONS = ("eq", "e.g", "i.e", "fig", "vs", "etc", "cf")
+
+
+def first_sentence(text: str) -> str:
+    """``text`` up to the end of its first sentence: a full stop outside parentheses, followed by a space and a
+    capital letter, that does not end an abbreviation (``eq. 3.8``, ``e.g.``)."""
+    depth = 0
+    for i, ch in enumerate(text):
+        depth += {"(": 1, ")": -1}.get(ch, 0)
+        if ch == "." and depth == 0 and text[i + 1:i + 3][:1] == " " and text[i + 2:i + 3].isupper():
+            word = text[:i].rsplit(" ", 1)[-1].lower()
+            if word not in ABBREVIATIONS:
+                return text[:i]
+    return text.rstrip(".")
+
+
+def _metavar(default) -> str:
+    if isinstance(default, bool):
+        return "{true,false}"
+    if isinstance(default, tuple):
+        return "INT [INT ...]"
+    return {int: "INT", float: "FLOAT"}.get(type(default), "STR")
 
 
 def set_parameters(ros_args: list[str]) -> dict[str, str]:

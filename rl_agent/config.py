@@ -89,16 +89,16 @@ class TrainConfig:
     """``goal_conditioned``: ``stack`` observes [z_t, z_goal]; ``difference`` observes [z_t, z_goal - z_t], the
     way to the goal, which an action-regularised latent makes close to linear in the actions (eq. 4.6)."""
     her: StrictBool = False
-    """``goal_conditioned``, ``sac``/``ddpg``: SB3's HerReplayBuffer relabels stored steps with goals reached later in
+    """``goal_conditioned``, off-policy: SB3's HerReplayBuffer relabels stored steps with goals reached later in
     their episode (hindsight experience replay, "future" strategy), with the same reward -||z - z_goal||^2 on
     the relabelled latent goal. The learner sees {observation: z_t, achieved_goal: z_t, desired_goal: z_goal}; the
     policy takes [z_t, z_goal] like ``goal_input=stack``. Trained on raw latents (no VecNormalize: the encoder
     mean is already near unit scale by its KL term, and relabelled goals must stay comparable)."""
     buffer_size: Annotated[int, Field(ge=1)] = 1_000_000
-    """``sac``/``ddpg``: replay buffer transitions (SB3's default; memory grows as it fills: a latent step with
+    """Off-policy: replay buffer transitions (SB3's default; memory grows as it fills: a latent step with
     HER's dict is about 6 KB)."""
     learning_starts: Annotated[int, Field(ge=0)] = 100
-    """``sac``/``ddpg``: environment steps of random actions before the first gradient step (SB3's default)."""
+    """Off-policy: environment steps of random actions before the first gradient step (SB3's default)."""
     train_freq: Annotated[int, Field(ge=1)] = 1
     """Off-policy: steps of each environment between updates (SB3's default 1)."""
     gradient_steps: Annotated[int, Field(ge=-1)] = 1
@@ -287,6 +287,24 @@ def legacy_settings(d: dict) -> dict:
 def card_env_kwargs(env_kwargs: dict) -> dict:
     """A card's ``env_kwargs`` read as it was meant when it was written (``legacy_settings``)."""
     return legacy_settings(env_kwargs)
+
+
+_OFF = (("algo", OFF_POLICY),)
+HELP_GROUPS = (
+    ("common", (), ("algo", "task", "layout", "tower_height", "obs", "lam", "total_steps", "n_envs", "seed", "device")),
+    ("the cell", (), ("world", "tower_gap", "chi", "grasp_point", "max_steps", "all_max_blocks")),
+    ("eq. 3.8's lambda schedule", (), ("lam_delay", "lam_warmup")),
+    ("learning from pictures (obs latent)", (("obs", ("latent",)),),
+     ("vae", "encoder_engine", "reward", "goal_conditioned", "goal_input", "her")),
+    ("reach (goal images)", (("task", ("reach",)),), ("goal", "reach_distance", "reacher_bounds")),
+    ("every learner", (), ("learning_rate", "lr_schedule", "gamma", "batch_size", "net", "normalize")),
+    ("PPO", (("algo", ("ppo",)),), ("n_steps", "n_epochs", "ent_coef", "log_std_init", "rollout_loop")),
+    ("off-policy (ddpg, sac, tqc)", _OFF, ("buffer_size", "learning_starts", "train_freq", "gradient_steps", "tau")),
+    ("TQC", (("algo", ("tqc",)),), ("top_quantiles_to_drop",)),
+    ("checkpoints and evaluation", (), ("checkpoint_every", "eval_episodes", "select_episodes")),
+    ("processes", (), ("busy_wait_us", "cpu_affinity")),
+)
+"""``train-agent --help``'s groups of TrainConfig's fields: (heading, when it matters, fields), every field once."""
 
 
 def field_docs() -> dict[str, str]:

@@ -31,12 +31,12 @@ from typing import Annotated
 import tyro
 
 from cell_base.cards import RESUMED, git_revision
-from cell_base.params import parse_command, problem
+from cell_base.params import ParamSpec, attribute_docs, config_specs, flag_help, parse_command, problem
 from kuka_sim.config import TASK_RULES
 from perception_vae.core import resolve_engine
 from rl_agent import grid
 from rl_agent.cards import CARD_VERSION, write_card
-from rl_agent.config import TrainConfig
+from rl_agent.config import HELP_GROUPS, TrainConfig
 from rl_agent.evaluate import evaluate_into_card
 from rl_agent.hyperparams import with_hyperparams
 from rl_agent.latent import resolve_vae
@@ -268,6 +268,26 @@ def given_config_fields(argv: list[str]) -> set[str]:
     return {flags[a.split("=", 1)[0]] for a in argv if a.split("=", 1)[0] in flags}
 
 
+RUN_METAVARS = {"out": "PATH", "resume": "PATH", "no_progress": "", "cells": "N", "attach": "NS [NS ...]",
+                "seeds": "SEED [SEED ...]", "ray": "auto|ADDRESS"}
+
+
+def help_text(argv: list[str], prog: str) -> str:
+    """``--help``: the run's options, then TrainConfig's by group (rl_agent.config.HELP_GROUPS), the common ones
+    first; with ``--algo``, ``--obs`` or ``--task`` given, only the groups that matter then."""
+    run_docs = attribute_docs(TrainCommand)
+    run = [ParamSpec(f.name, f.default if f.default is not None else "", run_docs[f.name], group="the run")
+           for f in dataclasses.fields(TrainCommand) if f.name != "config"]
+    specs = run + config_specs(TrainConfig, groups=HELP_GROUPS)
+    given = {}
+    for i, arg in enumerate(argv):
+        name, _, value = arg.partition("=")
+        if name in ("--algo", "--obs", "--task"):
+            given[name[2:]] = value or (argv[i + 1] if i + 1 < len(argv) else "")
+    return (f"usage: {prog} [OPTIONS]\n\n{__doc__.split(chr(10) * 2)[0]}\n\nEvery option with its full text: "
+            f"rl_agent/config.py (TrainConfig) and docs/training.md.\n" + flag_help(specs, given, metavars=RUN_METAVARS))
+
+
 def parse(argv: list[str], prog: str) -> TrainCommand:
     """The command line as a TrainCommand (tyro; a bad setting exits 2 with the reason in one line)."""
     return parse_command(TrainCommand, argv, prog, __doc__.split("\n\n")[0])
@@ -349,6 +369,9 @@ def sweep_problem(cmd: TrainCommand) -> str | None:
 
 def main(args=None, prog="kuka-cell train-agent") -> int:
     argv = sys.argv[1:] if args is None else list(args)
+    if any(a in ("-h", "--help") for a in argv):
+        print(help_text(argv, prog))
+        return 0
     try:
         cmd = parse(argv, prog)
         if why := sweep_problem(cmd):

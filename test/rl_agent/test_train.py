@@ -2,6 +2,7 @@
 overlapped rollout (real SB3, real PyBullet)."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -176,17 +177,38 @@ def test_the_training_commands_help_gives_each_default_once(capsys):
     from perception_vae.train import main as train_vae_main
     from rl_agent.train import main
     for command in (main, train_vae_main, collect_main):
-        with pytest.raises(SystemExit):
-            command(["--help"])
+        if command is main:
+            assert main(["--help"]) == 0
+        else:
+            with pytest.raises(SystemExit):
+                command(["--help"])
         text = " ".join(capsys.readouterr().out.split())  # argparse wraps lines anywhere
         assert "(default: None)" not in text
-        options = re.split(r" (?=--[a-z])", text.split("options", 1)[1])  # argparse: "options:", tyro: "─ options ─"
+        options = re.split(r" (?=--[a-z])", re.split("options|the run:", text, maxsplit=1)[1])
         twice = [o.split()[0] for o in options if len(re.findall(r"\(default", o)) > 1]
         assert not twice, f"{command.__module__}: defaults given twice for {twice}"
-    with pytest.raises(SystemExit):
-        main(["--help"])
+    assert main(["--help"]) == 0
     text = " ".join(capsys.readouterr().out.split())
     assert "(default: ppo)" in text and "(default: 128 128)" in text and "(default: true)" in text
+
+
+def test_the_training_help_is_grouped_common_first_and_narrows_to_the_algorithm(capsys):
+    """train-agent --help: the run's options, the common settings, then a group per concern (every TrainConfig
+    field in one, rl_agent.config.HELP_GROUPS); --algo ppo leaves out the off-policy groups, --algo tqc PPO's."""
+    from rl_agent.train import main
+    assert main(["--help"]) == 0
+    full = capsys.readouterr().out
+    headings = [ln for ln in full.splitlines() if ln.endswith(":") and not ln.startswith(" ")]
+    assert headings[:3] == ["the run:", "common:", "the cell:"] and "off-policy (ddpg, sac, tqc):" in headings
+    for f in dataclasses.fields(TrainConfig):
+        assert f"--{f.name.replace('_', '-')} " in full or full.count(f"--{f.name.replace('_', '-')}\n"), f.name
+    assert len(full.splitlines()) < 160 and max(map(len, full.splitlines())) <= 120
+    assert main(["--algo", "ppo", "--help"]) == 0
+    ppo = capsys.readouterr().out
+    assert "--n-steps" in ppo and "--train-freq" not in ppo and "others left out" in ppo
+    assert main(["--help", "--algo=tqc", "--obs", "sens"]) == 0
+    tqc = capsys.readouterr().out
+    assert "--top-quantiles-to-drop" in tqc and "--n-steps" not in tqc and "--vae" not in tqc
 
 
 def test_resume_takes_a_total_steps_that_equals_the_default_and_refuses_other_settings(tiny_policy, tmp_path, capsys,
