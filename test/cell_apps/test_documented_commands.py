@@ -165,3 +165,20 @@ def test_the_guides_chapter_4_commands_run_as_written_at_a_tiny_size(tmp_path):
     assert (tmp_path / "runs" / "vae" / "kuka-action-export" / "model.pt").is_file()
     assert len(list((tmp_path / "runs").glob("ppo-kuka-reach-fixed-latent-*"))) == 1  # the two trainings apart
     assert (tmp_path / "runs" / "kuka-reach-bundled-vae" / "card.json").is_file()
+
+
+def test_the_guides_chapter_3_commands_run_as_written_at_a_tiny_size(tmp_path):
+    """docs/training.md's first block ("The agent on features"), in its order and with its folders (in a scratch
+    directory): train-agent, its --resume, evaluate, select-policy. Only the budgets are cut down (:data:`TINY`);
+    its ``reproduce`` line runs in test_reproduce at a tiny size (``--steps``, which the line does not write)."""
+    text = (REPO / "docs" / "training.md").read_text()
+    block = text.split("## The agent on features", 1)[1].split("\n- ", 1)[0]
+    chain = [c for c in documented_commands(block) if options_of(c)[0].split()[0] != "reproduce"]
+    kinds = [options_of(c)[0].split()[0] for c in chain]
+    assert kinds == ["train-agent", "train-agent", "evaluate", "select-policy"], kinds
+    extras = [["--no-progress", "--eval-episodes", "0"], ["--no-progress"], [], []]  # a resume takes no settings
+    for command, extra in zip(chain, extras):
+        r = subprocess.run(CLI + tiny(command) + extra, capture_output=True, text=True, timeout=300, cwd=tmp_path)
+        assert r.returncode == 0, f"kuka-cell {command}:\n{r.stdout[-1500:]}\n{r.stderr[-1500:]}"
+    run = tmp_path / "runs" / "ppo-pick-tower3-sens-lam0-s1"
+    assert (run / "card.json").is_file() and (run / "best" / "model.zip").is_file()
