@@ -2,9 +2,11 @@
 # command line wins over an entry here. Where a value equals sb3-contrib's TQC default it is written anyway,
 # so that this file alone says what a run used.
 #
-# pick: sb3-contrib's defaults on one environment. Measured on pick 3 `sens` (docs/results/learners.md):
-# success on the training cell against env steps and wall time, three seeds.
+# pick: sb3-contrib's defaults on one environment, on raw observations and rewards. Measured on pick 3 `sens`
+# (docs/results/learners.md): success on the training cell against env steps and wall time, three seeds.
 pick:
+  normalize: false        # VecNormalize (PPO's default) slowed TQC about fivefold: pick 3 `sens`, seed 1, the mean
+                          # episode reward reached -35 after 26,660 env steps normalised, after 4,570 raw
   n_envs: 1               # one environment: an off-policy update per env step, where PPO wants many
   net: [256, 256]         # sb3-contrib's default for TQC's actor and critics
   batch_size: 256
@@ -19,6 +21,7 @@ pick:
   checkpoint_every: 5000  # a point of the time-to-result curve every 5,000 env steps
 # place: pick's settings, not measured on Place yet.
 place:
+  normalize: false
   n_envs: 1
   net: [256, 256]
   batch_size: 256
