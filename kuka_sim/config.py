@@ -106,6 +106,10 @@ TASKS = {world: rules.tasks for world, rules in WORLD_RULES.items()}
 """The tasks of each world."""
 LAYOUTS = {task: rules.layouts for task, rules in TASK_RULES.items()}
 """The layouts of each task; the first is the default."""
+ROW = "row"
+"""Pick's row layout: the goal block between two towers of ``tower_height`` on opposite sides. At height 1 it is
+the thesis's row (section 3.5: one block on each opposite side), the test its Table 3.4 calls ``pick 3 on
+row``."""
 WORLD_SPACES = {world: rules.spaces for world, rules in WORLD_RULES.items()}
 """The observation spaces of each world."""
 REACH_DISTANCE_MAX = {world: rules.reach_distance_max for world, rules in WORLD_RULES.items()}
@@ -123,7 +127,8 @@ class CellConfig:
     task: Task = "pick"
     """Kuka: ``pick``, ``place`` or ``reach`` (a goal pose given as images, section 4.4.1); Reacher: ``reach``."""
     layout: Layout = "tower"
-    """Pick: ``tower`` (tower on one random side) or ``row`` (towers on two opposite sides);
+    """Pick: ``tower`` (tower on one random side) or ``row`` (towers on two opposite sides; at ``tower_height`` 1
+    the thesis's row, one block on each side);
     Place: ``absolute`` (fixed arm start) or ``relative`` (start on a half-sphere above the tower)."""
     tower_height: TowerHeight = 3
     """Blocks in the tower, 1..9 (each row tower too; Kuka reach: the tower standing beside the goal)."""

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kuka_sim.config import TASK_RULES, CellConfig
+from kuka_sim.config import ROW, TASK_RULES, CellConfig
 from kuka_sim.kinematics import BASE_POS
 from rl_agent import visual_eval
 from rl_agent.budgets import VISUAL
@@ -292,12 +292,20 @@ def test_cells(card: dict, heights: list[int] | None, layouts: list[str] | None,
     for layout in layouts:
         for h in heights:
             kw = {**base, "tower_height": h, "layout": layout}
-            if layout != base["layout"]:  # Pick's policies, trained on a tower, tested on rows
-                name = f"{task} {train_h} on {layout}" + ("" if h == train_h else f" of {h}")
-            else:
-                name = f"{task} {train_h} on {h}"
-            cells.append((name + gap_suffix(kw), kw))
+            cells.append((cell_name(task, train_h, base["layout"], layout, h) + gap_suffix(kw), kw))
     return cells
+
+
+def cell_name(task: str, trained_height: int, trained_layout: str, layout: str, h: int) -> str:
+    """A test row's name. On the training layout, by its height (``pick 3 on 4``). On another layout
+    (``place 4 on relative``, ``place 4 on relative of 8``), except Pick's row: ``pick 3 on row`` is the thesis's
+    row (section 3.5: the goal block with one block on each opposite side, ``tower_height`` 1), and a row of
+    towers is named so (``pick 3 on row of towers of 4``)."""
+    if layout == trained_layout:
+        return f"{task} {trained_height} on {h}"
+    if layout == ROW:
+        return f"{task} {trained_height} on row" + ("" if h == 1 else f" of towers of {h}")
+    return f"{task} {trained_height} on {layout}" + ("" if h == trained_height else f" of {h}")
 
 
 def policy_label(card: dict) -> str:

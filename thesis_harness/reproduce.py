@@ -62,7 +62,7 @@ TABLES = {
                      ("pick3-none", dict(task="pick", tower_height=3, obs="none")),
                      ("pick3-sens_no_gr", dict(task="pick", tower_height=3, obs="sens_no_gr")),
                      ("pick3-all", dict(task="pick", tower_height=3, obs="all"))],
-        "tests": [{"heights": [3, 4, 2], "layouts": ["tower"]}, {"heights": [3], "layouts": ["row"]}],
+        "tests": [{"heights": [3, 4, 2], "layouts": ["tower"]}, {"heights": [1], "layouts": ["row"]}],
     },
     "table-3.2": {
         "policies": [("place4-rel-sens_no_gr", dict(task="place", layout="relative", tower_height=4, obs="sens_no_gr")),

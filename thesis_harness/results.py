@@ -167,8 +167,10 @@ def reproduced(docs: Path, folder: Path, figures: tuple[str, ...] = ("curves.png
         return [f"Not kept here: `kuka-cell reproduce` writes `table.md`; copy its output to `{folder.name}/`.", ""]
     body = [ln for ln in table.read_text().strip().splitlines() if not ln.startswith("# ")]
     if (folder / "results.json").exists():
-        body = with_fresh_seeds(body, seeds.from_named_runs(json.loads((folder / "results.json").read_text())),
-                                seeds_markdown)
+        results = json.loads((folder / "results.json").read_text())
+        if isinstance(results, list) and all("row" in r for r in results):  # a table 3.x's (4.2's are its own)
+            body = with_fresh_table(body, markdown_table(results))
+            body = with_fresh_seeds(body, seeds.from_named_runs(results), seeds_markdown)
     pics = [f"![{f}]({folder.relative_to(docs)}/{f})" for f in figures if (folder / f).exists()]
     return body + [""] + pics + [""]
 
@@ -202,6 +204,18 @@ def chapter3(docs: Path) -> str:
     lines += training_times("3.3", [(n, _key(n, True)) for n in PICK])
     lines += training_times("3.1", [(n, _key(n, False)) for n in PLACE]) + [TIMES_NOTE, ""]
     return "\n".join(lines).rstrip() + "\n"
+
+
+def with_fresh_table(body: list[str], table: str) -> list[str]:
+    """``body`` (a kept output's lines) with its first table, ours beside the thesis's, rendered again from its
+    results (the thesis's rows as thesis_harness.thesis matches them today)."""
+    start = next((i for i, ln in enumerate(body) if ln.startswith("| test | experiment | source |")), None)
+    if start is None:
+        return body
+    end = start
+    while end < len(body) and body[end].startswith("|"):
+        end += 1
+    return body[:start] + table.splitlines() + body[end:]
 
 
 def with_fresh_seeds(body: list[str], rows: list[dict], render) -> list[str]:

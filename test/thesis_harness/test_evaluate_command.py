@@ -19,6 +19,33 @@ def test_thesis_rows_sit_beside_ours():
     assert "| pick 3 on 3 | sens | thesis | 2000 | 0.9940 ± 0.34% |" in table
 
 
+def test_the_thesiss_row_is_one_block_on_each_side_and_a_row_of_towers_is_named_so():
+    """Section 3.5's row: "pick the middle block from a row of blocks", the goal block with one block on each
+    opposite side. ``pick 3 on row`` is that cell (tower_height 1) and carries the thesis's Table 3.4 row; the row
+    of two towers is ``pick 3 on row of towers of N``, a test the thesis does not run."""
+    import numpy as np
+
+    from kuka_sim.config import CellConfig
+    from kuka_sim.kuka import KukaCell
+    from rl_agent.evaluate import test_cells
+    from thesis_harness.thesis import thesis_row
+    card = {"env_kwargs": {"world": "kuka", "task": "pick", "layout": "tower", "tower_height": 3}}
+    cells = test_cells(card, [1, 4], ["row"])
+    assert [n for n, _ in cells] == ["pick 3 on row", "pick 3 on row of towers of 4"]
+    assert thesis_row("pick 3 on row", "sens")[0] == "0.7675 ± 2.41%"
+    assert thesis_row("pick 3 on row of towers of 4", "sens") is None
+    cell = KukaCell(CellConfig(**{**cells[0][1], "observation_space": "none"}))
+    try:
+        cell.reset(seed=3)
+        poses = cell.block_poses()[0]
+        goal = poses[cell.goal_block][:3]
+        others = np.array([p[:3] for i, p in enumerate(poses) if i != cell.goal_block])
+        assert len(others) == 2 and np.allclose(others.mean(axis=0)[:2], goal[:2], atol=1e-3)  # opposite sides
+        assert np.allclose(others[:, 2], goal[2], atol=1e-3)  # on the table, beside it: a row of three blocks
+    finally:
+        cell.close()
+
+
 def test_a_pick_test_on_another_tower_gap_says_so_in_its_row():
     """The thesis's rows mean its adjacent tower (4 mm): a test cell with another gap names it, and the thesis's
     row for the same test still sits beside it (for comparison, under its own name)."""
@@ -27,7 +54,7 @@ def test_a_pick_test_on_another_tower_gap_says_so_in_its_row():
     card = {"env_kwargs": {"world": "kuka", "task": "pick", "layout": "tower", "tower_height": 3, "tower_gap": 0.03}}
     assert [n for n, _ in test_cells(card, [3, 4], None)] == ["pick 3 on 3 (gap 3 cm)", "pick 3 on 4 (gap 3 cm)"]
     name, kw = test_cells(card, None, ["row"], tower_gap=0.004)[0]
-    assert name == "pick 3 on row" and kw["tower_gap"] == 0.004 and gap_suffix(kw) == ""
+    assert name == "pick 3 on row of towers of 3" and kw["tower_gap"] == 0.004 and gap_suffix(kw) == ""
     place = {"env_kwargs": {"world": "kuka", "task": "place", "layout": "relative", "tower_height": 4}}
     assert test_cells(place, None, None, tower_gap=0.03) == [("place 4 on 4", place["env_kwargs"])]
     row = summarise_row("pick 3 on 3 (gap 3 cm)", [{"success": True, "trace": 4, "displacement": 0.1}])

@@ -17,7 +17,7 @@ def test_reproduce_writes_the_table_beside_the_thesis_and_says_it_is_reduced(tmp
     # the command line it states is the one that ran, flags included
     assert ("Command: `kuka-cell reproduce table-3.4 --budget small --seed 1 --grasp-point fingers --n-envs 1 "
             "--episodes 1 --steps 32 --rollout 32`") in table
-    for test in ("pick 3 on 3", "pick 3 on 4", "pick 3 on 2", "pick 3 on row"):
+    for test in ("pick 3 on 3", "pick 3 on 4", "pick 3 on 2", "pick 3 on row"):  # the thesis's row: tower_height 1
         assert f"| {test} | sens | ours" in table and f"| {test} | none in obs | thesis | 2000 |" in table
         assert f"| {test} | sens, no gr | thesis | 2000 |" in table and f"| {test} | all in obs | ours" in table
     assert "| pick 3 on 3 | all in obs | thesis | 2000 | 0.9475" in table  # the thesis's only all-in-obs test
