@@ -32,12 +32,13 @@ PICK, PLACE = ("pick3-sens", "pick3-none"), ("place4-rel-sens_no_gr", "place4-ab
 OTHER_ROWS_NOTE = ("The rows of Tables 3.4 and 3.2 that no bundled policy stands for, each trained once at the small "
                    "budget by `kuka-cell reproduce --only`. `all in obs` pads the blocks to `all_max_blocks` (19), "
                    "so it is tested beyond its training height too; the thesis, whose vector grows with the blocks, "
-                   "reports it on the training height only. Their `curves.png` (TensorBoard scalars of these runs) "
-                   "have the shape of Figures 3.9 (Pick) and 3.6 (Place); the bundled policies' own TensorBoard logs "
-                   "were not kept with them.")
+                   "reports it on the training height only. Their `curves.png` are these runs' TensorBoard scalars (the "
+                   "thesis's learning curves, Figures 3.9 and 3.6, are not in this repository and are not compared "
+                   "with them); the bundled policies' own TensorBoard logs were not kept with them.")
 FIG_3_5_NOTE = ("Figure 3.5 compares PPO and DDPG by their cumulative reward on Pick. The same Pick 3 `none` "
-                "policy, trained with each at the same budget over three seeds: `curves.png` is the figure's shape, "
-                "the table their success, per seed and over the seeds.")
+                "policy, trained with each at the same budget over three seeds: `curves.png` draws the figure's "
+                "quantity (episode reward against env steps) for these runs, not compared with the thesis's figure "
+                "point by point; the table gives their success, per seed and over the seeds.")
 TALL_NOTE = ("Where the bundled Place policy's failures on towers of 8 and 9 come from: each episode's start "
              "against the relative sphere (its radius 0.15 m; a tall tower's sphere lies partly above the "
              "workspace, so those starts are clipped nearer), the grasp point's closest approach in the episodes "
@@ -66,13 +67,11 @@ KUKA_200_NOTE = ("The Kuka's three policies of the table above, trained again (t
                  "success at this budget.")
 REACHER_200_NOTE = ("The Reacher's three policies of the table above, trained again (the command below) and "
                     "tested over 200 episodes per initial distance in the open world. " + VANILLA_VAE_NOTE +
-                    " Its action row differs a little from the bundled policy's, which `kuka-cell reproduce "
-                    "table-4.2` made at revision 8b9351e: that revision's code, trained again here with the "
-                    "bundled settings, does not give it either (largest weight difference 0.084), while today's "
-                    "code with that revision's encoder engine and learner threads (`--encoder-engine torch`, 2 "
-                    "threads) gives that revision's weights bit for bit. So no later change of the code explains "
-                    "the difference. The bundled seed 2's command, run again today, gives it bit for bit.")
-FIG_4_6_NOTE = "Its `curves.png` (the reward and success curves of its six runs) has the shape of Figure 4.6."
+                    " Its action row is a run of its own, not the bundled policy, which `kuka-cell reproduce "
+                    "table-4.2` made at revision 8b9351e (its card has the command); the two differ in their "
+                    "weights.")
+FIG_4_6_NOTE = ("Its `curves.png` draws the reward and success of its six runs, the quantities of the thesis's "
+                "Figure 4.6; it is not compared with that figure point by point.")
 GC_NOTE = ("PPO on [z_t, z_goal] with a new goal every episode, trained in the thesis's limits at a reduced budget "
            "by `kuka-cell train-agent --world reacher --task reach --obs latent --reward state-similarity --vae "
            "perception_vae/models/reacher-action/model.pt --goal random --goal-conditioned true --reacher-bounds "
@@ -349,7 +348,49 @@ def eval_vae_section(docs: Path) -> list[str]:
     return lines
 
 
-PAGES = {"chapter3.md": chapter3, "chapter4.md": chapter4}
+LEARNERS_NOTE = ("PPO is the thesis's learner, and its rows stay the thesis's method; TQC (sb3-contrib's Truncated "
+                 "Quantile Critics, `train-agent --algo tqc`, its settings from `rl_agent/hyperparams/tqc.yml`) is a "
+                 "row beside them, named as such. The two are compared by what a result costs: success on the "
+                 "training cell against env steps and against wall time (`kuka-cell time-to-result`: every "
+                 "checkpoint scored by `select-policy`'s deterministic episodes, cell seeds 7,000,000+i), then on "
+                 "fresh evaluation seeds across their training seeds. PPO's bundled runs kept no checkpoints, so "
+                 "each is one point: its card's env steps, training time and evaluation.")
+
+
+def kept_card(policy: str, folder: Path) -> dict:
+    """A policy's card: the bundled one, else the copy kept in ``folder/cards/`` (a run that is not in the tree)."""
+    if (PACKAGE_PARENT / policy / "card.json").exists():
+        return card(PACKAGE_PARENT / policy)
+    return json.loads((folder / "cards" / (policy.strip("/").replace("/", "-") + ".json")).read_text())
+
+
+def kept_seeds(path: Path, folder: Path) -> list[str]:
+    """A kept ``kuka-cell evaluate ... --across-seeds --json`` output: its command, how each run was trained (its
+    card, bundled or kept in ``folder/cards/``) and the rows over the seeds, computed again from their values."""
+    if not path.exists():
+        return [f"Not kept here: `kuka-cell evaluate RUN_s1 RUN_s2 ... --across-seeds --json {path.name}` writes it.", ""]
+    data = json.loads(path.read_text())
+    policies = list(dict.fromkeys(r["policy"] for r in data["runs"]))
+    cards = {p: kept_card(p, folder) for p in policies}
+    for row in data["across_seeds"]:
+        row["models"] = [model_kind(cards[p]) for p in row["policies"]]
+    lines = [f"- evaluated by {commands_text(data.get('command', ''))}"]
+    lines += [f"- `{p}`: {budget_line(cards[p])}" for p in policies]
+    return lines + ["", seeds.heading(data["across_seeds"]), "", seeds_markdown(data["across_seeds"]), ""]
+
+
+def learners(docs: Path) -> str:
+    folder = docs / "learners" / "pick3-sens"
+    lines = ["# Learners: what a result costs", "", HEADER.strip(), "", LEARNERS_NOTE, "",
+             "## Pick 3 `sens`: success against env steps and against wall time", ""]
+    lines += reproduced(docs, folder)
+    lines += ["## Pick 3 `sens` on fresh seeds: TQC", ""] + kept_seeds(folder / "seeds-tqc.json", folder)
+    lines += ["## Pick 3 `sens` on fresh seeds: PPO (the bundled policies)", ""]
+    lines += kept_seeds(docs / "chapter3" / "seeds" / "pick3-sens.json", folder)
+    return "\n".join(lines).rstrip() + "\n"
+
+
+PAGES = {"chapter3.md": chapter3, "chapter4.md": chapter4, "learners.md": learners}
 
 
 def main(args=None, prog="kuka-cell results") -> int:
