@@ -157,13 +157,14 @@ def _key(name: str, with_lam: bool) -> str:
     return f"{label}|{lam_key(float(c['env_kwargs'].get('lam', 0.0)))}" if with_lam else label
 
 
-def reproduced(docs: Path, folder: Path, figures: tuple[str, ...] = ("curves.png",)) -> list[str]:
+def reproduced(docs: Path, folder: Path, figures: tuple[str, ...] = ("curves.png",),
+               made_by: str = "kuka-cell reproduce") -> list[str]:
     """A ``kuka-cell reproduce`` output kept in ``folder``: its table (with the command it states) and figures. Its
     rows across training seeds are computed again from its ``results.json`` (the per-seed values), so the page
     shows today's interval method whatever the output was written with."""
     table = folder / "table.md"
     if not table.exists():
-        return [f"Not kept here: `kuka-cell reproduce` writes `table.md`; copy its output to `{folder.name}/`.", ""]
+        return [f"Not kept here: `{made_by}` writes `table.md`; copy its output to `{folder.name}/`.", ""]
     body = [ln for ln in table.read_text().strip().splitlines() if not ln.startswith("# ")]
     if (folder / "results.json").exists():
         results = json.loads((folder / "results.json").read_text())
@@ -383,7 +384,7 @@ def learners(docs: Path) -> str:
     folder = docs / "learners" / "pick3-sens"
     lines = ["# Learners: what a result costs", "", HEADER.strip(), "", LEARNERS_NOTE, "",
              "## Pick 3 `sens`: success against env steps and against wall time", ""]
-    lines += reproduced(docs, folder)
+    lines += reproduced(docs, folder, made_by="kuka-cell time-to-result")
     lines += ["## Pick 3 `sens` on fresh seeds: TQC", ""] + kept_seeds(folder / "seeds-tqc.json", folder)
     lines += ["## Pick 3 `sens` on fresh seeds: PPO (the bundled policies)", ""]
     lines += kept_seeds(docs / "chapter3" / "seeds" / "pick3-sens.json", folder)
