@@ -386,8 +386,10 @@ def learners(docs: Path) -> str:
              "## Pick 3 `sens`: success against env steps and against wall time", ""]
     lines += reproduced(docs, folder, made_by="kuka-cell time-to-result")
     lines += ["## Pick 3 `sens` on fresh seeds: TQC", ""] + kept_seeds(folder / "seeds-tqc.json", folder)
+    lines += kept_seeds(folder / "seeds-tqc-row.json", folder)
     lines += ["## Pick 3 `sens` on fresh seeds: PPO (the bundled policies)", ""]
-    lines += kept_seeds(docs / "chapter3" / "seeds" / "pick3-sens.json", folder)
+    for name in ("pick3-sens.json", "pick3-sens-row.json"):
+        lines += kept_seeds(docs / "chapter3" / "seeds" / name, folder)
     return "\n".join(lines).rstrip() + "\n"
 
 
