@@ -42,6 +42,13 @@ def plot_curves(runs: list[Path], out: Path, tags=("episode/success_rate", "roll
     drawn = [ax for ax in axes[0] if ax.lines]
     if drawn:
         drawn[0].legend(fontsize=7)
+    return save_figure(fig, out)
+
+
+def save_figure(fig, out: Path) -> Path:
+    """Write a matplotlib figure as PNG (its folder made), close it, and return ``out``."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=100)

@@ -25,6 +25,7 @@ from rl_agent.checkpoints import read_timeline
 from rl_agent.evaluate import policy_label
 from rl_agent.policy import read_card
 from rl_agent.selection import SELECTION_FILE, read_selection, select
+from thesis_harness.curves import save_figure
 from thesis_harness.seeds import interval
 
 
@@ -137,11 +138,7 @@ def plot(runs: list[dict], out: Path, target: float) -> Path:
     axes[0].set_xscale("log")
     axes[1].set_xscale("log")
     axes[0].legend(fontsize=7)
-    fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
 
 
 def main(args=None, prog="kuka-cell time-to-result") -> int:
