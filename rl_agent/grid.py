@@ -3,7 +3,8 @@ reproduce ... --ray auto|ADDRESS`` train their runs as tasks of a Ray cluster, e
 environments use, each writing its run directory (checkpoints, card, TensorBoard logs) where a local run would.
 
 - ``--ray auto`` starts a Ray of this machine only, on the loopback address, with its files in the cache
-  (``cell_base.paths.cache_root()/ray``), and stops it at the end.
+  (``cell_base.paths.cache_root()/ray``; its session in the temporary folder where the cache's path is too long
+  for Ray's sockets), and stops it at the end.
 - ``--ray ADDRESS`` (``HOST:6379``, or ``ray://HOST:10001``) joins a running cluster (``ray start --head`` on one
   machine, ``ray start --address HEAD:6379`` on the others). Its tasks write to the same path on whichever machine
   runs them: give the machines the project at the same path on a shared file system (docs/training.md).
@@ -17,6 +18,7 @@ from __future__ import annotations
 import importlib
 import os
 import secrets
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -51,13 +53,28 @@ def start(address: str) -> None:
 
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no usage reports from a lab's machines
     if address == LOCAL:
-        temp = cache_root() / "ray"
-        temp.mkdir(parents=True, exist_ok=True)
-        os.environ.setdefault("RAY_AUTH_TOKEN_PATH", str(local_token(temp / "auth_token")))  # not ~/.ray
-        ray.init(address="local", _node_ip_address="127.0.0.1", include_dashboard=False, _temp_dir=str(temp),
+        files = cache_root() / "ray"
+        files.mkdir(parents=True, exist_ok=True)
+        os.environ.setdefault("RAY_AUTH_TOKEN_PATH", str(local_token(files / "auth_token")))  # not ~/.ray
+        ray.init(address="local", _node_ip_address="127.0.0.1", include_dashboard=False, _temp_dir=str(session_dir(files)),
                  num_cpus=os.cpu_count(), log_to_driver=True, configure_logging=False)
     else:
         ray.init(address=address, log_to_driver=True, configure_logging=False)
+
+
+SOCKET_ROOM = 40
+"""The longest folder Ray's session files may go under: its sockets (``<folder>/session_<time>_<pid>/sockets/
+plasma_store``, some 67 characters more) must stay within the 107 bytes of a Unix socket's path."""
+
+
+def session_dir(files: Path) -> Path:
+    """Where a local Ray keeps its session: ``files`` (in the cache), or where that path is too long for Ray's
+    sockets, a folder of this user's in the temporary folder."""
+    if len(str(files)) <= SOCKET_ROOM:
+        return files
+    short = Path(tempfile.gettempdir()) / f"kuka_cell-ray-{os.getuid()}"
+    short.mkdir(mode=0o700, exist_ok=True)
+    return short
 
 
 def local_token(path: Path) -> Path:
