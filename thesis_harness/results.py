@@ -376,7 +376,8 @@ def kept_seeds(path: Path, folder: Path) -> list[str]:
     for row in data["across_seeds"]:
         row["models"] = [model_kind(cards[p]) for p in row["policies"]]
     lines = [f"- evaluated by {commands_text(data.get('command', ''))}"]
-    lines += [f"- `{p}`: {budget_line(cards[p])}" for p in policies]
+    lines += [f"- `{p}`: {budget_line(cards[p])}" + (f". {cards[p]['note']}" if cards[p].get("note") else "")
+              for p in policies]
     return lines + ["", seeds.heading(data["across_seeds"]), "", seeds_markdown(data["across_seeds"]), ""]
 
 
