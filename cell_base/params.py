@@ -78,22 +78,27 @@ def _spec_line(s: ParamSpec) -> str:
 def help_text(specs: list[ParamSpec], values: dict[str, str] | None = None) -> str:
     """The ``--help`` listing of ``specs`` by group; with ``values`` (what the command line sets, e.g.
     ``{"task": "place"}``) only the parameters that matter then (:func:`matters`)."""
-    values = values or {}
-    shown = [s for s in specs if matters(s, values)]
+    groups, keys, left_out = by_group(specs, values or {})
     lines = ["ROS parameters (set with --ros-args -p name:=value):"]
-    keys = sorted({name for s in specs for name, _ in s.when})
-    if len(shown) < len(specs):
-        chosen = ", ".join(f"{k}:={v}" for k, v in values.items() if k in keys)
-        lines.append(f"  (those that matter with {chosen}; {len(specs) - len(shown)} others left out)")
+    if left_out:
+        chosen = ", ".join(f"{k}:={v}" for k, v in (values or {}).items() if k in keys)
+        lines.append(f"  (those that matter with {chosen}; {left_out} others left out)")
     elif keys:
         lines.append(f"  (--help --ros-args -p NAME:=VALUE lists only those that matter then, for NAME one of "
                      f"{', '.join(keys)})")
-    groups: dict[str, list[ParamSpec]] = {}
-    for s in shown:
-        groups.setdefault(s.group, []).append(s)
     for group, members in groups.items():
         lines += [f"\n  {group}:" if group else ""] + [_spec_line(s) for s in members]
     return "\n".join(lines)
+
+
+def by_group(specs: list[ParamSpec], values: dict[str, str]) -> tuple[dict[str, list[ParamSpec]], list[str], int]:
+    """What a grouped ``--help`` lists: the specs that matter with ``values`` (:func:`matters`) by group, in order;
+    the names whose values narrow the listing (those of the specs' ``when``); how many specs were left out."""
+    shown = [s for s in specs if matters(s, values)]
+    groups: dict[str, list[ParamSpec]] = {}
+    for s in shown:
+        groups.setdefault(s.group, []).append(s)
+    return groups, sorted({name for s in specs for name, _ in s.when}), len(specs) - len(shown)
 
 
 def attribute_docs(cls) -> dict[str, str]:
@@ -112,19 +117,14 @@ def flag_help(specs: list[ParamSpec], values: dict[str, str] | None = None, widt
     """A command's ``--help`` listing of ``specs`` as ``--flag-name`` options, by group, each described by the first
     sentence of its text (the rest is in docs/training.md and the dataclass); with ``values`` (the flags that the
     command line sets, name -> text) only the options that matter then (:func:`matters`)."""
-    values = values or {}
-    shown = [s for s in specs if matters(s, values)]
-    keys = sorted({name for s in specs for name, _ in s.when})
+    groups, keys, left_out = by_group(specs, values or {})
     lines = []
-    if len(shown) < len(specs):
-        chosen = ", ".join(f"--{k.replace('_', '-')} {v}" for k, v in values.items() if k in keys)
-        lines.append(f"(the options that matter with {chosen}; {len(specs) - len(shown)} others left out)")
+    if left_out:
+        chosen = ", ".join(f"--{k.replace('_', '-')} {v}" for k, v in (values or {}).items() if k in keys)
+        lines.append(f"(the options that matter with {chosen}; {left_out} others left out)")
     elif keys:
         lines.append("(with --" + ", --".join(k.replace("_", "-") for k in keys) + " given, --help lists only the "
                      "options that matter then)")
-    groups: dict[str, list[ParamSpec]] = {}
-    for spec in shown:
-        groups.setdefault(spec.group, []).append(spec)
     for group, members in groups.items():
         lines += ["", f"{group}:"] + [_flag_line(spec, width, (metavars or {}).get(spec.name)) for spec in members]
     return "\n".join(lines)

@@ -39,6 +39,11 @@ class Task:
     cpus: int = 1
 
 
+def cpus_for(n_envs: int) -> int:
+    """A run's in-process environments, and so the CPUs its task asks for: ``n_envs``, or (0) one per core."""
+    return n_envs or os.cpu_count() or 1
+
+
 def call(function: str, kwargs: dict, cwd: str):
     """What a Ray worker runs: ``function(**kwargs)`` in the driver's working directory (relative run paths land
     where a local run puts them)."""

@@ -23,7 +23,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
-import os
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -90,7 +89,7 @@ def environments(c: TrainConfig, cells: int, attach: list[str] | None, subproces
     started here (namespaces /cell1..) and the ``attach`` namespaces, which already run anywhere in the domain."""
     from rl_agent import learner
     if not (cells or attach):
-        n = c.n_envs or max(1, os.cpu_count() or 1)
+        n = grid.cpus_for(c.n_envs)
         return Environments(learner.in_process_env(c, n, c.seed, subprocess_envs), n,
                             {"through": "in-process", "cells": []})
     kwargs, latent = learner.graph_cell_kwargs(c)
@@ -351,7 +350,7 @@ def sweep(cmd: TrainCommand, argv: list[str], prog: str) -> int:
     for run in runs:
         c, _, _ = run_settings(parse(run, prog), run)
         tasks.append(grid.Task(name=f"seed {c.seed}", function="rl_agent.train:main", kwargs={"args": run},
-                               cpus=c.n_envs or os.cpu_count() or 1))
+                               cpus=grid.cpus_for(c.n_envs)))
     codes = grid.run(tasks, cmd.ray)
     return max((1 if code is None else code) for code in codes)
 

@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -386,7 +385,7 @@ def train_on_ray(planned: list[tuple[Path, TrainConfig]], opts) -> int | None:
             tasks.append(grid.Task(name=run.name, function="thesis_harness.reproduce:train_task",
                                    kwargs={"config": config.as_dict(), "run": str(run), "resume": state == "resume",
                                            "command": _command(opts.table, opts, config.grasp_point)},
-                                   cpus=config.n_envs or os.cpu_count() or 1))
+                                   cpus=grid.cpus_for(config.n_envs)))
     if not tasks:
         return None
     interrupted = grid.run(tasks, opts.ray)

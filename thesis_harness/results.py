@@ -212,10 +212,16 @@ def with_fresh_table(body: list[str], table: str) -> list[str]:
     start = next((i for i, ln in enumerate(body) if ln.startswith("| test | experiment | source |")), None)
     if start is None:
         return body
-    end = start
-    while end < len(body) and body[end].startswith("|"):
-        end += 1
-    return body[:start] + table.splitlines() + body[end:]
+    return body[:start] + table.splitlines() + body[table_end(body, start):]
+
+
+def table_end(body: list[str], i: int) -> int:
+    """The index after the Markdown table that starts at line ``i`` of ``body`` or after the blank lines there."""
+    while i < len(body) and not body[i].strip():
+        i += 1
+    while i < len(body) and body[i].startswith("|"):
+        i += 1
+    return i
 
 
 def with_fresh_seeds(body: list[str], rows: list[dict], render) -> list[str]:
@@ -223,13 +229,7 @@ def with_fresh_seeds(body: list[str], rows: list[dict], render) -> list[str]:
     start = next((i for i, ln in enumerate(body) if ln.startswith("Across training seeds")), None)
     if start is None or not rows:
         return body
-    end = start + 1
-    while end < len(body) and (not body[end].strip() or body[end].startswith("|")):
-        if body[end].startswith("|") and (end + 1 == len(body) or not body[end + 1].startswith("|")):
-            end += 1
-            break
-        end += 1
-    return body[:start] + [seeds.heading(rows), "", render(rows)] + body[end:]
+    return body[:start] + [seeds.heading(rows), "", render(rows)] + body[table_end(body, start + 1):]
 
 
 def seeds_section(folder: Path) -> list[str]:
@@ -240,16 +240,7 @@ def seeds_section(folder: Path) -> list[str]:
     if not kept:
         return [f"Not kept here: `kuka-cell evaluate RUN_s1 RUN_s2 ... --across-seeds --json {folder.name}/NAME.json` "
                 "writes one.", ""]
-    lines = []
-    for path in kept:
-        data = json.loads(path.read_text())
-        kinds = {p: model_kind(card(PACKAGE_PARENT / p)) for p in dict.fromkeys(r["policy"] for r in data["runs"])}
-        for row in data["across_seeds"]:  # which model of each run, as the bundled cards say today
-            row["models"] = [kinds[p] for p in row["policies"]]
-        lines += [f"### {path.stem}", "", f"- evaluated by {commands_text(data.get('command', ''))}"]
-        lines += trained_lines(r["policy"] for r in data["runs"])
-        lines += ["", seeds.heading(data["across_seeds"]), "", seeds_markdown(data["across_seeds"]), ""]
-    return lines
+    return [line for path in kept for line in [f"### {path.stem}", ""] + kept_seeds(path, folder)]
 
 
 def latent_seeds_section(folder: Path) -> list[str]:
@@ -365,9 +356,10 @@ def kept_card(policy: str, folder: Path) -> dict:
     return json.loads((folder / "cards" / (policy.strip("/").replace("/", "-") + ".json")).read_text())
 
 
-def kept_seeds(path: Path, folder: Path) -> list[str]:
+def kept_seeds(path: Path, folder: Path, notes: bool = False) -> list[str]:
     """A kept ``kuka-cell evaluate ... --across-seeds --json`` output: its command, how each run was trained (its
-    card, bundled or kept in ``folder/cards/``) and the rows over the seeds, computed again from their values."""
+    card, bundled or kept in ``folder/cards/``; with ``notes``, the card's note too) and the rows over the seeds,
+    computed again from their values, each naming the model of its run as the card says today."""
     if not path.exists():
         return [f"Not kept here: `kuka-cell evaluate RUN_s1 RUN_s2 ... --across-seeds --json {path.name}` writes it.", ""]
     data = json.loads(path.read_text())
@@ -376,7 +368,7 @@ def kept_seeds(path: Path, folder: Path) -> list[str]:
     for row in data["across_seeds"]:
         row["models"] = [model_kind(cards[p]) for p in row["policies"]]
     lines = [f"- evaluated by {commands_text(data.get('command', ''))}"]
-    lines += [f"- `{p}`: {budget_line(cards[p])}" + (f". {cards[p]['note']}" if cards[p].get("note") else "")
+    lines += [f"- `{p}`: {budget_line(cards[p])}" + (f". {cards[p]['note']}" if notes and cards[p].get("note") else "")
               for p in policies]
     return lines + ["", seeds.heading(data["across_seeds"]), "", seeds_markdown(data["across_seeds"]), ""]
 
@@ -386,11 +378,12 @@ def learners(docs: Path) -> str:
     lines = ["# Learners: what a result costs", "", HEADER.strip(), "", LEARNERS_NOTE, "",
              "## Pick 3 `sens`: success against env steps and against wall time", ""]
     lines += reproduced(docs, folder, made_by="kuka-cell time-to-result")
-    lines += ["## Pick 3 `sens` on fresh seeds: TQC", ""] + kept_seeds(folder / "seeds-tqc.json", folder)
-    lines += kept_seeds(folder / "seeds-tqc-row.json", folder)
+    lines += ["## Pick 3 `sens` on fresh seeds: TQC", ""]
+    for name in ("seeds-tqc.json", "seeds-tqc-row.json"):
+        lines += kept_seeds(folder / name, folder, notes=True)
     lines += ["## Pick 3 `sens` on fresh seeds: PPO (the bundled policies)", ""]
     for name in ("pick3-sens.json", "pick3-sens-row.json"):
-        lines += kept_seeds(docs / "chapter3" / "seeds" / name, folder)
+        lines += kept_seeds(docs / "chapter3" / "seeds" / name, folder, notes=True)
     return "\n".join(lines).rstrip() + "\n"
 
 

@@ -149,8 +149,8 @@ def model_kind(card: dict) -> str:
 
 
 def across_seeds(results: list[dict], cards: dict[str, dict]) -> list[dict]:
-    """One row per experiment and test cell with at least two seeds: each metric's IQM and mean with intervals,
-    and the seeds with their own values and models (:func:`model_kind`)."""
+    """One row per experiment and test cell with at least two seeds (:func:`seed_row`): each metric's statistics
+    over the seeds, and the seeds with their own values and models (:func:`model_kind`)."""
     out = []
     for runs in group_by_experiment(results, cards).values():
         by_test: dict[str, list[dict]] = {}
@@ -160,15 +160,21 @@ def across_seeds(results: list[dict], cards: dict[str, dict]) -> list[dict]:
             seeds = [cards[r["policy"]].get("seed") for r in rows]
             if len(rows) < 2:
                 continue
-            entry = {"test": test, "label": rows[0]["label"], "lam": rows[0]["lam"],
-                     "chi": rows[0].get("env_kwargs", {}).get("chi"), "seeds": seeds,
-                     "episodes": [r["row"]["episodes"] for r in rows], "policies": [r["policy"] for r in rows],
-                     "models": [model_kind(cards[r["policy"]]) for r in rows]}
-            for m in METRICS:
-                values = [r["row"][m] for r in rows]
-                entry[m] = {"per_seed": values, **interval(values, bounds=BOUNDS.get(m))}
-            out.append(entry)
+            out.append(seed_row(test, rows, seeds, [model_kind(cards[r["policy"]]) for r in rows]))
     return out
+
+
+def seed_row(test: str, rows: list[dict], seeds: list, models: list[str]) -> dict:
+    """One test cell over training seeds: ``rows`` are its evaluation results, one per seed (``seeds``, and which
+    model of each run, ``models``); each metric's per-seed values with their :func:`interval` statistics."""
+    entry = {"test": test, "label": rows[0]["label"], "lam": rows[0]["lam"],
+             "chi": rows[0].get("env_kwargs", {}).get("chi"), "seeds": seeds,
+             "episodes": [r["row"]["episodes"] for r in rows], "policies": [r["policy"] for r in rows],
+             "models": models}
+    for m in METRICS:
+        values = [r["row"][m] for r in rows]
+        entry[m] = {"per_seed": values, **interval(values, bounds=BOUNDS.get(m))}
+    return entry
 
 
 LATENT_METRICS = ("success_rate", "final", "final_over_initial")
@@ -177,8 +183,8 @@ LATENT_METRICS = ("success_rate", "final", "final_over_initial")
 
 def latent_across_seeds(rows: dict[str, list[dict]], cards: dict[str, dict]) -> list[dict]:
     """Table 4.2's rows over training seeds: ``rows`` maps each policy to its rl_agent.visual_eval rows (one
-    per initial distance); per experiment with two or more seeds and distance, each of :data:`LATENT_METRICS` as
-    IQM and mean with 95% stratified-bootstrap intervals, beside every seed's value."""
+    per initial distance); per experiment with two or more seeds and distance, each of :data:`LATENT_METRICS` with its
+    :func:`interval` statistics, beside every seed's value."""
     groups: dict[str, list[str]] = {}
     for policy in rows:
         groups.setdefault(experiment_key(cards[policy]), []).append(policy)
@@ -272,19 +278,8 @@ def from_named_runs(results: list[dict]) -> list[dict]:
         m = re.fullmatch(r"(.+)-s(\d+)", Path(r["policy"]).name)
         if m:
             groups.setdefault((m.group(1), r["row"]["name"]), []).append({**r, "seed": int(m.group(2))})
-    out = []
-    for (_, test), rows in groups.items():
-        if len(rows) < 2:
-            continue
-        entry = {"test": test, "label": rows[0]["label"], "lam": rows[0]["lam"],
-                 "chi": rows[0].get("env_kwargs", {}).get("chi"), "seeds": [r["seed"] for r in rows],
-                 "episodes": [r["row"]["episodes"] for r in rows], "policies": [r["policy"] for r in rows],
-                 "models": ["final"] * len(rows)}
-        for m in METRICS:
-            values = [r["row"][m] for r in rows]
-            entry[m] = {"per_seed": values, **interval(values, bounds=BOUNDS.get(m))}
-        out.append(entry)
-    return out
+    return [seed_row(test, rows, [r["seed"] for r in rows], ["final"] * len(rows))
+            for (_, test), rows in groups.items() if len(rows) >= 2]
 
 
 def load_cards(paths) -> dict[str, dict]:
