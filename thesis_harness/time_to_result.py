@@ -73,20 +73,24 @@ def first_at(points: list, target: float) -> list | None:
     return next((p for p in points if p[2] >= target), None)
 
 
-def summary(runs: list[dict], target: float, minutes: float) -> list[dict]:
-    """Per learner: its seeds, each seed's last point, first point at ``target`` and point at ``minutes``, and
-    the mean [t-interval] over the seeds of the success at the last point and at ``minutes``."""
+def with_marks(run: dict, target: float, minutes: float) -> dict:
+    """``run`` with its marks: its last point, its first point at ``target`` and its point at ``minutes``."""
+    points = run["points"]
+    return {**run, "last": points[-1], "first_at_target": first_at(points, target),
+            "at_minutes": at_minutes(points, minutes)}
+
+
+def summary(runs: list[dict]) -> list[dict]:
+    """Per learner (its runs with their marks, :func:`with_marks`): its seeds, and the mean [t-interval] over the
+    seeds of the success at the last point and at the wall-time mark."""
     out = []
     for name in dict.fromkeys(r["learner"] for r in runs):
         mine = [r for r in runs if r["learner"] == name]
-        last = [r["points"][-1] for r in mine]
-        timed = [at_minutes(r["points"], minutes) for r in mine]
-        entry = {"learner": name, "seeds": [r["seed"] for r in mine], "last": last, "timed": timed,
-                 "first_at_target": [first_at(r["points"], target) for r in mine], "curve": all(r["curve"] for r in mine)}
+        entry = {"learner": name, "seeds": [r["seed"] for r in mine], "curve": all(r["curve"] for r in mine)}
         if len(mine) >= 2:
-            entry["last_success"] = interval([p[2] for p in last], bounds=(0.0, 1.0))
-            if all(timed):
-                entry["timed_success"] = interval([p[2] for p in timed], bounds=(0.0, 1.0))
+            entry["last_success"] = interval([r["last"][2] for r in mine], bounds=(0.0, 1.0))
+            if all(r["at_minutes"] for r in mine):
+                entry["timed_success"] = interval([r["at_minutes"][2] for r in mine], bounds=(0.0, 1.0))
         out.append(entry)
     return out
 
@@ -95,8 +99,7 @@ def markdown(runs: list[dict], rows: list[dict], target: float, minutes: float) 
     lines = [f"| learner | seed | env steps | training minutes | success at the end | first at >= {target:g} "
              f"(env steps, minutes) | success at {minutes:g} minutes | scored by |", "|---|---|---|---|---|---|---|---|"]
     for r in runs:
-        p = r["points"][-1]
-        hit, timed = first_at(r["points"], target), at_minutes(r["points"], minutes)
+        p, hit, timed = r["last"], r["first_at_target"], r["at_minutes"]
         lines.append(f"| {r['learner']} | {r['seed']} | {p[0]:,} | {p[1] / 60:.1f} | {p[2]:.3f} | "
                      f"{f'{hit[0]:,}, {hit[1] / 60:.1f}' if hit else 'not reached'} | "
                      f"{f'{timed[2]:.3f} ({timed[0]:,} steps)' if timed else '-'} | {r['scored_by']} |")
@@ -158,11 +161,11 @@ def main(args=None, prog="kuka-cell time-to-result") -> int:
         return 2
     command = "kuka-cell time-to-result " + " ".join(sys.argv[2:] if args is None else args)
     try:
-        runs = [run_points(r, o.episodes, o.workers) for r in o.runs]
+        runs = [with_marks(run_points(r, o.episodes, o.workers), o.target, o.minutes) for r in o.runs]
     except (ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    rows = summary(runs, o.target, o.minutes)
+    rows = summary(runs)
     text = f"Command: {commands_text(command)}\n\n" + markdown(runs, rows, o.target, o.minutes)
     o.out.mkdir(parents=True, exist_ok=True)
     (o.out / "table.md").write_text(text + "\n")
