@@ -22,6 +22,8 @@ GraspPoint = Literal["link", "fingers"]  # where X_grip is: CellConfig.grasp_poi
 Goal = Literal["random", "fixed"]
 Chi = Literal["pose", "position"]  # what eq. 3.8's chi of a block is: CellConfig.chi
 ReacherBounds = Literal["open", "thesis"]  # the Reacher's joint limits: CellConfig.reacher_bounds
+ReacherStart = Literal["clear", "across_stop"]  # which side of the goal a Reacher start lies: CellConfig.reacher_start
+Degrees = Annotated[float, Field(ge=-180.0, le=180.0, allow_inf_nan=False)]
 TOWER_GAP_MAX = 0.2
 """Metres: CellConfig.tower_gap is in [0, TOWER_GAP_MAX]."""
 TowerHeight = Annotated[int, Field(ge=1, le=9)]
@@ -205,6 +207,16 @@ class CellConfig:
     through the centre of the board illegal: the bottom joint stops at +-180 degrees (it does not wrap, so the
     arm never turns past the back of the board, and the state distance does not wrap either) and the elbow at
     +-90 degrees (the fingertip stays at least 0.149 m from the centre). The pictures are the same."""
+    reacher_goal_base: Degrees = 0.0
+    """Reacher with ``goal=fixed``: the goal's bottom-joint angle, degrees (the elbow at 1 rad). The thesis does not
+    give its goal; 0 puts the bottom joint's stops behind the arm, 160 puts them 20 degrees from the goal."""
+    reacher_start: ReacherStart = "clear"
+    """Reacher with ``reach_distance`` d > 0: where the start lies. ``clear``: d degrees from the goal on a side
+    whose direct path to it is free (with ``thesis`` bounds, the other side where the first passes a stop).
+    ``across_stop`` (``thesis`` bounds only): d degrees past the stop nearer the goal, so that the direct path
+    of d degrees runs through the stop and the only legal one turns 360 - d degrees the other way (the thesis's
+    "physical boundary of 180 degrees" between start and goal); a random goal is then drawn within d degrees of
+    a stop, a fixed one must be (|reacher_goal_base| + d > 180)."""
 
     def __post_init__(self) -> None:
         if problem := combination_problem(self):
@@ -229,7 +241,7 @@ HELP_GROUPS = (
     ("Place", KUKA + (("task", ("place",)),), ("relative_radius", "place_tolerance")),
     ("Reach", (("task", ("reach",)),), ("goal", "reach_distance", "reach_tolerance", "reach_terminate")),
     ("the Reacher", (("world", ("reacher",)), ("task", ("reach",))),
-     ("reacher_success_tolerance", "reacher_reward", "reacher_bounds")),
+     ("reacher_success_tolerance", "reacher_reward", "reacher_bounds", "reacher_goal_base", "reacher_start")),
 )
 """CellConfig's fields by what they are about, for ``--help`` (``cell_base.params.config_specs``): (heading, the
 settings under which they matter, field names)."""
@@ -244,10 +256,27 @@ def combination_problem(cfg: CellConfig) -> str | None:
     if cfg.observation_space not in WORLD_SPACES[cfg.world]:
         return (f"observation_space for world {cfg.world!r} must be one of {WORLD_SPACES[cfg.world]}, "
                 f"got {cfg.observation_space!r}")
+    if problem := reacher_start_problem(cfg):
+        return problem
     if cfg.reach_distance > REACH_DISTANCE_MAX[cfg.world]:
         unit = WORLD_RULES[cfg.world].reach_distance_unit
         return (f"reach_distance for world {cfg.world!r} must be in [0, {REACH_DISTANCE_MAX[cfg.world]:g}] ({unit}), "
                 f"got {cfg.reach_distance!r}")
+    return None
+
+
+def reacher_start_problem(cfg: CellConfig) -> str | None:
+    """What is wrong with the Reacher's goal and start settings together (``reacher_start=across_stop`` needs a
+    start that can pass a stop), or None."""
+    if cfg.world != "reacher" and cfg.reacher_goal_base != 0.0:
+        return f"reacher_goal_base is the Reacher's, got {cfg.reacher_goal_base!r} for world {cfg.world!r}"
+    if cfg.reacher_start == "clear":
+        return None
+    if cfg.world != "reacher" or cfg.reacher_bounds != "thesis" or cfg.reach_distance <= 0:
+        return "reacher_start=across_stop needs world reacher, reacher_bounds thesis and reach_distance > 0"
+    if cfg.goal == "fixed" and abs(cfg.reacher_goal_base) + cfg.reach_distance <= 180.0:
+        return (f"reacher_start=across_stop: a start {cfg.reach_distance:g} degrees from the goal at "
+                f"{cfg.reacher_goal_base:g} cannot pass a stop (|reacher_goal_base| + reach_distance must exceed 180)")
     return None
 
 

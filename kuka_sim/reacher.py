@@ -5,10 +5,11 @@ Action: shifts (w1, w2) of the two joint angles; the next configuration is
 :data:`BOUNDS`) and alpha wrapped (``open``) or clipped to [-pi, pi] (``thesis``). With no
 inertia the arm is kinematic: the configuration is set, not driven through motors.
 The goal is a configuration given as an image (rendered at reset): random (``goal=random``)
-or always (0, 1) rad (``goal=fixed``). The start is random too, or, with ``reach_distance``
-= d degrees (Table 4.2's rows), the goal's configuration with the bottom joint turned by
-+-d degrees (sign at random; the elbow as the goal's; with ``thesis`` bounds the other sign where the first
-would pass the bottom joint's stop). ``reach_terminate=false`` runs to
+or always (``reacher_goal_base``, 1 rad) (``goal=fixed``; the base at 0 by default). The start is random too,
+or, with ``reach_distance`` = d degrees (Table 4.2's rows), the goal's configuration with the bottom joint
+turned by +-d degrees (sign at random; the elbow as the goal's; with ``thesis`` bounds the other sign where the
+first would pass the bottom joint's stop), or, with ``reacher_start=across_stop``, turned d degrees past the
+stop nearer the goal (the direct path blocked, the legal one 360 - d degrees). ``reach_terminate=false`` runs to
 ``max_steps`` (``info["at_goal"]`` says whether the fingertip is within the tolerance). The episode
 succeeds (terminates) when the fingertip is within ``reacher_success_tolerance`` of the
 goal fingertip; truncation gives no penalty (C = 0, the same rule as the Kuka world).
@@ -136,8 +137,10 @@ class ReacherCell(CellBase):
         self.q = np.array([self.rng.uniform(-np.pi, np.pi), self.rng.uniform(-elbow, elbow)])
         self.q_goal = np.array([self.rng.uniform(-np.pi, np.pi), self.rng.uniform(-elbow, elbow)])
         if cfg.goal == "fixed":
-            self.q_goal = np.array(FIXED_GOAL, dtype=np.float64)
-        if cfg.reach_distance > 0:
+            self.q_goal = np.array([np.radians(cfg.reacher_goal_base), FIXED_GOAL[1]], dtype=np.float64)
+        if cfg.reach_distance > 0 and cfg.reacher_start == "across_stop":
+            self.q = np.array([self._start_across_stop(np.radians(cfg.reach_distance)), self.q_goal[1]])
+        elif cfg.reach_distance > 0:
             sign = 1.0 if self.rng.random() < 0.5 else -1.0
             self.q = np.array([self._start_base(sign * np.radians(cfg.reach_distance)), self.q_goal[1]])
         self._apply(self.q)
@@ -157,6 +160,15 @@ class ReacherCell(CellBase):
             return float(wrap(self.q_goal[0] + turn))
         start = self.q_goal[0] + turn
         return float(start if -np.pi <= start <= np.pi else self.q_goal[0] - turn)
+
+    def _start_across_stop(self, turn: float) -> float:
+        """The bottom joint's start ``turn`` rad past the stop nearer the goal (CellConfig.reacher_start
+        ``across_stop``); a random goal is first moved to within ``turn`` of a stop, a random one of the two."""
+        if self.config.goal != "fixed":
+            side = 1.0 if self.rng.random() < 0.5 else -1.0
+            self.q_goal[0] = side * self.rng.uniform(np.pi - turn, np.pi)
+        side = 1.0 if self.q_goal[0] >= 0 else -1.0
+        return float(self.q_goal[0] + side * turn - side * 2 * np.pi)
 
     def _apply(self, q: np.ndarray) -> None:
         self.client.resetJointState(self.body, self.joints["joint0"], float(q[0]))

@@ -20,16 +20,19 @@ from kuka_sim.config import (
     TASK_RULES,
     WORLD_RULES,
     Chi,
+    Degrees,
     Goal,
     GraspPoint,
     Lam,
     Layout,
     MaxSteps,
     ReacherBounds,
+    ReacherStart,
     Task,
     TowerGap,
     TowerHeight,
     World,
+    reacher_start_problem,
 )
 from perception_vae.bundled_models import BUNDLED_VAE
 from perception_vae.core import ENGINES
@@ -116,6 +119,13 @@ class TrainConfig:
     reacher_bounds: ReacherBounds = "open"
     """Reacher: ``open`` (the bottom joint wraps, the elbow bends to +-3 rad) or ``thesis`` (the bottom joint
     stops at +-180 degrees, the elbow at +-90: no path through the board's centre); see kuka_sim's
+    CellConfig."""
+    reacher_goal_base: Degrees = 0.0
+    """Reacher, ``goal=fixed``: the goal's bottom-joint angle, degrees (160: the stops 20 degrees from the goal);
+    see kuka_sim's CellConfig."""
+    reacher_start: ReacherStart = "clear"
+    """Reacher, ``reach_distance`` > 0: ``clear`` (the start's direct path to the goal is free) or
+    ``across_stop`` (``thesis`` bounds: the direct path runs through the bottom joint's stop); see kuka_sim's
     CellConfig."""
     lam: Lam = 0.0
     """Lambda of eq. 3.8 (block-disturbance penalty); with ``lam_delay``/``lam_warmup``, the value it reaches."""
@@ -245,6 +255,9 @@ class TrainConfig:
             kw["reacher_reward"] = "distance"  # eq. 4.1, the hand-crafted baseline
             if self.reacher_bounds != "open":  # (a card without it is an open world)
                 kw["reacher_bounds"] = self.reacher_bounds
+            for name in ("reacher_goal_base", "reacher_start"):  # (a card without them has the defaults)
+                if getattr(self, name) != getattr(TrainConfig, name):
+                    kw[name] = getattr(self, name)
         return kw
 
     def as_dict(self) -> dict:
@@ -296,7 +309,8 @@ HELP_GROUPS = (
     ("eq. 3.8's lambda schedule", (), ("lam_delay", "lam_warmup")),
     ("learning from pictures (obs latent)", (("obs", ("latent",)),),
      ("vae", "encoder_engine", "reward", "goal_conditioned", "goal_input", "her")),
-    ("reach (goal images)", (("task", ("reach",)),), ("goal", "reach_distance", "reacher_bounds")),
+    ("reach (goal images)", (("task", ("reach",)),), ("goal", "reach_distance", "reacher_bounds", "reacher_goal_base",
+                                                      "reacher_start")),
     ("every learner", (), ("learning_rate", "lr_schedule", "gamma", "batch_size", "net", "normalize")),
     ("PPO", (("algo", ("ppo",)),), ("n_steps", "n_epochs", "ent_coef", "log_std_init", "rollout_loop")),
     ("off-policy (ddpg, sac, tqc)", _OFF, ("buffer_size", "learning_starts", "train_freq", "gradient_steps", "tau")),
@@ -314,12 +328,14 @@ def field_docs() -> dict[str, str]:
 
 def combination_problem(c: TrainConfig) -> str | None:
     """What is wrong with the settings of ``c`` together (each field alone is checked by its type), or None."""
+    reacher = reacher_start_problem(c)
     rules = [
         (c.world == "reacher" and c.task != "reach", f"task must be reach for reacher, got {c.task!r}"),
         (bool(c.layout) and c.layout not in LAYOUTS[c.task],
          f"layout for {c.task} must be one of {LAYOUTS[c.task]}, got {c.layout!r}"),
         (c.world != "reacher" and c.reacher_bounds != "open",
          f"reacher_bounds is Reacher's, got {c.reacher_bounds!r} for world {c.world!r}"),
+        (bool(reacher), reacher),
         (c.world == "reacher" and c.obs not in ("none", "latent"),
          f"obs must be one of ('none', 'latent') for reacher, got {c.obs!r}"),
         (c.reach_distance > REACH_DISTANCE_MAX[c.world],

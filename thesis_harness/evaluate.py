@@ -14,7 +14,7 @@ from typing import get_args
 
 from cell_base.outputs import output_dir_problem, output_file_problem
 from cell_base.params import field_problem
-from kuka_sim.config import WORLD_RULES, CellConfig, ReacherBounds
+from kuka_sim.config import WORLD_RULES, CellConfig, ReacherBounds, ReacherStart
 from rl_agent import visual_eval
 from rl_agent.budgets import VISUAL
 from rl_agent.evaluate import (
@@ -94,7 +94,7 @@ def _evaluate_visual(opts) -> int:
         for p in opts.policies:
             policy = Policy(p)
             world = policy.env_kwargs.get("world", "kuka")
-            overrides, name = _bounds_override(policy.env_kwargs, opts.reacher_bounds)
+            overrides, name = _reacher_overrides(policy.env_kwargs, opts.reacher_bounds, opts.reacher_start)
             own = []
             for d in opts.distances or VISUAL["worlds"][world]:
                 for seed in opts.seeds:
@@ -134,13 +134,20 @@ def _write_markdown(opts, text: str) -> None:
         opts.markdown.write_text(f"Command: `{opts.command}`\n\n{text.strip()}\n")
 
 
-def _bounds_override(env_kwargs: dict, bounds: str | None) -> tuple[dict, str]:
-    """``--reacher-bounds``: the Reacher cell's overrides and what a row's name adds where they differ from the
-    policy's training world (CellConfig.reacher_bounds)."""
-    trained = env_kwargs.get("reacher_bounds", CellConfig().reacher_bounds)
-    if bounds is None or not WORLD_RULES[env_kwargs.get("world", CellConfig.world)].joint_bounds or bounds == trained:
+def _reacher_overrides(env_kwargs: dict, bounds: str | None, start: str | None) -> tuple[dict, str]:
+    """``--reacher-bounds`` and ``--reacher-start``: the Reacher cell's overrides and what a row's name adds where
+    they differ from the policy's training world (CellConfig.reacher_bounds, reacher_start)."""
+    if not WORLD_RULES[env_kwargs.get("world", CellConfig.world)].joint_bounds:
         return {}, ""
-    return {"reacher_bounds": bounds}, f" ({bounds} bounds; trained {trained})"
+    overrides, words = {}, []
+    trained = env_kwargs.get("reacher_bounds", CellConfig.reacher_bounds)
+    if bounds is not None and bounds != trained:
+        overrides["reacher_bounds"] = bounds
+        words.append(f"{bounds} bounds; trained {trained}")
+    if start is not None and start != env_kwargs.get("reacher_start", CellConfig.reacher_start):
+        overrides["reacher_start"] = start
+        words.append(f"start {start}")
+    return overrides, f" ({'; '.join(words)})" if words else ""
 
 
 def options_problem(opts) -> str | None:
@@ -195,6 +202,10 @@ def parse(args, prog: str) -> argparse.Namespace:
     parser.add_argument("--reacher-bounds", choices=get_args(ReacherBounds), default=None,
                         help="Reacher policies on VAE latents: test in this world's joint limits (default: the "
                              "policy's own; kuka_sim's CellConfig.reacher_bounds)")
+    parser.add_argument("--reacher-start", choices=get_args(ReacherStart), default=None,
+                        help="Reacher policies on VAE latents: where each start lies, clear (its direct path to the "
+                             "goal free) or across_stop (thesis bounds: the direct path through the bottom joint's "
+                             "stop; default: the policy's own; kuka_sim's CellConfig.reacher_start)")
     parser.add_argument("--distances", type=float, nargs="+", default=None,
                         help="policies on VAE latents (reach): initial distances to test (Kuka blocks, Reacher "
                              "degrees; default Table 4.2's)")

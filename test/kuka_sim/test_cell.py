@@ -453,6 +453,50 @@ def test_reacher_thesis_bounds_start_on_the_side_the_stops_allow():
             assert abs(info["q"][0] - info["q_goal"][0]) == pytest.approx(np.radians(170.0))
 
 
+
+@pytest.mark.parametrize("degrees", [30, 100, 160])
+def test_reacher_across_stop_start_has_the_stop_on_its_direct_path(degrees):
+    """``reacher_start=across_stop``: the start is d degrees past the stop nearer the goal, so the direct turn of
+    d degrees runs through the stop and the legal one is 360 - d; the goal at ``reacher_goal_base``. A random
+    goal is drawn within d degrees of a stop; an arm stepped toward the goal the short way stops at the stop."""
+    from kuka_sim.reacher import state_distance, wrap
+    turn = np.radians(degrees)
+    with make_cell(CellConfig(world="reacher", task="reach", layout="free", observation_space="none",
+                              goal="fixed", reacher_goal_base=160.0, reach_distance=degrees, reacher_bounds="thesis",
+                              reacher_start="across_stop")) as cell:
+        for seed in range(4):
+            info = cell.reset(seed=seed).info
+            assert info["q_goal"][0] == pytest.approx(np.radians(160.0))
+            assert info["q"][0] == pytest.approx(np.radians(160.0 + degrees - 360.0))
+            assert state_distance(info["q"], info["q_goal"]) == pytest.approx(turn)  # short way, wrapped
+            assert info["angle_distance"] == pytest.approx(2 * np.pi - turn)  # the legal way
+        for _ in range(int(np.ceil(turn / 0.5))):  # the short way: negative turns from below -180
+            cell.step([-0.5, 0.0])
+        assert cell.q[0] == pytest.approx(-np.pi)
+    with make_cell(CellConfig(world="reacher", task="reach", layout="free", observation_space="none",
+                              goal="random", reach_distance=degrees, reacher_bounds="thesis",
+                              reacher_start="across_stop")) as cell:
+        sides = set()
+        for seed in range(12):
+            info = cell.reset(seed=seed).info
+            g, q = info["q_goal"][0], info["q"][0]
+            assert np.pi - turn <= abs(g) <= np.pi and -np.pi <= q <= np.pi and np.sign(q) != np.sign(g)
+            assert abs(float(wrap(q - g))) == pytest.approx(turn)
+            sides.add(np.sign(g))
+        assert sides == {-1.0, 1.0}
+
+
+def test_reacher_across_stop_is_refused_where_no_stop_can_lie_between():
+    base = dict(world="reacher", task="reach", layout="free", observation_space="none", reach_distance=30.0)
+    with pytest.raises(ValueError, match=r"\|reacher_goal_base\| \+ reach_distance must exceed 180"):
+        CellConfig(**base, goal="fixed", reacher_goal_base=150.0, reacher_bounds="thesis", reacher_start="across_stop")
+    with pytest.raises(ValueError, match="needs world reacher, reacher_bounds thesis"):
+        CellConfig(**base, goal="fixed", reacher_goal_base=160.0, reacher_start="across_stop")
+    with pytest.raises(ValueError, match="reacher_goal_base is the Reacher's"):
+        CellConfig(task="reach", layout="free", reacher_goal_base=10.0)
+    with pytest.raises(ValueError, match="reacher_goal_base"):
+        CellConfig(**base, reacher_goal_base=181.0)
+
 def _finger_axis_angle(cell) -> float:
     from kuka_sim.kinematics import TIPS
     left, right = (np.array(cell.client.getLinkState(cell.arm, t, computeForwardKinematics=True)[4]) for t in TIPS)

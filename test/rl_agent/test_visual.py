@@ -155,6 +155,33 @@ def test_ppo_trains_on_latents_and_saves_a_card(reacher_vae, tmp_path):
     assert (tmp_path / "rows.md").read_text().startswith("Command: `kuka-cell evaluate ")
 
 
+def test_a_reacher_policy_is_tested_with_the_stop_between_start_and_goal(reacher_vae, tmp_path):
+    """``--reacher-start across_stop``: every start lies past the stop nearer the goal (its legal path 360 - d
+    degrees), the rows say so, and a goal no start can pass a stop from is refused before any episode."""
+    from rl_agent.train import train
+    from thesis_harness.evaluate import main as evaluate
+    c = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(reacher_vae), reward="state-similarity",
+                    reacher_bounds="thesis", reacher_goal_base=160.0, max_steps=5, total_steps=32, n_envs=1,
+                    n_steps=32, batch_size=32, n_epochs=1, eval_episodes=0, checkpoint_every=32)
+    train(c, tmp_path / "run", progress=False, subprocess_envs=False)
+    card = json.loads((tmp_path / "run" / "card.json").read_text())
+    assert card["env_kwargs"]["reacher_goal_base"] == 160.0 and "reacher_start" not in card["env_kwargs"]
+    for start, legal in (("across_stop", 360 - 30), ("clear", 30)):
+        assert evaluate([str(tmp_path / "run"), "--episodes", "2", "--distances", "30", "--reacher-start", start,
+                         "--json", str(tmp_path / f"{start}.json")]) == 0
+        [row] = json.loads((tmp_path / f"{start}.json").read_text())
+        assert row["state_initial"] == pytest.approx(np.radians(legal))
+        assert row["policy"].endswith("run (start across_stop)" if start == "across_stop" else "run")
+    open_world = TrainConfig(world="reacher", task="reach", obs="latent", vae=str(reacher_vae), max_steps=5,
+                             total_steps=32, n_envs=1, n_steps=32, batch_size=32, n_epochs=1, eval_episodes=0)
+    train(open_world, tmp_path / "open", progress=False, subprocess_envs=False)
+    assert evaluate([str(tmp_path / "open"), "--episodes", "1", "--distances", "30", "--reacher-start",
+                     "across_stop"]) == 2
+    with pytest.raises(ValueError, match="must exceed 180"):
+        TrainConfig(world="reacher", task="reach", obs="none", reacher_bounds="thesis", reach_distance=30.0,
+                    reacher_start="across_stop")
+
+
 def test_latent_policies_of_several_seeds_get_table_4_2_rows_over_the_seeds(reacher_vae, tmp_path):
     from rl_agent.train import train
     from thesis_harness.evaluate import main as evaluate
