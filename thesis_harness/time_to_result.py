@@ -29,9 +29,11 @@ from thesis_harness.curves import save_figure
 from thesis_harness.seeds import interval
 
 
-def learner(card: dict) -> str:
-    """The learner a run stands for: its algorithm, upper case (``PPO``, ``TQC``)."""
-    return card.get("algo", "ppo").upper()
+def learner(card: dict, curve: bool = True) -> str:
+    """The learner a run stands for: its algorithm, upper case (``PPO``, ``TQC``); a run without a curve is
+    counted apart (``PPO (end only)``), so that seeds with and without one are never summarised together."""
+    name = card.get("algo", "ppo").upper()
+    return name if curve else f"{name} (end only)"
 
 
 def run_points(run: Path, episodes: int, workers: int) -> dict:
@@ -39,7 +41,8 @@ def run_points(run: Path, episodes: int, workers: int) -> dict:
     the one point of its card (its evaluation's row on the training cell)."""
     card = read_card(run)
     timeline = {e["env_steps"]: e["train_seconds"] for e in read_timeline(run)}
-    base = {"run": str(run), "learner": learner(card), "seed": card.get("seed"), "label": policy_label(card),
+    base = {"run": str(run), "learner": learner(card, bool(timeline)), "seed": card.get("seed"),
+            "label": policy_label(card),
             "env_steps": card.get("env_steps"), "train_seconds": card.get("train_seconds")}
     if not timeline:
         row = card_row(card)

@@ -4,6 +4,7 @@ cannot leave a documented command broken). The commands that run whole loops are
 (test_visual_loop, test_demo_features, test_train, test_bag)."""
 from __future__ import annotations
 
+import json
 import re
 import shlex
 import subprocess
@@ -150,14 +151,15 @@ def tiny(command: str) -> list[str]:
 
 def test_the_guides_chapter_4_commands_run_as_written_at_a_tiny_size(tmp_path):
     """docs/training.md's "Learning from pictures" commands, in its order and with its folders (in a scratch
-    directory): collect, both VAEs, eval-vae, export-vae, then train-agent on the exported VAE and, without
-    ``--vae``, on the bundled one. Only the budgets are cut down (:data:`TINY`)."""
+    directory): collect, both VAEs, eval-vae, export-vae, then train-agent on the exported VAE, without ``--vae``
+    on the bundled one, and the Reacher with its goal beside the stop. Only the budgets are cut down (:data:`TINY`)."""
     text = (REPO / "docs" / "training.md").read_text()
     section = text.split("## Learning from pictures", 1)[1].split("\n## ", 1)[0]
     chain = [c for c in documented_commands(section)
              if options_of(c)[0].split()[0] in ("collect", "train-vae", "eval-vae", "export-vae", "train-agent")]
     kinds = [options_of(c)[0].split()[0] for c in chain]
-    assert kinds == ["collect", "train-vae", "train-vae", "eval-vae", "export-vae", "train-agent", "train-agent"], kinds
+    assert kinds == ["collect", "train-vae", "train-vae", "eval-vae", "export-vae", "train-agent", "train-agent",
+                     "train-agent"], kinds
     for command in chain:
         extra = ["--no-progress"] if kinds[chain.index(command)] in ("collect", "train-vae", "train-agent") else []
         r = subprocess.run(CLI + tiny(command) + extra, capture_output=True, text=True, timeout=300, cwd=tmp_path)
@@ -165,6 +167,8 @@ def test_the_guides_chapter_4_commands_run_as_written_at_a_tiny_size(tmp_path):
     assert (tmp_path / "runs" / "vae" / "kuka-action-export" / "model.pt").is_file()
     assert len(list((tmp_path / "runs").glob("ppo-kuka-reach-fixed-latent-*"))) == 1  # the two trainings apart
     assert (tmp_path / "runs" / "kuka-reach-bundled-vae" / "card.json").is_file()
+    card = json.loads((tmp_path / "runs" / "reacher-stop-s1" / "card.json").read_text())
+    assert card["env_kwargs"]["reacher_goal_base"] == 160.0 and card["env_kwargs"]["reacher_bounds"] == "thesis"
 
 
 def test_the_guides_chapter_3_commands_run_as_written_at_a_tiny_size(tmp_path):

@@ -453,7 +453,6 @@ def test_reacher_thesis_bounds_start_on_the_side_the_stops_allow():
             assert abs(info["q"][0] - info["q_goal"][0]) == pytest.approx(np.radians(170.0))
 
 
-
 @pytest.mark.parametrize("degrees", [30, 100, 160])
 def test_reacher_across_stop_start_has_the_stop_on_its_direct_path(degrees):
     """``reacher_start=across_stop``: the start is d degrees past the stop nearer the goal, so the direct turn of
@@ -496,6 +495,7 @@ def test_reacher_across_stop_is_refused_where_no_stop_can_lie_between():
         CellConfig(task="reach", layout="free", reacher_goal_base=10.0)
     with pytest.raises(ValueError, match="reacher_goal_base"):
         CellConfig(**base, reacher_goal_base=181.0)
+
 
 def _finger_axis_angle(cell) -> float:
     from kuka_sim.kinematics import TIPS

@@ -32,8 +32,9 @@ def test_runs_and_a_bundled_policy_give_curves_a_table_and_a_figure(tmp_path):
     assert [p[0] for p in mine[0]["points"]] == [16, 32] and mine[0]["points"][0][1] <= mine[0]["points"][1][1]
     assert (tmp_path / "s1" / "selection.json").exists()  # scored by select-policy, kept in the run
     assert bundled["points"] == [[539780, 5506.0, 0.9875]] and not bundled["curve"]
-    ppo = data["learners"][0]
-    assert ppo["learner"] == "PPO" and ppo["seeds"] == [1, 2, 1] and "last_success" in ppo
+    ppo, end_only = data["learners"]  # a curve's seeds and an end point's are summarised apart
+    assert ppo["learner"] == "PPO" and ppo["seeds"] == [1, 2] and "last_success" in ppo
+    assert end_only["learner"] == "PPO (end only)" and end_only["seeds"] == [1] and "last_success" not in end_only
     table = (out / "table.md").read_text()
-    assert "| PPO | 1 | 539,780 | 91.8 | 0.988 |" in table and "success at 0.5 minutes" in table
+    assert "| PPO (end only) | 1 | 539,780 | 91.8 | 0.988 |" in table and "success at 0.5 minutes" in table
     assert (out / "curves.png").stat().st_size > 10_000
