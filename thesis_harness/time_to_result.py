@@ -2,9 +2,10 @@
 wall time, over their training seeds.
 
 Each run is a ``train-agent`` run directory. Its curve is its checkpoints, each scored by ``select-policy``'s
-deterministic episodes on the training cell (``RUN/selection.json``; scored here where missing), placed at the env
-steps and the training seconds it had cost (``RUN/timeline.jsonl``). A policy without checkpoints or time line (a
-bundled one) is one point: its card's env steps, training seconds and evaluation on the training cell. Writes::
+deterministic episodes on the training cell (``RUN/selection.json``; the checkpoints it lacks scored here),
+placed at the env steps and the training seconds it had cost (``RUN/timeline.jsonl``). A policy without
+checkpoints or time line (a bundled one) is one point: its card's env steps, training seconds and evaluation on
+the training cell. Writes::
 
     OUT/curves.png    success against env steps and against training minutes, one line per run, a colour per learner
     OUT/table.md      per learner and seed: the points, the first checkpoint at or above --target, and the success
@@ -24,7 +25,7 @@ from cell_base.cards import commands_text
 from rl_agent.checkpoints import read_timeline
 from rl_agent.evaluate import policy_label
 from rl_agent.policy import read_card
-from rl_agent.selection import SELECTION_FILE, read_selection, select
+from rl_agent.selection import SELECTION_FILE, select
 from thesis_harness.curves import save_figure
 from thesis_harness.seeds import interval
 
@@ -48,9 +49,7 @@ def run_points(run: Path, episodes: int, workers: int) -> dict:
         row = card_row(card)
         return {**base, "points": [[card["env_steps"], card["train_seconds"], row["success_rate"]]],
                 "scored_by": f"its card's evaluation: {row['name']}, {row['episodes']} episodes", "curve": False}
-    sel = read_selection(run)
-    if not sel or sel.get("episodes") != episodes:
-        sel = select(run, episodes, workers, log=lambda m: print(m, flush=True), write_best=False)
+    sel = select(run, episodes, workers, log=lambda m: print(m, flush=True), write_best=False)  # the unscored only
     points = [[e["env_steps"], timeline[e["env_steps"]], e["success_rate"]] for e in sel["entries"]
               if e["env_steps"] in timeline]
     return {**base, "points": points, "curve": True,

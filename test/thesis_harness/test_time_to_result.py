@@ -38,3 +38,11 @@ def test_runs_and_a_bundled_policy_give_curves_a_table_and_a_figure(tmp_path):
     table = (out / "table.md").read_text()
     assert "| PPO (end only) | 1 | 539,780 | 91.8 | 0.988 |" in table and "success at 0.5 minutes" in table
     assert (out / "curves.png").stat().st_size > 10_000
+    # a run that has trained on since is scored at its new checkpoints only
+    scored = json.loads((tmp_path / "s1" / "selection.json").read_text())["entries"]
+    train(c.replace(seed=1, total_steps=48), tmp_path / "s1", resume=tmp_path / "s1", progress=False, command="test",
+          subprocess_envs=False)
+    assert main([runs[0], "--out", str(out), "--episodes", "2", "--workers", "1"]) == 0
+    again = json.loads((tmp_path / "s1" / "selection.json").read_text())["entries"]
+    assert [e["env_steps"] for e in again][:2] == [16, 32] and again[:2] == scored and len(again) > 2
+    assert [p[0] for p in json.loads((out / "results.json").read_text())["runs"][0]["points"]][:3] == [16, 32, 48]
