@@ -77,6 +77,27 @@ GC_NOTE = ("PPO on [z_t, z_goal] with a new goal every episode, trained in the t
            "perception_vae/models/reacher-action/model.pt --goal random --goal-conditioned true --reacher-bounds "
            "thesis --max-steps 20 --total-steps 49152 --seed 1 --n-steps 512 --batch-size 256 --eval-episodes 0 --out "
            "runs/reacher-gc-thesis`; tested there at each initial distance from a random goal.")
+STOP_NOTE = ("The bundled Reacher policies' goal has its bottom joint at 0 degrees, so a start within 180 degrees of "
+             "it never has the thesis's stop between them. Here the goal is at 160 degrees (`--reacher-goal-base "
+             "160`, the elbow at 1 rad), 20 degrees from the stop: the action-VAE, state-similarity policy trained in "
+             "the thesis's limits from random starts, three seeds of one command at a reduced budget, then tested from "
+             "starts d degrees past the stop (`--reacher-start across_stop`: the direct turn of d degrees runs through "
+             "the stop, the legal one turns 360 - d the other way; `state distance` is that legal turn in rad) and "
+             "from starts on the free side (`clear`). With a fixed goal and one start per d the world draws nothing "
+             "else, so every episode of a policy at one d is the same one (hence ± 0 and 20 episodes). A final state "
+             "distance near 5.95 rad is the arm held at the stop, 20 degrees short of the goal through it. The "
+             "thesis's policy reached the goal only where the angle differed by less than 90 degrees (section "
+             "4.5.1).")
+GC_HER_NOTE = ("TQC (`--algo tqc`) with SB3's HerReplayBuffer (`--her true`: each stored step relabelled with 4 "
+               "goals reached later in its episode) on [z_t, z_goal], a new random goal every episode, trained in the "
+               "thesis's limits from random starts: three seeds of `kuka-cell train-agent --algo tqc --world reacher "
+               "--task reach --obs latent --reward state-similarity --vae perception_vae/models/reacher-action/model.pt "
+               "--goal random --goal-conditioned true --her true --reacher-bounds thesis --max-steps 20 --total-steps "
+               "40000 --learning-starts 1000 --checkpoint-every 5000 --seed S --eval-episodes 0 --out "
+               "runs/reacher-gc-her-sS`. Tested from a random goal at each initial distance, from starts on the free "
+               "side (`clear`) and past the stop (`across_stop`, the goal drawn within d degrees of a stop), 100 "
+               "episodes each. The PPO policy of \"A goal-conditioned policy in the thesis's Reacher\" above learns from the "
+               "same inputs.")
 SEEDS_4_NOTE = ("The bundled fixed-goal policy (seed 1) and two more seeds of its command, each evaluated over 200 "
                 "episodes per initial distance.")
 CHI_NOTE = ("The thesis defines a block's configuration chi_o as its coordinates x, y, z and its orientation quaternion "
@@ -243,22 +264,24 @@ def seeds_section(folder: Path) -> list[str]:
     return [line for path in kept for line in [f"### {path.stem}", ""] + kept_seeds(path, folder)]
 
 
-def latent_seeds_section(folder: Path) -> list[str]:
-    """A kept ``kuka-cell evaluate RUN_s1 RUN_s2 ... --across-seeds --markdown`` of latent policies: how each seed's
-    run was trained (from ``seeds.json``'s runs), then what the command printed."""
-    kept = folder / "seeds.json"
+def latent_seeds_section(folder: Path, name: str = "seeds") -> list[str]:
+    """A kept ``kuka-cell evaluate RUN_s1 RUN_s2 ... --across-seeds --json NAME.json --markdown NAME.md`` of latent
+    policies (``seeds.json`` with ``table.md`` by default): how each seed's run was trained (its card, bundled or
+    kept in ``folder/cards/``), then what the command printed."""
+    kept, table = folder / f"{name}.json", folder / ("table.md" if name == "seeds" else f"{name}.md")
     if not kept.exists():
-        return [f"Not kept here: `kuka-cell evaluate RUN_s1 RUN_s2 ... --across-seeds --json {folder.name}/seeds.json "
-                f"--markdown {folder.name}/table.md` writes it.", ""]
+        return [f"Not kept here: `kuka-cell evaluate RUN_s1 RUN_s2 ... --across-seeds --json {folder.name}/{kept.name} "
+                f"--markdown {folder.name}/{table.name}` writes it.", ""]
     rows = json.loads(kept.read_text())["across_seeds"]
-    body = [ln for ln in (folder / "table.md").read_text().strip().splitlines() if not ln.startswith("# ")]
+    body = [ln for ln in table.read_text().strip().splitlines() if not ln.startswith("# ")]
     body = with_fresh_seeds(body, rows, latent_seeds_markdown)
-    return trained_lines(p for r in rows for p in r["policies"]) + [""] + body + [""]
+    return trained_lines((p for r in rows for p in r["policies"]), folder) + [""] + body + [""]
 
 
-def trained_lines(runs) -> list[str]:
-    """One line per bundled run (each once, in order): how it was trained, from its card."""
-    return [f"- `{run}`: {budget_line(card(PACKAGE_PARENT / run))}" for run in dict.fromkeys(runs)]
+def trained_lines(runs, folder: Path) -> list[str]:
+    """One line per run (each once, in order): how it was trained, from its card (bundled, or kept in
+    ``folder/cards/``)."""
+    return [f"- `{run}`: {budget_line(kept_card(run, folder))}" for run in dict.fromkeys(runs)]
 
 
 def vae_section(world: str) -> list[str]:
@@ -313,6 +336,14 @@ def chapter4(docs: Path) -> str:
     lines += reproduced(docs, docs / "chapter4" / "reacher-bundled-thesis")
     lines += ["### A goal-conditioned policy in the thesis's Reacher", "", GC_NOTE, ""]
     lines += reproduced(docs, docs / "chapter4" / "reacher-gc-thesis")
+    lines += ["## The thesis's Reacher with the stop between start and goal", "", STOP_NOTE, ""]
+    lines += stop_summary(docs / "chapter4" / "reacher-stop")
+    for name, heading in (("across", "Starts past the stop (across_stop)"), ("clear", "Starts on the free side (clear)")):
+        lines += [f"### {heading}", ""] + latent_seeds_section(docs / "chapter4" / "reacher-stop", name)
+    lines += ["### A goal-conditioned TQC + HER policy in the thesis's Reacher", "", GC_HER_NOTE, ""]
+    lines += stop_summary(docs / "chapter4" / "reacher-gc-her")
+    for name, heading in (("clear", "From the free side (clear)"), ("across", "From past the stop (across_stop)")):
+        lines += [f"#### {heading}", ""] + latent_seeds_section(docs / "chapter4" / "reacher-gc-her", name)
     for world in WORLDS:
         lines += [f"## Across training seeds (Table 4.2, {world.capitalize()}, action VAE)", "", SEEDS_4_NOTE, ""]
         lines += latent_seeds_section(docs / "chapter4" / f"seeds-{world}")
@@ -320,6 +351,21 @@ def chapter4(docs: Path) -> str:
     lines += training_times("4.1", [(BUNDLED_LATENT[w], f"{w} action, state-similarity") for w in WORLDS])
     lines += [TIMES_NOTE, ""]
     return "\n".join(lines + eval_vae_section(docs)).rstrip() + "\n"
+
+
+def stop_summary(folder: Path) -> list[str]:
+    """One line per kept ``reacher-stop`` output: success over the seeds at each initial distance, with how many
+    seeds reached the goal in most episodes (from its ``across_seeds`` rows)."""
+    lines = []
+    for name, where in (("across", "past the stop"), ("clear", "on the free side")):
+        path = folder / f"{name}.json"
+        if not path.exists():
+            continue
+        cells = [f"{r['distance']:g} degrees {r['success_rate']['mean']:.3f} "
+                 f"({sum(v > 0.5 for v in r['success_rate']['per_seed'])} of {len(r['seeds'])} seeds)"
+                 for r in json.loads(path.read_text())["across_seeds"]]
+        lines.append(f"- Starts {where}, success over the seeds: {', '.join(cells)}.")
+    return lines + [""] if lines else []
 
 
 def eval_vae_section(docs: Path) -> list[str]:
@@ -346,14 +392,15 @@ LEARNERS_NOTE = ("PPO is the thesis's learner, and its rows stay the thesis's me
                  "training cell against env steps and against wall time (`kuka-cell time-to-result`: every "
                  "checkpoint scored by `select-policy`'s deterministic episodes, cell seeds 7,000,000+i), then on "
                  "fresh evaluation seeds across their training seeds. PPO's bundled runs kept no checkpoints, so "
-                 "each is one point: its card's env steps, training time and evaluation.")
+                 "each is one point (`PPO (end only)`): its card's env steps, training time and evaluation; one more "
+                 "PPO run of the bundled seed 1's command kept its checkpoints and time line for a curve (`PPO`).")
 
 
 def kept_card(policy: str, folder: Path) -> dict:
-    """A policy's card: the bundled one, else the copy kept in ``folder/cards/`` (a run that is not in the tree)."""
-    if (PACKAGE_PARENT / policy / "card.json").exists():
-        return card(PACKAGE_PARENT / policy)
-    return json.loads((folder / "cards" / (policy.strip("/").replace("/", "-") + ".json")).read_text())
+    """A policy's card: the copy kept in ``folder/cards/`` (a run that is not in the tree; read even where the run
+    is here, so that a page is the same in every clone), else the bundled one."""
+    kept = folder / "cards" / (policy.strip("/").replace("/", "-") + ".json")
+    return json.loads(kept.read_text()) if kept.exists() else card(PACKAGE_PARENT / policy)
 
 
 def kept_seeds(path: Path, folder: Path, notes: bool = False) -> list[str]:
@@ -373,14 +420,32 @@ def kept_seeds(path: Path, folder: Path, notes: bool = False) -> list[str]:
     return lines + ["", seeds.heading(data["across_seeds"]), "", seeds_markdown(data["across_seeds"]), ""]
 
 
+def curve_runs(folder: Path, shown: set[str]) -> list[str]:
+    """How each run of a kept ``time-to-result`` output that has a curve was trained (its card, kept in
+    ``folder/cards/``, with its note: what else shared the machine), but for those in ``shown`` (listed elsewhere on
+    the page)."""
+    path = folder / "results.json"
+    if not path.exists():
+        return []
+    runs = [r["run"] for r in json.loads(path.read_text())["runs"] if r["curve"] and r["run"] not in shown]
+    lines = []
+    for run in runs:
+        c = kept_card(run, folder)
+        lines.append(f"- `{run}`: {budget_line(c)}" + (f". {c['note']}" if c.get("note") else ""))
+    return ["How the runs with a curve trained:", ""] + lines + [""] if lines else []
+
+
 def learners(docs: Path) -> str:
     folder = docs / "learners" / "pick3-sens"
     lines = ["# Learners: what a result costs", "", HEADER.strip(), "", LEARNERS_NOTE, "",
              "## Pick 3 `sens`: success against env steps and against wall time", ""]
     lines += reproduced(docs, folder, made_by="kuka-cell time-to-result")
+    fresh = [folder / name for name in ("seeds-tqc.json", "seeds-tqc-row.json")]
+    shown = {r["policy"] for path in fresh if path.exists() for r in json.loads(path.read_text())["runs"]}
+    lines += curve_runs(folder, shown)
     lines += ["## Pick 3 `sens` on fresh seeds: TQC", ""]
-    for name in ("seeds-tqc.json", "seeds-tqc-row.json"):
-        lines += kept_seeds(folder / name, folder, notes=True)
+    for path in fresh:
+        lines += kept_seeds(path, folder, notes=True)
     lines += ["## Pick 3 `sens` on fresh seeds: PPO (the bundled policies)", ""]
     for name in ("pick3-sens.json", "pick3-sens-row.json"):
         lines += kept_seeds(docs / "chapter3" / "seeds" / name, folder, notes=True)
