@@ -264,10 +264,11 @@ def seeds_section(folder: Path) -> list[str]:
     return [line for path in kept for line in [f"### {path.stem}", ""] + kept_seeds(path, folder)]
 
 
-def latent_seeds_section(folder: Path, name: str = "seeds") -> list[str]:
+def latent_seeds_section(folder: Path, name: str = "seeds", trained: bool = True) -> list[str]:
     """A kept ``kuka-cell evaluate RUN_s1 RUN_s2 ... --across-seeds --json NAME.json --markdown NAME.md`` of latent
     policies (``seeds.json`` with ``table.md`` by default): how each seed's run was trained (its card, bundled or
-    kept in ``folder/cards/``), then what the command printed."""
+    kept in ``folder/cards/``; not with ``trained`` false, where the page said it above), then what the command
+    printed."""
     kept, table = folder / f"{name}.json", folder / ("table.md" if name == "seeds" else f"{name}.md")
     if not kept.exists():
         return [f"Not kept here: `kuka-cell evaluate RUN_s1 RUN_s2 ... --across-seeds --json {folder.name}/{kept.name} "
@@ -275,7 +276,8 @@ def latent_seeds_section(folder: Path, name: str = "seeds") -> list[str]:
     rows = json.loads(kept.read_text())["across_seeds"]
     body = [ln for ln in table.read_text().strip().splitlines() if not ln.startswith("# ")]
     body = with_fresh_seeds(body, rows, latent_seeds_markdown)
-    return trained_lines((p for r in rows for p in r["policies"]), folder) + [""] + body + [""]
+    runs = trained_lines((p for r in rows for p in r["policies"]), folder) + [""] if trained else []
+    return runs + body + [""]
 
 
 def trained_lines(runs, folder: Path) -> list[str]:
@@ -339,11 +341,13 @@ def chapter4(docs: Path) -> str:
     lines += ["## The thesis's Reacher with the stop between start and goal", "", STOP_NOTE, ""]
     lines += stop_summary(docs / "chapter4" / "reacher-stop")
     for name, heading in (("across", "Starts past the stop (across_stop)"), ("clear", "Starts on the free side (clear)")):
-        lines += [f"### {heading}", ""] + latent_seeds_section(docs / "chapter4" / "reacher-stop", name)
+        lines += [f"### {heading}", ""] + latent_seeds_section(docs / "chapter4" / "reacher-stop", name,
+                                                               trained=name == "across")
     lines += ["### A goal-conditioned TQC + HER policy in the thesis's Reacher", "", GC_HER_NOTE, ""]
     lines += stop_summary(docs / "chapter4" / "reacher-gc-her")
     for name, heading in (("clear", "From the free side (clear)"), ("across", "From past the stop (across_stop)")):
-        lines += [f"#### {heading}", ""] + latent_seeds_section(docs / "chapter4" / "reacher-gc-her", name)
+        lines += [f"#### {heading}", ""] + latent_seeds_section(docs / "chapter4" / "reacher-gc-her", name,
+                                                                trained=name == "clear")
     for world in WORLDS:
         lines += [f"## Across training seeds (Table 4.2, {world.capitalize()}, action VAE)", "", SEEDS_4_NOTE, ""]
         lines += latent_seeds_section(docs / "chapter4" / f"seeds-{world}")
@@ -354,17 +358,18 @@ def chapter4(docs: Path) -> str:
 
 
 def stop_summary(folder: Path) -> list[str]:
-    """One line per kept ``reacher-stop`` output: success over the seeds at each initial distance, with how many
-    seeds reached the goal in most episodes (from its ``across_seeds`` rows)."""
+    """One line per kept output of ``folder`` (``across``, ``clear``): success over the seeds at each initial
+    distance, mean [95% t-interval] (computed again from the per-seed values of its ``across_seeds`` rows)."""
     lines = []
     for name, where in (("across", "past the stop"), ("clear", "on the free side")):
         path = folder / f"{name}.json"
         if not path.exists():
             continue
-        cells = [f"{r['distance']:g} degrees {r['success_rate']['mean']:.3f} "
-                 f"({sum(v > 0.5 for v in r['success_rate']['per_seed'])} of {len(r['seeds'])} seeds)"
-                 for r in json.loads(path.read_text())["across_seeds"]]
-        lines.append(f"- Starts {where}, success over the seeds: {', '.join(cells)}.")
+        rows = json.loads(path.read_text())["across_seeds"]
+        stats = [(r["distance"], seeds.interval(r["success_rate"]["per_seed"], bounds=(0.0, 1.0))) for r in rows]
+        cells = [f"{d:g} degrees {st['mean']:.3f} [{st['mean_ci'][0]:.3f}, {st['mean_ci'][1]:.3f}]" for d, st in stats]
+        lines.append(f"- Starts {where}, success over the {len(rows[0]['seeds'])} seeds (mean [95% t-interval]): "
+                     f"{', '.join(cells)}.")
     return lines + [""] if lines else []
 
 
