@@ -82,12 +82,19 @@ def with_marks(run: dict, target: float, minutes: float) -> dict:
             "at_minutes": at_minutes(points, minutes)}
 
 
+def first_per_seed(runs: list[dict]) -> list[dict]:
+    """``runs`` with each seed's first run only, in order."""
+    seen: set = set()
+    return [r for r in runs if not (r["seed"] in seen or seen.add(r["seed"]))]
+
+
 def summary(runs: list[dict]) -> list[dict]:
     """Per learner (its runs with their marks, :func:`with_marks`): its seeds, and the mean [t-interval] over the
-    seeds of the success at the last point and at the wall-time mark."""
+    seeds of the success at the last point and at the wall-time mark. A seed given twice counts once (its first
+    run)."""
     out = []
     for name in dict.fromkeys(r["learner"] for r in runs):
-        mine = [r for r in runs if r["learner"] == name]
+        mine = first_per_seed([r for r in runs if r["learner"] == name])
         entry = {"learner": name, "seeds": [r["seed"] for r in mine], "curve": all(r["curve"] for r in mine)}
         if len(mine) >= 2:
             entry["last_success"] = interval([r["last"][2] for r in mine], bounds=(0.0, 1.0))

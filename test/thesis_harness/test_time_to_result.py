@@ -4,16 +4,25 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from rl_agent.bundled_models import MODELS
 from rl_agent.config import TrainConfig
 from rl_agent.train import train
-from thesis_harness.time_to_result import at_minutes, first_at, main
+from thesis_harness.time_to_result import at_minutes, first_at, main, summary, with_marks
 
 
 def test_points_at_a_mark_and_at_a_target():
     points = [[100, 60.0, 0.2], [200, 120.0, 0.995], [300, 200.0, 0.99]]
     assert at_minutes(points, 2) == [200, 120.0, 0.995] and at_minutes(points, 0.5) is None
     assert first_at(points, 0.99) == [200, 120.0, 0.995] and first_at(points, 1.0) is None
+
+
+def test_a_seed_given_twice_counts_once_over_the_seeds():
+    runs = [with_marks({"learner": "PPO", "seed": seed, "curve": True, "points": [[1, 60.0, v]]}, 0.99, 30)
+            for seed, v in ((1, 0.9), (2, 0.8), (1, 0.1))]
+    [ppo] = summary(runs)
+    assert ppo["seeds"] == [1, 2] and ppo["last_success"]["mean"] == pytest.approx(0.85)
 
 
 def test_runs_and_a_bundled_policy_give_curves_a_table_and_a_figure(tmp_path):
