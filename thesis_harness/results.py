@@ -283,7 +283,12 @@ def latent_seeds_section(folder: Path, name: str = "seeds", trained: bool = True
 def trained_lines(runs, folder: Path) -> list[str]:
     """One line per run (each once, in order): how it was trained, from its card (bundled, or kept in
     ``folder/cards/``)."""
-    return [f"- `{run}`: {budget_line(kept_card(run, folder))}" for run in dict.fromkeys(runs)]
+    return [run_line(run, kept_card(run, folder)) for run in dict.fromkeys(runs)]
+
+
+def run_line(run: str, c: dict, note: bool = False) -> str:
+    """A run's line on a page: how it was trained (:func:`budget_line`), with ``note`` its card's note too."""
+    return f"- `{run}`: {budget_line(c)}" + (f". {c['note']}" if note and c.get("note") else "")
 
 
 def vae_section(world: str) -> list[str]:
@@ -339,15 +344,9 @@ def chapter4(docs: Path) -> str:
     lines += ["### A goal-conditioned policy in the thesis's Reacher", "", GC_NOTE, ""]
     lines += reproduced(docs, docs / "chapter4" / "reacher-gc-thesis")
     lines += ["## The thesis's Reacher with the stop between start and goal", "", STOP_NOTE, ""]
-    lines += stop_summary(docs / "chapter4" / "reacher-stop")
-    for name, heading in (("across", "Starts past the stop (across_stop)"), ("clear", "Starts on the free side (clear)")):
-        lines += [f"### {heading}", ""] + latent_seeds_section(docs / "chapter4" / "reacher-stop", name,
-                                                               trained=name == "across")
+    lines += starts_sections(docs / "chapter4" / "reacher-stop", "###", ("across", "clear"))
     lines += ["### A goal-conditioned TQC + HER policy in the thesis's Reacher", "", GC_HER_NOTE, ""]
-    lines += stop_summary(docs / "chapter4" / "reacher-gc-her")
-    for name, heading in (("clear", "From the free side (clear)"), ("across", "From past the stop (across_stop)")):
-        lines += [f"#### {heading}", ""] + latent_seeds_section(docs / "chapter4" / "reacher-gc-her", name,
-                                                                trained=name == "clear")
+    lines += starts_sections(docs / "chapter4" / "reacher-gc-her", "####", ("clear", "across"))
     for world in WORLDS:
         lines += [f"## Across training seeds (Table 4.2, {world.capitalize()}, action VAE)", "", SEEDS_4_NOTE, ""]
         lines += latent_seeds_section(docs / "chapter4" / f"seeds-{world}")
@@ -357,11 +356,27 @@ def chapter4(docs: Path) -> str:
     return "\n".join(lines + eval_vae_section(docs)).rstrip() + "\n"
 
 
+STARTS = {"across": ("past the stop", "across_stop"), "clear": ("on the free side", "clear")}
+"""The kept outputs of a Reacher start experiment (``NAME.json`` / ``NAME.md``): where its starts lie, and the
+``--reacher-start`` that put them there."""
+
+
+def starts_sections(folder: Path, level: str, order: tuple[str, ...]) -> list[str]:
+    """A Reacher start experiment kept in ``folder``: a summary line per kept output (:func:`stop_summary`), then
+    each output in ``order`` under a ``level`` heading, the runs' training listed with the first."""
+    lines = stop_summary(folder)
+    for name in order:
+        where, flag = STARTS[name]
+        lines += [f"{level} Starts {where} ({flag})", ""]
+        lines += latent_seeds_section(folder, name, trained=name == order[0])
+    return lines
+
+
 def stop_summary(folder: Path) -> list[str]:
-    """One line per kept output of ``folder`` (``across``, ``clear``): success over the seeds at each initial
-    distance, mean [95% t-interval] (computed again from the per-seed values of its ``across_seeds`` rows)."""
+    """One line per kept output of ``folder`` (:data:`STARTS`): success over the seeds at each initial distance,
+    mean [95% t-interval] (computed again from the per-seed values of its ``across_seeds`` rows)."""
     lines = []
-    for name, where in (("across", "past the stop"), ("clear", "on the free side")):
+    for name, (where, _) in STARTS.items():
         path = folder / f"{name}.json"
         if not path.exists():
             continue
@@ -420,8 +435,7 @@ def kept_seeds(path: Path, folder: Path, notes: bool = False) -> list[str]:
     for row in data["across_seeds"]:
         row["models"] = [model_kind(cards[p]) for p in row["policies"]]
     lines = [f"- evaluated by {commands_text(data.get('command', ''))}"]
-    lines += [f"- `{p}`: {budget_line(cards[p])}" + (f". {cards[p]['note']}" if notes and cards[p].get("note") else "")
-              for p in policies]
+    lines += [run_line(p, cards[p], notes) for p in policies]
     return lines + ["", seeds.heading(data["across_seeds"]), "", seeds_markdown(data["across_seeds"]), ""]
 
 
@@ -433,10 +447,7 @@ def curve_runs(folder: Path, shown: set[str]) -> list[str]:
     if not path.exists():
         return []
     runs = [r["run"] for r in json.loads(path.read_text())["runs"] if r["curve"] and r["run"] not in shown]
-    lines = []
-    for run in runs:
-        c = kept_card(run, folder)
-        lines.append(f"- `{run}`: {budget_line(c)}" + (f". {c['note']}" if c.get("note") else ""))
+    lines = [run_line(run, kept_card(run, folder), note=True) for run in runs]
     return ["How the runs with a curve trained:", ""] + lines + [""] if lines else []
 
 

@@ -84,8 +84,12 @@ def with_marks(run: dict, target: float, minutes: float) -> dict:
 
 def first_per_seed(runs: list[dict]) -> list[dict]:
     """``runs`` with each seed's first run only, in order."""
-    seen: set = set()
-    return [r for r in runs if not (r["seed"] in seen or seen.add(r["seed"]))]
+    out, seen = [], set()
+    for r in runs:
+        if r["seed"] not in seen:
+            seen.add(r["seed"])
+            out.append(r)
+    return out
 
 
 def summary(runs: list[dict]) -> list[dict]:
